@@ -1,0 +1,127 @@
+"""The simulated vehicle as an in-process hardware component (ros2_control's mock system).
+
+It has the same shape as every hardware backend of the loop — ``configure / activate / read(t, dt) /
+write(t, dt, command) / deactivate / shutdown`` — so the control core cannot tell it from the real
+vehicle. ``write`` applies the thruster command for [t, t + dt) and advances the truth plant by
+``substeps`` RK4 steps; ``read`` returns what the sensors delivered since the previous read and,
+for tests and logs, the ground truth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from firmware_sim.plant import TruthPlant
+from firmware_sim.thrusters import ThrusterBank
+from firmware_sim.truth import SimConditions, make_disturbance, truth_params
+from rov_hil.allocation.effectiveness import effectiveness_matrix
+from rov_hil.config import VehicleConfig
+from rov_hil.contract.messages import SimTruth, ThrusterCommand, ThrusterStatus
+from rov_hil.runtime.inputs import Inputs
+
+
+class InProcessVehicle:
+    """Truth plant + thrusters (+ sensors) of one seeded simulated vehicle.
+
+    Parameters
+    ----------
+    vehicle : VehicleConfig
+        The vehicle (nominal parameters, thruster layout).
+    conditions : SimConditions
+        Model error and disturbance settings.
+    seed : int
+        Seeds the truth parameters, the disturbance and the sensor noise.
+    eta0 : (6,) array, optional
+        Initial pose.
+    sensors : object, optional
+        A sensor suite with ``sample(t, eta, nu, nu_dot) -> list[payload]``; without one, only the
+        truth is delivered (``--estimator truth``).
+    """
+
+    def __init__(self, vehicle: VehicleConfig, conditions: SimConditions, seed: int = 0, eta0=None, sensors=None):
+        self.vehicle = vehicle
+        self.conditions = conditions
+        rng = np.random.default_rng(seed)
+        self.truth_params = truth_params(vehicle.params, conditions, rng)
+        self.disturbance = make_disturbance(conditions, rng)
+        self.plant = TruthPlant(self.truth_params, self.disturbance, eta0=eta0)
+        self.B = effectiveness_matrix(vehicle.thrusters.positions, vehicle.thrusters.axes)
+        self.thrusters = ThrusterBank(vehicle.thrusters.thrust_map, conditions.thruster_time_constant, vehicle.thrusters.count)
+        self.sensors = sensors
+        self._pending: list = []
+        self._seq = 0
+        self.active = False
+
+    # --- lifecycle (ros2_control-like) ----------------------------------------------------------
+    def configure(self) -> None:
+        """Nothing to open in-process."""
+
+    def activate(self) -> None:
+        self.active = True
+
+    def deactivate(self) -> None:
+        self.active = False
+        self.thrusters.set_command(np.zeros(self.thrusters.n))
+
+    def shutdown(self) -> None:
+        self.deactivate()
+
+    # --- fault injection ------------------------------------------------------------------------
+    def set_thruster_efficiency(self, index: int, efficiency: float) -> None:
+        """Thruster ``index`` (0-based) produces ``efficiency`` × its thrust (0 = failed)."""
+        self.thrusters.efficiency[index] = float(efficiency)
+
+    # --- I/O --------------------------------------------------------------------------------
+    def truth(self, t: float) -> SimTruth:
+        return SimTruth(seq=self._seq, t_sample=t, t_publish=t, eta=self.plant.eta, nu=self.plant.nu,
+                        thrust=self.thrusters.force.copy())
+
+    def read(self, t: float, dt: float) -> Inputs:
+        """Sensor samples since the previous read, thruster status, and the truth at t."""
+        inputs = Inputs(truth=self.truth(t))
+        for m in self._pending:
+            if hasattr(m, "joints"):
+                inputs.arm.append(m)
+            elif hasattr(m, "gyro"):
+                inputs.imu.append(m)
+            elif hasattr(m, "depth"):
+                inputs.depth.append(m)
+        self._pending = []
+        mask = sum(1 << i for i in range(self.thrusters.n) if self.thrusters.efficiency[i] > 0)
+        inputs.thruster_status = ThrusterStatus(seq=self._seq, t_sample=t, t_publish=t, healthy_mask=mask)
+        return inputs
+
+    def write(self, t: float, dt: float, command: ThrusterCommand) -> None:
+        """Apply the command over [t, t + dt) and advance the plant (and sensors) to t + dt."""
+        if self.active and command.armed:
+            self.thrusters.set_command(command.normalized)
+        else:
+            self.thrusters.set_command(np.zeros(self.thrusters.n))  # disarmed means zero thrust
+        n = self.conditions.substeps
+        h = dt / n
+        for k in range(n):
+            u = self.thrusters.advance(h)
+            self.plant.step(h, self.B @ u)
+            if self.sensors is not None:
+                tk = t + (k + 1) * h
+                self._pending.extend(self.sensors.sample(tk, self.plant.x[:6], self.plant.x[6:], self.plant.nu_dot))
+        self._seq += 1
+
+
+def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper", seed: int = 0, eta0=None,
+           disturbance: bool = True, sensors=None) -> InProcessVehicle:
+    """Factory used by the backend registry (``rov_hil.runtime.backends``).
+
+    ``sensors="default"`` builds the vehicle's simulated arm encoders, IMU and depth sensor
+    (:class:`firmware_sim.sensors.SensorSuite`, seeded by ``seed``); ``None`` delivers truth only.
+    """
+    cond = conditions if isinstance(conditions, SimConditions) else SimConditions.load(conditions)
+    if not disturbance:
+        cond = cond.without_disturbance()
+    if isinstance(sensors, str):
+        if sensors != "default":
+            raise ValueError(f"sensors must be None, 'default' or a sensor suite, got {sensors!r}")
+        from firmware_sim.sensors import SensorSuite  # noqa: PLC0415
+
+        sensors = SensorSuite(vehicle, seed=seed)
+    return InProcessVehicle(vehicle, cond, seed=seed, eta0=eta0, sensors=sensors)

@@ -1,0 +1,183 @@
+"""Truth plant of the simulated vehicle: Fossen 6-DOF rigid body in water, integrated by RK4.
+
+    M ν̇ + C(ν) ν + D(ν) ν + g(η) + d(t) = τ_v = B u,    η̇ = J(η) ν        (DESIGN §4, paper eq. 1)
+
+RK4 (Butcher's classical tableau, as :func:`firmware_sim.integrate.rk4_step`) runs on plain floats;
+the generic numpy version is the cross-check in the tests.
+
+The plant has its own :class:`~rov_hil.model.VehicleParams` (perturbed from the controller's nominal
+ones, :mod:`firmware_sim.truth`). The right-hand side is written out for speed — C(ν)ν uses
+m2c of the total mass matrix (m2c is linear in M, so m2c(M_RB) + m2c(M_A) = m2c(M_RB + M_A)) — and is
+cross-checked against :class:`rov_hil.model.VehicleModel` in the tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware_sim.disturbance import HarmonicDisturbance
+from rov_hil.model import VehicleModel, VehicleParams
+
+
+class TruthPlant:
+    """State x = [η (6), ν (6)] of the true vehicle; thrust wrench held constant over a step (ZOH).
+
+    Parameters
+    ----------
+    params : VehicleParams
+        The truth parameters.
+    disturbance : HarmonicDisturbance, optional
+        d(t); none by default.
+    eta0, nu0 : (6,) arrays, optional
+        Initial pose and body velocity.
+    """
+
+    def __init__(self, params: VehicleParams, disturbance: HarmonicDisturbance | None = None, eta0=None, nu0=None):
+        self.params = params
+        self.model = VehicleModel(params)
+        self.disturbance = disturbance or HarmonicDisturbance.none()
+        M = self.model.M
+        self._Ms = 0.5 * (M + M.T)
+        self._Minv = self.model.M_inv
+        self._dl = np.asarray(params.linear_damping, dtype=float)
+        self._dq = np.asarray(params.quadratic_damping, dtype=float)
+        W, B = float(params.weight), float(params.buoyancy)
+        self._wb = W - B
+        xg, yg, zg = np.asarray(params.r_g, dtype=float).tolist()
+        xb, yb, zb = np.asarray(params.r_b, dtype=float).tolist()
+        self._mx = xg * W - xb * B
+        self._my = yg * W - yb * B
+        self._mz = zg * W - zb * B
+        self.t = 0.0
+        self.x = np.zeros(12)
+        if eta0 is not None:
+            self.x[:6] = eta0
+        if nu0 is not None:
+            self.x[6:] = nu0
+        self._nu_dot = None
+        self._tau = [0.0] * 6
+        self._Ms_l = self._Ms.tolist()
+        is_diag = np.count_nonzero(self._Ms - np.diag(np.diag(self._Ms))) == 0
+        self._diag = np.diag(self._Ms).tolist() if is_diag else None
+        self._diag_inv = (1.0 / np.diag(self._Ms)).tolist() if is_diag else None
+        self._Minv_l = self._Minv.tolist()
+        self._dl_l = self._dl.tolist()
+        self._dq_l = self._dq.tolist()
+        d = self.disturbance
+        self._dist = (d.constant.tolist(), d.amplitude.tolist(), d.frequency.tolist(), d.phase.tolist())
+
+    @property
+    def eta(self) -> np.ndarray:
+        return self.x[:6].copy()
+
+    @property
+    def nu(self) -> np.ndarray:
+        return self.x[6:].copy()
+
+    def restoring(self, phi: float, theta: float) -> np.ndarray:
+        """g(η) of the truth parameters (Fossen 2021 eq. 4.6)."""
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        cth, sth = math.cos(theta), math.sin(theta)
+        wb, mx, my, mz = self._wb, self._mx, self._my, self._mz
+        return np.array(
+            [
+                wb * sth,
+                -wb * cth * sphi,
+                -wb * cth * cphi,
+                -my * cth * cphi + mz * cth * sphi,
+                mz * sth + mx * cth * cphi,
+                -mx * cth * sphi - my * sth,
+            ]
+        )
+
+    def derivative(self, t: float, x, tau_v) -> np.ndarray:
+        """ẋ = [J(η)ν, M⁻¹(τ_v − C(ν)ν − D(ν)ν − g(η) − d(t))] as an array."""
+        xl = x.tolist() if isinstance(x, np.ndarray) else list(x)
+        tl = tau_v.tolist() if isinstance(tau_v, np.ndarray) else list(tau_v)
+        return np.array(self._rhs(t, xl, tl))
+
+    def _rhs(self, t: float, x: list, tau: list) -> list:
+        """Right-hand side on plain floats (no numpy scalars: this is the simulator's hot path)."""
+        _, _, _, phi, theta, psi, u, v, w, p, q, r = x
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        cth, sth = math.cos(theta), math.sin(theta)
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        # η̇ = J(η) ν (Fossen 2021 eq. 2.40)
+        xd = cpsi * cth * u + (-spsi * cphi + cpsi * sth * sphi) * v + (spsi * sphi + cpsi * cphi * sth) * w
+        yd = spsi * cth * u + (cpsi * cphi + sphi * sth * spsi) * v + (-cpsi * sphi + sth * spsi * cphi) * w
+        zd = -sth * u + cth * sphi * v + cth * cphi * w
+        tth = sth / cth
+        phid = p + sphi * tth * q + cphi * tth * r
+        thd = cphi * q - sphi * r
+        psid = (sphi * q + cphi * r) / cth
+        nu = (u, v, w, p, q, r)
+        # C(ν)ν by m2c: a = M ν; Cν = [−a1 × ν2 ; −a1 × ν1 − a2 × ν2]
+        if self._diag is not None:  # diagonal M (CG at CO, diagonal added mass): 6 products instead of 36
+            m0, m1, m2, m3, m4, m5 = self._diag
+            a1x, a1y, a1z, a2x, a2y, a2z = m0 * u, m1 * v, m2 * w, m3 * p, m4 * q, m5 * r
+        else:
+            a1x, a1y, a1z, a2x, a2y, a2z = [
+                m0 * u + m1 * v + m2 * w + m3 * p + m4 * q + m5 * r for m0, m1, m2, m3, m4, m5 in self._Ms_l
+            ]
+        cnu = (
+            -(a1y * r - a1z * q),
+            -(a1z * p - a1x * r),
+            -(a1x * q - a1y * p),
+            -(a1y * w - a1z * v) - (a2y * r - a2z * q),
+            -(a1z * u - a1x * w) - (a2z * p - a2x * r),
+            -(a1x * v - a1y * u) - (a2x * q - a2y * p),
+        )
+        # g(η) (Fossen 2021 eq. 4.6)
+        wb, mx, my, mz = self._wb, self._mx, self._my, self._mz
+        g = (
+            wb * sth,
+            -wb * cth * sphi,
+            -wb * cth * cphi,
+            -my * cth * cphi + mz * cth * sphi,
+            mz * sth + mx * cth * cphi,
+            -mx * cth * sphi - my * sth,
+        )
+        d0, d1, om, ph = self._dist
+        sin = math.sin
+        f0, f1, f2, f3, f4, f5 = [
+            ti - ci - (dl + dq * abs(ni)) * ni - gi - (a0 + a1 * sin(w0 * t + p0))
+            for ti, ci, dl, dq, ni, gi, a0, a1, w0, p0 in zip(tau, cnu, self._dl_l, self._dq_l, nu, g, d0, d1, om, ph)
+        ]
+        if self._diag is not None:
+            i0, i1, i2, i3, i4, i5 = self._diag_inv
+            acc = [i0 * f0, i1 * f1, i2 * f2, i3 * f3, i4 * f4, i5 * f5]
+        else:
+            acc = [
+                m0 * f0 + m1 * f1 + m2 * f2 + m3 * f3 + m4 * f4 + m5 * f5 for m0, m1, m2, m3, m4, m5 in self._Minv_l
+            ]
+        return [xd, yd, zd, phid, thd, psid] + acc
+
+    def step(self, h: float, tau_v) -> None:
+        """Advance the state by h seconds with the body wrench τ_v held constant (RK4)."""
+        tau = tau_v.tolist() if isinstance(tau_v, np.ndarray) else list(tau_v)
+        x = self.x.tolist()
+        t = self.t
+        f = self._rhs
+        k1 = f(t, x, tau)
+        k2 = f(t + 0.5 * h, [a + 0.5 * h * b for a, b in zip(x, k1)], tau)
+        k3 = f(t + 0.5 * h, [a + 0.5 * h * b for a, b in zip(x, k2)], tau)
+        k4 = f(t + h, [a + h * b for a, b in zip(x, k3)], tau)
+        h6 = h / 6.0
+        self.x = np.array([a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)])
+        self.t = t + h
+        self._tau = tau
+        self._nu_dot = None  # computed on demand (IMU simulation)
+
+    @property
+    def nu_dot(self) -> np.ndarray:
+        """ν̇ at the current state and the last applied wrench (for the IMU's specific force)."""
+        if self._nu_dot is None:
+            self._nu_dot = np.array(self._rhs(self.t, self.x.tolist(), list(self._tau))[6:])
+        return self._nu_dot
+
+    def kinetic_energy(self) -> float:
+        """T = ½ νᵀ M ν [J] (conserved with no damping, thrust, disturbance or net restoring force)."""
+        nu = self.x[6:]
+        return 0.5 * float(nu @ self._Ms @ nu)

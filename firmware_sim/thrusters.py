@@ -1,0 +1,53 @@
+"""Simulated thrusters: command → static map (dead band, asymmetric limits) → first-order lag.
+
+The truth map may differ from the controller's (``efficiency`` per thruster, faults); the lag is
+integrated exactly over a step: f ← f + (f_static − f)(1 − e^(−h/T)).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rov_hil.allocation.thruster_map import ThrusterMap
+
+
+class ThrusterBank:
+    """The n thrusters of the truth plant.
+
+    Parameters
+    ----------
+    thrust_map : ThrusterMap
+        Static normalized-command → thrust map of the real hardware.
+    time_constant : float
+        First-order lag T [s]; 0 = instantaneous.
+    n : int
+        Number of thrusters.
+    """
+
+    def __init__(self, thrust_map: ThrusterMap, time_constant: float, n: int = 8):
+        self.map = thrust_map
+        self.time_constant = float(time_constant)
+        self.n = n
+        self.efficiency = np.ones(n)  # fault injection: 0 = dead, 0.5 = half thrust
+        self.force = np.zeros(n)  # [N] thrust currently produced
+        self.command = np.zeros(n)  # [-] normalized command being applied
+
+    def set_command(self, normalized) -> None:
+        """Apply a normalized command (−1..1); non-finite entries are treated as neutral."""
+        c = np.asarray(normalized, dtype=float)
+        self.command = np.where(np.isfinite(c), np.clip(c, -1.0, 1.0), 0.0)
+
+    def static_force(self) -> np.ndarray:
+        """Steady-state thrust for the current command [N]."""
+        return self.map.normalized_to_force(self.command) * self.efficiency
+
+    def advance(self, h: float) -> np.ndarray:
+        """Advance the lag by h seconds; returns the thrust at the end of the step [N]."""
+        target = self.static_force()
+        if self.time_constant <= 0.0:
+            self.force = target
+        else:
+            self.force = self.force + (target - self.force) * (1.0 - math.exp(-h / self.time_constant))
+        return self.force

@@ -1,0 +1,3 @@
+from rov_hil.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,99 @@
+"""``rov-hil``: the command line of the stack.
+
+Subcommands
+-----------
+sim       the paper's scenarios in one process (the main job; defaults = the paper's conditions)
+compare   ASMC, SMC and PID on the same scenario and seed, as a table
+
+Further subcommands (vehicle runtime, simulator node, loop tests) register in :data:`COMMANDS` as
+``"module:function"`` strings and are imported only when used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import tempfile
+from pathlib import Path
+
+from rov_hil.control.factory import CONTROLLERS
+from rov_hil.control.reference import SCENARIOS
+from rov_hil.errors import ConfigError
+
+#: name → "module:add_parser" for subcommands living outside this module
+COMMANDS: dict[str, str] = {}
+
+
+def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
+    p.add_argument("--scenario", choices=SCENARIOS, default="point-to-point")
+    if controller:
+        p.add_argument("--controller", choices=CONTROLLERS, default="asmc")
+    p.add_argument("--vehicle", default="bluerov2_heavy", help="packaged vehicle name or a TOML path")
+    p.add_argument("--duration", type=float, default=None, help="[s] default: 40 point-to-point, 60 circle/station")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--adaptation-sign", choices=("corrected", "paper"), default="corrected",
+                   help="eq. 21 as corrected (DESIGN §5) or as printed in the paper")
+    p.add_argument("--estimator", default="truth", help="truth | ekf | ukf")
+    p.add_argument("--conditions", default="paper", help="config/sim/<name>.toml or a path (paper, ideal)")
+    p.add_argument("--no-disturbance", action="store_true", help="switch the harmonic disturbance off")
+    p.add_argument("--rate", type=float, default=None, help="[Hz] control rate (default: the vehicle's, 200)")
+
+
+def _options(a):
+    from rov_hil.jobs.simulate import SimOptions  # noqa: PLC0415
+
+    return SimOptions(scenario=a.scenario, controller=getattr(a, "controller", "asmc"), vehicle=a.vehicle,
+                      duration=a.duration, seed=a.seed, adaptation_sign=a.adaptation_sign, estimator=a.estimator,
+                      conditions=a.conditions, disturbance=not a.no_disturbance, rate_hz=a.rate)
+
+
+def cmd_sim(a) -> int:
+    from rov_hil.jobs.simulate import human_summary, run_simulation, write_outputs  # noqa: PLC0415
+
+    out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix=f"rov-hil-{a.scenario}-"))
+    res = run_simulation(_options(a))
+    write_outputs(res, out, plots=not a.no_plots)
+    print(human_summary(res))
+    print(f"wrote {out}/ (timeseries.csv, summary.json{'' if a.no_plots else ', figures'})")
+    return 0
+
+
+def cmd_compare(a) -> int:
+    from rov_hil.jobs.compare import format_table, run_comparison  # noqa: PLC0415
+
+    rows = run_comparison(_options(a), out_dir=a.out)
+    print(format_table(rows, a.scenario, a.seed))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="rov-hil", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("sim", help="run a scenario in-process (the main job)")
+    _add_sim_args(p)
+    p.add_argument("--out", default=None, help="output folder (default: a fresh temporary folder)")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=cmd_sim)
+    p = sub.add_parser("compare", help="ASMC vs SMC vs PID on one scenario and seed")
+    _add_sim_args(p, controller=False)
+    p.add_argument("--out", default=None, help="also write each run's outputs under this folder")
+    p.set_defaults(func=cmd_compare)
+    for name, target in COMMANDS.items():
+        module, _, attr = target.partition(":")
+        getattr(importlib.import_module(module), attr)(sub)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    try:
+        return int(a.func(a) or 0)
+    except ConfigError as exc:
+        print(f"rov-hil: configuration error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,95 @@
+"""Every Zenoh key expression of the stack, in one place (DESIGN §9).
+
+Concrete keys are for publishing; the ``*_ALL`` wildcards are for listening. ``vehicle`` is the
+vehicle id (one path segment: letters, digits, ``_`` and ``-``).
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "rov"
+_ID = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+def _v(vehicle: str) -> str:
+    if not _ID.match(vehicle):
+        raise ValueError(f"vehicle id {vehicle!r} must be one key segment of [A-Za-z0-9_-]")
+    return f"{ROOT}/{vehicle}"
+
+
+def sensor_arm(vehicle: str) -> str:
+    """Passive-arm joint angles (:class:`~rov_hil.contract.messages.ArmJoints`)."""
+    return f"{_v(vehicle)}/sensor/arm"
+
+
+def sensor_imu(vehicle: str) -> str:
+    """IMU rate and specific force (:class:`~rov_hil.contract.messages.ImuSample`)."""
+    return f"{_v(vehicle)}/sensor/imu"
+
+
+def sensor_depth(vehicle: str) -> str:
+    """Depth from the pressure sensor (:class:`~rov_hil.contract.messages.DepthSample`)."""
+    return f"{_v(vehicle)}/sensor/depth"
+
+
+def thrusters_cmd(vehicle: str) -> str:
+    """The eight thruster commands (:class:`~rov_hil.contract.messages.ThrusterCommand`)."""
+    return f"{_v(vehicle)}/actuator/thrusters/cmd"
+
+
+def thrusters_status(vehicle: str) -> str:
+    """ESC feedback and health (:class:`~rov_hil.contract.messages.ThrusterStatus`)."""
+    return f"{_v(vehicle)}/actuator/thrusters/status"
+
+
+def state_estimate(vehicle: str) -> str:
+    """The estimator's output (:class:`~rov_hil.contract.messages.Estimate`)."""
+    return f"{_v(vehicle)}/state/estimate"
+
+
+def control_status(vehicle: str) -> str:
+    """Mode, adaptation and loop timing (:class:`~rov_hil.contract.messages.ControlStatus`)."""
+    return f"{_v(vehicle)}/control/status"
+
+
+def operator_input(vehicle: str) -> str:
+    """Pilot stick input (:class:`~rov_hil.contract.messages.OperatorInput`)."""
+    return f"{_v(vehicle)}/operator/input"
+
+
+def operator_request(vehicle: str) -> str:
+    """Arm / disarm / mode requests (:class:`~rov_hil.contract.messages.OperatorRequest`)."""
+    return f"{_v(vehicle)}/operator/request"
+
+
+def setpoint(vehicle: str) -> str:
+    """External pose setpoint for GUIDED (:class:`~rov_hil.contract.messages.Setpoint`)."""
+    return f"{_v(vehicle)}/setpoint"
+
+
+def sim_clock(vehicle: str) -> str:
+    """Lockstep clock ticks published by the simulator (:class:`~rov_hil.contract.messages.SimClock`)."""
+    return f"{_v(vehicle)}/sim/clock"
+
+
+def sim_truth(vehicle: str) -> str:
+    """Simulator ground truth, for tests and logs only (:class:`~rov_hil.contract.messages.SimTruth`)."""
+    return f"{_v(vehicle)}/sim/truth"
+
+
+def alive(vehicle: str, node: str) -> str:
+    """Liveliness token of one node."""
+    if not _ID.match(node):
+        raise ValueError(f"node name {node!r} must be one key segment of [A-Za-z0-9_-]")
+    return f"{_v(vehicle)}/alive/{node}"
+
+
+def alive_all(vehicle: str) -> str:
+    """Wildcard over the liveliness tokens of one vehicle."""
+    return f"{_v(vehicle)}/alive/*"
+
+
+def vehicle_all(vehicle: str) -> str:
+    """Wildcard over every key of one vehicle (recorders, bridges)."""
+    return f"{_v(vehicle)}/**"

@@ -1,0 +1,329 @@
+"""Typed, versioned, compact payloads of the contract (DESIGN §9).
+
+Every payload is little-endian: a common header followed by the fixed-size body of its type::
+
+    u8  version      # CONTRACT_VERSION; anything else is rejected
+    u8  type_id      # which payload this is
+    u32 seq          # [-] sequence number per publisher, wraps at 2**32
+    f64 t_sample     # [s] time the data was sampled (loop / simulation time base)
+    f64 t_publish    # [s] time it was published (same time base); t_publish - t_sample = age
+
+Bodies are declared per class in ``FIELDS`` as ``(name, struct code, count, unit/purpose)``.
+:func:`decode` rejects a wrong version, an unknown type, a wrong size and any non-finite float with
+:class:`~rov_hil.errors.ContractError`; the receiving loop counts such drops, never raises them.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field, fields
+from typing import ClassVar
+
+import numpy as np
+
+from rov_hil.errors import ContractError
+
+CONTRACT_VERSION = 1
+_HEADER = "<BBIdd"
+_HEADER_SIZE = struct.calcsize(_HEADER)
+
+PAYLOAD_TYPES: dict[int, type["Payload"]] = {}
+
+
+@dataclass(frozen=True)
+class Payload:
+    """Base of every payload: sequence number and the two time stamps.
+
+    Subclasses declare ``TYPE_ID`` and ``FIELDS``; array fields are numpy arrays of fixed length.
+    """
+
+    seq: int = 0
+    t_sample: float = 0.0  # [s] time of the data sample this message is based on
+    t_publish: float = 0.0  # [s] time of publication
+
+    TYPE_ID: ClassVar[int] = 0
+    FIELDS: ClassVar[tuple] = ()
+    _STRUCT: ClassVar[struct.Struct]
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if cls.TYPE_ID in PAYLOAD_TYPES:
+            raise TypeError(f"duplicate payload TYPE_ID {cls.TYPE_ID}")
+        body = "".join(f"{n}{code}" for _, code, n, _ in cls.FIELDS)
+        cls._STRUCT = struct.Struct(_HEADER + body)
+        PAYLOAD_TYPES[cls.TYPE_ID] = cls
+
+    # --- encoding -------------------------------------------------------------------------
+    def encode(self) -> bytes:
+        """Serialize to bytes (header + body)."""
+        values: list = [CONTRACT_VERSION, self.TYPE_ID, self.seq & 0xFFFFFFFF, self.t_sample, self.t_publish]
+        for name, code, n, _ in self.FIELDS:
+            v = getattr(self, name)
+            if n == 1:
+                values.append(v)
+            else:
+                arr = np.asarray(v).ravel()
+                if arr.size != n:
+                    raise ContractError(f"{type(self).__name__}.{name}: expected {n} values, got {arr.size}")
+                values.extend(arr.tolist())
+        try:
+            return self._STRUCT.pack(*values)
+        except struct.error as exc:
+            raise ContractError(f"{type(self).__name__}: cannot encode ({exc})") from exc
+
+    @classmethod
+    def size(cls) -> int:
+        """Encoded size in bytes."""
+        return cls._STRUCT.size
+
+    @classmethod
+    def _from_values(cls, values: tuple) -> "Payload":
+        kw = {"seq": values[2], "t_sample": values[3], "t_publish": values[4]}
+        i = 5
+        for name, code, n, _ in cls.FIELDS:
+            if n == 1:
+                kw[name] = values[i]
+            else:
+                kw[name] = np.array(values[i : i + n], dtype=float if code in "fde" else np.int64)
+            i += n
+        return cls(**kw)
+
+
+def decode(data: bytes | bytearray | memoryview, expected: type[Payload] | None = None) -> Payload:
+    """Decode one payload, checking version, type, size and finiteness.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The encoded payload.
+    expected : Payload subclass, optional
+        If given, any other type is rejected.
+
+    Raises
+    ------
+    ContractError
+        With a message naming what was wrong.
+    """
+    data = bytes(data)
+    if len(data) < _HEADER_SIZE:
+        raise ContractError(f"payload of {len(data)} bytes is shorter than the {_HEADER_SIZE}-byte header")
+    version, type_id = data[0], data[1]
+    if version != CONTRACT_VERSION:
+        raise ContractError(f"contract version {version} != {CONTRACT_VERSION}")
+    cls = PAYLOAD_TYPES.get(type_id)
+    if cls is None:
+        raise ContractError(f"unknown payload type_id {type_id}")
+    if expected is not None and cls is not expected:
+        raise ContractError(f"expected {expected.__name__}, got {cls.__name__}")
+    if len(data) != cls._STRUCT.size:
+        raise ContractError(f"{cls.__name__}: size {len(data)} != {cls._STRUCT.size}")
+    values = cls._STRUCT.unpack(data)
+    for v in values[3:]:
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ContractError(f"{cls.__name__}: non-finite value {v}")
+    return cls._from_values(values)
+
+
+def _arr(n: int):
+    return field(default_factory=lambda: np.zeros(n))
+
+
+# --- sensors --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ArmJoints(Payload):
+    """Passive-arm joint angles, base to tip."""
+
+    TYPE_ID: ClassVar[int] = 1
+    FIELDS: ClassVar[tuple] = (("joints", "d", 6, "[rad] joint angles q1..q6"),)
+    joints: np.ndarray = _arr(6)
+
+
+@dataclass(frozen=True)
+class ImuSample(Payload):
+    """Body-frame (FRD) angular rate and specific force f = v̇ + ω×v − Rᵀg_n."""
+
+    TYPE_ID: ClassVar[int] = 2
+    FIELDS: ClassVar[tuple] = (
+        ("gyro", "d", 3, "[rad/s] angular rate p, q, r"),
+        ("accel", "d", 3, "[m/s^2] specific force, body FRD"),
+    )
+    gyro: np.ndarray = _arr(3)
+    accel: np.ndarray = _arr(3)
+
+
+@dataclass(frozen=True)
+class DepthSample(Payload):
+    """Depth below the surface (NED z of the sensor) from the pressure sensor."""
+
+    TYPE_ID: ClassVar[int] = 3
+    FIELDS: ClassVar[tuple] = (("depth", "d", 1, "[m] depth, positive down"),)
+    depth: float = 0.0
+
+
+# --- actuators ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ThrusterCommand(Payload):
+    """The eight thruster commands of one tick, in thruster order.
+
+    ``normalized`` is what the ESC side speaks (−1..1, 0 = neutral); ``force`` the thrust the
+    controller asked for, kept for logs and feedback checks. ``armed`` = 0 means every output is
+    neutral, whatever the arrays say.
+    """
+
+    TYPE_ID: ClassVar[int] = 10
+    FIELDS: ClassVar[tuple] = (
+        ("armed", "B", 1, "[-] 1 armed, 0 disarmed (outputs neutral)"),
+        ("normalized", "d", 8, "[-] normalized commands −1..1"),
+        ("force", "d", 8, "[N] commanded thrust per thruster"),
+    )
+    armed: int = 0
+    normalized: np.ndarray = _arr(8)
+    force: np.ndarray = _arr(8)
+
+
+@dataclass(frozen=True)
+class ThrusterStatus(Payload):
+    """ESC feedback: health bit per thruster and telemetry."""
+
+    TYPE_ID: ClassVar[int] = 11
+    FIELDS: ClassVar[tuple] = (
+        ("healthy_mask", "H", 1, "[-] bit i set = thruster i healthy and reporting"),
+        ("rpm", "d", 8, "[rev/min] signed propeller speed"),
+        ("current", "d", 8, "[A] ESC current"),
+        ("temperature", "d", 8, "[K] ESC temperature"),
+    )
+    healthy_mask: int = 0xFF
+    rpm: np.ndarray = _arr(8)
+    current: np.ndarray = _arr(8)
+    temperature: np.ndarray = _arr(8)
+
+
+# --- state and control ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Estimate(Payload):
+    """Estimator output: pose, body velocity, 1-σ of the pose, health flags."""
+
+    TYPE_ID: ClassVar[int] = 20
+    FIELDS: ClassVar[tuple] = (
+        ("eta", "d", 6, "[m, rad] x, y, z, φ, θ, ψ in NED"),
+        ("nu", "d", 6, "[m/s, rad/s] u, v, w, p, q, r in body FRD"),
+        ("sigma_eta", "d", 6, "[m, rad] 1-σ of η"),
+        ("health", "B", 1, "[-] 0 ok, 1 stale, 2 diverged/bad (overall)"),
+        ("sensor_flags", "B", 1, "[-] bit0 arm stale, bit1 imu stale, bit2 depth stale"),
+    )
+    eta: np.ndarray = _arr(6)
+    nu: np.ndarray = _arr(6)
+    sigma_eta: np.ndarray = _arr(6)
+    health: int = 0
+    sensor_flags: int = 0
+
+
+@dataclass(frozen=True)
+class ControlStatus(Payload):
+    """Mode, adaptation, wrench and loop-timing statistics of the control node."""
+
+    TYPE_ID: ClassVar[int] = 21
+    FIELDS: ClassVar[tuple] = (
+        ("mode", "B", 1, "[-] ArduSub custom_mode number"),
+        ("armed", "B", 1, "[-] 1 armed"),
+        ("rho", "d", 3, "[-] adaptive bound estimates ρ̂0, ρ̂1, ρ̂2"),
+        ("s_norm", "d", 1, "[-] ‖s‖ of the sliding surface"),
+        ("tau", "d", 6, "[N, N·m] demanded body wrench"),
+        ("unallocated", "d", 6, "[N, N·m] wrench the allocator could not produce"),
+        ("period", "d", 1, "[s] measured period of the last tick"),
+        ("lateness", "d", 1, "[s] start of the last tick after its deadline"),
+        ("compute", "d", 1, "[s] compute time of the last tick"),
+        ("overruns", "I", 1, "[-] ticks that missed their deadline so far"),
+        ("ticks", "I", 1, "[-] ticks run so far"),
+        ("failsafe", "H", 1, "[-] bit field of active failsafes"),
+    )
+    mode: int = 0
+    armed: int = 0
+    rho: np.ndarray = _arr(3)
+    s_norm: float = 0.0
+    tau: np.ndarray = _arr(6)
+    unallocated: np.ndarray = _arr(6)
+    period: float = 0.0
+    lateness: float = 0.0
+    compute: float = 0.0
+    overruns: int = 0
+    ticks: int = 0
+    failsafe: int = 0
+
+
+# --- operator -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class OperatorInput(Payload):
+    """Pilot sticks, normalized: x forward, y right, z down, r yaw right, each −1..1."""
+
+    TYPE_ID: ClassVar[int] = 30
+    FIELDS: ClassVar[tuple] = (
+        ("axes", "d", 4, "[-] x, y, z, r in −1..1 (z positive down)"),
+        ("buttons", "I", 1, "[-] button bit field"),
+        ("source", "B", 1, "[-] MAVLink system id of the GCS"),
+    )
+    axes: np.ndarray = _arr(4)
+    buttons: int = 0
+    source: int = 0
+
+
+@dataclass(frozen=True)
+class OperatorRequest(Payload):
+    """A discrete operator request: arm, disarm or mode change."""
+
+    TYPE_ID: ClassVar[int] = 31
+    ARM: ClassVar[int] = 1
+    DISARM: ClassVar[int] = 2
+    SET_MODE: ClassVar[int] = 3
+    FIELDS: ClassVar[tuple] = (
+        ("kind", "B", 1, "[-] 1 arm, 2 disarm, 3 set mode"),
+        ("mode", "B", 1, "[-] ArduSub custom_mode number (set mode only)"),
+        ("source", "B", 1, "[-] MAVLink system id of the GCS"),
+    )
+    kind: int = 0
+    mode: int = 0
+    source: int = 0
+
+
+@dataclass(frozen=True)
+class Setpoint(Payload):
+    """External pose setpoint (GUIDED) with optional feed-forward velocity."""
+
+    TYPE_ID: ClassVar[int] = 32
+    FIELDS: ClassVar[tuple] = (
+        ("eta", "d", 6, "[m, rad] desired pose in NED"),
+        ("eta_dot", "d", 6, "[m/s, rad/s] desired pose rate (earth frame)"),
+    )
+    eta: np.ndarray = _arr(6)
+    eta_dot: np.ndarray = _arr(6)
+
+
+# --- simulation -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SimClock(Payload):
+    """Lockstep tick of the simulator: the sensors of tick ``tick`` are published."""
+
+    TYPE_ID: ClassVar[int] = 40
+    FIELDS: ClassVar[tuple] = (("tick", "Q", 1, "[-] tick index"),)
+    tick: int = 0
+
+
+@dataclass(frozen=True)
+class SimTruth(Payload):
+    """Ground truth of the simulated vehicle (tests and logs only, never used for control)."""
+
+    TYPE_ID: ClassVar[int] = 41
+    FIELDS: ClassVar[tuple] = (
+        ("eta", "d", 6, "[m, rad] true pose in NED"),
+        ("nu", "d", 6, "[m/s, rad/s] true body velocity"),
+        ("thrust", "d", 8, "[N] thrust each thruster produced"),
+    )
+    eta: np.ndarray = _arr(6)
+    nu: np.ndarray = _arr(6)
+    thrust: np.ndarray = _arr(8)
+
+
+def payload_fields(cls: type[Payload]) -> list[str]:
+    """Names of the body fields of a payload type (for recorders and docs)."""
+    return [f.name for f in fields(cls) if f.name not in ("seq", "t_sample", "t_publish")]

@@ -1,0 +1,148 @@
+"""Robust adaptive sliding-mode controller (Hoang & Kreuzer eq. 18-21, with the corrected sign).
+
+    τ   = τ_cont − K_pd s − (ρ̂0 + ρ̂1‖e‖ + ρ̂2‖ė‖) W_r sat(s)      (eq. 18-20, sat of eq. 17)
+    dρ̂_i/dt = + c_i⁻¹ ‖s‖ φ_i,   φ = (1, ‖e‖, ‖ė‖)                 (eq. 21, sign corrected)
+    τ_v = Jᵀ τ                                                    (eq. 7)
+
+**Erratum (DESIGN §5).** The paper prints dρ̂_i/dt = −c_i⁻¹‖s‖φ_i. Working its proof through, the
+term that cancels Σ c_i ρ̃_i dρ̂_i/dt against −‖s‖ Σ ρ̃_i φ_i needs the **+** sign: the estimated
+bounds grow while the vehicle is off the surface. ``adaptation_sign=-1`` keeps the printed law for
+comparison; its estimates only shrink and the robust term vanishes.
+
+Bounded adaptation (beyond the paper, each a configured switch): dead zone (no adaptation while
+‖s‖ < s_Δ), projection onto [0, ρ_max], σ-leakage toward the initial estimate, and no growth while
+the allocator saturates. :meth:`ASMC.reset` restores the initial estimates — it never zeroes them.
+W_r (``axis_scale``) weighs the robust term per axis (W_r = I is the paper's law).
+
+The hot path evaluates the law in the body frame (:mod:`rov_hil.control.body_form`); the
+earth-frame matrix route of eq. 4 is :meth:`ASMC.tau_earth_route`, held equal in the tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rov_hil.control.body_form import NominalTerms, SlidingTerms, floats as _floats, norm
+from rov_hil.control.gains import ASMCGains
+from rov_hil.control.reference import ReferenceSample
+from rov_hil.control.sliding import ControlOutput, sat, sliding_state, tau_cont
+from rov_hil.model import VehicleModel
+
+_TWO_OVER_PI = 2.0 / math.pi
+
+
+@dataclass
+class ASMCState:
+    """Mutable state of the ASMC: the bound estimates ρ̂ = (ρ̂0, ρ̂1, ρ̂2)."""
+
+    rho: np.ndarray
+
+
+def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) -> np.ndarray:
+    """dρ̂/dt of eq. 21 (sign per ``gains.adaptation_sign``) with dead zone, leakage and anti-windup.
+
+    Pure function: the caller integrates and projects.
+    """
+    phi = np.asarray(phi, dtype=float)
+    rho = np.asarray(rho, dtype=float)
+    if s_norm < gains.dead_zone:
+        rate = np.zeros(3)
+    else:
+        rate = gains.adaptation_sign * s_norm * phi / gains.adapt_gain_inv  # ±c_i⁻¹ ‖s‖ φ_i
+    if gains.leakage > 0.0:
+        rate = rate - gains.leakage * (rho - gains.rho_initial)  # σ-modification
+    if saturated and gains.freeze_when_saturated:
+        rate = np.minimum(rate, 0.0)  # never grow while the thrusters cannot deliver
+    return rate
+
+
+def project(rho, rho_max) -> np.ndarray:
+    """Projection onto [0, ρ_max] (the proof assumes ρ̂ ≥ 0)."""
+    return np.minimum(np.maximum(np.asarray(rho, dtype=float), 0.0), rho_max)
+
+
+class ASMC:
+    """Adaptive sliding-mode controller.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        The *nominal* model (M_0, C_0, D_0, g_0).
+    gains : ASMCGains
+    """
+
+    name = "asmc"
+    adaptive = True
+
+    def __init__(self, model: VehicleModel, gains: ASMCGains):
+        self.model = model
+        self._nom = NominalTerms.from_model(model)
+        self.set_gains(gains)
+        self.reset()
+
+    def reset(self) -> None:
+        """Restore the initial bound estimates (never zero them)."""
+        self.state = ASMCState(self.gains.rho_initial.astype(float).copy())
+        self._rho = self.state.rho.tolist()
+
+    def set_gains(self, gains: ASMCGains) -> None:
+        """Swap gains live (parameter protocol); ρ̂ is kept, projected to the new bounds."""
+        self.gains = gains
+        g = gains
+        self._lam = g.lam.tolist()
+        self._kpd = g.k_pd.tolist()
+        self._c = g.sat_slope.tolist()
+        self._w = g.axis_scale.tolist()
+        self._cinv = (1.0 / g.adapt_gain_inv).tolist()
+        self._rmax = g.rho_max.tolist()
+        self._rho0 = g.rho_initial.tolist()
+        if hasattr(self, "state"):
+            self.state.rho = project(self.state.rho, g.rho_max)
+            self._rho = self.state.rho.tolist()
+
+    @property
+    def rho(self) -> np.ndarray:
+        return np.array(self._rho)
+
+    def update(self, t: float, dt: float, eta, nu, ref: ReferenceSample, saturated: bool = False) -> ControlOutput:
+        """One control step; adapts ρ̂ over ``dt`` (explicit Euler, then projection)."""
+        g = self.gains
+        st = SlidingTerms(self._nom, _floats(eta), _floats(nu), ref.eta.tolist(), ref.eta_dot.tolist(),
+                          ref.eta_ddot.tolist(), self._lam)
+        s = st.s
+        e_norm, ed_norm, s_norm = norm(st.e), norm(st.e_dot), norm(s)
+        rho = self._rho
+        k = rho[0] + rho[1] * e_norm + rho[2] * ed_norm
+        atan = math.atan
+        # earth-frame feedback −K_pd s − (ρ̂·φ) W_r sat(s)   (eq. 19-20, sat of eq. 17)
+        fb = [-kp * si - k * wi * _TWO_OVER_PI * atan(ci * si) for kp, si, wi, ci in zip(self._kpd, s, self._w, self._c)]
+        tau_v = [a + b for a, b in zip(st.tau_cont_v, st.jt(fb))]  # τ_v = Jᵀ(τ_cont + fb)
+        # dρ̂_i/dt = ±c_i⁻¹ ‖s‖ φ_i with dead zone, leakage, anti-windup; then projection
+        phi = (1.0, e_norm, ed_norm)
+        if s_norm < g.dead_zone:
+            rate = [0.0, 0.0, 0.0]
+        else:
+            sg = g.adaptation_sign * s_norm
+            rate = [sg * f * ci for f, ci in zip(phi, self._cinv)]
+        if g.leakage > 0.0:
+            rate = [r - g.leakage * (x - x0) for r, x, x0 in zip(rate, rho, self._rho0)]
+        if saturated and g.freeze_when_saturated:
+            rate = [min(r, 0.0) for r in rate]
+        self._rho = [min(max(x + dt * r, 0.0), m) for x, r, m in zip(rho, rate, self._rmax)]
+        self.state.rho = np.array(self._rho)
+        return ControlOutput(tau_v=np.array(tau_v), tau=None, s=np.array(s), rho=self.state.rho.copy())
+
+    def tau_earth_route(self, eta, nu, ref: ReferenceSample) -> np.ndarray:
+        """The same law through the earth-frame matrices of eq. 4 (no adaptation step): τ_v = Jᵀτ.
+
+        Reference implementation for the tests; the hot path is :meth:`update`.
+        """
+        g = self.gains
+        terms = self.model.earth_frame(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float))
+        st = sliding_state(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float), terms.J, ref, g.lam)
+        phi = np.array([1.0, np.linalg.norm(st.e), np.linalg.norm(st.e_dot)])
+        tau = tau_cont(terms, st) - g.k_pd * st.s - float(np.array(self._rho) @ phi) * g.axis_scale * sat(st.s, g.sat_slope)
+        return terms.J.T @ tau

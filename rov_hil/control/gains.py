@@ -1,0 +1,113 @@
+"""Gain sets of the controllers as dataclasses, read from a vehicle's ``[control.*]`` tables."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from rov_hil.config import Section
+from rov_hil.errors import ConfigError
+
+
+def _vec6(sec: Section, key: str, positive: bool = True) -> np.ndarray:
+    return sec.array(key, (6,), lo=0.0, strict_lo=positive)
+
+
+@dataclass(frozen=True)
+class ASMCGains:
+    """Gains of the adaptive SMC (Hoang & Kreuzer eq. 10, 17-21; DESIGN §5 bounded adaptation).
+
+    Attributes
+    ----------
+    lam : (6,) Λ of s = ė + Λe [1/s]
+    k_pd : (6,) K_pd of eq. 20
+    sat_slope : (6,) c of eq. 17 per axis
+    adapt_gain_inv : (3,) c_i of eq. 21 (dρ̂_i/dt = ±c_i⁻¹ ‖s‖ φ_i)
+    rho_initial : (3,) ρ̂ at start and after reset
+    rho_max : (3,) projection bound (ρ̂_i ∈ [0, ρ_i,max])
+    dead_zone : no adaptation while ‖s‖ < dead_zone
+    leakage : σ of the σ-modification −σ(ρ̂ − ρ̂_initial) [1/s]; 0 = off
+    freeze_when_saturated : no growth of ρ̂ while the allocator saturates (anti-windup)
+    adaptation_sign : +1 the corrected law (DESIGN §5 erratum), −1 the law as printed
+    axis_scale : (6,) weight W_r of the robust term per axis, τ_dis = −(ρ̂·φ) W_r sat(s). The paper
+        uses one scalar bound for forces and moments alike (W_r = I); a moment-axis weight of the
+        order of the lever arm [m] keeps N and N·m commensurate. Any W_r > 0 keeps the proof: it is
+        the bound (9) with δ measured in the W_r-weighted norm.
+    """
+
+    lam: np.ndarray
+    k_pd: np.ndarray
+    sat_slope: np.ndarray
+    adapt_gain_inv: np.ndarray
+    rho_initial: np.ndarray
+    rho_max: np.ndarray
+    dead_zone: float = 0.0
+    leakage: float = 0.0
+    freeze_when_saturated: bool = True
+    adaptation_sign: int = +1
+    axis_scale: np.ndarray = None
+
+    def __post_init__(self):
+        if self.axis_scale is None:
+            object.__setattr__(self, "axis_scale", np.ones(6))
+        if self.adaptation_sign not in (+1, -1):
+            raise ConfigError(f"asmc adaptation_sign must be +1 or -1, got {self.adaptation_sign!r}")
+        if np.any(self.rho_initial < 0) or np.any(self.rho_initial > self.rho_max):
+            raise ConfigError(f"asmc rho_initial {self.rho_initial} must lie in [0, rho_max={self.rho_max}]")
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "ASMCGains":
+        return cls(
+            lam=_vec6(sec, "lambda_1_s"),
+            k_pd=_vec6(sec, "k_pd", positive=False),
+            sat_slope=_vec6(sec, "sat_slope"),
+            adapt_gain_inv=sec.array("adapt_gain_inv", (3,), lo=0.0, strict_lo=True),
+            rho_initial=sec.array("rho_initial", (3,), lo=0.0),
+            rho_max=sec.array("rho_max", (3,), lo=0.0),
+            dead_zone=sec.number("dead_zone", 0.0, lo=0.0),
+            leakage=sec.number("leakage", 0.0, lo=0.0),
+            freeze_when_saturated=sec.boolean("freeze_when_saturated", True),
+            axis_scale=sec.array("axis_scale", (6,), default=[1.0] * 6, lo=0.0, strict_lo=True),
+        )
+
+    def with_(self, **kw) -> "ASMCGains":
+        """Copy with some fields replaced (validated again)."""
+        return replace(self, **kw)
+
+
+@dataclass(frozen=True)
+class SMCGains:
+    """Gains of the fixed-gain SMC (eq. 15-17): τ = τ_cont − K sat(s)."""
+
+    lam: np.ndarray
+    k: np.ndarray
+    sat_slope: np.ndarray
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "SMCGains":
+        return cls(lam=_vec6(sec, "lambda_1_s"), k=_vec6(sec, "k", positive=False), sat_slope=_vec6(sec, "sat_slope"))
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of the PID baseline with restoring-force compensation (earth frame)."""
+
+    kp: np.ndarray
+    ki: np.ndarray
+    kd: np.ndarray
+    integral_limit: np.ndarray
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "PIDGains":
+        return cls(
+            kp=_vec6(sec, "kp", positive=False),
+            ki=_vec6(sec, "ki", positive=False),
+            kd=_vec6(sec, "kd", positive=False),
+            integral_limit=_vec6(sec, "integral_limit", positive=False),
+        )
+
+
+def gain_names(cls) -> list[str]:
+    """Field names of a gain dataclass (for the parameter protocol)."""
+    return [f.name for f in fields(cls)]

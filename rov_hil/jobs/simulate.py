@@ -1,0 +1,184 @@
+"""``rov-hil sim``: the paper's scenarios, everything in one process, lockstep.
+
+Assembles vehicle config → nominal model → controller → reference → estimator → control core, and
+the simulated vehicle from the hardware-backend registry; runs lockstep; writes ``timeseries.csv``,
+``summary.json`` and the figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rov_hil.config import DEFAULT_VEHICLE, load_vehicle
+from rov_hil.control.factory import make_controller
+from rov_hil.control.reference import DEFAULT_DURATION, make_reference
+from rov_hil.report.metrics import summarize
+from rov_hil.runtime.backends import load_backend
+from rov_hil.runtime.core import ControlCore, TruthPassthrough
+from rov_hil.runtime.lockstep_inprocess import run_lockstep
+from rov_hil.runtime.timeseries import TimeseriesRecorder
+
+
+@dataclass
+class SimOptions:
+    """Options of one simulated run (the CLI flags of ``rov-hil sim``)."""
+
+    scenario: str = "point-to-point"
+    controller: str = "asmc"
+    vehicle: str = DEFAULT_VEHICLE
+    duration: float | None = None  # [s]; None = the scenario's default
+    seed: int = 0
+    adaptation_sign: str = "corrected"  # or "paper"
+    estimator: str = "truth"
+    conditions: str = "paper"  # config/sim/<name>.toml
+    disturbance: bool = True
+    rate_hz: float | None = None  # None = the vehicle's control.rate_hz
+    faults: list = field(default_factory=list)  # [(t, callable(hardware, core))]
+
+    def resolved_duration(self) -> float:
+        return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
+
+
+@dataclass
+class SimResult:
+    options: SimOptions
+    timeseries: TimeseriesRecorder
+    summary: dict
+    core: ControlCore
+    hardware: object
+    wall_time_s: float
+
+
+def make_estimator(name: str, vehicle):
+    """``truth`` (simulation only) or a Kalman filter from :mod:`rov_hil.estimation`."""
+    if name == "truth":
+        return TruthPassthrough()
+    from rov_hil.estimation import make_estimator as make_kf  # noqa: PLC0415  (optional until configured)
+
+    return make_kf(vehicle, kind=name)
+
+
+def run_simulation(opts: SimOptions, sensors=None) -> SimResult:
+    """Run one scenario in-process and return its time series and summary."""
+    vehicle = load_vehicle(opts.vehicle)
+    rate = opts.rate_hz or vehicle.control_rate_hz
+    duration = opts.resolved_duration()
+    sign = {"corrected": +1, "paper": -1}[opts.adaptation_sign]
+    controller = make_controller(opts.controller, vehicle, adaptation_sign=sign)
+    eta0 = np.zeros(6)
+    reference = make_reference(opts.scenario, start=eta0)
+    estimator = make_estimator(opts.estimator, vehicle)
+    if sensors is None and opts.estimator != "truth":
+        sensors = "default"  # the simulator's own sensor models
+    create = load_backend("inprocess")
+    hw = create(vehicle, conditions=opts.conditions, seed=opts.seed, eta0=eta0, disturbance=opts.disturbance,
+                sensors=sensors)
+    if hasattr(estimator, "reset"):
+        estimator.reset(eta0, np.zeros(6))
+    core = ControlCore(vehicle, controller, reference, estimator)
+    n = int(round(duration * rate)) + 1
+    rec = TimeseriesRecorder(n, vehicle.thrusters.count)
+    rec.set_adaptive(getattr(controller, "adaptive", False))
+    faults = sorted(opts.faults, key=lambda f: f[0])
+
+    def on_tick(k, t, inputs, out):
+        while faults and faults[0][0] <= t + 1e-12:
+            faults.pop(0)[1](hw, core)
+        rec.add(t, inputs, out, core.last["saturated"])
+
+    t0 = time.perf_counter()
+    run_lockstep(core, hw, rate, duration, on_tick=on_tick)
+    wall = time.perf_counter() - t0
+    ts = rec.frame()
+    summary = {
+        "scenario": opts.scenario,
+        "controller": opts.controller,
+        "vehicle": vehicle.name,
+        "seed": opts.seed,
+        "adaptation_sign": opts.adaptation_sign,
+        "estimator": opts.estimator,
+        "conditions": opts.conditions,
+        "disturbance": opts.disturbance,
+        "rate_hz": rate,
+        "duration_s": duration,
+        "ticks": rec.n,
+        "wall_time_s": wall,
+        "real_time_factor": duration / wall if wall > 0 else math.inf,
+        "metrics": summarize(ts, 1.0 / rate),
+        "counters": asdict(core.counters),
+    }
+    summary["acceptance"] = acceptance(opts.scenario, ts, summary["metrics"])
+    return SimResult(opts, rec, summary, core, hw, wall)
+
+
+def acceptance(scenario: str, ts: dict, m: dict) -> dict:
+    """The Core issue's bounds for this scenario, each with its measured value."""
+    from rov_hil.allocation.thruster_map import load_thruster_table  # noqa: PLC0415
+
+    checks: dict = {}
+    if scenario == "point-to-point":
+        checks["position_within_5cm_after_10s"] = {"measured_m": m["peak_position_error_after_10s_m"], "bound_m": 0.05}
+        checks["yaw_within_1deg_after_10s"] = {"measured_deg": m["peak_yaw_error_after_10s_deg"], "bound_deg": 1.0}
+        checks["rms_position_last_10s"] = {"measured_m": m["rms_position_last_10s_m"], "bound_m": 0.01}
+    elif scenario == "circle":
+        checks["position_within_5cm_after_10s"] = {"measured_m": m["peak_position_error_after_10s_m"], "bound_m": 0.05}
+        checks["rms_position_after_15s"] = {"measured_m": m["rms_position_after_15s_m"], "bound_m": 0.02}
+    elif scenario == "station-keeping":
+        checks["rms_position_last_10s"] = {"measured_m": m["rms_position_last_10s_m"], "bound_m": 0.015}
+    for c in checks.values():
+        k = next(k for k in c if k.startswith("measured"))
+        b = next(k for k in c if k.startswith("bound"))
+        c["pass"] = bool(c[k] <= c[b])
+    return checks
+
+
+def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) -> list[str]:
+    """Write timeseries.csv, summary.json and the figures into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    result.timeseries.write_csv(out / "timeseries.csv")
+    files = ["timeseries.csv", "summary.json"]
+    if plots:
+        from rov_hil.report.plots import write_figures  # noqa: PLC0415 — matplotlib only when plotting
+
+        o = result.options
+        files += write_figures(result.timeseries.frame(), out, f"{o.scenario} · {o.controller} · seed {o.seed}")
+    result.summary["files"] = files
+    (out / "summary.json").write_text(json.dumps(result.summary, indent=2, default=_json_default) + "\n")
+    return files
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+def human_summary(result: SimResult) -> str:
+    """A few lines for the terminal."""
+    s = result.summary
+    m = s["metrics"]
+    lines = [
+        f"{s['scenario']} with {s['controller']} on {s['vehicle']} (seed {s['seed']}, {s['duration_s']:.0f} s at "
+        f"{s['rate_hz']:.0f} Hz, estimator {s['estimator']}, conditions {s['conditions']})",
+        f"  reached 5 cm / 1° at t = {m['time_to_reach_s']:.2f} s; peak error after 10 s "
+        f"{100 * m['peak_position_error_after_10s_m']:.2f} cm, {m['peak_yaw_error_after_10s_deg']:.3f}°",
+        f"  RMS position last 10 s {1000 * m['rms_position_last_10s_m']:.2f} mm; peak thrust {m['peak_thrust_N']:.1f} N; "
+        f"effort {m['control_effort_N_s']:.0f} N·s; saturated {m['time_saturated_s']:.2f} s",
+    ]
+    if "rho_final" in m:
+        lines.append("  ρ̂ final " + ", ".join(f"{v:.3g}" for v in m["rho_final"]))
+    if "rms_estimate_position_m" in m:
+        lines.append(f"  estimate RMS: position {1000 * m['rms_estimate_position_m']:.2f} mm, yaw {m['rms_estimate_yaw_deg']:.3f}°")
+    lines.append(f"  real-time factor {s['real_time_factor']:.1f}×")
+    for name, c in s["acceptance"].items():
+        lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {name}")
+    return "\n".join(lines)

@@ -1,0 +1,30 @@
+"""Registry of hardware backends, imported lazily by name (python-can's ``BACKENDS`` pattern).
+
+The core never imports :mod:`firmware_sim` or :mod:`drivers`; the CLI asks this registry for the
+backend a config names, so a missing vendor SDK (or an absent simulator) never breaks ``import rov_hil``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+#: name → "module:factory" returning a hardware object (configure/activate/read/write/...)
+HARDWARE_BACKENDS: dict[str, str] = {
+    "inprocess": "firmware_sim.inprocess:create",
+}
+
+
+def load_backend(name: str):
+    """Return the factory registered under ``name``.
+
+    Raises
+    ------
+    ValueError
+        If the name is unknown; ImportError propagates with the module's own message.
+    """
+    try:
+        target = HARDWARE_BACKENDS[name]
+    except KeyError:
+        raise ValueError(f"unknown hardware backend {name!r}; known: {', '.join(sorted(HARDWARE_BACKENDS))}") from None
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)

@@ -1,0 +1,55 @@
+"""What the loop hands the control core each tick, and what it gets back (DESIGN §8).
+
+The hardware side (in-process simulator, Zenoh mailboxes, drivers) collects everything that arrived
+since the previous tick into an :class:`Inputs`; the core answers with a :class:`TickOutput`. Both
+are plain data: the core never touches I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from rov_hil.contract.messages import (
+    ArmJoints,
+    ControlStatus,
+    DepthSample,
+    Estimate,
+    ImuSample,
+    OperatorInput,
+    OperatorRequest,
+    Setpoint,
+    SimTruth,
+    ThrusterCommand,
+    ThrusterStatus,
+)
+
+
+@dataclass
+class Inputs:
+    """Everything new since the previous tick, oldest first within each list.
+
+    ``truth`` is set only by simulators (tests, ``--estimator truth``); the vehicle never has it.
+    ``dropped`` counts payloads the hardware side rejected (malformed, stale, out of order) since
+    the previous tick, by reason.
+    """
+
+    arm: list[ArmJoints] = field(default_factory=list)
+    imu: list[ImuSample] = field(default_factory=list)
+    depth: list[DepthSample] = field(default_factory=list)
+    thruster_status: ThrusterStatus | None = None
+    operator_input: list[OperatorInput] = field(default_factory=list)
+    operator_requests: list[OperatorRequest] = field(default_factory=list)
+    setpoint: Setpoint | None = None
+    truth: SimTruth | None = None
+    dropped: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class TickOutput:
+    """What the core decided this tick."""
+
+    command: ThrusterCommand
+    estimate: Estimate
+    status: ControlStatus
+    reference: object = None  # rov_hil.control.reference.ReferenceSample for recorders
+    events: list[str] = field(default_factory=list)  # human-readable events (mode changes, failsafes)

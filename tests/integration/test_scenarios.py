@@ -1,0 +1,168 @@
+"""Closed-loop acceptance of the Core issue: the paper's experiments in-process, lockstep."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from rov_hil.cli import main
+from rov_hil.jobs.simulate import SimOptions, run_simulation
+from rov_hil.report.metrics import position_error, yaw_error
+from rov_hil.runtime.timeseries import columns, read_csv
+
+REQUIRED = "t,x,y,z,phi,theta,psi,x_d,y_d,z_d,phi_d,theta_d,psi_d,u1,u2,u3,u4,u5,u6,u7,u8,rho0,rho1,rho2".split(",")
+
+
+def check_point_to_point(ts, vehicle):
+    t = ts["t"]
+    late = t >= 10.0
+    target = np.array([3.0, 2.5, 2.0])
+    dist = np.sqrt((ts["x"] - target[0]) ** 2 + (ts["y"] - target[1]) ** 2 + (ts["z"] - target[2]) ** 2)
+    yaw = np.abs(np.angle(np.exp(1j * (ts["psi"] - 1.0))))
+    assert dist[late].max() <= 0.05, f"distance to target after 10 s: {dist[late].max():.4f} m"
+    assert math.degrees(yaw[late].max()) <= 1.0, f"yaw error after 10 s: {math.degrees(yaw[late].max()):.3f}°"
+    last = t >= t[-1] - 10.0
+    rms = float(np.sqrt(np.mean(dist[last] ** 2)))
+    assert rms <= 0.01, f"RMS position error over the last 10 s: {rms * 1000:.2f} mm"
+    u = np.column_stack([ts[f"u{i}"] for i in range(1, 9)])
+    assert u.max() <= vehicle.thrusters.thrust_map.max_forward + 1e-9
+    assert u.min() >= vehicle.thrusters.thrust_map.max_reverse - 1e-9
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_point_to_point_asmc(vehicle, seed):
+    res = run_simulation(SimOptions(scenario="point-to-point", seed=seed))
+    check_point_to_point(res.timeseries.frame(), vehicle)
+    assert res.summary["real_time_factor"] > 1.0
+
+
+def check_circle(ts):
+    t = ts["t"]
+    ep = position_error(ts)
+    assert ep[t >= 10].max() <= 0.05, f"circle error after 10 s: {ep[t >= 10].max():.4f} m"
+    rms = float(np.sqrt(np.mean(ep[t >= 15] ** 2)))
+    assert rms <= 0.02, f"circle RMS after 15 s: {rms * 1000:.2f} mm"
+    # the reference really is the paper's circle there: R = 3 m, ψ_d = π/2 + ωt
+    late = t >= 10
+    np.testing.assert_allclose(np.hypot(ts["x_d"][late], ts["y_d"][late]), 3.0, atol=1e-9)
+
+
+def test_circle_asmc():
+    res = run_simulation(SimOptions(scenario="circle", seed=3))
+    check_circle(res.timeseries.frame())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(10))
+def test_all_seeds(vehicle, seed):
+    check_point_to_point(run_simulation(SimOptions(scenario="point-to-point", seed=seed)).timeseries.frame(), vehicle)
+    check_circle(run_simulation(SimOptions(scenario="circle", seed=seed)).timeseries.frame())
+
+
+def test_printed_adaptation_sign_fails_where_the_corrected_one_holds(vehicle):
+    """Erratum of eq. 21: with the printed sign ρ̂ shrinks to zero and the bounds are missed."""
+    paper = run_simulation(SimOptions(scenario="point-to-point", seed=0, adaptation_sign="paper"))
+    corrected = run_simulation(SimOptions(scenario="point-to-point", seed=0, adaptation_sign="corrected"))
+    tp, tc = paper.timeseries.frame(), corrected.timeseries.frame()
+    assert np.all(np.diff(tp["rho0"]) <= 1e-15) and tp["rho0"][-1] == 0.0
+    assert tc["rho0"][-1] > 10 * tc["rho0"][0]
+    check_point_to_point(tc, vehicle)
+    with pytest.raises(AssertionError):
+        check_point_to_point(tp, vehicle)
+    mp, mc = paper.summary["metrics"], corrected.summary["metrics"]
+    assert mp["rms_position_last_10s_m"] > 3 * mc["rms_position_last_10s_m"]
+
+
+def test_ten_minute_station_keeping_keeps_estimates_bounded(vehicle):
+    res = run_simulation(SimOptions(scenario="station-keeping", seed=2, duration=600.0))
+    ts = res.timeseries.frame()
+    rho = np.column_stack([ts["rho0"], ts["rho1"], ts["rho2"]])
+    rho_max = res.core.controller.gains.rho_max
+    assert np.all(np.isfinite(rho)) and np.all(rho >= 0) and np.all(rho <= rho_max + 1e-12)
+    # grew while off the surface at the start
+    assert rho[2000, 0] > rho[0, 0]
+    # still holding station at the end of the ten minutes
+    last = ts["t"] >= 540
+    assert float(np.sqrt(np.mean(position_error(ts)[last] ** 2))) <= 0.015
+
+
+def lyapunov_run(vehicle, sign):
+    from rov_hil.control.factory import make_controller
+    from rov_hil.control.reference import StationKeeping
+    from rov_hil.control.sliding import lyapunov
+    from rov_hil.runtime.backends import load_backend
+    from rov_hil.runtime.core import ControlCore, TruthPassthrough
+
+    ctrl = make_controller("asmc", vehicle, adaptation_sign=sign)
+    hw = load_backend("inprocess")(vehicle, conditions="ideal", seed=0, eta0=np.array([0.1, -0.05, 0.08, 0, 0, 0.1]))
+    core = ControlCore(vehicle, ctrl, StationKeeping(np.zeros(6)), TruthPassthrough())
+    hw.configure(); hw.activate(); core.arm()
+    dt = 1.0 / vehicle.control_rate_hz
+    rho_true = ctrl.gains.rho_max  # δ ≡ 0 here, so any ρ ≥ 0 satisfies the bound (9); take ρ_max
+    V, sat = [], []
+    for k in range(1000):
+        t = k * dt
+        inp = hw.read(t, dt)
+        out = core.update(t, dt, inp)
+        terms = ctrl.model.earth_frame(inp.truth.eta, inp.truth.nu)
+        V.append(lyapunov(terms, core.last["s"], ctrl.rho - rho_true, ctrl.gains.adapt_gain_inv))
+        sat.append(core.last["saturated"])
+        hw.write(t, dt, out.command)
+    return np.array(V), sat
+
+
+def test_lyapunov_function_decreases_without_saturation(vehicle):
+    """V = ½ sᵀ M_0η s + ½ Σ c_i ρ̃_i² (eq. 22), ρ̃ = ρ̂ − ρ, along a closed-loop run: exact model, no
+    disturbance, ideal thrusters, a small offset (no saturation)."""
+    V, sat = lyapunov_run(vehicle, +1)
+    assert not any(sat)
+    assert V[-1] < V[0]
+    s_part0 = V[0] - V[-1]
+    assert s_part0 > 0
+    # non-increasing tick by tick, up to the discretization of a 200 Hz loop
+    assert np.all(np.diff(V) <= 1e-9 * V[0]), f"largest increase {np.diff(V).max():.3g} (V0 {V[0]:.3g})"
+    # with the printed sign ρ̂ moves away from every valid bound and V rises
+    Vp, _ = lyapunov_run(vehicle, -1)
+    assert np.max(np.diff(Vp)) > 0
+
+
+def test_cli_sim_writes_timeseries_summary_and_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["sim", "--scenario", "circle", "--duration", "4", "--seed", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "circle with asmc" in printed and str(out) in printed
+    ts = read_csv(out / "timeseries.csv")
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[: len(REQUIRED)] == REQUIRED and header == columns(8)
+    assert len(ts["t"]) == 801 and ts["t"][1] == pytest.approx(0.005)
+    assert not np.isnan(ts["rho0"]).any()
+    summary = json.loads((out / "summary.json").read_text())
+    for k in ("metrics", "acceptance", "real_time_factor", "seed"):
+        assert k in summary
+    for f in ("fig3_position.png", "fig4_attitude.png", "fig5_xy_time.png", "fig6_plane.png", "thrust.png", "rho.png"):
+        assert (out / f).stat().st_size > 5000
+
+
+def test_cli_rho_columns_empty_for_non_adaptive(tmp_path):
+    out = tmp_path / "pid"
+    assert main(["sim", "--controller", "pid", "--duration", "1", "--no-plots", "--out", str(out)]) == 0
+    ts = read_csv(out / "timeseries.csv")
+    assert np.isnan(ts["rho0"]).all() and not np.isnan(ts["x"]).any()
+
+
+def test_cli_without_out_makes_a_fresh_folder(capsys):
+    assert main(["sim", "--duration", "0.5", "--no-plots"]) == 0
+    line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("wrote ")][0]
+    import pathlib
+    folder = pathlib.Path(line.split()[1].rstrip("/"))
+    assert (folder / "timeseries.csv").exists()
+
+
+def test_bad_vehicle_config_is_a_clear_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    from rov_hil.config import config_root
+    good = config_root().joinpath("vehicles", "bluerov2_heavy.toml").read_text()
+    bad.write_text(good.replace("mass_kg = 13.5", "mass_kg = -3"))
+    assert main(["sim", "--vehicle", str(bad), "--duration", "0.1", "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    assert "mass_kg" in capsys.readouterr().err

@@ -1,0 +1,142 @@
+import math
+
+import numpy as np
+import pytest
+
+from rov_hil.control.asmc import ASMC, adaptation_rate, project
+from rov_hil.control.factory import make_controller
+from rov_hil.control.gains import ASMCGains
+from rov_hil.control.reference import Circle, PointToPoint, make_reference, quintic_blend
+from rov_hil.control.sliding import sat
+from rov_hil.errors import ConfigError, SingularityError
+
+
+def random_case(rng, ref):
+    eta = np.r_[rng.uniform(-2, 2, 3), rng.uniform(-0.6, 0.6, 2), rng.uniform(-3, 3)]
+    nu = rng.normal(0, 0.4, 6)
+    return eta, nu, ref.sample(rng.uniform(0, 20))
+
+
+@pytest.mark.parametrize("name", ["asmc", "smc"])
+def test_body_frame_route_equals_earth_frame_route(vehicle, rng, name):
+    """Hot path (body frame, floats) and eq. 4 matrices (earth frame) give the same τ_v to 1e-12."""
+    c = make_controller(name, vehicle)
+    if name == "asmc":
+        c._rho = [3.0, 1.5, 0.7]
+    ref = make_reference("circle")
+    for _ in range(30):
+        eta, nu, r = random_case(rng, ref)
+        a = c.tau_earth_route(eta, nu, r)
+        b = c.update(0.0, 0.0, eta, nu, r).tau_v
+        np.testing.assert_allclose(b, a, atol=1e-12 * (1 + np.abs(a).max()))
+
+
+def test_sat_is_smooth_sign():
+    x = np.array([-10.0, -0.01, 0.0, 0.01, 10.0])
+    y = sat(x, 1000.0)
+    np.testing.assert_allclose(y, np.sign(x), atol=1e-3 * 0 + 0.07)
+    assert sat(0.0, 20.0) == 0.0
+    assert abs(sat(1e6, 20.0)) < 1.0
+
+
+def gains(**kw):
+    base = dict(lam=np.ones(6), k_pd=np.ones(6), sat_slope=np.ones(6), adapt_gain_inv=np.array([0.5, 1.0, 2.0]),
+                rho_initial=np.array([1.0, 0.5, 0.0]), rho_max=np.array([10.0, 10.0, 10.0]))
+    base.update(kw)
+    return ASMCGains(**base)
+
+
+def test_adaptation_law_signs():
+    phi = np.array([1.0, 0.2, 0.3])
+    g = gains()
+    np.testing.assert_allclose(adaptation_rate(g, 0.4, phi, g.rho_initial, False), 0.4 * phi / g.adapt_gain_inv)
+    gp = g.with_(adaptation_sign=-1)
+    np.testing.assert_allclose(adaptation_rate(gp, 0.4, phi, g.rho_initial, False), -0.4 * phi / g.adapt_gain_inv)
+
+
+def test_dead_zone_leakage_and_freeze():
+    phi = np.array([1.0, 0.2, 0.3])
+    g = gains(dead_zone=0.5)
+    assert np.all(adaptation_rate(g, 0.4, phi, g.rho_initial, False) == 0.0)
+    g = gains(leakage=0.1)
+    rho = np.array([5.0, 0.5, 0.0])
+    rate = adaptation_rate(g, 0.0, phi, rho, False)
+    np.testing.assert_allclose(rate, [-0.4, 0.0, 0.0])  # −σ(ρ̂ − ρ̂_initial)
+    g = gains(freeze_when_saturated=True)
+    assert np.all(adaptation_rate(g, 1.0, phi, g.rho_initial, True) <= 0.0)
+    g = gains(freeze_when_saturated=False)
+    assert np.all(adaptation_rate(g, 1.0, phi, g.rho_initial, True) > 0.0)
+
+
+def test_projection_bounds():
+    np.testing.assert_allclose(project([-1.0, 5.0, 20.0], np.array([10.0, 10.0, 10.0])), [0.0, 5.0, 10.0])
+
+
+def test_gains_validation():
+    with pytest.raises(ConfigError, match="rho_initial"):
+        gains(rho_initial=np.array([20.0, 0, 0]))
+    with pytest.raises(ConfigError, match="adaptation_sign"):
+        gains(adaptation_sign=0)
+
+
+def test_reset_restores_initial_estimates_not_zero(vehicle, rng):
+    c = make_controller("asmc", vehicle)
+    init = c.rho.copy()
+    assert init[0] > 0
+    ref = make_reference("point-to-point")
+    for k in range(200):
+        eta, nu, r = random_case(rng, ref)
+        c.update(k * 0.005, 0.005, eta, nu, r)
+    assert not np.allclose(c.rho, init)
+    c.reset()
+    np.testing.assert_array_equal(c.rho, init)
+
+
+def test_estimates_grow_off_surface_and_shrink_with_printed_sign(vehicle):
+    ref = make_reference("station-keeping")
+    eta = np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])  # 30 cm off and moving away: ‖s‖, ‖e‖, ‖ė‖ > 0
+    nu = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+    grown = make_controller("asmc", vehicle, adaptation_sign=+1)
+    shrunk = make_controller("asmc", vehicle, adaptation_sign=-1)
+    r0 = grown.rho.copy()
+    for k in range(100):
+        grown.update(k * 0.005, 0.005, eta, nu, ref.sample(0.0))
+        shrunk.update(k * 0.005, 0.005, eta, nu, ref.sample(0.0))
+    assert np.all(grown.rho > r0)  # corrected law: the bounds grow off the surface
+    assert np.all(shrunk.rho <= r0) and shrunk.rho[0] < r0[0]  # printed law: they only shrink
+    assert shrunk.rho[0] == 0.0  # ... down to the projection's floor
+
+
+def test_singular_attitude_raises(vehicle):
+    c = make_controller("asmc", vehicle)
+    with pytest.raises(SingularityError):
+        c.update(0, 0.005, np.array([0, 0, 0, 0, math.pi / 2, 0]), np.zeros(6), make_reference("station-keeping").sample(0))
+
+
+def test_quintic_blend_derivatives():
+    T = 8.0
+    for t in np.linspace(0.1, 7.9, 20):
+        h = 1e-5
+        s, sd, sdd = quintic_blend(t, T)
+        assert sd == pytest.approx((quintic_blend(t + h, T)[0] - quintic_blend(t - h, T)[0]) / (2 * h), rel=1e-6, abs=1e-9)
+        assert sdd == pytest.approx((quintic_blend(t + h, T)[1] - quintic_blend(t - h, T)[1]) / (2 * h), rel=1e-5, abs=1e-8)
+    assert quintic_blend(0, T) == (0.0, 0.0, 0.0) and quintic_blend(T, T) == (1.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("ref", [PointToPoint(np.zeros(6), np.array([3, 2.5, 2, 0, 0, 1.0]), 8.0), Circle()])
+def test_reference_derivatives_consistent(ref):
+    h = 1e-5
+    for t in np.linspace(0.2, 20, 40):
+        a, b = ref.sample(t - h), ref.sample(t + h)
+        r = ref.sample(t)
+        np.testing.assert_allclose(r.eta_dot, (b.eta - a.eta) / (2 * h), atol=1e-6)
+        np.testing.assert_allclose(r.eta_ddot, (b.eta_dot - a.eta_dot) / (2 * h), atol=1e-5)
+
+
+def test_circle_reference_is_the_papers_circle_after_the_blend():
+    c = Circle(radius=3.0, speed=0.5, depth=1.0)
+    r = c.sample(20.0)
+    w = 0.5 / 3.0
+    np.testing.assert_allclose(r.eta, [3 * math.cos(w * 20), 3 * math.sin(w * 20), 1.0, 0, 0, math.pi / 2 + w * 20])
+    assert np.linalg.norm(r.eta_dot[:2]) == pytest.approx(0.5)
+    np.testing.assert_allclose(c.sample(0.0).eta, np.zeros(6))

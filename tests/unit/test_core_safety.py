@@ -1,0 +1,75 @@
+"""The control core's safety policy: disarmed, unhealthy estimate, controller faults."""
+
+import numpy as np
+import pytest
+
+from rov_hil.contract.messages import SimTruth, ThrusterStatus
+from rov_hil.control.factory import make_controller
+from rov_hil.control.reference import StationKeeping
+from rov_hil.runtime.core import ControlCore, TruthPassthrough
+from rov_hil.runtime.inputs import Inputs
+
+
+def make_core(vehicle, eta=None):
+    return ControlCore(vehicle, make_controller("asmc", vehicle), StationKeeping(np.zeros(6)), TruthPassthrough())
+
+
+def truth(t, eta=None):
+    return SimTruth(t_sample=t, eta=np.array([0.5, 0, 0, 0, 0, 0]) if eta is None else eta, nu=np.zeros(6))
+
+
+def test_disarmed_means_zero_thrust_whatever_else(vehicle):
+    core = make_core(vehicle)
+    out = core.update(0.0, 0.005, Inputs(truth=truth(0.0)))
+    assert out.command.armed == 0
+    assert np.all(out.command.normalized == 0) and np.all(out.command.force == 0)
+    core.arm()
+    out = core.update(0.005, 0.005, Inputs(truth=truth(0.005)))
+    assert out.command.armed == 1 and np.abs(out.command.force).max() > 1.0  # 50 cm off: it pushes
+    core.disarm()
+    out = core.update(0.010, 0.005, Inputs(truth=truth(0.010)))
+    assert out.command.armed == 0 and np.all(out.command.normalized == 0)
+
+
+def test_stale_estimate_commands_neutral(vehicle):
+    core = make_core(vehicle)
+    core.arm()
+    core.update(0.0, 0.005, Inputs(truth=truth(0.0)))
+    out = core.update(1.0, 0.005, Inputs())  # no data for 1 s
+    assert out.estimate.health != 0
+    assert out.command.armed == 0 and np.all(out.command.normalized == 0)
+    assert any("not healthy" in e for e in out.events)
+    assert core.counters.unhealthy_ticks == 1
+
+
+def test_no_data_at_all_is_bad_health(vehicle):
+    core = make_core(vehicle)
+    core.arm()
+    out = core.update(0.0, 0.005, Inputs())
+    assert out.estimate.health == 2 and np.all(out.command.normalized == 0)
+
+
+def test_singular_attitude_is_a_counted_fault_not_a_crash(vehicle):
+    core = make_core(vehicle)
+    core.arm()
+    out = core.update(0.0, 0.005, Inputs(truth=truth(0.0, np.array([0, 0, 0, 0, np.pi / 2, 0]))))
+    assert np.all(out.command.normalized == 0)
+    assert core.counters.controller_faults == 1
+
+
+def test_thruster_fault_reallocates(vehicle):
+    core = make_core(vehicle)
+    core.arm()
+    out = core.update(0.0, 0.005, Inputs(truth=truth(0.0), thruster_status=ThrusterStatus(healthy_mask=0xFF & ~0b100)))
+    assert out.command.force[2] == 0.0
+    assert core.counters.reallocations == 1
+    assert any("reallocated" in e for e in out.events)
+
+
+def test_commands_within_limits_for_huge_errors(vehicle):
+    core = make_core(vehicle)
+    core.arm()
+    out = core.update(0.0, 0.005, Inputs(truth=truth(0.0, np.array([50.0, -30, 20, 0.3, -0.3, 3.0]))))
+    assert np.all(np.abs(out.command.normalized) <= 1.0)
+    assert out.command.force.max() <= vehicle.thrusters.thrust_map.max_forward
+    assert out.command.force.min() >= vehicle.thrusters.thrust_map.max_reverse
