@@ -81,6 +81,8 @@ class Allocator:
         self._pinv = P
         # per priority group, the pinv columns of its axes as float rows (hot-path form)
         self._pinv_groups = [P[:, g].T.tolist() for g in self._groups]  # per group: its columns
+        self._pinv_rows = P.tolist()
+        self._ones = tuple(1.0 for _ in self._groups)
         self._lo = np.where(self._mask, self.f_min, 0.0).tolist()
         self._hi = np.where(self._mask, self.f_max, 0.0).tolist()
 
@@ -146,6 +148,13 @@ class Allocator:
         if len(tau) != 6 or not all(math.isfinite(x) for x in tau):
             raise ValueError(f"tau_v must be 6 finite numbers, got {tau_v!r}")
         lo, hi = self._lo, self._hi
+        # fast path: the unconstrained solution u = B⁺τ, accepted when it is inside the box
+        u = [a0 * tau[0] + a1 * tau[1] + a2 * tau[2] + a3 * tau[3] + a4 * tau[4] + a5 * tau[5]
+             for a0, a1, a2, a3, a4, a5 in self._pinv_rows]
+        if all(l <= x <= h for x, l, h in zip(u, lo, hi)):
+            ua = np.array(u)
+            achieved = self.B @ ua
+            return AllocationResult(ua, achieved, np.array(tau) - achieved, False, self._ones)
         u = [0.0] * self.n
         scales = []
         for g, cols in zip(self._groups_l, self._pinv_groups):
