@@ -1,0 +1,152 @@
+"""Optional real-time niceties for the loop thread: SCHED_FIFO priority, CPU pinning, locked memory.
+
+Each is asked for in the config (``[runtime.realtime]``) and applied where the operating system permits
+(Linux, with ``CAP_SYS_NICE`` / ``CAP_IPC_LOCK`` or an rtprio/memlock limit, as on a vehicle computer
+set up for it). Nothing here raises at run time: what could not be applied is listed in the
+:class:`RealtimeReport` with the reason, for the node to log and put in ``summary.json``.
+
+Scheduling and affinity are per thread on Linux: :func:`apply_realtime` changes the thread that
+calls it, so the loop calls it from its own thread before the first tick. Zenoh's threads, the flight
+recorder and the interpreter's other threads keep normal priority, so they can never starve the loop,
+and the loop, which sleeps between ticks, never starves them.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import errno
+import os
+from dataclasses import dataclass
+
+from rov_hil.config import Section
+from rov_hil.errors import ConfigError
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """What to ask of the operating system.
+
+    Attributes
+    ----------
+    fifo_priority : int, optional
+        SCHED_FIFO priority 1..99 of the loop thread (None: normal scheduling).
+    cpus : tuple of int, optional
+        CPUs the loop thread may run on (None: any).
+    lock_memory : bool
+        ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page faults to swap in the loop.
+    """
+
+    fifo_priority: int | None = None
+    cpus: tuple[int, ...] | None = None
+    lock_memory: bool = False
+
+    def __post_init__(self):
+        p = self.fifo_priority
+        if p is not None and (isinstance(p, bool) or not isinstance(p, int) or not 1 <= p <= 99):
+            raise ConfigError(f"runtime.realtime.fifo_priority {self.fifo_priority!r} must be an integer 1..99")
+        if self.cpus is not None:
+            cpus = tuple(self.cpus)
+            if not cpus or not all(isinstance(c, int) and c >= 0 for c in cpus):
+                raise ConfigError(f"runtime.realtime.cpus {self.cpus!r} must be a non-empty list of CPU numbers ≥ 0")
+            object.__setattr__(self, "cpus", cpus)
+
+    @property
+    def requested(self) -> bool:
+        return self.fifo_priority is not None or self.cpus is not None or self.lock_memory
+
+    @classmethod
+    def from_section(cls, section: Section) -> "RealtimeSettings":
+        """Read ``fifo_priority``, ``cpus`` and ``lock_memory`` (all optional)."""
+        unknown = sorted(set(section.data) - {"fifo_priority", "cpus", "lock_memory"})
+        if unknown:
+            raise ConfigError(f"{section.label}: unknown key(s) in [{section.path}]: {', '.join(unknown)}")
+        prio = section.raw("fifo_priority", None)
+        cpus = section.raw("cpus", None)
+        if cpus is not None and not isinstance(cpus, list):
+            raise ConfigError(f"{section.label}: {section.path}.cpus must be a list, got {cpus!r}")
+        return cls(prio, None if cpus is None else tuple(cpus), section.boolean("lock_memory", False))
+
+
+@dataclass(frozen=True)
+class RealtimeReport:
+    """What was applied, and what was refused with its reason."""
+
+    applied: tuple[str, ...] = ()
+    refused: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        return not self.refused
+
+    def as_dict(self) -> dict:
+        return {"applied": list(self.applied), "refused": list(self.refused)}
+
+
+class _OsApi:
+    """The system calls used, in one place (tests substitute them)."""
+
+    def __init__(self):
+        self.sched_setscheduler = getattr(os, "sched_setscheduler", None)
+        self.sched_setaffinity = getattr(os, "sched_setaffinity", None)
+        self.sched_param = getattr(os, "sched_param", None)
+        self.SCHED_FIFO = getattr(os, "SCHED_FIFO", None)
+
+    def mlockall(self, flags: int) -> None:
+        name = ctypes.util.find_library("c")
+        if name is None:
+            raise OSError(errno.ENOSYS, "no C library to call mlockall")
+        libc = ctypes.CDLL(name, use_errno=True)
+        if libc.mlockall(flags) != 0:
+            e = ctypes.get_errno()
+            raise OSError(e, os.strerror(e))
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.errno is not None:
+        return f"{errno.errorcode.get(exc.errno, exc.errno)}: {exc.strerror}"
+    return f"{type(exc).__name__}: {exc}"
+
+
+def apply_realtime(settings: RealtimeSettings, *, api: _OsApi | None = None) -> RealtimeReport:
+    """Apply what ``settings`` asks to the calling thread; never raises for a refusal.
+
+    Returns
+    -------
+    RealtimeReport
+        ``applied`` and ``refused`` entries such as ``"SCHED_FIFO 80"`` or
+        ``"SCHED_FIFO 80: EPERM: Operation not permitted"``.
+    """
+    api = api or _OsApi()
+    applied: list[str] = []
+    refused: list[str] = []
+    if settings.cpus is not None:
+        what = f"CPU affinity {list(settings.cpus)}"
+        if api.sched_setaffinity is None:
+            refused.append(f"{what}: not supported on this platform")
+        else:
+            try:
+                api.sched_setaffinity(0, set(settings.cpus))
+                applied.append(what)
+            except (OSError, ValueError) as exc:
+                refused.append(f"{what}: {_reason(exc)}")
+    if settings.fifo_priority is not None:
+        what = f"SCHED_FIFO {settings.fifo_priority}"
+        if api.sched_setscheduler is None or api.SCHED_FIFO is None:
+            refused.append(f"{what}: not supported on this platform")
+        else:
+            try:
+                api.sched_setscheduler(0, api.SCHED_FIFO, api.sched_param(settings.fifo_priority))
+                applied.append(what)
+            except (OSError, ValueError) as exc:
+                refused.append(f"{what}: {_reason(exc)}")
+    if settings.lock_memory:
+        what = "mlockall"
+        try:
+            api.mlockall(_MCL_CURRENT | _MCL_FUTURE)
+            applied.append(what)
+        except OSError as exc:
+            refused.append(f"{what}: {_reason(exc)}")
+    return RealtimeReport(tuple(applied), tuple(refused))

@@ -1,0 +1,467 @@
+"""Flight recorder: every tick of the loop to an MCAP file (DESIGN §8, issue 4 item 6).
+
+Why MCAP
+--------
+MCAP is the log container of Foxglove (and of ROS 2 bags since Iron): a user opens the file in a tool
+they already know and plots ``/control/status.rho[0]`` against time without a converter. It is
+self-describing (every channel carries its schema; ours are JSON Schema with the contract's units as
+descriptions, messages are JSON), it appends records sequentially, and its chunks can be flushed one
+by one: a file whose writer was killed has no summary or footer but every chunk written before the
+kill is intact and readable front to back. A MAVLink tlog would also open in a known tool
+(MAVExplorer), but it carries only MAVLink messages, so the estimate with its σ, the sliding-surface
+norm, ρ̂ and the loop timing would have to be squeezed into debug messages.
+
+Durability
+----------
+The loop never touches the file. :meth:`FlightRecorder.record_tick` puts references to the tick's
+immutable payloads on a bounded queue (O(1), never blocks; a full queue is counted in
+:attr:`FlightRecorder.dropped`). A writer thread turns them into JSON, adds them to the current chunk
+and, every ``flush_period`` (0.5 s by default, must be ≤ 1 s), closes the chunk and flushes it to the
+operating system, optionally with ``fsync`` as well. A ``kill -9`` therefore loses at most the last
+``flush_period`` plus the queue's latency; :func:`read_log` reads a file with or without its footer.
+The writer thread never swallows an error: it stops, and the next ``record_*`` or ``close`` raises
+:class:`RecorderError` from it.
+
+Topics (log time = tick time in ns on the loop's time base)
+-----------------------------------------------------------
+``/state/estimate``          :class:`~rov_hil.contract.messages.Estimate` (pose, velocity, σ, health)
+``/control/status``          :class:`~rov_hil.contract.messages.ControlStatus` (wrench τ, unallocated,
+                             ρ̂, ‖s‖, mode, armed, failsafe, core-side timing)
+``/actuator/thrusters/cmd``  :class:`~rov_hil.contract.messages.ThrusterCommand`
+``/control/reference``       the reference sample (η_d, η̇_d, η̈_d)
+``/control/loop``            :class:`~rov_hil.runtime.loop_stats.LoopSample` (period, lateness,
+                             compute, overruns) as measured by the loop
+``/control/health``          estimate health, sensor flags, failsafe bits, drops by reason, events
+``/sim/truth``               :class:`~rov_hil.contract.messages.SimTruth`, simulation runs only
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import queue
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import EndOfFile, McapError
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from rov_hil.contract.messages import (
+    CONTRACT_VERSION,
+    ControlStatus,
+    Estimate,
+    Payload,
+    SimTruth,
+    ThrusterCommand,
+)
+from rov_hil.runtime.inputs import TickOutput
+from rov_hil.runtime.loop_stats import LoopSample
+
+PROFILE = ""  # no ROS profile: JSON messages with JSON Schema
+LIBRARY = "rov_hil flight recorder"
+_INT_CODES = set("bBhHiIlLqQ")
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_STOP = object()
+
+
+class RecorderError(RuntimeError):
+    """The flight recorder cannot write (its thread stopped on an error, or it is closed)."""
+
+
+# --- JSON conversion ------------------------------------------------------------------------
+def _finite_list(values: list) -> list:
+    """``values`` with NaN/inf replaced by None (JSON has no NaN); fast when all are finite."""
+    try:
+        if math.isfinite(math.fsum(values)):
+            return values
+    except (OverflowError, ValueError):
+        pass
+    return [x if not isinstance(x, float) or math.isfinite(x) else None for x in values]
+
+
+def _clean(v: Any) -> Any:
+    """JSON-ready value: arrays → lists, numpy scalars → Python, NaN/inf → None, dataclasses → dicts."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, (bool, int, str)) or v is None:
+        return v
+    if isinstance(v, np.ndarray):
+        values = v.ravel().tolist()
+        return _finite_list(values) if v.dtype.kind == "f" else values
+    if isinstance(v, np.generic):
+        return _clean(v.item())
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {name: _clean(getattr(v, name)) for name in _field_names(type(v))}
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    return str(v)
+
+
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def _field_names(cls: type) -> tuple[str, ...]:
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
+    return names
+
+
+def payload_schema(cls: type[Payload]) -> dict:
+    """JSON Schema of a contract payload, with each field's unit and purpose as its description."""
+    props: dict[str, dict] = {
+        "seq": {"type": "integer", "description": "[-] sequence number per publisher"},
+        "t_sample": {"type": "number", "description": "[s] time of the data sample"},
+        "t_publish": {"type": "number", "description": "[s] time of publication"},
+    }
+    for name, code, n, doc in cls.FIELDS:
+        scalar = {"type": "integer" if code in _INT_CODES else "number"}
+        if n == 1:
+            props[name] = {**scalar, "description": doc}
+        else:
+            props[name] = {"type": "array", "items": scalar, "minItems": n, "maxItems": n, "description": doc}
+    title = (cls.__doc__ or cls.__name__).strip().splitlines()[0]
+    return {"title": cls.__name__, "description": title, "type": "object", "properties": props}
+
+
+_VEC = {"type": "array", "items": {"type": ["number", "null"]}}
+REFERENCE_SCHEMA = {
+    "title": "ReferenceSample",
+    "description": "Reference η_d, η̇_d, η̈_d (earth frame)",
+    "type": "object",
+    "properties": {
+        "eta": {**_VEC, "description": "[m, rad] desired pose"},
+        "eta_dot": {**_VEC, "description": "[m/s, rad/s] desired pose rate"},
+        "eta_ddot": {**_VEC, "description": "[m/s^2, rad/s^2] desired pose acceleration"},
+    },
+}
+LOOP_SCHEMA = {
+    "title": "LoopSample",
+    "description": "Loop timing of one tick, as measured by the loop",
+    "type": "object",
+    "properties": {
+        "index": {"type": "integer", "description": "[-] tick index"},
+        "t": {"type": "number", "description": "[s] tick time (deadline)"},
+        "period": {"type": ["number", "null"], "description": "[s] measured start-to-start period"},
+        "lateness": {"type": "number", "description": "[s] start after deadline"},
+        "compute": {"type": "number", "description": "[s] compute time"},
+        "overruns": {"type": "integer", "description": "[-] deadlines missed so far"},
+        "ticks": {"type": "integer", "description": "[-] ticks run so far"},
+    },
+}
+HEALTH_SCHEMA = {
+    "title": "Health",
+    "description": "Estimate health, failsafes, dropped inputs and events of one tick",
+    "type": "object",
+    "properties": {
+        "estimate_health": {"type": "integer", "description": "[-] 0 ok, 1 stale, 2 bad"},
+        "sensor_flags": {"type": "integer", "description": "[-] bit0 arm, bit1 imu, bit2 depth stale"},
+        "failsafe": {"type": "integer", "description": "[-] bit field of active failsafes"},
+        "armed": {"type": "integer", "description": "[-] 1 armed"},
+        "dropped": {"type": "object", "description": "[-] inputs dropped since the previous tick, by reason"},
+        "events": {"type": "array", "items": {"type": "string"}, "description": "events of this tick"},
+    },
+}
+
+#: topic → its JSON Schema (the schema name is the title)
+TOPICS: dict[str, dict] = {
+    "/state/estimate": payload_schema(Estimate),
+    "/control/status": payload_schema(ControlStatus),
+    "/actuator/thrusters/cmd": payload_schema(ThrusterCommand),
+    "/control/reference": REFERENCE_SCHEMA,
+    "/control/loop": LOOP_SCHEMA,
+    "/control/health": HEALTH_SCHEMA,
+    "/sim/truth": payload_schema(SimTruth),
+}
+
+
+def _ns(t: float) -> int:
+    """[ns] a log time from seconds; negative times are clamped to 0 (MCAP times are unsigned)."""
+    return max(0, int(round(t * 1e9)))
+
+
+@dataclass(frozen=True)
+class _Tick:
+    t: float
+    output: TickOutput
+    loop: LoopSample | None
+    truth: SimTruth | None
+    dropped: dict | None
+
+
+# --- the recorder ---------------------------------------------------------------------------
+class FlightRecorder:
+    """Write every tick to an MCAP file from a background thread.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file (created or truncated).
+    flush_period : float
+        [s] at most this long between chunk flushes, 0 < flush_period ≤ 1.
+    queue_size : int
+        Ticks that may wait for the writer; beyond that, ticks are dropped and counted.
+    compression : str
+        ``zstd`` (default), ``lz4`` or ``none``; per chunk.
+    fsync : bool
+        Also ``fsync`` at every flush (survives power loss, not only a killed process; slower).
+    metadata : dict, optional
+        Strings stored as an MCAP metadata record ``rov_hil`` (vehicle, rate, scenario, ...).
+    """
+
+    def __init__(self, path: str | Path, *, flush_period: float = 0.5, queue_size: int = 4096,
+                 compression: str = "zstd", fsync: bool = False, metadata: dict | None = None):
+        if not 0 < flush_period <= 1.0:
+            raise ValueError(f"flush_period {flush_period!r} must be in (0, 1] s")
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression {compression!r} must be one of {', '.join(_COMPRESSION)}")
+        self.path = Path(path)
+        self.flush_period = float(flush_period)
+        self._fsync = fsync
+        self._queue: queue.Queue = queue.Queue(maxsize=int(queue_size))
+        self._file = open(self.path, "wb")  # noqa: SIM115 - owned by the writer thread, closed in close()
+        self._writer = Writer(self._file, compression=_COMPRESSION[compression])
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        meta = {"contract_version": str(CONTRACT_VERSION), **{str(k): str(v) for k, v in (metadata or {}).items()}}
+        self._writer.add_metadata("rov_hil", meta)
+        self._channels: dict[str, int] = {}
+        for topic, schema in TOPICS.items():
+            sid = self._writer.register_schema(name=schema["title"], encoding="jsonschema",
+                                               data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self._writer.flush()  # header, schemas and channels are on disk before the first tick
+        self._seq = 0
+        self.dropped = 0  # ticks not recorded because the queue was full
+        self.written = 0  # ticks written by the thread
+        self.flushes = 0
+        self._error: BaseException | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="flight-recorder", daemon=True)
+        self._thread.start()
+
+    # --- loop side ---------------------------------------------------------------------------
+    def _check(self) -> None:
+        if self._error is not None:
+            raise RecorderError(f"flight recorder {self.path} stopped: {self._error!r}") from self._error
+        if self._closed:
+            raise RecorderError(f"flight recorder {self.path} is closed")
+
+    def record_tick(self, t: float, output: TickOutput, *, loop: LoopSample | None = None,
+                    truth: SimTruth | None = None, dropped: dict | None = None) -> bool:
+        """Queue one tick for writing; never blocks. Returns False if it had to be dropped.
+
+        Parameters
+        ----------
+        t : float
+            [s] the tick's time (MCAP log time).
+        output : TickOutput
+            What the core returned (its payloads are immutable and recorded as they are).
+        loop : LoopSample, optional
+            The loop's timing of this tick.
+        truth : SimTruth, optional
+            Simulator truth, if any.
+        dropped : dict, optional
+            Inputs dropped since the previous tick, by reason (``Inputs.dropped``).
+
+        Raises
+        ------
+        RecorderError
+            If the writer thread has stopped on an error, or the recorder is closed.
+        """
+        self._check()
+        try:
+            self._queue.put_nowait(_Tick(t, output, loop, truth, None if dropped is None else dict(dropped)))
+            return True
+        except queue.Full:
+            self.dropped += 1
+            return False
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Write what is queued, add the summary and footer, close the file.
+
+        Raises
+        ------
+        RecorderError
+            If the writer thread failed at any time, or does not finish within ``timeout`` [s].
+        """
+        if self._closed:
+            self._check_error()
+            return
+        self._closed = True
+        while True:  # the stop marker must get in even if the queue is full
+            try:
+                self._queue.put(_STOP, timeout=0.1)
+                break
+            except queue.Full:
+                if not self._thread.is_alive():
+                    break
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise RecorderError(f"flight recorder {self.path}: writer did not finish within {timeout} s")
+        self._check_error()
+
+    def _check_error(self) -> None:
+        if self._error is not None:
+            raise RecorderError(f"flight recorder {self.path} stopped: {self._error!r}") from self._error
+
+    def __enter__(self) -> "FlightRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- writer thread -----------------------------------------------------------------------
+    def _run(self) -> None:
+        try:
+            next_flush = time.monotonic() + self.flush_period
+            while True:
+                try:
+                    item = self._queue.get(timeout=max(0.0, next_flush - time.monotonic()))
+                except queue.Empty:
+                    item = None
+                if item is _STOP:
+                    break
+                if item is not None:
+                    self._write_tick(item)
+                    self.written += 1
+                    if not self._queue.empty():
+                        time.sleep(0)  # let the loop thread have the interpreter between ticks
+                if time.monotonic() >= next_flush:
+                    self._flush()
+                    next_flush = time.monotonic() + self.flush_period
+            while True:  # anything queued after the stop marker (none expected)
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                if item is not _STOP:
+                    self._write_tick(item)
+                    self.written += 1
+            self._writer.finish()
+            self._sync()
+        except BaseException as exc:  # noqa: BLE001 - kept and raised by the loop's next call
+            self._error = exc
+        finally:
+            self._file.close()
+
+    def _flush(self) -> None:
+        self._writer.flush()
+        self._sync()
+        self.flushes += 1
+
+    def _sync(self) -> None:
+        self._file.flush()
+        if self._fsync:
+            os.fsync(self._file.fileno())
+
+    def _add(self, topic: str, log_time: int, publish_time: int, obj: dict) -> None:
+        self._writer.add_message(self._channels[topic], log_time=log_time, publish_time=publish_time,
+                                 data=json.dumps(obj, allow_nan=False, separators=(",", ":")).encode(),
+                                 sequence=self._seq)
+        self._seq = (self._seq + 1) & 0xFFFFFFFF
+
+    def _add_payload(self, topic: str, log_time: int, p: Payload) -> None:
+        self._add(topic, log_time, _ns(p.t_publish), _clean(p))
+
+    def _write_tick(self, item: _Tick) -> None:
+        lt = _ns(item.t)
+        out = item.output
+        self._add_payload("/state/estimate", lt, out.estimate)
+        self._add_payload("/control/status", lt, out.status)
+        self._add_payload("/actuator/thrusters/cmd", lt, out.command)
+        if out.reference is not None:
+            self._add("/control/reference", lt, lt, _clean(out.reference))
+        if item.loop is not None:
+            self._add("/control/loop", lt, lt, _clean(item.loop))
+        health = {
+            "estimate_health": int(out.estimate.health),
+            "sensor_flags": int(out.estimate.sensor_flags),
+            "failsafe": int(out.status.failsafe),
+            "armed": int(out.status.armed),
+            "dropped": item.dropped or {},
+            "events": [str(e) for e in out.events],
+        }
+        self._add("/control/health", lt, lt, _clean(health))
+        if item.truth is not None:
+            self._add_payload("/sim/truth", lt, item.truth)
+
+
+# --- reading back ---------------------------------------------------------------------------
+@dataclass
+class FlightLog:
+    """A flight log read back: rows per topic, in file order.
+
+    Attributes
+    ----------
+    rows : dict
+        topic → list of decoded JSON messages (dicts); each row also has ``_log_time`` [ns].
+    schemas : dict
+        topic → the channel's JSON Schema.
+    metadata : dict
+        name → metadata record.
+    complete : bool
+        True if the footer was reached (the writer closed the file); False for a file cut short,
+        of which every message up to the last complete chunk is still returned.
+    """
+
+    rows: dict[str, list[dict]] = field(default_factory=dict)
+    schemas: dict[str, dict] = field(default_factory=dict)
+    metadata: dict[str, dict] = field(default_factory=dict)
+    complete: bool = False
+
+    def topic(self, name: str) -> list[dict]:
+        """Rows of one topic (empty if none)."""
+        return self.rows.get(name, [])
+
+    def column(self, topic: str, name: str) -> np.ndarray:
+        """One field of a topic as an array (rows × values); None entries become NaN."""
+        vals = [r[name] for r in self.topic(topic)]
+        return np.array([[np.nan if x is None else x for x in v] if isinstance(v, list)
+                         else (np.nan if v is None else v) for v in vals], dtype=float)
+
+
+def read_log(path: str | Path) -> FlightLog:
+    """Read a flight log front to back, without relying on its summary or footer.
+
+    A file whose writer was killed ends inside a record; reading stops there and
+    :attr:`FlightLog.complete` is False. Any other inconsistency (bad magic, a message on an
+    unknown channel, a corrupt record) raises :class:`mcap.exceptions.McapError`.
+    """
+    log = FlightLog()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as f:
+        reader = StreamReader(f, skip_magic=False)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                    if rec.schema_id in schemas:
+                        log.schemas[rec.topic] = json.loads(schemas[rec.schema_id].data)
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None:
+                        raise McapError(f"{path}: message on unknown channel {rec.channel_id}")
+                    row = json.loads(rec.data)
+                    row["_log_time"] = rec.log_time
+                    log.rows.setdefault(ch.topic, []).append(row)
+                elif isinstance(rec, Footer):
+                    log.complete = True
+                elif isinstance(rec, Metadata):
+                    log.metadata[rec.name] = dict(rec.metadata)
+        except (EndOfFile, struct.error):  # the cut-off tail of a killed writer: keep what was read
+            log.complete = False
+    return log

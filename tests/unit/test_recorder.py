@@ -1,0 +1,175 @@
+"""Flight recorder: MCAP round trip, files cut short, kill -9 of a writing process, thread errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from rov_hil.contract.messages import ControlStatus, Estimate, SimTruth, ThrusterCommand
+from rov_hil.control.reference import ReferenceSample
+from rov_hil.runtime.inputs import TickOutput
+from rov_hil.runtime.loop_stats import LoopSample
+from rov_hil.runtime.recorder import TOPICS, FlightRecorder, RecorderError, read_log
+
+
+def tick_output(k, t):
+    s = 0.001 * k
+    return TickOutput(
+        command=ThrusterCommand(seq=k, t_sample=t, t_publish=t, armed=1,
+                                normalized=np.linspace(-1, 1, 8) * s, force=np.arange(8.0) * s),
+        estimate=Estimate(seq=k, t_sample=t, t_publish=t, eta=np.array([s, 2 * s, 1.0, 0.0, 0.0, np.pi / 3]),
+                          nu=np.full(6, 1.0 / 3.0), sigma_eta=np.full(6, 1e-3), health=0),
+        status=ControlStatus(seq=k, t_sample=t, t_publish=t, armed=1, rho=np.array([0.5 + s, 0.01, 0.02]),
+                             s_norm=s, tau=np.arange(6.0) + s, ticks=k + 1),
+        reference=ReferenceSample(np.full(6, s), np.zeros(6), np.zeros(6)),
+        events=["armed"] if k == 0 else [],
+    )
+
+
+def test_round_trip_is_exact_and_indexed(tmp_path):
+    path = tmp_path / "flight.mcap"
+    n = 300
+    with FlightRecorder(path, metadata={"vehicle": "bluerov2_heavy", "rate_hz": 200}) as rec:
+        for k in range(n):
+            t = k / 200.0
+            loop = LoopSample(k, t, float("nan") if k == 0 else 0.005, 1e-5 * k, 2e-4, 0, k + 1)
+            assert rec.record_tick(t, tick_output(k, t), loop=loop, truth=SimTruth(seq=k, t_sample=t),
+                                   dropped={"stale": 1} if k == 7 else {})
+    assert rec.written == n and rec.dropped == 0
+    log = read_log(path)
+    assert log.complete
+    assert {topic: len(rows) for topic, rows in log.rows.items()} == {topic: n for topic in TOPICS}
+    assert log.metadata["rov_hil"] == {"contract_version": "1", "vehicle": "bluerov2_heavy", "rate_hz": "200"}
+    est = log.column("/state/estimate", "eta")
+    expected = np.array([tick_output(k, 0.0).estimate.eta for k in range(n)])
+    assert np.array_equal(est, expected)  # JSON floats round-trip bit for bit
+    rho = log.column("/control/status", "rho")
+    assert rho[123, 0] == 0.5 + 0.123
+    assert [r["_log_time"] for r in log.topic("/control/loop")][:3] == [0, 5_000_000, 10_000_000]
+    assert log.topic("/control/loop")[0]["period"] is None  # NaN is not JSON: written as null
+    assert log.topic("/control/health")[7]["dropped"] == {"stale": 1}
+    assert log.topic("/control/health")[0]["events"] == ["armed"]
+    assert "[m, rad]" in log.schemas["/state/estimate"]["properties"]["eta"]["description"]
+    # what Foxglove relies on: JSON schema channels and a chunk index in the summary
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary.chunk_indexes and summary.statistics.message_count == n * len(TOPICS)
+        encodings = {(summary.schemas[c.schema_id].encoding, c.message_encoding) for c in summary.channels.values()}
+        assert encodings == {("jsonschema", "json")}
+        first = next(iter(reader.iter_messages(topics=["/control/status"])))
+        assert json.loads(first[2].data)["ticks"] == 1
+
+
+def test_file_cut_anywhere_reads_its_complete_chunks(tmp_path, rng):
+    path = tmp_path / "whole.mcap"
+    with FlightRecorder(path, flush_period=0.5, compression="none") as rec:
+        for k in range(400):
+            rec.record_tick(k * 0.005, tick_output(k, k * 0.005))
+    data = path.read_bytes()
+    whole = read_log(path)
+    cut_path = tmp_path / "cut.mcap"
+    for cut in sorted(rng.integers(8, len(data) - 1, 12)):
+        cut_path.write_bytes(data[:cut])
+        log = read_log(cut_path)
+        assert not log.complete
+        rows = log.topic("/control/status")
+        assert rows == whole.topic("/control/status")[: len(rows)]  # a prefix, never garbage
+
+
+def test_writer_error_is_raised_to_the_loop(tmp_path):
+    rec = FlightRecorder(tmp_path / "bad.mcap")
+    bad = TickOutput(command=None, estimate=None, status=None)  # not payloads: the writer fails on it
+    rec.record_tick(0.0, bad)
+    for _ in range(200):  # bounded wait for the thread to stop
+        if not rec._thread.is_alive():
+            break
+        time.sleep(0.01)
+    with pytest.raises(RecorderError, match="stopped"):
+        rec.record_tick(0.005, tick_output(1, 0.005))
+    with pytest.raises(RecorderError, match="stopped"):
+        rec.close()
+
+
+def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path):
+    gate = threading.Event()
+
+    class SlowRecorder(FlightRecorder):
+        def _write_tick(self, item):
+            gate.wait(5.0)
+            super()._write_tick(item)
+
+    rec = SlowRecorder(tmp_path / "slow.mcap", queue_size=4)
+    t0 = time.monotonic()
+    results = [rec.record_tick(k * 0.005, tick_output(k, k * 0.005)) for k in range(20)]
+    assert time.monotonic() - t0 < 0.5  # never blocked on the stuck writer
+    assert results.count(False) == rec.dropped and rec.dropped >= 20 - 4 - 1
+    gate.set()
+    rec.close()
+    assert rec.written == 20 - rec.dropped
+
+
+def test_settings_are_checked(tmp_path):
+    with pytest.raises(ValueError, match="flush_period"):
+        FlightRecorder(tmp_path / "x.mcap", flush_period=1.5)
+    with pytest.raises(ValueError, match="compression"):
+        FlightRecorder(tmp_path / "x.mcap", compression="bz2")
+
+
+CHILD = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+    from rov_hil.runtime.clock import WallClock
+    from rov_hil.runtime.loop_stats import LoopStats
+    from rov_hil.runtime.recorder import FlightRecorder
+    sys.path.insert(0, sys.argv[2])
+    from test_recorder import tick_output
+
+    rec = FlightRecorder(sys.argv[1], flush_period=0.5)
+    clock = WallClock(0.005)
+    stats = LoopStats(0.005)
+    print("ready", flush=True)
+    for k in range(4000):  # 20 s at most; the parent kills it long before
+        tick = clock.wait()
+        rec.record_tick(tick.t, tick_output(k, tick.t), loop=stats.record(tick, 0.0))
+    rec.close()
+    """
+)
+
+
+def test_kill_9_loses_at_most_the_last_second(tmp_path):
+    path = tmp_path / "killed.mcap"
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(path), os.path.dirname(__file__)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(2.3)
+        killed_at = time.monotonic()  # CLOCK_MONOTONIC is shared by parent and child
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(10)
+    finally:
+        if child.poll() is None:
+            os.kill(child.pid, signal.SIGKILL)
+            child.wait(10)
+        child.stdout.close()
+        child.stderr.close()
+    assert child.returncode == -signal.SIGKILL
+    log = read_log(path)
+    assert not log.complete  # no footer: the writer never got to close
+    loop = log.topic("/control/loop")
+    ticks = [r["ticks"] for r in loop]
+    assert ticks == list(range(1, len(ticks) + 1))  # every tick up to the last flushed one, no hole
+    assert all(len(log.topic(t)) == len(loop) for t in ("/state/estimate", "/control/status",
+                                                          "/actuator/thrusters/cmd", "/control/health"))
+    last_t = loop[-1]["t"]
+    assert killed_at - last_t <= 1.0, f"lost {killed_at - last_t:.3f} s before the kill"
+    assert len(loop) >= 200  # the child really ran for more than a second
