@@ -1,0 +1,969 @@
+"""MAVLink 2 operator link, shaped like ArduSub so QGroundControl and MAVProxy work unchanged.
+
+DESIGN §11 (operator link) and §12; issue 6. The link turns ground-station traffic into the
+contract payloads (:class:`~rov_hil.contract.messages.OperatorInput`, ``OperatorRequest``,
+``Setpoint``) and the control side's ``Estimate`` / ``ControlStatus`` / ``ThrusterCommand`` into
+telemetry. It never blocks and never reads a clock for control: the loop passes ``t`` in.
+
+Per tick the loop calls::
+
+    inputs, requests, setpoint, gcs_heartbeat_t = link.poll(t)
+    decision = modes.update(...)          # mode logic (rov_hil.control.modes), control, allocation
+    link.acknowledge(t, decision.request_results)
+    link.send_telemetry(t, estimate, status, command, decision.events)
+
+Vehicle side, as ArduSub presents itself:
+
+- HEARTBEAT: ``MAV_TYPE_SUBMARINE``, ``MAV_AUTOPILOT_ARDUPILOTMEGA``, base_mode with
+  ``CUSTOM_MODE_ENABLED`` and ``SAFETY_ARMED`` when armed, custom_mode = ArduSub mode number.
+- Operator input: ``MANUAL_CONTROL`` (x, y, r ±1000; z 0..1000 with 500 neutral, 1000 = up;
+  INT16_MAX = axis unused → neutral) and ``RC_CHANNELS_OVERRIDE`` with ArduSub's channel map
+  (1 pitch, 2 roll, 3 throttle, 4 yaw, 5 forward, 6 lateral; 1100..1900 µs, 1500 neutral;
+  UINT16_MAX = ignore, keep the previous value; 0 = released, back to neutral). The contract's
+  axes are x forward, y right, z *down*, r yaw right, each −1..1, so throttle up is z < 0.
+  Channels 1 and 2 (pitch, roll) have no axis in the contract and are not used.
+- Requests: ``SET_MODE``, ``MAV_CMD_DO_SET_MODE`` and ``MAV_CMD_COMPONENT_ARM_DISARM`` (COMMAND_LONG
+  or COMMAND_INT) become ``OperatorRequest``; the mode logic decides on the next tick and the loop
+  hands its verdicts back with :meth:`OperatorLink.acknowledge`, which sends ``COMMAND_ACK``
+  accepted or denied (the reason reaches the GCS as a STATUSTEXT from the tick's events). A request
+  nobody answers within ``ack_timeout_s`` is acknowledged ``MAV_RESULT_FAILED``. Malformed requests
+  are denied at once; every other command is answered ``MAV_RESULT_UNSUPPORTED``.
+- ``SET_POSITION_TARGET_LOCAL_NED`` (MAV_FRAME_LOCAL_NED) → ``Setpoint``.
+- Parameter protocol (PARAM_REQUEST_LIST / _READ / PARAM_SET → PARAM_VALUE, all REAL32) over a
+  table the control side provides; out-of-range or rejected values keep the old value, which is
+  sent back, and a STATUSTEXT says why.
+- Telemetry: ATTITUDE, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, SERVO_OUTPUT_RAW,
+  NAMED_VALUE_FLOAT (rho0, rho1, rho2, s_norm), STATUSTEXT for events.
+
+Security: with a signing key every packet must carry a valid MAVLink 2 signature (unsigned, badly
+signed and replayed packets are dropped and counted; outgoing packets are signed). Only packets
+from the allow-listed GCS system ids are acted on; anything else neither commands nor counts as a
+GCS heartbeat, and on a ``udpin`` link only addresses that sent an accepted packet receive
+telemetry. ``SETUP_SIGNING`` is refused: the key is installed on the vehicle from its key file.
+Malformed input is counted in :attr:`OperatorLink.drops` by reason, never raised.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import ipaddress
+import math
+import socket
+import time
+from collections import Counter, deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, NamedTuple, Protocol, Sequence
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from drivers.failures import DropCounter
+from rov_hil.config import Section, find_config, parse_toml
+from rov_hil.contract.messages import ControlStatus, Estimate, OperatorInput, OperatorRequest, Setpoint, ThrusterCommand
+from rov_hil.errors import ConfigError
+
+#: ArduSub custom_mode numbers (the names QGroundControl and MAVProxy show for MAV_TYPE_SUBMARINE)
+ARDUSUB_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "SURFACE": 9, "POSHOLD": 16, "MANUAL": 19}
+#: MAV_CMD_COMPONENT_ARM_DISARM param2 magic that forces arm/disarm past the checks (ArduPilot)
+FORCE_MAGIC = 21196
+_SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink 2 signing epoch [s]
+_PWM_NEUTRAL, _PWM_SPAN = 1500, 400  # [µs]
+_MAX_PEERS = 4
+
+
+# --- settings -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LinkSettings:
+    """The ``[operator]`` table (see ``config/operator/default.toml`` for units and meaning)."""
+
+    url: str = "udpin:127.0.0.1:14550"
+    sysid: int = 1
+    compid: int = 1
+    gcs_sysids: frozenset = frozenset({255})
+    signing_key: bytes | None = None
+    signing_link_id: int = 0
+    heartbeat_rate_hz: float = 1.0
+    telemetry_rate_hz: float = 10.0
+    sys_status_rate_hz: float = 2.0
+    param_burst: int = 20
+    max_datagrams_per_poll: int = 200
+    statustext_queue: int = 32
+    ack_timeout_s: float = 1.0
+
+    def __post_init__(self):
+        if not 1 <= self.sysid <= 255 or not 0 <= self.compid <= 255:
+            raise ConfigError(f"operator.sysid/compid out of range: {self.sysid}/{self.compid}")
+        if not self.gcs_sysids or not all(isinstance(i, int) and 1 <= i <= 255 for i in self.gcs_sysids):
+            raise ConfigError(f"operator.gcs_sysids must be system ids in 1..255, got {sorted(self.gcs_sysids)!r}")
+        if self.sysid in self.gcs_sysids:
+            raise ConfigError(f"operator.gcs_sysids must not contain the vehicle's own sysid {self.sysid}")
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ConfigError(f"operator signing key must be 32 bytes, got {len(self.signing_key)}")
+        if not 0 <= self.signing_link_id <= 255:
+            raise ConfigError(f"operator.signing_link_id must be in 0..255, got {self.signing_link_id}")
+        for name in ("heartbeat_rate_hz", "telemetry_rate_hz", "sys_status_rate_hz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0 < v <= 1000):
+                raise ConfigError(f"operator.{name} must be in (0, 1000] Hz, got {v!r}")
+        if not (math.isfinite(self.ack_timeout_s) and self.ack_timeout_s > 0):
+            raise ConfigError(f"operator.ack_timeout_s must be > 0, got {self.ack_timeout_s!r}")
+        for name in ("param_burst", "max_datagrams_per_poll", "statustext_queue"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"operator.{name} must be ≥ 1, got {getattr(self, name)!r}")
+        parse_url(self.url)
+
+
+_OPERATOR_KEYS = frozenset({
+    "url", "sysid", "compid", "gcs_sysids", "signing_passphrase_file", "signing_link_id", "heartbeat_rate_hz",
+    "telemetry_rate_hz", "sys_status_rate_hz", "param_burst", "max_datagrams_per_poll", "statustext_queue",
+    "ack_timeout_s"})
+
+
+def key_from_passphrase(passphrase: str) -> bytes:
+    """32-byte signing key = SHA-256 of the passphrase (MAVProxy ``signing key``/``setup``)."""
+    return hashlib.sha256(passphrase.encode("ascii")).digest()
+
+
+def load_link_settings(name_or_path: str | Path = "default", url: str | None = None) -> LinkSettings:
+    """Read ``[operator]`` of ``config/operator/<name>.toml`` (or a file), ``url`` overriding it.
+
+    A non-empty ``signing_passphrase_file`` is read here; a missing or empty file is an error
+    (a configured but absent key must not silently turn signing off).
+    """
+    label, text = find_config(name_or_path, "operator")
+    op = Section(parse_toml(label, text), "", label).section("operator")
+    unknown = sorted(set(op.data) - _OPERATOR_KEYS)
+    if unknown:
+        raise ConfigError(f"{label}: [operator] unknown key(s) {', '.join(unknown)}")
+    d = LinkSettings()
+    key = None
+    kfile = op.string("signing_passphrase_file", "") if op.has("signing_passphrase_file") else ""
+    if kfile:
+        p = Path(kfile)
+        try:
+            phrase = p.read_text().strip()
+        except OSError as exc:
+            raise ConfigError(f"{label}: operator.signing_passphrase_file {kfile!r}: {exc.strerror}") from None
+        if not phrase:
+            raise ConfigError(f"{label}: operator.signing_passphrase_file {kfile!r} is empty")
+        key = key_from_passphrase(phrase)
+    ids = op.raw("gcs_sysids", sorted(d.gcs_sysids))
+    if not isinstance(ids, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in ids):
+        raise ConfigError(f"{label}: operator.gcs_sysids must be a list of integers, got {ids!r}")
+
+    def num(k: str, default, integer: bool = False):
+        if not op.has(k):
+            return default
+        v = op.number(k, default)
+        if integer:
+            if v != int(v):
+                raise ConfigError(f"{label}: operator.{k} must be an integer, got {v}")
+            return int(v)
+        return v
+
+    try:
+        return LinkSettings(
+            url=url if url is not None else (op.string("url") if op.has("url") else d.url),
+            sysid=num("sysid", d.sysid, True), compid=num("compid", d.compid, True),
+            gcs_sysids=frozenset(ids), signing_key=key,
+            signing_link_id=num("signing_link_id", d.signing_link_id, True),
+            heartbeat_rate_hz=num("heartbeat_rate_hz", d.heartbeat_rate_hz),
+            telemetry_rate_hz=num("telemetry_rate_hz", d.telemetry_rate_hz),
+            sys_status_rate_hz=num("sys_status_rate_hz", d.sys_status_rate_hz),
+            param_burst=num("param_burst", d.param_burst, True),
+            max_datagrams_per_poll=num("max_datagrams_per_poll", d.max_datagrams_per_poll, True),
+            statustext_queue=num("statustext_queue", d.statustext_queue, True),
+            ack_timeout_s=num("ack_timeout_s", d.ack_timeout_s),
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"{label}: {exc}") from None
+
+
+# --- transports -----------------------------------------------------------------------------
+def parse_url(url: str) -> tuple[str, str, int]:
+    """Split ``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` / ``udp:HOST:PORT`` (= udpin, as pymavlink)
+    / ``tcp:HOST:PORT`` / ``tcpin:HOST:PORT`` into (kind, host, port).
+
+    Broadcast and multicast are refused (DESIGN §16).
+    """
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpin", "udpout", "udp", "tcp", "tcpin"):
+        raise ConfigError(f"operator.url {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, udp:HOST:PORT, "
+                          "tcp:HOST:PORT or tcpin:HOST:PORT")
+    kind, host, port_s = parts
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise ConfigError(f"operator.url {url!r}: port {port_s!r} is not a number") from None
+    if not 0 <= port <= 65535 or (port == 0 and kind in ("udpout", "tcp")):
+        raise ConfigError(f"operator.url {url!r}: bad port {port}")
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        ip = None
+    if ip is not None and (ip.is_multicast or (ip.version == 4 and (str(ip) == "255.255.255.255" or
+                                                                    str(ip).endswith(".255")))):
+        raise ConfigError(f"operator.url {url!r}: broadcast and multicast addresses are not allowed")
+    return ("udpin" if kind == "udp" else kind), host, port
+
+
+class _Datagrams:
+    """UDP: ``udpin`` binds and answers the trusted peers; ``udpout`` talks to one destination."""
+
+    datagram = True
+
+    def __init__(self, kind: str, host: str, port: int):
+        self.kind = kind
+        self.sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.peers: deque = deque(maxlen=_MAX_PEERS)
+        if kind == "udpin":
+            self.sock.bind((host, port))
+        else:
+            self.dest = socket.getaddrinfo(host, port, self.sock.family, socket.SOCK_DGRAM)[0][4][:2]
+            self.peers.append(self.dest)
+
+    @property
+    def local_address(self):
+        return self.sock.getsockname()[:2]
+
+    def recv(self):
+        """(bytes, address) or None when nothing is waiting."""
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except ConnectionRefusedError:  # ICMP from a udpout peer that is not listening (yet)
+            return b"", None
+        return data, addr[:2]
+
+    def accepted_from(self, addr) -> bool:
+        """May ``addr`` talk to us? (udpout: only the destination)."""
+        return self.kind == "udpin" or addr == self.dest
+
+    def trust(self, addr) -> None:
+        if self.kind == "udpin" and addr is not None and addr not in self.peers:
+            self.peers.append(addr)
+
+    def write(self, buf: bytes) -> int:
+        errors = 0
+        for peer in list(self.peers):
+            try:
+                self.sock.sendto(buf, peer)
+            except OSError:
+                errors += 1
+        return errors
+
+    def close(self):
+        self.sock.close()
+
+
+class _Stream:
+    """TCP via pymavlink's transports (one peer; ``tcpin`` listens, ``tcp`` connects)."""
+
+    datagram = False
+
+    def __init__(self, kind: str, host: str, port: int, sysid: int, compid: int):
+        from pymavlink import mavutil  # imported here: pulls in the whole dialect table
+
+        self.conn = mavutil.mavlink_connection(f"{kind}:{host}:{port}", source_system=sysid,
+                                               source_component=compid, autoreconnect=True)
+
+    @property
+    def local_address(self):
+        sock = getattr(self.conn, "listen", None) or getattr(self.conn, "port", None)  # tcpin / tcp
+        try:
+            return sock.getsockname()[:2]
+        except (AttributeError, OSError):
+            return None
+
+    def recv(self):
+        try:
+            data = self.conn.recv(4096)
+        except OSError:
+            return None
+        if not data:
+            return None
+        return bytes(data), None
+
+    def accepted_from(self, addr) -> bool:
+        return True
+
+    def trust(self, addr) -> None:
+        pass
+
+    def write(self, buf: bytes) -> int:
+        try:
+            self.conn.write(buf)
+        except OSError:
+            return 1
+        return 0
+
+    def close(self):
+        self.conn.close()
+
+
+class _Writer:
+    """File-like sink for pymavlink's ``MAVLink.send``; counts send errors."""
+
+    def __init__(self):
+        self.transport = None
+        self.errors = 0
+
+    def write(self, buf):
+        if self.transport is not None:
+            self.errors += self.transport.write(bytes(buf))
+
+
+class _SecureMAVLink(mavlink.MAVLink):
+    """pymavlink's MAVLink 2 codec with a signature check that authenticates before it trusts.
+
+    pymavlink records a stream's timestamp before comparing the signature, so one forged packet
+    with a far-future timestamp would make every later genuine packet of that stream look like a
+    replay. Here the HMAC (SHA-256 of key ‖ packet, first 6 bytes) is checked first; only then the
+    timestamp must increase per (link id, sysid, compid) stream, and a new stream may lag our
+    timestamp by at most 60 s (MAVLink 2 signing rules).
+    """
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.bad_signatures = 0
+        self.replays = 0
+
+    def check_signature(self, msgbuf, srcSystem, srcComponent):
+        key = self.signing.secret_key
+        sig = hashlib.sha256(bytes(key) + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(sig, bytes(msgbuf[-6:])):
+            self.bad_signatures += 1
+            return False
+        link_id = msgbuf[-13]
+        stamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        stream = (link_id, srcSystem, srcComponent)
+        last = self.signing.stream_timestamps.get(stream)
+        if (last is not None and stamp <= last) or (last is None and stamp + 6_000_000 < self.signing.timestamp):
+            self.replays += 1
+            return False
+        self.signing.stream_timestamps[stream] = stamp
+        self.signing.timestamp = max(self.signing.timestamp, stamp)
+        return True
+
+
+# --- the parameter table --------------------------------------------------------------------
+class ParameterLike(Protocol):
+    """What the control side provides per parameter (e.g. ``rov_hil.control.modes.TunableParameter``)."""
+
+    name: str
+    value: float
+    min: float
+    max: float
+    apply: Callable[[float], object] | None
+
+
+@dataclass
+class _Param:
+    name: str
+    value: float
+    lo: float
+    hi: float
+    apply: Callable[[float], object] | None
+
+
+def _f32(x: float) -> float:
+    return float(np.float32(x))
+
+
+class PollResult(NamedTuple):
+    """What :meth:`OperatorLink.poll` returns (unpacks as a 4-tuple)."""
+
+    inputs: list  # list[OperatorInput], oldest first
+    requests: list  # list[OperatorRequest], oldest first; answer with OperatorLink.acknowledge
+    setpoint: Setpoint | None  # newest external setpoint of this poll
+    gcs_heartbeat_t: float | None  # [s] poll time of the newest allow-listed GCS heartbeat, None: never
+
+
+# --- the link -------------------------------------------------------------------------------
+class OperatorLink:
+    """Non-blocking MAVLink 2 operator link (one GCS connection string).
+
+    Parameters
+    ----------
+    settings : LinkSettings
+    parameters : sequence of ParameterLike
+        The live parameter table (gains, failsafe settings). ``apply(value)`` is called on a
+        PARAM_SET within range; raising ``ValueError`` refuses the value.
+    wall_clock : callable() -> float
+        [s] Unix time, used only for MAVLink 2 signing timestamps (a protocol requirement).
+    """
+
+    def __init__(self, settings: LinkSettings | None = None, parameters: Sequence[ParameterLike] = (),
+                 wall_clock: Callable[[], float] = time.time):
+        self.settings = settings or LinkSettings()
+        self._pending: dict[tuple[int, int], tuple] = {}  # (source, seq) -> (command, sysid, compid, what, t)
+        self._wall = wall_clock
+        self._params = self._table(parameters)
+        self._param_index = {p.name: i for i, p in enumerate(self._params)}
+        self._param_queue: deque[int] = deque()
+        self._writer = _Writer()
+        s = self.settings
+        self.mav = _SecureMAVLink(self._writer, srcSystem=s.sysid, srcComponent=s.compid)
+        self.mav.robust_parsing = True
+        if s.signing_key is not None:
+            self.mav.signing.secret_key = s.signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = s.signing_link_id
+            self.mav.signing.allow_unsigned_callback = None
+            self.mav.signing.timestamp = self._signing_now()
+        self.transport = None
+        #: dropped input by reason (the drivers' one failure policy, :class:`drivers.failures.DropCounter`)
+        self.drops = DropCounter()
+        #: traffic that was not dropped: datagrams, packets, accepted, ignored (no handler),
+        #: unsupported_command, param_refused, poll_limit (a poll stopped at max_datagrams_per_poll)
+        self.stats: Counter = Counter()
+        self._seq = 0
+        self._gcs_hb_t: float | None = None
+        self._rc: dict[int, list[int]] = {}
+        self._t0: float | None = None
+        self._next = {"hb": -math.inf, "tel": -math.inf, "sys": -math.inf}
+        self._text: deque = deque()
+        self._estimate: Estimate | None = None
+        self._status: ControlStatus | None = None
+        self._command: ThrusterCommand | None = None
+        self._last_setpoint: Setpoint | None = None
+        self._text_id = 0
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    def open(self) -> "OperatorLink":
+        """Open the transport (bind / connect). Idempotent."""
+        if self.transport is None:
+            kind, host, port = parse_url(self.settings.url)
+            if kind in ("udpin", "udpout"):
+                self.transport = _Datagrams(kind, host, port)
+            else:
+                self.transport = _Stream(kind, host, port, self.settings.sysid, self.settings.compid)
+            self._writer.transport = self.transport
+        return self
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+            self.transport = None
+            self._writer.transport = None
+
+    def __enter__(self) -> "OperatorLink":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def local_address(self):
+        """(host, port) the link is bound to (useful with port 0)."""
+        return None if self.transport is None else self.transport.local_address
+
+    # --- receive -----------------------------------------------------------------------------
+    def poll(self, t: float) -> PollResult:
+        """Read everything waiting (at most ``max_datagrams_per_poll``) and return what it means.
+
+        Parameters
+        ----------
+        t : float
+            [s] loop time; stamps the payloads (t_sample = t_publish = t) and heartbeat times.
+        """
+        self._clock(t)
+        inputs: list[OperatorInput] = []
+        requests: list[OperatorRequest] = []
+        setpoints: list[Setpoint] = []
+        if self.transport is None:
+            return PollResult(inputs, requests, None, self._gcs_hb_t)
+        for _ in range(self.settings.max_datagrams_per_poll):
+            try:
+                got = self.transport.recv()
+            except OSError:
+                self.drops.drop("recv_error")
+                got = None
+            if got is None:
+                break
+            data, addr = got
+            if not data:
+                continue
+            self.stats["datagrams"] += 1
+            if not self.transport.accepted_from(addr):
+                self.drops.drop("foreign_address")
+                continue
+            for msg in self._parse(data):
+                if self._handle(t, msg, inputs, requests, setpoints):
+                    self.transport.trust(addr)
+        else:
+            self.stats["poll_limit"] += 1
+        self._stream_params()
+        self._expire(t)
+        return PollResult(inputs, requests, setpoints[-1] if setpoints else None, self._gcs_hb_t)
+
+    def _parse(self, data: bytes) -> list:
+        """Decode one chunk; count what is dropped. Datagrams never carry a packet over."""
+        sig_before = (self.mav.bad_signatures, self.mav.replays)
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # pymavlink raises odd things on hostile input; a driver never dies of it
+            self.drops.drop("malformed")
+            msgs = []
+            self._reset_parser()
+        out = []
+        rejected_sig = 0
+        for m in msgs:
+            self.stats["packets"] += 1
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                if "signature" in str(getattr(m, "reason", "")).lower():
+                    rejected_sig += 1
+                else:
+                    self.drops.drop("malformed")
+            elif kind == "UNKNOWN" or kind.startswith("UNKNOWN_"):
+                self.drops.drop("unknown_msgid")
+            else:
+                out.append(m)
+        bad = self.mav.bad_signatures - sig_before[0]
+        replay = self.mav.replays - sig_before[1]
+        unsigned = rejected_sig - bad - replay
+        for reason, n in (("bad_signature", bad), ("replayed", replay), ("unsigned", unsigned)):
+            if n > 0:
+                self.drops.drop(reason, n)
+        if self.transport is not None and self.transport.datagram and self.mav.buf_len() > 0:
+            self.drops.drop("truncated")
+            self._reset_parser()
+        return out
+
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self.mav.have_prefix_error = False
+
+    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
+        ok = target_system in (0, self.settings.sysid) and (
+            target_component is None or target_component in (0, self.settings.compid))
+        if not ok:
+            self.drops.drop("not_for_us")
+        return ok
+
+    def _handle(self, t, msg, inputs, requests, setpoints) -> bool:
+        """Act on one authenticated packet; True if it came from an allow-listed GCS."""
+        src = msg.get_srcSystem()
+        if src not in self.settings.gcs_sysids:
+            self.drops.drop("not_allowed_sysid")
+            return False
+        self.stats["accepted"] += 1
+        kind = msg.get_type()
+        try:
+            if kind == "HEARTBEAT":
+                self._gcs_hb_t = t
+            elif kind == "MANUAL_CONTROL":
+                if self._for_us(msg.target):
+                    inputs.append(self._manual_control(t, msg, src))
+            elif kind == "RC_CHANNELS_OVERRIDE":
+                if self._for_us(msg.target_system, msg.target_component):
+                    inputs.append(self._rc_override(t, msg, src))
+            elif kind == "SET_MODE":
+                if self._for_us(msg.target_system):
+                    self._set_mode_msg(t, msg, src, requests)
+            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+                if self._for_us(msg.target_system, msg.target_component):
+                    self._command_msg(t, msg, src, requests)
+            elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+                if self._for_us(msg.target_system, msg.target_component):
+                    sp = self._setpoint(t, msg)
+                    if sp is not None:
+                        setpoints.append(sp)
+            elif kind == "PARAM_REQUEST_LIST":
+                if self._for_us(msg.target_system, msg.target_component):
+                    self._param_queue = deque(range(len(self._params)))
+            elif kind == "PARAM_REQUEST_READ":
+                if self._for_us(msg.target_system, msg.target_component):
+                    self._param_read(msg)
+            elif kind == "PARAM_SET":
+                if self._for_us(msg.target_system, msg.target_component):
+                    self._param_set(msg)
+            elif kind == "SETUP_SIGNING":
+                if self._for_us(msg.target_system, msg.target_component):
+                    self.stats["unsupported_command"] += 1
+                    self.send_statustext("SETUP_SIGNING refused: install the key on the vehicle",
+                                         mavlink.MAV_SEVERITY_WARNING)
+            else:
+                self.stats["ignored"] += 1
+        except (ValueError, TypeError, OverflowError, AttributeError):
+            self.drops.drop("malformed")
+        return True
+
+    # --- operator input ----------------------------------------------------------------------
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        return self._seq
+
+    def _manual_control(self, t, msg, src) -> OperatorInput:
+        def axis(v, scale, offset=0.0):
+            if v == 32767:  # INT16_MAX: axis not in use
+                return 0.0
+            return float(np.clip((v - offset) / scale, -1.0, 1.0))
+
+        x, y, r = axis(msg.x, 1000.0), axis(msg.y, 1000.0), axis(msg.r, 1000.0)
+        z = -axis(msg.z, 500.0, 500.0)  # ArduSub throttle: 1000 = up; contract z positive down
+        buttons = (int(msg.buttons) & 0xFFFF) | ((int(getattr(msg, "buttons2", 0)) & 0xFFFF) << 16)
+        return OperatorInput(seq=self._next_seq(), t_sample=t, t_publish=t, axes=np.array([x, y, z, r]),
+                             buttons=buttons, source=src)
+
+    def _rc_override(self, t, msg, src) -> OperatorInput:
+        ch = self._rc.setdefault(src, [_PWM_NEUTRAL] * 6)
+        for i in range(6):
+            raw = int(getattr(msg, f"chan{i + 1}_raw"))
+            if raw == 65535:  # UINT16_MAX: ignore this field
+                continue
+            ch[i] = _PWM_NEUTRAL if raw == 0 else raw  # 0: released back to (absent) RC → neutral
+
+        def norm(pwm):
+            return float(np.clip((pwm - _PWM_NEUTRAL) / _PWM_SPAN, -1.0, 1.0))
+
+        # ArduSub map: 3 throttle (up +), 4 yaw, 5 forward, 6 lateral
+        axes = np.array([norm(ch[4]), norm(ch[5]), -norm(ch[2]), norm(ch[3])])
+        return OperatorInput(seq=self._next_seq(), t_sample=t, t_publish=t, axes=axes, buttons=0, source=src)
+
+    # --- requests ----------------------------------------------------------------------------
+    def _request(self, t, kind, mode, src, comp, requests, ack_command, what) -> None:
+        req = OperatorRequest(seq=self._next_seq(), t_sample=t, t_publish=t, kind=kind, mode=mode, source=src)
+        requests.append(req)
+        self._pending[(src, req.seq)] = (ack_command, src, comp, what, t)
+
+    def acknowledge(self, t: float, results) -> None:
+        """Answer the requests of a poll with the mode logic's verdicts.
+
+        Parameters
+        ----------
+        t : float
+            [s] loop time.
+        results : iterable of (source, seq, reason)
+            ``ModeDecision.request_results``: reason None = accepted, else the refusal; results for
+            requests that did not come through this link are ignored.
+        """
+        for source, seq, reason in results:
+            entry = self._pending.pop((int(source), int(seq)), None)
+            if entry is None:
+                continue
+            command, src, comp, what, _ = entry
+            # the refusal's text reaches the GCS as a STATUSTEXT through ModeDecision.events
+            self._ack(command, mavlink.MAV_RESULT_ACCEPTED if reason is None else mavlink.MAV_RESULT_DENIED, src, comp)
+        self._expire(t)
+
+    def _expire(self, t: float) -> None:
+        for key, (command, src, comp, what, t_req) in list(self._pending.items()):
+            if t - t_req > self.settings.ack_timeout_s:
+                del self._pending[key]
+                self.stats["ack_timeout"] += 1
+                self._ack(command, mavlink.MAV_RESULT_FAILED, src, comp)
+                self._deny(what, "no answer from the control loop")
+
+    def _ack(self, command: int, result: int, src: int, comp: int) -> None:
+        self.mav.command_ack_send(command, result, 0, 0, src, comp)
+
+    def _deny(self, what: str, reason: str) -> None:
+        self.send_statustext(f"{what}: {reason}", mavlink.MAV_SEVERITY_WARNING)
+
+    def _set_mode_msg(self, t, msg, src, requests) -> None:
+        comp = msg.get_srcComponent()
+        if not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, mavlink.MAV_RESULT_DENIED, src, comp)
+            self._deny("Mode change", "only custom modes are supported")
+            return
+        self._mode_request(t, int(msg.custom_mode), src, comp, requests, mavlink.MAVLINK_MSG_ID_SET_MODE)
+
+    def _mode_request(self, t, mode, src, comp, requests, ack_command) -> None:
+        if mode not in ARDUSUB_MODES.values():
+            self._ack(ack_command, mavlink.MAV_RESULT_DENIED, src, comp)
+            self._deny("Mode change", f"unknown mode {mode}")
+            return
+        self._request(t, OperatorRequest.SET_MODE, mode, src, comp, requests, ack_command, "Mode change")
+
+    def _command_msg(self, t, msg, src, requests) -> None:
+        cmd, comp = int(msg.command), msg.get_srcComponent()
+        p = [float(getattr(msg, f"param{i}")) for i in range(1, 5)]
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] not in (0.0, 1.0):
+                self._ack(cmd, mavlink.MAV_RESULT_DENIED, src, comp)
+                self._deny("Arm", f"param1 must be 0 or 1, got {p[0]}")
+                return
+            arm = p[0] == 1.0
+            kind = OperatorRequest.ARM if arm else OperatorRequest.DISARM
+            self._request(t, kind, 0, src, comp, requests, cmd, "Arm" if arm else "Disarm")
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                self._ack(cmd, mavlink.MAV_RESULT_DENIED, src, comp)
+                self._deny("Mode change", "only custom modes are supported")
+                return
+            if not math.isfinite(p[1]) or p[1] != int(p[1]):
+                self._ack(cmd, mavlink.MAV_RESULT_DENIED, src, comp)
+                self._deny("Mode change", f"bad mode {p[1]}")
+                return
+            self._mode_request(t, int(p[1]), src, comp, requests, cmd)
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or (
+                cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and p[0] == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION):
+            self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+            self._autopilot_version()
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and p[0] == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+            self._heartbeat()
+        else:
+            self.stats["unsupported_command"] += 1
+            self._ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)
+
+    def _autopilot_version(self) -> None:
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        self.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+
+    # --- setpoint ----------------------------------------------------------------------------
+    def _setpoint(self, t, msg) -> Setpoint | None:
+        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            self.drops.drop("setpoint_rejected")
+            self.send_statustext(f"Setpoint frame {msg.coordinate_frame} unsupported (use LOCAL_NED)",
+                                 mavlink.MAV_SEVERITY_WARNING)
+            return None
+        mask = int(msg.type_mask)
+        prev = self._last_setpoint
+        base = prev.eta if prev is not None else (self._estimate.eta if self._estimate is not None else None)
+        pos_ignored = [bool(mask & b) for b in (1, 2, 4)]
+        yaw_ignored = bool(mask & 1024)
+        if base is None and (any(pos_ignored) or yaw_ignored):
+            self.drops.drop("setpoint_rejected")
+            return None
+        eta = np.zeros(6) if base is None else np.array(base, dtype=float)
+        eta[3:5] = 0.0  # level
+        for i, name in enumerate(("x", "y", "z")):
+            if not pos_ignored[i]:
+                eta[i] = float(getattr(msg, name))
+        if not yaw_ignored:
+            eta[5] = float(msg.yaw)
+        eta_dot = np.zeros(6)
+        for i, (name, bit) in enumerate((("vx", 8), ("vy", 16), ("vz", 32))):
+            if not mask & bit:
+                eta_dot[i] = float(getattr(msg, name))
+        if not mask & 2048:
+            eta_dot[5] = float(msg.yaw_rate)
+        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(eta_dot))):
+            self.drops.drop("setpoint_rejected")
+            return None
+        sp = Setpoint(seq=self._next_seq(), t_sample=t, t_publish=t, eta=eta, eta_dot=eta_dot)
+        self._last_setpoint = sp
+        return sp
+
+    # --- parameters --------------------------------------------------------------------------
+    @staticmethod
+    def _table(parameters) -> list[_Param]:
+        out, seen = [], set()
+        for p in parameters:
+            name = str(p.name)
+            if not name or len(name) > 16 or not name.isascii() or name in seen:
+                raise ValueError(f"parameter name {name!r} must be unique ASCII of 1..16 characters")
+            lo, hi, v = float(p.min), float(p.max), float(p.value)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= v <= hi):
+                raise ValueError(f"parameter {name}: value {v} outside [{lo}, {hi}]")
+            seen.add(name)
+            out.append(_Param(name, _f32(v), lo, hi, p.apply))
+        return out
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """Current parameter values as the link reports them (float32)."""
+        return {p.name: p.value for p in self._params}
+
+    def _param_value(self, i: int) -> None:
+        p = self._params[i]
+        self.mav.param_value_send(p.name.encode("ascii"), p.value, mavlink.MAV_PARAM_TYPE_REAL32,
+                                  len(self._params), i)
+
+    def _stream_params(self) -> None:
+        for _ in range(min(self.settings.param_burst, len(self._param_queue))):
+            self._param_value(self._param_queue.popleft())
+
+    def _param_read(self, msg) -> None:
+        i = int(msg.param_index)
+        if i < 0:
+            i = self._param_index.get(str(msg.param_id), -1)
+        if 0 <= i < len(self._params):
+            self._param_value(i)
+        else:
+            self.stats["ignored"] += 1
+
+    def _param_set(self, msg) -> None:
+        name = str(msg.param_id)
+        i = self._param_index.get(name)
+        if i is None:
+            self.stats["ignored"] += 1
+            self.send_statustext(f"PARAM_SET {name}: unknown parameter", mavlink.MAV_SEVERITY_WARNING)
+            return
+        p = self._params[i]
+        v = float(msg.param_value)
+        reason = None
+        if not math.isfinite(v):
+            reason = "not a finite number"
+        elif v < _f32(p.lo) or v > _f32(p.hi):
+            reason = f"outside [{p.lo:g}, {p.hi:g}]"
+        elif p.apply is not None:
+            try:
+                p.apply(v)
+            except (ValueError, TypeError, ArithmeticError) as exc:
+                reason = str(exc) or type(exc).__name__
+        if reason is None:
+            p.value = _f32(v)
+        else:
+            self.stats["param_refused"] += 1
+            self.send_statustext(f"PARAM_SET {name}={v:g} refused: {reason}", mavlink.MAV_SEVERITY_WARNING)
+        self._param_value(i)
+
+    # --- telemetry ---------------------------------------------------------------------------
+    def _clock(self, t: float) -> None:
+        if self._t0 is None:
+            self._t0 = t
+
+    def _boot_ms(self, t: float) -> int:
+        return int(max(t - (self._t0 if self._t0 is not None else t), 0.0) * 1000) & 0xFFFFFFFF
+
+    def _signing_now(self) -> int:
+        return int(max(self._wall() - _SIGNING_EPOCH, 0.0) * 100_000)
+
+    def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """Queue a STATUSTEXT (sent on the next :meth:`send_telemetry`, chunked at 50 bytes)."""
+        if len(self._text) >= self.settings.statustext_queue:
+            self._text.popleft()
+            self.drops.drop("statustext_dropped")
+        self._text.append((str(text), int(severity)))
+
+    def _flush_text(self) -> None:
+        while self._text:
+            text, severity = self._text.popleft()
+            raw = text.encode("ascii", "replace")
+            chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
+            if len(chunks) == 1:
+                self.mav.statustext_send(severity, chunks[0], 0, 0)
+                continue
+            self._text_id = self._text_id % 65535 + 1
+            for n, c in enumerate(chunks):
+                self.mav.statustext_send(severity, c, self._text_id, n)
+
+    def _heartbeat(self) -> None:
+        st = self._status
+        armed = bool(st is not None and st.armed)
+        mode = int(st.mode) if st is not None else ARDUSUB_MODES["MANUAL"]
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if mode != ARDUSUB_MODES["MANUAL"]:
+            base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if mode in (ARDUSUB_MODES["GUIDED"], ARDUSUB_MODES["AUTO"]):
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+        if armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if not armed:
+            state = mavlink.MAV_STATE_STANDBY
+        elif st.failsafe:
+            state = mavlink.MAV_STATE_CRITICAL
+        else:
+            state = mavlink.MAV_STATE_ACTIVE
+        self.mav.heartbeat_send(mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, state)
+
+    def send_telemetry(self, t: float, estimate: Estimate | None = None, status: ControlStatus | None = None,
+                       command: ThrusterCommand | None = None, events: Sequence[str] = ()) -> None:
+        """Send what is due at ``t``: HEARTBEAT, telemetry at its rates, queued STATUSTEXT, parameters.
+
+        Any argument may be None (the last one given is reused). ``events`` are sent as STATUSTEXT.
+        """
+        self._clock(t)
+        if estimate is not None:
+            self._estimate = estimate
+        if status is not None:
+            self._status = status
+        if command is not None:
+            self._command = command
+        for e in events:
+            self.send_statustext(e, mavlink.MAV_SEVERITY_NOTICE)
+        if self.transport is None:
+            return
+        errors0 = self._writer.errors
+        s = self.settings
+        if self._due("hb", t, 1.0 / s.heartbeat_rate_hz):
+            if s.signing_key is not None:  # keep the signing clock at least at wall time
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp, self._signing_now())
+            self._heartbeat()
+        if self._due("tel", t, 1.0 / s.telemetry_rate_hz):
+            self._fast_telemetry(t)
+        if self._due("sys", t, 1.0 / s.sys_status_rate_hz):
+            self._sys_status()
+        self._flush_text()
+        self._stream_params()
+        if self._writer.errors > errors0:
+            self.drops.drop("send_error", self._writer.errors - errors0)
+
+    def _due(self, key: str, t: float, period: float) -> bool:
+        """Fixed-rate schedule without drift; after a gap it restarts (never a catch-up burst)."""
+        if t < self._next[key]:
+            return False
+        n = self._next[key] + period
+        self._next[key] = n if n > t else t + period
+        return True
+
+    def _fast_telemetry(self, t: float) -> None:
+        ms = self._boot_ms(t)
+        e, st, cmd = self._estimate, self._status, self._command
+        if e is not None:
+            phi, theta, psi = (float(a) for a in e.eta[3:6])
+            u, v, w, p, q, r = (float(a) for a in e.nu)
+            self.mav.attitude_send(ms, phi, theta, psi, p, q, r)
+            vn = _rotation_zyx(phi, theta, psi) @ np.array([u, v, w])
+            self.mav.local_position_ned_send(ms, *(float(a) for a in e.eta[0:3]), *(float(a) for a in vn))
+            heading = int(round(math.degrees(psi))) % 360
+            throttle = 0
+            if cmd is not None and cmd.armed:
+                throttle = int(round(min(float(np.mean(np.abs(cmd.normalized))), 1.0) * 100))
+            self.mav.vfr_hud_send(float(np.hypot(u, v)), float(np.hypot(vn[0], vn[1])), heading, throttle,
+                                  -float(e.eta[2]), -float(vn[2]))
+        if cmd is not None:
+            n = np.clip(np.asarray(cmd.normalized, dtype=float), -1.0, 1.0)
+            pwm = [int(round(_PWM_NEUTRAL + _PWM_SPAN * x)) if cmd.armed else _PWM_NEUTRAL for x in n[:8]]
+            pwm += [0] * (16 - len(pwm))
+            self.mav.servo_output_raw_send(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm)
+        if st is not None:
+            for name, value in (("rho0", st.rho[0]), ("rho1", st.rho[1]), ("rho2", st.rho[2]),
+                                ("s_norm", st.s_norm)):
+                self.mav.named_value_float_send(ms, name.encode("ascii"), float(value))
+
+    def _sys_status(self) -> None:
+        e, st = self._estimate, self._status
+        gyro, accel, pressure = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO, mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+                                 mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+        ahrs, motors = mavlink.MAV_SYS_STATUS_AHRS, mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        present = gyro | accel | pressure | ahrs | motors
+        # no fence: its health bit set as ArduPilot does (MAVProxy reports a breach otherwise)
+        health = present | mavlink.MAV_SYS_STATUS_GEOFENCE
+        if e is not None:
+            if e.sensor_flags & 0b010:
+                health &= ~(gyro | accel)
+            if e.sensor_flags & 0b100:
+                health &= ~pressure
+            if e.health != 0:
+                health &= ~ahrs
+        else:
+            health &= ~ahrs
+        load = 0
+        if st is not None and st.period > 0:
+            load = int(min(st.compute / st.period, 1.0) * 1000)
+        dropped = sum(self.drops[k] for k in ("malformed", "truncated", "unsigned", "bad_signature", "replayed"))
+        total = max(self.stats["packets"] + self.drops["truncated"], 1)
+        self.mav.sys_status_send(present, present, health, load, 65535, -1, -1,
+                                 min(int(10000 * dropped / total), 10000), min(dropped, 65535), 0, 0, 0, 0)
+
+
+def _rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R^n_b (Fossen 2021 eq. 2.18) for the earth-frame velocity in LOCAL_POSITION_NED."""
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array([[cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
+                     [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
+                     [-st, ct * sf, ct * cf]])

@@ -1,0 +1,654 @@
+"""MAVLink operator link against real clients over loopback UDP (drivers.mavlink.operator_link; issue 6).
+
+A plain pymavlink client plays the ground station in most tests; MAVProxy itself drives the link in
+the tests at the end. No control loop is needed: the mode machine of rov_hil.control.modes stands
+in for the control core, fed with a fixed healthy estimate.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import select
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from drivers.mavlink.operator_link import LinkSettings, OperatorLink, key_from_passphrase, load_link_settings
+from rov_hil.contract.messages import ControlStatus, Estimate, OperatorRequest, ThrusterCommand
+from rov_hil.control.modes import Failsafe, Mode, ModeMachine, ModeSettings, TickInputs, TunableParameter
+from rov_hil.errors import ConfigError
+
+KEY = key_from_passphrase("correct horse battery staple")
+HOST = "127.0.0.1"
+
+
+class Gcs:
+    """A minimal ground station: a UDP socket and a pymavlink MAVLink 2 codec (optionally signing)."""
+
+    def __init__(self, link_addr, sysid=255, compid=190, key=None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((HOST, 0))
+        self.sock.setblocking(False)
+        self.addr = tuple(link_addr)
+        self.tx = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
+        self.rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.rx.robust_parsing = True
+        self.sent: list[bytes] = []
+        if key is not None:
+            for m in (self.tx, self.rx):
+                m.signing.secret_key = key
+                m.signing.sign_outgoing = True
+                m.signing.link_id = 1
+                m.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+
+    def write(self, buf):
+        self.sent.append(bytes(buf))
+        self.sock.sendto(bytes(buf), self.addr)
+
+    def raw(self, data: bytes):
+        self.sock.sendto(data, self.addr)
+
+    def receive(self, timeout=0.3, until=None):
+        """Messages that arrive within ``timeout`` s (stops early once ``until(msgs)`` is true)."""
+        out, deadline = [], time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            r, _, _ = select.select([self.sock], [], [], max(deadline - time.monotonic(), 0.0))
+            if not r:
+                break
+            data = self.sock.recv(65535)
+            out += [m for m in (self.rx.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+            if until is not None and until(out):
+                break
+        return out
+
+    def close(self):
+        self.sock.close()
+
+
+def of(msgs, kind):
+    return [m for m in msgs if m.get_type() == kind]
+
+
+def settle():
+    time.sleep(0.03)  # loopback delivery
+
+
+@pytest.fixture
+def machine():
+    return ModeMachine(ModeSettings(stick_deadband=0.0))
+
+
+@pytest.fixture
+def link(machine):
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=machine.parameters()) as lk:
+        yield lk
+
+
+@pytest.fixture
+def gcs(link):
+    g = Gcs(link.local_address)
+    yield g
+    g.close()
+
+
+def cycle(link, machine, t, health=0, eta=None, send=True):
+    """One control tick: poll → mode logic → acknowledge → telemetry. Returns (poll, decision)."""
+    res = link.poll(t)
+    d = machine.update(TickInputs(t=t, eta=np.zeros(6) if eta is None else eta, estimate_health=health,
+                                  operator_inputs=res.inputs, requests=res.requests, setpoint=res.setpoint,
+                                  gcs_heartbeat_t=res.gcs_heartbeat_t))
+    link.acknowledge(t, d.request_results)
+    if send:
+        link.send_telemetry(t, Estimate(health=health), ControlStatus(mode=int(d.mode), armed=int(d.armed),
+                                                                      failsafe=d.failsafe_bits),
+                            ThrusterCommand(armed=int(d.armed)), d.events)
+    return res, d
+
+
+def hello(gcs, link, machine, t=0.0):
+    gcs.tx.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    settle()
+    return cycle(link, machine, t)
+
+
+def arm_cmd(gcs, value=1, target=1):
+    gcs.tx.command_long_send(target, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, value, 0, 0, 0, 0, 0, 0)
+
+
+def statustexts(msgs):
+    """STATUSTEXT lines with MAVLink 2 chunks (same nonzero id) joined."""
+    out, chunks = [], {}
+    for m in of(msgs, "STATUSTEXT"):
+        if m.id == 0:
+            out.append(m.text)
+        else:
+            chunks.setdefault(m.id, []).append(m.text)
+    return out + ["".join(c) for c in chunks.values()]
+
+
+def acks(msgs, command):
+    return [m.result for m in of(msgs, "COMMAND_ACK") if m.command == command]
+
+
+# --- heartbeat, inputs, requests ------------------------------------------------------------
+def test_heartbeat_looks_like_ardusub(link, gcs, machine):
+    hello(gcs, link, machine)
+    hb = of(gcs.receive(), "HEARTBEAT")
+    assert hb and hb[0].type == mavlink.MAV_TYPE_SUBMARINE and hb[0].autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb[0].base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb[0].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb[0].custom_mode == 19
+    link.send_telemetry(2.0, status=ControlStatus(mode=16, armed=1))
+    hb = of(gcs.receive(), "HEARTBEAT")
+    assert hb[0].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb[0].custom_mode == 16
+    assert hb[0].system_status == mavlink.MAV_STATE_ACTIVE
+
+
+def test_manual_control_maps_to_contract_axes(link, gcs):
+    gcs.tx.manual_control_send(1, 500, -1000, 1000, 250, 0b101)  # z 1000 = full up
+    gcs.tx.manual_control_send(1, 0, 0, 0, 0, 0)  # z 0 = full down
+    gcs.tx.manual_control_send(1, 32767, 0, 500, 32767, 0)  # INT16_MAX = axis unused
+    gcs.tx.manual_control_send(7, 1000, 0, 500, 0, 0)  # for another vehicle
+    settle()
+    res = link.poll(1.0)
+    assert [i.source for i in res.inputs] == [255, 255, 255]
+    np.testing.assert_allclose(res.inputs[0].axes, [0.5, -1.0, -1.0, 0.25])
+    assert res.inputs[0].buttons == 0b101 and res.inputs[0].t_sample == 1.0
+    np.testing.assert_allclose(res.inputs[1].axes, [0.0, 0.0, 1.0, 0.0])
+    np.testing.assert_allclose(res.inputs[2].axes, [0.0, 0.0, 0.0, 0.0])
+    assert link.drops["not_for_us"] == 1
+
+
+def test_rc_override_uses_ardusub_channel_map(link, gcs):
+    # channels 1 pitch, 2 roll, 3 throttle, 4 yaw, 5 forward, 6 lateral
+    gcs.tx.rc_channels_override_send(1, 1, 1900, 1100, 1900, 1600, 1700, 1300, 0, 0)
+    gcs.tx.rc_channels_override_send(1, 1, 65535, 65535, 65535, 65535, 65535, 0, 0, 0)
+    settle()
+    a, b = link.poll(1.0).inputs
+    np.testing.assert_allclose(a.axes, [0.5, -0.5, -1.0, 0.25])  # throttle up is z < 0
+    np.testing.assert_allclose(b.axes, [0.5, 0.0, -1.0, 0.25])  # 65535 keeps, 0 releases to neutral
+
+
+def test_arm_mode_and_disarm_are_acknowledged_after_the_tick(link, gcs, machine):
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    arm_cmd(gcs)
+    gcs.tx.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                             16, 0, 0, 0, 0, 0)
+    settle()
+    res, d = cycle(link, machine, 0.1)
+    assert [r.kind for r in res.requests] == [OperatorRequest.ARM, OperatorRequest.SET_MODE]
+    assert d.armed and d.mode == Mode.POSHOLD
+    msgs = gcs.receive(until=lambda m: len(of(m, "COMMAND_ACK")) >= 2)
+    assert acks(msgs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
+    assert acks(msgs, mavlink.MAV_CMD_DO_SET_MODE) == [mavlink.MAV_RESULT_ACCEPTED]
+    gcs.tx.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 19)  # SET_MODE message, as QGC sends
+    arm_cmd(gcs, 0)
+    settle()
+    _, d = cycle(link, machine, 0.2)
+    assert not d.armed and d.mode == Mode.MANUAL and d.control == "off"
+    msgs = gcs.receive(until=lambda m: len(of(m, "COMMAND_ACK")) >= 2)
+    assert acks(msgs, mavlink.MAVLINK_MSG_ID_SET_MODE) == [mavlink.MAV_RESULT_ACCEPTED]
+    assert acks(msgs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
+
+
+def test_refused_requests_are_denied_with_a_reason(link, gcs, machine):
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    arm_cmd(gcs)
+    settle()
+    _, d = cycle(link, machine, 0.1, health=2)
+    assert not d.armed
+    msgs = gcs.receive(until=lambda m: of(m, "COMMAND_ACK") and of(m, "STATUSTEXT"))
+    assert acks(msgs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_DENIED]
+    assert any("estimate unhealthy" in m.text for m in of(msgs, "STATUSTEXT"))
+    gcs.tx.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 7, 0, 0, 0, 0, 0)  # no mode 7
+    gcs.tx.command_long_send(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0)
+    arm_cmd(gcs, 0.5)
+    settle()
+    res, _ = cycle(link, machine, 0.2)
+    assert res.requests == []
+    msgs = gcs.receive(until=lambda m: len(of(m, "COMMAND_ACK")) >= 3)
+    assert acks(msgs, mavlink.MAV_CMD_DO_SET_MODE) == [mavlink.MAV_RESULT_DENIED]
+    assert acks(msgs, mavlink.MAV_CMD_NAV_TAKEOFF) == [mavlink.MAV_RESULT_UNSUPPORTED]
+    assert acks(msgs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_DENIED]
+
+
+def test_request_nobody_answers_is_acked_failed(link, gcs, machine):
+    hello(gcs, link, machine)
+    arm_cmd(gcs)
+    settle()
+    assert len(link.poll(1.0).requests) == 1  # the loop never acknowledges
+    link.poll(1.5)
+    assert not acks(gcs.receive(0.1), mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+    link.poll(2.01)
+    assert acks(gcs.receive(), mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_FAILED]
+
+
+def test_setpoint_local_ned(link, gcs):
+    gcs.tx.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b0000_1100_0000,
+                                              3.0, 2.5, 2.0, 0.1, 0.2, 0.3, 0, 0, 0, 1.0, 0.05)
+    settle()
+    sp = link.poll(1.0).setpoint
+    np.testing.assert_allclose(sp.eta, [3.0, 2.5, 2.0, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(sp.eta_dot, [0.1, 0.2, 0.3, 0.0, 0.0, 0.05])
+    gcs.tx.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_BODY_NED, 0, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0)
+    gcs.tx.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0, math.nan, 1, 1,
+                                              0, 0, 0, 0, 0, 0, 0, 0)
+    settle()
+    assert link.poll(1.1).setpoint is None and link.drops["setpoint_rejected"] == 2
+
+
+# --- parameters -----------------------------------------------------------------------------
+def test_parameter_protocol_list_read_set_and_refuse(machine):
+    applied = []
+    gain = TunableParameter("ASMC_KPD_X", 40.0, 0.0, 200.0, applied.append)
+    table = machine.parameters() + [gain]
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", param_burst=5), parameters=table) as link:
+        g = Gcs(link.local_address)
+        g.tx.param_request_list_send(1, 1)
+        settle()
+        for k in range(10):  # streamed param_burst at a time
+            link.poll(0.01 * k)
+        values = of(g.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= len(table)), "PARAM_VALUE")
+        assert sorted(v.param_index for v in values) == list(range(len(table)))
+        assert all(v.param_count == len(table) for v in values)
+        assert {v.param_id: v.param_value for v in values}["FS_GCS_TIMEOUT"] == 5.0
+        g.tx.param_request_read_send(1, 1, b"ASMC_KPD_X", -1)
+        g.tx.param_set_send(1, 1, b"ASMC_KPD_X", 55.5, mavlink.MAV_PARAM_TYPE_REAL32)
+        g.tx.param_set_send(1, 1, b"ASMC_KPD_X", 1e6, mavlink.MAV_PARAM_TYPE_REAL32)  # out of range
+        g.tx.param_set_send(1, 1, b"FS_EKF_ACTION", 5.0, mavlink.MAV_PARAM_TYPE_REAL32)  # poshold cannot cure it
+        g.tx.param_set_send(1, 1, b"FS_GCS_TIMEOUT", 2.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        settle()
+        link.poll(1.0)
+        link.send_telemetry(1.0)
+        msgs = g.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= 5 and
+                         sum("refused" in t for t in statustexts(m)) >= 2)
+        pv = [(m.param_id, m.param_value) for m in of(msgs, "PARAM_VALUE")]
+        assert pv == [("ASMC_KPD_X", 40.0), ("ASMC_KPD_X", 55.5), ("ASMC_KPD_X", 55.5),
+                      ("FS_EKF_ACTION", 7.0), ("FS_GCS_TIMEOUT", 2.0)]
+        assert applied == [55.5] and machine.failsafe.gcs.timeout_s == 2.0
+        texts = statustexts(msgs)
+        assert any("ASMC_KPD_X" in t and "refused" in t for t in texts)
+        assert any("FS_EKF_ACTION" in t and "refused" in t for t in texts)
+        assert link.parameters["ASMC_KPD_X"] == 55.5 and link.stats["param_refused"] == 2
+        g.close()
+
+
+# --- telemetry ------------------------------------------------------------------------------
+def test_telemetry_from_contract_payloads(link, gcs, machine):
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    est = Estimate(eta=np.array([1.0, 2.0, 3.0, 0.1, -0.2, math.pi / 2]), nu=np.array([1.0, 0, 0, 0.01, 0.02, 0.03]),
+                   sensor_flags=0b100)
+    st = ControlStatus(mode=16, armed=1, rho=np.array([0.5, 0.25, 0.125]), s_norm=0.75, period=0.005, compute=0.001)
+    cmd = ThrusterCommand(armed=1, normalized=np.array([0.5, -0.5, 0, 0, 1, -1, 0.25, 0]))
+    link.send_telemetry(5.0, est, st, cmd, events=["mode MANUAL -> POSHOLD (request from sysid 255)",
+                                                   "x" * 120])
+    msgs = gcs.receive(until=lambda m: len(of(m, "STATUSTEXT")) >= 4 and of(m, "SYS_STATUS"))
+    att = of(msgs, "ATTITUDE")[0]
+    assert (att.roll, att.pitch, att.yawspeed) == pytest.approx((0.1, -0.2, 0.03), abs=1e-6)
+    lp = of(msgs, "LOCAL_POSITION_NED")[0]
+    R = np.array([[math.cos(-0.2), 0, math.sin(-0.2)], [0, 1, 0], [-math.sin(-0.2), 0, math.cos(-0.2)]])
+    vn = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]]) @ R @ np.array([1.0, 0, 0])  # Rz(90°) Ry(θ), φ irrelevant
+    assert (lp.x, lp.y, lp.z) == pytest.approx((1.0, 2.0, 3.0))
+    assert (lp.vx, lp.vy, lp.vz) == pytest.approx(tuple(vn), abs=1e-6)
+    hud = of(msgs, "VFR_HUD")[0]
+    assert hud.heading == 90 and hud.alt == pytest.approx(-3.0) and hud.climb == pytest.approx(-vn[2], abs=1e-6)
+    servo = of(msgs, "SERVO_OUTPUT_RAW")[0]
+    assert [servo.servo1_raw, servo.servo2_raw, servo.servo5_raw, servo.servo6_raw, servo.servo7_raw] == \
+        [1700, 1300, 1900, 1100, 1600]
+    nvf = {m.name: m.value for m in of(msgs, "NAMED_VALUE_FLOAT")}
+    assert nvf == {"rho0": 0.5, "rho1": 0.25, "rho2": 0.125, "s_norm": 0.75}
+    ss = of(msgs, "SYS_STATUS")[0]
+    assert ss.load == 200 and not ss.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    assert ss.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_AHRS
+    texts = of(msgs, "STATUSTEXT")
+    assert texts[0].text.startswith("mode MANUAL -> POSHOLD") and texts[0].id == 0
+    chunks = [t for t in texts if t.id != 0]
+    assert [c.chunk_seq for c in chunks] == [0, 1, 2] and "".join(c.text for c in chunks) == "x" * 120
+    link.send_telemetry(6.0, command=ThrusterCommand(armed=0, normalized=np.ones(8)))
+    servo = of(gcs.receive(), "SERVO_OUTPUT_RAW")[0]
+    assert servo.servo1_raw == 1500 and servo.servo8_raw == 1500  # disarmed → neutral, whatever the array
+
+
+def test_telemetry_rates_are_bounded(link, gcs, machine):
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    for k in range(200):  # 1 s of ticks at 200 Hz
+        link.send_telemetry(1.0 + k * 0.005, Estimate(), ControlStatus(), ThrusterCommand())
+    msgs = gcs.receive(0.3)
+    assert len(of(msgs, "HEARTBEAT")) == 1 and 10 <= len(of(msgs, "ATTITUDE")) <= 11
+    assert 2 <= len(of(msgs, "SYS_STATUS")) <= 3
+
+
+# --- security -------------------------------------------------------------------------------
+def test_other_sysid_neither_commands_nor_counts_as_heartbeat(link, gcs, machine):
+    hello(gcs, link, machine)  # the allow-listed GCS at t = 0
+    rogue = Gcs(link.local_address, sysid=42)
+    arm_cmd(rogue)
+    rogue.tx.manual_control_send(1, 1000, 0, 500, 0, 0)
+    settle()
+    res, d = cycle(link, machine, 0.1)
+    assert res.requests == [] and res.inputs == [] and not d.armed and link.drops["not_allowed_sysid"] == 2
+    arm_cmd(gcs)  # the real GCS arms
+    settle()
+    _, d = cycle(link, machine, 0.2)
+    assert d.armed
+    fired = None
+    for k in range(1, 80):  # then only the rogue keeps sending heartbeats, every 0.1 s
+        t = 0.2 + 0.1 * k
+        rogue.tx.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        time.sleep(0.002)
+        res, d = cycle(link, machine, t, send=False)
+        assert res.gcs_heartbeat_t == 0.0
+        if d.failsafe_bits & Failsafe.GCS:
+            fired = t
+            break
+    # silence counts from the later of the last allow-listed heartbeat (0 s) and arming (0.2 s)
+    assert fired is not None and 5.2 < fired <= 5.2 + 0.1 + 1e-9
+    assert d.mode == Mode.POSHOLD
+    assert not rogue.receive(0.1)  # and it is not sent telemetry either
+    rogue.close()
+
+
+@pytest.fixture
+def signed_link(machine):
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", signing_key=KEY), parameters=machine.parameters()) as lk:
+        yield lk
+
+
+def test_signing_unsigned_arm_refused_signed_accepted(signed_link, machine):
+    link = signed_link
+    plain = Gcs(link.local_address)
+    hello(plain, link, machine)
+    arm_cmd(plain)
+    plain.tx.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 16)
+    settle()
+    res, d = cycle(link, machine, 0.1)
+    assert res.requests == [] and res.gcs_heartbeat_t is None and not d.armed
+    assert link.drops["unsigned"] == 3 and not plain.receive(0.1)  # unsigned peers get nothing back
+    wrong = Gcs(link.local_address, key=key_from_passphrase("wrong"))
+    arm_cmd(wrong)
+    settle()
+    res, _ = cycle(link, machine, 0.2)
+    assert res.requests == [] and link.drops["bad_signature"] == 1
+    good = Gcs(link.local_address, key=KEY)
+    hello(good, link, machine, 0.3)
+    arm_cmd(good)
+    good.tx.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 16)
+    settle()
+    res, d = cycle(link, machine, 0.4)
+    assert len(res.requests) == 2 and d.armed and d.mode == Mode.POSHOLD
+    msgs = good.receive(until=lambda m: len(of(m, "COMMAND_ACK")) >= 2)
+    assert good.rx.signing.goodsig_count > 0 and good.rx.signing.badsig_count == 0  # the vehicle signs too
+    assert acks(msgs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
+    for g in (plain, wrong, good):
+        g.close()
+
+
+def test_signing_replay_and_forged_timestamp(signed_link, machine):
+    link = signed_link
+    good = Gcs(link.local_address, key=KEY)
+    arm_cmd(good)
+    settle()
+    assert len(link.poll(0.1).requests) == 1
+    good.raw(good.sent[-1])  # replay the exact packet
+    settle()
+    assert link.poll(0.2).requests == [] and link.drops["replayed"] == 1
+    # a forged packet for the same stream with a far-future timestamp and a garbage signature
+    forged = bytearray(good.sent[-1])
+    forged[-12:-6] = (2**47).to_bytes(6, "little")
+    forged[-6:] = b"\x00" * 6
+    good.raw(bytes(forged))
+    arm_cmd(good)  # the genuine next packet must still be accepted
+    settle()
+    res = link.poll(0.3)
+    assert link.drops["bad_signature"] == 1 and len(res.requests) == 1
+    good.close()
+
+
+def test_setup_signing_is_refused(signed_link, machine):
+    good = Gcs(signed_link.local_address, key=KEY)
+    hello(good, signed_link, machine)
+    good.tx.setup_signing_send(1, 1, [7] * 32, 0)
+    settle()
+    signed_link.poll(0.1)
+    signed_link.send_telemetry(0.1)
+    msgs = good.receive(until=lambda m: of(m, "STATUSTEXT"))
+    assert any("SETUP_SIGNING refused" in m.text for m in of(msgs, "STATUSTEXT"))
+    assert signed_link.mav.signing.secret_key == KEY
+    good.close()
+
+
+# --- robustness -----------------------------------------------------------------------------
+def test_malformed_input_is_counted_and_never_crashes(link, gcs, machine):
+    rng = np.random.default_rng(2024)
+    hello(gcs, link, machine)
+    good = gcs.sent[-1]
+    arm_cmd(gcs)
+    arm = gcs.sent[-1]
+    sent = 0
+    for k in range(300):
+        kind = k % 4
+        if kind == 0:
+            data = rng.integers(0, 256, int(rng.integers(1, 400)), dtype=np.uint8).tobytes()
+        elif kind == 1:
+            data = arm[: int(rng.integers(1, len(arm)))]  # truncated
+        elif kind == 2:
+            b = bytearray(arm)
+            b[int(rng.integers(1, len(b)))] ^= 0xFF  # flipped byte: CRC or header broken
+            data = bytes(b)
+        else:
+            data = b"\xfd" + rng.integers(0, 256, int(rng.integers(5, 60)), dtype=np.uint8).tobytes()
+        gcs.raw(data)
+        sent += 1
+        if k % 50 == 49:
+            settle()
+            res = link.poll(0.01 * k)
+            assert all(r.kind in (OperatorRequest.ARM,) for r in res.requests)
+    settle()
+    link.poll(5.0)
+    assert link.drops["malformed"] + link.drops["truncated"] > 100
+    gcs.raw(good)
+    gcs.tx.manual_control_send(1, 1000, 0, 500, 0, 0)
+    settle()
+    res = link.poll(6.0)
+    assert res.gcs_heartbeat_t == 6.0 and len(res.inputs) == 1  # still working
+
+
+# --- configuration and transports -----------------------------------------------------------
+def test_link_settings_from_config(tmp_path):
+    s = load_link_settings("default")
+    assert s.url == "udpin:127.0.0.1:14550" and s.signing_key is None and s.gcs_sysids == frozenset({255})
+    kf = tmp_path / "signing.key"
+    kf.write_text("correct horse battery staple\n")
+    cfg = tmp_path / "op.toml"
+    cfg.write_text(f'[operator]\nsigning_passphrase_file = "{kf}"\ngcs_sysids = [200, 255]\n')
+    s = load_link_settings(cfg, url="udpout:127.0.0.1:14551")
+    assert s.signing_key == hashlib.sha256(b"correct horse battery staple").digest() == KEY
+    assert s.url == "udpout:127.0.0.1:14551" and s.gcs_sysids == frozenset({200, 255})
+
+
+@pytest.mark.parametrize("text, match", [
+    ('[operator]\nsigning_passphrase_file = "missing.key"\n', "signing_passphrase_file"),
+    ('[operator]\nurl = "udpout:255.255.255.255:14550"\n', "broadcast"),
+    ('[operator]\nurl = "udpin:224.0.0.1:14550"\n', "multicast"),
+    ('[operator]\nurl = "serial"\n', "expected udpin"),
+    ('[operator]\ngcs_sysids = [1]\n', "own sysid"),
+    ('[operator]\nheartbeat_hz = 1\n', "unknown key"),
+])
+def test_bad_link_config_refused(tmp_path, text, match):
+    p = tmp_path / "op.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_link_settings(p)
+
+
+def test_udpout_talks_first_and_ignores_other_addresses(machine):
+    gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs_sock.bind((HOST, 0))
+    port = gcs_sock.getsockname()[1]
+    with OperatorLink(LinkSettings(url=f"udpout:{HOST}:{port}")) as link:
+        link.send_telemetry(0.0)
+        r, _, _ = select.select([gcs_sock], [], [], 1.0)
+        data, vehicle_addr = gcs_sock.recvfrom(65535)
+        rx = mavlink.MAVLink(None)
+        assert of(rx.parse_buffer(data), "HEARTBEAT")
+        g = Gcs(vehicle_addr)  # right sysid, but from another address than the configured peer
+        arm_cmd(g)
+        settle()
+        assert link.poll(0.1).requests == [] and link.drops["foreign_address"] == 1
+        tx = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        gcs_sock.sendto(tx.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                        .pack(tx), vehicle_addr)
+        settle()
+        assert len(link.poll(0.2).requests) == 1
+        g.close()
+    gcs_sock.close()
+
+
+def test_tcpin_link(machine):
+    with OperatorLink(LinkSettings(url=f"tcpin:{HOST}:0"), parameters=machine.parameters()) as link:
+        host, port = link.local_address
+        assert port > 0 and link.poll(0.0).requests == []  # no client yet: returns at once
+        c = socket.create_connection((host, port), timeout=2.0)
+        tx = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        settle()
+        link.poll(0.05)  # accepts the connection
+        c.sendall(tx.heartbeat_encode(6, 8, 0, 0, 0).pack(tx)
+                  + tx.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(tx))
+        settle()
+        _, d = cycle(link, machine, 0.1)
+        assert d.armed
+        rx = mavlink.MAVLink(None)
+        c.settimeout(1.0)
+        msgs = rx.parse_buffer(c.recv(65535)) or []
+        assert acks(msgs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
+        c.close()
+
+
+# --- MAVProxy -------------------------------------------------------------------------------
+MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
+needs_mavproxy = pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy is not installed next to python")
+
+
+class Vehicle:
+    """The link and the mode machine run as a control loop in wall-clock time at ~100 Hz."""
+
+    def __init__(self, link, machine):
+        self.link, self.machine, self.t0 = link, machine, time.monotonic()
+        self.inputs, self.requests, self.decisions = [], [], []
+
+    def run_until(self, pred, timeout, proc=None):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            t = time.monotonic() - self.t0
+            res, d = cycle(self.link, self.machine, t)
+            self.inputs += res.inputs
+            self.requests += res.requests
+            self.decisions.append(d)
+            if proc is not None:
+                proc.drain()
+            if pred(d):
+                return d
+            time.sleep(0.01)
+        return None
+
+
+class MavProxy:
+    """MAVProxy in a child process, with non-blocking reads of its console output."""
+
+    def __init__(self, port, *args, interactive=False, cwd=None):
+        cmd = [sys.executable, str(MAVPROXY), f"--master=udpout:{HOST}:{port}", "--no-state",
+               "--source-system=255"]
+        if not interactive:
+            cmd.append("--non-interactive")
+        self.p = subprocess.Popen(cmd + list(args), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, cwd=cwd)
+        os.set_blocking(self.p.stdout.fileno(), False)
+        self.out = b""
+
+    def drain(self):
+        try:
+            chunk = self.p.stdout.read()
+        except (BlockingIOError, ValueError):
+            chunk = None
+        if chunk:
+            self.out += chunk
+
+    def send(self, line):
+        self.p.stdin.write((line + "\n").encode())
+        self.p.stdin.flush()
+
+    def stop(self):
+        if self.p.poll() is None:
+            self.p.terminate()
+            try:
+                self.p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(timeout=5)
+        self.drain()
+
+
+@needs_mavproxy
+def test_mavproxy_cmd_arm_rc_then_disarm(tmp_path):
+    """``mavproxy.py --master=... --cmd="arm throttle; mode 19; rc 5 1700" --non-interactive``."""
+    machine = ModeMachine(ModeSettings(stick_deadband=0.0, initial_mode=Mode.STABILIZE))  # `mode 19` must switch
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=machine.parameters()) as link:
+        v = Vehicle(link, machine)
+        port = link.local_address[1]
+        mp = MavProxy(port, "--cmd=arm throttle; mode 19; rc 5 1700", cwd=tmp_path)
+        try:
+            d = v.run_until(lambda d: d.armed and d.mode == Mode.MANUAL and d.wrench_body_open_loop[0] > 0, 20.0, mp)
+            assert d is not None, mp.out.decode(errors="replace")[-2000:]
+            assert d.wrench_body_open_loop[0] == pytest.approx(0.5 * 60.0)  # rc 5 1700 → x = 0.5 → half force
+            kinds = [r.kind for r in v.requests]
+            assert OperatorRequest.ARM in kinds and OperatorRequest.SET_MODE in kinds
+            assert any(np.allclose(i.axes, [0.5, 0, 0, 0]) for i in v.inputs)
+        finally:
+            mp.stop()
+        mp2 = MavProxy(port, "--cmd=disarm", cwd=tmp_path)  # a second ground station session disarms
+        try:
+            d = v.run_until(lambda d: not d.armed, 20.0, mp2)
+            assert d is not None and d.control == "off" and np.all(d.wrench_body_open_loop == 0.0)
+        finally:
+            mp2.stop()
+
+
+@needs_mavproxy
+def test_mavproxy_interactive_arm_mode_by_name_rc_and_disarm(link, machine, tmp_path):
+    """MAVProxy as a pilot types it: commands by name once it has seen the vehicle's heartbeat."""
+    v = Vehicle(link, machine)
+    mp = MavProxy(link.local_address[1], interactive=True, cwd=tmp_path)
+    try:
+        # wait until MAVProxy has our heartbeat (it then knows the sub's mode names) and we have its
+        assert v.run_until(lambda d: b"Detected vehicle" in mp.out or b"MANUAL>" in mp.out, 20.0, mp) is not None, \
+            mp.out.decode(errors="replace")[-2000:]
+        mp.send("arm throttle")
+        assert v.run_until(lambda d: d.armed, 10.0, mp) is not None
+        mp.send("mode POSHOLD")
+        assert v.run_until(lambda d: d.mode == Mode.POSHOLD, 10.0, mp) is not None
+        mp.send("mode MANUAL")
+        assert v.run_until(lambda d: d.mode == Mode.MANUAL, 10.0, mp) is not None
+        mp.send("rc 5 1700")
+        d = v.run_until(lambda d: d.wrench_body_open_loop[0] > 0, 10.0, mp)
+        assert d is not None and d.wrench_body_open_loop[0] == pytest.approx(30.0) and d.armed
+        mp.send("disarm")
+        d = v.run_until(lambda d: not d.armed, 10.0, mp)
+        assert d is not None and d.control == "off" and np.all(d.wrench_body_open_loop == 0.0)
+        # MAVProxy itself saw our COMMAND_ACKs for arm and disarm, and our STATUSTEXT events
+        v.run_until(lambda d: mp.out.count(b"COMPONENT_ARM_DISARM: ACCEPTED") >= 2, 5.0, mp)
+        out = mp.out.decode(errors="replace")
+        assert out.count("COMPONENT_ARM_DISARM: ACCEPTED") == 2 and out.count("DO_SET_MODE: ACCEPTED") == 2, out
+        assert "mode MANUAL -> POSHOLD" in out and "fence breach" not in out
+    finally:
+        mp.stop()
