@@ -166,3 +166,18 @@ def test_bad_vehicle_config_is_a_clear_error(tmp_path, capsys):
     bad.write_text(good.replace("mass_kg = 13.5", "mass_kg = -3"))
     assert main(["sim", "--vehicle", str(bad), "--duration", "0.1", "--no-plots", "--out", str(tmp_path / "o")]) == 2
     assert "mass_kg" in capsys.readouterr().err
+
+
+def test_failed_thruster_station_keeping_on_seven(vehicle):
+    """A thruster dies at t = 5 s; its status bit drops, the allocator re-solves on seven thrusters
+    and the vehicle keeps station within 10 cm (paper conditions: disturbance, model error)."""
+    def kill_thruster(hw, core):
+        hw.set_thruster_efficiency(1, 0.0)
+
+    res = run_simulation(SimOptions(scenario="station-keeping", seed=4, duration=40.0, faults=[(5.0, kill_thruster)]))
+    ts = res.timeseries.frame()
+    assert res.core.counters.reallocations == 1
+    late = ts["t"] >= 5.0
+    assert np.all(np.abs(ts["u2"][ts["t"] >= 5.6]) < 1e-3)  # the dead thruster's thrust has decayed (lag)
+    assert np.all(ts["u_cmd2"][ts["t"] >= 5.05] == 0.0)  # the allocator no longer asks the dead one
+    assert position_error(ts)[late].max() <= 0.10
