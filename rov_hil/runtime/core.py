@@ -8,6 +8,14 @@ lives here, in one place:
 * estimate not healthy (stale or diverged) → outputs neutral, event raised, never acting on old data;
 * a non-finite or failed controller output → outputs neutral, counted (no thrust spike);
 * a thruster reported unhealthy → its column leaves the allocation and the rest re-solve.
+
+With a mode machine (:class:`rov_hil.control.modes.ModeMachine`, operator link in the loop) arming,
+the mode and the reference come from its :class:`~rov_hil.control.modes.ModeDecision` each tick:
+``off`` → neutral; ``open_loop`` → the operator's body wrench (MANUAL); ``closed_loop`` → the
+controller on the held axes (its body-wrench components of the free axes dropped, which is exact
+for the level attitude STABILIZE and ALT_HOLD keep) plus the operator's wrench on the free ones.
+AUTO follows the core's scenario reference, started at mode entry from where the vehicle was.
+Without a mode machine (``rov-hil sim``) the core is in AUTO and armed by :meth:`ControlCore.arm`.
 """
 
 from __future__ import annotations
@@ -87,11 +95,17 @@ class ControlCore:
         ``step(t, arm, imu, depth, truth=None) -> EstimateState``.
     """
 
-    def __init__(self, vehicle: VehicleConfig, controller, reference, estimator):
+    def __init__(self, vehicle: VehicleConfig, controller, reference, estimator, modes=None,
+                 trajectory_factory=None):
         self.vehicle = vehicle
         self.controller = controller
         self.reference = reference
         self.estimator = estimator
+        self.modes = modes
+        # AUTO under a mode machine: start(eta0) -> reference with sample(t - t0)
+        self.trajectory_factory = trajectory_factory
+        self._auto_ref = None
+        self._auto_t0 = 0.0
         th = vehicle.thrusters
         self.thrust_map = th.thrust_map
         self.B = effectiveness_matrix(th.positions, th.axes)
@@ -129,25 +143,48 @@ class ControlCore:
             self.counters.dropped_inputs[k] = self.counters.dropped_inputs.get(k, 0) + v
         self._update_health(inputs, events)
         est = self.estimator.step(t, inputs.arm, inputs.imu, inputs.depth, truth=inputs.truth)
-        ref = self.reference.sample(t)
         n = self._n
         u = np.zeros(n)
         tau_v = np.zeros(6)
         unalloc = np.zeros(6)
         s = np.zeros(6)
         rho = getattr(self.controller, "rho", None)
-        active = self.armed
-        if active and est.health != HEALTH_OK:
+        decision = None
+        open_loop = None
+        held = None
+        if self.modes is None:
+            ref = self.reference.sample(t)
+            active = self.armed
+        else:
+            decision, ref = self._decide(t, est, inputs)
+            events.extend(decision.events)
+            self.armed = decision.armed
+            self.mode = int(decision.mode)
+            active = decision.armed and decision.control != "off"
+            if decision.control == "open_loop":
+                open_loop = decision.wrench_body_open_loop
+            elif decision.control == "closed_loop" and not np.all(decision.held):
+                open_loop = decision.wrench_body_open_loop
+                held = np.asarray(decision.held, dtype=bool)
+        needs_estimate = open_loop is None or held is not None
+        if active and needs_estimate and est.health != HEALTH_OK:
             self.counters.unhealthy_ticks += 1
             active = False
             events.append("estimate not healthy: thrusters neutral")
         if active:
             try:
-                out = self.controller.update(t, dt, est.eta, est.nu, ref, saturated=self._saturated)
-                if not np.all(np.isfinite(out.tau_v)):
-                    raise FloatingPointError(f"non-finite wrench {out.tau_v}")
-                alloc = self.allocator.allocate(out.tau_v)
-                u, tau_v, unalloc, s, rho = alloc.u, out.tau_v, alloc.unallocated, out.s, out.rho
+                if open_loop is not None and held is None:
+                    wrench = np.asarray(open_loop, dtype=float)  # MANUAL: no feedback
+                    s = np.zeros(6)
+                else:
+                    out = self.controller.update(t, dt, est.eta, est.nu, ref, saturated=self._saturated)
+                    wrench, s, rho = out.tau_v, out.s, out.rho
+                    if held is not None:
+                        wrench = np.where(held, wrench, 0.0) + open_loop
+                if not np.all(np.isfinite(wrench)):
+                    raise FloatingPointError(f"non-finite wrench {wrench}")
+                alloc = self.allocator.allocate(wrench)
+                u, tau_v, unalloc = alloc.u, wrench, alloc.unallocated
                 self._saturated = alloc.saturated
             except (ArithmeticError, ValueError) as exc:  # singular attitude, non-finite numbers
                 self.counters.controller_faults += 1
@@ -162,6 +199,37 @@ class ControlCore:
         rho_arr = np.zeros(3) if rho is None else np.asarray(rho)
         status = ControlStatus(seq=self._seq, t_sample=t, t_publish=t, mode=self.mode, armed=int(self.armed),
                                rho=rho_arr, s_norm=float(np.linalg.norm(s)), tau=tau_v, unallocated=unalloc,
-                               ticks=self._seq)
+                               ticks=self._seq, failsafe=0 if decision is None else int(decision.failsafe_bits))
         self.last = {"est": est, "saturated": self._saturated and active, "rho": rho, "s": s}
-        return TickOutput(command=cmd, estimate=estimate, status=status, reference=ref, events=events)
+        return TickOutput(command=cmd, estimate=estimate, status=status, reference=ref, events=events,
+                          decision=decision, request_results=() if decision is None else decision.request_results)
+
+    def _decide(self, t: float, est: EstimateState, inputs: Inputs):
+        """Run the mode machine; returns the decision and the reference to track (or None)."""
+        from rov_hil.control.modes import TickInputs  # noqa: PLC0415 — only with an operator in the loop
+        from rov_hil.kinematics import jacobian  # noqa: PLC0415
+
+        try:
+            eta_dot = jacobian(est.eta) @ est.nu
+        except ArithmeticError:
+            eta_dot = None
+        mask = inputs.thruster_status.healthy_mask if inputs.thruster_status is not None else (1 << self._n) - 1
+        d = self.modes.update(TickInputs(
+            t=t, eta=est.eta, estimate_health=est.health, eta_dot=eta_dot,
+            operator_inputs=inputs.operator_input, requests=inputs.operator_requests, setpoint=inputs.setpoint,
+            gcs_heartbeat_t=inputs.gcs_heartbeat_t, thruster_healthy_mask=mask, overrun_streak=inputs.overrun_streak,
+        ))
+        ref = d.reference
+        if d.control == "closed_loop" and d.reference_source == "trajectory":
+            if d.mode_changed or self._auto_ref is None:
+                start = np.asarray(d.mode_entry_eta, dtype=float)
+                self._auto_ref = self.trajectory_factory(start) if self.trajectory_factory else None
+                self._auto_t0 = d.mode_t0
+            if self._auto_ref is None:
+                from rov_hil.control.reference import StationKeeping  # noqa: PLC0415
+
+                self._auto_ref = StationKeeping(d.mode_entry_eta)
+            ref = self._auto_ref.sample(t - self._auto_t0)
+        if d.mode_changed and hasattr(self.controller, "on_mode_change"):
+            self.controller.on_mode_change()
+        return d, ref

@@ -42,6 +42,8 @@ class Inputs:
     setpoint: Setpoint | None = None
     truth: SimTruth | None = None
     dropped: dict[str, int] = field(default_factory=dict)
+    gcs_heartbeat_t: float | None = None  # [s] last heartbeat of an allow-listed GCS (operator link)
+    overrun_streak: int = 0  # [-] consecutive late ticks of the loop so far
 
 
 @dataclass
@@ -53,3 +55,5 @@ class TickOutput:
     status: ControlStatus
     reference: object = None  # rov_hil.control.reference.ReferenceSample for recorders
     events: list[str] = field(default_factory=list)  # human-readable events (mode changes, failsafes)
+    decision: object = None  # rov_hil.control.modes.ModeDecision when a mode machine runs
+    request_results: tuple = ()  # verdicts on this tick's operator requests (for COMMAND_ACK)

@@ -1,0 +1,119 @@
+"""The mode machine inside the control core, against the simulated vehicle (in-process, lockstep).
+
+The MAVLink link and MAVProxy are covered in tests/unit/test_operator_link.py; here the same
+requests and stick inputs (contract payloads) drive the real core, controller and plant.
+"""
+
+import numpy as np
+import pytest
+
+from rov_hil.contract.messages import OperatorInput, OperatorRequest
+from rov_hil.control.factory import make_controller
+from rov_hil.control.modes import Mode, ModeMachine, load_operator_config
+from rov_hil.control.reference import StationKeeping
+from rov_hil.runtime.backends import load_backend
+from rov_hil.runtime.core import ControlCore, TruthPassthrough
+from rov_hil.runtime.inputs import Inputs
+
+GCS = 255
+
+
+class Rig:
+    def __init__(self, vehicle, seed=1):
+        self.hw = load_backend("inprocess")(vehicle, conditions="paper", seed=seed)
+        self.core = ControlCore(vehicle, make_controller("asmc", vehicle), StationKeeping(np.zeros(6)),
+                                TruthPassthrough(), modes=ModeMachine.from_config(load_operator_config("default")))
+        self.hw.configure()
+        self.hw.activate()
+        self.dt = 1.0 / vehicle.control_rate_hz
+        self.k = 0
+        self.out = None
+
+    def tick(self, requests=(), sticks=None, n=1):
+        for _ in range(n):
+            t = self.k * self.dt
+            inp = self.hw.read(t, self.dt)
+            inp.operator_requests = list(requests)
+            inp.gcs_heartbeat_t = t
+            if sticks is not None:
+                inp.operator_input = [OperatorInput(t_sample=t, axes=np.asarray(sticks, dtype=float), source=GCS)]
+            self.out = self.core.update(t, self.dt, inp)
+            self.hw.write(t, self.dt, self.out.command)
+            self.k += 1
+            requests = ()
+        return self.out
+
+    @property
+    def eta(self):
+        return self.hw.plant.eta
+
+
+def mode(m):
+    return OperatorRequest(kind=OperatorRequest.SET_MODE, mode=int(m), source=GCS)
+
+
+ARM = OperatorRequest(kind=OperatorRequest.ARM, source=GCS)
+DISARM = OperatorRequest(kind=OperatorRequest.DISARM, source=GCS)
+
+
+def test_nothing_arms_by_itself_and_disarmed_is_zero_thrust(vehicle):
+    r = Rig(vehicle)
+    out = r.tick(sticks=[1, 0, 0, 0], n=200)
+    assert out.command.armed == 0 and np.all(out.command.normalized == 0)
+    assert np.all(r.hw.thrusters.force == 0)
+
+
+def test_manual_forward_then_poshold_then_disarm(vehicle):
+    r = Rig(vehicle)
+    r.tick([mode(Mode.MANUAL)], sticks=[0, 0, 0, 0])
+    out = r.tick([ARM], sticks=[0, 0, 0, 0])
+    assert out.command.armed == 1 and out.status.mode == int(Mode.MANUAL)
+    x0 = r.eta[0]
+    r.tick(sticks=[0.5, 0, 0, 0], n=400)  # 2 s of half forward stick
+    assert r.eta[0] - x0 > 0.2  # it moved forward
+    r.tick([mode(Mode.POSHOLD)], sticks=[0, 0, 0, 0])
+    r.tick(sticks=[0, 0, 0, 0], n=400)  # let it brake and settle
+    hold = r.eta[:3].copy()
+    err = []
+    for _ in range(1000):  # 5 s more of holding
+        r.tick(sticks=[0, 0, 0, 0])
+        err.append(np.linalg.norm(r.eta[:3] - hold))
+    assert max(err) <= 0.05, f"POSHOLD drift {max(err):.3f} m"
+    out = r.tick([DISARM], sticks=[0, 0, 0, 0])
+    assert out.command.armed == 0 and np.all(out.command.normalized == 0)  # the next tick already
+
+
+def test_poshold_release_no_bounce_back(vehicle):
+    r = Rig(vehicle, seed=2)
+    r.tick([mode(Mode.POSHOLD)], sticks=[0, 0, 0, 0])
+    r.tick([ARM], sticks=[0, 0, 0, 0])
+    r.tick(sticks=[0, 0, 0, 0], n=200)
+    start = r.eta[:2].copy()
+    r.tick(sticks=[0, 1.0, 0, 0], n=600)  # 3 s of full right stick: the setpoint moves right
+    released = r.eta[:2].copy()
+    assert released[1] - start[1] > 0.3
+    r.tick(sticks=[0, 0, 0, 0], n=1000)  # 5 s after release
+    assert np.linalg.norm(r.eta[:2] - released) <= 0.05  # stays where released (+ stopping distance)
+    assert np.linalg.norm(r.eta[:2] - start) > 0.3  # and never springs back to the old setpoint
+
+
+def test_gcs_silence_triggers_the_failsafe_action(vehicle):
+    r = Rig(vehicle, seed=3)
+    r.tick([mode(Mode.MANUAL)], sticks=[0, 0, 0, 0])
+    r.tick([ARM], sticks=[0, 0, 0, 0])
+    r.tick(sticks=[0, 0, 0, 0], n=20)
+    t_last = (r.k - 1) * r.dt
+    fired_at = None
+    for _ in range(int(6.0 / r.dt)):  # ticks keep coming, heartbeats stop
+        t = r.k * r.dt
+        inp = r.hw.read(t, r.dt)
+        inp.gcs_heartbeat_t = t_last
+        inp.operator_input = [OperatorInput(t_sample=t, axes=np.zeros(4), source=GCS)]
+        out = r.core.update(t, r.dt, inp)
+        r.hw.write(t, r.dt, out.command)
+        r.k += 1
+        if out.status.failsafe and fired_at is None:
+            fired_at = t
+            assert out.status.mode == int(Mode.POSHOLD)  # the default FS_GCS action
+    assert fired_at is not None
+    assert fired_at - t_last <= 5.0 + r.dt + 1e-9
