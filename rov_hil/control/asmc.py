@@ -99,8 +99,8 @@ class ASMC:
         self._cinv = (1.0 / g.adapt_gain_inv).tolist()
         self._rmax = g.rho_max.tolist()
         self._rho0 = g.rho_initial.tolist()
-        if hasattr(self, "state"):
-            self.state.rho = project(self.state.rho, g.rho_max)
+        if hasattr(self, "_rho"):
+            self.state.rho = project(self._rho, g.rho_max)  # ρ̂ is kept, within the new bounds
             self._rho = self.state.rho.tolist()
 
     @property
