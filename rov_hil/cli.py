@@ -22,7 +22,11 @@ from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
 
 #: name → "module:add_parser" for subcommands living outside this module
-COMMANDS: dict[str, str] = {}
+COMMANDS: dict[str, str] = {
+    "run": "rov_hil.jobs.run:add_run_parser",
+    "firmware-sim": "rov_hil.jobs.run:add_firmware_sim_parser",
+    "sil": "rov_hil.jobs.sil:add_parser",
+}
 
 
 def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
@@ -34,7 +38,8 @@ def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--adaptation-sign", choices=("corrected", "paper"), default="corrected",
                    help="eq. 21 as corrected (DESIGN §5) or as printed in the paper")
-    p.add_argument("--estimator", default="truth", help="truth | ekf | ukf")
+    p.add_argument("--estimator", default="ekf", choices=("ekf", "ukf", "truth"),
+                   help="Kalman filter on the simulated arm, IMU and depth sensors (default ekf), or the true state")
     p.add_argument("--conditions", default="paper", help="config/sim/<name>.toml or a path (paper, ideal)")
     p.add_argument("--no-disturbance", action="store_true", help="switch the harmonic disturbance off")
     p.add_argument("--rate", type=float, default=None, help="[Hz] control rate (default: the vehicle's, 200)")

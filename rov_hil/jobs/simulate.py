@@ -35,7 +35,7 @@ class SimOptions:
     duration: float | None = None  # [s]; None = the scenario's default
     seed: int = 0
     adaptation_sign: str = "corrected"  # or "paper"
-    estimator: str = "truth"
+    estimator: str = "ekf"  # the Kalman filter on simulated sensors; "truth" for the ideal state
     conditions: str = "paper"  # config/sim/<name>.toml
     disturbance: bool = True
     rate_hz: float | None = None  # None = the vehicle's control.rate_hz
@@ -58,7 +58,7 @@ class SimResult:
 def make_estimator(name: str, vehicle):
     """``truth`` (simulation only) or a Kalman filter from :mod:`rov_hil.estimation`."""
     if name == "truth":
-        return TruthPassthrough()
+        return TruthPassthrough()  # the simulator's ground truth, delivered at every tick
     from rov_hil.estimation import make_estimator as make_kf  # noqa: PLC0415  (optional until configured)
 
     return make_kf(vehicle, kind=name)
@@ -80,7 +80,7 @@ def run_simulation(opts: SimOptions, sensors=None) -> SimResult:
     hw = create(vehicle, conditions=opts.conditions, seed=opts.seed, eta0=eta0, disturbance=opts.disturbance,
                 sensors=sensors)
     if hasattr(estimator, "reset"):
-        estimator.reset(eta0, np.zeros(6))
+        estimator.reset(eta0, np.zeros(6), 0.0)
     core = ControlCore(vehicle, controller, reference, estimator)
     n = int(round(duration * rate)) + 1
     rec = TimeseriesRecorder(n, vehicle.thrusters.count)

@@ -5,7 +5,10 @@ and gets a :class:`~rov_hil.runtime.inputs.TickOutput` (ros2_control's ``update`
 lives here, in one place:
 
 * disarmed → every output neutral;
-* estimate not healthy (stale or diverged) → outputs neutral, event raised, never acting on old data;
+* estimate bad (diverged, or a sensor gone past its bad timeout), or the IMU stale (nothing left to
+  predict with) → outputs neutral, event raised, never acting on old data; an estimate that is
+  stale only because the arm or depth sensor paused *coasts* on the IMU and control continues
+  (flagged in the published health);
 * a non-finite or failed controller output → outputs neutral, counted (no thrust spike);
 * a thruster reported unhealthy → its column leaves the allocation and the rest re-solve.
 
@@ -33,6 +36,12 @@ from rov_hil.errors import ConfigError
 from rov_hil.runtime.inputs import Inputs, TickOutput
 
 HEALTH_OK, HEALTH_STALE, HEALTH_BAD = 0, 1, 2
+FLAG_ARM_STALE, FLAG_IMU_STALE, FLAG_DEPTH_STALE = 1, 2, 4
+
+
+def usable(health: int, sensor_flags: int) -> bool:
+    """Whether the controller may act on an estimate: healthy, or coasting on a fresh IMU."""
+    return health == HEALTH_OK or (health == HEALTH_STALE and not sensor_flags & FLAG_IMU_STALE)
 
 
 @dataclass
@@ -58,7 +67,7 @@ class TruthPassthrough:
         self.timeout = timeout
         self._last = None
 
-    def reset(self, eta0=None, nu0=None) -> None:
+    def reset(self, eta0=None, nu0=None, t0=None) -> None:
         self._last = None
 
     def step(self, t, arm=(), imu=(), depth=(), truth=None) -> EstimateState:
@@ -68,7 +77,7 @@ class TruthPassthrough:
             return EstimateState(np.zeros(6), np.zeros(6), np.full(6, np.inf), HEALTH_BAD, 0b111)
         age = t - self._last.t_sample
         health = HEALTH_OK if age <= self.timeout else HEALTH_STALE
-        return EstimateState(self._last.eta.copy(), self._last.nu.copy(), np.zeros(6), health, 0 if health == 0 else 0b1)
+        return EstimateState(self._last.eta.copy(), self._last.nu.copy(), np.zeros(6), health, 0 if health == 0 else 0b111)
 
 
 @dataclass
@@ -77,6 +86,7 @@ class CoreCounters:
 
     controller_faults: int = 0
     unhealthy_ticks: int = 0
+    coasting_ticks: int = 0
     reallocations: int = 0
     dropped_inputs: dict = field(default_factory=dict)
 
@@ -167,10 +177,12 @@ class ControlCore:
                 open_loop = decision.wrench_body_open_loop
                 held = np.asarray(decision.held, dtype=bool)
         needs_estimate = open_loop is None or held is not None
-        if active and needs_estimate and est.health != HEALTH_OK:
+        if active and needs_estimate and not usable(est.health, est.sensor_flags):
             self.counters.unhealthy_ticks += 1
             active = False
-            events.append("estimate not healthy: thrusters neutral")
+            events.append("estimate not usable: thrusters neutral")
+        elif est.health != HEALTH_OK:
+            self.counters.coasting_ticks += 1
         if active:
             try:
                 if open_loop is not None and held is None:

@@ -75,7 +75,7 @@ def test_printed_adaptation_sign_fails_where_the_corrected_one_holds(vehicle):
 
 
 def test_ten_minute_station_keeping_keeps_estimates_bounded(vehicle):
-    res = run_simulation(SimOptions(scenario="station-keeping", seed=2, duration=600.0))
+    res = run_simulation(SimOptions(scenario="station-keeping", seed=2, duration=600.0, estimator="truth"))
     ts = res.timeseries.frame()
     rho = np.column_stack([ts["rho0"], ts["rho1"], ts["rho2"]])
     rho_max = res.core.controller.gains.rho_max

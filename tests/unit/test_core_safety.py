@@ -38,7 +38,7 @@ def test_stale_estimate_commands_neutral(vehicle):
     out = core.update(1.0, 0.005, Inputs())  # no data for 1 s
     assert out.estimate.health != 0
     assert out.command.armed == 0 and np.all(out.command.normalized == 0)
-    assert any("not healthy" in e for e in out.events)
+    assert any("not usable" in e for e in out.events)
     assert core.counters.unhealthy_ticks == 1
 
 

@@ -1,0 +1,310 @@
+"""Simulated sensors: passive-arm encoders, IMU and depth, each at its own rate (DESIGN §7, §13).
+
+The simulator calls :meth:`SensorSuite.sample` after every plant step with the true state; the suite
+returns the contract payloads (:class:`~rov_hil.contract.messages.ArmJoints`,
+:class:`~rov_hil.contract.messages.ImuSample`, :class:`~rov_hil.contract.messages.DepthSample`) whose
+publication time has come. Each sensor samples on its own grid t_k = phase + k / rate; between two
+calls the true state is interpolated linearly (angles along the shorter way), so the plant step need
+not match any sensor rate. A sample carries ``t_sample`` = its grid time and is published
+``latency_s`` later (``t_publish``).
+
+Models (noise numbers from ``[sensors.*]``, see :mod:`rov_hil.estimation.specs`):
+
+* arm: q = IK(η) (warm-started), q_m = wrap(Δ · round((q + n_q) / Δ)), Δ = 2π / 2**bits, n_q ~ N(0, σ_q²);
+* IMU: ω_m = ω + b_g + n_g, f_m = v̇ + ω × v − Rᵀ g_n + b_a + n_a, g_n = [0, 0, g] (DESIGN §7);
+  per-sample white noise σ = N √f_s, biases b ← b + K √Δt · N(0, 1) from a turn-on value N(0, σ_b²);
+* depth: d = (p + R r_s)_z − z_surface + n_d.
+
+Noise is drawn from one numpy Generator per sensor, spawned from the seed, so a fault on one sensor
+or a change of one rate leaves the others' noise sequences unchanged. Faults are explicit method
+calls (:meth:`SensorSuite.dropout`, :meth:`SensorSuite.glitch_joint`), never special values in data.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rov_hil.arm import ArmGeometry, ArmIK
+from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample
+from rov_hil.errors import SingularityError
+from rov_hil.estimation.specs import ArmEncoderSpec, DepthSpec, ImuSpec, SensorSpecs
+from rov_hil.kinematics import wrap_angle
+
+SENSORS = ("arm", "imu", "depth")
+
+
+# --- pure measurement functions -------------------------------------------------------------
+def specific_force(eta, nu, nu_dot, g: float) -> np.ndarray:
+    """f = v̇ + ω × v − Rᵀ g_n with g_n = [0, 0, g] (DESIGN §7), body frame [m/s²].
+
+    Rᵀ g_n = g [−sin θ, cos θ sin φ, cos θ cos φ] (the third row of R, Fossen 2021 eq. 2.18).
+    """
+    phi, theta = float(eta[3]), float(eta[4])
+    u, v, w, p, q, r = (float(a) for a in nu[:6])
+    ud, vd, wd = float(nu_dot[0]), float(nu_dot[1]), float(nu_dot[2])
+    ct = math.cos(theta)
+    return np.array([
+        ud + (q * w - r * v) + g * math.sin(theta),
+        vd + (r * u - p * w) - g * ct * math.sin(phi),
+        wd + (p * v - q * u) - g * ct * math.cos(phi),
+    ])
+
+
+def quantize_angles(q, step: float) -> np.ndarray:
+    """Absolute-encoder reading: nearest count (mid-tread), wrapped to (−π, π]."""
+    return np.asarray(wrap_angle(step * np.round(np.asarray(q, dtype=float) / step)), dtype=float)
+
+
+def sensor_depth(eta, position_b, surface_z: float) -> float:
+    """Depth of a sensor at body position r_s: (p + R r_s)_z − z_surface [m].
+
+    The z row of R is [−sin θ, cos θ sin φ, cos θ cos φ] (Fossen 2021 eq. 2.18).
+    """
+    phi, theta = float(eta[3]), float(eta[4])
+    x, y, z = (float(a) for a in position_b)
+    ct = math.cos(theta)
+    return float(eta[2]) - math.sin(theta) * x + ct * math.sin(phi) * y + ct * math.cos(phi) * z - surface_z
+
+
+# --- scheduling and truth interpolation -----------------------------------------------------
+class _Grid:
+    """Sample instants t_k = phase + k / rate, counted by integer k (no drift)."""
+
+    def __init__(self, rate_hz: float, phase_s: float):
+        self.period = 1.0 / rate_hz
+        self.phase = phase_s
+        self.k = 0
+
+    @property
+    def next(self) -> float:
+        return self.phase + self.k * self.period
+
+    def skip_before(self, t: float) -> None:
+        if self.next < t - 1e-12:
+            self.k = max(self.k, math.ceil((t - self.phase) / self.period - 1e-9))
+
+
+@dataclass(frozen=True)
+class _Truth:
+    t: float
+    eta: np.ndarray
+    nu: np.ndarray
+    nu_dot: np.ndarray
+
+
+def _interpolate(a: _Truth, b: _Truth, t: float) -> _Truth:
+    if b.t <= a.t or t >= b.t - 1e-9:  # on (or within rounding of) the call time: no interpolation
+        return b
+    w = (t - a.t) / (b.t - a.t)
+    d_eta = b.eta - a.eta
+    d_eta[3:] = [math.remainder(x, 2.0 * math.pi) for x in d_eta[3:].tolist()]  # the shorter way round
+    return _Truth(t, a.eta + w * d_eta, a.nu + w * (b.nu - a.nu), a.nu_dot + w * (b.nu_dot - a.nu_dot))
+
+
+# --- the sensors ----------------------------------------------------------------------------
+class ArmEncoderSim:
+    """Six absolute joint encoders read together (module docstring)."""
+
+    def __init__(self, geometry: ArmGeometry, spec: ArmEncoderSpec, rng: np.random.Generator):
+        self.spec, self.rng = spec, rng
+        self.ik = ArmIK(geometry)
+        self.ik_failures = 0
+
+    def measure(self, truth: _Truth, offsets: np.ndarray | None = None) -> np.ndarray | None:
+        """Encoder angles for the true pose, or None if the pose is outside the arm's workspace."""
+        noise = self.rng.normal(0.0, self.spec.noise_rad, 6)
+        try:
+            q = self.ik.solve(truth.eta)
+        except SingularityError:
+            self.ik_failures += 1
+            self.ik.reset()
+            return None
+        if offsets is not None:
+            q = q + offsets
+        return quantize_angles(q + noise, self.spec.step_rad)
+
+
+class ImuSim:
+    """Gyro and accelerometer with white noise and bias random walks (module docstring)."""
+
+    def __init__(self, spec: ImuSpec, rng: np.random.Generator, g: float):
+        self.spec, self.rng, self.g = spec, rng, g
+        # biases [b_g (3), b_a (3)], one array so each sample costs few numpy calls
+        self._bias = np.concatenate(
+            [rng.normal(0.0, spec.gyro_bias_sigma, 3), rng.normal(0.0, spec.accel_bias_sigma, 3)]
+        )
+        dt = 1.0 / spec.rate_hz
+        sg = spec.gyro_noise_density * math.sqrt(spec.rate_hz)  # σ = N √f_s
+        sa = spec.accel_noise_density * math.sqrt(spec.rate_hz)
+        self._white = np.repeat([sg, sa], 3)
+        self._walk = np.repeat([spec.gyro_bias_walk, spec.accel_bias_walk], 3) * math.sqrt(dt)  # K √Δt
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        """[rad/s] the gyro bias the next sample will carry."""
+        return self._bias[:3].copy()
+
+    @property
+    def accel_bias(self) -> np.ndarray:
+        """[m/s²] the accelerometer bias the next sample will carry."""
+        return self._bias[3:].copy()
+
+    def measure(self, truth: _Truth) -> tuple[np.ndarray, np.ndarray]:
+        n = self.rng.standard_normal(12)
+        f = specific_force(truth.eta, truth.nu, truth.nu_dot, self.g)
+        m = np.concatenate([truth.nu[3:6], f]) + self._bias + self._white * n[:6]
+        self._bias = self._bias + self._walk * n[6:]
+        return m[:3], m[3:]
+
+
+class DepthSim:
+    """Pressure sensor giving depth with white noise (module docstring)."""
+
+    def __init__(self, spec: DepthSpec, rng: np.random.Generator):
+        self.spec, self.rng = spec, rng
+
+    def measure(self, truth: _Truth) -> float:
+        noise = float(self.rng.normal(0.0, self.spec.noise_m))
+        return sensor_depth(truth.eta, self.spec.position_m, self.spec.surface_z_m) + noise
+
+
+@dataclass(frozen=True)
+class _Dropout:
+    sensor: str
+    t_start: float
+    t_end: float
+
+
+@dataclass
+class _Glitch:
+    joint: int
+    t: float
+    offset: float
+    done: bool = False
+
+
+class SensorSuite:
+    """All sensors of one simulated vehicle, seeded.
+
+    Parameters
+    ----------
+    vehicle_config : rov_hil.config.VehicleConfig, optional
+        Supplies ``[arm]``, ``[sensors.*]`` and gravity (defaults where absent).
+    seed : int
+        Seeds the sensor noise (one spawned stream per sensor).
+    geometry, specs : optional
+        Override the arm geometry / sensor specs of the config.
+    g : float, optional
+        [m/s²] gravity; default the vehicle's.
+    """
+
+    def __init__(self, vehicle_config=None, seed: int = 0, *, geometry: ArmGeometry | None = None,
+                 specs: SensorSpecs | None = None, g: float | None = None):
+        self.specs = specs if specs is not None else SensorSpecs.from_config(vehicle_config)
+        geometry = geometry if geometry is not None else ArmGeometry.from_config(vehicle_config)
+        if g is None:
+            g = vehicle_config.params.g if vehicle_config is not None else 9.81
+        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(SENSORS))]
+        self.arm = ArmEncoderSim(geometry, self.specs.arm, streams[0])
+        self.imu = ImuSim(self.specs.imu, streams[1], g)
+        self.depth = DepthSim(self.specs.depth, streams[2]) if self.specs.depth.enabled else None
+        self._grids = {"arm": _Grid(self.specs.arm.rate_hz, self.specs.arm.phase_s),
+                       "imu": _Grid(self.specs.imu.rate_hz, self.specs.imu.phase_s)}
+        if self.depth is not None:
+            self._grids["depth"] = _Grid(self.specs.depth.rate_hz, self.specs.depth.phase_s)
+        self._latency = {"arm": self.specs.arm.latency_s, "imu": self.specs.imu.latency_s,
+                         "depth": self.specs.depth.latency_s}
+        self._seq = {k: 0 for k in SENSORS}
+        self._prev: _Truth | None = None
+        self._queue: list[tuple[float, int, object]] = []  # (t_publish, order, payload)
+        self._order = 0
+        self._dropouts: list[_Dropout] = []
+        self._glitches: list[_Glitch] = []
+        self.dropped = {k: 0 for k in SENSORS}  # samples suppressed by a dropout fault
+
+    # --- fault injection ------------------------------------------------------------------
+    def dropout(self, sensor: str, t_start: float, t_end: float) -> None:
+        """No samples from ``sensor`` with t_sample in [t_start, t_end) (noise streams still advance)."""
+        if sensor not in SENSORS:
+            raise ValueError(f"dropout: unknown sensor {sensor!r}; known: {', '.join(SENSORS)}")
+        if not t_end > t_start:
+            raise ValueError(f"dropout: t_end = {t_end} must be after t_start = {t_start}")
+        self._dropouts.append(_Dropout(sensor, float(t_start), float(t_end)))
+
+    def glitch_joint(self, joint: int, t: float, offset_rad: float) -> None:
+        """Add ``offset_rad`` to joint ``joint`` (0-based) of the first arm sample with t_sample ≥ t."""
+        if not 0 <= int(joint) < 6:
+            raise ValueError(f"glitch_joint: joint index {joint} outside 0..5")
+        self._glitches.append(_Glitch(int(joint), float(t), float(offset_rad)))
+
+    def clear_faults(self) -> None:
+        """Remove every scheduled fault."""
+        self._dropouts.clear()
+        self._glitches.clear()
+
+    def _dropped_out(self, sensor: str, t: float) -> bool:
+        return any(d.sensor == sensor and d.t_start <= t < d.t_end for d in self._dropouts)
+
+    def _glitch_offsets(self, t: float) -> np.ndarray | None:
+        offsets = None
+        for gl in self._glitches:
+            if not gl.done and t >= gl.t:
+                offsets = np.zeros(6) if offsets is None else offsets
+                offsets[gl.joint] += gl.offset
+                gl.done = True
+        return offsets
+
+    # --- the simulator's call -------------------------------------------------------------
+    def sample(self, t: float, eta, nu, nu_dot) -> list:
+        """Take every sample due in (t_prev, t] and return those published by t (oldest first).
+
+        Parameters
+        ----------
+        t : float
+            [s] simulation time of the true state.
+        eta, nu, nu_dot : (6,) arrays
+            True pose, body velocity and its time derivative at t.
+        """
+        now = _Truth(float(t), np.array(eta, dtype=float), np.array(nu, dtype=float), np.array(nu_dot, dtype=float))
+        if self._prev is None:
+            for grid in self._grids.values():
+                grid.skip_before(now.t)
+            self._prev = now
+        for name, grid in self._grids.items():
+            while grid.next <= now.t + 1e-12:
+                ts = grid.next
+                grid.k += 1
+                self._take(name, ts, _interpolate(self._prev, now, ts))
+        self._prev = now
+        out = []
+        while self._queue and self._queue[0][0] <= now.t + 1e-12:
+            out.append(self._queue.pop(0)[2])
+        return out
+
+    def _take(self, name: str, ts: float, truth: _Truth) -> None:
+        # measure first, so the noise streams advance whether or not a fault suppresses the sample
+        if name == "arm":
+            joints = self.arm.measure(truth, self._glitch_offsets(ts))
+            if joints is None:
+                return
+            cls, body = ArmJoints, {"joints": joints}
+        elif name == "imu":
+            gyro, accel = self.imu.measure(truth)
+            cls, body = ImuSample, {"gyro": gyro, "accel": accel}
+        else:
+            cls, body = DepthSample, {"depth": self.depth.measure(truth)}
+        if self._dropped_out(name, ts):
+            self.dropped[name] += 1
+            return
+        self._seq[name] += 1
+        tp = ts + self._latency[name]
+        payload = cls(seq=self._seq[name], t_sample=ts, t_publish=tp, **body)
+        self._order += 1
+        # keep the queue ordered by publication time (latencies differ between sensors)
+        i = len(self._queue)
+        while i > 0 and self._queue[i - 1][0] > tp:
+            i -= 1
+        self._queue.insert(i, (tp, self._order, payload))

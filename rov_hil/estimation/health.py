@@ -1,0 +1,113 @@
+"""Estimator health: per sensor fresh / stale / bad, and one overall verdict (DESIGN §7, §12).
+
+A sensor is *fresh* while its last accepted sample is younger than its stale timeout, *stale* up to
+its bad timeout, *bad* beyond (a sensor never heard from counts from the first step). The overall
+health is
+
+    BAD    not initialised, non-finite state or covariance, position 1-σ above its limit, or any
+           required sensor bad (the failsafes of later issues act on this)
+    STALE  any required sensor stale (the filter coasts on the others)
+    OK     otherwise
+
+The codes are those of :class:`rov_hil.contract.messages.Estimate`: health 0/1/2 and
+``sensor_flags`` bit0 arm, bit1 IMU, bit2 depth stale (set for stale and for bad).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+HEALTH_OK = 0
+HEALTH_STALE = 1
+HEALTH_BAD = 2
+
+FLAG_ARM_STALE = 1 << 0
+FLAG_IMU_STALE = 1 << 1
+FLAG_DEPTH_STALE = 1 << 2
+
+SENSOR_FLAGS = {"arm": FLAG_ARM_STALE, "imu": FLAG_IMU_STALE, "depth": FLAG_DEPTH_STALE}
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """[s] age of the last accepted sample at which a sensor turns stale, and bad."""
+
+    stale_s: float
+    bad_s: float
+
+
+@dataclass
+class SensorHealth:
+    """Bookkeeping of one sensor: times, counters, consecutive gate rejections."""
+
+    timeouts: Timeouts
+    required: bool = True
+    last_accepted: float | None = None  # [s] t_sample of the last accepted sample
+    accepted: int = 0
+    rejected: int = 0
+    rejected_in_row: int = 0
+    late: int = 0  # arrived behind the fusion horizon
+    invalid: int = 0  # could not be turned into a measurement (e.g. FK at pitch ±90°)
+
+    def accept(self, t_sample: float) -> None:
+        self.accepted += 1
+        self.rejected_in_row = 0
+        if self.last_accepted is None or t_sample > self.last_accepted:
+            self.last_accepted = t_sample
+
+    def reject(self) -> None:
+        self.rejected += 1
+        self.rejected_in_row += 1
+
+    def status(self, t: float, t_start: float) -> int:
+        """HEALTH_OK / HEALTH_STALE / HEALTH_BAD from the age of the last accepted sample."""
+        if self.last_accepted is None:
+            return HEALTH_BAD if t - t_start > self.timeouts.bad_s else HEALTH_STALE
+        age = t - self.last_accepted
+        if age > self.timeouts.bad_s:
+            return HEALTH_BAD
+        if age > self.timeouts.stale_s:
+            return HEALTH_STALE
+        return HEALTH_OK
+
+
+@dataclass
+class HealthMonitor:
+    """Per-sensor health and the overall verdict (module docstring)."""
+
+    sensors: dict[str, SensorHealth]
+    position_sigma_bad_m: float
+    t_start: float | None = None
+    per_sensor: dict[str, int] = field(default_factory=dict)
+
+    def evaluate(self, t: float, initialised: bool, finite: bool, position_sigma: float) -> tuple[int, int]:
+        """Overall health code and sensor_flags at time t.
+
+        Parameters
+        ----------
+        finite : bool
+            Whether the filter's state and covariance are finite.
+        position_sigma : float
+            [m] largest position 1-σ of the filter.
+        """
+        if self.t_start is None:
+            self.t_start = t
+        flags = 0
+        overall = HEALTH_OK
+        for name, s in self.sensors.items():
+            st = s.status(t, self.t_start)
+            self.per_sensor[name] = st
+            if st != HEALTH_OK:
+                flags |= SENSOR_FLAGS[name]
+            if s.required:
+                overall = max(overall, st)
+        if not initialised or not finite or not position_sigma <= self.position_sigma_bad_m:
+            return HEALTH_BAD, flags
+        return overall, flags
+
+    def reset(self) -> None:
+        self.t_start = None
+        self.per_sensor.clear()
+        for s in self.sensors.values():
+            s.last_accepted = None
+            s.accepted = s.rejected = s.rejected_in_row = s.late = s.invalid = 0
