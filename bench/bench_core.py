@@ -2,8 +2,10 @@
 
 Run:  python bench/bench_core.py [--quick]
 
-Prints p50 / p99 / max per step and the ratio to each target (ratio < 1 meets it). Timings come
-from time.perf_counter_ns around each call, on states taken from a real closed-loop circle run.
+Prints p50 / p99 / max per step and the ratio to each target (ratio < 1 meets it), twice: wall time
+(time.perf_counter_ns, includes being preempted by other processes on a shared machine) and the
+thread's CPU time (time.thread_time_ns, the cost of the step itself). The states are taken from a
+real closed-loop circle run.
 """
 
 from __future__ import annotations
@@ -30,13 +32,20 @@ def pct(x, q):
     return float(np.percentile(np.asarray(x), q))
 
 
-def report(name, samples_ns):
-    us = np.asarray(samples_ns) / 1000.0
-    p50, p99 = pct(us, 50), pct(us, 99)
+def report(name, samples):
+    wall, cpu = (np.asarray(x) / 1000.0 for x in zip(*samples))
     tgt = TARGETS_US.get(name)
-    extra = f"   target p99 ≤ {tgt:.0f} µs → ratio {p99 / tgt:.2f}" if tgt else ""
-    print(f"{name:24s} n={len(us):6d}  p50 {p50:7.1f} µs  p99 {p99:7.1f} µs  max {us.max():7.1f} µs{extra}")
-    return p99
+    for label, us in (("wall", wall), ("cpu ", cpu)):
+        p50, p99 = pct(us, 50), pct(us, 99)
+        extra = f"   target p99 ≤ {tgt:.0f} µs → ratio {p99 / tgt:.2f}" if tgt else ""
+        print(f"{name:22s} {label} n={len(us):6d}  p50 {p50:7.1f} µs  p99 {p99:7.1f} µs  max {us.max():8.1f} µs{extra}")
+
+
+def timed(fn):
+    """(wall ns, thread CPU ns) of one call."""
+    w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+    fn()
+    return time.perf_counter_ns() - w0, time.thread_time_ns() - c0
 
 
 def bench_controller(n: int):
@@ -53,10 +62,12 @@ def bench_controller(n: int):
     out = []
     for k in range(len(states)):
         r = ref.sample(k * 0.005)
-        t0 = time.perf_counter_ns()
-        o = ctrl.update(k * 0.005, 0.005, states[k], vels[k], r)
-        alloc.allocate(o.tau_v)
-        out.append(time.perf_counter_ns() - t0)
+
+        def step():
+            o = ctrl.update(k * 0.005, 0.005, states[k], vels[k], r)
+            alloc.allocate(o.tau_v)
+
+        out.append(timed(step))
     return out
 
 
@@ -67,9 +78,7 @@ def bench_plant(n: int):
     taus = rng.normal(0, 20, (n, 6))
     out = []
     for k in range(n):
-        t0 = time.perf_counter_ns()
-        hw.plant.step(0.005, taus[k])
-        out.append(time.perf_counter_ns() - t0)
+        out.append(timed(lambda: hw.plant.step(0.005, taus[k])))
         if k % 200 == 0:
             hw.plant.x[6:] = 0.0  # keep the state in the operating range
     return out

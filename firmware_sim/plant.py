@@ -98,8 +98,17 @@ class TruthPlant:
         tl = tau_v.tolist() if isinstance(tau_v, np.ndarray) else list(tau_v)
         return np.array(self._rhs(t, xl, tl))
 
-    def _rhs(self, t: float, x: list, tau: list) -> list:
-        """Right-hand side on plain floats (no numpy scalars: this is the simulator's hot path)."""
+    def _dist_at(self, t: float) -> tuple:
+        """d(t) on floats (the harmonic + constant disturbance)."""
+        d0, d1, om, ph = self._dist
+        sin = math.sin
+        return tuple(a0 + a1 * sin(w0 * t + p0) for a0, a1, w0, p0 in zip(d0, d1, om, ph))
+
+    def _rhs(self, t: float, x: list, tau: list, dist: tuple | None = None) -> list:
+        """Right-hand side on plain floats (no numpy scalars: this is the simulator's hot path).
+
+        ``dist`` is d(t) when the caller already has it (RK4 evaluates two stages at t + h/2).
+        """
         _, _, _, phi, theta, psi, u, v, w, p, q, r = x
         cphi, sphi = math.cos(phi), math.sin(phi)
         cth, sth = math.cos(theta), math.sin(theta)
@@ -112,7 +121,6 @@ class TruthPlant:
         phid = p + sphi * tth * q + cphi * tth * r
         thd = cphi * q - sphi * r
         psid = (sphi * q + cphi * r) / cth
-        nu = (u, v, w, p, q, r)
         # C(ν)ν by m2c: a = M ν; Cν = [−a1 × ν2 ; −a1 × ν1 − a2 × ν2]
         if self._diag is not None:  # diagonal M (CG at CO, diagonal added mass): 6 products instead of 36
             m0, m1, m2, m3, m4, m5 = self._diag
@@ -121,37 +129,24 @@ class TruthPlant:
             a1x, a1y, a1z, a2x, a2y, a2z = [
                 m0 * u + m1 * v + m2 * w + m3 * p + m4 * q + m5 * r for m0, m1, m2, m3, m4, m5 in self._Ms_l
             ]
-        cnu = (
-            -(a1y * r - a1z * q),
-            -(a1z * p - a1x * r),
-            -(a1x * q - a1y * p),
-            -(a1y * w - a1z * v) - (a2y * r - a2z * q),
-            -(a1z * u - a1x * w) - (a2z * p - a2x * r),
-            -(a1x * v - a1y * u) - (a2x * q - a2y * p),
-        )
-        # g(η) (Fossen 2021 eq. 4.6)
+        # g(η) (Fossen 2021 eq. 4.6), D(ν)ν, d(t): the net force per axis, unrolled
         wb, mx, my, mz = self._wb, self._mx, self._my, self._mz
-        g = (
-            wb * sth,
-            -wb * cth * sphi,
-            -wb * cth * cphi,
-            -my * cth * cphi + mz * cth * sphi,
-            mz * sth + mx * cth * cphi,
-            -mx * cth * sphi - my * sth,
-        )
-        d0, d1, om, ph = self._dist
-        sin = math.sin
-        f0, f1, f2, f3, f4, f5 = [
-            ti - ci - (dl + dq * abs(ni)) * ni - gi - (a0 + a1 * sin(w0 * t + p0))
-            for ti, ci, dl, dq, ni, gi, a0, a1, w0, p0 in zip(tau, cnu, self._dl_l, self._dq_l, nu, g, d0, d1, om, ph)
-        ]
+        l0, l1, l2, l3, l4, l5 = self._dl_l
+        k0, k1, k2, k3, k4, k5 = self._dq_l
+        e0, e1, e2, e3, e4, e5 = self._dist_at(t) if dist is None else dist
+        t0, t1, t2, t3, t4, t5 = tau
+        cc = cth * cphi
+        cs = cth * sphi
+        f0 = t0 + (a1y * r - a1z * q) - (l0 + k0 * abs(u)) * u - wb * sth - e0
+        f1 = t1 + (a1z * p - a1x * r) - (l1 + k1 * abs(v)) * v + wb * cs - e1
+        f2 = t2 + (a1x * q - a1y * p) - (l2 + k2 * abs(w)) * w + wb * cc - e2
+        f3 = t3 + (a1y * w - a1z * v) + (a2y * r - a2z * q) - (l3 + k3 * abs(p)) * p - (-my * cc + mz * cs) - e3
+        f4 = t4 + (a1z * u - a1x * w) + (a2z * p - a2x * r) - (l4 + k4 * abs(q)) * q - (mz * sth + mx * cc) - e4
+        f5 = t5 + (a1x * v - a1y * u) + (a2x * q - a2y * p) - (l5 + k5 * abs(r)) * r - (-mx * cs - my * sth) - e5
         if self._diag is not None:
             i0, i1, i2, i3, i4, i5 = self._diag_inv
-            acc = [i0 * f0, i1 * f1, i2 * f2, i3 * f3, i4 * f4, i5 * f5]
-        else:
-            acc = [
-                m0 * f0 + m1 * f1 + m2 * f2 + m3 * f3 + m4 * f4 + m5 * f5 for m0, m1, m2, m3, m4, m5 in self._Minv_l
-            ]
+            return [xd, yd, zd, phid, thd, psid, i0 * f0, i1 * f1, i2 * f2, i3 * f3, i4 * f4, i5 * f5]
+        acc = [m0 * f0 + m1 * f1 + m2 * f2 + m3 * f3 + m4 * f4 + m5 * f5 for m0, m1, m2, m3, m4, m5 in self._Minv_l]
         return [xd, yd, zd, phid, thd, psid] + acc
 
     def step(self, h: float, tau_v) -> None:
@@ -160,12 +155,14 @@ class TruthPlant:
         x = self.x.tolist()
         t = self.t
         f = self._rhs
+        hh = 0.5 * h
+        d_mid = self._dist_at(t + hh)
         k1 = f(t, x, tau)
-        k2 = f(t + 0.5 * h, [a + 0.5 * h * b for a, b in zip(x, k1)], tau)
-        k3 = f(t + 0.5 * h, [a + 0.5 * h * b for a, b in zip(x, k2)], tau)
+        k2 = f(t + hh, [a + hh * b for a, b in zip(x, k1)], tau, d_mid)
+        k3 = f(t + hh, [a + hh * b for a, b in zip(x, k2)], tau, d_mid)
         k4 = f(t + h, [a + h * b for a, b in zip(x, k3)], tau)
         h6 = h / 6.0
-        self.x = np.array([a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)])
+        self.x = np.array([a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)])
         self.t = t + h
         self._tau = tau
         self._nu_dot = None  # computed on demand (IMU simulation)
