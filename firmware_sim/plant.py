@@ -20,6 +20,8 @@ import numpy as np
 from firmware_sim.disturbance import HarmonicDisturbance
 from rov_hil.model import VehicleModel, VehicleParams
 
+_cos, _sin = math.cos, math.sin
+
 
 class TruthPlant:
     """State x = [η (6), ν (6)] of the true vehicle; thrust wrench held constant over a step (ZOH).
@@ -57,6 +59,7 @@ class TruthPlant:
         if nu0 is not None:
             self.x[6:] = nu0
         self._nu_dot = None
+        self._d_cache = (None, None)
         self._tau = [0.0] * 6
         self._Ms_l = self._Ms.tolist()
         is_diag = np.count_nonzero(self._Ms - np.diag(np.diag(self._Ms))) == 0
@@ -65,6 +68,7 @@ class TruthPlant:
         self._Minv_l = self._Minv.tolist()
         self._dl_l = self._dl.tolist()
         self._dq_l = self._dq.tolist()
+        self._consts = (self._diag, self._diag_inv, self._wb, self._mx, self._my, self._mz, self._dl_l, self._dq_l)
         d = self.disturbance
         self._dist = (d.constant.tolist(), d.amplitude.tolist(), d.frequency.tolist(), d.phase.tolist())
 
@@ -110,9 +114,10 @@ class TruthPlant:
         ``dist`` is d(t) when the caller already has it (RK4 evaluates two stages at t + h/2).
         """
         _, _, _, phi, theta, psi, u, v, w, p, q, r = x
-        cphi, sphi = math.cos(phi), math.sin(phi)
-        cth, sth = math.cos(theta), math.sin(theta)
-        cpsi, spsi = math.cos(psi), math.sin(psi)
+        cphi, sphi = _cos(phi), _sin(phi)
+        cth, sth = _cos(theta), _sin(theta)
+        cpsi, spsi = _cos(psi), _sin(psi)
+        diag, diag_inv, wb, mx, my, mz, dl, dq = self._consts
         # η̇ = J(η) ν (Fossen 2021 eq. 2.40)
         xd = cpsi * cth * u + (-spsi * cphi + cpsi * sth * sphi) * v + (spsi * sphi + cpsi * cphi * sth) * w
         yd = spsi * cth * u + (cpsi * cphi + sphi * sth * spsi) * v + (-cpsi * sphi + sth * spsi * cphi) * w
@@ -122,17 +127,16 @@ class TruthPlant:
         thd = cphi * q - sphi * r
         psid = (sphi * q + cphi * r) / cth
         # C(ν)ν by m2c: a = M ν; Cν = [−a1 × ν2 ; −a1 × ν1 − a2 × ν2]
-        if self._diag is not None:  # diagonal M (CG at CO, diagonal added mass): 6 products instead of 36
-            m0, m1, m2, m3, m4, m5 = self._diag
+        if diag is not None:  # diagonal M (CG at CO, diagonal added mass): 6 products instead of 36
+            m0, m1, m2, m3, m4, m5 = diag
             a1x, a1y, a1z, a2x, a2y, a2z = m0 * u, m1 * v, m2 * w, m3 * p, m4 * q, m5 * r
         else:
             a1x, a1y, a1z, a2x, a2y, a2z = [
                 m0 * u + m1 * v + m2 * w + m3 * p + m4 * q + m5 * r for m0, m1, m2, m3, m4, m5 in self._Ms_l
             ]
         # g(η) (Fossen 2021 eq. 4.6), D(ν)ν, d(t): the net force per axis, unrolled
-        wb, mx, my, mz = self._wb, self._mx, self._my, self._mz
-        l0, l1, l2, l3, l4, l5 = self._dl_l
-        k0, k1, k2, k3, k4, k5 = self._dq_l
+        l0, l1, l2, l3, l4, l5 = dl
+        k0, k1, k2, k3, k4, k5 = dq
         e0, e1, e2, e3, e4, e5 = self._dist_at(t) if dist is None else dist
         t0, t1, t2, t3, t4, t5 = tau
         cc = cth * cphi
@@ -143,8 +147,8 @@ class TruthPlant:
         f3 = t3 + (a1y * w - a1z * v) + (a2y * r - a2z * q) - (l3 + k3 * abs(p)) * p - (-my * cc + mz * cs) - e3
         f4 = t4 + (a1z * u - a1x * w) + (a2z * p - a2x * r) - (l4 + k4 * abs(q)) * q - (mz * sth + mx * cc) - e4
         f5 = t5 + (a1x * v - a1y * u) + (a2x * q - a2y * p) - (l5 + k5 * abs(r)) * r - (-mx * cs - my * sth) - e5
-        if self._diag is not None:
-            i0, i1, i2, i3, i4, i5 = self._diag_inv
+        if diag is not None:
+            i0, i1, i2, i3, i4, i5 = diag_inv
             return [xd, yd, zd, phid, thd, psid, i0 * f0, i1 * f1, i2 * f2, i3 * f3, i4 * f4, i5 * f5]
         acc = [m0 * f0 + m1 * f1 + m2 * f2 + m3 * f3 + m4 * f4 + m5 * f5 for m0, m1, m2, m3, m4, m5 in self._Minv_l]
         return [xd, yd, zd, phid, thd, psid] + acc
@@ -156,11 +160,14 @@ class TruthPlant:
         t = self.t
         f = self._rhs
         hh = 0.5 * h
+        d0 = self._d_cache[1] if self._d_cache[0] == t else self._dist_at(t)
         d_mid = self._dist_at(t + hh)
-        k1 = f(t, x, tau)
+        d_end = self._dist_at(t + h)
+        self._d_cache = (t + h, d_end)  # the next step starts where this one ends
+        k1 = f(t, x, tau, d0)
         k2 = f(t + hh, [a + hh * b for a, b in zip(x, k1)], tau, d_mid)
         k3 = f(t + hh, [a + hh * b for a, b in zip(x, k2)], tau, d_mid)
-        k4 = f(t + h, [a + h * b for a, b in zip(x, k3)], tau)
+        k4 = f(t + h, [a + h * b for a, b in zip(x, k3)], tau, d_end)
         h6 = h / 6.0
         self.x = np.array([a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)])
         self.t = t + h
