@@ -1,0 +1,383 @@
+"""``rov-hil run`` and ``rov-hil firmware-sim``: one node process each, built from a node config file.
+
+``rov-hil run --config FILE``
+    The vehicle-computer runtime: the control node (:class:`rov_hil.runtime.node.ControlNode`) on a
+    Zenoh session, with the MCAP flight recorder, in lockstep with a simulator or on the wall clock.
+``rov-hil firmware-sim --config FILE``
+    The simulated vehicle (:class:`firmware_sim.node.SimulatorNode`) behind the same keys. This
+    process owns the Zenoh session and builds the simulator's link
+    (:class:`~rov_hil.runtime.zenoh_hardware.SimulatorLink`); the simulator itself is looked up by
+    name (``firmware_sim`` is never imported by ``rov_hil`` directly, as for ``rov-hil sim``).
+
+Both read ``config/runtime/*.toml`` style files (:mod:`rov_hil.runtime.node_config`). A launcher
+(``rov-hil sil``) starts them with ``--start-on-stdin``: each prints one line ``ready {...}`` once
+its subscribers, publishers and liveliness token exist, then waits for ``start <epoch_ns>`` on stdin.
+``epoch_ns`` (``CLOCK_MONOTONIC``) is ``t = 0`` of both wall clocks, so the run starts at ``t = 0`` in
+both processes and every time stamp is comparable across them. Without it a wall-clock node uses the
+host's monotonic clock as its time base (``t`` = seconds since boot, as the drivers stamp) and the
+scenario reference starts at the node's first tick.
+
+SIGINT and SIGTERM end the run after the current tick: the node disarms, sends one neutral command
+and closes its flight log with its footer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import math
+import select
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rov_hil.config import load_vehicle
+from rov_hil.errors import ConfigError
+
+#: the simulated-vehicle node, imported by name when ``firmware-sim`` runs
+SIMULATOR_NODE = "firmware_sim.node:SimulatorNode"
+READY = "ready"
+START = "start"
+
+
+class TimeBase:
+    """Seconds on ``CLOCK_MONOTONIC`` since ``epoch_ns``: the time base of a wall-clock run.
+
+    Used for ``t_publish`` stamps; the loop's :class:`~rov_hil.runtime.clock.WallClock` is built on
+    the same epoch, so stamps and tick times compare.
+    """
+
+    def __init__(self, epoch_ns: int = 0):
+        self.epoch_ns = int(epoch_ns)
+
+    def now(self) -> float:
+        """[s] now on this time base."""
+        return (time.monotonic_ns() - self.epoch_ns) / 1e9
+
+
+class FromFirstTick:
+    """A reference whose time starts at the first tick it is sampled at (AUTO started on entry).
+
+    For wall-clock runs, whose tick times are not 0 at the start.
+    """
+
+    def __init__(self, reference):
+        self.reference = reference
+        self.name = getattr(reference, "name", "reference")
+        self.t0: float | None = None
+
+    def sample(self, t: float):
+        if self.t0 is None:
+            self.t0 = float(t)
+        return self.reference.sample(t - self.t0)
+
+
+def _load(target: str):
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def build_core(cfg, vehicle, rate_hz: float, *, wall: bool):
+    """The control core of a node config, assembled as ``rov-hil sim`` assembles it.
+
+    The truth estimator is stale after ``input_timeout_periods`` control periods without
+    ``sim/truth``; other estimators come from :func:`rov_hil.jobs.simulate.make_estimator`. With
+    ``control.operator`` the core runs the mode machine (arming, modes, failsafes from the operator
+    keys) and AUTO follows the scenario from mode entry.
+    """
+    from rov_hil.control.factory import make_controller  # noqa: PLC0415
+    from rov_hil.control.reference import make_reference  # noqa: PLC0415
+    from rov_hil.jobs.simulate import make_estimator  # noqa: PLC0415
+    from rov_hil.runtime.core import ControlCore, TruthPassthrough  # noqa: PLC0415
+
+    sign = {"corrected": +1, "paper": -1}[cfg.adaptation_sign]
+    controller = make_controller(cfg.controller, vehicle, adaptation_sign=sign)
+    eta0 = np.zeros(6)
+    reference = make_reference(cfg.scenario, start=eta0)
+    modes = trajectory = None
+    if cfg.operator:
+        from rov_hil.control.modes import ModeMachine, load_operator_config  # noqa: PLC0415
+
+        modes = ModeMachine.from_config(load_operator_config(cfg.operator))
+
+        def trajectory(start):  # AUTO: the scenario, from where the vehicle is at mode entry
+            return make_reference(cfg.scenario, start=start)
+    elif wall:
+        reference = FromFirstTick(reference)
+    if cfg.estimator == "truth":
+        estimator = TruthPassthrough(timeout=cfg.input_timeout_periods / rate_hz)
+    else:
+        try:
+            estimator = make_estimator(cfg.estimator, vehicle)
+        except ValueError as exc:
+            raise ConfigError(f"{cfg.label}: control.estimator = {cfg.estimator!r}: {exc}") from exc
+    if hasattr(estimator, "reset"):
+        # lockstep starts at t = 0 as `rov-hil sim` does; a wall-clock run at its first tick
+        estimator.reset(eta0, np.zeros(6), None if wall else 0.0)
+    return ControlCore(vehicle, controller, reference, estimator, modes=modes, trajectory_factory=trajectory)
+
+
+def wait_for_start(timeout: float, stream=None) -> int:
+    """Read ``start <epoch_ns>`` from ``stream`` (stdin), bounded by ``timeout`` [s].
+
+    Raises
+    ------
+    TimeoutError
+        If no line arrives in time; ValueError for any other line.
+    """
+    stream = sys.stdin if stream is None else stream
+    ready, _, _ = select.select([stream], [], [], timeout)
+    if not ready:
+        raise TimeoutError(f"no '{START} <epoch_ns>' line on stdin within {timeout} s")
+    line = stream.readline().split()
+    if len(line) != 2 or line[0] != START:
+        raise ValueError(f"expected '{START} <epoch_ns>' on stdin, got {' '.join(line)!r}")
+    return int(line[1])
+
+
+def _announce(node: str, **info) -> None:
+    print(f"{READY} {json.dumps({'node': node, **info})}", flush=True)
+
+
+def _first_deadline_ns(epoch_ns: int, period: float, phase: float, handshake: bool) -> int:
+    """Deadline 0: the epoch (launcher) or the next period boundary after a short margin, plus the phase."""
+    period_ns = int(round(period * 1e9))
+    if handshake:
+        base = epoch_ns
+    else:
+        soon = time.monotonic_ns() + 2 * period_ns
+        base = -(-soon // period_ns) * period_ns
+    return base + int(round(phase * 1e9))
+
+
+class _StopOnSignal:
+    """SIGINT / SIGTERM → ``request_stop()`` of a node, for the duration of a ``with`` block."""
+
+    def __init__(self, node):
+        self.node = node
+        self._old = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, lambda *_: self.node.request_stop())
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _write_json(path: Path | None, obj: dict) -> None:
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    return str(o)
+
+
+def _ticks(duration: float, rate: float) -> int | None:
+    """Ticks k = 0 .. round(duration · rate), as ``run_lockstep``; None = until stopped."""
+    return int(round(duration * rate)) + 1 if duration > 0 else None
+
+
+# --- rov-hil run ----------------------------------------------------------------------------
+def cmd_run(a) -> int:
+    """The control node process."""
+    from rov_hil.contract import keys  # noqa: PLC0415
+    from rov_hil.runtime.clock import WallClock  # noqa: PLC0415
+    from rov_hil.runtime.node import ControlNode  # noqa: PLC0415
+    from rov_hil.runtime.node_config import load_control_config  # noqa: PLC0415
+    from rov_hil.runtime.recorder import FlightRecorder  # noqa: PLC0415
+    from rov_hil.runtime.timeseries import TimeseriesRecorder  # noqa: PLC0415
+    from rov_hil.runtime.zenoh_hardware import ZenohHardware  # noqa: PLC0415
+    from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
+
+    cfg = load_control_config(a.config)
+    duration = cfg.node.duration_s if a.duration is None else float(a.duration)
+    vehicle = load_vehicle(cfg.node.vehicle)
+    rate = cfg.rate_hz or vehicle.control_rate_hz
+    dt = 1.0 / rate
+    lockstep = cfg.clock.lockstep
+    core = build_core(cfg, vehicle, rate, wall=not lockstep)
+    if cfg.runtime.gil_switch_interval_s > 0:
+        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
+    n_ticks = _ticks(duration, rate)
+    timeseries = None
+    if cfg.timeseries_path is not None and n_ticks is not None:
+        timeseries = TimeseriesRecorder(n_ticks, vehicle.thrusters.count)
+        timeseries.set_adaptive(getattr(core.controller, "adaptive", False))
+    tb = TimeBase()
+    vid = cfg.node.vehicle_id
+    t_wall0 = time.perf_counter()
+    with open_session(cfg.zenoh) as session:
+        hw = ZenohHardware(session, vid, sensor_max_age=cfg.sensor_max_age_s,
+                           truth=cfg.estimator == "truth" or timeseries is not None,
+                           lockstep_period=dt if lockstep else None, now=None if lockstep else tb.now,
+                           lockstep_timeout=cfg.clock.lockstep_timeout_s, remote_only=True)
+        recorder = None
+        if cfg.recorder_path is not None:
+            cfg.recorder_path.parent.mkdir(parents=True, exist_ok=True)
+            recorder = FlightRecorder(cfg.recorder_path, flush_period=cfg.flush_period_s, fsync=cfg.fsync,
+                                      metadata={"vehicle_id": vid, "vehicle": vehicle.name, "rate_hz": rate,
+                                                "controller": cfg.controller, "scenario": cfg.scenario,
+                                                "estimator": cfg.estimator, "clock": cfg.clock.mode})
+        node = ControlNode(core, hw, period=dt, vehicle_id=vid, name=cfg.node.name, session=session,
+                           recorder=recorder, timeseries=timeseries, stamp=None if lockstep else tb.now,
+                           arm_on_activate=cfg.arm_on_start, max_ticks=n_ticks,
+                           stop_when_gone=cfg.clock.stop_when_gone, start_timeout=cfg.clock.start_timeout_s,
+                           lockstep_timeout=cfg.clock.lockstep_timeout_s, realtime=cfg.runtime.realtime)
+        try:
+            with _StopOnSignal(node):
+                node.configure()
+                node.activate()
+                if a.start_on_stdin:
+                    if not wait_for_peers(session, 1, cfg.clock.start_timeout_s):
+                        raise TimeoutError(f"no Zenoh peer within {cfg.clock.start_timeout_s} s")
+                    _announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
+                    tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s)
+                node.apply_realtime()  # before the first deadline is chosen
+                if lockstep:
+                    node.run(hw.clock)
+                else:
+                    node.run(WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s),
+                             start_at_ns=_first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s, a.start_on_stdin))
+        finally:
+            node.shutdown()
+    report = node.finish_report()
+    wall = time.perf_counter() - t_wall0
+    if timeseries is not None:
+        cfg.timeseries_path.parent.mkdir(parents=True, exist_ok=True)
+        timeseries.write_csv(cfg.timeseries_path)
+    _write_json(cfg.summary_path, {
+        "node": cfg.node.name, "config": cfg.label, "vehicle_id": vid, "vehicle": vehicle.name,
+        "clock": cfg.clock.mode, "rate_hz": rate, "duration_s": duration, "phase_s": cfg.clock.phase_s,
+        "epoch_ns": tb.epoch_ns, "controller": cfg.controller, "scenario": cfg.scenario,
+        "estimator": cfg.estimator, "flight_log": str(cfg.recorder_path) if cfg.recorder_path else None,
+        "timeseries": str(cfg.timeseries_path) if timeseries is not None else None,
+        "wall_time_s": wall, "report": report.as_dict()})
+    loop = report.loop
+    print(f"control node {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "
+          f"stopped: {report.stop_reason}; overruns {loop.get('overruns')}, lateness p99 "
+          f"{_ms(loop.get('lateness_p99_s'))} ms, compute p99 {_ms(loop.get('compute_p99_s'))} ms", flush=True)
+    return 0
+
+
+def _ms(v) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{1000 * v:.3f}"
+
+
+# --- rov-hil firmware-sim -------------------------------------------------------------------
+def cmd_firmware_sim(a) -> int:
+    """The simulated-vehicle process."""
+    from rov_hil.contract import keys  # noqa: PLC0415
+    from rov_hil.runtime.backends import load_backend  # noqa: PLC0415
+    from rov_hil.runtime.clock import WallClock  # noqa: PLC0415
+    from rov_hil.runtime.node_config import load_simulator_config  # noqa: PLC0415
+    from rov_hil.runtime.realtime import apply_realtime  # noqa: PLC0415
+    from rov_hil.contract.messages import SimTruth  # noqa: PLC0415
+    from rov_hil.runtime.zenoh_hardware import SimulatorLink  # noqa: PLC0415
+    from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
+
+    cfg = load_simulator_config(a.config)
+    duration = cfg.node.duration_s if a.duration is None else float(a.duration)
+    vehicle = load_vehicle(cfg.node.vehicle)
+    rate = cfg.rate_hz or vehicle.control_rate_hz
+    dt = 1.0 / rate
+    lockstep = cfg.clock.lockstep
+    if cfg.runtime.gil_switch_interval_s > 0:
+        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
+    n_ticks = _ticks(duration, rate)
+    sim = load_backend("inprocess")(vehicle, conditions=cfg.conditions, seed=cfg.seed, eta0=np.zeros(6),
+                                    disturbance=cfg.disturbance, sensors="default" if cfg.sensors else None)
+    node_cls = _load(SIMULATOR_NODE)
+    tb = TimeBase()
+    vid = cfg.node.vehicle_id
+    rt_report = None
+    t_wall0 = time.perf_counter()
+    with open_session(cfg.zenoh) as session, \
+            SimulatorLink(session, vid, lockstep=lockstep, now=None if lockstep else tb.now,
+                          lockstep_timeout=cfg.clock.lockstep_timeout_s) as link:
+        node = node_cls(sim, link, vehicle_id=vid, period=dt, esc_timeout=cfg.esc_timeout_s, name=cfg.node.name,
+                        session=session, stop_when_gone=cfg.clock.stop_when_gone,
+                        max_catchup=cfg.max_catchup_periods,
+                        trace_rows=(n_ticks or 0) if cfg.trace_path is not None else 0,
+                        start_timeout=cfg.clock.start_timeout_s, lockstep_timeout=cfg.clock.lockstep_timeout_s)
+        try:
+            with _StopOnSignal(node):
+                node.configure()
+                node.activate()
+                if a.start_on_stdin:
+                    # connected and heard: the control node's wildcard subscriber matches sim/truth
+                    if not (wait_for_peers(session, 1, cfg.clock.start_timeout_s)
+                            and link.outbox.publisher(SimTruth).wait_matched(cfg.clock.start_timeout_s)):
+                        raise TimeoutError(f"no control node subscribed within {cfg.clock.start_timeout_s} s")
+                    _announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
+                    tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s)
+                limit = n_ticks if n_ticks is not None else sys.maxsize
+                if cfg.runtime.realtime.requested:  # this (main) thread is the simulator's loop thread
+                    rt_report = apply_realtime(cfg.runtime.realtime).as_dict()
+                if lockstep:
+                    node.run_lockstep(limit)
+                else:
+                    clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
+                    clock.start(at_ns=_first_deadline_ns(tb.epoch_ns, dt, 0.0, a.start_on_stdin))
+                    node.run_wall(clock, limit)
+        finally:
+            node.shutdown()
+    report = node.finish_report()
+    wall = time.perf_counter() - t_wall0
+    if cfg.trace_path is not None:
+        _write_trace(cfg.trace_path, node.trace.frame())
+    _write_json(cfg.summary_path, {
+        "node": cfg.node.name, "config": cfg.label, "vehicle_id": vid, "vehicle": vehicle.name,
+        "clock": cfg.clock.mode, "rate_hz": rate, "duration_s": duration, "epoch_ns": tb.epoch_ns,
+        "conditions": cfg.conditions, "seed": cfg.seed, "disturbance": cfg.disturbance, "sensors": cfg.sensors,
+        "wall_time_s": wall, "realtime": rt_report, "report": dataclasses.asdict(report)})
+    print(f"firmware_sim {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "
+          f"stopped: {report.stop_reason}; commands {report.commands_received}, ESC stops "
+          f"{len(report.esc_stops)}", flush=True)
+    return 0
+
+
+def _write_trace(path: Path, frame: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cols = list(frame)
+    data = np.column_stack([frame[c] for c in cols]) if cols else np.zeros((0, 0))
+    with open(path, "w") as f:
+        f.write(",".join(cols) + "\n")
+        for row in data:
+            f.write(",".join("" if math.isnan(v) else repr(float(v)) for v in row) + "\n")
+
+
+# --- CLI registration -----------------------------------------------------------------------
+def _common(p) -> None:
+    p.add_argument("--config", required=True, help="node config file (config/runtime/*.toml)")
+    p.add_argument("--duration", type=float, default=None, help="[s] override node.duration_s (0 = until stopped)")
+    p.add_argument("--start-on-stdin", action="store_true",
+                   help="print 'ready {...}' when listening, then wait for 'start <epoch_ns>' on stdin (launchers)")
+
+
+def add_run_parser(subparsers) -> None:
+    """``rov-hil run --config FILE``."""
+    p = subparsers.add_parser("run", help="the vehicle-computer runtime: control node from a config file")
+    _common(p)
+    p.set_defaults(func=cmd_run)
+
+
+def add_firmware_sim_parser(subparsers) -> None:
+    """``rov-hil firmware-sim --config FILE``."""
+    p = subparsers.add_parser("firmware-sim", help="the simulated vehicle node from a config file")
+    _common(p)
+    p.set_defaults(func=cmd_firmware_sim)

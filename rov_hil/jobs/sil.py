@@ -1,0 +1,518 @@
+"""``rov-hil sil``: the loop test — the control node and the simulated vehicle as two processes on Zenoh.
+
+The launcher writes one node config per process into the output folder (``control.toml``,
+``firmware_sim.toml``: the exact setup of the run, to re-run by hand with ``rov-hil run`` /
+``rov-hil firmware-sim``), starts ``python -m rov_hil run`` (the Zenoh hub, listening on a free
+``tcp/127.0.0.1`` port) and ``python -m rov_hil firmware-sim`` (connecting to it), multicast
+scouting off, and waits for both, bounded. The processes talk only over Zenoh.
+
+* **Lockstep** (default): the simulator publishes the sensors and ``sim/clock`` of tick ``k`` and
+  integrates only after the control node's command for ``k``; the run is deterministic and its
+  ``timeseries.csv`` equals ``rov-hil sim`` with the same options.
+* **Real time** (``--realtime``): both run on wall clocks with one epoch (``t = 0`` at the same
+  instant: the launcher sends ``start <epoch_ns>`` once both printed ``ready``); the control node
+  ticks ``--phase`` after the simulator so that the sample of a period is in its mailbox when it
+  runs (1.5 ms by default: the simulator publishes within about 0.5 ms of its deadline and Zenoh
+  needs about 0.3 ms more at p99 on loopback, measured by ``bench/bench_sil.py``); both end each
+  sleep with a short busy-wait (``--spin``); the simulated ESCs apply their command timeout.
+
+Outputs, as ``rov-hil sim`` writes them: ``timeseries.csv`` (written by the control node; the true
+state comes from ``sim/truth``), ``summary.json`` (metrics and acceptance from the same functions,
+plus the loop statistics, latencies, drop counts and the flight log path) and the figures; also
+``flight.mcap`` (the control node's flight log), the nodes' own summaries, the simulator's per-tick
+trace and each process's stderr log.
+
+Children are started with ``subprocess`` (with one BLAS thread each, :data:`CHILD_ENV`); every wait
+is bounded and every child still running at the end (or on any error) is stopped by its pid —
+SIGTERM, then SIGKILL — and reaped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rov_hil.errors import ConfigError
+
+START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
+STOP_GRACE = 3.0  # [s] after SIGTERM, before SIGKILL
+#: Environment of the children: one BLAS thread. The estimator's matrices are small (15 × 15); a
+#: second OpenBLAS thread only busy-waits between products (measured: ~90 % of a core in the control
+#: node, which then starved the simulator on a two-core host). Read by OpenBLAS when numpy loads.
+CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+class SilError(RuntimeError):
+    """A child process failed, or did not finish in time."""
+
+
+@dataclass
+class SilOptions:
+    """Options of one loop test (the CLI flags of ``rov-hil sil``)."""
+
+    scenario: str = "point-to-point"
+    controller: str = "asmc"
+    vehicle: str = "bluerov2_heavy"
+    duration: float | None = None  # [s] None = the scenario's default
+    seed: int = 0
+    adaptation_sign: str = "corrected"
+    estimator: str = "ekf"  # as `rov-hil sim`; "truth" uses sim/truth
+    conditions: str = "paper"
+    disturbance: bool = True
+    rate_hz: float | None = None  # [Hz] None = the vehicle's
+    realtime: bool = False
+    vehicle_id: str = "rov1"
+    esc_timeout: float = 0.1  # [s]
+    phase: float = 0.0015  # [s] real time: control ticks this long after the simulator
+    spin: float = 0.0003  # [s] real time: busy-wait the end of each sleep (both processes)
+    gil_switch_interval: float = 0.0  # [s] 0 = the interpreter's default
+    fifo_priority: int | None = None  # SCHED_FIFO priority of both loop threads, where permitted
+    timeout: float | None = None  # [s] bound of the whole run; None = from the duration
+
+    def resolved_duration(self) -> float:
+        from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
+
+        return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
+
+
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return json.dumps(str(v))  # a TOML basic string
+
+
+def _write_toml(path: Path, tables: dict) -> None:
+    lines = ["# written by rov-hil sil"]
+    for name, table in tables.items():
+        lines.append(f"\n[{name}]")
+        lines += [f"{k} = {_toml(v)}" for k, v in table.items()]
+    path.write_text("\n".join(lines) + "\n")
+
+
+class Child:
+    """One child process: started, its stdout lines read with a bound, stopped by pid, reaped."""
+
+    def __init__(self, name: str, argv: list[str], log: Path):
+        self.name = name
+        self._log = open(log, "wb")  # noqa: SIM115 - closed in reap()
+        try:
+            self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
+                                         env={**os.environ, **CHILD_ENV})
+        except BaseException:
+            self._log.close()
+            raise
+        self._buf = b""
+        self.lines: list[str] = []
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def _read_some(self, timeout: float) -> bool:
+        fd = self.proc.stdout.fileno()
+        ready, _, _ = select.select([fd], [], [], max(0.0, timeout))
+        if not ready:
+            return True
+        chunk = os.read(fd, 65536)
+        if not chunk:
+            return False
+        self._buf += chunk
+        *done, self._buf = self._buf.split(b"\n")
+        self.lines += [d.decode(errors="replace") for d in done]
+        return True
+
+    def wait_line(self, prefix: str, deadline: float) -> str:
+        """The first stdout line starting with ``prefix``, waiting until ``deadline`` (monotonic)."""
+        seen = 0
+        while True:
+            for line in self.lines[seen:]:
+                if line.startswith(prefix):
+                    return line
+            seen = len(self.lines)
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise SilError(f"{self.name} printed no '{prefix}' line in time (see {self._log.name})")
+            if not self._read_some(min(remaining, 0.2)) and self.proc.poll() is not None:
+                raise SilError(f"{self.name} exited with code {self.proc.returncode} before '{prefix}' "
+                               f"(see {self._log.name})")
+
+    def send(self, line: str) -> None:
+        self.proc.stdin.write((line + "\n").encode())
+        self.proc.stdin.flush()
+
+    def wait(self, deadline: float) -> int | None:
+        """Wait for the exit until ``deadline`` (monotonic); returns the code or None if still running."""
+        try:
+            return self.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self) -> None:
+        """SIGTERM by pid, SIGKILL after a grace period if needed."""
+        if self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=STOP_GRACE)
+            except subprocess.TimeoutExpired:
+                os.kill(self.proc.pid, signal.SIGKILL)
+
+    def reap(self) -> None:
+        """Kill by pid if still running, wait, read the rest of stdout, close the pipes and the log."""
+        if self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(timeout=10)
+        fd = self.proc.stdout.fileno()
+        while True:  # the child has exited: read to end of file
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break
+            self._buf += chunk
+        *done, self._buf = self._buf.split(b"\n")
+        self.lines += [d.decode(errors="replace") for d in done]
+        if self._buf:
+            self.lines.append(self._buf.decode(errors="replace"))
+            self._buf = b""
+        for pipe in (self.proc.stdin, self.proc.stdout):
+            if pipe is not None and not pipe.closed:
+                try:
+                    pipe.close()
+                except BrokenPipeError:
+                    pass
+        self._log.close()
+
+
+@dataclass
+class SilPaths:
+    """Files of one loop test in its output folder."""
+
+    out: Path
+
+    @property
+    def control_config(self) -> Path:
+        return self.out / "control.toml"
+
+    @property
+    def sim_config(self) -> Path:
+        return self.out / "firmware_sim.toml"
+
+    @property
+    def flight_log(self) -> Path:
+        return self.out / "flight.mcap"
+
+    @property
+    def timeseries(self) -> Path:
+        return self.out / "timeseries.csv"
+
+    @property
+    def control_summary(self) -> Path:
+        return self.out / "control_summary.json"
+
+    @property
+    def sim_summary(self) -> Path:
+        return self.out / "firmware_sim_summary.json"
+
+    @property
+    def sim_trace(self) -> Path:
+        return self.out / "firmware_sim_trace.csv"
+
+    def log(self, name: str) -> Path:
+        return self.out / f"{name}.log"
+
+
+@dataclass
+class SilLauncher:
+    """Start, watch and stop the two processes of one loop test.
+
+    ``start()`` → (optionally: kill a child by pid to test failures) → ``wait()`` → ``reap()``; use
+    it as a context manager so that ``reap()`` always runs. :func:`run_sil` does all of it.
+    """
+
+    opts: SilOptions
+    out: Path
+    python: str = sys.executable
+    children: dict = field(default_factory=dict)
+    epoch_ns: int | None = None
+    returncodes: dict = field(default_factory=dict)
+    t_started: float = 0.0
+
+    def __post_init__(self):
+        self.out = Path(self.out)
+        self.paths = SilPaths(self.out)
+
+    def write_configs(self) -> None:
+        """The two node configs of this run (a free loopback port for the hub)."""
+        from rov_hil.config import load_vehicle  # noqa: PLC0415
+        from rov_hil.runtime.zenoh_session import free_loopback_port, loopback_endpoint  # noqa: PLC0415
+
+        o, p = self.opts, self.paths
+        vehicle = o.vehicle if not Path(o.vehicle).suffix else str(Path(o.vehicle).resolve())
+        conditions = o.conditions if not Path(o.conditions).suffix else str(Path(o.conditions).resolve())
+        rate = o.rate_hz or load_vehicle(vehicle).control_rate_hz
+        port = free_loopback_port()
+        mode = "wall" if o.realtime else "lockstep"
+        node = {"vehicle_id": o.vehicle_id, "vehicle": vehicle, "duration_s": o.resolved_duration()}
+        runtime = {"gil_switch_interval_s": o.gil_switch_interval}
+        realtime = {} if o.fifo_priority is None else {"fifo_priority": o.fifo_priority}
+        _write_toml(p.control_config, {
+            "node": {**node, "name": "control"},
+            "control": {"controller": o.controller, "adaptation_sign": o.adaptation_sign, "scenario": o.scenario,
+                        "estimator": o.estimator, "rate_hz": rate, "arm_on_start": True},
+            "clock": {"mode": mode, "phase_s": o.phase if o.realtime else 0.0, "spin_s": o.spin,
+                      "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
+                      "stop_when_gone": "" if o.realtime else "firmware_sim"},
+            "zenoh": {"listen": [loopback_endpoint(port)], "connect": [], "multicast_scouting": False},
+            "recorder": {"path": str(p.flight_log.resolve()), "flush_period_s": 0.5},
+            "outputs": {"timeseries": str(p.timeseries.resolve()), "summary": str(p.control_summary.resolve())},
+            "runtime": runtime,
+            **({"runtime.realtime": realtime} if realtime else {}),
+        })
+        _write_toml(p.sim_config, {
+            "node": {**node, "name": "firmware_sim"},
+            "sim": {"conditions": conditions, "seed": o.seed, "disturbance": o.disturbance,
+                    "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout},
+            "clock": {"mode": mode, "spin_s": o.spin, "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
+                      "stop_when_gone": "" if o.realtime else "control"},
+            "zenoh": {"connect": [loopback_endpoint(port)], "multicast_scouting": False},
+            "outputs": {"trace": str(p.sim_trace.resolve()), "summary": str(p.sim_summary.resolve())},
+            "runtime": runtime,
+            **({"runtime.realtime": realtime} if realtime else {}),
+        })
+
+    def bound(self) -> float:
+        """[s] how long the run may take from start, at most."""
+        if self.opts.timeout is not None:
+            return float(self.opts.timeout)
+        d = self.opts.resolved_duration()
+        return START_TIMEOUT + (d + 30.0 if self.opts.realtime else max(60.0, 5.0 * d))
+
+    def start(self) -> None:
+        """Write the configs and start both processes (real time: up to the common start)."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        for f in (self.paths.timeseries, self.paths.control_summary, self.paths.sim_summary, self.paths.sim_trace):
+            f.unlink(missing_ok=True)  # never report a previous run's files
+        self.write_configs()
+        self.t_started = time.monotonic()
+        extra = ["--start-on-stdin"] if self.opts.realtime else []
+        base = [self.python, "-m", "rov_hil"]
+        self.children["control"] = Child("control", base + ["run", "--config", str(self.paths.control_config)] + extra,
+                                         self.paths.log("control"))
+        self.children["firmware_sim"] = Child(
+            "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra,
+            self.paths.log("firmware_sim"))
+        if self.opts.realtime:
+            deadline = time.monotonic() + START_TIMEOUT
+            for c in self.children.values():
+                c.wait_line("ready", deadline)
+            self.epoch_ns = time.monotonic_ns() + 200_000_000  # t = 0 a little ahead: both read it first
+            for c in self.children.values():
+                c.send(f"start {self.epoch_ns}")
+
+    def wait(self) -> dict:
+        """Wait (bounded) for both to exit; returns their exit codes (None = still running)."""
+        deadline = self.t_started + self.bound()
+        for name, c in self.children.items():
+            self.returncodes[name] = c.wait(deadline)
+        return dict(self.returncodes)
+
+    def reap(self) -> None:
+        """Stop (by pid) whatever still runs and reap everything."""
+        for c in self.children.values():
+            c.stop()
+        for name, c in self.children.items():
+            c.reap()
+            self.returncodes[name] = c.proc.returncode
+
+    def __enter__(self) -> "SilLauncher":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.reap()
+
+
+# --- the run --------------------------------------------------------------------------------
+def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
+    """Run one loop test and return its ``summary.json`` content (without the figures).
+
+    Raises
+    ------
+    SilError
+        If a child fails or does not finish within the bound (its stderr log is named).
+    """
+    t0 = time.perf_counter()
+    with SilLauncher(opts, Path(out_dir)) as run:
+        run.start()
+        codes = run.wait()
+        if any(c is None for c in codes.values()):
+            late = [n for n, c in codes.items() if c is None]
+            raise SilError(f"{', '.join(late)} did not finish within {run.bound():.0f} s; stopped by pid")
+    bad = {n: c for n, c in run.returncodes.items() if c != 0}
+    if bad:
+        logs = ", ".join(str(run.paths.log(n)) for n in bad)
+        raise SilError(f"child process(es) failed {bad}; see {logs}")
+    return assemble_summary(opts, run, time.perf_counter() - t0)
+
+
+def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> dict:
+    """``summary.json`` of a finished run from the nodes' outputs."""
+    from rov_hil.jobs.simulate import acceptance  # noqa: PLC0415
+    from rov_hil.report.metrics import summarize  # noqa: PLC0415
+    from rov_hil.runtime.timeseries import read_csv  # noqa: PLC0415
+
+    p = run.paths
+    ctl = json.loads(p.control_summary.read_text())
+    sim = json.loads(p.sim_summary.read_text())
+    ts = read_csv(p.timeseries)
+    rate = float(ctl["rate_hz"])
+    cr, sr = ctl["report"], sim["report"]
+    loop = dict(cr["loop"])
+    loop["deadline_miss_pct"] = 100.0 * loop["miss_ratio"]
+    duration = opts.resolved_duration()
+    sim_wall = float(sr["run_wall_s"])
+    summary = {
+        "scenario": opts.scenario,
+        "controller": opts.controller,
+        "vehicle": ctl["vehicle"],
+        "seed": opts.seed,
+        "adaptation_sign": opts.adaptation_sign,
+        "estimator": opts.estimator,
+        "conditions": opts.conditions,
+        "disturbance": opts.disturbance,
+        "rate_hz": rate,
+        "duration_s": duration,
+        "ticks": int(len(ts["t"])),
+        "mode": "realtime" if opts.realtime else "lockstep",
+        "transport": "zenoh: 2 processes, tcp/127.0.0.1, multicast scouting off",
+        "wall_time_s": sim_wall,  # the simulator's ticks, from tick 0 to the last
+        "real_time_factor": duration / sim_wall if sim_wall > 0 else math.inf,
+        "wall_time_total_s": wall_total,
+        "metrics": summarize(ts, 1.0 / rate),
+        "counters": cr["counters"],
+        "loop": loop,
+        "tick_busy": cr["tick_busy"],
+        "latency": {
+            "sensor_to_command": cr["sensor_to_command"],
+            "lockstep_round_trip": sr.get("round_trip") or None,
+        },
+        "flight_log": str(p.flight_log),
+        "flight_log_ticks": {k: cr["recorder"].get(k) for k in ("written", "dropped", "flushes")},
+        "dropped_inputs": cr["dropped_inputs"],
+        "health_transitions": cr["health_transitions"],
+        "simulator": {k: sr[k] for k in ("ticks", "commands_received", "dropped_commands", "late_commands",
+                                         "esc_timeout_s", "esc_stops", "catchup_steps", "time_jumps")},
+        "simulator_loop": sr["loop"],
+        "realtime_settings": {"control": cr.get("realtime") or None, "firmware_sim": sim.get("realtime") or None},
+        "processes": {n: {"returncode": c, "log": str(p.log(n))} for n, c in run.returncodes.items()},
+        "epoch_ns": run.epoch_ns,
+        "phase_s": opts.phase if opts.realtime else 0.0,
+    }
+    checks = acceptance(opts.scenario, ts, summary["metrics"])
+    if opts.realtime:
+        checks["deadline_misses_le_0.1pct"] = {"measured_pct": loop["deadline_miss_pct"], "bound_pct": 0.1,
+                                               "pass": bool(loop["deadline_miss_pct"] <= 0.1)}
+        late = loop["lateness_p99_s"]
+        checks["lateness_p99_le_0.5ms"] = {"measured_ms": None if late is None else 1000.0 * late, "bound_ms": 0.5,
+                                           "pass": bool(late is not None and late <= 0.5e-3)}
+    summary["acceptance"] = checks
+    return summary
+
+
+def write_summary(summary: dict, out_dir: str | Path, plots: bool = True) -> list[str]:
+    """Write ``summary.json`` and (optionally) the figures from the run's ``timeseries.csv``."""
+    from rov_hil.runtime.timeseries import read_csv  # noqa: PLC0415
+
+    out = Path(out_dir)
+    files = ["timeseries.csv", "summary.json", "flight.mcap"]
+    if plots:
+        from rov_hil.report.plots import write_figures  # noqa: PLC0415
+
+        title = f"{summary['scenario']} · {summary['controller']} · seed {summary['seed']} · sil {summary['mode']}"
+        files += write_figures(read_csv(out / "timeseries.csv"), out, title)
+    summary["files"] = files
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    return files
+
+
+def human_summary(s: dict) -> str:
+    """A few lines for the terminal."""
+    m, loop = s["metrics"], s["loop"]
+    lines = [
+        f"sil {s['mode']}: {s['scenario']} with {s['controller']} on {s['vehicle']} (seed {s['seed']}, "
+        f"{s['duration_s']:.0f} s at {s['rate_hz']:.0f} Hz, estimator {s['estimator']}), 2 processes over Zenoh",
+        f"  reached 5 cm / 1° at t = {m['time_to_reach_s']:.2f} s; peak error after 10 s "
+        f"{100 * m['peak_position_error_after_10s_m']:.2f} cm; "
+        f"RMS after 15 s {1000 * m['rms_position_after_15s_m']:.2f} mm",
+        f"  loop: {loop['ticks']} ticks, deadline misses {loop['overruns']} ({loop['deadline_miss_pct']:.3f} %), "
+        f"lateness p50/p99 {_ms(loop['lateness_p50_s'])}/{_ms(loop['lateness_p99_s'])} ms, "
+        f"compute p50/p99 {_ms(loop['compute_p50_s'])}/{_ms(loop['compute_p99_s'])} ms",
+    ]
+    e2e, rtt = s["latency"]["sensor_to_command"], s["latency"]["lockstep_round_trip"]
+    if e2e and e2e.get("n"):
+        lines.append(f"  sensor publication → command: p50 {_ms(e2e['p50_s'])} ms, p99 {_ms(e2e['p99_s'])} ms")
+    if rtt:
+        lines.append(f"  lockstep: sensors published → command back p50 {_ms(rtt['p50_s'])} ms, "
+                     f"p99 {_ms(rtt['p99_s'])} ms")
+    lines.append(f"  real-time factor {s['real_time_factor']:.2f}× (loop), {s['wall_time_total_s']:.1f} s wall "
+                 f"in all; flight log {s['flight_log']}")
+    for name, c in s["acceptance"].items():
+        lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {name}")
+    return "\n".join(lines)
+
+
+def _ms(v) -> str:
+    return "n/a" if v is None else f"{1000 * v:.3f}"
+
+
+# --- CLI ------------------------------------------------------------------------------------
+def cmd_sil(a) -> int:
+    o = SilOptions(scenario=a.scenario, controller=a.controller, vehicle=a.vehicle, duration=a.duration, seed=a.seed,
+                   adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
+                   disturbance=not a.no_disturbance, rate_hz=a.rate, realtime=a.realtime, vehicle_id=a.vehicle_id,
+                   esc_timeout=a.esc_timeout, phase=a.phase, spin=a.spin, gil_switch_interval=a.gil_switch_interval,
+                   fifo_priority=a.fifo_priority, timeout=a.timeout)
+    if o.esc_timeout <= 0 or o.phase < 0 or o.spin < 0:
+        raise ConfigError(f"--esc-timeout {o.esc_timeout} must be > 0, --phase {o.phase} and --spin {o.spin} ≥ 0")
+    try:
+        summary = run_sil(o, a.out)
+    except SilError as exc:
+        print(f"rov-hil sil: {exc}", file=sys.stderr)
+        return 1
+    write_summary(summary, a.out, plots=not a.no_plots)
+    print(human_summary(summary))
+    print(f"wrote {a.out}/ (timeseries.csv, summary.json, flight.mcap{'' if a.no_plots else ', figures'})")
+    return 0
+
+
+def add_parser(subparsers) -> None:
+    """``rov-hil sil --scenario S [--controller C] [--seed N] [--realtime] [--duration S] --out DIR``."""
+    from rov_hil.cli import _add_sim_args  # noqa: PLC0415 - the same flags as `rov-hil sim`
+
+    p = subparsers.add_parser("sil", help="loop test: control node and simulated vehicle as two processes over Zenoh")
+    _add_sim_args(p)
+    p.add_argument("--realtime", action="store_true", help="wall clocks instead of lockstep")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--vehicle-id", default="rov1", help="key segment rov/<id>/...")
+    p.add_argument("--esc-timeout", type=float, default=0.1, help="[s] simulated ESC command timeout")
+    p.add_argument("--phase", type=float, default=0.0015,
+                   help="[s] real time: control ticks this long after the simulator (default 1.5 ms)")
+    p.add_argument("--spin", type=float, default=0.0003,
+                   help="[s] real time: busy-wait the end of each sleep, both processes (default 0.3 ms)")
+    p.add_argument("--gil-switch-interval", type=float, default=0.0,
+                   help="[s] interpreter switch interval in both processes (0 = default)")
+    p.add_argument("--fifo-priority", type=int, default=None,
+                   help="SCHED_FIFO priority 1..99 of both loop threads, where the system permits (reported)")
+    p.add_argument("--timeout", type=float, default=None,
+                   help="[s] bound of the whole run (default: from the duration)")
+    p.set_defaults(func=cmd_sil)

@@ -1,0 +1,402 @@
+"""The control node: one vehicle's fixed-rate loop on the Zenoh bus (DESIGN §8, issue 4 items 2, 6, 7).
+
+Per tick, the three calls of ros2_control and nothing else::
+
+    tick    = clock.wait()                          # WallClock (absolute deadlines) or LockstepFollower
+    inputs  = hardware.read(tick.t, tick.dt)        # latest samples from the mailbox, drops counted
+    output  = core.update(tick.t, tick.dt, inputs)  # estimate → control → allocate (safety policy inside)
+    hardware.write(tick.t, tick.dt, output.command)
+
+then the loop's own bookkeeping: the tick's timing goes into :class:`~rov_hil.runtime.loop_stats.LoopStats`
+and into the ``control/status`` it publishes with ``state/estimate``; the flight recorder gets the
+whole tick (a queue put, the writer thread does the file work); a time-series row is kept when asked.
+
+Timing. ``compute`` is measured on ``wall`` from the moment the clock released the tick to the end of
+``write`` (what delays the command); ``tick_busy`` to the end of the tick's bookkeeping (what the
+loop thread spends per period). The wall clock never bursts to catch up: a late loop skips to the
+latest deadline and the clock counts the missed ones (:class:`~rov_hil.runtime.clock.WallClock`);
+the node hands the streak of late ticks to the core (``Inputs.overrun_streak``, the OVERRUN
+failsafe). In lockstep the simulator's ``sim/clock`` paces the loop and lateness is zero by
+definition.
+
+Safety. The node adds no policy of its own: a stale or missing input makes the estimator report an
+unhealthy estimate and the core commands neutral (``ControlCore``); the node publishes that estimate
+every tick, so a listener sees the stale health on the same tick the thrusters go neutral, and it
+keeps the health transitions for its report. ``deactivate`` disarms and sends one neutral command.
+
+Lifecycle (ros2_control's): ``configure`` (declare subscribers and publishers, then the liveliness
+token, so a peer that sees the token knows the node listens) → ``activate`` (outputs on, armed if
+asked) → ``run`` → ``deactivate`` → ``shutdown``. ``run`` ends after ``max_ticks`` deadlines, on
+:meth:`ControlNode.request_stop`, or when the node named ``stop_when_gone`` has been seen and its
+liveliness token disappears (the simulator in lockstep).
+
+Where later work plugs in. Thruster buses: the DroneCAN / MAVLink drivers are driver nodes that
+turn the bus into the sensor keys and ``actuator/thrusters/status`` and take
+``actuator/thrusters/cmd``; this loop does not change. The operator link publishes
+``operator/input`` and ``operator/request``, which arrive in ``Inputs`` for the core's mode machine
+(a core built with ``modes``); its GCS heartbeat has no key yet (``Inputs.gcs_heartbeat_t``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from rov_hil.runtime.clock import Tick
+from rov_hil.runtime.inputs import Inputs, TickOutput
+from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
+from rov_hil.runtime.lockstep import LockstepFollower, LockstepTimeout
+from rov_hil.runtime.loop_stats import LoopStats, percentile
+from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
+
+UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
+_WAIT_SLICE = 0.05  # [s] lockstep waits are cut into slices to check stop requests and liveliness
+_MAX_TRANSITIONS = 256
+
+
+class LatencyStats:
+    """Samples of one latency [s] in a preallocated ring; percentiles on request.
+
+    Parameters
+    ----------
+    capacity : int
+        Samples kept (the count covers all).
+    """
+
+    def __init__(self, capacity: int = 1 << 17):
+        self._a = np.zeros(int(capacity))
+        self.count = 0
+
+    def add(self, value: float) -> None:
+        self._a[self.count % self._a.size] = value
+        self.count += 1
+
+    def values(self) -> np.ndarray:
+        return self._a[: min(self.count, self._a.size)]
+
+    def summary(self) -> dict:
+        """``{"n", "p50_s", "p99_s", "max_s"}`` (None when empty)."""
+        v = self.values()
+        if v.size == 0:
+            return {"n": 0, "p50_s": None, "p99_s": None, "max_s": None}
+        return {"n": int(self.count), "p50_s": percentile(v, 50), "p99_s": percentile(v, 99), "max_s": float(v.max())}
+
+
+@dataclass
+class NodeReport:
+    """What a control node did, for ``summary.json`` and the terminal."""
+
+    ticks: int = 0
+    stop_reason: str = ""
+    loop: dict = field(default_factory=dict)
+    sensor_to_command: dict = field(default_factory=dict)
+    tick_busy: dict = field(default_factory=dict)  # [s] the loop thread's whole work per tick
+    health_transitions: list = field(default_factory=list)  # [(t, health)] when the estimate's health changed
+    neutral_while_armed: int = 0  # ticks the core refused to command thrust while armed
+    ticks_without_new_truth: int = 0  # ticks at which no new sim/truth had arrived (after the first one)
+    dropped_inputs: dict = field(default_factory=dict)  # channel → reason → count
+    counters: dict = field(default_factory=dict)
+    recorder: dict = field(default_factory=dict)
+    realtime: dict = field(default_factory=dict)
+    timeseries_rows_lost: int = 0
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class ControlNode:
+    """The fixed-rate loop of one vehicle (module docstring).
+
+    Parameters
+    ----------
+    core : ControlCore
+    hardware : object
+        ``configure / activate / read(t, dt) / write(t, dt, command) / deactivate / shutdown`` and,
+        optionally, ``publish_telemetry(t, estimate, status)`` and ``mailbox`` (for drop counts):
+        :class:`~rov_hil.runtime.zenoh_hardware.ZenohHardware`.
+    period : float
+        [s] nominal loop period T (the clock handed to :meth:`run` ticks at it).
+    vehicle_id : str
+    name : str
+        Node name of the liveliness token ``rov/<vehicle_id>/alive/<name>``.
+    session : zenoh.Session, optional
+        For the liveliness token and watcher; without one neither is declared.
+    recorder : FlightRecorder, optional
+        Gets every tick.
+    timeseries : TimeseriesRecorder, optional
+        Gets one row per tick while it has room (rows beyond are counted as lost). A tick at which
+        no new ``sim/truth`` arrived gets the newest one received (real time: a simulator period old).
+    wall : callable
+        ``wall() -> float`` [s], a monotonic clock for compute times.
+    stamp : callable, optional
+        ``stamp() -> float`` [s] on the loop's time base, for the sensor-to-command latency: per
+        command, its publication time minus the ``t_publish`` of the newest sample (sensor or truth)
+        received so far, i.e. the age of the newest information the command could use. Only
+        meaningful when publishers stamp ``t_publish`` on the same base (wall clock on one host).
+    arm_on_activate : bool
+        Arm the core in :meth:`activate` (simulation runs; on a vehicle arming is an operator request).
+    max_ticks : int, optional
+        Stop once a tick with ``index >= max_ticks - 1`` has run (deadlines, so skipped ones count).
+    stop_when_gone : str
+        Stop when this node's liveliness token, once seen, disappears ("" = never).
+    start_timeout, lockstep_timeout : float
+        [s] lockstep: bound of the wait for the first tick and for each later one.
+    realtime : RealtimeSettings, optional
+        Applied to the loop thread at the start of :meth:`run`.
+    """
+
+    def __init__(self, core, hardware, *, period: float, vehicle_id: str, name: str = "control", session=None,
+                 recorder=None, timeseries=None, wall: Callable[[], float] = time.perf_counter,
+                 stamp: Callable[[], float] | None = None, arm_on_activate: bool = False,
+                 max_ticks: int | None = None, stop_when_gone: str = "", start_timeout: float = 60.0,
+                 lockstep_timeout: float = 5.0, realtime: RealtimeSettings | None = None):
+        self.core = core
+        self.hardware = hardware
+        self.clock = None
+        self.vehicle_id = vehicle_id
+        self.name = name
+        self.session = session
+        self.recorder = recorder
+        self.timeseries = timeseries
+        self.wall = wall
+        self.stamp = stamp
+        self.arm_on_activate = arm_on_activate
+        self.max_ticks = max_ticks
+        self.stop_when_gone = stop_when_gone
+        self.start_timeout = float(start_timeout)
+        self.lockstep_timeout = float(lockstep_timeout)
+        self.realtime = realtime
+        self.lockstep = False
+        self.stats = LoopStats(period)
+        self.latency = LatencyStats()
+        self.busy = LatencyStats()  # [s] whole tick: read → write plus telemetry, recording, bookkeeping
+        self.state = UNCONFIGURED
+        self.report = NodeReport()
+        self._stop = threading.Event()
+        self._token: AliveToken | None = None
+        self._watcher: LivelinessWatcher | None = None
+        self._peer_seen = False
+        self._last_health: int | None = None
+        self._realtime_report: RealtimeReport | None = None
+        self._overruns = 0  # the clock's overrun count at the previous tick
+        self._streak = 0  # consecutive ticks that came late
+        self._truth = None  # newest sim/truth received (time-series rows of ticks without a new one)
+        self._newest_publish: float | None = None  # [s] newest t_publish of any sensor or truth sample
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    def configure(self) -> None:
+        """Open the hardware (subscribers, publishers), then declare the liveliness token."""
+        if self.state != UNCONFIGURED:
+            raise RuntimeError(f"configure() in state {self.state}")
+        self.hardware.configure()
+        if self.session is not None:
+            if self.stop_when_gone:
+                self._watcher = LivelinessWatcher(self.session, self.vehicle_id)
+            self._token = AliveToken(self.session, self.vehicle_id, self.name)
+        self.state = INACTIVE
+
+    def activate(self) -> None:
+        """Outputs on; arm the core if ``arm_on_activate``."""
+        if self.state != INACTIVE:
+            raise RuntimeError(f"activate() in state {self.state}")
+        self.hardware.activate()
+        if self.arm_on_activate:
+            self.core.arm()
+        self.state = ACTIVE
+
+    def deactivate(self) -> None:
+        """Disarm and send one neutral command (idempotent)."""
+        if self.state != ACTIVE:
+            return
+        self.core.disarm()
+        self.hardware.deactivate()
+        self.state = INACTIVE
+
+    def shutdown(self) -> None:
+        """Deactivate, undeclare everything, close the flight recorder (idempotent).
+
+        Raises
+        ------
+        RecorderError
+            If the recorder's writer failed at any time (after everything else was closed).
+        """
+        if self.state == FINALIZED:
+            return
+        try:
+            self.deactivate()
+            if self._token is not None:
+                self._token.close()
+                self._token = None
+            if self._watcher is not None:
+                self._watcher.close()
+                self._watcher = None
+            self.hardware.shutdown()
+        finally:
+            self.state = FINALIZED
+            if self.recorder is not None:
+                self.recorder.close()
+
+    def __enter__(self) -> "ControlNode":
+        self.configure()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.shutdown()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to return after the current tick (safe from signal handlers and threads)."""
+        self._stop.set()
+
+    def apply_realtime(self) -> RealtimeReport | None:
+        """Apply the real-time settings to the calling thread, once (:meth:`run` calls it too).
+
+        Call it from the loop's thread before choosing the first deadline: ``mlockall`` of a
+        Python process can take tens of milliseconds.
+        """
+        if self._realtime_report is None and self.realtime is not None and self.realtime.requested:
+            self._realtime_report = apply_realtime(self.realtime)
+        return self._realtime_report
+
+    # --- the loop ----------------------------------------------------------------------------
+    def run(self, clock, start_at_ns: int | None = None) -> NodeReport:
+        """Run ticks from ``clock`` until a stop condition (class docstring); returns the report.
+
+        Parameters
+        ----------
+        clock : WallClock or LockstepFollower
+            Where ticks come from.
+        start_at_ns : int, optional
+            [ns] wall clock: deadline 0 on ``CLOCK_MONOTONIC``; the clock is started here, after the
+            real-time settings were applied (``mlockall`` can take tens of milliseconds). Without it
+            a wall clock starts at its first ``wait``.
+
+        Raises
+        ------
+        LockstepTimeout
+            Lockstep: no tick within the timeout while the simulator is (still) alive.
+        RecorderError, MailboxFault
+            The recorder or the mailbox failed (bugs or a full disk, never a bad payload).
+        """
+        if self.state != ACTIVE:
+            raise RuntimeError(f"run() in state {self.state}")
+        self.clock = clock
+        self.lockstep = isinstance(clock, LockstepFollower)
+        self.apply_realtime()
+        if start_at_ns is not None and not self.lockstep:
+            clock.start(at_ns=start_at_ns)
+        reason = "stop_requested"
+        while not self._stop.is_set():
+            tick = self._next_tick()
+            if tick is None:
+                reason = "peer_gone" if self._peer_gone() else "stop_requested"
+                break
+            self.step(tick)
+            if self.max_ticks is not None and tick.index >= self.max_ticks - 1:
+                reason = "ticks"
+                break
+        self.report.stop_reason = reason
+        return self.finish_report()
+
+    def step(self, tick: Tick) -> TickOutput:
+        """One tick: read → update → write, then timing, telemetry, recording."""
+        w0 = self.wall()
+        hw = self.hardware
+        inputs = hw.read(tick.t, tick.dt)
+        self._streak = self._streak + 1 if tick.overruns > self._overruns else 0
+        self._overruns = tick.overruns
+        inputs.overrun_streak = self._streak  # for the core's OVERRUN failsafe
+        out = self.core.update(tick.t, tick.dt, inputs)
+        hw.write(tick.t, tick.dt, out.command)
+        compute = self.wall() - w0
+        self._note_inputs(inputs)
+        if self.stamp is not None and self._newest_publish is not None:
+            self.latency.add(self.stamp() - self._newest_publish)
+        sample = self.stats.record(tick, compute)
+        status = dataclasses.replace(
+            out.status, period=0.0 if math.isnan(sample.period) else sample.period,  # the contract has no NaN
+            lateness=max(0.0, tick.lateness), compute=compute, overruns=sample.overruns & 0xFFFFFFFF,
+            ticks=sample.ticks & 0xFFFFFFFF)
+        out = dataclasses.replace(out, status=status)
+        publish = getattr(hw, "publish_telemetry", None)
+        if publish is not None:
+            publish(tick.t, out.estimate, status)
+        if self.recorder is not None:
+            self.recorder.record_tick(tick.t, out, loop=sample, truth=inputs.truth, dropped=inputs.dropped)
+        if self.timeseries is not None:
+            if self.timeseries.n < self.timeseries.data.shape[0]:
+                row_inputs = inputs if inputs.truth is not None else dataclasses.replace(inputs, truth=self._truth)
+                self.timeseries.add(tick.t, row_inputs, out, self.core.last["saturated"])
+            else:
+                self.report.timeseries_rows_lost += 1
+        self._track_health(tick.t, out)
+        self.busy.add(self.wall() - w0)
+        return out
+
+    def _note_inputs(self, inputs: Inputs) -> None:
+        """Keep the newest truth and the newest sensor publication time seen so far."""
+        if inputs.truth is not None:
+            self._truth = inputs.truth
+        else:
+            self.report.ticks_without_new_truth += 1 if self._truth is not None else 0
+        for p in (*inputs.arm, *inputs.imu, *inputs.depth, inputs.truth):
+            if p is not None and (self._newest_publish is None or p.t_publish > self._newest_publish):
+                self._newest_publish = p.t_publish
+
+    def _track_health(self, t: float, out: TickOutput) -> None:
+        h = int(out.estimate.health)
+        if h != self._last_health:
+            if len(self.report.health_transitions) < _MAX_TRANSITIONS:
+                self.report.health_transitions.append((float(t), h))
+            self._last_health = h
+        if self.core.armed and not out.command.armed:
+            self.report.neutral_while_armed += 1
+
+    def _next_tick(self) -> Tick | None:
+        if not self.lockstep:
+            return self.clock.wait()
+        bound = self.start_timeout if self.clock.current is None else self.lockstep_timeout
+        deadline = time.monotonic() + bound
+        while not self._stop.is_set():
+            try:
+                return self.clock.wait(timeout=_WAIT_SLICE)
+            except LockstepTimeout:
+                if self._peer_gone():
+                    return None
+                if time.monotonic() >= deadline:
+                    raise
+        return None
+
+    def _peer_gone(self) -> bool:
+        if self._watcher is None:
+            return False
+        if self._watcher.is_alive(self.stop_when_gone):
+            self._peer_seen = True
+            return False
+        if not self._peer_seen:  # it may have come and gone between two checks
+            self._peer_seen = any(e.node == self.stop_when_gone and e.alive for e in self._watcher.events)
+        return self._peer_seen
+
+    # --- report ------------------------------------------------------------------------------
+    def finish_report(self) -> NodeReport:
+        """Fill the report from the statistics and counters gathered so far."""
+        r = self.report
+        r.ticks = self.stats.ticks
+        r.loop = self.stats.summary().as_dict()
+        r.sensor_to_command = self.latency.summary()
+        r.tick_busy = self.busy.summary()
+        mailbox = getattr(self.hardware, "mailbox", None)
+        r.dropped_inputs = mailbox.dropped() if mailbox is not None else {}
+        r.counters = dataclasses.asdict(self.core.counters)
+        if self.recorder is not None:
+            r.recorder = {"path": str(self.recorder.path), "written": self.recorder.written,
+                          "dropped": self.recorder.dropped, "flushes": self.recorder.flushes,
+                          "flush_period_s": self.recorder.flush_period}
+        if self._realtime_report is not None:
+            r.realtime = self._realtime_report.as_dict()
+        return r

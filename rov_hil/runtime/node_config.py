@@ -1,0 +1,263 @@
+"""Configuration of one node process: ``rov-hil run --config FILE`` and ``rov-hil firmware-sim --config FILE``.
+
+A node file is TOML, data only, with a unit in every key. Tables (every key optional unless said):
+
+``[node]``
+    ``vehicle_id`` (key segment of ``rov/<id>/...``, default ``rov1``), ``vehicle`` (packaged vehicle
+    name or TOML path, default ``bluerov2_heavy``), ``name`` (liveliness token
+    ``rov/<id>/alive/<name>``), ``duration_s`` (stop after this; 0 = run until stopped).
+``[control]`` (control node only)
+    ``controller``, ``adaptation_sign``, ``scenario`` (the AUTO reference), ``estimator``
+    (``truth`` is for simulation only), ``rate_hz`` (default: the vehicle's ``control.rate_hz``),
+    ``arm_on_start``, ``operator`` (an operator config, ``config/operator/<name>.toml``: modes,
+    arming and failsafes from the operator keys; ``""`` = none, the core stays in AUTO),
+    ``input_timeout_periods`` (truth estimator: stale after this many periods without
+    ``sim/truth``), ``sensor_max_age_s`` (mailbox staleness bound of the sensor keys).
+``[sim]`` (simulated vehicle only)
+    ``conditions``, ``seed``, ``disturbance``, ``sensors`` (simulated arm/IMU/depth on their keys),
+    ``rate_hz``, ``esc_timeout_s`` (simulated ESCs stop when no command arrived for this long),
+    ``max_catchup_periods`` (real time: plant steps integrated after a late tick, at most).
+``[clock]``
+    ``mode`` (``lockstep`` or ``wall``), ``phase_s`` (wall: tick this long after the period grid),
+    ``spin_s`` (wall: busy-wait the end of each sleep), ``start_timeout_s`` (bound of the wait for
+    the other side), ``lockstep_timeout_s`` (bound of each lockstep wait once running),
+    ``stop_when_gone`` (name of a node whose vanished liveliness token ends the run; ``""`` = none).
+``[zenoh]``
+    See :meth:`rov_hil.runtime.zenoh_session.ZenohSettings.from_section`.
+``[recorder]`` (control node only)
+    ``path`` (MCAP flight log, ``""`` = none), ``flush_period_s`` (≤ 1), ``fsync``.
+``[outputs]``
+    ``timeseries`` (control node: ``timeseries.csv`` of the run, needs ``sim/truth``), ``trace``
+    (simulated vehicle: per-tick ESC output and thrust, CSV), ``summary`` (the node's report, JSON);
+    ``""`` = not written.
+``[runtime]``
+    ``gil_switch_interval_s`` (interpreter thread switch interval; 0 = leave the default) and the
+    ``[runtime.realtime]`` table of :class:`~rov_hil.runtime.realtime.RealtimeSettings`.
+
+Relative paths are taken relative to the working directory of the process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rov_hil.config import DEFAULT_VEHICLE, Section, parse_toml
+from rov_hil.contract import keys
+from rov_hil.control.factory import CONTROLLERS
+from rov_hil.control.reference import SCENARIOS
+from rov_hil.errors import ConfigError
+from rov_hil.runtime.realtime import RealtimeSettings
+from rov_hil.runtime.zenoh_session import ZenohSettings
+
+CLOCK_MODES = ("lockstep", "wall")
+_TABLES_CONTROL = {"node", "control", "clock", "zenoh", "recorder", "outputs", "runtime"}
+_TABLES_SIM = {"node", "sim", "clock", "zenoh", "outputs", "runtime"}
+
+
+def _keys(s: Section, allowed: set[str]) -> None:
+    unknown = sorted(set(s.data) - allowed)
+    if unknown:
+        raise ConfigError(f"{s.label}: unknown key(s) in [{s.path}]: {', '.join(unknown)}")
+
+
+def _choice(s: Section, key: str, default: str, choices) -> str:
+    v = s.string(key, default)
+    if v not in choices:
+        raise ConfigError(f"{s.label}: {s.path}.{key} = {v!r} must be one of {', '.join(choices)}")
+    return v
+
+
+def _path(s: Section, key: str) -> Path | None:
+    v = s.string(key, "") if s.has(key) else ""
+    return Path(v) if v else None
+
+
+@dataclass(frozen=True)
+class NodeSection:
+    """``[node]``: which vehicle, which node, for how long."""
+
+    vehicle_id: str = "rov1"
+    vehicle: str = DEFAULT_VEHICLE
+    name: str = "control"
+    duration_s: float = 0.0  # [s] 0 = until stopped
+
+    @classmethod
+    def from_section(cls, s: Section, default_name: str) -> "NodeSection":
+        _keys(s, {"vehicle_id", "vehicle", "name", "duration_s"})
+        out = cls(s.string("vehicle_id", "rov1"), s.string("vehicle", DEFAULT_VEHICLE),
+                  s.string("name", default_name), s.number("duration_s", 0.0, lo=0.0))
+        try:
+            keys.alive(out.vehicle_id, out.name)
+        except ValueError as exc:
+            raise ConfigError(f"{s.label}: [node] {exc}") from None
+        return out
+
+
+@dataclass(frozen=True)
+class ClockSection:
+    """``[clock]``: lockstep with the simulator, or the wall clock."""
+
+    mode: str = "lockstep"
+    phase_s: float = 0.0  # [s] wall: deadlines at epoch + phase + k·T
+    spin_s: float = 0.0  # [s] wall: busy-wait this long at the end of each sleep
+    start_timeout_s: float = 60.0  # [s] bound of the wait for the other side at start
+    lockstep_timeout_s: float = 5.0  # [s] bound of each lockstep wait once running
+    stop_when_gone: str = ""  # node name whose vanished token ends the run
+
+    @property
+    def lockstep(self) -> bool:
+        return self.mode == "lockstep"
+
+    @classmethod
+    def from_section(cls, s: Section, default_stop: str) -> "ClockSection":
+        _keys(s, {"mode", "phase_s", "spin_s", "start_timeout_s", "lockstep_timeout_s", "stop_when_gone"})
+        mode = _choice(s, "mode", "lockstep", CLOCK_MODES)
+        return cls(mode, s.number("phase_s", 0.0, lo=0.0), s.number("spin_s", 0.0, lo=0.0),
+                   s.number("start_timeout_s", 60.0, lo=0.0, strict_lo=True),
+                   s.number("lockstep_timeout_s", 5.0, lo=0.0, strict_lo=True),
+                   s.string("stop_when_gone", default_stop if mode == "lockstep" else ""))
+
+
+@dataclass(frozen=True)
+class RuntimeSection:
+    """``[runtime]``: interpreter and operating-system settings of the loop thread."""
+
+    gil_switch_interval_s: float = 0.0  # [s] 0 = leave the interpreter's default
+    realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
+
+    @classmethod
+    def from_section(cls, s: Section) -> "RuntimeSection":
+        _keys(s, {"gil_switch_interval_s", "realtime"})
+        return cls(s.number("gil_switch_interval_s", 0.0, lo=0.0),
+                   RealtimeSettings.from_section(s.section("realtime", required=False)))
+
+
+@dataclass(frozen=True)
+class ControlNodeConfig:
+    """Everything ``rov-hil run`` reads from its file."""
+
+    label: str
+    node: NodeSection
+    clock: ClockSection
+    zenoh: ZenohSettings
+    runtime: RuntimeSection
+    controller: str = "asmc"
+    adaptation_sign: str = "corrected"
+    scenario: str = "point-to-point"
+    estimator: str = "ekf"
+    rate_hz: float | None = None  # [Hz] None = the vehicle's
+    arm_on_start: bool = False
+    operator: str = ""  # config/operator/<name>.toml or a path; "" = no mode machine
+    input_timeout_periods: float = 2.5  # [-] truth estimator staleness in control periods
+    sensor_max_age_s: float = 0.1  # [s]
+    recorder_path: Path | None = None
+    flush_period_s: float = 0.5  # [s]
+    fsync: bool = False
+    timeseries_path: Path | None = None
+    summary_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class SimulatorNodeConfig:
+    """Everything ``rov-hil firmware-sim`` reads from its file."""
+
+    label: str
+    node: NodeSection
+    clock: ClockSection
+    zenoh: ZenohSettings
+    runtime: RuntimeSection
+    conditions: str = "paper"
+    seed: int = 0
+    disturbance: bool = True
+    sensors: bool = False
+    rate_hz: float | None = None  # [Hz] None = the vehicle's control rate
+    esc_timeout_s: float = 0.1  # [s]
+    max_catchup_periods: int = 20  # [-]
+    trace_path: Path | None = None
+    summary_path: Path | None = None
+
+
+def _root(path: str | Path, tables: set[str]) -> Section:
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"node config file {str(p)!r} does not exist")
+    root = Section(parse_toml(str(p), p.read_text()), "", str(p))
+    _keys(root, tables)
+    return root
+
+
+def load_control_config(path: str | Path) -> ControlNodeConfig:
+    """Read and validate a control-node file (module docstring).
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the dotted key and the offending value.
+    """
+    root = _root(path, _TABLES_CONTROL)
+    c = root.section("control", required=False)
+    _keys(c, {"controller", "adaptation_sign", "scenario", "estimator", "rate_hz", "arm_on_start", "operator",
+              "input_timeout_periods", "sensor_max_age_s"})
+    if c.has("operator") and c.string("operator") and c.boolean("arm_on_start", False):
+        raise ConfigError(f"{root.label}: control.arm_on_start = true with control.operator = "
+                          f"{c.string('operator')!r}: with an operator in the loop only an operator request arms")
+    rec = root.section("recorder", required=False)
+    _keys(rec, {"path", "flush_period_s", "fsync"})
+    out = root.section("outputs", required=False)
+    _keys(out, {"timeseries", "summary"})
+    return ControlNodeConfig(
+        label=root.label,
+        node=NodeSection.from_section(root.section("node", required=False), "control"),
+        clock=ClockSection.from_section(root.section("clock", required=False), "firmware_sim"),
+        zenoh=ZenohSettings.from_section(root.section("zenoh", required=False)),
+        runtime=RuntimeSection.from_section(root.section("runtime", required=False)),
+        controller=_choice(c, "controller", "asmc", CONTROLLERS),
+        adaptation_sign=_choice(c, "adaptation_sign", "corrected", ("corrected", "paper")),
+        scenario=_choice(c, "scenario", "point-to-point", SCENARIOS),
+        estimator=c.string("estimator", "ekf"),
+        rate_hz=c.number("rate_hz", lo=1.0) if c.has("rate_hz") else None,
+        arm_on_start=c.boolean("arm_on_start", False),
+        operator=c.string("operator", "") if c.has("operator") else "",
+        input_timeout_periods=c.number("input_timeout_periods", 2.5, lo=1.0),
+        sensor_max_age_s=c.number("sensor_max_age_s", 0.1, lo=0.0, strict_lo=True),
+        recorder_path=_path(rec, "path"),
+        flush_period_s=rec.number("flush_period_s", 0.5, lo=0.0, hi=1.0, strict_lo=True),
+        fsync=rec.boolean("fsync", False),
+        timeseries_path=_path(out, "timeseries"),
+        summary_path=_path(out, "summary"),
+    )
+
+
+def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
+    """Read and validate a simulated-vehicle file (module docstring).
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the dotted key and the offending value.
+    """
+    root = _root(path, _TABLES_SIM)
+    s = root.section("sim", required=False)
+    _keys(s, {"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods"})
+    out = root.section("outputs", required=False)
+    _keys(out, {"trace", "summary"})
+    seed = s.raw("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"{root.label}: sim.seed = {seed!r} must be an integer ≥ 0")
+    return SimulatorNodeConfig(
+        label=root.label,
+        node=NodeSection.from_section(root.section("node", required=False), "firmware_sim"),
+        clock=ClockSection.from_section(root.section("clock", required=False), "control"),
+        zenoh=ZenohSettings.from_section(root.section("zenoh", required=False)),
+        runtime=RuntimeSection.from_section(root.section("runtime", required=False)),
+        conditions=s.string("conditions", "paper"),
+        seed=seed,
+        disturbance=s.boolean("disturbance", True),
+        sensors=s.boolean("sensors", False),
+        rate_hz=s.number("rate_hz", lo=1.0) if s.has("rate_hz") else None,
+        esc_timeout_s=s.number("esc_timeout_s", 0.1, lo=0.0, strict_lo=True),
+        max_catchup_periods=int(s.number("max_catchup_periods", 20, lo=0.0, hi=10000.0)),
+        trace_path=_path(out, "trace"),
+        summary_path=_path(out, "summary"),
+    )

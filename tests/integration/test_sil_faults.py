@@ -1,0 +1,136 @@
+"""Process-level safety of the loop test (issue 4 item 7): one node of ``rov-hil sil`` is killed mid-run.
+
+* ``kill -9`` of the control node: its MCAP flight log opens and holds every tick up to at most 1 s
+  before the kill; the simulated ESCs stop within their command timeout (plus one simulator period of
+  tick resolution) and the thrust then decays with the thrusters' lag.
+* ``kill -9`` of the simulated vehicle: the control node reports a stale estimate at most 3 periods
+  (plus its phase) after the last ``sim/truth`` it received and commands no thrust from then on,
+  with the truth estimator (stale after 2.5 periods without ``sim/truth``) and with the EKF (IMU
+  stale); in lockstep it stops at once when the simulator's liveliness token disappears.
+
+The children are real processes on 127.0.0.1 (multicast scouting off), started and reaped by
+:class:`~rov_hil.jobs.sil.SilLauncher`; kills go by pid.
+"""
+
+import json
+import math
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from rov_hil.jobs.sil import SilLauncher, SilOptions
+from rov_hil.runtime.recorder import read_log
+from rov_hil.runtime.timeseries import read_csv
+
+RATE = 200.0
+DT = 1.0 / RATE
+
+
+def sleep_until_run_time(run: SilLauncher, t: float) -> None:
+    """Sleep until ``t`` [s] of the run's time base (real-time runs: t = 0 at the launcher's epoch)."""
+    time.sleep(max(0.0, (run.epoch_ns + int(t * 1e9) - time.monotonic_ns()) / 1e9))
+
+
+def kill(run: SilLauncher, name: str) -> float:
+    """SIGKILL a child by pid; returns the kill time on the run's time base [s]."""
+    os.kill(run.children[name].pid, signal.SIGKILL)
+    return (time.monotonic_ns() - run.epoch_ns) / 1e9
+
+
+def test_kill_control_node_log_survives_and_escs_stop(tmp_path):
+    opts = SilOptions(scenario="circle", duration=4.0, seed=1, realtime=True, esc_timeout=0.1)
+    with SilLauncher(opts, tmp_path) as run:
+        run.start()
+        sleep_until_run_time(run, 2.3)
+        t_kill = kill(run, "control")
+        codes = run.wait()
+    assert codes["control"] == -signal.SIGKILL and codes["firmware_sim"] == 0
+    assert not run.paths.timeseries.exists()  # the control node never got to write it
+
+    # the flight log of the killed process: no footer, every tick up to ≤ 1 s before the kill
+    log = read_log(run.paths.flight_log)
+    assert not log.complete
+    loop = log.topic("/control/loop")
+    n = len(loop)
+    assert [r["ticks"] for r in loop] == list(range(1, n + 1))
+    for topic in ("/state/estimate", "/control/status", "/actuator/thrusters/cmd", "/control/health"):
+        assert len(log.topic(topic)) == n, topic
+    assert 0 < len(log.topic("/sim/truth")) <= n  # recorded on the ticks a new one had arrived
+    t_last = loop[-1]["t"]
+    assert t_kill - 1.0 <= t_last <= t_kill, (t_kill, t_last)
+
+    # the simulated ESCs: the newest command is applied until the timeout, then zero
+    sim = json.loads(run.paths.sim_summary.read_text())["report"]
+    tr = read_csv(run.paths.sim_trace)
+    t = tr["t"]
+    t_last_cmd = np.nanmax(tr["cmd_t_publish"])
+    assert t_last_cmd <= t_kill
+    outs = np.column_stack([tr[f"out{i}"] for i in range(1, 9)])
+    thrust = np.column_stack([tr[f"thrust{i}"] for i in range(1, 9)])
+    on = tr["esc_on"] == 1.0
+    assert on[(t > 0.5) & (t < t_last_cmd)].all()  # commands kept the ESCs on while the node lived
+    assert np.abs(outs[(t > 0.5) & (t < t_last_cmd)]).max() > 0.0
+    stopped = np.flatnonzero((t > t_last_cmd) & ~on)
+    assert stopped.size, "the ESCs never stopped"
+    t_stop = t[stopped[0]]
+    assert len(sim["esc_stops"]) == 1 and math.isclose(sim["esc_stops"][0][1], t_stop)
+    gap = t_stop - t_last_cmd
+    assert opts.esc_timeout - DT <= gap <= opts.esc_timeout + DT + 1e-3, gap
+    assert not on[stopped[0]:].any() and not outs[stopped[0]:].any()  # and stay stopped
+    # the produced thrust follows the first-order lag (τ = 50 ms) down to zero
+    f0 = np.abs(thrust[stopped[0]]).max()
+    late = t >= t_stop + 0.35  # seven time constants
+    assert late.any() and np.abs(thrust[late]).max() <= 0.01 * f0 + 1e-9
+
+
+@pytest.mark.parametrize("estimator", ["truth", "ekf"])
+def test_kill_firmware_sim_control_reports_stale_and_stops_thrust(tmp_path, estimator):
+    opts = SilOptions(scenario="circle", duration=4.0, seed=2, realtime=True, estimator=estimator)
+    with SilLauncher(opts, tmp_path) as run:
+        run.start()
+        sleep_until_run_time(run, 2.0)
+        kill(run, "firmware_sim")
+        codes = run.wait()
+    assert codes["firmware_sim"] == -signal.SIGKILL and codes["control"] == 0
+    ctl = json.loads(run.paths.control_summary.read_text())["report"]
+    assert ctl["stop_reason"] == "ticks"  # real time: it runs on, safe, to its duration
+
+    log = read_log(run.paths.flight_log)
+    assert log.complete
+    t = log.column("/state/estimate", "t_sample")
+    health = log.column("/state/estimate", "health")
+    armed = log.column("/actuator/thrusters/cmd", "armed")
+    normalized = log.column("/actuator/thrusters/cmd", "normalized")
+    t_truth = log.column("/sim/truth", "t_sample").max()  # newest sim/truth the node received
+    assert 1.5 < t_truth < 2.5
+    stale = np.flatnonzero((t > t_truth) & (health != 0))
+    assert stale.size, "the node never reported the estimate stale"
+    t_stale = t[stale[0]]
+    assert t_stale - t_truth <= 3 * DT + opts.phase + 1e-6, (t_stale - t_truth) / DT
+    assert (health[stale[0]:] != 0).all()
+    assert (armed[stale[0]:] == 0).all() and not normalized[stale[0]:].any()
+    assert (armed[(t > 0.1) & (t < t_truth)] == 1).all()  # it did command thrust before
+    assert ctl["neutral_while_armed"] >= int(np.sum(t >= t_stale))  # (+ any tick before the first sample)
+    assert [h for _, h in ctl["health_transitions"]][-1] != 0
+
+
+def test_lockstep_control_stops_when_the_simulator_vanishes(tmp_path):
+    opts = SilOptions(scenario="circle", duration=120.0, seed=0, estimator="truth")
+    with SilLauncher(opts, tmp_path) as run:
+        run.start()
+        deadline = time.monotonic() + 60.0
+        while not run.paths.flight_log.exists() or run.paths.flight_log.stat().st_size < 50_000:
+            assert time.monotonic() < deadline and run.children["control"].proc.poll() is None
+            time.sleep(0.05)
+        t_kill = time.monotonic()
+        os.kill(run.children["firmware_sim"].pid, signal.SIGKILL)
+        codes = run.wait()
+        stopped_after = time.monotonic() - t_kill
+    assert codes["control"] == 0 and stopped_after < 3.0  # the lockstep timeout is 10 s
+    ctl = json.loads(run.paths.control_summary.read_text())
+    assert ctl["report"]["stop_reason"] == "peer_gone"
+    assert 0 < ctl["report"]["ticks"] < 120 * RATE
+    assert read_log(run.paths.flight_log).complete

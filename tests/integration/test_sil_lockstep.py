@@ -1,0 +1,70 @@
+"""``rov-hil sil`` in lockstep: two processes over Zenoh give the same run as ``rov-hil sim`` (issue 4).
+
+The control node (``rov-hil run``) and the simulated vehicle (``rov-hil firmware-sim``) are separate
+processes on 127.0.0.1 with multicast scouting off; the true-state columns of their
+``timeseries.csv`` come from ``sim/truth``. Every child is bounded and reaped by the launcher.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from rov_hil.cli import main
+from rov_hil.runtime.recorder import read_log
+from rov_hil.runtime.timeseries import POSE, VEL, read_csv
+
+TRUE_STATE = POSE + [f"{c}_true" for c in VEL] + [f"u{i}" for i in range(1, 9)]
+
+
+def run_both(tmp_path, duration, seed, extra=()):
+    sim_out, sil_out = tmp_path / "sim", tmp_path / "sil"
+    common = ["--scenario", "circle", "--duration", str(duration), "--seed", str(seed), *extra]
+    assert main(["sim", *common, "--no-plots", "--out", str(sim_out)]) == 0
+    plots = ["--no-plots"] if duration > 20 else []
+    assert main(["sil", *common, "--out", str(sil_out), *plots]) == 0  # the default estimator: ekf
+    return sim_out, sil_out
+
+
+def assert_same_run(sim_out, sil_out, duration):
+    a, b = read_csv(sim_out / "timeseries.csv"), read_csv(sil_out / "timeseries.csv")
+    assert len(a["t"]) == len(b["t"]) == int(round(duration * 200)) + 1
+    assert np.array_equal(a["t"], b["t"])
+    for c in TRUE_STATE:
+        assert not np.isnan(b[c]).any(), c
+        assert np.max(np.abs(a[c] - b[c])) <= 1e-9, c
+    s = json.loads((sil_out / "summary.json").read_text())
+    assert s["mode"] == "lockstep" and s["ticks"] == len(a["t"])
+    assert s["real_time_factor"] > 1.0, f"lockstep loop ran at {s['real_time_factor']:.2f}× real time"
+    assert s["loop"]["overruns"] == 0 and s["simulator"]["late_commands"] == 0
+    assert s["dropped_inputs"] == {} and s["simulator"]["dropped_commands"] == {}
+    ref = json.loads((sim_out / "summary.json").read_text())
+    assert s["acceptance"].keys() == ref["acceptance"].keys()
+    for k, c in ref["acceptance"].items():
+        assert s["acceptance"][k]["pass"] == c["pass"], k
+    return s
+
+
+def test_sil_lockstep_circle_equals_sim_and_is_faster_than_real_time(tmp_path, capsys):
+    duration = 10.0
+    sim_out, sil_out = run_both(tmp_path, duration, seed=3)
+    s = assert_same_run(sim_out, sil_out, duration)
+    printed = capsys.readouterr().out
+    assert "sil lockstep: circle with asmc" in printed
+    for f in ("fig3_position.png", "fig6_plane.png", "thrust.png", "rho.png"):
+        assert (sil_out / f).stat().st_size > 5000
+    # the flight log of the control node holds every tick, closed with its footer
+    log = read_log(sil_out / "flight.mcap")
+    assert log.complete
+    assert [r["ticks"] for r in log.topic("/control/loop")] == list(range(1, s["ticks"] + 1))
+    assert len(log.topic("/state/estimate")) == len(log.topic("/actuator/thrusters/cmd")) == s["ticks"]
+    assert log.metadata["rov_hil"]["clock"] == "lockstep"
+
+
+@pytest.mark.slow
+def test_sil_lockstep_full_circle_equals_sim(tmp_path):
+    """The acceptance run of issue 4: the paper's 60 s circle."""
+    sim_out, sil_out = run_both(tmp_path, 60.0, seed=0)
+    s = assert_same_run(sim_out, sil_out, 60.0)
+    assert all(c["pass"] for c in s["acceptance"].values()), s["acceptance"]
+    assert s["wall_time_total_s"] < 60.0, f"with process start-up {s['wall_time_total_s']:.1f} s for 60 s"

@@ -1,0 +1,313 @@
+"""The two nodes of the loop test in one process, on one Zenoh session (peer, loopback, no multicast).
+
+* Malformed and stale payloads are counted and ignored *at node level*: injected on the sensor,
+  truth and command keys every tick, they show up in the nodes' drop counts by reason while the
+  control node's run stays bit-identical to a clean in-process lockstep run.
+* The control node publishes ``state/estimate`` and ``control/status`` (with its loop timing)
+  every tick; with an operator config it arms only on ``operator/request`` (the operator link's key).
+* The simulated vehicle's real-time loop, on a fake clock: the ESC command timeout and the plant
+  catch-up after a late tick, deterministically.
+* Node configuration errors name the file, the key and the value.
+"""
+
+import math
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from firmware_sim.inprocess import create
+from firmware_sim.node import EscWatchdog, SimulatorNode
+from rov_hil.contract import keys
+from rov_hil.contract.messages import (ArmJoints, ControlStatus, Estimate, ImuSample, OperatorRequest, SimTruth,
+                                       ThrusterCommand)
+from rov_hil.control.factory import make_controller
+from rov_hil.control.modes import ModeMachine, load_operator_config
+from rov_hil.control.reference import make_reference
+from rov_hil.errors import ConfigError
+from rov_hil.runtime.clock import WallClock
+from rov_hil.runtime.core import ControlCore, TruthPassthrough
+from rov_hil.runtime.lockstep_inprocess import run_lockstep
+from rov_hil.runtime.mailbox import Channel, Mailbox
+from rov_hil.runtime.node import ControlNode
+from rov_hil.runtime.node_config import load_control_config, load_simulator_config
+from rov_hil.runtime.timeseries import TimeseriesRecorder
+from rov_hil.runtime.zenoh_hardware import SimulatorLink, ZenohHardware
+from rov_hil.runtime.zenoh_session import ContractPublisher, ZenohSettings, open_session
+
+V = "nodetest"
+RATE = 200.0
+DT = 1.0 / RATE
+N = 200  # ticks: 1 s of simulated time
+
+
+def make_core(vehicle):
+    ctrl = make_controller("asmc", vehicle)
+    return ControlCore(vehicle, ctrl, make_reference("circle", start=np.zeros(6)), TruthPassthrough(timeout=2.5 * DT))
+
+
+class JunkLink:
+    """The simulator's link, plus bad payloads on the imu, truth and command keys after each tick's inputs."""
+
+    def __init__(self, link, session):
+        self.link = link
+        self.lockstep = link.lockstep
+        self.commands = link.commands
+        self.imu = ContractPublisher(session, keys.sensor_imu(V), ImuSample)
+        self.truth = ContractPublisher(session, keys.sim_truth(V), SimTruth)
+        self.cmd = ContractPublisher(session, keys.thrusters_cmd(V), ThrusterCommand)
+
+    def publish_inputs(self, inputs):
+        inputs_no_truth = type(inputs)(**{**inputs.__dict__, "truth": None})
+        self.link.publish_inputs(inputs_no_truth)
+        sent = self.link.publish(inputs.truth)
+        t = inputs.truth.t_sample
+        good = ImuSample(t_sample=t, gyro=np.zeros(3), accel=np.zeros(3)).encode()
+        nan = bytearray(good)
+        struct.pack_into("<d", nan, 22, math.nan)  # first gyro value (header is 22 bytes)
+        for raw in (b"junk", bytes([7]) + good[1:], bytes(nan), ArmJoints(t_sample=t).encode()):
+            self.imu.put_raw(raw)  # malformed, version, non_finite, wrong_type
+        self.imu.put(ImuSample(t_sample=t - 1.0), t_publish=t)  # in order, but 1 s old at the tick: stale
+        self.truth.put_raw(sent.encode())  # duplicate
+        self.truth.put_raw(type(sent)(**{**sent.__dict__, "seq": (sent.seq - 1) & 0xFFFFFFFF}).encode())  # out of order
+        self.truth.put_raw(b"\x01\x29")  # malformed
+        self.cmd.put_raw(b"\x01\x0a\x00")  # malformed, on the simulator's command key
+        return 0
+
+    def take_commands(self):
+        return self.link.take_commands()
+
+    def close(self):
+        for p in (self.imu, self.truth, self.cmd):
+            p.close()
+
+
+def run_pair(vehicle, core, wrap_link, *, arm=True, rows=None):
+    """Control node (in a thread) and simulated vehicle (here) in lockstep on one session, N ticks.
+
+    ``wrap_link(link, session)`` may wrap the simulator's link; returns the two reports and the
+    estimates and statuses the control node published.
+    """
+    errors = []
+    with open_session(ZenohSettings(gossip_scouting=False)) as session:
+        hw = ZenohHardware(session, V, truth=True, lockstep_period=DT, lockstep_timeout=10.0)
+        telemetry = Mailbox([Channel("estimate", keys.state_estimate(V), Estimate, depth=N + 8),
+                             Channel("status", keys.control_status(V), ControlStatus, depth=N + 8)]).subscribe(session)
+        node = ControlNode(core, hw, period=DT, vehicle_id=V, session=session, timeseries=rows,
+                           arm_on_activate=arm, max_ticks=N, start_timeout=20.0)
+        link = SimulatorLink(session, V, lockstep=True, lockstep_timeout=10.0)
+        wrapped = wrap_link(link, session)
+        sim = SimulatorNode(create(vehicle, seed=5, eta0=np.zeros(6)), wrapped, vehicle_id=V, period=DT,
+                            start_timeout=20.0, lockstep_timeout=10.0)
+
+        def control():
+            try:
+                node.run(hw.clock)
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the test thread
+                errors.append(exc)
+
+        thread = threading.Thread(target=control, name="control-node")
+        try:
+            node.configure()
+            node.activate()
+            thread.start()
+            with sim:
+                sim_report = sim.run_lockstep(N)
+        finally:
+            node.request_stop()  # returns at once if it has already run its N ticks
+            if thread.ident is not None:
+                thread.join(30.0)
+            assert not thread.is_alive()
+            node.shutdown()
+            deadline = time.monotonic() + 5.0  # the last telemetry may still be on its way
+            while telemetry.pending("status") < node.stats.ticks and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if wrapped is not link:
+                wrapped.close()
+            link.close()
+            telemetry.close()
+        if errors:
+            raise errors[0]
+        return node.finish_report(), sim_report, telemetry.take_channel("estimate"), telemetry.take_channel("status")
+
+
+def test_bad_payloads_are_counted_and_ignored_by_both_nodes(vehicle):
+    reference = TimeseriesRecorder(N, 8)
+    clean_core = make_core(vehicle)
+    reference.set_adaptive(True)
+    run_lockstep(clean_core, create(vehicle, seed=5, eta0=np.zeros(6)), RATE, (N - 1) * DT,
+                 on_tick=lambda k, t, i, o: reference.add(t, i, o, clean_core.last["saturated"]))
+
+    core = make_core(vehicle)
+    rows = TimeseriesRecorder(N, 8)
+    rows.set_adaptive(True)
+    report, sim_report, estimates, statuses = run_pair(vehicle, core, JunkLink, rows=rows)
+
+    assert report.stop_reason == "ticks" and report.ticks == N and sim_report.ticks == N
+    # every bad payload counted once, by reason, per tick; nothing else dropped
+    assert report.dropped_inputs == {
+        "imu": {"malformed": N, "version": N, "non_finite": N, "wrong_type": N, "stale": N},
+        "truth": {"duplicate": N, "out_of_order": N, "malformed": N},
+    }
+    assert core.counters.dropped_inputs == {"malformed": 2 * N, "version": N, "non_finite": N, "wrong_type": N,
+                                            "stale": N, "duplicate": N, "out_of_order": N}
+    assert sim_report.dropped_commands == {"command": {"malformed": N}} and sim_report.late_commands == 0
+    # ... and ignored: the run is the clean in-process run, bit for bit
+    a, b = reference.frame(), rows.frame()
+    for c in a:
+        assert np.array_equal(a[c], b[c], equal_nan=True), c
+    # telemetry every tick, with the loop's timing in control/status
+    assert [e.t_sample for e in estimates] == [k * DT for k in range(N)]
+    assert [s.ticks for s in statuses] == list(range(1, N + 1))
+    assert all(s.compute > 0.0 and s.lateness == 0.0 for s in statuses)
+    assert all(s.period == pytest.approx(DT) for s in statuses[1:]) and statuses[-1].armed == 1
+
+
+class OperatorLink:
+    """The simulator's link, plus what an operator link would publish: POSHOLD, then ARM at tick 20."""
+
+    def __init__(self, link, session):
+        self.link, self.lockstep, self.commands = link, link.lockstep, link.commands
+        self.requests = ContractPublisher(session, keys.operator_request(V), OperatorRequest)
+        self.k = 0
+
+    def publish_inputs(self, inputs):
+        self.link.publish_inputs(inputs)
+        if self.k == 20:
+            t = inputs.truth.t_sample
+            for kind, mode in ((OperatorRequest.SET_MODE, 16), (OperatorRequest.ARM, 0)):
+                self.requests.put(OperatorRequest(t_sample=t, kind=kind, mode=mode, source=255), t_publish=t)
+        self.k += 1
+
+    def take_commands(self):
+        return self.link.take_commands()
+
+    def close(self):
+        self.requests.close()
+
+
+def test_operator_requests_reach_the_mode_machine_over_zenoh(vehicle):
+    """With an operator config the node never arms by itself; requests on operator/request arm it."""
+    modes = ModeMachine.from_config(load_operator_config("default"))
+    core = ControlCore(vehicle, make_controller("asmc", vehicle), make_reference("station-keeping", start=np.zeros(6)),
+                       TruthPassthrough(timeout=2.5 * DT), modes=modes)
+    report, _, _, statuses = run_pair(vehicle, core, OperatorLink, arm=False)
+    assert report.ticks == N and report.dropped_inputs == {}
+    armed = np.array([s.armed for s in statuses])
+    modes = np.array([s.mode for s in statuses])
+    assert not armed[:20].any() and (modes[:20] == 19).all()  # boots disarmed in MANUAL
+    assert armed[20:].all() and (modes[20:] == 16).all()  # POSHOLD and armed from the tick they arrived
+
+
+def test_esc_watchdog_applies_the_newest_command_until_its_timeout():
+    esc = EscWatchdog(0.1)
+    assert not esc.command(0.0).armed  # nothing received yet: neutral, and no stop event
+    cmd = ThrusterCommand(t_sample=0.0, armed=1, normalized=np.full(8, 0.3), force=np.zeros(8))
+    esc.receive(cmd, 0.01)
+    assert esc.command(0.05) is cmd and esc.command(0.01 + 0.0999) is cmd
+    off = esc.command(0.11)
+    assert not off.armed and not off.normalized.any()
+    assert esc.stops == [(0.01, 0.11)]
+    esc.receive(cmd, 0.2)
+    assert esc.command(0.2) is cmd and esc.stops == [(0.01, 0.11)]
+    with pytest.raises(ValueError, match="timeout"):
+        EscWatchdog(0.0)
+
+
+class FakeTime:
+    """Monotonic nanoseconds that only move when the loop sleeps or the test says so."""
+
+    def __init__(self, ns=10_000_000_000):
+        self.ns = ns
+        self.stall_at: dict[int, int] = {}  # tick index → extra ns the simulator is late by
+
+    def now_ns(self):
+        return self.ns
+
+    def sleep(self, s):
+        self.ns += max(1, int(round(s * 1e9)))
+
+
+class ScriptedLink:
+    """Commands for ticks < ``last_command_tick`` (one per tick), published payloads counted."""
+
+    lockstep = None
+    commands = None
+
+    def __init__(self, last_command_tick):
+        self.last = last_command_tick
+        self.published = 0
+        self.tick = 0
+
+    def publish_inputs(self, inputs):
+        self.published += 1
+
+    def take_commands(self):
+        k, self.tick = self.tick, self.tick + 1
+        if k >= self.last:
+            return []
+        return [ThrusterCommand(seq=k, t_sample=k * DT, t_publish=k * DT, armed=1, normalized=np.full(8, 0.5),
+                                force=np.zeros(8))]
+
+
+def test_simulator_wall_loop_stops_escs_on_timeout_and_catches_up_late_ticks(vehicle):
+    ft = FakeTime()
+    clock = WallClock(DT, epoch_ns=ft.ns, now_ns=ft.now_ns, sleep=ft.sleep)
+    clock.start(at_ns=ft.ns)
+    sim = create(vehicle, seed=1, eta0=np.zeros(6))
+    link = ScriptedLink(last_command_tick=40)
+    node = SimulatorNode(sim, link, vehicle_id=V, period=DT, esc_timeout=0.1, trace_rows=200)
+    real_write = sim.write
+    writes = []
+
+    def write(t, dt, cmd):
+        writes.append(t)
+        real_write(t, dt, cmd)
+        if len(writes) == 60:
+            ft.ns += int(3.5 * DT * 1e9)  # the simulator is late: deadlines 60..62 pass; 62 runs late
+
+    sim.write = write
+    with node:
+        report = node.run_wall(clock, 100)
+    tr = node.trace.frame()
+    assert report.ticks == 100 - 2 and report.catchup_steps == 2 and report.time_jumps == 0  # 60, 61 skipped
+    assert np.allclose(writes, np.arange(100) * DT)  # every period integrated once, in order
+    # commands until tick 39 (t = 0.195 s), received at their tick: ESCs stop at 0.195 + 0.1 s
+    assert report.esc_stops == [(pytest.approx(39 * DT), pytest.approx(59 * DT))]
+    on = tr["esc_on"] == 1.0
+    assert on[tr["t"] < 59 * DT - 1e-9].all() and not on[tr["t"] >= 59 * DT - 1e-9].any()
+    assert np.all(tr["out1"][tr["t"] >= 59 * DT - 1e-9] == 0.0) and np.all(tr["out1"][on] == 0.5)
+    assert report.commands_received == 40 and link.published == report.ticks
+
+
+def test_control_node_lifecycle_is_enforced(vehicle):
+    with open_session(ZenohSettings(gossip_scouting=False)) as session:
+        node = ControlNode(make_core(vehicle), ZenohHardware(session, V), period=DT, vehicle_id=V)
+        with pytest.raises(RuntimeError, match="state unconfigured"):
+            node.run(WallClock(DT))
+        with pytest.raises(RuntimeError, match="activate"):
+            node.activate()
+        node.configure()
+        node.shutdown()
+        node.shutdown()  # idempotent
+        assert node.state == "finalized"
+
+
+def test_node_config_errors_name_the_key(tmp_path):
+    f = tmp_path / "n.toml"
+    f.write_text('[node]\nvehicle_id = "rov1"\n[clock]\nmode = "fast"\n')
+    with pytest.raises(ConfigError, match=r"clock.mode = 'fast'"):
+        load_control_config(f)
+    f.write_text("[zenoh]\nmulticast_scouting = true\n")
+    with pytest.raises(ConfigError, match="multicast scouting stays off"):
+        load_simulator_config(f)
+    f.write_text("[sim]\nesc_timeout = 0.1\n")
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) in \[sim\]: esc_timeout"):
+        load_simulator_config(f)
+    f.write_text('[node]\nvehicle_id = "rov/1"\n')
+    with pytest.raises(ConfigError, match="rov/1"):
+        load_control_config(f)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_control_config(tmp_path / "missing.toml")

@@ -1,0 +1,111 @@
+"""``rov-hil sil --realtime``: both processes on wall clocks with one epoch, 200 Hz (issue 4).
+
+The default-suite run is short and asserts what holds on a loaded two-core machine too: the run
+completes in real time, every deadline is accounted for, the statistics land in ``summary.json``
+and the circle is tracked closely. The acceptance run (60 s: deadline misses ≤ 0.1 %, p99
+lateness ≤ 0.5 ms, the Core issue's circle bounds) is marked slow; ``bench/bench_sil.py`` measures
+the same numbers and the latencies.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rov_hil.cli import main
+from rov_hil.report.metrics import position_error
+from rov_hil.runtime.recorder import read_log
+from rov_hil.runtime.timeseries import POSE, read_csv
+
+LOOP_KEYS = ("ticks", "deadlines", "overruns", "skipped", "miss_ratio", "deadline_miss_pct", "lateness_p50_s",
+             "lateness_p99_s", "compute_p50_s", "compute_p99_s", "period_p50_s")
+
+
+def run(tmp_path, duration, *extra):
+    out = tmp_path / "rt"
+    assert main(["sil", "--scenario", "circle", "--realtime", "--duration", str(duration), "--seed", "4",
+                 "--out", str(out), *extra]) == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_sil_realtime_short_run(tmp_path):
+    duration = 5.0
+    out, s = run(tmp_path, duration, "--no-plots")
+    assert s["mode"] == "realtime"
+    loop = s["loop"]
+    for k in LOOP_KEYS:
+        assert loop[k] is not None, k
+    n = int(round(duration * 200)) + 1
+    # every deadline 0..n-1 was either run or counted as skipped; nothing ran twice
+    assert loop["deadlines"] == n and loop["ticks"] + loop["skipped"] == n
+    assert loop["overruns"] >= loop["skipped"] and s["ticks"] == loop["ticks"]
+    assert loop["period_p50_s"] == pytest.approx(0.005, abs=2e-4)
+    assert 0.0 <= loop["lateness_p50_s"] < 0.005 and 0.0 < loop["compute_p50_s"] < 0.005
+    assert s["wall_time_s"] == pytest.approx(duration, abs=0.5)  # real time, not faster
+    for name in ("deadline_misses_le_0.1pct", "lateness_p99_le_0.5ms"):
+        assert name in s["acceptance"]
+    ts = read_csv(out / "timeseries.csv")
+    assert len(ts["t"]) == loop["ticks"]
+    k = (ts["t"] - s["phase_s"]) / 0.005  # rows at the deadlines t = phase + k·T, k = 0 .. n-1
+    assert np.allclose(k, np.round(k), atol=1e-6) and k[0] == pytest.approx(0.0) and np.all(np.diff(k) >= 0.5)
+    for c in POSE:
+        assert not np.isnan(ts[c]).any(), c  # true state from sim/truth on every row
+    assert np.max(position_error(ts)) < 0.05  # tracked in closed loop across two processes
+    assert s["simulator"]["commands_received"] > 0.9 * n and s["simulator"]["esc_stops"] == []
+    assert s["dropped_inputs"] == {} and s["flight_log_ticks"]["written"] == loop["ticks"]
+    lat = s["latency"]["sensor_to_command"]
+    assert lat["n"] == loop["ticks"] and 0.0 < lat["p50_s"] < 0.005
+
+
+@pytest.mark.slow
+def test_sil_realtime_acceptance_60s(tmp_path):
+    """Issue 4: 60 s at 200 Hz, deadline misses ≤ 0.1 %, p99 lateness ≤ 0.5 ms, circle within bounds."""
+    _, s = run(tmp_path, 60.0)
+    failed = {k: c for k, c in s["acceptance"].items() if not c["pass"]}
+    assert not failed, failed
+
+
+def test_vehicle_config_runs_alone_on_the_wall_clock_and_stays_disarmed(tmp_path):
+    """``rov-hil run`` with the packaged vehicle-style config (router file, real-time table and log path
+    replaced for the test): 1 s alone on the wall clock, no sensors, no operator — it ticks every
+    deadline, never arms, reports the estimate unhealthy and closes its flight log."""
+    from rov_hil.config import config_root
+
+    text = config_root().joinpath("runtime", "vehicle_rov1.toml").read_text()
+    lines = []
+    for line in text.splitlines():
+        if line.startswith("[runtime.realtime]"):
+            break  # the test process's host is not the vehicle: no SCHED_FIFO, pinning, mlockall
+        if line.startswith("config_file"):
+            line = 'listen = ["tcp/127.0.0.1:0"]'
+        elif line.startswith("loopback_only"):
+            line = "loopback_only = true"
+        elif line.startswith("path = "):
+            line = f'path = "{tmp_path / "flight.mcap"}"'
+        elif line.startswith("duration_s"):
+            line = "duration_s = 1.0"
+        lines.append(line)
+    lines += ["[outputs]", f'summary = "{tmp_path / "summary.json"}"']
+    cfg = tmp_path / "vehicle.toml"
+    cfg.write_text("\n".join(lines) + "\n")
+    child = subprocess.Popen([sys.executable, "-m", "rov_hil", "run", "--config", str(cfg)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    try:
+        out, err = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            os.kill(child.pid, signal.SIGKILL)
+            child.communicate(timeout=10)
+    assert child.returncode == 0, err
+    r = json.loads((tmp_path / "summary.json").read_text())["report"]
+    assert r["stop_reason"] == "ticks" and r["ticks"] + r["loop"]["skipped"] == 201
+    assert r["neutral_while_armed"] == 0 and r["health_transitions"][-1][1] != 0
+    log = read_log(tmp_path / "flight.mcap")
+    assert log.complete and len(log.topic("/actuator/thrusters/cmd")) == r["ticks"]
+    assert not log.column("/actuator/thrusters/cmd", "armed").any()
+    assert (log.column("/control/status", "mode") == 19).all()  # booted in MANUAL, disarmed
