@@ -211,6 +211,11 @@ def cmd_run(a) -> int:
     dt = 1.0 / rate
     lockstep = cfg.clock.lockstep
     core = build_core(cfg, vehicle, rate, wall=not lockstep)
+    if getattr(a, "gcs", None):
+        # the MAVLink operator link in the loop: it wraps the core (poll → update → ACKs, telemetry)
+        from rov_hil.jobs.operator import make_operator_session  # noqa: PLC0415
+
+        core = make_operator_session(core, a.gcs, cfg.operator or "default")
     if cfg.runtime.gil_switch_interval_s > 0:
         sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
     n_ticks = _ticks(duration, rate)
@@ -255,6 +260,8 @@ def cmd_run(a) -> int:
                              start_at_ns=_first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s, a.start_on_stdin))
         finally:
             node.shutdown()
+            if hasattr(core, "close"):
+                core.close()  # the operator link's socket
     report = node.finish_report()
     wall = time.perf_counter() - t_wall0
     if timeseries is not None:
@@ -373,6 +380,8 @@ def add_run_parser(subparsers) -> None:
     """``rov-hil run --config FILE``."""
     p = subparsers.add_parser("run", help="the vehicle-computer runtime: control node from a config file")
     _common(p)
+    p.add_argument("--gcs", default=None,
+                   help="MAVLink operator link, a pymavlink connection string (e.g. udpin:127.0.0.1:14550)")
     p.set_defaults(func=cmd_run)
 
 

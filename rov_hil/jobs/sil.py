@@ -76,6 +76,8 @@ class SilOptions:
     gil_switch_interval: float = 0.0  # [s] 0 = the interpreter's default
     fifo_priority: int | None = None  # SCHED_FIFO priority of both loop threads, where permitted
     timeout: float | None = None  # [s] bound of the whole run; None = from the duration
+    gcs: str | None = None  # pymavlink connection string of the operator link (real time only)
+    operator: str = "default"  # operator config with a GCS in the loop
 
     def resolved_duration(self) -> float:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
@@ -268,7 +270,9 @@ class SilLauncher:
         _write_toml(p.control_config, {
             "node": {**node, "name": "control"},
             "control": {"controller": o.controller, "adaptation_sign": o.adaptation_sign, "scenario": o.scenario,
-                        "estimator": o.estimator, "rate_hz": rate, "arm_on_start": True},
+                        "estimator": o.estimator, "rate_hz": rate,
+                        # with a ground station in the loop only the operator arms
+                        **({"operator": o.operator, "arm_on_start": False} if o.gcs else {"arm_on_start": True})},
             "clock": {"mode": mode, "phase_s": o.phase if o.realtime else 0.0, "spin_s": o.spin,
                       "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
                       "stop_when_gone": "" if o.realtime else "firmware_sim"},
@@ -306,7 +310,8 @@ class SilLauncher:
         self.t_started = time.monotonic()
         extra = ["--start-on-stdin"] if self.opts.realtime else []
         base = [self.python, "-m", "rov_hil"]
-        self.children["control"] = Child("control", base + ["run", "--config", str(self.paths.control_config)] + extra,
+        gcs = ["--gcs", self.opts.gcs] if self.opts.gcs else []
+        self.children["control"] = Child("control", base + ["run", "--config", str(self.paths.control_config)] + gcs + extra,
                                          self.paths.log("control"))
         self.children["firmware_sim"] = Child(
             "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra,
@@ -480,7 +485,9 @@ def cmd_sil(a) -> int:
                    adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
                    disturbance=not a.no_disturbance, rate_hz=a.rate, realtime=a.realtime, vehicle_id=a.vehicle_id,
                    esc_timeout=a.esc_timeout, phase=a.phase, spin=a.spin, gil_switch_interval=a.gil_switch_interval,
-                   fifo_priority=a.fifo_priority, timeout=a.timeout)
+                   fifo_priority=a.fifo_priority, timeout=a.timeout, gcs=a.gcs, operator=a.operator)
+    if o.gcs and not o.realtime:
+        raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
     if o.esc_timeout <= 0 or o.phase < 0 or o.spin < 0:
         raise ConfigError(f"--esc-timeout {o.esc_timeout} must be > 0, --phase {o.phase} and --spin {o.spin} ≥ 0")
     try:
@@ -515,4 +522,8 @@ def add_parser(subparsers) -> None:
                    help="SCHED_FIFO priority 1..99 of both loop threads, where the system permits (reported)")
     p.add_argument("--timeout", type=float, default=None,
                    help="[s] bound of the whole run (default: from the duration)")
+    p.add_argument("--gcs", default=None,
+                   help="real time: accept a ground station on this pymavlink connection string "
+                        "(e.g. udpin:127.0.0.1:14550); the vehicle then arms only on the operator's request")
+    p.add_argument("--operator", default="default", help="operator config (config/operator/<name>.toml) with --gcs")
     p.set_defaults(func=cmd_sil)
