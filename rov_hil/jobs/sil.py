@@ -471,7 +471,8 @@ def human_summary(s: dict) -> str:
     lines.append(f"  real-time factor {s['real_time_factor']:.2f}× (loop), {s['wall_time_total_s']:.1f} s wall "
                  f"in all; flight log {s['flight_log']}")
     for name, c in s["acceptance"].items():
-        lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {name}")
+        verdict = "n/a " if c["pass"] is None else ("PASS" if c["pass"] else "FAIL")
+        lines.append(f"  [{verdict}] {name}")
     return "\n".join(lines)
 
 
@@ -481,6 +482,8 @@ def _ms(v) -> str:
 
 # --- CLI ------------------------------------------------------------------------------------
 def cmd_sil(a) -> int:
+    if getattr(a, "bus", None) in ("can", "mavlink"):
+        return _cmd_sil_bus(a)
     o = SilOptions(scenario=a.scenario, controller=a.controller, vehicle=a.vehicle, duration=a.duration, seed=a.seed,
                    adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
                    disturbance=not a.no_disturbance, rate_hz=a.rate, realtime=a.realtime, vehicle_id=a.vehicle_id,
@@ -498,6 +501,22 @@ def cmd_sil(a) -> int:
     write_summary(summary, a.out, plots=not a.no_plots)
     print(human_summary(summary))
     print(f"wrote {a.out}/ (timeseries.csv, summary.json, flight.mcap{'' if a.no_plots else ', figures'})")
+    return 0
+
+
+def _cmd_sil_bus(a) -> int:
+    """``--bus can|mavlink``: the drivers in the loop against the simulated bus firmware (lockstep)."""
+    from rov_hil.cli import _options  # noqa: PLC0415 — the same options as `rov-hil sim`
+    from rov_hil.jobs.sil_bus import run_bus_loop  # noqa: PLC0415
+    from rov_hil.jobs.simulate import human_summary as sim_summary  # noqa: PLC0415
+
+    if a.realtime or a.gcs:
+        raise ConfigError("--bus can|mavlink runs lockstep: drop --realtime / --gcs")
+    res = run_bus_loop(_options(a), a.bus, bus_config=a.bus_config, can_log=a.can_log, out_dir=a.out,
+                       plots=not a.no_plots)
+    print(sim_summary(res))
+    print(f"wrote {a.out}/ (timeseries.csv, summary.json{'' if a.no_plots else ', figures'})"
+          + (f"; CAN log {a.can_log}" if a.can_log else ""))
     return 0
 
 
@@ -526,4 +545,7 @@ def add_parser(subparsers) -> None:
                    help="real time: accept a ground station on this pymavlink connection string "
                         "(e.g. udpin:127.0.0.1:14550); the vehicle then arms only on the operator's request")
     p.add_argument("--operator", default="default", help="operator config (config/operator/<name>.toml) with --gcs")
+    from rov_hil.jobs.sil_bus import add_bus_arguments  # noqa: PLC0415
+
+    add_bus_arguments(p)  # --bus {can,mavlink} (default: Zenoh), --bus-config, --can-log
     p.set_defaults(func=cmd_sil)

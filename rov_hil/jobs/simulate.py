@@ -134,7 +134,8 @@ def acceptance(scenario: str, ts: dict, m: dict) -> dict:
     for c in checks.values():
         k = next(k for k in c if k.startswith("measured"))
         b = next(k for k in c if k.startswith("bound"))
-        c["pass"] = bool(c[k] <= c[b])
+        # a window the run did not reach (e.g. t ≥ 15 s of a 12 s run) is not evaluated: None
+        c["pass"] = None if math.isnan(c[k]) else bool(c[k] <= c[b])
     return checks
 
 
@@ -180,5 +181,6 @@ def human_summary(result: SimResult) -> str:
         lines.append(f"  estimate RMS: position {1000 * m['rms_estimate_position_m']:.2f} mm, yaw {m['rms_estimate_yaw_deg']:.3f}°")
     lines.append(f"  real-time factor {s['real_time_factor']:.1f}×")
     for name, c in s["acceptance"].items():
-        lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {name}")
+        verdict = "n/a " if c["pass"] is None else ("PASS" if c["pass"] else "FAIL")
+        lines.append(f"  [{verdict}] {name}")
     return "\n".join(lines)
