@@ -232,10 +232,11 @@ class ZenohSettings:
                 cfg = zenoh.Config.from_file(str(path))
             except Exception as exc:  # zenoh raises its own ZError for syntax and schema errors
                 raise ConfigError(f"zenoh.config_file {self.config_file!r}: {exc}") from exc
-            if json.loads(cfg.get_json("scouting/multicast/enabled")) is True:
+            scouting_on = json.loads(cfg.get_json("scouting/multicast/enabled"))
+            if scouting_on is True:
                 raise ConfigError(
-                    f"zenoh.config_file {self.config_file!r}: scouting.multicast.enabled = true; "
-                    "multicast scouting stays off (DESIGN §16)"
+                    f"zenoh.config_file {self.config_file!r} switches multicast scouting on; "
+                    "it stays off (DESIGN §16)"
                 )
         else:
             cfg = zenoh.Config()
