@@ -86,7 +86,9 @@ def test_config_table():
 
 def test_a_base_file_may_not_turn_multicast_on(tmp_path):
     f = tmp_path / "z.json5"
-    f.write_text('{ mode: "peer",\n  scouting: { multicast: {\n    enabled: true } } }')  # a file that asks for it
+    f.write_text("""{ mode: "peer",
+  scouting: { multicast: {
+    enabled: true } } }""")  # a file that asks for multicast scouting
     with pytest.raises(ConfigError, match="multicast"):
         ZenohSettings(config_file=str(f)).to_config()
     f.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:7450"] } }')
