@@ -23,7 +23,9 @@ calls (:meth:`SensorSuite.dropout`, :meth:`SensorSuite.glitch_joint`), never spe
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,20 +44,35 @@ def specific_force(eta, nu, nu_dot, g: float) -> np.ndarray:
 
     Rᵀ g_n = g [−sin θ, cos θ sin φ, cos θ cos φ] (the third row of R, Fossen 2021 eq. 2.18).
     """
+    return np.array(_specific_force(eta, nu, nu_dot, g))
+
+
+def _specific_force(eta, nu, nu_dot, g: float) -> tuple[float, float, float]:
+    """:func:`specific_force` as three Python floats (the IMU's per-sample path)."""
     phi, theta = float(eta[3]), float(eta[4])
     u, v, w, p, q, r = (float(a) for a in nu[:6])
     ud, vd, wd = float(nu_dot[0]), float(nu_dot[1]), float(nu_dot[2])
     ct = math.cos(theta)
-    return np.array([
-        ud + (q * w - r * v) + g * math.sin(theta),
-        vd + (r * u - p * w) - g * ct * math.sin(phi),
-        wd + (p * v - q * u) - g * ct * math.cos(phi),
-    ])
+    return (ud + (q * w - r * v) + g * math.sin(theta),
+            vd + (r * u - p * w) - g * ct * math.sin(phi),
+            wd + (p * v - q * u) - g * ct * math.cos(phi))
 
 
 def quantize_angles(q, step: float) -> np.ndarray:
     """Absolute-encoder reading: nearest count (mid-tread), wrapped to (−π, π]."""
     return np.asarray(wrap_angle(step * np.round(np.asarray(q, dtype=float) / step)), dtype=float)
+
+
+def _quantize_list(q, step: float) -> list[float]:
+    """:func:`quantize_angles` on Python floats, with the same operations in the same order:
+    round half to even (as ``np.round``), then a − 2π·⌊(a + π)/2π⌋ (Python's ``%`` on floats is
+    numpy's ``np.mod``), −π mapped to π."""
+    two_pi = 2.0 * math.pi
+    out = []
+    for x in q:
+        a = (step * round(x / step) + math.pi) % two_pi - math.pi
+        out.append(math.pi if a == -math.pi else a)
+    return out
 
 
 def sensor_depth(eta, position_b, surface_z: float) -> float:
@@ -87,21 +104,25 @@ class _Grid:
             self.k = max(self.k, math.ceil((t - self.phase) / self.period - 1e-9))
 
 
-@dataclass(frozen=True)
-class _Truth:
+class _Truth(NamedTuple):
+    """The true state at t (sequences of floats: lists on the simulator's path, arrays in tests)."""
+
     t: float
-    eta: np.ndarray
-    nu: np.ndarray
-    nu_dot: np.ndarray
+    eta: Sequence[float]
+    nu: Sequence[float]
+    nu_dot: Sequence[float]
 
 
 def _interpolate(a: _Truth, b: _Truth, t: float) -> _Truth:
     if b.t <= a.t or t >= b.t - 1e-9:  # on (or within rounding of) the call time: no interpolation
         return b
     w = (t - a.t) / (b.t - a.t)
-    d_eta = b.eta - a.eta
-    d_eta[3:] = [math.remainder(x, 2.0 * math.pi) for x in d_eta[3:].tolist()]  # the shorter way round
-    return _Truth(t, a.eta + w * d_eta, a.nu + w * (b.nu - a.nu), a.nu_dot + w * (b.nu_dot - a.nu_dot))
+    ae, be = a.eta, b.eta
+    two_pi = 2.0 * math.pi
+    eta = [ae[0] + w * (be[0] - ae[0]), ae[1] + w * (be[1] - ae[1]), ae[2] + w * (be[2] - ae[2])]
+    eta += [x + w * math.remainder(y - x, two_pi) for x, y in zip(ae[3:], be[3:])]  # the shorter way round
+    return _Truth(t, eta, [x + w * (y - x) for x, y in zip(a.nu, b.nu)],
+                  [x + w * (y - x) for x, y in zip(a.nu_dot, b.nu_dot)])
 
 
 # --- the sensors ----------------------------------------------------------------------------
@@ -124,7 +145,7 @@ class ArmEncoderSim:
             return None
         if offsets is not None:
             q = q + offsets
-        return quantize_angles(q + noise, self.spec.step_rad)
+        return np.array(_quantize_list((q + noise).tolist(), self.spec.step_rad))
 
 
 class ImuSim:
@@ -132,31 +153,33 @@ class ImuSim:
 
     def __init__(self, spec: ImuSpec, rng: np.random.Generator, g: float):
         self.spec, self.rng, self.g = spec, rng, g
-        # biases [b_g (3), b_a (3)], one array so each sample costs few numpy calls
+        # biases [b_g (3), b_a (3)] as Python floats: at six values numpy's per-call cost dominates
         self._bias = np.concatenate(
             [rng.normal(0.0, spec.gyro_bias_sigma, 3), rng.normal(0.0, spec.accel_bias_sigma, 3)]
-        )
+        ).tolist()
         dt = 1.0 / spec.rate_hz
         sg = spec.gyro_noise_density * math.sqrt(spec.rate_hz)  # σ = N √f_s
         sa = spec.accel_noise_density * math.sqrt(spec.rate_hz)
-        self._white = np.repeat([sg, sa], 3)
-        self._walk = np.repeat([spec.gyro_bias_walk, spec.accel_bias_walk], 3) * math.sqrt(dt)  # K √Δt
+        self._white = np.repeat([sg, sa], 3).tolist()
+        self._walk = (np.repeat([spec.gyro_bias_walk, spec.accel_bias_walk], 3) * math.sqrt(dt)).tolist()  # K √Δt
 
     @property
     def gyro_bias(self) -> np.ndarray:
         """[rad/s] the gyro bias the next sample will carry."""
-        return self._bias[:3].copy()
+        return np.array(self._bias[:3])
 
     @property
     def accel_bias(self) -> np.ndarray:
         """[m/s²] the accelerometer bias the next sample will carry."""
-        return self._bias[3:].copy()
+        return np.array(self._bias[3:])
 
     def measure(self, truth: _Truth) -> tuple[np.ndarray, np.ndarray]:
-        n = self.rng.standard_normal(12)
-        f = specific_force(truth.eta, truth.nu, truth.nu_dot, self.g)
-        m = np.concatenate([truth.nu[3:6], f]) + self._bias + self._white * n[:6]
-        self._bias = self._bias + self._walk * n[6:]
+        n = self.rng.standard_normal(12).tolist()
+        nu = truth.nu
+        clean = (float(nu[3]), float(nu[4]), float(nu[5])) + _specific_force(truth.eta, nu, truth.nu_dot, self.g)
+        # m = [ω; f] + b + σ n,  b ← b + K √Δt n'
+        m = np.array([(x + b) + s * k for x, b, s, k in zip(clean, self._bias, self._white, n)])
+        self._bias = [b + s * k for b, s, k in zip(self._bias, self._walk, n[6:])]
         return m[:3], m[3:]
 
 
@@ -268,7 +291,8 @@ class SensorSuite:
         eta, nu, nu_dot : (6,) arrays
             True pose, body velocity and its time derivative at t.
         """
-        now = _Truth(float(t), np.array(eta, dtype=float), np.array(nu, dtype=float), np.array(nu_dot, dtype=float))
+        now = _Truth(float(t), np.asarray(eta, dtype=float).tolist(), np.asarray(nu, dtype=float).tolist(),
+                     np.asarray(nu_dot, dtype=float).tolist())
         if self._prev is None:
             for grid in self._grids.values():
                 grid.skip_before(now.t)

@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dgetrf, dposv
 
 from rov_hil.errors import ConfigError, SingularityError
 from rov_hil.kinematics import COS_THETA_MIN, rotation_zyx, wrap_angle
@@ -144,9 +145,8 @@ class ArmGeometry:
     points_n: np.ndarray = field(init=False, repr=False)
     home_rotation: np.ndarray = field(init=False, repr=False)
     home_position: np.ndarray = field(init=False, repr=False)
-    _axes_list: tuple = field(init=False, repr=False)
-    _points_list: tuple = field(init=False, repr=False)
     _home_list: tuple = field(init=False, repr=False)
+    _screws: tuple = field(init=False, repr=False)
 
     def __post_init__(self):
         axes = np.asarray(self.axes, dtype=float)
@@ -170,9 +170,9 @@ class ArmGeometry:
         home_R = R_tip @ Rm.T
         home_p = p_tip - home_R @ pm
         for name, value in (("axes", axes), ("axes_n", axes_n), ("points_n", points_n), ("home_rotation", home_R),
-                            ("home_position", home_p), ("_axes_list", tuple(map(tuple, axes_n.tolist()))),
-                            ("_points_list", tuple(map(tuple, points_n.tolist()))),
-                            ("_home_list", (tuple(map(tuple, home_R.tolist())), tuple(home_p.tolist())))):
+                            ("home_position", home_p),
+                            ("_home_list", (tuple(map(tuple, home_R.tolist())), tuple(home_p.tolist()))),
+                            ("_screws", _screw_constants(axes_n, points_n))):
             object.__setattr__(self, name, value)
         _check_degenerate(self)
 
@@ -224,20 +224,14 @@ class ArmGeometry:
         return R, p, np.array(a), np.array(c)
 
     def _chain(self, q):
-        q = np.asarray(q, dtype=float)
-        if q.shape != (N_JOINTS,):
-            raise ValueError(f"arm joints: expected 6 angles, got shape {q.shape}")
-        R, p, a, c = _poe_chain(self._axes_list, self._points_list, q.tolist())
+        R, p, a, c = _poe_chain(self._screws, _joint_list(q))
         R = np.array(R).reshape(3, 3)
         return R @ self.home_rotation, R @ self.home_position + p, a, c
 
     def _pose_scalar(self, q) -> list[float]:
         """η(q) as six floats: the chain, the home transform H and the Euler angles in scalar code."""
-        q = np.asarray(q, dtype=float)
-        if q.shape != (N_JOINTS,):
-            raise ValueError(f"arm joints: expected 6 angles, got shape {q.shape}")
         (r00, r01, r02, r10, r11, r12, r20, r21, r22), (t0, t1, t2), _, _ = _poe_chain(
-            self._axes_list, self._points_list, q.tolist())
+            self._screws, _joint_list(q), lines=False)
         (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = self._home_list[0]
         hx, hy, hz = self._home_list[1]
         # R_v = R H_R (only the rows/columns the Euler angles need), p_v = R H_p + t
@@ -280,11 +274,8 @@ class ArmGeometry:
 
         ∂η/∂q = [[J_lin], [T_Θ(φ, θ) Rᵀ J_ang]] (module docstring; Fossen 2021 eq. 2.28).
         """
-        q = np.asarray(q, dtype=float)
-        if q.shape != (N_JOINTS,):
-            raise ValueError(f"arm joints: expected 6 angles, got shape {q.shape}")
         (r00, r01, r02, r10, r11, r12, r20, r21, r22), (t0, t1, t2), a, c = _poe_chain(
-            self._axes_list, self._points_list, q.tolist())
+            self._screws, _joint_list(q))
         (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = self._home_list[0]
         hx, hy, hz = self._home_list[1]
         # R_v = R H_R, p_v = R H_p + t
@@ -332,7 +323,7 @@ class ArmGeometry:
 
         Iterates Δq = (JᵀJ + μI)⁻¹ Jᵀ e with the space Jacobian J, the pose error
         e = [p* − p; log(R* Rᵀ)] and μ = ‖e‖² (vanishing damping keeps quadratic convergence),
-        each step limited to ``ik_max_step_rad``.
+        each step limited to ``ik_max_step_rad`` (implementation notes: :meth:`solve_counted`).
 
         Parameters
         ----------
@@ -351,67 +342,147 @@ class ArmGeometry:
         SingularityError
             If IK does not converge (pose outside the workspace) or ends at a singular configuration.
         """
-        eta = np.asarray(eta, dtype=float)
-        R_t = rotation_zyx(eta[3], eta[4], eta[5])
-        p_t = eta[:3]
-        q = np.zeros(N_JOINTS) if q0 is None else np.array(q0, dtype=float)
-        tol = self.ik_tolerance
-        for _ in range(self.ik_max_iterations):
-            R, p, a, c = self._chain(q)
-            e = np.concatenate([p_t - p, rotation_log(R_t @ R.T)])
-            el = e.tolist()
-            e_pos = math.sqrt(el[0] ** 2 + el[1] ** 2 + el[2] ** 2)
-            e_rot = math.sqrt(el[3] ** 2 + el[4] ** 2 + el[5] ** 2)
-            J = _space_jacobian(p, a, c)
+        return self.solve_counted(eta, q0)[0]
+
+    def solve_counted(self, eta, q0=None) -> tuple[np.ndarray, int]:
+        """:meth:`inverse` and the number of Newton steps it took.
+
+        An iteration works on Python floats (at 3×3 numpy's per-call overhead dominates), with one
+        LAPACK call for the 6×6 step:
+
+        * chain and pose from :func:`_poe_chain` (eq. PoE), p = R H_p + t;
+        * rotation error log(R* Rᵀ) = log(G R_cᵀ) with G = R* H_Rᵀ formed once per solve
+          (R = R_c H_R, R_c the product of the joint exponentials);
+        * J columns [a_i × (p − c_i); a_i] (L&P eq. 5.11), then (JᵀJ + μI) Δq = Jᵀe by LAPACK's
+          Cholesky solver (``dposv``, without the checks of ``numpy.linalg.solve``);
+        * at convergence the singularity test σ_min(J) ≥ ``singular_value_min`` is first tried with
+          the bound of :func:`_sigma_min_lower_bound` (no SVD when it already decides), else the SVD.
+        """
+        e6 = np.asarray(eta, dtype=float)
+        if e6.shape != (N_JOINTS,):
+            raise ValueError(f"arm IK target: expected a pose of 6 values, got shape {e6.shape}")
+        px_t, py_t, pz_t, phi, theta, psi = e6.tolist()
+        q = [0.0] * N_JOINTS if q0 is None else _joint_list(q0)  # rebound each step, never mutated
+        # R* (Fossen 2021 eq. 2.18) and G = R* H_Rᵀ
+        cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+        cp, sp = math.cos(psi), math.sin(psi)
+        Rt = ((cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st),
+              (sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf),
+              (-st, ct * sf, ct * cf))
+        H, (hx, hy, hz) = self._home_list
+        G = [[Rt[i][0] * H[j][0] + Rt[i][1] * H[j][1] + Rt[i][2] * H[j][2] for j in range(3)] for i in range(3)]
+        (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = G
+        screws = self._screws
+        tol, max_step = self.ik_tolerance, self.ik_max_step_rad
+        for it in range(self.ik_max_iterations):
+            (r00, r01, r02, r10, r11, r12, r20, r21, r22), (t0, t1, t2), a, c = _poe_chain(screws, q)
+            px = r00 * hx + r01 * hy + r02 * hz + t0
+            py = r10 * hx + r11 * hy + r12 * hz + t1
+            pz = r20 * hx + r21 * hy + r22 * hz + t2
+            # M = R* Rᵀ = G R_cᵀ; only the skew part and the trace enter the logarithm
+            m00 = g00 * r00 + g01 * r01 + g02 * r02
+            m11 = g10 * r10 + g11 * r11 + g12 * r12
+            m22 = g20 * r20 + g21 * r21 + g22 * r22
+            m01 = g00 * r10 + g01 * r11 + g02 * r12
+            m10 = g10 * r00 + g11 * r01 + g12 * r02
+            m02 = g00 * r20 + g01 * r21 + g02 * r22
+            m20 = g20 * r00 + g21 * r01 + g22 * r02
+            m12 = g10 * r20 + g11 * r21 + g12 * r22
+            m21 = g20 * r10 + g21 * r11 + g22 * r12
+            wx, wy, wz = _log_from_parts(m21 - m12, m02 - m20, m10 - m01, m00 + m11 + m22,
+                                         (m00, m01, m02, m10, m11, m12, m20, m21, m22))
+            e = (px_t - px, py_t - py, pz_t - pz, wx, wy, wz)
+            e_pos = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            e_rot = math.sqrt(wx * wx + wy * wy + wz * wz)
+            J = []  # columns [a_i × (p − c_i); a_i]
+            for (a0, a1, a2), (c0, c1, c2) in zip(a, c):
+                d0, d1, d2 = px - c0, py - c1, pz - c2
+                J.append((a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0, a0, a1, a2))
+            Jt = np.array(J)  # Jᵀ: its rows are the columns of J
             if e_pos < tol and e_rot < tol:
-                smin = float(np.linalg.svd(J, compute_uv=False)[-1])
-                if smin < self.singular_value_min:
-                    raise SingularityError(
-                        f"arm IK: solution q = {np.round(q, 6).tolist()} is singular "
-                        f"(smallest singular value {smin:.3g} < singular_value_min {self.singular_value_min})"
-                    )
-                return q
+                self._check_singular(Jt, q)
+                return np.array(q), it
             mu = e_pos * e_pos + e_rot * e_rot
-            JT = J.T
-            A = JT @ J
+            A = Jt @ Jt.T  # JᵀJ + μI
             A.flat[:: N_JOINTS + 1] += mu
-            dq = np.linalg.solve(A, JT @ e)
-            step = float(np.max(np.abs(dq)))
-            if step > self.ik_max_step_rad:
-                dq *= self.ik_max_step_rad / step
-            q = q + dq
+            b = Jt @ e
+            _, dq, info = dposv(A, b, lower=1)  # Cholesky solve (A is symmetric positive definite)
+            if info != 0:  # numerically indefinite (μ underflowed at a singular J): LU instead
+                dq = np.linalg.solve(A, b)
+            dq = dq.tolist()
+            step = max(abs(d) for d in dq)
+            k = max_step / step if step > max_step else 1.0
+            q = [qi + k * d for qi, d in zip(q, dq)]
         e_norm = math.hypot(e_pos, e_rot)
         raise SingularityError(
-            f"arm IK did not converge for eta = {np.round(eta, 6).tolist()} in {self.ik_max_iterations} iterations "
+            f"arm IK did not converge for eta = {np.round(e6, 6).tolist()} in {self.ik_max_iterations} iterations "
             f"(last error {e_norm:.3g}); the pose is outside the workspace or at a singular configuration"
         )
 
+    def _check_singular(self, Jt: np.ndarray, q) -> None:
+        """Raise SingularityError when σ_min(J) < ``singular_value_min`` (Jt = Jᵀ, same σ)."""
+        if _sigma_min_lower_bound(Jt) >= self.singular_value_min:
+            return
+        smin = float(np.linalg.svd(Jt, compute_uv=False)[-1])
+        if smin < self.singular_value_min:
+            raise SingularityError(
+                f"arm IK: solution q = {np.round(q, 6).tolist()} is singular "
+                f"(smallest singular value {smin:.3g} < singular_value_min {self.singular_value_min})"
+            )
 
-def _poe_chain(axes, points, q):
+
+def _joint_list(q) -> list[float]:
+    """Six joint angles as a list of Python floats (such a list passes through), else ValueError."""
+    if type(q) is list and len(q) == N_JOINTS and all(type(v) is float for v in q):
+        return q
+    q = np.asarray(q, dtype=float)
+    if q.shape != (N_JOINTS,):
+        raise ValueError(f"arm joints: expected 6 angles, got shape {q.shape}")
+    return q.tolist()
+
+
+def _screw_constants(axes_n: np.ndarray, points_n: np.ndarray) -> tuple:
+    """Per joint, the constants of its exponential (see :func:`_poe_chain`), as Python floats:
+    ω, p, the entries of ωωᵀ − I = [ω]² (unit ω), ω × p and ω × (ω × p)."""
+    out = []
+    for w, p in zip(axes_n.tolist(), points_n.tolist()):
+        wx, wy, wz = w
+        k1 = np.cross(w, p)
+        k2 = np.cross(w, k1)
+        out.append((wx, wy, wz, *p, wx * wx - 1.0, wy * wy - 1.0, wz * wz - 1.0, wx * wy, wx * wz, wy * wz,
+                    *k1.tolist(), *k2.tolist()))
+    return tuple(out)
+
+
+def _poe_chain(screws, q, lines: bool = True):
     """Product of the six joint exponentials and the current joint lines (eq. PoE).
 
     Scalar code on Python floats: for six 3×3 factors it is about three times faster than numpy,
-    whose per-call overhead dominates at this size.
+    whose per-call overhead dominates at this size. With s = sin q_i, v = 1 − cos q_i, each factor is
 
-    Returns the accumulated rotation (row-major, 9 floats), translation (3), and for each joint i its
-    axis a_i = R_{1..i−1} ω_i and a point c_i = T_{1..i−1} p_i.
+        E_i = I + s [ω_i] + v [ω_i]²                        (Rodrigues, L&P eq. 3.51)
+        (I − E_i) p_i = −s ω_i × p_i − v ω_i × (ω_i × p_i)   (translation of the screw)
+
+    with the constants of :func:`_screw_constants`.
+
+    Returns the accumulated rotation (row-major, 9 floats), translation (3), and, when ``lines``,
+    for each joint i its axis a_i = R_{1..i−1} ω_i and a point c_i = T_{1..i−1} p_i (else None).
     """
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     t0 = t1 = t2 = 0.0
-    a_out, c_out = [], []
-    for (wx, wy, wz), (px, py, pz), qi in zip(axes, points, q):
-        a_out.append((r00 * wx + r01 * wy + r02 * wz, r10 * wx + r11 * wy + r12 * wz, r20 * wx + r21 * wy + r22 * wz))
-        c_out.append((r00 * px + r01 * py + r02 * pz + t0, r10 * px + r11 * py + r12 * pz + t1,
-                      r20 * px + r21 * py + r22 * pz + t2))
+    a_out, c_out = ([], []) if lines else (None, None)
+    for (wx, wy, wz, px, py, pz, xx, yy, zz, xy, xz, yz, k10, k11, k12, k20, k21, k22), qi in zip(screws, q):
+        if lines:
+            a_out.append((r00 * wx + r01 * wy + r02 * wz, r10 * wx + r11 * wy + r12 * wz,
+                          r20 * wx + r21 * wy + r22 * wz))
+            c_out.append((r00 * px + r01 * py + r02 * pz + t0, r10 * px + r11 * py + r12 * pz + t1,
+                          r20 * px + r21 * py + r22 * pz + t2))
         s, v = math.sin(qi), 1.0 - math.cos(qi)
-        # E = I + s[ω] + (1 − cos q)[ω]²  (Rodrigues, L&P eq. 3.51)
-        e00, e01, e02 = 1.0 - v * (wy * wy + wz * wz), -s * wz + v * wx * wy, s * wy + v * wx * wz
-        e10, e11, e12 = s * wz + v * wx * wy, 1.0 - v * (wx * wx + wz * wz), -s * wx + v * wy * wz
-        e20, e21, e22 = -s * wy + v * wx * wz, s * wx + v * wy * wz, 1.0 - v * (wx * wx + wy * wy)
-        # translation of the screw: (I − E) p
-        f0 = px - (e00 * px + e01 * py + e02 * pz)
-        f1 = py - (e10 * px + e11 * py + e12 * pz)
-        f2 = pz - (e20 * px + e21 * py + e22 * pz)
+        sx, sy, sz = s * wx, s * wy, s * wz
+        e00, e01, e02 = 1.0 + v * xx, v * xy - sz, v * xz + sy
+        e10, e11, e12 = v * xy + sz, 1.0 + v * yy, v * yz - sx
+        e20, e21, e22 = v * xz - sy, v * yz + sx, 1.0 + v * zz
+        f0, f1, f2 = -s * k10 - v * k20, -s * k11 - v * k21, -s * k12 - v * k22
         t0, t1, t2 = (r00 * f0 + r01 * f1 + r02 * f2 + t0, r10 * f0 + r11 * f1 + r12 * f2 + t1,
                       r20 * f0 + r21 * f1 + r22 * f2 + t2)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
@@ -430,6 +501,46 @@ def _space_jacobian(p, a, c) -> np.ndarray:
         d0, d1, d2 = p0 - c0, p1 - c1, p2 - c2
         cols.append((a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0, a0, a1, a2))
     return np.array(cols).T.copy()
+
+
+def _log_from_parts(v0: float, v1: float, v2: float, trace: float, M) -> tuple[float, float, float]:
+    """:func:`rotation_log` in scalar code, from vee(M − Mᵀ) = (v0, v1, v2) and tr M.
+
+    The same formulas (Lynch & Park eq. 3.58-3.61); the rare branch near α = π, which needs the
+    symmetric part of M (nine floats, row-major), is handed to :func:`rotation_log`.
+    """
+    s = 0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    angle = math.atan2(s, 0.5 * (trace - 1.0))
+    if angle < 1e-7:
+        return 0.5 * v0, 0.5 * v1, 0.5 * v2  # first order: R ≈ I + [w]
+    if math.pi - angle < 1e-3:
+        w = rotation_log(np.array(M, dtype=float).reshape(3, 3))
+        return float(w[0]), float(w[1]), float(w[2])
+    k = angle / (2.0 * s)
+    return k * v0, k * v1, k * v2
+
+
+def _sigma_min_lower_bound(M: np.ndarray) -> float:
+    """A lower bound on the smallest singular value of the n×n matrix M.
+
+    With σ_1 ≥ … ≥ σ_n the singular values, σ_n = |det M| / (σ_1 ⋯ σ_{n−1}) and, by the inequality
+    of arithmetic and geometric means, (σ_1 ⋯ σ_{n−1})² ≤ (‖M‖_F² / (n − 1))^(n−1), so
+
+        σ_min(M) ≥ |det M| · ((n − 1) / ‖M‖_F²)^((n−1)/2).
+
+    One LU factorisation (|det M| = ∏ |U_ii|) instead of an SVD. For the default arm over 1000
+    random poses of the scenarios' workspace the bound is at least 2.6 % of σ_min (≥ 0.017), so it
+    decides against any sensible ``singular_value_min`` and the SVD is only taken near a singularity.
+    """
+    n = M.shape[0]
+    fro2 = float(np.vdot(M, M))
+    lu, _, info = dgetrf(M)
+    if info != 0 or not fro2 > 0.0:  # exactly singular
+        return 0.0
+    det = 1.0
+    for u in lu.diagonal().tolist():
+        det *= u
+    return abs(det) * ((n - 1) / fro2) ** (0.5 * (n - 1))
 
 
 def _check_degenerate(geom: ArmGeometry) -> None:
@@ -460,39 +571,59 @@ def _check_degenerate(geom: ArmGeometry) -> None:
 class ArmIK:
     """Warm-started inverse kinematics for the simulator.
 
-    Each solve starts from the linear extrapolation 2 q_k − q_{k−1} of the last two solutions (the
-    simulator samples the arm on a uniform grid, so this is a first-order prediction of the next
-    solution and saves about one Newton iteration), or from the last solution after a reset.
+    Each solve starts from the extrapolation of the last three solutions,
+    q̂_{k+1} = 3 q_k − 3 q_{k−1} + q_{k−2} (the quadratic through them; the simulator samples the
+    arm on a uniform grid, so the start is off by O(h³ q⃛) and one Newton step brings it below the
+    tolerance), from 2 q_k − q_{k−1} with two solutions, and from the last solution after the first
+    solve or a reset. When the extrapolated start fails (it overshot), the solve is repeated from
+    the last solution.
 
     Parameters
     ----------
     geometry : ArmGeometry
     q0 : (6,), optional
         First warm start; default the home configuration.
+
+    Attributes
+    ----------
+    solves, iterations : int
+        Solves so far and the Newton steps they took (diagnostics, kept across :meth:`reset`).
     """
 
     def __init__(self, geometry: ArmGeometry, q0=None):
         self.geometry = geometry
         self._initial = np.zeros(N_JOINTS) if q0 is None else np.array(q0, dtype=float)
         self.q = self._initial.copy()
-        self._previous: np.ndarray | None = None
+        self._history: list[list[float]] = []  # the last solutions, oldest first (at most three)
+        self.solves = 0
+        self.iterations = 0
+
+    def _start(self) -> list[float]:
+        h = self._history
+        if len(h) >= 3:
+            return [3.0 * (a - b) + c for a, b, c in zip(h[2], h[1], h[0])]
+        if len(h) == 2:
+            return [2.0 * a - b for a, b in zip(h[1], h[0])]
+        return self.q.tolist()
 
     def solve(self, eta) -> np.ndarray:
         """Joint angles for pose η, continuous with the previous solution (not wrapped)."""
-        start = self.q if self._previous is None else 2.0 * self.q - self._previous
         try:
-            q = self.geometry.inverse(eta, start)
+            q, n = self.geometry.solve_counted(eta, self._start())
         except SingularityError:
-            if self._previous is None:
+            if not self._history:
                 raise
-            q = self.geometry.inverse(eta, self.q)  # the prediction overshot: plain warm start
-        self._previous, self.q = self.q, q
+            q, n = self.geometry.solve_counted(eta, self.q)  # the prediction overshot: plain warm start
+        self.solves += 1
+        self.iterations += n
+        self._history = self._history[-2:] + [q.tolist()]
+        self.q = q
         return q.copy()
 
     def reset(self) -> None:
         """Restore the initial warm start."""
         self.q = self._initial.copy()
-        self._previous = None
+        self._history = []
 
 
 def wrap_joints(q) -> np.ndarray:

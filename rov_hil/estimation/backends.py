@@ -6,19 +6,41 @@ through the non-linearities. Each core offers
 
     predict(gyro, accel, dt)                          mean and covariance over dt, constant IMU input
     update(meas, hx, H, residual, gate) -> (ok, d²)   Mahalanobis-gated update at the current time
+    update_pose(meas, gate) -> (ok, d²)               the same for the arm pose, h(x) = [p, Θ]
 
-where d² = yᵀ S⁻¹ y is the normalised innovation squared of the candidate measurement, taken from
-the y and S⁻¹ filterpy computes in its update; when d² exceeds ``gate`` the measurement is rejected
-and the prior (x, P) is put back unchanged.
+where d² = yᵀ S⁻¹ y is the normalised innovation squared of the candidate measurement; when d²
+exceeds ``gate`` the measurement is rejected and (x, P) stay the prior.
+
+The EKF keeps filterpy's ``ExtendedKalmanFilter`` as its state and runs filterpy's prediction,
+but fuses its two measurements in closed form: filterpy's general update (a 15×15 Joseph form,
+scipy's checked inverse, copies of z, x and P) takes about three times as long here.
+
+* Arm pose, H = [I₆ 0]: S = P_ηη + R = L Lᵀ (Cholesky), V = L⁻¹ P_η·, w = L⁻¹ y; then
+  d² = wᵀw, x⁺ = x + Vᵀw (= x + K y) and P⁺ = P − VᵀV (= P − K S Kᵀ), symmetric by construction;
+  all three come out of the one product [V w]ᵀ[V w]. The factor and the triangular inverse are
+  direct LAPACK calls (``dpotrf``, ``dtrtri``): ``numpy.linalg`` costs 5–10× more per call at
+  6×6, and a triangular solve with 16 right-hand sides (``dtrtrs``) showed millisecond outliers
+  on the loaded 2-core machine that disappear with ``OPENBLAS_NUM_THREADS=1`` (OpenBLAS threads it).
+* Any scalar measurement (depth), row h: s = h P hᵀ + r, x⁺ = x + P hᵀ y / s,
+  P⁺ = P − (P hᵀ)(P hᵀ)ᵀ / s.
+
+With the optimal gain both equal the Joseph form (I − KH) P (I − KH)ᵀ + K R Kᵀ up to rounding
+(Simon 2006, *Optimal State Estimation*, ch. 5); the Joseph form guards a sub-optimal gain, which
+these updates never use. Other multi-dimensional measurements still go through filterpy's update.
+The gate is tested before x and P are replaced, so a rejection needs no copy of the prior. These
+updates set only x and P of the filterpy object (not its y, S, K diagnostics).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from scipy.linalg.lapack import dpotrf, dtrtri
 
-from rov_hil.estimation.measurements import Measurement
-from rov_hil.estimation.process import N_STATE, ProcessNoise, discrete_transition, integrate, process_noise
+from rov_hil.estimation.measurements import Measurement, pose_H, pose_hx, pose_residual, wrap
+from rov_hil.estimation.process import N_STATE, ProcessNoise, integrate, process_noise, transition_and_rate
 
 
 class _StrapdownEKF(ExtendedKalmanFilter):
@@ -30,12 +52,12 @@ class _StrapdownEKF(ExtendedKalmanFilter):
         self.x = np.zeros(N_STATE)
 
     def predict_x(self, u=0):
-        gyro, accel, dt = u
-        self.x = integrate(self.x, gyro, accel, dt, self.g)
+        gyro, accel, dt, xdot = u  # xdot: ẋ at the start, from the linearisation (or None)
+        self.x = integrate(self.x, gyro, accel, dt, self.g, xdot)
 
 
 class EkfCore:
-    """Extended Kalman filter: F, Q from the analytic Jacobians, Joseph-form update (filterpy)."""
+    """Extended Kalman filter: F, Q from the analytic Jacobians, closed-form updates (module docstring)."""
 
     name = "ekf"
 
@@ -43,6 +65,7 @@ class EkfCore:
         self.noise = noise
         self.g = g
         self.kf = _StrapdownEKF(g)
+        self._B = np.empty((6, N_STATE + 1))  # [P_η· | y], right-hand sides of the pose update
 
     @property
     def x(self) -> np.ndarray:
@@ -57,12 +80,40 @@ class EkfCore:
         self.kf.P = np.array(P, dtype=float)
 
     def predict(self, gyro, accel, dt: float) -> None:
-        # linearise at the start of the interval, then x = f(x, u), P = F P Fᵀ + Q
-        self.kf.F, self.kf.Q = discrete_transition(self.kf.x, gyro, accel, dt, self.g, self.noise)
-        self.kf.predict(u=(gyro, accel, dt))
+        # linearise at the start of the interval, then x = f(x, u), P = F P Fᵀ + Q (filterpy)
+        self.kf.F, self.kf.Q, xdot = transition_and_rate(self.kf.x, gyro, accel, dt, self.g, self.noise)
+        self.kf.predict(u=(gyro, accel, dt, xdot))
+
+    def update_pose(self, meas: Measurement, gate: float) -> tuple[bool, float]:
+        """Arm pose update, h(x) = [p, Θ], H = [I₆ 0], angles wrapped (module docstring)."""
+        kf = self.kf
+        x, P = kf.x, kf.P
+        z, h = meas.z.tolist(), x[:6].tolist()
+        # y = z − h(x), angles wrapped (pose_residual in scalar code)
+        y = [z[0] - h[0], z[1] - h[1], z[2] - h[2], wrap(z[3] - h[3]), wrap(z[4] - h[4]), wrap(z[5] - h[5])]
+        S = P[:6, :6] + meas.R  # S = H P Hᵀ + R
+        L, info = dpotrf(S, lower=1)  # S = L Lᵀ (upper triangle zeroed)
+        if info == 0:
+            Li, info = dtrtri(L, lower=1)  # L⁻¹
+        if info != 0:
+            return False, math.inf  # S not positive definite: the covariance is broken, do not fuse
+        B = self._B
+        B[:, :N_STATE] = P[:6]
+        B[:, N_STATE] = y
+        W = Li @ B  # [V | w] = L⁻¹ [P_η· | y]
+        G = W.T @ W  # [[VᵀV, Vᵀw], [wᵀV, wᵀw]] in one product
+        d2 = float(G[N_STATE, N_STATE])  # d² = wᵀw = yᵀ S⁻¹ y
+        if not d2 <= gate:
+            return False, d2  # gate: reject, prior untouched
+        kf.x = x + G[:N_STATE, N_STATE]  # x = x + K y = x + Vᵀw,  K = P Hᵀ S⁻¹
+        kf.P = P - G[:N_STATE, :N_STATE]  # P = P − K S Kᵀ = P − VᵀV
+        return True, d2
 
     def update(self, meas: Measurement, hx, H, residual, gate: float) -> tuple[bool, float]:
+        """Gated update for h(x) with Jacobian H(x) and residual(z, h) (module docstring)."""
         kf = self.kf
+        if len(meas.z) == 1:
+            return self._update_scalar(meas, hx, H, residual, gate)
         prior = kf.x, kf.P  # filterpy's update binds new arrays, so these stay the prior
         # y = z − h(x); S = H P Hᵀ + R; K = P Hᵀ S⁻¹; x = x + K y; P = (I − KH) P (I − KH)ᵀ + K R Kᵀ
         kf.update(meas.z, HJacobian=H, Hx=hx, R=meas.R, residual=residual)
@@ -70,6 +121,23 @@ class EkfCore:
         if not d2 <= gate:
             kf.x, kf.P = prior  # gate: reject, prior restored untouched
             return False, d2
+        return True, d2
+
+    def _update_scalar(self, meas: Measurement, hx, H, residual, gate: float) -> tuple[bool, float]:
+        """One-dimensional measurement with Jacobian row h = H(x) (module docstring)."""
+        kf = self.kf
+        x, P = kf.x, kf.P
+        y = float(residual(meas.z, hx(x))[0])  # y = z − h(x)
+        h = H(x)[0]
+        ph = P @ h  # P hᵀ
+        s = float(h @ ph) + float(meas.R[0, 0])  # s = h P hᵀ + r
+        if not s > 0.0:
+            return False, math.inf
+        d2 = y * y / s
+        if not d2 <= gate:
+            return False, d2
+        kf.x = x + ph * (y / s)  # x = x + K y,  K = P hᵀ / s
+        kf.P = P - np.outer(ph, ph) * (1.0 / s)  # P = P − K s Kᵀ
         return True, d2
 
 
@@ -111,6 +179,10 @@ class UkfCore:
         self.kf.Q = process_noise(self.kf.x, gyro, dt, self.noise)  # the same Q_d as the EKF's
         self.kf.predict(dt=dt, gyro=gyro, accel=accel)
         self._sigmas_current = True  # filterpy redraws the sigma points from the prior
+
+    def update_pose(self, meas: Measurement, gate: float) -> tuple[bool, float]:
+        """Arm pose update through the sigma points (h(x) = [p, Θ], angles wrapped)."""
+        return self.update(meas, pose_hx, pose_H, pose_residual, gate)
 
     def update(self, meas: Measurement, hx, H, residual, gate: float) -> tuple[bool, float]:
         kf = self.kf

@@ -26,7 +26,7 @@ from rov_hil.arm import ArmGeometry
 from rov_hil.contract.messages import ArmJoints, DepthSample, Estimate, ImuSample, SimTruth
 from rov_hil.errors import ConfigError, SingularityError
 from rov_hil.estimation.health import HEALTH_BAD, SENSOR_FLAGS, HealthMonitor, SensorHealth, Timeouts
-from rov_hil.estimation.measurements import ArmPoseModel, DepthModel, pose_H, pose_hx, pose_residual, wrap
+from rov_hil.estimation.measurements import ArmPoseModel, DepthModel, pose_residual, wrap
 from rov_hil.estimation.process import N_STATE, ProcessNoise, state_derivative
 from rov_hil.estimation.specs import SensorSpecs
 from rov_hil.estimation.state import EstimateState
@@ -119,11 +119,14 @@ class ImuBuffer:
         return _lerp(self.v[i - 1], self.v[i], (t - ts[i - 1]) / (ts[i] - ts[i - 1]))
 
     def _integral_at(self, t: float) -> tuple:
-        ts = self.t
+        ts, vs = self.t, self.v
         i = bisect.bisect_right(ts, t) - 1
         if i < 0:  # before the first sample: held value
-            return _scale(self.v[0], t - ts[0])
-        return _trapezoid(self.integral[i], self.v[i], self.at(t), 0.5 * (t - ts[i]))
+            return _scale(vs[0], t - ts[0])
+        vi = vs[i]
+        # the signal at t, as :meth:`at` gives it (this index found once for both)
+        u = _lerp(vi, vs[i + 1], (t - ts[i]) / (ts[i + 1] - ts[i])) if i + 1 < len(ts) else vi
+        return _trapezoid(self.integral[i], vi, u, 0.5 * (t - ts[i]))
 
     def mean(self, a: float, b: float) -> tuple:
         """(1/(b−a)) ∫ u dt over [a, b] (class docstring); the value at a for an empty interval."""
@@ -318,14 +321,13 @@ class KalmanEstimator:
     def _fuse(self, kind: str, payload, ts: float) -> None:
         h = self.health.sensors[kind]
         if kind == "arm":
-            q = np.asarray(payload.joints, dtype=float)
             try:
-                meas = self.arm_model.measurement(q, ts)
+                meas = self.arm_model.measurement(payload.joints, ts)
             except (SingularityError, ValueError):
                 h.invalid += 1
                 return
             # the residual wraps the angles, so ψ stays continuous inside the state
-            ok, d2 = self.core.update(meas, pose_hx, pose_H, pose_residual, self.gate["arm"])
+            ok, d2 = self.core.update_pose(meas, self.gate["arm"])
             if not ok and h.rejected_in_row + 1 >= self.tuning.reacquire_after_rejections:
                 self._reacquire(meas)
                 ok = True
@@ -374,10 +376,11 @@ class KalmanEstimator:
             dt = t - t_f
             xl = [a + dt * b for a, b in zip(xl, xd)] + xl[9:]
         latest = self._imu.latest or _ZERO6
-        sd = [math.sqrt(v) if v > 0.0 else 0.0 for v in var]
+        sd = [math.sqrt(v) if v > 0.0 else 0.0 for v in var[:9]]  # σ of p, Θ, v
+        g = self._gyro_sigma
         out = np.array(xl[:3] + [wrap(xl[3]), wrap(xl[4]), wrap(xl[5])]  # η̂
                        + xl[6:9] + [latest[0] - xl[9], latest[1] - xl[10], latest[2] - xl[11]]  # ν̂
-                       + sd[:6] + sd[6:9] + [self._gyro_sigma] * 3)  # σ_η, σ_ν
+                       + sd + [g, g, g])  # σ_η, σ_ν
         return EstimateState(out[0:6], out[6:12], out[12:18], int(health), int(flags), float(t), out[18:24])
 
     # --- accessors ------------------------------------------------------------------------

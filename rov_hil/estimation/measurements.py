@@ -58,9 +58,9 @@ def wrap(a: float) -> float:
 
 def pose_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
     """y = z − h(x) with the three angle components wrapped to (−π, π] (DESIGN §3)."""
-    y = np.subtract(z, hx)
-    y[3:6] = [wrap(a) for a in y[3:6].tolist()]
-    return y
+    z0, z1, z2, z3, z4, z5 = np.asarray(z, dtype=float).tolist()
+    h0, h1, h2, h3, h4, h5 = np.asarray(hx, dtype=float).tolist()
+    return np.array([z0 - h0, z1 - h1, z2 - h2, wrap(z3 - h3), wrap(z4 - h4), wrap(z5 - h5)])
 
 
 def pose_hx(x: np.ndarray) -> np.ndarray:
@@ -78,7 +78,8 @@ class ArmPoseModel:
 
     R_arm varies slowly with the arm's configuration, so it is recomputed only when a joint has
     moved more than :attr:`refresh_rad` since the last computation (a 2 % change of R at most
-    for this geometry); FK itself runs for every sample.
+    for this geometry); FK itself runs for every sample. :attr:`refreshes` counts the
+    recomputations (diagnostics).
     """
 
     refresh_rad = 0.01
@@ -86,8 +87,9 @@ class ArmPoseModel:
     def __init__(self, geometry: ArmGeometry, spec: ArmEncoderSpec):
         self.geometry = geometry
         self.joint_variance = spec.variance_rad2
-        self._q_ref: np.ndarray | None = None
+        self._q_ref: list[float] | None = None
         self._R: np.ndarray | None = None
+        self.refreshes = 0
 
     def measurement(self, joints, t: float) -> Measurement:
         """FK of the joint angles and R_arm = σ_q² J_q J_qᵀ.
@@ -97,13 +99,16 @@ class ArmPoseModel:
         SingularityError
             If the joints give a pose with pitch at ±90° (the caller counts and drops it).
         """
-        q = np.asarray(joints, dtype=float)
-        if self._q_ref is None or float(np.max(np.abs(q - self._q_ref))) > self.refresh_rad:
+        q = np.asarray(joints, dtype=float).tolist()  # Python floats: the refresh test is six compares
+        ref = self._q_ref
+        if ref is None or len(q) != len(ref) or max(abs(a - b) for a, b in zip(q, ref)) > self.refresh_rad:
             eta, J = self.geometry.forward_with_jacobian(q)
-            self._q_ref, self._R = q.copy(), self.joint_variance * (J @ J.T)
+            self._q_ref, self._R = q, self.joint_variance * (J @ J.T)
+            self.refreshes += 1
         else:
             eta = self.geometry.forward(q)
         return Measurement(eta, self._R, "arm", t)
+
 
 class DepthModel:
     """d = (p + R(Θ) r_s)_z − z_surface (module docstring)."""

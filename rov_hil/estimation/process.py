@@ -109,7 +109,7 @@ def state_derivative(x, omega, f, g: float) -> list[float]:
     return [xd, yd, zd, phid, thetad, psid, ud, vd, wd]
 
 
-def integrate(x: np.ndarray, gyro, accel, dt: float, g: float) -> np.ndarray:
+def integrate(x: np.ndarray, gyro, accel, dt: float, g: float, k1=None) -> np.ndarray:
     """Propagate the mean over dt with constant IMU input: one midpoint (RK2) step.
 
     Parameters
@@ -120,6 +120,8 @@ def integrate(x: np.ndarray, gyro, accel, dt: float, g: float) -> np.ndarray:
         [rad/s], [m/s²] raw IMU input (mean over the interval); the state's biases are removed here.
     dt : float
         [s] interval.
+    k1 : sequence of 9 floats, optional
+        ẋ at the start, if the caller has it already (:func:`transition_and_rate`).
 
     Returns
     -------
@@ -129,7 +131,8 @@ def integrate(x: np.ndarray, gyro, accel, dt: float, g: float) -> np.ndarray:
     xl = x.tolist()
     omega = (gyro[0] - xl[9], gyro[1] - xl[10], gyro[2] - xl[11])
     f = (accel[0] - xl[12], accel[1] - xl[13], accel[2] - xl[14])
-    k1 = state_derivative(xl, omega, f, g)
+    if k1 is None:
+        k1 = state_derivative(xl, omega, f, g)
     h = 0.5 * dt
     mid = [xl[i] + h * k1[i] for i in range(9)]
     k2 = state_derivative(mid, omega, f, g)
@@ -151,8 +154,10 @@ _A_IDX = np.array(
 )
 
 
-def _jacobian_values(x: np.ndarray, gyro, g: float) -> tuple[list, tuple, tuple]:
-    """Structural non-zeros of A (in :data:`_A_IDX` order), T_Θ and v (scalar code)."""
+def _jacobian_values(x: np.ndarray, gyro, g: float, accel=None) -> tuple[list, tuple, tuple, list | None]:
+    """Structural non-zeros of A (in :data:`_A_IDX` order), T_Θ, v, and with ``accel`` also ẋ of
+    :func:`state_derivative` at x from the same sines and cosines (scalar code, the same
+    floating-point operations as there), else None."""
     xl = x.tolist()
     phi, theta, psi = xl[3], xl[4], xl[5]
     u, v, w = xl[6], xl[7], xl[8]
@@ -198,7 +203,13 @@ def _jacobian_values(x: np.ndarray, gyro, g: float) -> tuple[list, tuple, tuple]
         q, -p, 0.0, v, -u, 0.0,
         -1.0, -1.0, -1.0,
     ]
-    return A_vals, T, (u, v, w)
+    if accel is None:
+        return A_vals, T, (u, v, w), None
+    f0, f1, f2 = accel[0] - xl[12], accel[1] - xl[13], accel[2] - xl[14]
+    xdot = [rv0, rv1, r20 * u + r21 * v + r22 * w,  # ṗ = R v
+            p + tt * a, b, a / ct,  # Θ̇ = T_Θ ω
+            f0 - (q * w - r * v) - g * st, f1 - (r * u - p * w) + g * ct * sf, f2 - (p * v - q * u) + g * ct * cf]
+    return A_vals, T, (u, v, w), xdot
 
 
 def process_jacobians(x: np.ndarray, gyro, accel, g: float) -> tuple[np.ndarray, np.ndarray]:
@@ -210,7 +221,7 @@ def process_jacobians(x: np.ndarray, gyro, accel, g: float) -> tuple[np.ndarray,
       ∂v̇/∂(φ, θ) from Rᵀ g_n,  ∂v̇/∂v = −S(ω),  ∂v̇/∂b_g = −S(v),  ∂v̇/∂b_a = −I
       G: Θ̇ ← −T_Θ n_g;  v̇ ← −S(v) n_g − n_a;  ḃ_g ← w_g;  ḃ_a ← w_a
     """
-    A_vals, T, (u, v, w) = _jacobian_values(x, gyro, g)
+    A_vals, T, (u, v, w), _ = _jacobian_values(x, gyro, g)
     A = np.zeros(N_STATE * N_STATE)
     A[_A_IDX] = A_vals
     G = np.zeros((N_STATE, 12))
@@ -228,7 +239,7 @@ def process_noise(x: np.ndarray, gyro, dt: float, noise: ProcessNoise) -> np.nda
     Q_vv = σ_g² S(v) S(v)ᵀ + σ_a² I = σ_g² (|v|² I − v vᵀ) + σ_a² I,
     Q_bg = σ_bg² I, Q_ba = σ_ba² I, each times Δt.
     """
-    _, T, v = _jacobian_values(x, gyro, 9.81)  # gravity does not enter Q
+    _, T, v, _ = _jacobian_values(x, gyro, 9.81)  # gravity does not enter Q
     return _noise_from(T, v, dt, noise)
 
 
@@ -264,22 +275,25 @@ _Q_IDX = np.array(
     + _index(range(6, 9), range(3, 6), N_STATE) + _index(range(6, 9), range(6, 9), N_STATE)
     + [i * (N_STATE + 1) for i in range(9, 15)]
 )
-_DIAG_FLAT = [i * (N_STATE + 1) for i in range(N_STATE)]
-_A_DIAG_POS = [i for i, k in enumerate(_A_IDX.tolist()) if k in _DIAG_FLAT]
-_F_IDX = np.concatenate([_A_IDX, [k for k in _DIAG_FLAT if k not in set(_A_IDX.tolist())]])
-_ONES_OFF_A = [1.0] * (len(_F_IDX) - len(_A_IDX))
 
 
 def discrete_transition(x: np.ndarray, gyro, accel, dt: float, g: float,
                         noise: ProcessNoise) -> tuple[np.ndarray, np.ndarray]:
     """F = I + A Δt and Q_d = G Q_c Gᵀ Δt (first-order discretisation, Δt ≤ the covariance interval).
 
-    Both filled from their structural non-zeros in scalar code (one indexed assignment each).
+    Both filled from their structural non-zeros (scalar code, one indexed assignment each); the
+    scaling by Δt and the identity are two in-place operations on the whole of F.
     """
-    A_vals, T, v = _jacobian_values(x, gyro, g)
-    vals = [a * dt for a in A_vals]
-    for k in _A_DIAG_POS:  # + I where A has a structural entry on the diagonal
-        vals[k] += 1.0
+    return transition_and_rate(x, gyro, accel, dt, g, noise)[:2]
+
+
+def transition_and_rate(x: np.ndarray, gyro, accel, dt: float, g: float,
+                        noise: ProcessNoise) -> tuple[np.ndarray, np.ndarray, list]:
+    """:func:`discrete_transition` and ẋ at x (the first stage of :func:`integrate`), sharing the
+    trigonometry of the linearisation point."""
+    A_vals, T, v, xdot = _jacobian_values(x, gyro, g, accel)
     F = np.zeros(N_STATE * N_STATE)
-    F[_F_IDX] = vals + _ONES_OFF_A  # and + I everywhere else on the diagonal
-    return F.reshape(N_STATE, N_STATE), _noise_from(T, v, dt, noise)
+    F[_A_IDX] = A_vals
+    F *= dt
+    F[:: N_STATE + 1] += 1.0  # + I (a strided view of the flat array: its diagonal)
+    return F.reshape(N_STATE, N_STATE), _noise_from(T, v, dt, noise), xdot
