@@ -210,7 +210,6 @@ def _thrusters(root: Section) -> ThrusterLayout:
         raise ConfigError(f"{root.label}: thrusters.axes has a zero axis: {axes.tolist()}")
     axes = axes / norms[:, None]
     table = th.string("table", "t200_16v")
-    label, _ = (table, None)
     p = Path(table)
     tmap = load_thruster_table(p if p.suffix == ".csv" else None, name=table if p.suffix != ".csv" else p.stem)
     scale = th.number("thrust_scale", 1.0, lo=0.0, strict_lo=True)

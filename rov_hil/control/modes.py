@@ -678,7 +678,7 @@ def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: T
     held_prev = np.array(HELD_AXES[state.mode]) if (state.armed and state.sp_initialised) else np.zeros(6, bool)
     held = np.array(HELD_AXES[w.mode]) if w.armed else np.zeros(6, bool)
     p, v = w.sp_p, w.sp_v
-    v_max, a_max = settings.v_max, settings.a_max
+    v_max = settings.v_max
     track = ~held | ~held_prev  # newly held axes start from the estimate
     if w.armed and w.mode == Mode.AUTO:
         track = np.ones(6, bool)

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import math
 import os
 import select
 import socket
@@ -37,7 +36,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +44,6 @@ from rov_hil.config import load_vehicle
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterStatus
 from rov_hil.control.factory import make_controller
 from rov_hil.control.reference import make_reference
-from rov_hil.report.metrics import summarize
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.inputs import Inputs
 from rov_hil.runtime.lockstep_inprocess import run_lockstep
@@ -311,7 +308,7 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
     BusLoopError
         The simulator did not come up or stopped answering.
     """
-    from rov_hil.jobs.simulate import SimResult, acceptance, make_estimator, write_outputs  # noqa: PLC0415
+    from rov_hil.jobs.simulate import SimResult, make_estimator, run_summary, write_outputs  # noqa: PLC0415
 
     if bus not in BUSES:
         raise ValueError(f"bus must be one of {', '.join(BUSES)}, got {bus!r}")
@@ -390,7 +387,6 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
         tmp.cleanup()
     if rc != 0:
         raise BusLoopError(f"the simulator exited with {rc}: {err[-2000:]}")
-    ts = rec.frame()
     d = hw.driver
     bus_summary = {
         "kind": bus,
@@ -409,26 +405,8 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
             bus_summary[name] = getattr(d, name)
     if can_log:
         bus_summary["can_log"] = str(can_log)
-    summary = {
-        "scenario": opts.scenario,
-        "controller": opts.controller,
-        "vehicle": vehicle.name,
-        "seed": opts.seed,
-        "adaptation_sign": opts.adaptation_sign,
-        "estimator": opts.estimator,
-        "conditions": opts.conditions,
-        "disturbance": opts.disturbance,
-        "rate_hz": rate,
-        "duration_s": duration,
-        "ticks": rec.n,
-        "completed": completed,
-        "wall_time_s": wall,
-        "real_time_factor": (rec.n - 1) / rate / wall if wall > 0 else math.inf,
-        "metrics": summarize(ts, 1.0 / rate),
-        "counters": asdict(core.counters),
-        "bus": bus_summary,
-    }
-    summary["acceptance"] = acceptance(opts.scenario, ts, summary["metrics"])
+    summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, completed=completed,
+                          bus=bus_summary)
     result = SimResult(opts, rec, summary, core, hw, wall)
     if out_dir is not None:
         write_outputs(result, out_dir, plots=plots)

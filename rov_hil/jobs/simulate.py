@@ -95,11 +95,23 @@ def run_simulation(opts: SimOptions, sensors=None) -> SimResult:
     t0 = time.perf_counter()
     run_lockstep(core, hw, rate, duration, on_tick=on_tick)
     wall = time.perf_counter() - t0
+    summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall)
+    return SimResult(opts, rec, summary, core, hw, wall)
+
+
+def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: float, rec: TimeseriesRecorder,
+                core: ControlCore, wall: float, **extra) -> dict:
+    """The ``summary.json`` of a run: options, timing, metrics, core counters, acceptance checks.
+
+    The real-time factor is the simulated time actually run (``rec.n − 1`` periods) over the wall
+    time, so a run that stopped early reports what it did. ``extra`` keys are added as they are.
+    """
     ts = rec.frame()
+    simulated = (rec.n - 1) / rate
     summary = {
         "scenario": opts.scenario,
         "controller": opts.controller,
-        "vehicle": vehicle.name,
+        "vehicle": vehicle_name,
         "seed": opts.seed,
         "adaptation_sign": opts.adaptation_sign,
         "estimator": opts.estimator,
@@ -109,18 +121,17 @@ def run_simulation(opts: SimOptions, sensors=None) -> SimResult:
         "duration_s": duration,
         "ticks": rec.n,
         "wall_time_s": wall,
-        "real_time_factor": duration / wall if wall > 0 else math.inf,
+        "real_time_factor": simulated / wall if wall > 0 else math.inf,
         "metrics": summarize(ts, 1.0 / rate),
         "counters": asdict(core.counters),
+        **extra,
     }
     summary["acceptance"] = acceptance(opts.scenario, ts, summary["metrics"])
-    return SimResult(opts, rec, summary, core, hw, wall)
+    return summary
 
 
 def acceptance(scenario: str, ts: dict, m: dict) -> dict:
     """The Core issue's bounds for this scenario, each with its measured value."""
-    from rov_hil.allocation.thruster_map import load_thruster_table  # noqa: PLC0415
-
     checks: dict = {}
     if scenario == "point-to-point":
         checks["position_within_5cm_after_10s"] = {"measured_m": m["peak_position_error_after_10s_m"], "bound_m": 0.05}

@@ -23,7 +23,6 @@ Without a mode machine (``rov-hil sim``) the core is in AUTO and armed by :meth:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +31,9 @@ from rov_hil.allocation.allocator import Allocator
 from rov_hil.allocation.effectiveness import effectiveness_matrix
 from rov_hil.config import VehicleConfig
 from rov_hil.contract.messages import ControlStatus, Estimate, ThrusterCommand
+from rov_hil.control.modes import TickInputs
+from rov_hil.control.reference import StationKeeping
+from rov_hil.kinematics import jacobian
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.inputs import Inputs, TickOutput
 
@@ -218,9 +220,6 @@ class ControlCore:
 
     def _decide(self, t: float, est: EstimateState, inputs: Inputs):
         """Run the mode machine; returns the decision and the reference to track (or None)."""
-        from rov_hil.control.modes import TickInputs  # noqa: PLC0415 — only with an operator in the loop
-        from rov_hil.kinematics import jacobian  # noqa: PLC0415
-
         try:
             eta_dot = jacobian(est.eta) @ est.nu
         except ArithmeticError:
@@ -238,8 +237,6 @@ class ControlCore:
                 self._auto_ref = self.trajectory_factory(start) if self.trajectory_factory else None
                 self._auto_t0 = d.mode_t0
             if self._auto_ref is None:
-                from rov_hil.control.reference import StationKeeping  # noqa: PLC0415
-
                 self._auto_ref = StationKeeping(d.mode_entry_eta)
             ref = self._auto_ref.sample(t - self._auto_t0)
         if d.mode_changed and hasattr(self.controller, "on_mode_change"):
