@@ -10,10 +10,13 @@ Every run is ``rov-hil sil`` (two processes, ``tcp/127.0.0.1``, multicast scouti
    sensor sample's publication to the thruster command based on it. Per command:
    ``t_publish(command) − t_publish(newest sample received)``, both on one ``CLOCK_MONOTONIC``
    epoch; a command that had to use an older sample counts with that sample's age (target p99 ≤ 2 ms).
+   The control node's ticks are triggered by the IMU sample due at each deadline (the default of
+   ``rov-hil sil --realtime``); the trigger's wait (deadline → sample in the mailbox) is reported too.
 3. **Compute budget** at 200 Hz and at 1 kHz: ``compute`` (tick start → command written) and
    ``tick busy`` (the whole tick, telemetry and flight recording included) as a fraction of the period;
    at 1 kHz also with the truth estimator (controller and allocation without the filter).
-4. ``--sweep``: the real-time phase / busy-wait trade-off at 200 Hz.
+4. ``--sweep``: at 200 Hz, 10 s each, the fixed-phase loop (``--trigger none``) at several phases
+   against the triggered one, and either without one CPU per process (``--no-pin``).
 
 Usage::
 
@@ -68,8 +71,11 @@ def realtime(out: Path, duration: float, rate: float, estimator: str, seed: int,
                            realtime=True, **kw), out)
     loop, e2e, busy = s["loop"], s["latency"]["sensor_to_command"], s["tick_busy"]
     period = 1.0 / rate
+    trig = s.get("trigger") or {}
     return {"rate_hz": rate, "duration_s": duration, "estimator": estimator, "phase_ms": 1000 * s["phase_s"],
             "options": {k: v for k, v in kw.items()}, "ticks": loop["ticks"], "deadlines": loop["deadlines"],
+            "trigger": trig.get("channel"), "trigger_timeouts": trig.get("timeouts"),
+            "trigger_wait_p50_ms": ms(loop["wait_p50_s"]), "trigger_wait_p99_ms": ms(loop["wait_p99_s"]),
             "deadline_misses": loop["overruns"], "deadline_miss_pct": loop["deadline_miss_pct"],
             "lateness_p50_ms": ms(loop["lateness_p50_s"]), "lateness_p99_ms": ms(loop["lateness_p99_s"]),
             "lateness_max_ms": ms(loop["lateness_max_s"]),
@@ -99,12 +105,19 @@ def report(results: dict, estimator: str) -> None:
               f"{r['deadline_misses']}/{r['deadlines']} ({r['deadline_miss_pct']:.3f} %), lateness p50 "
               f"{r['lateness_p50_ms']:.3f} / p99 {r['lateness_p99_ms']:.3f} ms; sensor → command p50 "
               f"{r['sensor_to_command_p50_ms']:.3f} / p99 {r['sensor_to_command_p99_ms']:.3f} ms")
+        if key == "realtime_200hz":
+            p99 = r["sensor_to_command_p99_ms"]
+            print(f"    sensor → command p99 / target 2 ms = {p99 / 2.0:.2f} ({'met' if p99 <= 2.0 else 'MISSED'})")
+        if r["trigger"]:
+            print(f"    ticks triggered by {r['trigger']}: wait for the sample p50 {r['trigger_wait_p50_ms']:.3f} / "
+                  f"p99 {r['trigger_wait_p99_ms']:.3f} ms, {r['trigger_timeouts']} of {r['ticks']} ran at the bound")
         print(f"    budget: compute p50 {100 * r['compute_p50_of_period']:.1f} % / p99 "
               f"{100 * r['compute_p99_of_period']:.1f} % of the period; whole tick p50 "
               f"{100 * r['busy_p50_of_period']:.1f} % / p99 {100 * r['busy_p99_of_period']:.1f} %; "
               f"simulator misses {r['simulator_misses']}")
     for r in results.get("sweep_200hz", []):
-        print(f"  sweep phase {r['phase_ms']:.1f} ms {r['options']}: misses {r['deadline_misses']}, lateness p99 "
+        print(f"  sweep {r['options']} (phase {r['phase_ms']:.1f} ms, trigger {r['trigger'] or 'none'}): misses "
+              f"{r['deadline_misses']}, lateness p99 "
               f"{r['lateness_p99_ms']:.3f} ms, sensor → command p50 {r['sensor_to_command_p50_ms']:.3f} / p99 "
               f"{r['sensor_to_command_p99_ms']:.3f} ms")
 
@@ -116,7 +129,8 @@ def main(argv=None) -> int:
     ap.add_argument("--khz-duration", type=float, default=10.0, help="[s] the 1 kHz real-time run")
     ap.add_argument("--estimator", default="ekf", choices=("ekf", "ukf", "truth"))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--sweep", action="store_true", help="also sweep phase and busy-wait at 200 Hz (10 s each)")
+    ap.add_argument("--sweep", action="store_true",
+                    help="also compare fixed phases, the trigger and CPU pinning at 200 Hz (10 s each)")
     ap.add_argument("--out", default=None, help="keep the runs here (default: a temporary folder)")
     a = ap.parse_args(argv)
     root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="bench-sil-"))
@@ -127,9 +141,11 @@ def main(argv=None) -> int:
         results["realtime_1khz_truth"] = realtime(root / "rt1000t", a.khz_duration, 1000.0, "truth", a.seed)
     if a.sweep:
         results["sweep_200hz"] = [
-            realtime(root / f"sweep{i}", 10.0, 200.0, a.estimator, a.seed, phase=ph, spin=sp)
-            for i, (ph, sp) in enumerate(((0.001, 0.0), (0.001, 0.0003), (0.0015, 0.0), (0.0015, 0.0003),
-                                          (0.002, 0.0003)))]
+            realtime(root / f"sweep{i}", 10.0, 200.0, a.estimator, a.seed, **kw)
+            for i, kw in enumerate(({"trigger": "none", "phase": 0.001}, {"trigger": "none", "phase": 0.0015},
+                                    {"trigger": "none", "phase": 0.002}, {"trigger": "auto"},
+                                    {"trigger": "none", "phase": 0.0015, "pin": False},
+                                    {"trigger": "auto", "pin": False}))]
     report(results, a.estimator)
     print(f"  runs kept in {root}")
     print(json.dumps(results, default=float))

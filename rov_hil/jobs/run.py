@@ -37,6 +37,7 @@ import numpy as np
 
 from rov_hil.config import load_vehicle
 from rov_hil.errors import ConfigError
+from rov_hil.runtime.realtime import apply_process_cpus
 
 #: the simulated-vehicle node, imported by name when ``firmware-sim`` runs
 SIMULATOR_NODE = "firmware_sim.node:SimulatorNode"
@@ -201,10 +202,12 @@ def cmd_run(a) -> int:
     from rov_hil.runtime.node_config import load_control_config  # noqa: PLC0415
     from rov_hil.runtime.recorder import FlightRecorder  # noqa: PLC0415
     from rov_hil.runtime.timeseries import TimeseriesRecorder  # noqa: PLC0415
+    from rov_hil.runtime.trigger import TriggeredClock  # noqa: PLC0415
     from rov_hil.runtime.zenoh_hardware import ZenohHardware  # noqa: PLC0415
     from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
 
     cfg = load_control_config(a.config)
+    cpus_report = apply_process_cpus(cfg.runtime.process_cpus)  # before any thread exists
     duration = cfg.node.duration_s if a.duration is None else float(a.duration)
     vehicle = load_vehicle(cfg.node.vehicle)
     rate = cfg.rate_hz or vehicle.control_rate_hz
@@ -223,12 +226,13 @@ def cmd_run(a) -> int:
     if cfg.timeseries_path is not None and n_ticks is not None:
         timeseries = TimeseriesRecorder(n_ticks, vehicle.thrusters.count)
         timeseries.set_adaptive(getattr(core.controller, "adaptive", False))
+    trigger = _trigger_settings(cfg, vehicle, dt)
     tb = TimeBase()
     vid = cfg.node.vehicle_id
     t_wall0 = time.perf_counter()
     with open_session(cfg.zenoh) as session:
         hw = ZenohHardware(session, vid, sensor_max_age=cfg.sensor_max_age_s,
-                           truth=cfg.estimator == "truth" or timeseries is not None,
+                           truth=cfg.estimator == "truth" or timeseries is not None or cfg.clock.trigger == "truth",
                            lockstep_period=dt if lockstep else None, now=None if lockstep else tb.now,
                            lockstep_timeout=cfg.clock.lockstep_timeout_s, remote_only=True)
         recorder = None
@@ -256,8 +260,11 @@ def cmd_run(a) -> int:
                 if lockstep:
                     node.run(hw.clock)
                 else:
-                    node.run(WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s),
-                             start_at_ns=_first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s, a.start_on_stdin))
+                    clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
+                    if trigger is not None:
+                        clock = TriggeredClock(clock, hw.mailbox, trigger)
+                    node.run(clock, start_at_ns=_first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s,
+                                                                   a.start_on_stdin))
         finally:
             node.shutdown()
             if hasattr(core, "close"):
@@ -273,12 +280,31 @@ def cmd_run(a) -> int:
         "epoch_ns": tb.epoch_ns, "controller": cfg.controller, "scenario": cfg.scenario,
         "estimator": cfg.estimator, "flight_log": str(cfg.recorder_path) if cfg.recorder_path else None,
         "timeseries": str(cfg.timeseries_path) if timeseries is not None else None,
-        "wall_time_s": wall, "report": report.as_dict()})
+        "wall_time_s": wall, "process_cpus": cpus_report.as_dict(), "report": report.as_dict()})
     loop = report.loop
     print(f"control node {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "
           f"stopped: {report.stop_reason}; overruns {loop.get('overruns')}, lateness p99 "
           f"{_ms(loop.get('lateness_p99_s'))} ms, compute p99 {_ms(loop.get('compute_p99_s'))} ms", flush=True)
     return 0
+
+
+def _trigger_settings(cfg, vehicle, dt: float):
+    """The ``[clock]`` trigger of a wall-clock control node, or None (lockstep, or no trigger)."""
+    from rov_hil.estimation.specs import SensorSpecs  # noqa: PLC0415
+    from rov_hil.runtime.trigger import TriggerSettings, trigger_window  # noqa: PLC0415
+
+    c = cfg.clock
+    if c.lockstep or not c.trigger:
+        return None
+    window = c.trigger_window_s or trigger_window(c.trigger, SensorSpecs.from_config(vehicle), dt)
+    try:
+        settings = TriggerSettings(c.trigger, window, c.trigger_timeout_s)
+    except ValueError as exc:
+        raise ConfigError(f"{cfg.label}: [clock] {exc}") from None
+    if not settings.timeout < dt:
+        raise ConfigError(f"{cfg.label}: [clock] trigger_timeout_s = {settings.timeout} must be shorter than "
+                          f"the period {dt} s")
+    return settings
 
 
 def _ms(v) -> str:
@@ -298,6 +324,7 @@ def cmd_firmware_sim(a) -> int:
     from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
 
     cfg = load_simulator_config(a.config)
+    cpus_report = apply_process_cpus(cfg.runtime.process_cpus)  # before any thread exists
     duration = cfg.node.duration_s if a.duration is None else float(a.duration)
     vehicle = load_vehicle(cfg.node.vehicle)
     rate = cfg.rate_hz or vehicle.control_rate_hz
@@ -351,7 +378,8 @@ def cmd_firmware_sim(a) -> int:
         "node": cfg.node.name, "config": cfg.label, "vehicle_id": vid, "vehicle": vehicle.name,
         "clock": cfg.clock.mode, "rate_hz": rate, "duration_s": duration, "epoch_ns": tb.epoch_ns,
         "conditions": cfg.conditions, "seed": cfg.seed, "disturbance": cfg.disturbance, "sensors": cfg.sensors,
-        "wall_time_s": wall, "realtime": rt_report, "report": dataclasses.asdict(report)})
+        "wall_time_s": wall, "realtime": rt_report, "process_cpus": cpus_report.as_dict(),
+        "report": dataclasses.asdict(report)})
     print(f"firmware_sim {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "
           f"stopped: {report.stop_reason}; commands {report.commands_received}, ESC stops "
           f"{len(report.esc_stops)}", flush=True)

@@ -11,10 +11,12 @@ scouting off, and waits for both, bounded. The processes talk only over Zenoh.
   ``timeseries.csv`` equals ``rov-hil sim`` with the same options.
 * **Real time** (``--realtime``): both run on wall clocks with one epoch (``t = 0`` at the same
   instant: the launcher sends ``start <epoch_ns>`` once both printed ``ready``); the control node
-  ticks ``--phase`` after the simulator so that the sample of a period is in its mailbox when it
-  runs (1.5 ms by default: the simulator publishes within about 0.5 ms of its deadline and Zenoh
-  needs about 0.3 ms more at p99 on loopback, measured by ``bench/bench_sil.py``); both end each
-  sleep with a short busy-wait (``--spin``); the simulated ESCs apply their command timeout.
+  starts each tick when the IMU sample due at its deadline has arrived (``--trigger``, at most
+  ``--trigger-timeout`` after the deadline; :mod:`rov_hil.runtime.trigger`), as a flight controller's
+  rate loop runs on its gyro samples: the simulator publishes within about 0.5 ms of its deadline and
+  Zenoh needs about 0.3 ms more at p99 on loopback, so a fixed phase (``--trigger none``, 1.5 ms by
+  default) waits for the worst case every period. Both end each sleep with a short busy-wait
+  (``--spin``); the simulated ESCs apply their command timeout.
 
 Outputs, as ``rov-hil sim`` writes them: ``timeseries.csv`` (written by the control node; the true
 state comes from ``sim/truth``), ``summary.json`` (metrics and acceptance from the same functions,
@@ -43,11 +45,29 @@ from pathlib import Path
 from rov_hil.errors import ConfigError
 
 START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
+#: [s] real time without a trigger: the control node ticks this long after the simulator, so that the
+#: samples of a period are in its mailbox (they arrive within about 1 ms of the simulator's deadline).
+FIXED_PHASE = 0.0015
 STOP_GRACE = 3.0  # [s] after SIGTERM, before SIGKILL
 #: Environment of the children: one BLAS thread. The estimator's matrices are small (15 × 15); a
 #: second OpenBLAS thread only busy-waits between products (measured: ~90 % of a core in the control
 #: node, which then starved the simulator on a two-core host). Read by OpenBLAS when numpy loads.
 CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def process_cpus(pin: bool) -> tuple[list[int], list[int]]:
+    """CPUs for the control node and the simulator: one each (the last two this process may use), or
+    none when ``pin`` is off or fewer than two CPUs are available.
+
+    The two processes stand for two machines (the vehicle computer, the vehicle's hardware); on a
+    small host the simulator's integration, right after it published a period's samples, otherwise
+    competes with the control node's tick for a CPU (measured on two cores: lateness p99 0.05 ms
+    pinned, about 0.5 ms not pinned).
+    """
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if not pin or len(cpus) < 2:
+        return [], []
+    return [cpus[-1]], [cpus[-2]]
 
 
 class SilError(RuntimeError):
@@ -71,9 +91,14 @@ class SilOptions:
     realtime: bool = False
     vehicle_id: str = "rov1"
     esc_timeout: float = 0.1  # [s]
-    phase: float = 0.0015  # [s] real time: control ticks this long after the simulator
+    trigger: str = "auto"  # real time: channel releasing each control tick; auto = imu (truth without sensors); none
+    trigger_timeout: float | None = None  # [s] real time: a triggered tick runs at its deadline plus this at the
+    #                                       latest (None: 1.5 ms, at most 30 % of the period)
+    phase: float | None = None  # [s] real time: control deadlines this long after the simulator's (None: 0 with a
+    #                             trigger, 1.5 ms without)
     spin: float = 0.0003  # [s] real time: busy-wait the end of each sleep (both processes)
     gil_switch_interval: float = 0.0  # [s] 0 = the interpreter's default
+    pin: bool = True  # one CPU per process (control node, simulator) when the host has two or more
     fifo_priority: int | None = None  # SCHED_FIFO priority of both loop threads, where permitted
     timeout: float | None = None  # [s] bound of the whole run; None = from the duration
     gcs: str | None = None  # pymavlink connection string of the operator link (real time only)
@@ -83,6 +108,28 @@ class SilOptions:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
 
         return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
+
+    def resolved_trigger(self) -> str:
+        """The control node's trigger channel in real time ("" = ticks at its deadlines)."""
+        if not self.realtime or self.trigger == "none":
+            return ""
+        if self.trigger == "auto":
+            return "truth" if self.estimator == "truth" else "imu"
+        return self.trigger
+
+    def resolved_trigger_timeout(self, rate_hz: float) -> float:
+        """[s] the trigger's bound: as given, else 1.5 ms but at most 30 % of the period."""
+        if self.trigger_timeout is not None:
+            return float(self.trigger_timeout)
+        return min(FIXED_PHASE, 0.3 / float(rate_hz))
+
+    def resolved_phase(self) -> float:
+        """[s] the control node's deadlines behind the simulator's (real time)."""
+        if not self.realtime:
+            return 0.0
+        if self.phase is not None:
+            return float(self.phase)
+        return 0.0 if self.resolved_trigger() else FIXED_PHASE
 
 
 def _toml(v) -> str:
@@ -266,6 +313,7 @@ class SilLauncher:
         mode = "wall" if o.realtime else "lockstep"
         node = {"vehicle_id": o.vehicle_id, "vehicle": vehicle, "duration_s": o.resolved_duration()}
         runtime = {"gil_switch_interval_s": o.gil_switch_interval}
+        control_cpus, sim_cpus = process_cpus(o.pin)
         realtime = {} if o.fifo_priority is None else {"fifo_priority": o.fifo_priority}
         _write_toml(p.control_config, {
             "node": {**node, "name": "control"},
@@ -273,13 +321,15 @@ class SilLauncher:
                         "estimator": o.estimator, "rate_hz": rate,
                         # with a ground station in the loop only the operator arms
                         **({"operator": o.operator, "arm_on_start": False} if o.gcs else {"arm_on_start": True})},
-            "clock": {"mode": mode, "phase_s": o.phase if o.realtime else 0.0, "spin_s": o.spin,
+            "clock": {"mode": mode, "phase_s": o.resolved_phase(), "spin_s": o.spin,
+                      **({"trigger": o.resolved_trigger(), "trigger_timeout_s": o.resolved_trigger_timeout(rate)}
+                         if o.resolved_trigger() else {}),
                       "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
                       "stop_when_gone": "" if o.realtime else "firmware_sim"},
             "zenoh": {"listen": [loopback_endpoint(port)], "connect": [], "multicast_scouting": False},
             "recorder": {"path": str(p.flight_log.resolve()), "flush_period_s": 0.5},
             "outputs": {"timeseries": str(p.timeseries.resolve()), "summary": str(p.control_summary.resolve())},
-            "runtime": runtime,
+            "runtime": {**runtime, "process_cpus": control_cpus},
             **({"runtime.realtime": realtime} if realtime else {}),
         })
         _write_toml(p.sim_config, {
@@ -290,7 +340,7 @@ class SilLauncher:
                       "stop_when_gone": "" if o.realtime else "control"},
             "zenoh": {"connect": [loopback_endpoint(port)], "multicast_scouting": False},
             "outputs": {"trace": str(p.sim_trace.resolve()), "summary": str(p.sim_summary.resolve())},
-            "runtime": runtime,
+            "runtime": {**runtime, "process_cpus": sim_cpus},
             **({"runtime.realtime": realtime} if realtime else {}),
         })
 
@@ -418,9 +468,11 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
                                          "esc_timeout_s", "esc_stops", "catchup_steps", "time_jumps")},
         "simulator_loop": sr["loop"],
         "realtime_settings": {"control": cr.get("realtime") or None, "firmware_sim": sim.get("realtime") or None},
+        "process_cpus": {"control": ctl.get("process_cpus") or None, "firmware_sim": sim.get("process_cpus") or None},
         "processes": {n: {"returncode": c, "log": str(p.log(n))} for n, c in run.returncodes.items()},
         "epoch_ns": run.epoch_ns,
-        "phase_s": opts.phase if opts.realtime else 0.0,
+        "phase_s": opts.resolved_phase(),
+        "trigger": cr.get("trigger") or None,
     }
     checks = acceptance(opts.scenario, ts, summary["metrics"])
     if opts.realtime:
@@ -487,12 +539,16 @@ def cmd_sil(a) -> int:
     o = SilOptions(scenario=a.scenario, controller=a.controller, vehicle=a.vehicle, duration=a.duration, seed=a.seed,
                    adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
                    disturbance=not a.no_disturbance, rate_hz=a.rate, realtime=a.realtime, vehicle_id=a.vehicle_id,
-                   esc_timeout=a.esc_timeout, phase=a.phase, spin=a.spin, gil_switch_interval=a.gil_switch_interval,
-                   fifo_priority=a.fifo_priority, timeout=a.timeout, gcs=a.gcs, operator=a.operator)
+                   esc_timeout=a.esc_timeout, phase=a.phase, trigger=a.trigger, trigger_timeout=a.trigger_timeout,
+                   spin=a.spin, gil_switch_interval=a.gil_switch_interval,
+                   fifo_priority=a.fifo_priority, timeout=a.timeout, gcs=a.gcs, operator=a.operator,
+                   pin=not a.no_pin)
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
-    if o.esc_timeout <= 0 or o.phase < 0 or o.spin < 0:
-        raise ConfigError(f"--esc-timeout {o.esc_timeout} must be > 0, --phase {o.phase} and --spin {o.spin} ≥ 0")
+    bad_timeout = o.trigger_timeout is not None and not o.trigger_timeout > 0
+    if o.esc_timeout <= 0 or (o.phase is not None and o.phase < 0) or o.spin < 0 or bad_timeout:
+        raise ConfigError(f"--esc-timeout {o.esc_timeout} and --trigger-timeout {o.trigger_timeout} must be > 0, "
+                          f"--phase {o.phase} and --spin {o.spin} ≥ 0")
     try:
         summary = run_sil(o, a.out)
     except SilError as exc:
@@ -531,10 +587,19 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--vehicle-id", default="rov1", help="key segment rov/<id>/...")
     p.add_argument("--esc-timeout", type=float, default=0.1, help="[s] simulated ESC command timeout")
-    p.add_argument("--phase", type=float, default=0.0015,
-                   help="[s] real time: control ticks this long after the simulator (default 1.5 ms)")
+    p.add_argument("--trigger", default="auto", choices=("auto", "imu", "arm", "depth", "truth", "none"),
+                   help="real time: start each control tick when its sample on this key has arrived (auto: imu, "
+                        "truth with --estimator truth; none: tick at fixed deadlines)")
+    p.add_argument("--trigger-timeout", type=float, default=None,
+                   help="[s] real time: a triggered tick runs at its deadline plus this at the latest "
+                        "(default 1.5 ms, at most 30 %% of the period)")
+    p.add_argument("--phase", type=float, default=None,
+                   help="[s] real time: control deadlines this long after the simulator's "
+                        "(default 0 with a trigger, 1.5 ms with --trigger none)")
     p.add_argument("--spin", type=float, default=0.0003,
                    help="[s] real time: busy-wait the end of each sleep, both processes (default 0.3 ms)")
+    p.add_argument("--no-pin", action="store_true",
+                   help="leave both processes on every CPU (default: one CPU each when there are two or more)")
     p.add_argument("--gil-switch-interval", type=float, default=0.0,
                    help="[s] interpreter switch interval in both processes (0 = default)")
     p.add_argument("--fifo-priority", type=int, default=None,

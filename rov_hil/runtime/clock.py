@@ -46,12 +46,17 @@ class Tick:
     dt : float
         [s] nominal period.
     lateness : float
-        [s] how long after its deadline the tick started (0 in lockstep).
+        [s] how long after its release the tick started (0 in lockstep). The release is the
+        deadline, or for a sample-triggered tick the instant its trigger sample arrived (at the
+        earliest the deadline, at the latest the deadline plus the trigger's bound).
     skipped : int
         [-] deadlines skipped just before this tick because the loop was late (no catch-up).
     overruns : int
         [-] deadlines missed since start: every deadline that passed while the previous tick was
         still running (including the skipped ones).
+    wait : float
+        [s] release − deadline: how long a sample-triggered tick waited for its trigger sample
+        (0 for a plain deadline; :mod:`rov_hil.runtime.trigger`).
     """
 
     index: int
@@ -60,11 +65,12 @@ class Tick:
     lateness: float = 0.0
     skipped: int = 0
     overruns: int = 0
+    wait: float = 0.0
 
     @property
     def start(self) -> float:
-        """[s] when the tick actually started: ``t + lateness``."""
-        return self.t + self.lateness
+        """[s] when the tick actually started: ``t + wait + lateness``."""
+        return self.t + self.wait + self.lateness
 
 
 class WallClock:
@@ -125,6 +131,10 @@ class WallClock:
     def now(self) -> float:
         """[s] current time on this clock's time base (for stamping ``t_publish``)."""
         return (self._now_ns() - self.epoch_ns) / _NS
+
+    def now_ns(self) -> int:
+        """[ns] the clock's monotonic time source, raw."""
+        return self._now_ns()
 
     def wait(self) -> Tick:
         """Sleep until the next deadline and return its tick (see the module docstring)."""

@@ -7,8 +7,9 @@ ticks when asked, for ``control/status`` and ``summary.json``.
 
 Definitions (per tick k, on the clock's time base):
 
-* period    = start_k − start_{k−1}, start = deadline + lateness (measured, not nominal)
-* lateness  = start_k − deadline_k
+* period    = start_k − start_{k−1}, start = deadline + wait + lateness (measured, not nominal)
+* wait      = release_k − deadline_k: a sample-triggered tick's wait for its trigger sample (else 0)
+* lateness  = start_k − release_k (release = deadline for a plain deadline)
 * compute   = what the loop measured from start_k to the end of its write
 * overruns  = deadlines that passed while the previous tick was still running (the clock's count)
 * miss ratio = overruns / deadlines elapsed, deadlines elapsed = last index − first index + 1
@@ -49,10 +50,11 @@ class LoopSample:
     index: int  # [-] tick index
     t: float  # [s] tick time (deadline)
     period: float  # [s] measured start-to-start period (nan for the first tick)
-    lateness: float  # [s] start after deadline
+    lateness: float  # [s] start after release (the deadline, or the trigger sample's arrival)
     compute: float  # [s] compute time of this tick
     overruns: int  # [-] deadlines missed so far
     ticks: int  # [-] ticks run so far
+    wait: float = 0.0  # [s] release after deadline (sample-triggered ticks)
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,9 @@ class LoopSummary:
     compute_p50: float  # [s]
     compute_p99: float  # [s]
     compute_max: float  # [s]
+    wait_p50: float  # [s] sample-triggered ticks: deadline → trigger sample (0 without a trigger)
+    wait_p99: float  # [s]
+    wait_max: float  # [s]
     window: int  # [-] ticks the percentiles are computed over
 
     def as_dict(self) -> dict:
@@ -109,6 +114,7 @@ class LoopStats:
         self._period = np.full(self.capacity, np.nan)
         self._late = np.zeros(self.capacity)
         self._compute = np.zeros(self.capacity)
+        self._wait = np.zeros(self.capacity)
         self._n = 0
         self._first_index: int | None = None
         self._last_index = -1
@@ -117,6 +123,7 @@ class LoopStats:
         self.skipped = 0
         self._late_max = 0.0
         self._compute_max = 0.0
+        self._wait_max = 0.0
 
     @property
     def ticks(self) -> int:
@@ -124,12 +131,13 @@ class LoopStats:
 
     def record(self, tick: Tick, compute: float) -> LoopSample:
         """Record one tick and return its :class:`LoopSample`."""
-        start = tick.t + tick.lateness
+        start = tick.start
         period = math.nan if self._last_start is None else start - self._last_start
         i = self._n % self.capacity
         self._period[i] = period
         self._late[i] = tick.lateness
         self._compute[i] = compute
+        self._wait[i] = tick.wait
         self._n += 1
         if self._first_index is None:
             self._first_index = tick.index
@@ -139,7 +147,8 @@ class LoopStats:
         self.skipped += tick.skipped
         self._late_max = max(self._late_max, tick.lateness)
         self._compute_max = max(self._compute_max, compute)
-        return LoopSample(tick.index, tick.t, period, tick.lateness, compute, self.overruns, self._n)
+        self._wait_max = max(self._wait_max, tick.wait)
+        return LoopSample(tick.index, tick.t, period, tick.lateness, compute, self.overruns, self._n, tick.wait)
 
     def _window(self, a: np.ndarray) -> np.ndarray:
         return a[: min(self._n, self.capacity)]
@@ -148,7 +157,7 @@ class LoopStats:
         """Counts over the run, percentiles over the last ``capacity`` ticks."""
         period = self._window(self._period)
         period = period[np.isfinite(period)]
-        late, comp = self._window(self._late), self._window(self._compute)
+        late, comp, wait = self._window(self._late), self._window(self._compute), self._window(self._wait)
         deadlines = 0 if self._first_index is None else self._last_index - self._first_index + 1
         return LoopSummary(
             nominal_period=self.period,
@@ -166,5 +175,8 @@ class LoopStats:
             compute_p50=p50(comp),
             compute_p99=p99(comp),
             compute_max=self._compute_max if self._n else math.nan,
+            wait_p50=p50(wait),
+            wait_p99=p99(wait),
+            wait_max=self._wait_max if self._n else math.nan,
             window=int(min(self._n, self.capacity)),
         )

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import struct
 import threading
+import time
 from collections import Counter, deque
 from dataclasses import dataclass, fields
 from typing import Iterable
@@ -121,6 +122,7 @@ class _Slot:
     last_seq: int | None = None
     last_t: float = -math.inf
     streak: int = 0
+    arrival_ns: int = 0  # [ns] monotonic time the newest accepted sample was accepted
 
 
 def check_payload(data: bytes | bytearray | memoryview, expected: type[Payload]) -> tuple[Payload | None, str | None]:
@@ -157,11 +159,18 @@ class Mailbox:
         Names and keys must be unique.
     resync_after : int
         Consecutive order rejections on one key after which the newest sample starts a new stream.
+    now_ns : callable
+        ``now_ns() -> int`` [ns] monotonic, stamps each accepted sample's arrival (for
+        :meth:`wait_due`; injectable for tests).
     """
 
-    def __init__(self, channels: Iterable[Channel], *, resync_after: int = 3):
+    def __init__(self, channels: Iterable[Channel], *, resync_after: int = 3,
+                 now_ns=time.monotonic_ns):
+        self._now_ns = now_ns
         self._lock = threading.Lock()
-        self._arrived = threading.Condition(self._lock)
+        self._arrived = threading.Condition(self._lock)  # every accepted sample
+        self._due = threading.Condition(self._lock)  # only the sample wait_due waits for
+        self._awaited: tuple[str, float] | None = None  # (channel, t_min) of the wait_due in progress
         self._slots: dict[str, _Slot] = {}
         self._by_key: dict[str, _Slot] = {}
         for ch in channels:
@@ -201,8 +210,12 @@ class Mailbox:
             if slot.channel.depth > 1 and len(slot.ring) == slot.channel.depth:
                 self._count(name, "overflow")
             slot.ring.append(payload)
+            slot.arrival_ns = self._now_ns()
             self.accepted[name] += 1
             self._arrived.notify_all()
+            awaited = self._awaited
+            if awaited is not None and awaited[0] == name and payload.t_sample >= awaited[1]:
+                self._due.notify_all()  # wake the loop once, not on every sample before its trigger
         return None
 
     def offer_key(self, key: str, data: bytes | bytearray | memoryview) -> str | None:
@@ -222,6 +235,8 @@ class Mailbox:
             with self._lock:
                 if self._fault is None:
                     self._fault = exc
+                self._arrived.notify_all()
+                self._due.notify_all()
 
     def _order(self, slot: _Slot, p: Payload) -> str | None:
         if slot.last_seq is not None:
@@ -323,6 +338,27 @@ class Mailbox:
         slot = self._slots[name]
         with self._arrived:
             return self._arrived.wait_for(lambda: bool(slot.ring) or self._fault is not None, timeout)
+
+    def wait_due(self, name: str, t_min: float, until_ns: int) -> int | None:
+        """Block (never from a callback) until channel ``name`` has accepted a sample stamped
+        ``t_sample ≥ t_min`` [s], or the monotonic clock reaches ``until_ns`` [ns].
+
+        The test is on the newest sample *accepted*, taken or not, so a sample that came before the
+        call counts. Returns the monotonic arrival time [ns] of that newest sample, or None on
+        timeout (a fault in the callback also ends the wait; the next take raises it).
+        """
+        slot = self._slots[name]
+        with self._due:
+            self._awaited = (name, t_min)
+            try:
+                while slot.last_t < t_min and self._fault is None:
+                    remaining = until_ns - self._now_ns()
+                    if remaining <= 0:
+                        return None
+                    self._due.wait(remaining / 1e9)
+            finally:
+                self._awaited = None
+            return slot.arrival_ns if slot.last_t >= t_min else None
 
     # --- Zenoh wiring ----------------------------------------------------------------------
     def subscribe(self, session, key_expr: str | None = None, *, origin=None, direct: bool = False) -> "Mailbox":

@@ -2,7 +2,8 @@
 
 Per tick, the three calls of ros2_control and nothing else::
 
-    tick    = clock.wait()                          # WallClock (absolute deadlines) or LockstepFollower
+    tick    = clock.wait()                          # WallClock (absolute deadlines), TriggeredClock
+                                                    # (deadline + its sensor sample) or LockstepFollower
     inputs  = hardware.read(tick.t, tick.dt)        # latest samples from the mailbox, drops counted
     output  = core.update(tick.t, tick.dt, inputs)  # estimate → control → allocate (safety policy inside)
     hardware.write(tick.t, tick.dt, output.command)
@@ -104,6 +105,7 @@ class NodeReport:
     counters: dict = field(default_factory=dict)
     recorder: dict = field(default_factory=dict)
     realtime: dict = field(default_factory=dict)
+    trigger: dict = field(default_factory=dict)  # sample-triggered ticks: channel, window, timeout, counts
     timeseries_rows_lost: int = 0
 
     def as_dict(self) -> dict:
@@ -269,7 +271,7 @@ class ControlNode:
 
         Parameters
         ----------
-        clock : WallClock or LockstepFollower
+        clock : WallClock, TriggeredClock or LockstepFollower
             Where ticks come from.
         start_at_ns : int, optional
             [ns] wall clock: deadline 0 on ``CLOCK_MONOTONIC``; the clock is started here, after the
@@ -399,4 +401,7 @@ class ControlNode:
                           "flush_period_s": self.recorder.flush_period}
         if self._realtime_report is not None:
             r.realtime = self._realtime_report.as_dict()
+        trigger_report = getattr(self.clock, "report", None)
+        if trigger_report is not None:
+            r.trigger = trigger_report()
         return r

@@ -19,6 +19,10 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     ``max_catchup_periods`` (real time: plant steps integrated after a late tick, at most).
 ``[clock]``
     ``mode`` (``lockstep`` or ``wall``), ``phase_s`` (wall: tick this long after the period grid),
+    ``trigger`` (control node, wall: start each tick when its sample on this channel has arrived,
+    :mod:`rov_hil.runtime.trigger`; ``imu``, ``arm``, ``depth``, ``truth`` or ``""`` = at the
+    deadline), ``trigger_timeout_s`` (the tick runs at the deadline plus this at the latest),
+    ``trigger_window_s`` (0 = from the vehicle's ``[sensors]`` spec: latency + sample period),
     ``spin_s`` (wall: busy-wait the end of each sleep), ``start_timeout_s`` (bound of the wait for
     the other side), ``lockstep_timeout_s`` (bound of each lockstep wait once running),
     ``stop_when_gone`` (name of a node whose vanished liveliness token ends the run; ``""`` = none).
@@ -31,7 +35,9 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     (simulated vehicle: per-tick ESC output and thrust, CSV), ``summary`` (the node's report, JSON);
     ``""`` = not written.
 ``[runtime]``
-    ``gil_switch_interval_s`` (interpreter thread switch interval; 0 = leave the default) and the
+    ``gil_switch_interval_s`` (interpreter thread switch interval; 0 = leave the default),
+    ``process_cpus`` (CPUs of the whole process, every thread included, set at start before any
+    thread exists; ``[]`` = leave it; :func:`rov_hil.runtime.realtime.apply_process_cpus`) and the
     ``[runtime.realtime]`` table of :class:`~rov_hil.runtime.realtime.RealtimeSettings`.
 
 Relative paths are taken relative to the working directory of the process.
@@ -48,6 +54,7 @@ from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.realtime import RealtimeSettings
+from rov_hil.runtime.trigger import TRIGGER_CHANNELS
 from rov_hil.runtime.zenoh_session import ZenohSettings
 
 CLOCK_MODES = ("lockstep", "wall")
@@ -100,6 +107,9 @@ class ClockSection:
 
     mode: str = "lockstep"
     phase_s: float = 0.0  # [s] wall: deadlines at epoch + phase + k·T
+    trigger: str = ""  # wall: channel whose due sample releases each tick ("" = none)
+    trigger_timeout_s: float = 0.0015  # [s] wall: a triggered tick runs at deadline + this at the latest
+    trigger_window_s: float = 0.0  # [s] 0 = latency + sample period of the trigger sensor
     spin_s: float = 0.0  # [s] wall: busy-wait this long at the end of each sleep
     start_timeout_s: float = 60.0  # [s] bound of the wait for the other side at start
     lockstep_timeout_s: float = 5.0  # [s] bound of each lockstep wait once running
@@ -111,9 +121,17 @@ class ClockSection:
 
     @classmethod
     def from_section(cls, s: Section, default_stop: str) -> "ClockSection":
-        _keys(s, {"mode", "phase_s", "spin_s", "start_timeout_s", "lockstep_timeout_s", "stop_when_gone"})
+        _keys(s, {"mode", "phase_s", "trigger", "trigger_timeout_s", "trigger_window_s", "spin_s",
+                  "start_timeout_s", "lockstep_timeout_s", "stop_when_gone"})
         mode = _choice(s, "mode", "lockstep", CLOCK_MODES)
-        return cls(mode, s.number("phase_s", 0.0, lo=0.0), s.number("spin_s", 0.0, lo=0.0),
+        trigger = _choice(s, "trigger", "", ("",) + TRIGGER_CHANNELS)
+        if trigger and mode == "lockstep":
+            raise ConfigError(f"{s.label}: [clock] trigger = {trigger!r} needs mode = 'wall' "
+                              "(in lockstep sim/clock releases every tick)")
+        return cls(mode, s.number("phase_s", 0.0, lo=0.0), trigger,
+                   s.number("trigger_timeout_s", 0.0015, lo=0.0, strict_lo=True),
+                   s.number("trigger_window_s", 0.0, lo=0.0),
+                   s.number("spin_s", 0.0, lo=0.0),
                    s.number("start_timeout_s", 60.0, lo=0.0, strict_lo=True),
                    s.number("lockstep_timeout_s", 5.0, lo=0.0, strict_lo=True),
                    s.string("stop_when_gone", default_stop if mode == "lockstep" else ""))
@@ -124,12 +142,17 @@ class RuntimeSection:
     """``[runtime]``: interpreter and operating-system settings of the loop thread."""
 
     gil_switch_interval_s: float = 0.0  # [s] 0 = leave the interpreter's default
+    process_cpus: tuple[int, ...] = ()  # CPUs of the whole process; () = leave the affinity as inherited
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     @classmethod
     def from_section(cls, s: Section) -> "RuntimeSection":
-        _keys(s, {"gil_switch_interval_s", "realtime"})
-        return cls(s.number("gil_switch_interval_s", 0.0, lo=0.0),
+        _keys(s, {"gil_switch_interval_s", "process_cpus", "realtime"})
+        cpus = s.raw("process_cpus", [])
+        if not (isinstance(cpus, list) and all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
+                                               for c in cpus)):
+            raise ConfigError(f"{s.label}: runtime.process_cpus must be a list of CPU numbers ≥ 0, got {cpus!r}")
+        return cls(s.number("gil_switch_interval_s", 0.0, lo=0.0), tuple(cpus),
                    RealtimeSettings.from_section(s.section("realtime", required=False)))
 
 

@@ -9,6 +9,12 @@ Scheduling and affinity are per thread on Linux: :func:`apply_realtime` changes 
 calls it, so the loop calls it from its own thread before the first tick. Zenoh's threads, the flight
 recorder and the interpreter's other threads keep normal priority, so they can never starve the loop,
 and the loop, which sleeps between ticks, never starves them.
+
+:func:`apply_process_cpus` is the process-wide counterpart for affinity: called first thing in a node
+process, before Zenoh or the recorder start a thread, it confines every thread to the given CPUs (new
+threads inherit their creator's affinity). The loop test gives the control node and the simulated
+vehicle one CPU each that way: on a small host the simulator's integration otherwise competes for the
+CPU on which the control node's tick should wake.
 """
 
 from __future__ import annotations
@@ -108,6 +114,17 @@ def _reason(exc: BaseException) -> str:
     if isinstance(exc, OSError) and exc.errno is not None:
         return f"{errno.errorcode.get(exc.errno, exc.errno)}: {exc.strerror}"
     return f"{type(exc).__name__}: {exc}"
+
+
+def apply_process_cpus(cpus, *, api: _OsApi | None = None) -> RealtimeReport:
+    """Confine the calling thread, and every thread it starts later, to ``cpus``; never raises.
+
+    Call it before any other thread exists (Zenoh's, the recorder's) to cover the whole process.
+    An empty ``cpus`` changes nothing and reports nothing.
+    """
+    if not cpus:
+        return RealtimeReport()
+    return apply_realtime(RealtimeSettings(cpus=tuple(cpus)), api=api)
 
 
 def apply_realtime(settings: RealtimeSettings, *, api: _OsApi | None = None) -> RealtimeReport:

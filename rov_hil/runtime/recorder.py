@@ -30,7 +30,7 @@ Topics (log time = tick time in ns on the loop's time base)
 ``/actuator/thrusters/cmd``  :class:`~rov_hil.contract.messages.ThrusterCommand`
 ``/control/reference``       the reference sample (η_d, η̇_d, η̈_d)
 ``/control/loop``            :class:`~rov_hil.runtime.loop_stats.LoopSample` (period, lateness,
-                             compute, overruns) as measured by the loop
+                             compute, overruns, trigger wait) as measured by the loop
 ``/control/health``          estimate health, sensor flags, failsafe bits, drops by reason, events
 ``/sim/truth``               :class:`~rov_hil.contract.messages.SimTruth`, simulation runs only
 """
@@ -154,10 +154,11 @@ LOOP_SCHEMA = {
         "index": {"type": "integer", "description": "[-] tick index"},
         "t": {"type": "number", "description": "[s] tick time (deadline)"},
         "period": {"type": ["number", "null"], "description": "[s] measured start-to-start period"},
-        "lateness": {"type": "number", "description": "[s] start after deadline"},
+        "lateness": {"type": "number", "description": "[s] start after release (deadline, or trigger sample)"},
         "compute": {"type": "number", "description": "[s] compute time"},
         "overruns": {"type": "integer", "description": "[-] deadlines missed so far"},
         "ticks": {"type": "integer", "description": "[-] ticks run so far"},
+        "wait": {"type": "number", "description": "[s] release after deadline (sample-triggered ticks)"},
     },
 }
 HEALTH_SCHEMA = {

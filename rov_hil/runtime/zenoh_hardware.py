@@ -312,9 +312,15 @@ class SimulatorLink:
 
     def publish_inputs(self, inputs: Inputs) -> int:
         """Publish every payload an in-process simulator's ``read`` returned, in a fixed order
-        (arm, imu, depth samples oldest first, then ESC status, then truth); returns how many."""
+        (ESC status, truth, then the arm, depth and IMU samples, each oldest first); returns how many.
+
+        The IMU samples come last: a control node whose ticks are triggered by the IMU sample
+        (:mod:`rov_hil.runtime.trigger`) then finds everything else of the period already in its
+        mailbox (one wildcard subscriber keeps the order across keys); without sensors the truth
+        sample is the last one.
+        """
         n = 0
-        for p in (*inputs.arm, *inputs.imu, *inputs.depth, inputs.thruster_status, inputs.truth):
+        for p in (inputs.thruster_status, inputs.truth, *inputs.arm, *inputs.depth, *inputs.imu):
             if p is not None:
                 self.publish(p)
                 n += 1

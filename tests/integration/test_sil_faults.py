@@ -109,7 +109,7 @@ def test_kill_firmware_sim_control_reports_stale_and_stops_thrust(tmp_path, esti
     stale = np.flatnonzero((t > t_truth) & (health != 0))
     assert stale.size, "the node never reported the estimate stale"
     t_stale = t[stale[0]]
-    assert t_stale - t_truth <= 3 * DT + opts.phase + 1e-6, (t_stale - t_truth) / DT
+    assert t_stale - t_truth <= 3 * DT + opts.resolved_phase() + 1e-6, (t_stale - t_truth) / DT
     assert (health[stale[0]:] != 0).all()
     assert (armed[stale[0]:] == 0).all() and not normalized[stale[0]:].any()
     assert (armed[(t > 0.1) & (t < t_truth)] == 1).all()  # it did command thrust before

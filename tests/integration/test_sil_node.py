@@ -311,3 +311,67 @@ def test_node_config_errors_name_the_key(tmp_path):
         load_control_config(f)
     with pytest.raises(ConfigError, match="does not exist"):
         load_control_config(tmp_path / "missing.toml")
+
+
+def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
+    from rov_hil.config import load_vehicle
+    from rov_hil.jobs.run import _trigger_settings
+
+    f = tmp_path / "n.toml"
+    f.write_text('[clock]\nmode = "wall"\ntrigger = "imu"\n[runtime]\nprocess_cpus = [1]\n')
+    cfg = load_control_config(f)
+    assert cfg.clock.trigger == "imu" and cfg.clock.trigger_timeout_s == 0.0015 and cfg.runtime.process_cpus == (1,)
+    s = _trigger_settings(cfg, load_vehicle("bluerov2_heavy"), DT)
+    assert (s.channel, s.window, s.timeout) == ("imu", pytest.approx(0.001 + 1 / 400.0), 0.0015)  # [sensors.imu]
+    f.write_text('[clock]\nmode = "wall"\ntrigger = "truth"\ntrigger_window_s = 0.002\n')
+    s = _trigger_settings(load_control_config(f), load_vehicle("bluerov2_heavy"), DT)
+    assert (s.channel, s.window) == ("truth", 0.002)
+    f.write_text('[clock]\nmode = "wall"\n')
+    assert _trigger_settings(load_control_config(f), load_vehicle("bluerov2_heavy"), DT) is None
+    f.write_text('[clock]\nmode = "wall"\ntrigger = "imu"\ntrigger_timeout_s = 0.005\n')
+    with pytest.raises(ConfigError, match="shorter than the period"):
+        _trigger_settings(load_control_config(f), load_vehicle("bluerov2_heavy"), DT)
+    for text, match in (('[clock]\ntrigger = "imu"\n', "needs mode = 'wall'"),
+                        ('[clock]\nmode = "wall"\ntrigger = "gps"\n', "clock.trigger = 'gps'"),
+                        ('[clock]\nmode = "wall"\ntrigger = "imu"\ntrigger_timeout_s = 0.0\n', "trigger_timeout_s"),
+                        ("[runtime]\nprocess_cpus = 1\n", "process_cpus"),
+                        ("[runtime]\nprocess_cpus = [-1]\n", "process_cpus")):
+        f.write_text(text)
+        with pytest.raises(ConfigError, match=match):
+            load_control_config(f)
+
+
+def test_loop_test_gives_each_process_its_own_cpu(monkeypatch):
+    import os
+
+    from rov_hil.jobs import sil
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
+    assert sil.process_cpus(True) == ([3], [2]) and sil.process_cpus(False) == ([], [])
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {5})
+    assert sil.process_cpus(True) == ([], [])  # one CPU: nothing to separate
+
+
+def test_simulator_publishes_the_imu_last(vehicle):
+    """A control node triggered by the IMU sample finds the period's other samples already there."""
+    sim = create(vehicle, sensors="default")
+    sim.configure()
+    sim.activate()
+    cmd = ThrusterCommand(t_sample=0.0, armed=0)
+    for k in range(3):
+        sim.write(k * DT, DT, cmd)
+    inputs = sim.read(3 * DT, DT)
+    assert inputs.imu and inputs.truth is not None
+
+    order = []
+
+    class Recording(SimulatorLink):
+        def __init__(self):  # no session: only the ordering of publish_inputs is under test
+            pass
+
+        def publish(self, payload):
+            order.append(type(payload).__name__)
+
+    n = Recording().publish_inputs(inputs)
+    assert n == len(order) and order[-len(inputs.imu):] == ["ImuSample"] * len(inputs.imu)
+    assert order.index("SimTruth") < order.index("ImuSample")

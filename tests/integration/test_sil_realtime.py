@@ -59,6 +59,11 @@ def test_sil_realtime_short_run(tmp_path):
     assert s["dropped_inputs"] == {} and s["flight_log_ticks"]["written"] == loop["ticks"]
     lat = s["latency"]["sensor_to_command"]
     assert lat["n"] == loop["ticks"] and 0.0 < lat["p50_s"] < 0.005
+    # each tick started on the IMU sample due at its deadline (a few may wait out the 1.5 ms bound)
+    trig = s["trigger"]
+    assert trig["channel"] == "imu" and trig["triggered"] + trig["timeouts"] == loop["ticks"]
+    assert trig["triggered"] >= 0.9 * loop["ticks"] and s["phase_s"] == 0.0
+    assert 0.0 < loop["wait_p50_s"] < trig["timeout_s"] and loop["wait_max_s"] <= trig["timeout_s"] + 1e-3
 
 
 @pytest.mark.slow
