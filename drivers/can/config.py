@@ -24,9 +24,9 @@ _KEYS = {
             "transfer_timeout_s", "timestamp_source", "node_status_period_s", "log_file", "options", "escs", "arm",
             "imu", "depth"},
     "escs": {"count", "status_timeout_s", "node_status_timeout_s", "thruster_status_period_s"},
-    "arm": {"zero_offset_counts", "direction"},
-    "imu": {"use_integrals"},
-    "depth": {"surface_pressure_pa", "water_density_kg_m3", "gravity_m_s2"},
+    "arm": {"node_id", "zero_offset_counts", "direction"},
+    "imu": {"node_id", "use_integrals"},
+    "depth": {"node_id", "surface_pressure_pa", "water_density_kg_m3", "gravity_m_s2"},
 }
 
 
@@ -66,6 +66,9 @@ class CanBusConfig:
     arm_zero_offset_counts: tuple = (0,) * N_JOINTS  # [counts] encoder count at joint angle 0, joints 1..6
     arm_direction: tuple = (1,) * N_JOINTS  # [-] +1 or −1: encoder count direction vs joint angle
     imu_use_integrals: bool = True  # use the float32 integrals (rate = integral / interval) when available
+    arm_node_id: int = 0  # [-] node id the arm samples must come from, 1..127; 0 = any node
+    imu_node_id: int = 0  # [-] node id the IMU samples must come from; 0 = any node
+    depth_node_id: int = 0  # [-] node id the pressure samples must come from; 0 = any node
     surface_pressure_pa: float = 101_325.0  # [Pa] absolute pressure at the surface
     water_density_kg_m3: float = 1000.0  # [kg/m³]
     gravity_m_s2: float = 9.81  # [m/s²]
@@ -114,6 +117,9 @@ class CanBusConfig:
             arm_zero_offset_counts=tuple(int(v) for v in offsets),
             arm_direction=tuple(int(v) for v in direction),
             imu_use_integrals=imu.boolean("use_integrals", True),
+            arm_node_id=_int(arm, "node_id", 0, 0, 127),
+            imu_node_id=_int(imu, "node_id", 0, 0, 127),
+            depth_node_id=_int(depth, "node_id", 0, 0, 127),
             surface_pressure_pa=depth.number("surface_pressure_pa", 101_325.0, lo=0.0, strict_lo=True),
             water_density_kg_m3=depth.number("water_density_kg_m3", 1000.0, lo=0.0, strict_lo=True),
             gravity_m_s2=depth.number("gravity_m_s2", 9.81, lo=0.0, strict_lo=True),

@@ -21,7 +21,8 @@ Usage (the loop passes its time in; nothing blocks)::
 Malformed traffic is counted in ``driver.drops`` (a :class:`~drivers.failures.DropCounter`) and dropped: frame
 level (``error_frame``, ``bus_off``, ``remote_frame``, ``standard_id``, ``fd_frame``, ``empty``,
 ``oversize``, ``service_frame``, ``anonymous``, ``unknown_dtid``, ``node_id_conflict``,
-``foreign_command``), transfer level (see :mod:`drivers.can.transfer`), content level (``decode``,
+``foreign_command``, ``foreign_sensor``: a sensor message from a node other than the one configured
+for that sensor in ``[bus.can.arm|imu|depth] node_id``), transfer level (see :mod:`drivers.can.transfer`), content level (``decode``,
 ``nonfinite``, ``esc_index``, ``arm_joint_count``, ``arm_fault``, ``bad_command``) and I/O
 (``rx_error``, ``rx_garbage``, ``tx_error``). :meth:`DroneCanDriver.ingest` is the frame handler the
 bus loop feeds; tests and fuzzers call it directly.
@@ -310,7 +311,16 @@ class DroneCanDriver:
     def _on_node_status(self, t: float, source: int, msg: NodeStatus) -> None:
         self._health.on_node_status(t, source, msg)
 
+    def _foreign(self, source: int, expected: int) -> bool:
+        """Whether a sensor message comes from a node other than the configured one (counted)."""
+        if expected and source != expected:
+            self.drops.drop("foreign_sensor")
+            return True
+        return False
+
     def _on_raw_imu(self, t: float, source: int, msg: RawImu) -> None:
+        if self._foreign(source, self.config.imu_node_id):
+            return
         dt = msg.integration_interval
         if self.config.imu_use_integrals and dt > 0.0 and math.isfinite(dt):
             gyro = [v / dt for v in msg.rate_gyro_integral]
@@ -323,6 +333,8 @@ class DroneCanDriver:
         self._stamp(ImuSample, t, msg.timestamp_usec, gyro=np.array(gyro), accel=np.array(accel))
 
     def _on_static_pressure(self, t: float, source: int, msg: StaticPressure) -> None:
+        if self._foreign(source, self.config.depth_node_id):
+            return
         p = msg.static_pressure
         if not math.isfinite(p):
             self.drops.drop("nonfinite")
@@ -332,6 +344,8 @@ class DroneCanDriver:
         self._stamp(DepthSample, t, 0, depth=depth)
 
     def _on_arm_counts(self, t: float, source: int, msg: ArmJointCounts) -> None:
+        if self._foreign(source, self.config.arm_node_id):
+            return
         if len(msg.count) < N_JOINTS:
             self.drops.drop("arm_joint_count")
             return

@@ -188,6 +188,33 @@ def test_foreign_and_malformed_frames_are_counted(pair):
                          "foreign_command": 1, "node_id_conflict": 1, "bus_off": 1, "remote_frame": 1, "empty": 1}
 
 
+def test_sensor_messages_from_an_unexpected_node_are_dropped():
+    """A forged single-frame depth (or IMU) from a node that is not the configured sensor never
+    reaches the estimator; the configured node's sample does."""
+    from drivers.can import can_id as canid
+    from drivers.can.transfer import segment
+
+    drv = DroneCanDriver(CanBusConfig(interface="virtual", channel=f"test-{uuid.uuid4().hex}",
+                                      depth_node_id=32, imu_node_id=31, arm_node_id=30))
+    frame = segment(codec.StaticPressure(static_pressure=101_325.0 + 1000.0 * 9.81 * 2.0).encode(), 0,
+                    codec.StaticPressure.BASE_CRC)
+    assert len(frame) == 1
+    drv.ingest(0.0, canid.message_id(16, codec.StaticPressure.DTID, 40), frame[0])  # a foreign node
+    assert drv.drops == {"foreign_sensor": 1} and drv._pending == []
+    drv.ingest(0.001, canid.message_id(16, codec.StaticPressure.DTID, 32), frame[0])
+    assert len(drv._pending) == 1 and drv._pending[0].depth == pytest.approx(2.0, rel=1e-4)
+    assert drv.drops == {"foreign_sensor": 1}
+
+
+def test_sensor_node_ids_default_to_any_and_are_checked():
+    cfg = CanBusConfig.from_table(load_bus_config("sim_virtual"))
+    assert (cfg.arm_node_id, cfg.imu_node_id, cfg.depth_node_id) == (30, 31, 32)  # the simulated nodes
+    assert CanBusConfig().depth_node_id == 0  # 0 = any node
+    from firmware_sim.bus import can_vehicle
+
+    assert (can_vehicle.ARM_NODE_ID, can_vehicle.IMU_NODE_ID, can_vehicle.PRESSURE_NODE_ID) == (30, 31, 32)
+
+
 def test_raw_command_on_the_bus_is_what_dronecan_decodes(pair):
     drv, sim = pair
     listener = can.Bus(interface="virtual", channel=drv.config.channel)
