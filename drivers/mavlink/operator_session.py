@@ -10,7 +10,9 @@
 
 so a loop that calls ``core.update`` every tick (the control node, the real-time runner of
 :mod:`rov_hil.jobs.operator`) gets the operator link by being handed the session instead of the
-core. Everything else (``armed``, ``controller``, ``counters``, ``last``, ...) is the core's.
+core. Everything else (``armed``, ``controller``, ``counters``, ``last``, ...) is the core's. The
+loop adds its own timing to the status only after the tick, so the status the link sends carries
+the nominal period and the time from poll to allocation: SYS_STATUS reports that load.
 
 The core is duck-typed: drivers may use only the contract side of ``rov_hil`` (DESIGN §2). The
 ModeMachine-equipped core and the parameter table are assembled on the core's side
@@ -20,6 +22,7 @@ ModeMachine-equipped core and the parameter table are assembled on the core's si
 from __future__ import annotations
 
 import dataclasses
+import time
 
 from drivers.mavlink.operator_link import OperatorLink, PollResult
 from rov_hil.contract.messages import OperatorRequest
@@ -75,6 +78,7 @@ class OperatorSession:
         before the link's), the newest external setpoint, and the time of the newest
         allow-listed GCS heartbeat (the later of the loop's and the link's).
         """
+        w0 = time.perf_counter()
         poll = self.link.poll(t)
         self.last_poll = poll
         local = []
@@ -94,8 +98,13 @@ class OperatorSession:
             gcs_heartbeat_t=hb,
         )
         out = self.core.update(t, dt, merged)
+        status = out.status
+        if status is not None and not status.period > 0:
+            # the loop adds its own timing to the status after this tick; SYS_STATUS.load is then
+            # this tick's poll-to-allocation time over the nominal period
+            status = dataclasses.replace(status, period=float(dt), compute=time.perf_counter() - w0)
         self.link.acknowledge(t, out.request_results)
-        self.link.send_telemetry(t, out.estimate, out.status, out.command, out.events)
+        self.link.send_telemetry(t, out.estimate, status, out.command, out.events)
         return out
 
     def arm(self) -> None:

@@ -271,6 +271,8 @@ def test_pymavlink_manual_control_drives_forward_holds_and_disarms(vehicle, mavu
             assert hb.base_mode & gcs.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             lp = gcs.received("LOCAL_POSITION_NED")[-1]
             assert lp.x == pytest.approx(res.eta[-1, 0], abs=0.05)
+            ss = gcs.received("SYS_STATUS")[-1]
+            assert 0 < ss.load < 1000  # per mille of the period the loop spent, poll to allocation
             gcs.arm(0)
             assert run.wait_for(lambda r: latest(r, ARMED) == 0, 2.0)
             run.sleep(0.05)
