@@ -140,6 +140,10 @@ def wait_for_start(timeout: float, stream=None) -> int:
     return int(line[1])
 
 
+#: Exit code of ``rov-hil run`` when the loop ran to its end but its flight log failed on the way.
+EXIT_RECORDER_FAILED = 3
+
+
 def _announce(node: str, **info) -> None:
     print(f"{READY} {json.dumps({'node': node, **info})}", flush=True)
 
@@ -243,7 +247,8 @@ def cmd_run(a) -> int:
                                                 "controller": cfg.controller, "scenario": cfg.scenario,
                                                 "estimator": cfg.estimator, "clock": cfg.clock.mode})
         node = ControlNode(core, hw, period=dt, vehicle_id=vid, name=cfg.node.name, session=session,
-                           recorder=recorder, timeseries=timeseries, stamp=None if lockstep else tb.now,
+                           recorder=recorder, recorder_on_error=cfg.recorder_on_error, timeseries=timeseries,
+                           stamp=None if lockstep else tb.now,
                            arm_on_activate=cfg.arm_on_start, max_ticks=n_ticks,
                            stop_when_gone=cfg.clock.stop_when_gone, start_timeout=cfg.clock.start_timeout_s,
                            lockstep_timeout=cfg.clock.lockstep_timeout_s, realtime=cfg.runtime.realtime)
@@ -285,6 +290,12 @@ def cmd_run(a) -> int:
     print(f"control node {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "
           f"stopped: {report.stop_reason}; overruns {loop.get('overruns')}, lateness p99 "
           f"{_ms(loop.get('lateness_p99_s'))} ms, compute p99 {_ms(loop.get('compute_p99_s'))} ms", flush=True)
+    failed = (report.recorder or {}).get("error")
+    if failed:  # [recorder] on_error = "continue": the loop ran on; say so, and end non-zero
+        print(f"control node {vid}/{cfg.node.name}: the flight log {cfg.recorder_path} failed "
+              f"(t = {report.recorder.get('failed_at_s')} s, {report.recorder.get('ticks_not_recorded')} ticks not "
+              f"recorded): {failed}", file=sys.stderr, flush=True)
+        return EXIT_RECORDER_FAILED
     return 0
 
 

@@ -55,6 +55,7 @@ from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepFollower, LockstepTimeout
 from rov_hil.runtime.loop_stats import LoopStats, percentile
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
+from rov_hil.runtime.recorder import RecorderError
 
 UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 _WAIT_SLICE = 0.05  # [s] lockstep waits are cut into slices to check stop requests and liveliness
@@ -131,6 +132,11 @@ class ControlNode:
         For the liveliness token and watcher; without one neither is declared.
     recorder : FlightRecorder, optional
         Gets every tick.
+    recorder_on_error : str
+        What a failed flight recorder (full disk, I/O error) does to the loop: ``continue`` (the
+        default: the vehicle keeps its control; the failure and the ticks no longer recorded are in
+        the report, and :meth:`shutdown` does not raise) or ``stop`` (:meth:`run` raises
+        :class:`~rov_hil.runtime.recorder.RecorderError`; the ESCs then stop on their timeout).
     timeseries : TimeseriesRecorder, optional
         Gets one row per tick while it has room (rows beyond are counted as lost). A tick at which
         no new ``sim/truth`` arrived gets the newest one received (real time: a simulator period old).
@@ -154,7 +160,8 @@ class ControlNode:
     """
 
     def __init__(self, core, hardware, *, period: float, vehicle_id: str, name: str = "control", session=None,
-                 recorder=None, timeseries=None, wall: Callable[[], float] = time.perf_counter,
+                 recorder=None, recorder_on_error: str = "continue", timeseries=None,
+                 wall: Callable[[], float] = time.perf_counter,
                  stamp: Callable[[], float] | None = None, arm_on_activate: bool = False,
                  max_ticks: int | None = None, stop_when_gone: str = "", start_timeout: float = 60.0,
                  lockstep_timeout: float = 5.0, realtime: RealtimeSettings | None = None):
@@ -164,7 +171,12 @@ class ControlNode:
         self.vehicle_id = vehicle_id
         self.name = name
         self.session = session
+        if recorder_on_error not in ("continue", "stop"):
+            raise ValueError(f"recorder_on_error {recorder_on_error!r}: 'continue' or 'stop'")
         self.recorder = recorder
+        self.recorder_on_error = recorder_on_error
+        self._recorder_error: tuple[float, str] | None = None  # (tick time, error) of a failed recorder
+        self._recorder_lost = 0  # ticks not recorded after the failure
         self.timeseries = timeseries
         self.wall = wall
         self.stamp = stamp
@@ -226,7 +238,8 @@ class ControlNode:
         Raises
         ------
         RecorderError
-            If the recorder's writer failed at any time (after everything else was closed).
+            With ``recorder_on_error = "stop"``, if the recorder's writer failed at any time (after
+            everything else was closed); with ``continue`` the failure goes into the report.
         """
         if self.state == FINALIZED:
             return
@@ -242,7 +255,13 @@ class ControlNode:
         finally:
             self.state = FINALIZED
             if self.recorder is not None:
-                self.recorder.close()
+                try:
+                    self.recorder.close()
+                except RecorderError as exc:
+                    if self.recorder_on_error == "stop":
+                        raise
+                    if self._recorder_error is None:
+                        self._recorder_error = (math.nan, str(exc))
 
     def __enter__(self) -> "ControlNode":
         self.configure()
@@ -282,8 +301,10 @@ class ControlNode:
         ------
         LockstepTimeout
             Lockstep: no tick within the timeout while the simulator is (still) alive.
-        RecorderError, MailboxFault
-            The recorder or the mailbox failed (bugs or a full disk, never a bad payload).
+        RecorderError
+            The recorder failed (a full disk, an I/O error) and ``recorder_on_error = "stop"``.
+        MailboxFault
+            The mailbox's callback failed (a bug, never a bad payload).
         """
         if self.state != ACTIVE:
             raise RuntimeError(f"run() in state {self.state}")
@@ -329,7 +350,7 @@ class ControlNode:
         if publish is not None:
             publish(tick.t, out.estimate, status)
         if self.recorder is not None:
-            self.recorder.record_tick(tick.t, out, loop=sample, truth=inputs.truth, dropped=inputs.dropped)
+            self._record(tick.t, out, sample, inputs)
         if self.timeseries is not None:
             if self.timeseries.n < self.timeseries.data.shape[0]:
                 row_inputs = inputs if inputs.truth is not None else dataclasses.replace(inputs, truth=self._truth)
@@ -339,6 +360,19 @@ class ControlNode:
         self._track_health(tick.t, out)
         self.busy.add(self.wall() - w0)
         return out
+
+    def _record(self, t: float, out: TickOutput, sample, inputs: Inputs) -> None:
+        """Hand the tick to the flight recorder; a failed recorder stops the loop or is noted."""
+        if self._recorder_error is not None:
+            self._recorder_lost += 1
+            return
+        try:
+            self.recorder.record_tick(t, out, loop=sample, truth=inputs.truth, dropped=inputs.dropped)
+        except RecorderError as exc:
+            if self.recorder_on_error == "stop":
+                raise
+            self._recorder_error = (float(t), str(exc))
+            self._recorder_lost += 1
 
     def _note_inputs(self, inputs: Inputs) -> None:
         """Keep the newest truth and the newest sensor publication time seen so far."""
@@ -396,9 +430,13 @@ class ControlNode:
         r.dropped_inputs = mailbox.dropped() if mailbox is not None else {}
         r.counters = dataclasses.asdict(self.core.counters)
         if self.recorder is not None:
+            failed = self._recorder_error
             r.recorder = {"path": str(self.recorder.path), "written": self.recorder.written,
                           "dropped": self.recorder.dropped, "flushes": self.recorder.flushes,
-                          "flush_period_s": self.recorder.flush_period}
+                          "flush_period_s": self.recorder.flush_period,
+                          "error": None if failed is None else failed[1],
+                          "failed_at_s": None if failed is None or math.isnan(failed[0]) else failed[0],
+                          "ticks_not_recorded": self._recorder_lost}
         if self._realtime_report is not None:
             r.realtime = self._realtime_report.as_dict()
         trigger_report = getattr(self.clock, "report", None)

@@ -29,7 +29,9 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
 ``[zenoh]``
     See :meth:`rov_hil.runtime.zenoh_session.ZenohSettings.from_section`.
 ``[recorder]`` (control node only)
-    ``path`` (MCAP flight log, ``""`` = none), ``flush_period_s`` (≤ 1), ``fsync``.
+    ``path`` (MCAP flight log, ``""`` = none), ``flush_period_s`` (≤ 1), ``fsync``, ``on_error``
+    (``continue``: a failed log never stops the loop, the failure is reported and ``rov-hil run``
+    exits with code 3 at its end; ``stop``: the loop stops, the ESCs stop on their timeout).
 ``[outputs]``
     ``timeseries`` (control node: ``timeseries.csv`` of the run, needs ``sim/truth``), ``trace``
     (simulated vehicle: per-tick ESC output and thrust, CSV), ``summary`` (the node's report, JSON);
@@ -177,6 +179,7 @@ class ControlNodeConfig:
     recorder_path: Path | None = None
     flush_period_s: float = 0.5  # [s]
     fsync: bool = False
+    recorder_on_error: str = "continue"  # continue | stop
     timeseries_path: Path | None = None
     summary_path: Path | None = None
 
@@ -226,7 +229,7 @@ def load_control_config(path: str | Path) -> ControlNodeConfig:
         raise ConfigError(f"{root.label}: control.arm_on_start = true with control.operator = "
                           f"{c.string('operator')!r}: with an operator in the loop only an operator request arms")
     rec = root.section("recorder", required=False)
-    _keys(rec, {"path", "flush_period_s", "fsync"})
+    _keys(rec, {"path", "flush_period_s", "fsync", "on_error"})
     out = root.section("outputs", required=False)
     _keys(out, {"timeseries", "summary"})
     return ControlNodeConfig(
@@ -247,6 +250,7 @@ def load_control_config(path: str | Path) -> ControlNodeConfig:
         recorder_path=_path(rec, "path"),
         flush_period_s=rec.number("flush_period_s", 0.5, lo=0.0, hi=1.0, strict_lo=True),
         fsync=rec.boolean("fsync", False),
+        recorder_on_error=_choice(rec, "on_error", "continue", ("continue", "stop")),
         timeseries_path=_path(out, "timeseries"),
         summary_path=_path(out, "summary"),
     )

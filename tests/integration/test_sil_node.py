@@ -321,6 +321,7 @@ def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
     f.write_text('[clock]\nmode = "wall"\ntrigger = "imu"\n[runtime]\nprocess_cpus = [1]\n')
     cfg = load_control_config(f)
     assert cfg.clock.trigger == "imu" and cfg.clock.trigger_timeout_s == 0.0015 and cfg.runtime.process_cpus == (1,)
+    assert cfg.recorder_on_error == "continue"  # a failed flight log never stops the loop by default
     s = _trigger_settings(cfg, load_vehicle("bluerov2_heavy"), DT)
     assert (s.channel, s.window, s.timeout) == ("imu", pytest.approx(0.001 + 1 / 400.0), 0.0015)  # [sensors.imu]
     f.write_text('[clock]\nmode = "wall"\ntrigger = "truth"\ntrigger_window_s = 0.002\n')
@@ -335,7 +336,8 @@ def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
                         ('[clock]\nmode = "wall"\ntrigger = "gps"\n', "clock.trigger = 'gps'"),
                         ('[clock]\nmode = "wall"\ntrigger = "imu"\ntrigger_timeout_s = 0.0\n', "trigger_timeout_s"),
                         ("[runtime]\nprocess_cpus = 1\n", "process_cpus"),
-                        ("[runtime]\nprocess_cpus = [-1]\n", "process_cpus")):
+                        ("[runtime]\nprocess_cpus = [-1]\n", "process_cpus"),
+                        ('[recorder]\non_error = "halt"\n', "recorder.on_error = 'halt'")):
         f.write_text(text)
         with pytest.raises(ConfigError, match=match):
             load_control_config(f)
@@ -375,3 +377,95 @@ def test_simulator_publishes_the_imu_last(vehicle):
     n = Recording().publish_inputs(inputs)
     assert n == len(order) and order[-len(inputs.imu):] == ["ImuSample"] * len(inputs.imu)
     assert order.index("SimTruth") < order.index("ImuSample")
+
+
+class _DiskFillsAt:
+    """A file that takes ``limit`` bytes and then fails as a full disk does (ENOSPC)."""
+
+    def __init__(self, path, limit):
+        import io
+
+        self._f = io.open(path, "wb", buffering=0)
+        self.limit = limit
+        self.written = 0
+
+    def write(self, b):
+        import errno
+
+        if self.written + len(b) > self.limit:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.written += len(b)
+        return self._f.write(b)
+
+    def tell(self):
+        return self.written
+
+    def flush(self):
+        pass
+
+    def fileno(self):
+        return self._f.fileno()
+
+    def close(self):
+        self._f.close()
+
+
+class _QuietHardware:
+    """No sensors: the core commands neutral; enough to exercise the loop's bookkeeping."""
+
+    def __init__(self):
+        self.written = []
+
+    def configure(self):
+        pass
+
+    def activate(self):
+        pass
+
+    def read(self, t, dt):
+        from rov_hil.runtime.inputs import Inputs
+
+        return Inputs()
+
+    def write(self, t, dt, command):
+        self.written.append(command)
+
+    def deactivate(self):
+        pass
+
+    def shutdown(self):
+        pass
+
+
+@pytest.mark.parametrize("policy", ["continue", "stop"])
+def test_flight_log_on_a_full_disk_keeps_the_loop_or_stops_it_as_configured(vehicle, tmp_path, monkeypatch,
+                                                                               policy):
+    from rov_hil.runtime import recorder as recorder_module
+    from rov_hil.runtime.recorder import FlightRecorder, RecorderError, read_log
+
+    path = tmp_path / "flight.mcap"
+    monkeypatch.setattr(recorder_module, "open", lambda p, mode: _DiskFillsAt(p, 40_000), raising=False)
+    rec = FlightRecorder(path, flush_period=0.05)
+    hw = _QuietHardware()
+    node = ControlNode(make_core(vehicle), hw, period=DT, vehicle_id=V, recorder=rec, recorder_on_error=policy,
+                       max_ticks=200)
+    node.configure()
+    node.activate()
+    if policy == "stop":
+        with pytest.raises(RecorderError, match="No space left"):
+            node.run(WallClock(DT))
+        with pytest.raises(RecorderError):
+            node.shutdown()
+        assert len(hw.written) < 200  # the loop stopped; the simulated ESCs would time out
+        return
+    report = node.run(WallClock(DT))
+    node.shutdown()  # does not raise: the failure is in the report
+    report = node.finish_report()
+    r = report.recorder
+    assert report.stop_reason == "ticks" and report.ticks + report.loop["skipped"] == 200
+    assert len(hw.written) >= report.ticks  # every tick commanded (plus the neutral one on deactivate)
+    assert "No space left" in r["error"] and 0.0 <= r["failed_at_s"] and r["ticks_not_recorded"] > 0
+    assert r["written"] + r["ticks_not_recorded"] <= report.ticks
+    monkeypatch.undo()  # the module's own open() again
+    log = read_log(path)  # what reached the disk before it filled is readable
+    assert not log.complete and 0 < len(log.topic("/control/status")) <= r["written"]
