@@ -345,7 +345,8 @@ class Mailbox:
 
         The test is on the newest sample *accepted*, taken or not, so a sample that came before the
         call counts. Returns the monotonic arrival time [ns] of that newest sample, or None on
-        timeout (a fault in the callback also ends the wait; the next take raises it).
+        timeout (a fault in the callback also ends the wait; the next take raises it). Meant for
+        one waiter, the loop thread: the callback wakes it only for the sample it waits for.
         """
         slot = self._slots[name]
         with self._due:

@@ -265,6 +265,11 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
         Naming the file, the dotted key and the offending value.
     """
     root = _root(path, _TABLES_SIM)
+    clock = root.section("clock", required=False)
+    for k in ("trigger", "trigger_timeout_s", "trigger_window_s"):
+        if clock.has(k):
+            raise ConfigError(f"{root.label}: clock.{k} is a control-node setting (the simulator ticks at its "
+                              "deadlines and publishes the samples)")
     s = root.section("sim", required=False)
     _keys(s, {"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods"})
     out = root.section("outputs", required=False)

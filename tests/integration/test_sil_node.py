@@ -306,6 +306,9 @@ def test_node_config_errors_name_the_key(tmp_path):
     f.write_text("[sim]\nesc_timeout = 0.1\n")
     with pytest.raises(ConfigError, match=r"unknown key\(s\) in \[sim\]: esc_timeout"):
         load_simulator_config(f)
+    f.write_text('[clock]\nmode = "wall"\ntrigger = "imu"\n')
+    with pytest.raises(ConfigError, match="control-node setting"):
+        load_simulator_config(f)
     f.write_text('[node]\nvehicle_id = "rov/1"\n')
     with pytest.raises(ConfigError, match="rov/1"):
         load_control_config(f)
