@@ -121,7 +121,8 @@ class ControlNode:
     core : ControlCore
     hardware : object
         ``configure / activate / read(t, dt) / write(t, dt, command) / deactivate / shutdown`` and,
-        optionally, ``publish_telemetry(t, estimate, status)`` and ``mailbox`` (for drop counts):
+        optionally, ``publish_telemetry(t, estimate, status)``, ``mailbox`` (for drop counts) and
+        ``last_sent`` (the command as published, recorded with its ``seq`` and ``t_publish``):
         :class:`~rov_hil.runtime.zenoh_hardware.ZenohHardware`.
     period : float
         [s] nominal loop period T (the clock handed to :meth:`run` ticks at it).
@@ -345,7 +346,11 @@ class ControlNode:
             out.status, period=0.0 if math.isnan(sample.period) else sample.period,  # the contract has no NaN
             lateness=max(0.0, tick.lateness), compute=compute, overruns=sample.overruns & 0xFFFFFFFF,
             ticks=sample.ticks & 0xFFFFFFFF)
-        out = dataclasses.replace(out, status=status)
+        sent = getattr(hw, "last_sent", None)  # the command as published: its seq and publication time
+        if sent is not None and sent.t_sample == out.command.t_sample:
+            out = dataclasses.replace(out, status=status, command=sent)
+        else:
+            out = dataclasses.replace(out, status=status)
         publish = getattr(hw, "publish_telemetry", None)
         if publish is not None:
             publish(tick.t, out.estimate, status)

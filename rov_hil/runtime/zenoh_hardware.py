@@ -184,6 +184,7 @@ class ZenohHardware:
         self._outbox: Outbox | None = None
         self.active = False
         self.commands_sent = 0
+        self.last_sent: ThrusterCommand | None = None  # the newest command as published (seq, t_publish)
         self._last_t = 0.0
 
     def _stamp(self, t: float) -> float:
@@ -259,7 +260,7 @@ class ZenohHardware:
         if not self.active or self._outbox is None:
             raise RuntimeError(f"ZenohHardware({self.vehicle!r}).write() while not active")
         seq = self.clock.command_seq() if self.clock is not None else None
-        self._outbox.put(command, t_publish=self._stamp(t), seq=seq)
+        self.last_sent = self._outbox.put(command, t_publish=self._stamp(t), seq=seq)
         self._last_t = max(self._last_t, command.t_sample)
         self.commands_sent += 1
 
