@@ -19,9 +19,10 @@ faster than the loop, the tick runs at its deadline as with a plain clock.
 
 Timing (:class:`~rov_hil.runtime.clock.Tick`): the tick keeps ``t = D_k`` (the sample grid, the same
 time base as before); ``wait`` = release − deadline, where release = max(deadline, arrival of the
-trigger sample), or deadline + timeout when it did not come; ``lateness`` = start − release, the
-scheduling delay the loop itself is responsible for. Deadline misses are the wall clock's: a tick
-still running at the next deadline is an overrun, its trigger wait included.
+trigger sample), capped at deadline + timeout (also when the sample did not come), so
+``wait ≤ timeout``; ``lateness`` = start − release, the scheduling delay the loop itself is
+responsible for. Deadline misses are the wall clock's: a tick still running at the next deadline is
+an overrun, its trigger wait included.
 """
 
 from __future__ import annotations
@@ -160,7 +161,9 @@ class TriggeredClock:
             release = deadline + self._timeout_ns
         else:
             self.triggered += 1
-            release = max(deadline, arrival)
+            # the tick was due at the bound at the latest: a sample that came after it, while this
+            # thread waited for a CPU, does not move the release (the delay is lateness)
+            release = min(max(deadline, arrival), deadline + self._timeout_ns)
         release = min(release, start)  # (arrival stamps come from another thread: never after start)
         return replace(tick, wait=(release - deadline) / 1e9, lateness=max(0, start - release) / 1e9)
 

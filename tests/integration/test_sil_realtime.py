@@ -63,7 +63,7 @@ def test_sil_realtime_short_run(tmp_path):
     trig = s["trigger"]
     assert trig["channel"] == "imu" and trig["triggered"] + trig["timeouts"] == loop["ticks"]
     assert trig["triggered"] >= 0.9 * loop["ticks"] and s["phase_s"] == 0.0
-    assert 0.0 < loop["wait_p50_s"] < trig["timeout_s"] and loop["wait_max_s"] <= trig["timeout_s"] + 1e-3
+    assert 0.0 < loop["wait_p50_s"] < trig["timeout_s"] and loop["wait_max_s"] <= trig["timeout_s"] + 1e-9
     # the flight log holds each command as published: its wall publication time after its tick time
     log = read_log(out / "flight.mcap")
     age = log.column("/actuator/thrusters/cmd", "t_publish") - log.column("/actuator/thrusters/cmd", "t_sample")

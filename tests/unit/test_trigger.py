@@ -120,6 +120,13 @@ def test_missing_sample_ticks_at_the_bound_and_is_counted():
                             "timeouts": 1}
 
 
+def test_a_thread_woken_after_the_bound_counts_the_delay_as_lateness():
+    ft = FakeTime()
+    mb = ScriptedMailbox(ft, arrive_after_ns=3_400_000, wake_ns=100_000)  # the thread ran only at +3.5 ms
+    a = triggered(ft, mb).wait()
+    assert a.wait == pytest.approx(0.0015, abs=1e-12) and a.lateness == pytest.approx(0.002, abs=1e-12)
+
+
 def test_a_late_tick_is_still_an_overrun_of_the_wall_clock():
     ft = FakeTime()
     clk = triggered(ft, ScriptedMailbox(ft, arrive_after_ns=400_000))
