@@ -208,7 +208,6 @@ class SimulatorNode:
         self._stop = threading.Event()
         self._token: AliveToken | None = None
         self._watcher: LivelinessWatcher | None = None
-        self._peer_seen = False
 
     # --- lifecycle ---------------------------------------------------------------------------
     def configure(self) -> None:
@@ -247,14 +246,7 @@ class SimulatorNode:
         self._stop.set()
 
     def _peer_gone(self) -> bool:
-        if self._watcher is None:
-            return False
-        if self._watcher.is_alive(self.stop_when_gone):
-            self._peer_seen = True
-            return False
-        if not self._peer_seen:  # it may have come and gone between two checks
-            self._peer_seen = any(e.node == self.stop_when_gone and e.alive for e in self._watcher.events)
-        return self._peer_seen
+        return self._watcher is not None and self._watcher.gone(self.stop_when_gone)
 
     # --- lockstep ----------------------------------------------------------------------------
     def run_lockstep(self, n_ticks: int) -> SimulatorReport:

@@ -67,6 +67,7 @@ class LivelinessWatcher:
         self._alive: set[str] = set()
         self._events: deque[LivelinessEvent] = deque(maxlen=history)
         self._changed = threading.Condition()
+        self._seen: set[str] = set()  # nodes gone() has seen alive
         self._fault: Exception | None = None
         self._sub = session.liveliness().declare_subscriber(keys.alive_all(vehicle), self._on_sample, history=True)
 
@@ -108,6 +109,16 @@ class LivelinessWatcher:
         """The most recent appear/disappear events, oldest first."""
         with self._changed:
             return list(self._events)
+
+    def gone(self, node: str) -> bool:
+        """Whether ``node`` has been seen alive (now, or in the events since it came and went between
+        two calls) and its token is gone now: the stop condition of a node that follows a peer."""
+        if self.is_alive(node):
+            self._seen.add(node)
+            return False
+        if node not in self._seen and any(e.node == node and e.alive for e in self.events):
+            self._seen.add(node)
+        return node in self._seen
 
     def wait_for(self, node: str, timeout: float) -> bool:
         """Block until ``node`` is alive or ``timeout`` [s] passes; returns whether it is alive."""

@@ -196,7 +196,6 @@ class ControlNode:
         self._stop = threading.Event()
         self._token: AliveToken | None = None
         self._watcher: LivelinessWatcher | None = None
-        self._peer_seen = False
         self._last_health: int | None = None
         self._realtime_report: RealtimeReport | None = None
         self._overruns = 0  # the clock's overrun count at the previous tick
@@ -414,14 +413,7 @@ class ControlNode:
         return None
 
     def _peer_gone(self) -> bool:
-        if self._watcher is None:
-            return False
-        if self._watcher.is_alive(self.stop_when_gone):
-            self._peer_seen = True
-            return False
-        if not self._peer_seen:  # it may have come and gone between two checks
-            self._peer_seen = any(e.node == self.stop_when_gone and e.alive for e in self._watcher.events)
-        return self._peer_seen
+        return self._watcher is not None and self._watcher.gone(self.stop_when_gone)
 
     # --- report ------------------------------------------------------------------------------
     def finish_report(self) -> NodeReport:

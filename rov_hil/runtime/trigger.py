@@ -28,7 +28,7 @@ an overrun, its trigger wait included.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from rov_hil.runtime.clock import Tick, WallClock
 
 TRIGGER_CHANNELS = ("imu", "arm", "depth", "truth")
@@ -165,7 +165,8 @@ class TriggeredClock:
             # thread waited for a CPU, does not move the release (the delay is lateness)
             release = min(max(deadline, arrival), deadline + self._timeout_ns)
         release = min(release, start)  # (arrival stamps come from another thread: never after start)
-        return replace(tick, wait=(release - deadline) / 1e9, lateness=max(0, start - release) / 1e9)
+        return Tick(tick.index, tick.t, tick.dt, max(0, start - release) / 1e9, tick.skipped, tick.overruns,
+                    (release - deadline) / 1e9)
 
     def report(self) -> dict:
         """Counts for the node's report."""

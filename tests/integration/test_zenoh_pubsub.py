@@ -219,8 +219,10 @@ def test_liveliness_token_vanishes_when_its_process_is_killed():
     with open_session(ZenohSettings.listener(port)) as session, LivelinessWatcher(session, VEHICLE) as watcher:
         child = spawn(LIVE_CHILD, port, VEHICLE)
         try:
+            assert not watcher.gone("firmware_sim")  # never seen yet: not "gone"
             assert child.stdout.readline().strip() == "ready"
             assert watcher.wait_for("firmware_sim", 10.0)
+            assert not watcher.gone("firmware_sim")
             t_kill = time.monotonic()
             os.kill(child.pid, signal.SIGKILL)
             assert watcher.wait_gone("firmware_sim", 3.0)
@@ -229,4 +231,4 @@ def test_liveliness_token_vanishes_when_its_process_is_killed():
             stop(child)
         assert gone_after < 3.0
         assert [(e.node, e.alive) for e in watcher.events] == [("firmware_sim", True), ("firmware_sim", False)]
-        assert watcher.alive() == frozenset()
+        assert watcher.alive() == frozenset() and watcher.gone("firmware_sim") and not watcher.gone("control")
