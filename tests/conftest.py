@@ -1,10 +1,24 @@
-"""Shared fixtures. Every random generator in the tests is seeded."""
+"""Shared fixtures. Every random generator in the tests is seeded.
+
+Loop tests start real processes; these fixtures own them, so that every child is stopped by its
+pid and reaped whatever the test does:
+
+* ``sil_run(opts, out=None)`` starts the processes of one loop test (:class:`~rov_hil.jobs.sil.SilLauncher`);
+* ``busy_cpus(n)`` starts ``n`` processes that spin on a CPU each (a loaded host), bounded in time;
+* ``mavutil`` is pymavlink's mavutil speaking MAVLink 2, for ground stations (``mavlink_gcs.Gcs``).
+"""
+
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from rov_hil.config import load_vehicle
 from rov_hil.model import VehicleModel
+
+#: [s] a busy process stops by itself after this long even if nothing ends it
+BUSY_BOUND_S = 900.0
 
 
 @pytest.fixture(scope="session")
@@ -20,3 +34,50 @@ def model(vehicle):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def sil_run(tmp_path):
+    """Start a loop test: ``run = sil_run(SilOptions(...))`` returns the started launcher."""
+    from rov_hil.jobs.sil import SilLauncher
+
+    runs = []
+
+    def start(opts, out=None):
+        run = SilLauncher(opts, out if out is not None else tmp_path / f"sil{len(runs)}")
+        runs.append(run)
+        run.start()
+        return run
+
+    yield start
+    for run in runs:
+        run.reap()
+
+
+@pytest.fixture
+def busy_cpus():
+    """``busy_cpus(n)``: n processes that each keep a CPU busy until the test ends (by pid)."""
+    procs = []
+
+    def start(n: int):
+        code = f"import time\nend = time.monotonic() + {BUSY_BOUND_S}\nwhile time.monotonic() < end:\n    pass\n"
+        procs.extend(subprocess.Popen([sys.executable, "-c", code]) for _ in range(n))
+        return [p.pid for p in procs]
+
+    yield start
+    for p in procs:
+        p.kill()
+    for p in procs:
+        p.wait(10)
+
+
+@pytest.fixture
+def mavutil():
+    """pymavlink's mavutil speaking MAVLink 2 (``MAVLINK20``, the documented switch), restored after."""
+    from pymavlink import mavutil as mu
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MAVLINK20", "1")
+        mu.set_dialect("ardupilotmega")
+        yield mu
+    mu.set_dialect("ardupilotmega")

@@ -24,7 +24,7 @@ import numpy as np
 
 from rov_hil.errors import ContractError
 
-CONTRACT_VERSION = 1
+CONTRACT_VERSION = 2
 _HEADER = "<BBIdd"
 _HEADER_SIZE = struct.calcsize(_HEADER)
 
@@ -202,21 +202,23 @@ class ThrusterStatus(Payload):
 # --- state and control ----------------------------------------------------------------------
 @dataclass(frozen=True)
 class Estimate(Payload):
-    """Estimator output: pose, body velocity, 1-σ of the pose, health flags."""
+    """Estimator output: pose, body velocity, 1-σ of the pose, health, its reason and the sensors' ages."""
 
     TYPE_ID: ClassVar[int] = 20
     FIELDS: ClassVar[tuple] = (
         ("eta", "d", 6, "[m, rad] x, y, z, φ, θ, ψ in NED"),
         ("nu", "d", 6, "[m/s, rad/s] u, v, w, p, q, r in body FRD"),
         ("sigma_eta", "d", 6, "[m, rad] 1-σ of η"),
-        ("health", "B", 1, "[-] 0 ok, 1 stale, 2 diverged/bad (overall)"),
+        ("health", "B", 1, "[-] 0 ok, 1 degraded (coasting on the prediction), 2 bad (overall)"),
         ("sensor_flags", "B", 1, "[-] bit0 arm stale, bit1 imu stale, bit2 depth stale"),
+        ("sensor_age", "d", 3, "[s] age of the last accepted arm, imu and depth sample"),
     )
     eta: np.ndarray = _arr(6)
     nu: np.ndarray = _arr(6)
     sigma_eta: np.ndarray = _arr(6)
     health: int = 0
     sensor_flags: int = 0
+    sensor_age: np.ndarray = _arr(3)
 
 
 @dataclass(frozen=True)

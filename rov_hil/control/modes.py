@@ -36,13 +36,14 @@ and an :class:`Action`; defaults modelled on ArduSub (FS_GCS 5 s, FS_PILOT_INPUT
   as ArduSub does: a vehicle driven only by the local CLI has no GCS to lose);
 - PILOT_INPUT: armed in a manual mode (MANUAL, STABILIZE, ALT_HOLD, POSHOLD) and no operator input
   for ``timeout_s``; the sticks are forced to neutral while it lasts whatever the action;
-- ESTIMATOR: estimate unhealthy (``Estimate.health != 0``) for ``timeout_s``;
+- ESTIMATOR: estimate bad (``Estimate.health == 2``) for ``timeout_s`` (a degraded estimate, coasting
+  on its prediction, is still flown on);
 - THRUSTER: a thruster unhealthy for ``timeout_s`` (the allocator already drops its column);
 - OVERRUN: ``overrun_streak`` consecutive late ticks ≥ ``streak_ticks``.
 
 An action runs once on the rising edge of its bit and only while armed; the bit stays set while the
 condition lasts. A mode change forced by a failsafe to a mode that needs the estimate while the
-estimate is unhealthy becomes a disarm. Arming is refused while the estimate is unhealthy, while a
+estimate is bad becomes a disarm. Arming is refused while the estimate is not ok, while a
 failsafe whose action is not ``none``/``warn`` is active, while the sticks are off centre, from a
 source that is not allow-listed, and in a mode outside ``arming_modes``.
 """
@@ -62,6 +63,7 @@ from rov_hil.config import Section, find_config, parse_toml
 from rov_hil.contract.messages import OperatorInput, OperatorRequest, Setpoint
 from rov_hil.control.reference import ReferenceSample
 from rov_hil.errors import ConfigError
+from rov_hil.estimation.health import HEALTH_BAD, HEALTH_OK, usable
 
 OFF = "off"
 OPEN_LOOP = "open_loop"
@@ -94,7 +96,7 @@ HELD_AXES: dict[Mode, tuple[bool, ...]] = {
     Mode.SURFACE: (True,) * 6,
 }
 
-#: modes that use the estimate (refused, and left on an estimator failsafe, when it is unhealthy)
+#: modes that use the estimate (refused, and left on an estimator failsafe, when it is bad)
 NEEDS_ESTIMATE = frozenset(m for m, held in HELD_AXES.items() if any(held))
 
 
@@ -286,7 +288,7 @@ class TickInputs:
     eta : (6,) array
         [m, rad] estimated pose η̂ (``Estimate.eta``).
     estimate_health : int
-        ``Estimate.health``: 0 ok, 1 stale, 2 diverged.
+        ``Estimate.health``: 0 ok, 1 degraded (coasting), 2 bad.
     eta_dot : (6,) array, optional
         [m/s, rad/s] estimated pose rate η̇ = J(η̂)ν̂ (earth frame). Makes mode entry match the
         vehicle's motion; without it the setpoint starts at rest.
@@ -493,7 +495,7 @@ def check_request(settings: ModeSettings, fs: FailsafeSettings, state: ModeState
     if request.kind == OperatorRequest.ARM:
         if state.armed:
             return None
-        if health != 0:
+        if health != HEALTH_OK:
             return "estimate unhealthy"
         blocking = [n for n in FAILSAFE_ORDER
                     if state.failsafe_bits & _BIT[n] and getattr(fs, n).action not in (Action.NONE, Action.WARN)]
@@ -509,8 +511,8 @@ def check_request(settings: ModeSettings, fs: FailsafeSettings, state: ModeState
             mode = Mode(request.mode)
         except ValueError:
             return f"unknown mode {request.mode}"
-        if mode in NEEDS_ESTIMATE and health != 0:
-            return f"{mode.name} needs a healthy estimate"
+        if mode in NEEDS_ESTIMATE and not usable(health):
+            return f"{mode.name} needs an estimate (it is bad)"
         return None
     return f"unknown request kind {request.kind}"
 
@@ -578,7 +580,7 @@ def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: T
     health = int(tick.estimate_health)
     if not np.all(np.isfinite(eta)):  # cannot come through the contract; treated as a diverged estimate
         eta = np.where(np.isfinite(eta), eta, np.asarray(state.sp_p, dtype=float))
-        health = 2
+        health = HEALTH_BAD
     eta_dot = np.where(np.isfinite(eta_dot), eta_dot, 0.0)
     w = _Tick(state)
     dt = 0.0 if state.last_t is None else min(max(t - state.last_t, 0.0), settings.dt_max_s)
@@ -624,7 +626,7 @@ def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: T
         # condition start time (or None when the condition does not hold)
         "gcs": gcs_ref if gcs_ref is not None and t - gcs_ref > fs.gcs.timeout_s else None,
         "pilot_input": pilot_ref if pilot_ref is not None and t - pilot_ref > fs.pilot_input.timeout_s else None,
-        "estimator": (state.onset[2] if state.onset[2] is not None else t) if health != 0 else None,
+        "estimator": (state.onset[2] if state.onset[2] is not None else t) if not usable(health) else None,
         "thruster": ((state.onset[3] if state.onset[3] is not None else t)
                      if (int(tick.thruster_healthy_mask) & full_mask) != full_mask else None),
         "overrun": t if int(tick.overrun_streak) >= fs.overrun.streak_ticks else None,
@@ -654,8 +656,8 @@ def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: T
             _disarm(w, f"failsafe {name}")
             continue
         target = _ACTION_MODE[rule.action]
-        if target in NEEDS_ESTIMATE and health != 0:
-            _disarm(w, f"failsafe {name}: {target.name} needs a healthy estimate")
+        if target in NEEDS_ESTIMATE and not usable(health):
+            _disarm(w, f"failsafe {name}: {target.name} needs an estimate (it is bad)")
         elif name == "estimator" and w.mode not in NEEDS_ESTIMATE:
             pass  # already in a mode that does not use the estimate
         else:
@@ -667,7 +669,7 @@ def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: T
     # 4. stick override of AUTO/GUIDED
     if (w.armed and settings.stick_override and w.mode in (Mode.AUTO, Mode.GUIDED)
             and np.max(np.abs(w.axes)) >= settings.stick_override_threshold):
-        if health == 0:
+        if usable(health):
             _enter_mode(w, Mode.POSHOLD, t, eta, "stick override")
 
     # 5. external setpoint (GUIDED only)

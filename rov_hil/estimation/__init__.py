@@ -16,7 +16,8 @@ from rov_hil.estimation.health import (
     FLAG_IMU_STALE,
     HEALTH_BAD,
     HEALTH_OK,
-    HEALTH_STALE,
+    HEALTH_DEGRADED,
+    usable,
 )
 from rov_hil.estimation.state import EstimateState
 from rov_hil.estimation.tuning import KINDS, EstimatorTuning
@@ -42,7 +43,7 @@ def _kalman(vehicle_config, core_kind: str):
 def _truth(vehicle_config):
     from rov_hil.estimation.truth import TruthEstimator
 
-    return TruthEstimator()
+    return TruthEstimator.from_config(vehicle_config)
 
 
 ESTIMATORS = {
@@ -81,9 +82,10 @@ __all__ = [
     "EstimateState",
     "EstimatorTuning",
     "HEALTH_OK",
-    "HEALTH_STALE",
+    "HEALTH_DEGRADED",
     "HEALTH_BAD",
     "FLAG_ARM_STALE",
     "FLAG_IMU_STALE",
     "FLAG_DEPTH_STALE",
+    "usable",
 ]

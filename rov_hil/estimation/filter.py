@@ -29,12 +29,10 @@ from rov_hil.estimation.health import HEALTH_BAD, SENSOR_FLAGS, HealthMonitor, S
 from rov_hil.estimation.measurements import ArmPoseModel, DepthModel, pose_residual, wrap
 from rov_hil.estimation.process import N_STATE, ProcessNoise, state_derivative
 from rov_hil.estimation.specs import SensorSpecs
-from rov_hil.estimation.state import EstimateState
+from rov_hil.estimation.state import UNKNOWN_SIGMA, EstimateState
 from rov_hil.estimation.tuning import EstimatorTuning
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-#: [m, rad] 1-σ reported before the filter has started (finite, so the payload still encodes).
-UNKNOWN_SIGMA = 1.0e6
 
 
 
@@ -236,6 +234,8 @@ class KalmanEstimator:
         """Fuse everything that arrived since the last tick and return the estimate at time t.
 
         ``truth`` is accepted for interface compatibility with :class:`TruthEstimator` and ignored.
+        A sensor that is late or silent makes the estimate DEGRADED while the prediction coasts, BAD
+        past its bad timeout (:mod:`rov_hil.estimation.health`).
         """
         hs = self.health.sensors
         for s in imu:
@@ -360,9 +360,10 @@ class KalmanEstimator:
         finite = math.isfinite(sum(xl) + sum(var))  # one NaN/inf makes the sum non-finite
         pos_sigma = math.sqrt(max(var[0], var[1], var[2], 0.0)) if finite else math.inf
         health, flags = self.health.evaluate(t, self._initialised, finite, pos_sigma)
+        ages = np.array(self.health.ages)
         if not self._initialised or not finite:
             unknown = np.full(6, UNKNOWN_SIGMA)
-            return EstimateState(np.zeros(6), np.zeros(6), unknown, HEALTH_BAD, flags, t, unknown)
+            return EstimateState(np.zeros(6), np.zeros(6), unknown, HEALTH_BAD, flags, t, unknown, ages)
         t_f = self._t_f if self._t_f is not None else t
         if t > t_f:
             # output predictor, horizon → t with the IMU samples already in: one Euler step
@@ -381,7 +382,7 @@ class KalmanEstimator:
         out = np.array(xl[:3] + [wrap(xl[3]), wrap(xl[4]), wrap(xl[5])]  # η̂
                        + xl[6:9] + [latest[0] - xl[9], latest[1] - xl[10], latest[2] - xl[11]]  # ν̂
                        + sd + [g, g, g])  # σ_η, σ_ν
-        return EstimateState(out[0:6], out[6:12], out[12:18], int(health), int(flags), float(t), out[18:24])
+        return EstimateState(out[0:6], out[6:12], out[12:18], int(health), int(flags), float(t), out[18:24], ages)
 
     # --- accessors ------------------------------------------------------------------------
     def posterior(self) -> tuple[float | None, np.ndarray, np.ndarray]:

@@ -1,16 +1,22 @@
-"""Estimator health: per sensor fresh / stale / bad, and one overall verdict (DESIGN §7, §12).
+"""Estimator health: per sensor fresh / stale / bad, and one overall verdict.
 
 A sensor is *fresh* while its last accepted sample is younger than its stale timeout, *stale* up to
 its bad timeout, *bad* beyond (a sensor never heard from counts from the first step). The overall
 health is
 
-    BAD    not initialised, non-finite state or covariance, position 1-σ above its limit, or any
-           required sensor bad (the failsafes of later issues act on this)
-    STALE  any required sensor stale (the filter coasts on the others)
-    OK     otherwise
+    BAD       not initialised, non-finite state or covariance, position 1-σ above its limit, or any
+              required sensor bad: the controller must not act on it (thrusters neutral, and the
+              estimator failsafe of the mode machine)
+    DEGRADED  any required sensor stale: the filter coasts on its prediction (the IMU signal held
+              when the IMU itself is late) while its covariance grows, and control goes on
+    OK        otherwise
 
-The codes are those of :class:`rov_hil.contract.messages.Estimate`: health 0/1/2 and
-``sensor_flags`` bit0 arm, bit1 IMU, bit2 depth stale (set for stale and for bad).
+A late sample is normal on a busy vehicle computer; a thrust dropout is not. So only the bad
+timeouts (of the order of 0.1 s for the IMU, seconds for the arm and depth) stop the thrusters.
+
+The codes are those of :class:`rov_hil.contract.messages.Estimate`: health 0/1/2, the reason in
+``sensor_flags`` (bit0 arm, bit1 IMU, bit2 depth stale, set for stale and for bad) and each
+sensor's age in ``sensor_age``.
 """
 
 from __future__ import annotations
@@ -18,14 +24,22 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 HEALTH_OK = 0
-HEALTH_STALE = 1
+HEALTH_DEGRADED = 1
 HEALTH_BAD = 2
+HEALTH_NAMES = {HEALTH_OK: "ok", HEALTH_DEGRADED: "degraded", HEALTH_BAD: "bad"}
 
 FLAG_ARM_STALE = 1 << 0
 FLAG_IMU_STALE = 1 << 1
 FLAG_DEPTH_STALE = 1 << 2
 
 SENSOR_FLAGS = {"arm": FLAG_ARM_STALE, "imu": FLAG_IMU_STALE, "depth": FLAG_DEPTH_STALE}
+#: order of the sensors in ``sensor_age``
+SENSOR_ORDER = ("arm", "imu", "depth")
+
+
+def usable(health: int) -> bool:
+    """Whether the controller may act on an estimate of this health: OK or DEGRADED, never BAD."""
+    return health != HEALTH_BAD
 
 
 @dataclass(frozen=True)
@@ -59,15 +73,17 @@ class SensorHealth:
         self.rejected += 1
         self.rejected_in_row += 1
 
+    def age(self, t: float, t_start: float) -> float:
+        """[s] age at t of the last accepted sample (never heard from: time since the start)."""
+        return max(0.0, t - (t_start if self.last_accepted is None else self.last_accepted))
+
     def status(self, t: float, t_start: float) -> int:
-        """HEALTH_OK / HEALTH_STALE / HEALTH_BAD from the age of the last accepted sample."""
-        if self.last_accepted is None:
-            return HEALTH_BAD if t - t_start > self.timeouts.bad_s else HEALTH_STALE
-        age = t - self.last_accepted
+        """HEALTH_OK (fresh) / HEALTH_DEGRADED (stale) / HEALTH_BAD from the age of the last sample."""
+        age = self.age(t, t_start)
         if age > self.timeouts.bad_s:
             return HEALTH_BAD
-        if age > self.timeouts.stale_s:
-            return HEALTH_STALE
+        if self.last_accepted is None or age > self.timeouts.stale_s:
+            return HEALTH_DEGRADED
         return HEALTH_OK
 
 
@@ -79,6 +95,7 @@ class HealthMonitor:
     position_sigma_bad_m: float
     t_start: float | None = None
     per_sensor: dict[str, int] = field(default_factory=dict)
+    ages: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [s] arm, IMU, depth at the last evaluation
 
     def evaluate(self, t: float, initialised: bool, finite: bool, position_sigma: float) -> tuple[int, int]:
         """Overall health code and sensor_flags at time t.
@@ -101,6 +118,8 @@ class HealthMonitor:
                 flags |= SENSOR_FLAGS[name]
             if s.required:
                 overall = max(overall, st)
+        self.ages = tuple(self.sensors[n].age(t, self.t_start) if n in self.sensors else 0.0
+                          for n in SENSOR_ORDER)
         if not initialised or not finite or not position_sigma <= self.position_sigma_bad_m:
             return HEALTH_BAD, flags
         return overall, flags
@@ -108,6 +127,7 @@ class HealthMonitor:
     def reset(self) -> None:
         self.t_start = None
         self.per_sensor.clear()
+        self.ages = (0.0, 0.0, 0.0)
         for s in self.sensors.values():
             s.last_accepted = None
             s.accepted = s.rejected = s.rejected_in_row = s.late = s.invalid = 0

@@ -8,6 +8,9 @@ import numpy as np
 
 from rov_hil.contract.messages import Estimate
 
+#: [m, rad] 1-σ reported while there is no estimate (finite, so the payload still encodes).
+UNKNOWN_SIGMA = 1.0e6
+
 
 @dataclass(frozen=True)
 class EstimateState:
@@ -22,13 +25,15 @@ class EstimateState:
     sigma_eta : (6,) array
         [m, rad] 1-σ of η̂.
     health : int
-        0 ok, 1 stale, 2 bad (:mod:`rov_hil.estimation.health`).
+        0 ok, 1 degraded (coasting), 2 bad (:mod:`rov_hil.estimation.health`).
     sensor_flags : int
-        bit0 arm stale, bit1 IMU stale, bit2 depth stale.
+        Why it is not ok: bit0 arm stale, bit1 IMU stale, bit2 depth stale.
     t : float
         [s] time the estimate refers to.
     sigma_nu : (6,) array
         [m/s, rad/s] 1-σ of ν̂.
+    sensor_age : (3,) array
+        [s] age of the last accepted arm, IMU and depth sample at ``t``.
     """
 
     eta: np.ndarray
@@ -38,6 +43,7 @@ class EstimateState:
     sensor_flags: int
     t: float = 0.0
     sigma_nu: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    sensor_age: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def to_message(self, seq: int, t_publish: float) -> Estimate:
         """The contract payload (t_sample = the estimate's time, t_publish given)."""
@@ -50,4 +56,5 @@ class EstimateState:
             sigma_eta=np.array(self.sigma_eta, dtype=float),
             health=int(self.health),
             sensor_flags=int(self.sensor_flags),
+            sensor_age=np.array(self.sensor_age, dtype=float),
         )

@@ -34,7 +34,9 @@ class EstimatorTuning:
         [-] after this many consecutive arm rejections the pose is re-initialised from the arm
         (the filter, not the arm, is then presumed wrong).
     arm_stale_s, arm_bad_s, imu_stale_s, imu_bad_s, depth_stale_s, depth_bad_s : float
-        [s] health timeouts on the age of the last accepted sample.
+        [s] health timeouts on the age of the last accepted sample: past ``*_stale_s`` the estimate
+        is degraded (the filter coasts on its prediction, control goes on), past ``*_bad_s`` it is
+        bad (thrusters neutral, estimator failsafe).
     position_sigma_bad_m : float
         [m] position 1-σ beyond which the estimate is reported bad (diverged).
     ukf_alpha, ukf_beta, ukf_kappa : float
@@ -54,7 +56,7 @@ class EstimatorTuning:
     arm_stale_s: float = 0.1
     arm_bad_s: float = 3.0
     imu_stale_s: float = 0.02
-    imu_bad_s: float = 0.25
+    imu_bad_s: float = 0.1
     depth_stale_s: float = 0.25
     depth_bad_s: float = 2.0
     position_sigma_bad_m: float = 0.25

@@ -206,7 +206,7 @@ class RealtimeGcsRun:
         from rov_hil.control.factory import make_controller  # noqa: PLC0415
         from rov_hil.control.reference import make_reference  # noqa: PLC0415
         from rov_hil.runtime.backends import load_backend  # noqa: PLC0415
-        from rov_hil.runtime.core import TruthPassthrough  # noqa: PLC0415
+        from rov_hil.estimation.truth import TruthEstimator  # noqa: PLC0415
 
         self.vehicle = vehicle
         self.rate_hz = float(rate_hz or vehicle.control_rate_hz)
@@ -215,7 +215,7 @@ class RealtimeGcsRun:
         self.dt = 1.0 / self.rate_hz
         self.max_plant_step = max(1, int(max_plant_step))
         if estimator == "truth":
-            est, sensors = TruthPassthrough(timeout=10 * self.dt), None
+            est, sensors = TruthEstimator.from_config(vehicle, stale_s=10 * self.dt), None
         else:
             from rov_hil.jobs.simulate import make_estimator  # noqa: PLC0415
 

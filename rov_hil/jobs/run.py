@@ -37,7 +37,7 @@ import numpy as np
 
 from rov_hil.config import load_vehicle
 from rov_hil.errors import ConfigError
-from rov_hil.runtime.realtime import apply_process_cpus
+from rov_hil.runtime.realtime import apply_process
 
 #: the simulated-vehicle node, imported by name when ``firmware-sim`` runs
 SIMULATOR_NODE = "firmware_sim.node:SimulatorNode"
@@ -85,15 +85,16 @@ def _load(target: str):
 def build_core(cfg, vehicle, rate_hz: float, *, wall: bool):
     """The control core of a node config, assembled as ``rov-hil sim`` assembles it.
 
-    The truth estimator is stale after ``input_timeout_periods`` control periods without
-    ``sim/truth``; other estimators come from :func:`rov_hil.jobs.simulate.make_estimator`. With
+    The truth estimator is degraded after ``input_timeout_periods`` control periods without
+    ``sim/truth`` and bad after the vehicle's IMU bad timeout; other estimators come from :func:`rov_hil.jobs.simulate.make_estimator`. With
     ``control.operator`` the core runs the mode machine (arming, modes, failsafes from the operator
     keys) and AUTO follows the scenario from mode entry.
     """
     from rov_hil.control.factory import make_controller  # noqa: PLC0415
     from rov_hil.control.reference import make_reference  # noqa: PLC0415
     from rov_hil.jobs.simulate import make_estimator  # noqa: PLC0415
-    from rov_hil.runtime.core import ControlCore, TruthPassthrough  # noqa: PLC0415
+    from rov_hil.estimation.truth import TruthEstimator  # noqa: PLC0415
+    from rov_hil.runtime.core import ControlCore  # noqa: PLC0415
 
     sign = {"corrected": +1, "paper": -1}[cfg.adaptation_sign]
     controller = make_controller(cfg.controller, vehicle, adaptation_sign=sign)
@@ -110,7 +111,7 @@ def build_core(cfg, vehicle, rate_hz: float, *, wall: bool):
     elif wall:
         reference = FromFirstTick(reference)
     if cfg.estimator == "truth":
-        estimator = TruthPassthrough(timeout=cfg.input_timeout_periods / rate_hz)
+        estimator = TruthEstimator.from_config(vehicle, stale_s=cfg.input_timeout_periods / rate_hz)
     else:
         try:
             estimator = make_estimator(cfg.estimator, vehicle)
@@ -211,7 +212,7 @@ def cmd_run(a) -> int:
     from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
 
     cfg = load_control_config(a.config)
-    cpus_report = apply_process_cpus(cfg.runtime.process_cpus)  # before any thread exists
+    process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)  # before any thread
     duration = cfg.node.duration_s if a.duration is None else float(a.duration)
     vehicle = load_vehicle(cfg.node.vehicle)
     rate = cfg.rate_hz or vehicle.control_rate_hz
@@ -243,6 +244,7 @@ def cmd_run(a) -> int:
         if cfg.recorder_path is not None:
             cfg.recorder_path.parent.mkdir(parents=True, exist_ok=True)
             recorder = FlightRecorder(cfg.recorder_path, flush_period=cfg.flush_period_s, fsync=cfg.fsync,
+                                      fifo_priority=cfg.runtime.recorder_fifo_priority,
                                       metadata={"vehicle_id": vid, "vehicle": vehicle.name, "rate_hz": rate,
                                                 "controller": cfg.controller, "scenario": cfg.scenario,
                                                 "estimator": cfg.estimator, "clock": cfg.clock.mode})
@@ -285,7 +287,7 @@ def cmd_run(a) -> int:
         "epoch_ns": tb.epoch_ns, "controller": cfg.controller, "scenario": cfg.scenario,
         "estimator": cfg.estimator, "flight_log": str(cfg.recorder_path) if cfg.recorder_path else None,
         "timeseries": str(cfg.timeseries_path) if timeseries is not None else None,
-        "wall_time_s": wall, "process_cpus": cpus_report.as_dict(), "report": report.as_dict()})
+        "wall_time_s": wall, "process": process_report.as_dict(), "report": report.as_dict()})
     loop = report.loop
     print(f"control node {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "
           f"stopped: {report.stop_reason}; overruns {loop.get('overruns')}, lateness p99 "
@@ -335,7 +337,7 @@ def cmd_firmware_sim(a) -> int:
     from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
 
     cfg = load_simulator_config(a.config)
-    cpus_report = apply_process_cpus(cfg.runtime.process_cpus)  # before any thread exists
+    process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)  # before any thread
     duration = cfg.node.duration_s if a.duration is None else float(a.duration)
     vehicle = load_vehicle(cfg.node.vehicle)
     rate = cfg.rate_hz or vehicle.control_rate_hz
@@ -389,7 +391,7 @@ def cmd_firmware_sim(a) -> int:
         "node": cfg.node.name, "config": cfg.label, "vehicle_id": vid, "vehicle": vehicle.name,
         "clock": cfg.clock.mode, "rate_hz": rate, "duration_s": duration, "epoch_ns": tb.epoch_ns,
         "conditions": cfg.conditions, "seed": cfg.seed, "disturbance": cfg.disturbance, "sensors": cfg.sensors,
-        "wall_time_s": wall, "realtime": rt_report, "process_cpus": cpus_report.as_dict(),
+        "wall_time_s": wall, "realtime": rt_report, "process": process_report.as_dict(),
         "report": dataclasses.asdict(report)})
     print(f"firmware_sim {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "
           f"stopped: {report.stop_reason}; commands {report.commands_received}, ESC stops "

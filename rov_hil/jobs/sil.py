@@ -97,9 +97,10 @@ class SilOptions:
     phase: float | None = None  # [s] real time: control deadlines this long after the simulator's (None: 0 with a
     #                             trigger, 1.5 ms without)
     spin: float = 0.0003  # [s] real time: busy-wait the end of each sleep (both processes)
-    gil_switch_interval: float = 0.0  # [s] 0 = the interpreter's default
+    gil_switch_interval: float = 0.0005  # [s] as the vehicle's config; 0 = the interpreter's default
     pin: bool = True  # one CPU per process (control node, simulator) when the host has two or more
-    fifo_priority: int | None = None  # SCHED_FIFO priority of both loop threads, where permitted
+    fifo_priority: int | None = 50  # SCHED_FIFO of both loop threads (Zenoh's threads 5 above, the flight
+    #                                  recorder 10 below) and mlockall, where permitted (reported); None = normal
     timeout: float | None = None  # [s] bound of the whole run; None = from the duration
     gcs: str | None = None  # pymavlink connection string of the operator link (real time only)
     operator: str = "default"  # operator config with a GCS in the loop
@@ -218,7 +219,9 @@ class Child:
                 os.kill(self.proc.pid, signal.SIGKILL)
 
     def reap(self) -> None:
-        """Kill by pid if still running, wait, read the rest of stdout, close the pipes and the log."""
+        """Kill by pid if still running, wait, read the rest of stdout, close the pipes and the log (once)."""
+        if self._log.closed:
+            return
         if self.proc.poll() is None:
             os.kill(self.proc.pid, signal.SIGKILL)
         self.proc.wait(timeout=10)
@@ -314,7 +317,13 @@ class SilLauncher:
         node = {"vehicle_id": o.vehicle_id, "vehicle": vehicle, "duration_s": o.resolved_duration()}
         runtime = {"gil_switch_interval_s": o.gil_switch_interval}
         control_cpus, sim_cpus = process_cpus(o.pin)
-        realtime = {} if o.fifo_priority is None else {"fifo_priority": o.fifo_priority}
+        realtime, process_rt = {}, {}
+        if o.fifo_priority is not None:
+            realtime = {"fifo_priority": o.fifo_priority, "lock_memory": True}
+            # Zenoh's I/O threads above the loops (a sample or a command never waits for a tick to
+            # end), the flight recorder below them (a log flush never delays a tick)
+            process_rt = {"process_fifo_priority": min(99, o.fifo_priority + 5),
+                          **({"recorder_fifo_priority": o.fifo_priority - 10} if o.fifo_priority > 10 else {})}
         _write_toml(p.control_config, {
             "node": {**node, "name": "control"},
             "control": {"controller": o.controller, "adaptation_sign": o.adaptation_sign, "scenario": o.scenario,
@@ -329,7 +338,7 @@ class SilLauncher:
             "zenoh": {"listen": [loopback_endpoint(port)], "connect": [], "multicast_scouting": False},
             "recorder": {"path": str(p.flight_log.resolve()), "flush_period_s": 0.5},
             "outputs": {"timeseries": str(p.timeseries.resolve()), "summary": str(p.control_summary.resolve())},
-            "runtime": {**runtime, "process_cpus": control_cpus},
+            "runtime": {**runtime, "process_cpus": control_cpus, **process_rt},
             **({"runtime.realtime": realtime} if realtime else {}),
         })
         _write_toml(p.sim_config, {
@@ -340,7 +349,7 @@ class SilLauncher:
                       "stop_when_gone": "" if o.realtime else "control"},
             "zenoh": {"connect": [loopback_endpoint(port)], "multicast_scouting": False},
             "outputs": {"trace": str(p.sim_trace.resolve()), "summary": str(p.sim_summary.resolve())},
-            "runtime": {**runtime, "process_cpus": sim_cpus},
+            "runtime": {**runtime, "process_cpus": sim_cpus, **process_rt},
             **({"runtime.realtime": realtime} if realtime else {}),
         })
 
@@ -373,6 +382,21 @@ class SilLauncher:
             self.epoch_ns = time.monotonic_ns() + 200_000_000  # t = 0 a little ahead: both read it first
             for c in self.children.values():
                 c.send(f"start {self.epoch_ns}")
+
+    def run_time(self) -> float:
+        """[s] now on the run's time base (real time: t = 0 at the common epoch)."""
+        if self.epoch_ns is None:
+            raise SilError("run_time() needs a real-time run that has started")
+        return (time.monotonic_ns() - self.epoch_ns) / 1e9
+
+    def sleep_until(self, t: float) -> None:
+        """Sleep until ``t`` [s] on the run's time base (real time)."""
+        time.sleep(max(0.0, t - self.run_time()))
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> float:
+        """Send ``sig`` to the child ``name`` by pid (failure tests); returns the run time it was sent at."""
+        os.kill(self.children[name].pid, sig)
+        return self.run_time() if self.epoch_ns is not None else math.nan
 
     def wait(self) -> dict:
         """Wait (bounded) for both to exit; returns their exit codes (None = still running)."""
@@ -446,7 +470,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         "disturbance": opts.disturbance,
         "rate_hz": rate,
         "duration_s": duration,
-        "ticks": int(len(ts["t"])),
+        "ticks": int(cr["ticks"]),  # the loop's ticks (timeseries.csv has a row for each after the first sim/truth)
         "mode": "realtime" if opts.realtime else "lockstep",
         "transport": "zenoh: 2 processes, tcp/127.0.0.1, multicast scouting off",
         "wall_time_s": sim_wall,  # the simulator's ticks, from tick 0 to the last
@@ -464,11 +488,14 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         "flight_log_ticks": {k: cr["recorder"].get(k) for k in ("written", "dropped", "flushes")},
         "dropped_inputs": cr["dropped_inputs"],
         "health_transitions": cr["health_transitions"],
+        "neutral_while_armed": cr["neutral_while_armed"],
+        "timeseries_rows_before_truth": cr["timeseries_rows_before_truth"],
         "simulator": {k: sr[k] for k in ("ticks", "commands_received", "dropped_commands", "late_commands",
                                          "esc_timeout_s", "esc_stops", "catchup_steps", "time_jumps")},
         "simulator_loop": sr["loop"],
         "realtime_settings": {"control": cr.get("realtime") or None, "firmware_sim": sim.get("realtime") or None},
-        "process_cpus": {"control": ctl.get("process_cpus") or None, "firmware_sim": sim.get("process_cpus") or None},
+        "process_settings": {"control": ctl.get("process") or None, "firmware_sim": sim.get("process") or None},
+        "recorder_settings": cr["recorder"].get("realtime"),
         "processes": {n: {"returncode": c, "log": str(p.log(n))} for n, c in run.returncodes.items()},
         "epoch_ns": run.epoch_ns,
         "phase_s": opts.resolved_phase(),
@@ -503,6 +530,8 @@ def write_summary(summary: dict, out_dir: str | Path, plots: bool = True) -> lis
 
 def human_summary(s: dict) -> str:
     """A few lines for the terminal."""
+    from rov_hil.jobs.simulate import acceptance_lines  # noqa: PLC0415
+
     m, loop = s["metrics"], s["loop"]
     lines = [
         f"sil {s['mode']}: {s['scenario']} with {s['controller']} on {s['vehicle']} (seed {s['seed']}, "
@@ -522,10 +551,25 @@ def human_summary(s: dict) -> str:
                      f"p99 {_ms(rtt['p99_s'])} ms")
     lines.append(f"  real-time factor {s['real_time_factor']:.2f}× (loop), {s['wall_time_total_s']:.1f} s wall "
                  f"in all; flight log {s['flight_log']}")
-    for name, c in s["acceptance"].items():
-        verdict = "n/a " if c["pass"] is None else ("PASS" if c["pass"] else "FAIL")
-        lines.append(f"  [{verdict}] {name}")
+    lines += realtime_lines(s)
+    lines += acceptance_lines(s["acceptance"])
     return "\n".join(lines)
+
+
+def realtime_lines(s: dict) -> list[str]:
+    """What each process was granted of its real-time settings, and a plain warning for what it was not."""
+    lines, refused = [], []
+    for node in ("control", "firmware_sim"):
+        reports = [r for r in (s["process_settings"][node], s["realtime_settings"][node],
+                               s["recorder_settings"] if node == "control" else None) if r]
+        granted = [a for r in reports for a in r["applied"]]
+        refused += [f"{node}: {x}" for r in reports for x in r["refused"]]
+        if granted:
+            lines.append(f"  real-time settings {node}: {', '.join(granted)}")
+    if refused:
+        lines.append("  WARNING real-time settings NOT granted (deadlines may be missed on a busy host): "
+                     + "; ".join(refused))
+    return lines
 
 
 def _ms(v) -> str:
@@ -541,7 +585,7 @@ def cmd_sil(a) -> int:
                    disturbance=not a.no_disturbance, rate_hz=a.rate, realtime=a.realtime, vehicle_id=a.vehicle_id,
                    esc_timeout=a.esc_timeout, phase=a.phase, trigger=a.trigger, trigger_timeout=a.trigger_timeout,
                    spin=a.spin, gil_switch_interval=a.gil_switch_interval,
-                   fifo_priority=a.fifo_priority, timeout=a.timeout, gcs=a.gcs, operator=a.operator,
+                   fifo_priority=a.fifo_priority or None, timeout=a.timeout, gcs=a.gcs, operator=a.operator,
                    pin=not a.no_pin)
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
@@ -600,10 +644,13 @@ def add_parser(subparsers) -> None:
                    help="[s] real time: busy-wait the end of each sleep, both processes (default 0.3 ms)")
     p.add_argument("--no-pin", action="store_true",
                    help="leave both processes on every CPU (default: one CPU each when there are two or more)")
-    p.add_argument("--gil-switch-interval", type=float, default=0.0,
-                   help="[s] interpreter switch interval in both processes (0 = default)")
-    p.add_argument("--fifo-priority", type=int, default=None,
-                   help="SCHED_FIFO priority 1..99 of both loop threads, where the system permits (reported)")
+    p.add_argument("--gil-switch-interval", type=float, default=0.0005,
+                   help="[s] interpreter switch interval in both processes (default 0.5 ms, as on the vehicle; "
+                        "0 = the interpreter's)")
+    p.add_argument("--fifo-priority", type=int, default=50,
+                   help="SCHED_FIFO priority 1..99 of both loop threads (Zenoh's threads 5 above, the flight "
+                        "recorder 10 below) and locked memory, where the system permits (reported; default 50); "
+                        "0 = normal scheduling")
     p.add_argument("--timeout", type=float, default=None,
                    help="[s] bound of the whole run (default: from the duration)")
     p.add_argument("--gcs", default=None,

@@ -20,7 +20,7 @@ from rov_hil.control.factory import make_controller
 from rov_hil.control.reference import DEFAULT_DURATION, make_reference
 from rov_hil.report.metrics import summarize
 from rov_hil.runtime.backends import load_backend
-from rov_hil.runtime.core import ControlCore, TruthPassthrough
+from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.lockstep_inprocess import run_lockstep
 from rov_hil.runtime.timeseries import TimeseriesRecorder
 
@@ -56,12 +56,11 @@ class SimResult:
 
 
 def make_estimator(name: str, vehicle):
-    """``truth`` (simulation only) or a Kalman filter from :mod:`rov_hil.estimation`."""
-    if name == "truth":
-        return TruthPassthrough()  # the simulator's ground truth, delivered at every tick
-    from rov_hil.estimation import make_estimator as make_kf  # noqa: PLC0415  (optional until configured)
+    """``truth`` (simulation only: the simulator's ground truth) or a Kalman filter, from the
+    registry of :mod:`rov_hil.estimation`."""
+    from rov_hil.estimation import make_estimator as make  # noqa: PLC0415
 
-    return make_kf(vehicle, kind=name)
+    return make(vehicle, kind=name)
 
 
 def run_simulation(opts: SimOptions, sensors=None) -> SimResult:
@@ -131,7 +130,7 @@ def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: floa
 
 
 def acceptance(scenario: str, ts: dict, m: dict) -> dict:
-    """The Core issue's bounds for this scenario, each with its measured value."""
+    """The paper scenario's bounds, each with its measured value, and the estimate's health counts."""
     checks: dict = {}
     if scenario == "point-to-point":
         checks["position_within_5cm_after_10s"] = {"measured_m": m["peak_position_error_after_10s_m"], "bound_m": 0.05}
@@ -142,6 +141,10 @@ def acceptance(scenario: str, ts: dict, m: dict) -> dict:
         checks["rms_position_after_15s"] = {"measured_m": m["rms_position_after_15s_m"], "bound_m": 0.02}
     elif scenario == "station-keeping":
         checks["rms_position_last_10s"] = {"measured_m": m["rms_position_last_10s_m"], "bound_m": 0.015}
+    # a degraded estimate (coasting on its prediction) is flown on and counted; a bad one is not
+    health = ts["health"]
+    checks["estimate_never_bad"] = {"measured_bad_ticks": int(np.sum(health == 2)), "bound_bad_ticks": 0,
+                                    "degraded_ticks": int(np.sum(health == 1))}
     for c in checks.values():
         k = next(k for k in c if k.startswith("measured"))
         b = next(k for k in c if k.startswith("bound"))
@@ -191,7 +194,19 @@ def human_summary(result: SimResult) -> str:
     if "rms_estimate_position_m" in m:
         lines.append(f"  estimate RMS: position {1000 * m['rms_estimate_position_m']:.2f} mm, yaw {m['rms_estimate_yaw_deg']:.3f}°")
     lines.append(f"  real-time factor {s['real_time_factor']:.1f}×")
-    for name, c in s["acceptance"].items():
-        verdict = "n/a " if c["pass"] is None else ("PASS" if c["pass"] else "FAIL")
-        lines.append(f"  [{verdict}] {name}")
+    lines += acceptance_lines(s["acceptance"])
     return "\n".join(lines)
+
+
+def acceptance_lines(checks: dict) -> list[str]:
+    """One terminal line per acceptance check: verdict, name, measured value against its bound."""
+    lines = []
+    for name, c in checks.items():
+        verdict = "n/a " if c["pass"] is None else ("PASS" if c["pass"] else "FAIL")
+        measured = next((v for k, v in c.items() if k.startswith("measured")), None)
+        bound = next((v for k, v in c.items() if k.startswith("bound")), None)
+        extra = "".join(f", {k.replace('_', ' ')} {v}" for k, v in c.items()
+                        if not k.startswith(("measured", "bound", "pass")))
+        value = "" if measured is None else f": {measured:.4g} (bound {bound:.4g}{extra})"
+        lines.append(f"  [{verdict}] {name}{value}")
+    return lines

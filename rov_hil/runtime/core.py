@@ -5,10 +5,10 @@ and gets a :class:`~rov_hil.runtime.inputs.TickOutput` (ros2_control's ``update`
 lives here, in one place:
 
 * disarmed → every output neutral;
-* estimate bad (diverged, or a sensor gone past its bad timeout), or the IMU stale (nothing left to
-  predict with) → outputs neutral, event raised, never acting on old data; an estimate that is
-  stale only because the arm or depth sensor paused *coasts* on the IMU and control continues
-  (flagged in the published health);
+* estimate bad (diverged, or a sensor gone past its bad timeout) → outputs neutral, event raised,
+  never acting on old data; a *degraded* estimate (a sensor late or missing, not yet past its bad
+  timeout) coasts on the filter's prediction and control continues, counted and flagged in the
+  published health (:mod:`rov_hil.estimation.health`);
 * a non-finite or failed controller output → outputs neutral, counted (no thrust spike);
 * a thruster reported unhealthy → its column leaves the allocation and the rest re-solve.
 
@@ -35,51 +35,9 @@ from rov_hil.control.modes import TickInputs
 from rov_hil.control.reference import StationKeeping
 from rov_hil.kinematics import jacobian
 from rov_hil.errors import ConfigError
+from rov_hil.estimation.health import HEALTH_OK, usable
+from rov_hil.estimation.state import EstimateState
 from rov_hil.runtime.inputs import Inputs, TickOutput
-
-HEALTH_OK, HEALTH_STALE, HEALTH_BAD = 0, 1, 2
-FLAG_ARM_STALE, FLAG_IMU_STALE, FLAG_DEPTH_STALE = 1, 2, 4
-
-
-def usable(health: int, sensor_flags: int) -> bool:
-    """Whether the controller may act on an estimate: healthy, or coasting on a fresh IMU."""
-    return health == HEALTH_OK or (health == HEALTH_STALE and not sensor_flags & FLAG_IMU_STALE)
-
-
-@dataclass
-class EstimateState:
-    """η̂, ν̂ and health as the controller sees them."""
-
-    eta: np.ndarray
-    nu: np.ndarray
-    sigma_eta: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    health: int = HEALTH_OK
-    sensor_flags: int = 0
-
-
-class TruthPassthrough:
-    """Estimator stand-in for simulation: the true state from ``Inputs.truth``.
-
-    Stale (health 1) when no truth arrived for ``timeout`` seconds.
-    """
-
-    name = "truth"
-
-    def __init__(self, timeout: float = 0.05):
-        self.timeout = timeout
-        self._last = None
-
-    def reset(self, eta0=None, nu0=None, t0=None) -> None:
-        self._last = None
-
-    def step(self, t, arm=(), imu=(), depth=(), truth=None) -> EstimateState:
-        if truth is not None:
-            self._last = truth
-        if self._last is None:
-            return EstimateState(np.zeros(6), np.zeros(6), np.full(6, np.inf), HEALTH_BAD, 0b111)
-        age = t - self._last.t_sample
-        health = HEALTH_OK if age <= self.timeout else HEALTH_STALE
-        return EstimateState(self._last.eta.copy(), self._last.nu.copy(), np.zeros(6), health, 0 if health == 0 else 0b111)
 
 
 @dataclass
@@ -87,8 +45,8 @@ class CoreCounters:
     """Things the core refused to act on, by reason."""
 
     controller_faults: int = 0
-    unhealthy_ticks: int = 0
-    coasting_ticks: int = 0
+    unhealthy_ticks: int = 0  # armed, estimate bad: thrusters neutral
+    degraded_ticks: int = 0  # estimate degraded (coasting): control went on
     reallocations: int = 0
     dropped_inputs: dict = field(default_factory=dict)
 
@@ -179,12 +137,12 @@ class ControlCore:
                 open_loop = decision.wrench_body_open_loop
                 held = np.asarray(decision.held, dtype=bool)
         needs_estimate = open_loop is None or held is not None
-        if active and needs_estimate and not usable(est.health, est.sensor_flags):
+        if active and needs_estimate and not usable(est.health):
             self.counters.unhealthy_ticks += 1
             active = False
-            events.append("estimate not usable: thrusters neutral")
+            events.append("estimate bad: thrusters neutral")
         elif est.health != HEALTH_OK:
-            self.counters.coasting_ticks += 1
+            self.counters.degraded_ticks += 1
         if active:
             try:
                 if open_loop is not None and held is None:
@@ -207,9 +165,8 @@ class ControlCore:
         normalized = self.thrust_map.force_to_normalized(u) if active else np.zeros(n)
         self._seq += 1
         cmd = ThrusterCommand(seq=self._seq, t_sample=t, t_publish=t, armed=int(active), normalized=normalized, force=u)
-        estimate = Estimate(seq=self._seq, t_sample=t, t_publish=t, eta=est.eta, nu=est.nu,
-                            sigma_eta=np.where(np.isfinite(est.sigma_eta), est.sigma_eta, 1e9),
-                            health=est.health, sensor_flags=est.sensor_flags)
+        estimate = Estimate(seq=self._seq, t_sample=t, t_publish=t, eta=est.eta, nu=est.nu, sigma_eta=est.sigma_eta,
+                            health=est.health, sensor_flags=est.sensor_flags, sensor_age=est.sensor_age)
         rho_arr = np.zeros(3) if rho is None else np.asarray(rho)
         status = ControlStatus(seq=self._seq, t_sample=t, t_publish=t, mode=self.mode, armed=int(self.armed),
                                rho=rho_arr, s_norm=float(np.linalg.norm(s)), tau=tau_v, unallocated=unalloc,

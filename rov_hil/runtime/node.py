@@ -108,6 +108,7 @@ class NodeReport:
     realtime: dict = field(default_factory=dict)
     trigger: dict = field(default_factory=dict)  # sample-triggered ticks: channel, window, timeout, counts
     timeseries_rows_lost: int = 0
+    timeseries_rows_before_truth: int = 0  # ticks before the first sim/truth: no row (it would lack the true state)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -140,7 +141,8 @@ class ControlNode:
         :class:`~rov_hil.runtime.recorder.RecorderError`; the ESCs then stop on their timeout).
     timeseries : TimeseriesRecorder, optional
         Gets one row per tick while it has room (rows beyond are counted as lost). A tick at which
-        no new ``sim/truth`` arrived gets the newest one received (real time: a simulator period old).
+        no new ``sim/truth`` arrived gets the newest one received (real time: a simulator period old);
+        ticks before the first one write no row (counted), so every row carries the true state.
     wall : callable
         ``wall() -> float`` [s], a monotonic clock for compute times.
     stamp : callable, optional
@@ -356,7 +358,9 @@ class ControlNode:
         if self.recorder is not None:
             self._record(tick.t, out, sample, inputs)
         if self.timeseries is not None:
-            if self.timeseries.n < self.timeseries.data.shape[0]:
+            if self._truth is None:
+                self.report.timeseries_rows_before_truth += 1  # a row carries the true state, or is not written
+            elif self.timeseries.n < self.timeseries.data.shape[0]:
                 row_inputs = inputs if inputs.truth is not None else dataclasses.replace(inputs, truth=self._truth)
                 self.timeseries.add(tick.t, row_inputs, out, self.core.last["saturated"])
             else:
@@ -433,7 +437,9 @@ class ControlNode:
                           "flush_period_s": self.recorder.flush_period,
                           "error": None if failed is None else failed[1],
                           "failed_at_s": None if failed is None or math.isnan(failed[0]) else failed[0],
-                          "ticks_not_recorded": self._recorder_lost}
+                          "ticks_not_recorded": self._recorder_lost,
+                          "realtime": None if self.recorder.realtime_report is None
+                          else self.recorder.realtime_report.as_dict()}
         if self._realtime_report is not None:
             r.realtime = self._realtime_report.as_dict()
         trigger_report = getattr(self.clock, "report", None)

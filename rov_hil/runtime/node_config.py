@@ -39,8 +39,11 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
 ``[runtime]``
     ``gil_switch_interval_s`` (interpreter thread switch interval; 0 = leave the default),
     ``process_cpus`` (CPUs of the whole process, every thread included, set at start before any
-    thread exists; ``[]`` = leave it; :func:`rov_hil.runtime.realtime.apply_process_cpus`) and the
-    ``[runtime.realtime]`` table of :class:`~rov_hil.runtime.realtime.RealtimeSettings`.
+    thread exists; ``[]`` = leave it), ``process_fifo_priority`` (SCHED_FIFO 1..99 of every thread
+    of the process, likewise, so Zenoh's I/O threads inherit it; absent = normal scheduling; both by
+    :func:`rov_hil.runtime.realtime.apply_process`), ``recorder_fifo_priority`` (the flight
+    recorder's writer thread, below the loop's) and the ``[runtime.realtime]`` table of the loop
+    thread, :class:`~rov_hil.runtime.realtime.RealtimeSettings`.
 
 Relative paths are taken relative to the working directory of the process.
 """
@@ -145,17 +148,30 @@ class RuntimeSection:
 
     gil_switch_interval_s: float = 0.0  # [s] 0 = leave the interpreter's default
     process_cpus: tuple[int, ...] = ()  # CPUs of the whole process; () = leave the affinity as inherited
+    process_fifo_priority: int | None = None  # SCHED_FIFO of every thread of the process; None = normal
+    recorder_fifo_priority: int | None = None  # SCHED_FIFO of the flight recorder's writer thread
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     @classmethod
     def from_section(cls, s: Section) -> "RuntimeSection":
-        _keys(s, {"gil_switch_interval_s", "process_cpus", "realtime"})
+        _keys(s, {"gil_switch_interval_s", "process_cpus", "process_fifo_priority", "recorder_fifo_priority",
+                  "realtime"})
         cpus = s.raw("process_cpus", [])
         if not (isinstance(cpus, list) and all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
                                                for c in cpus)):
             raise ConfigError(f"{s.label}: runtime.process_cpus must be a list of CPU numbers ≥ 0, got {cpus!r}")
-        return cls(s.number("gil_switch_interval_s", 0.0, lo=0.0), tuple(cpus),
-                   RealtimeSettings.from_section(s.section("realtime", required=False)))
+        prio = {}
+        for key in ("process_fifo_priority", "recorder_fifo_priority"):
+            v = prio[key] = s.raw(key, None)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 99):
+                raise ConfigError(f"{s.label}: runtime.{key} must be an integer 1..99, got {v!r}")
+        realtime = RealtimeSettings.from_section(s.section("realtime", required=False))
+        rec, loop = prio["recorder_fifo_priority"], realtime.fifo_priority
+        if rec is not None and loop is not None and rec >= loop:
+            raise ConfigError(f"{s.label}: runtime.recorder_fifo_priority = {rec} must be below "
+                              f"runtime.realtime.fifo_priority = {loop}: a log flush must never delay a tick")
+        return cls(s.number("gil_switch_interval_s", 0.0, lo=0.0), tuple(cpus), prio["process_fifo_priority"], rec,
+                   realtime)
 
 
 @dataclass(frozen=True)

@@ -6,15 +6,19 @@ set up for it). Nothing here raises at run time: what could not be applied is li
 :class:`RealtimeReport` with the reason, for the node to log and put in ``summary.json``.
 
 Scheduling and affinity are per thread on Linux: :func:`apply_realtime` changes the thread that
-calls it, so the loop calls it from its own thread before the first tick. Zenoh's threads, the flight
-recorder and the interpreter's other threads keep normal priority, so they can never starve the loop,
-and the loop, which sleeps between ticks, never starves them.
+calls it, so the loop calls it from its own thread before the first tick. Without a process-wide
+priority, Zenoh's threads, the flight recorder and the interpreter's other threads keep normal
+priority; the loop, which sleeps between ticks, never starves them.
 
-:func:`apply_process_cpus` is the process-wide counterpart for affinity: called first thing in a node
-process, before Zenoh or the recorder start a thread, it confines every thread to the given CPUs (new
-threads inherit their creator's affinity). The loop test gives the control node and the simulated
-vehicle one CPU each that way: on a small host the simulator's integration otherwise competes for the
-CPU on which the control node's tick should wake.
+:func:`apply_process` is the process-wide counterpart: called first thing in a node process, before
+Zenoh or the recorder start a thread, it confines every thread to the given CPUs and gives every thread
+a SCHED_FIFO priority (new threads inherit their creator's affinity and scheduling). On a busy host
+that is what keeps a late sample from stopping the loop: a Zenoh callback or the recorder that holds
+the interpreter lock can no longer be preempted by ordinary work while the loop waits for the lock.
+The loop thread then raises itself above the rest (``fifo_priority`` > ``process_fifo_priority``), so
+it wakes first and the others run in its idle time. The loop test gives the control node and the
+simulated vehicle one CPU each that way: on a small host the simulator's integration otherwise
+competes for the CPU on which the control node's tick should wake.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from dataclasses import dataclass
 from rov_hil.config import Section
 from rov_hil.errors import ConfigError
 
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_MCL_CURRENT = 1
 
 
 @dataclass(frozen=True)
@@ -42,7 +46,10 @@ class RealtimeSettings:
     cpus : tuple of int, optional
         CPUs the loop thread may run on (None: any).
     lock_memory : bool
-        ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page faults to swap in the loop.
+        ``mlockall(MCL_CURRENT)`` when the loop starts: what the process has mapped by then (code,
+        interpreter, buffers) is never paged out. Not ``MCL_FUTURE``: with it, any mapping a thread
+        makes later (a library's work buffer) is faulted in whole at once while that thread holds
+        the interpreter lock, which stalled the first control ticks by 20-60 ms.
     """
 
     fifo_priority: int | None = None
@@ -116,15 +123,16 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
-def apply_process_cpus(cpus, *, api: _OsApi | None = None) -> RealtimeReport:
-    """Confine the calling thread, and every thread it starts later, to ``cpus``; never raises.
+def apply_process(cpus=(), fifo_priority: int | None = None, *, api: _OsApi | None = None) -> RealtimeReport:
+    """Confine the calling thread, and every thread it starts later, to ``cpus`` and give them
+    SCHED_FIFO ``fifo_priority``; never raises.
 
     Call it before any other thread exists (Zenoh's, the recorder's) to cover the whole process.
-    An empty ``cpus`` changes nothing and reports nothing.
+    Empty ``cpus`` and no priority change nothing and report nothing.
     """
-    if not cpus:
+    if not cpus and fifo_priority is None:
         return RealtimeReport()
-    return apply_realtime(RealtimeSettings(cpus=tuple(cpus)), api=api)
+    return apply_realtime(RealtimeSettings(fifo_priority, tuple(cpus) if cpus else None), api=api)
 
 
 def apply_realtime(settings: RealtimeSettings, *, api: _OsApi | None = None) -> RealtimeReport:
@@ -162,7 +170,7 @@ def apply_realtime(settings: RealtimeSettings, *, api: _OsApi | None = None) -> 
     if settings.lock_memory:
         what = "mlockall"
         try:
-            api.mlockall(_MCL_CURRENT | _MCL_FUTURE)
+            api.mlockall(_MCL_CURRENT)
             applied.append(what)
         except OSError as exc:
             refused.append(f"{what}: {_reason(exc)}")

@@ -65,6 +65,7 @@ from rov_hil.contract.messages import (
 )
 from rov_hil.runtime.inputs import TickOutput
 from rov_hil.runtime.loop_stats import LoopSample
+from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
 
 PROFILE = ""  # no ROS profile: JSON messages with JSON Schema
 LIBRARY = "rov_hil flight recorder"
@@ -166,8 +167,10 @@ HEALTH_SCHEMA = {
     "description": "Estimate health, failsafes, dropped inputs and events of one tick",
     "type": "object",
     "properties": {
-        "estimate_health": {"type": "integer", "description": "[-] 0 ok, 1 stale, 2 bad"},
-        "sensor_flags": {"type": "integer", "description": "[-] bit0 arm, bit1 imu, bit2 depth stale"},
+        "estimate_health": {"type": "integer", "description": "[-] 0 ok, 1 degraded (coasting), 2 bad"},
+        "sensor_flags": {"type": "integer", "description": "[-] why: bit0 arm, bit1 imu, bit2 depth stale"},
+        "sensor_age": {"type": "array", "items": {"type": "number"},
+                       "description": "[s] age of the last accepted arm, imu, depth sample"},
         "failsafe": {"type": "integer", "description": "[-] bit field of active failsafes"},
         "armed": {"type": "integer", "description": "[-] 1 armed"},
         "dropped": {"type": "object", "description": "[-] inputs dropped since the previous tick, by reason"},
@@ -219,10 +222,14 @@ class FlightRecorder:
         Also ``fsync`` at every flush (survives power loss, not only a killed process; slower).
     metadata : dict, optional
         Strings stored as an MCAP metadata record ``rov_hil`` (vehicle, rate, scenario, ...).
+    fifo_priority : int, optional
+        SCHED_FIFO priority the writer thread gives itself, where permitted (below the loop's, so a
+        chunk flush never delays a tick; what was refused is in :attr:`realtime_report`).
     """
 
     def __init__(self, path: str | Path, *, flush_period: float = 0.5, queue_size: int = 4096,
-                 compression: str = "zstd", fsync: bool = False, metadata: dict | None = None):
+                 compression: str = "zstd", fsync: bool = False, metadata: dict | None = None,
+                 fifo_priority: int | None = None):
         if not 0 < flush_period <= 1.0:
             raise ValueError(f"flush_period {flush_period!r} must be in (0, 1] s")
         if compression not in _COMPRESSION:
@@ -248,6 +255,8 @@ class FlightRecorder:
         self.flushes = 0
         self._error: BaseException | None = None
         self._closed = False
+        self._fifo_priority = fifo_priority
+        self.realtime_report: RealtimeReport | None = None
         self._thread = threading.Thread(target=self._run, name="flight-recorder", daemon=True)
         self._thread.start()
 
@@ -324,6 +333,8 @@ class FlightRecorder:
 
     # --- writer thread -----------------------------------------------------------------------
     def _run(self) -> None:
+        if self._fifo_priority is not None:
+            self.realtime_report = apply_realtime(RealtimeSettings(fifo_priority=self._fifo_priority))
         try:
             next_flush = time.monotonic() + self.flush_period
             while True:
@@ -388,6 +399,7 @@ class FlightRecorder:
         health = {
             "estimate_health": int(out.estimate.health),
             "sensor_flags": int(out.estimate.sensor_flags),
+            "sensor_age": out.estimate.sensor_age,
             "failsafe": int(out.status.failsafe),
             "armed": int(out.status.armed),
             "dropped": item.dropped or {},

@@ -13,7 +13,6 @@ where the default (5 s GCS, 3 s pilot) would only make the test slower.
 from __future__ import annotations
 
 import os
-import queue
 import subprocess
 import sys
 import threading
@@ -23,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mavlink_gcs import Gcs
 from rov_hil.config import find_config
 from rov_hil.jobs.operator import RealtimeGcsRun, run_realtime_with_gcs
 
@@ -37,18 +37,6 @@ T, ETA, NORM, FORCE, TAU, ARMED, MODE, FAILSAFE, REQUESTS, LATE, GCS_HB, STICKS 
 
 
 # --- helpers --------------------------------------------------------------------------------
-@pytest.fixture
-def mavutil():
-    """pymavlink's mavutil speaking MAVLink 2 (``MAVLINK20``, the documented switch), restored after."""
-    from pymavlink import mavutil as mu
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("MAVLINK20", "1")
-        mu.set_dialect("ardupilotmega")
-        yield mu
-    mu.set_dialect("ardupilotmega")
-
-
 def operator_config(tmp_path, *replacements) -> str:
     """A copy of config/operator/default.toml with ``(old, new)`` text replacements applied."""
     _, text = find_config("default", "operator")
@@ -64,76 +52,6 @@ def signing_config(tmp_path, *more) -> str:
     key = tmp_path / "signing.key"
     key.write_text(PASSPHRASE + "\n")
     return operator_config(tmp_path, ('signing_passphrase_file = ""', f'signing_passphrase_file = "{key}"'), *more)
-
-
-class Gcs:
-    """A plain pymavlink ground station on ``udpout``: heartbeat at 1 Hz, MANUAL_CONTROL at 20 Hz.
-
-    One thread owns the connection; :meth:`do` queues a one-off send for it, received messages
-    are kept in :attr:`msgs`.
-    """
-
-    def __init__(self, mavutil, port, sysid=255, key=None, heartbeat=True, sticks=(0, 0, 500, 0)):
-        self.conn = mavutil.mavlink_connection(f"udpout:{HOST}:{port}", source_system=sysid, source_component=190)
-        if key is not None:
-            self.conn.setup_signing(key, sign_outgoing=True)
-        self.mavlink = mavutil.mavlink
-        self.heartbeat = heartbeat
-        self.sticks = sticks  # MANUAL_CONTROL x, y, z, r; None: send none
-        self.msgs: list = []
-        self._lock = threading.Lock()
-        self._jobs: queue.Queue = queue.Queue()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name="gcs", daemon=True)
-        self._thread.start()
-
-    def _loop(self):
-        next_hb = next_mc = 0.0
-        mav = self.conn.mav
-        while not self._stop.is_set():
-            now = time.monotonic()
-            while not self._jobs.empty():
-                self._jobs.get()(mav)
-            if self.heartbeat and now >= next_hb:
-                mav.heartbeat_send(self.mavlink.MAV_TYPE_GCS, self.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-                next_hb = now + 1.0
-            sticks = self.sticks
-            if sticks is not None and now >= next_mc:
-                mav.manual_control_send(1, *sticks, 0)
-                next_mc = now + 0.05
-            m = self.conn.recv_match(blocking=True, timeout=0.01)
-            while m is not None:
-                if m.get_type() != "BAD_DATA":
-                    with self._lock:
-                        self.msgs.append(m)
-                m = self.conn.recv_match(blocking=False)
-
-    def do(self, fn):
-        self._jobs.put(fn)
-
-    def arm(self, value=1):
-        self.do(lambda mav: mav.command_long_send(1, 1, self.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                                  value, 0, 0, 0, 0, 0, 0))
-
-    def set_mode(self, mode):
-        self.do(lambda mav: mav.set_mode_send(1, self.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode))
-
-    def received(self, kind):
-        with self._lock:
-            return [m for m in self.msgs if m.get_type() == kind]
-
-    def wait(self, pred, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if pred(self):
-                return True
-            time.sleep(0.01)
-        return pred(self)
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(5.0)
-        self.conn.close()
 
 
 class MavProxy:
@@ -465,12 +383,12 @@ def test_session_runs_inside_the_control_node(vehicle, mavutil):
     from rov_hil.jobs.operator import make_operator_core, make_operator_session
     from rov_hil.runtime.backends import load_backend
     from rov_hil.runtime.clock import WallClock
-    from rov_hil.runtime.core import TruthPassthrough
+    from rov_hil.estimation.truth import TruthEstimator
     from rov_hil.runtime.node import ControlNode
 
     dt = 1.0 / vehicle.control_rate_hz
     core = make_operator_core(vehicle, make_controller("asmc", vehicle), StationKeeping(np.zeros(6)),
-                              TruthPassthrough(timeout=10 * dt))
+                              TruthEstimator(stale_s=10 * dt))
     hw = load_backend("inprocess")(vehicle, conditions="paper", seed=9)
     session = make_operator_session(core, URL)
     gcs = Gcs(mavutil, session.link.local_address[1])
@@ -481,7 +399,7 @@ def test_session_runs_inside_the_control_node(vehicle, mavutil):
         node.configure()
         node.activate()
         report = node.run(WallClock(dt))
-        assert report.ticks == int(1.0 / dt)
+        assert report.ticks + report.loop["skipped"] == int(1.0 / dt)  # every deadline run or counted
         assert core.armed and core.mode == POSHOLD and session.armed  # attribute passthrough
         assert report.counters["controller_faults"] == 0 and report.neutral_while_armed == 0
         session.disarm()  # a local disarm reaches the mode machine on the next tick

@@ -12,7 +12,8 @@ from rov_hil.control.factory import make_controller
 from rov_hil.control.modes import Mode, ModeMachine, load_operator_config
 from rov_hil.control.reference import StationKeeping
 from rov_hil.runtime.backends import load_backend
-from rov_hil.runtime.core import ControlCore, TruthPassthrough
+from rov_hil.estimation.truth import TruthEstimator
+from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.inputs import Inputs
 
 GCS = 255
@@ -22,7 +23,7 @@ class Rig:
     def __init__(self, vehicle, seed=1):
         self.hw = load_backend("inprocess")(vehicle, conditions="paper", seed=seed)
         self.core = ControlCore(vehicle, make_controller("asmc", vehicle), StationKeeping(np.zeros(6)),
-                                TruthPassthrough(), modes=ModeMachine.from_config(load_operator_config("default")))
+                                TruthEstimator(), modes=ModeMachine.from_config(load_operator_config("default")))
         self.hw.configure()
         self.hw.activate()
         self.dt = 1.0 / vehicle.control_rate_hz

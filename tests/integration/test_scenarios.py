@@ -92,11 +92,12 @@ def lyapunov_run(vehicle, sign):
     from rov_hil.control.reference import StationKeeping
     from rov_hil.control.sliding import lyapunov
     from rov_hil.runtime.backends import load_backend
-    from rov_hil.runtime.core import ControlCore, TruthPassthrough
+    from rov_hil.estimation.truth import TruthEstimator
+    from rov_hil.runtime.core import ControlCore
 
     ctrl = make_controller("asmc", vehicle, adaptation_sign=sign)
     hw = load_backend("inprocess")(vehicle, conditions="ideal", seed=0, eta0=np.array([0.1, -0.05, 0.08, 0, 0, 0.1]))
-    core = ControlCore(vehicle, ctrl, StationKeeping(np.zeros(6)), TruthPassthrough())
+    core = ControlCore(vehicle, ctrl, StationKeeping(np.zeros(6)), TruthEstimator())
     hw.configure(); hw.activate(); core.arm()
     dt = 1.0 / vehicle.control_rate_hz
     rho_true = ctrl.gains.rho_max  # δ ≡ 0 here, so any ρ ≥ 0 satisfies the bound (9); take ρ_max

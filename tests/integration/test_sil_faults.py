@@ -1,15 +1,16 @@
-"""Process-level safety of the loop test (issue 4 item 7): one node of ``rov-hil sil`` is killed mid-run.
+"""Process-level safety of the loop test: one node of ``rov-hil sil`` is killed mid-run.
 
 * ``kill -9`` of the control node: its MCAP flight log opens and holds every tick up to at most 1 s
   before the kill; the simulated ESCs stop within their command timeout (plus one simulator period of
   tick resolution) and the thrust then decays with the thrusters' lag.
-* ``kill -9`` of the simulated vehicle: the control node reports a stale estimate at most 3 periods
-  (plus its phase) after the last ``sim/truth`` it received and commands no thrust from then on,
-  with the truth estimator (stale after 2.5 periods without ``sim/truth``) and with the EKF (IMU
-  stale); in lockstep it stops at once when the simulator's liveliness token disappears.
+* ``kill -9`` of the simulated vehicle: the control node reports the estimate degraded at most 3
+  periods (plus its phase) after the last ``sim/truth`` it received and keeps control while it
+  coasts; once the data is older than the bad timeout (the vehicle's IMU bad timeout) the estimate
+  is bad and no thrust is commanded from then on — with the truth estimator and with the EKF. In
+  lockstep it stops at once when the simulator's liveliness token disappears.
 
-The children are real processes on 127.0.0.1 (multicast scouting off), started and reaped by
-:class:`~rov_hil.jobs.sil.SilLauncher`; kills go by pid.
+The children are real processes on 127.0.0.1 (multicast scouting off), started and reaped by the
+``sil_run`` fixture (:class:`~rov_hil.jobs.sil.SilLauncher`); kills go by pid.
 """
 
 import json
@@ -21,7 +22,9 @@ import time
 import numpy as np
 import pytest
 
-from rov_hil.jobs.sil import SilLauncher, SilOptions
+from rov_hil.config import load_vehicle
+from rov_hil.estimation.tuning import EstimatorTuning
+from rov_hil.jobs.sil import SilOptions
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import read_csv
 
@@ -29,24 +32,13 @@ RATE = 200.0
 DT = 1.0 / RATE
 
 
-def sleep_until_run_time(run: SilLauncher, t: float) -> None:
-    """Sleep until ``t`` [s] of the run's time base (real-time runs: t = 0 at the launcher's epoch)."""
-    time.sleep(max(0.0, (run.epoch_ns + int(t * 1e9) - time.monotonic_ns()) / 1e9))
-
-
-def kill(run: SilLauncher, name: str) -> float:
-    """SIGKILL a child by pid; returns the kill time on the run's time base [s]."""
-    os.kill(run.children[name].pid, signal.SIGKILL)
-    return (time.monotonic_ns() - run.epoch_ns) / 1e9
-
-
-def test_kill_control_node_log_survives_and_escs_stop(tmp_path):
+def test_kill_control_node_log_survives_and_escs_stop(sil_run):
     opts = SilOptions(scenario="circle", duration=4.0, seed=1, realtime=True, esc_timeout=0.1)
-    with SilLauncher(opts, tmp_path) as run:
-        run.start()
-        sleep_until_run_time(run, 2.3)
-        t_kill = kill(run, "control")
-        codes = run.wait()
+    run = sil_run(opts)
+    run.sleep_until(2.3)
+    t_kill = run.kill("control")
+    codes = run.wait()
+    run.reap()
     assert codes["control"] == -signal.SIGKILL and codes["firmware_sim"] == 0
     assert not run.paths.timeseries.exists()  # the control node never got to write it
 
@@ -87,13 +79,14 @@ def test_kill_control_node_log_survives_and_escs_stop(tmp_path):
 
 
 @pytest.mark.parametrize("estimator", ["truth", "ekf"])
-def test_kill_firmware_sim_control_reports_stale_and_stops_thrust(tmp_path, estimator):
+def test_kill_firmware_sim_control_degrades_then_stops_thrust(sil_run, estimator):
     opts = SilOptions(scenario="circle", duration=4.0, seed=2, realtime=True, estimator=estimator)
-    with SilLauncher(opts, tmp_path) as run:
-        run.start()
-        sleep_until_run_time(run, 2.0)
-        kill(run, "firmware_sim")
-        codes = run.wait()
+    bad_after = EstimatorTuning.from_config(load_vehicle(opts.vehicle)).imu_bad_s
+    run = sil_run(opts)
+    run.sleep_until(2.0)
+    run.kill("firmware_sim")
+    codes = run.wait()
+    run.reap()
     assert codes["firmware_sim"] == -signal.SIGKILL and codes["control"] == 0
     ctl = json.loads(run.paths.control_summary.read_text())["report"]
     assert ctl["stop_reason"] == "ticks"  # real time: it runs on, safe, to its duration
@@ -102,33 +95,43 @@ def test_kill_firmware_sim_control_reports_stale_and_stops_thrust(tmp_path, esti
     assert log.complete
     t = log.column("/state/estimate", "t_sample")
     health = log.column("/state/estimate", "health")
+    age = log.column("/state/estimate", "sensor_age")
     armed = log.column("/actuator/thrusters/cmd", "armed")
     normalized = log.column("/actuator/thrusters/cmd", "normalized")
     t_truth = log.column("/sim/truth", "t_sample").max()  # newest sim/truth the node received
     assert 1.5 < t_truth < 2.5
-    stale = np.flatnonzero((t > t_truth) & (health != 0))
-    assert stale.size, "the node never reported the estimate stale"
-    t_stale = t[stale[0]]
-    assert t_stale - t_truth <= 3 * DT + opts.resolved_phase() + 1e-6, (t_stale - t_truth) / DT
-    assert (health[stale[0]:] != 0).all()
-    assert (armed[stale[0]:] == 0).all() and not normalized[stale[0]:].any()
-    assert (armed[(t > 0.1) & (t < t_truth)] == 1).all()  # it did command thrust before
-    assert ctl["neutral_while_armed"] >= int(np.sum(t >= t_stale))  # (+ any tick before the first sample)
-    assert [h for _, h in ctl["health_transitions"]][-1] != 0
+    # while the simulator lived: no neutral tick (a late sample degrades, it does not stop thrust)
+    assert (armed[(t > 0.1) & (t < t_truth)] == 1).all()
+    assert (health[(t > 0.1) & (t < t_truth)] != 2).all()
+    degraded = np.flatnonzero((t > t_truth) & (health != 0))
+    assert degraded.size, "the node never reported the estimate degraded"
+    t_degraded = t[degraded[0]]
+    assert t_degraded - t_truth <= 3 * DT + opts.resolved_phase() + 1e-6, (t_degraded - t_truth) / DT
+    bad = np.flatnonzero((t > t_truth) & (health == 2))
+    assert bad.size, "the node never reported the estimate bad"
+    t_bad = t[bad[0]]
+    # bad once the newest data is older than the bad timeout (the IMU's last sample may precede the truth's)
+    assert bad_after - DT <= t_bad - t_truth <= bad_after + 3 * DT + opts.resolved_phase() + 1e-6, t_bad - t_truth
+    assert age[bad[0]].max() > bad_after  # the age that made it bad is published
+    coasting = (t >= t_degraded) & (t < t_bad)
+    assert (health[coasting] == 1).all() and (armed[coasting] == 1).all()  # degraded, not dead
+    assert (health[bad[0]:] == 2).all()
+    assert (armed[bad[0]:] == 0).all() and not normalized[bad[0]:].any()
+    assert ctl["neutral_while_armed"] >= int(np.sum(t >= t_bad))
+    assert [h for _, h in ctl["health_transitions"]][-1] == 2
 
 
-def test_lockstep_control_stops_when_the_simulator_vanishes(tmp_path):
+def test_lockstep_control_stops_when_the_simulator_vanishes(sil_run):
     opts = SilOptions(scenario="circle", duration=120.0, seed=0, estimator="truth")
-    with SilLauncher(opts, tmp_path) as run:
-        run.start()
-        deadline = time.monotonic() + 60.0
-        while not run.paths.flight_log.exists() or run.paths.flight_log.stat().st_size < 50_000:
-            assert time.monotonic() < deadline and run.children["control"].proc.poll() is None
-            time.sleep(0.05)
-        t_kill = time.monotonic()
-        os.kill(run.children["firmware_sim"].pid, signal.SIGKILL)
-        codes = run.wait()
-        stopped_after = time.monotonic() - t_kill
+    run = sil_run(opts)
+    deadline = time.monotonic() + 60.0
+    while not run.paths.flight_log.exists() or run.paths.flight_log.stat().st_size < 50_000:
+        assert time.monotonic() < deadline and run.children["control"].proc.poll() is None
+        time.sleep(0.05)
+    t_kill = time.monotonic()
+    os.kill(run.children["firmware_sim"].pid, signal.SIGKILL)
+    codes = run.wait()
+    stopped_after = time.monotonic() - t_kill
     assert codes["control"] == 0 and stopped_after < 3.0  # the lockstep timeout is 10 s
     ctl = json.loads(run.paths.control_summary.read_text())
     assert ctl["report"]["stop_reason"] == "peer_gone"

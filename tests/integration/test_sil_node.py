@@ -28,7 +28,8 @@ from rov_hil.control.modes import ModeMachine, load_operator_config
 from rov_hil.control.reference import make_reference
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.clock import WallClock
-from rov_hil.runtime.core import ControlCore, TruthPassthrough
+from rov_hil.estimation.truth import TruthEstimator
+from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.lockstep_inprocess import run_lockstep
 from rov_hil.runtime.mailbox import Channel, Mailbox
 from rov_hil.runtime.node import ControlNode
@@ -45,7 +46,7 @@ N = 200  # ticks: 1 s of simulated time
 
 def make_core(vehicle):
     ctrl = make_controller("asmc", vehicle)
-    return ControlCore(vehicle, ctrl, make_reference("circle", start=np.zeros(6)), TruthPassthrough(timeout=2.5 * DT))
+    return ControlCore(vehicle, ctrl, make_reference("circle", start=np.zeros(6)), TruthEstimator(stale_s=2.5 * DT))
 
 
 class JunkLink:
@@ -192,7 +193,7 @@ def test_operator_requests_reach_the_mode_machine_over_zenoh(vehicle):
     """With an operator config the node never arms by itself; requests on operator/request arm it."""
     modes = ModeMachine.from_config(load_operator_config("default"))
     core = ControlCore(vehicle, make_controller("asmc", vehicle), make_reference("station-keeping", start=np.zeros(6)),
-                       TruthPassthrough(timeout=2.5 * DT), modes=modes)
+                       TruthEstimator(stale_s=2.5 * DT), modes=modes)
     report, _, _, statuses = run_pair(vehicle, core, OperatorLink, arm=False)
     assert report.ticks == N and report.dropped_inputs == {}
     armed = np.array([s.armed for s in statuses])
@@ -340,10 +341,32 @@ def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
                         ('[clock]\nmode = "wall"\ntrigger = "imu"\ntrigger_timeout_s = 0.0\n', "trigger_timeout_s"),
                         ("[runtime]\nprocess_cpus = 1\n", "process_cpus"),
                         ("[runtime]\nprocess_cpus = [-1]\n", "process_cpus"),
+                        ("[runtime]\nprocess_fifo_priority = 0\n", "process_fifo_priority"),
+                        ("[runtime]\nrecorder_fifo_priority = true\n", "recorder_fifo_priority"),
+                        ("[runtime]\nrecorder_fifo_priority = 50\n[runtime.realtime]\nfifo_priority = 50\n",
+                         "must be below"),
                         ('[recorder]\non_error = "halt"\n', "recorder.on_error = 'halt'")):
         f.write_text(text)
         with pytest.raises(ConfigError, match=match):
             load_control_config(f)
+
+
+def test_loop_test_asks_for_three_fifo_levels_and_locked_memory(tmp_path):
+    """Zenoh's I/O above the loop, the flight recorder below it, in both processes' configs."""
+    from rov_hil.jobs.sil import SilLauncher, SilOptions
+    from rov_hil.runtime.node_config import load_simulator_config
+
+    run = SilLauncher(SilOptions(realtime=True), tmp_path)
+    run.write_configs()
+    ctl, sim = load_control_config(run.paths.control_config), load_simulator_config(run.paths.sim_config)
+    assert (ctl.runtime.process_fifo_priority, ctl.runtime.realtime.fifo_priority, ctl.runtime.recorder_fifo_priority,
+            ctl.runtime.realtime.lock_memory, ctl.runtime.gil_switch_interval_s) == (55, 50, 40, True, 0.0005)
+    assert (sim.runtime.process_fifo_priority, sim.runtime.realtime.fifo_priority) == (55, 50)
+    run = SilLauncher(SilOptions(realtime=True, fifo_priority=None), tmp_path / "normal")
+    run.paths.out.mkdir()
+    run.write_configs()
+    ctl = load_control_config(run.paths.control_config)
+    assert ctl.runtime.process_fifo_priority is None and not ctl.runtime.realtime.requested
 
 
 def test_loop_test_gives_each_process_its_own_cpu(monkeypatch):

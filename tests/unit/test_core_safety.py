@@ -6,12 +6,13 @@ import pytest
 from rov_hil.contract.messages import SimTruth, ThrusterStatus
 from rov_hil.control.factory import make_controller
 from rov_hil.control.reference import StationKeeping
-from rov_hil.runtime.core import ControlCore, TruthPassthrough
+from rov_hil.estimation.truth import TruthEstimator
+from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.inputs import Inputs
 
 
 def make_core(vehicle, eta=None):
-    return ControlCore(vehicle, make_controller("asmc", vehicle), StationKeeping(np.zeros(6)), TruthPassthrough())
+    return ControlCore(vehicle, make_controller("asmc", vehicle), StationKeeping(np.zeros(6)), TruthEstimator())
 
 
 def truth(t, eta=None):
@@ -31,15 +32,38 @@ def test_disarmed_means_zero_thrust_whatever_else(vehicle):
     assert out.command.armed == 0 and np.all(out.command.normalized == 0)
 
 
-def test_stale_estimate_commands_neutral(vehicle):
+def test_bad_estimate_commands_neutral(vehicle):
     core = make_core(vehicle)
     core.arm()
     core.update(0.0, 0.005, Inputs(truth=truth(0.0)))
-    out = core.update(1.0, 0.005, Inputs())  # no data for 1 s
-    assert out.estimate.health != 0
+    out = core.update(1.0, 0.005, Inputs())  # no data for 1 s: past the bad timeout
+    assert out.estimate.health == 2 and out.estimate.sensor_age[1] == pytest.approx(1.0)
     assert out.command.armed == 0 and np.all(out.command.normalized == 0)
-    assert any("not usable" in e for e in out.events)
+    assert any("estimate bad" in e for e in out.events)
     assert core.counters.unhealthy_ticks == 1
+
+
+def test_degraded_estimate_keeps_control_until_its_bad_timeout(vehicle):
+    """Late data makes the estimate degraded, not dead: the thrusters keep pushing on the held state
+    until the bad timeout, then go neutral; the reason and the age are in the published estimate."""
+    core = make_core(vehicle)
+    est = core.estimator
+    core.arm()
+    core.update(0.0, 0.005, Inputs(truth=truth(0.0)))
+    t = 0.005
+    while t <= est.bad_s + 0.02:
+        out = core.update(t, 0.005, Inputs())
+        if t <= est.stale_s:
+            assert out.estimate.health == 0
+        elif t <= est.bad_s:
+            assert out.estimate.health == 1 and out.estimate.sensor_flags == 0b111
+            assert out.command.armed == 1 and np.abs(out.command.force).max() > 1.0
+            assert out.estimate.sensor_age == pytest.approx([t] * 3)
+        else:
+            assert out.estimate.health == 2 and out.command.armed == 0 and not out.command.normalized.any()
+        t = round(t + 0.005, 9)
+    assert core.counters.degraded_ticks == round((est.bad_s - est.stale_s) / 0.005)
+    assert core.counters.unhealthy_ticks >= 1
 
 
 def test_no_data_at_all_is_bad_health(vehicle):

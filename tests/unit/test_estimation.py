@@ -18,7 +18,7 @@ from rov_hil.estimation import (
     FLAG_IMU_STALE,
     HEALTH_BAD,
     HEALTH_OK,
-    HEALTH_STALE,
+    HEALTH_DEGRADED,
     make_estimator,
 )
 from rov_hil.estimation.filter import ImuBuffer
@@ -248,7 +248,7 @@ def test_arm_dropout_coasts_stale_and_reconverges(cfg):
     for t, eta, _, st in rows:
         err = np.linalg.norm(eta[:3] - st.eta[:3])
         if 2.2 <= t < 4.0:
-            assert st.health == HEALTH_STALE and st.sensor_flags & FLAG_ARM_STALE
+            assert st.health == HEALTH_DEGRADED and st.sensor_flags & FLAG_ARM_STALE
             assert err < 0.01  # coasting on IMU and depth
         if t >= 6.0:  # within 2 s after the arm is back
             assert st.health == HEALTH_OK and st.sensor_flags == 0
@@ -264,7 +264,7 @@ def test_long_arm_dropout_turns_bad(cfg):
         if t > last_arm + bad_after + 0.02:
             assert st.health == HEALTH_BAD and st.sensor_flags & FLAG_ARM_STALE
         elif 1.2 < t < last_arm + bad_after - 0.05:
-            assert st.health == HEALTH_STALE
+            assert st.health == HEALTH_DEGRADED
 
 
 def test_joint_glitch_is_rejected(cfg):
@@ -285,7 +285,7 @@ def test_imu_dropout_turns_stale_then_bad(cfg):
     for t, _, _, st in rows:
         age = t - (1.0 - 0.0025)
         if stale + 0.005 < age < bad - 0.005:
-            assert st.health == HEALTH_STALE and st.sensor_flags & FLAG_IMU_STALE
+            assert st.health == HEALTH_DEGRADED and st.sensor_flags & FLAG_IMU_STALE
         elif age > bad + 0.005:
             assert st.health == HEALTH_BAD
 
@@ -363,7 +363,7 @@ def test_truth_estimator_passes_truth_through(cfg):
     np.testing.assert_allclose(st.eta, [1, 2, 3, 0.1, 0.2, 4.0 - 2 * math.pi], atol=1e-15)
     np.testing.assert_array_equal(st.nu, np.arange(6.0))
     assert st.health == HEALTH_OK
-    assert est.step(0.2).health == HEALTH_STALE
+    assert est.step(0.2).health == HEALTH_DEGRADED
     assert decode(est.to_message(1, 0.2).encode(), Estimate).eta[0] == 1.0
 
 

@@ -97,7 +97,12 @@ def test_board_neutral_on_command_timeout_and_feedback_loss_fails_outputs(endpoi
     t_off = 140 * DT
     status = run(drv, board, 200, t0=t_off, write=False)
     t_failed = next(s.t_sample for s in status if s.healthy_mask == 0)
-    assert t_failed - t_off <= drv.config.feedback_timeout_s + 1.0 / board.servo_output_rate_hz + 2 * DT
+    # failed one feedback timeout after the last report the driver read: on the tick the timeout
+    # passes (time is simulated here, so a report the pty delivered late is read on a later tick,
+    # as a loaded host delays it, and the failure moves with it)
+    t_heard = drv.feedback.t
+    assert t_off - 1.0 / board.servo_output_rate_hz - DT <= t_heard
+    assert drv.config.feedback_timeout_s < t_failed - t_heard <= drv.config.feedback_timeout_s + DT + 1e-9
     drv.shutdown()
 
 

@@ -428,7 +428,7 @@ def test_gcs_failsafe_to_a_hold_mode_with_bad_estimate_disarms():
     rig.armed_in(Mode.MANUAL)
     rig.health = 2
     ds = rig.run(1.1, inputs=[sticks()])
-    assert not ds[-1].armed and any("needs a healthy estimate" in e for q in ds for e in q.events)
+    assert not ds[-1].armed and any("needs an estimate (it is bad)" in e for q in ds for e in q.events)
 
 
 def test_pilot_input_failsafe_neutralises_sticks_in_manual():
@@ -471,7 +471,22 @@ def test_estimator_failsafe_rides_through_a_glitch_then_falls_back_to_manual():
     assert fired is not None and 0.5 <= fired.t - t_bad <= 0.5 + DT + 1e-9
     assert fired.mode == Mode.MANUAL and fired.control == OPEN_LOOP and fired.armed
     d = rig.tick(requests=[set_mode(Mode.POSHOLD)])
-    assert d.mode == Mode.MANUAL and "needs a healthy estimate" in d.request_results[0][2]
+    assert d.mode == Mode.MANUAL and "needs an estimate (it is bad)" in d.request_results[0][2]
+
+
+def test_degraded_estimate_is_flown_on_without_a_failsafe():
+    """A degraded estimate (a sensor late, the filter coasting) lasts longer than the failsafe's
+    timeout: no failsafe, the hold mode stays, and POSHOLD may still be entered; arming waits for ok."""
+    rig = Rig()
+    rig.armed_in(Mode.MANUAL)
+    rig.health = 1
+    d = rig.tick(requests=[set_mode(Mode.POSHOLD)])
+    assert d.request_results[0][2] is None and d.mode == Mode.POSHOLD
+    ds = rig.run(2.0)
+    assert all(q.mode == Mode.POSHOLD and q.armed and not q.failsafe_bits for q in ds)
+    rig = Rig()
+    rig.health = 1
+    assert rig.tick(requests=[arm()]).request_results[0][2] == "estimate unhealthy"
 
 
 def test_thruster_failsafe_after_timeout():

@@ -41,7 +41,7 @@ def test_everything_applied_when_permitted():
     rep = apply_realtime(RealtimeSettings(fifo_priority=80, cpus=(1,), lock_memory=True), api=api)
     assert rep.ok and rep.applied == ("CPU affinity [1]", "SCHED_FIFO 80", "mlockall")
     assert ("sched_setscheduler", 0, 1, ("param", 80)) in api.calls
-    assert ("mlockall", 3) in api.calls
+    assert ("mlockall", 1) in api.calls  # MCL_CURRENT only (RealtimeSettings.lock_memory)
 
 
 def test_refusals_are_reported_not_raised():

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from rov_hil.contract.messages import ControlStatus, Estimate, SimTruth, ThrusterCommand
+from rov_hil.contract.messages import CONTRACT_VERSION, ControlStatus, Estimate, SimTruth, ThrusterCommand
 from rov_hil.control.reference import ReferenceSample
 from rov_hil.runtime.inputs import TickOutput
 from rov_hil.runtime.loop_stats import LoopSample
@@ -47,7 +47,7 @@ def test_round_trip_is_exact_and_indexed(tmp_path):
     log = read_log(path)
     assert log.complete
     assert {topic: len(rows) for topic, rows in log.rows.items()} == {topic: n for topic in TOPICS}
-    assert log.metadata["rov_hil"] == {"contract_version": "1", "vehicle": "bluerov2_heavy", "rate_hz": "200"}
+    assert log.metadata["rov_hil"] == {"contract_version": str(CONTRACT_VERSION), "vehicle": "bluerov2_heavy", "rate_hz": "200"}
     est = log.column("/state/estimate", "eta")
     expected = np.array([tick_output(k, 0.0).estimate.eta for k in range(n)])
     assert np.array_equal(est, expected)  # JSON floats round-trip bit for bit
@@ -173,3 +173,14 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path):
     last_t = loop[-1]["t"]
     assert killed_at - last_t <= 1.0, f"lost {killed_at - last_t:.3f} s before the kill"
     assert len(loop) >= 200  # the child really ran for more than a second
+
+
+def test_writer_thread_takes_its_own_fifo_priority(tmp_path):
+    """The writer thread sets SCHED_FIFO on itself (below the loop's); a refusal is reported, never raised."""
+    with FlightRecorder(tmp_path / "f.mcap", fifo_priority=30) as rec:
+        assert rec.record_tick(0.0, tick_output(0, 0.0))
+    rep = rec.realtime_report
+    assert rep is not None and len(rep.applied) + len(rep.refused) == 1
+    assert rep.applied == ("SCHED_FIFO 30",) or rep.refused[0].startswith("SCHED_FIFO 30: ")
+    with FlightRecorder(tmp_path / "g.mcap") as plain:
+        assert plain.realtime_report is None  # nothing asked, nothing done

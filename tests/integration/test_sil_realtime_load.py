@@ -1,0 +1,108 @@
+"""Real time on a busy host: ``rov-hil sil --realtime`` with a busy process on every CPU.
+
+On a vehicle computer that also runs video and a ground-station bridge a late sample is normal and a
+thrust dropout is not. With the loop test's real-time settings (SCHED_FIFO for every thread of both
+processes: Zenoh's I/O, then the loop, then the flight recorder; locked memory) and the
+degraded-estimate policy, what must hold
+on such a host is asserted: while the sensors are alive the armed vehicle never gets a neutral tick,
+every deadline is run or counted, and the vehicle keeps station. The default-suite run is short
+and armed from the start; the slow one is the acceptance run (armed in POSHOLD by a ground station
+for 25 s: misses ≤ 1 %, drift ≤ 5 cm). Their numbers are printed for ``docs/benchmarks.md``.
+"""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from mavlink_gcs import Gcs
+from rov_hil.jobs.sil import SilOptions, run_sil
+from rov_hil.runtime.timeseries import read_csv
+
+HOST = "127.0.0.1"
+POSHOLD = 16
+needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO and mlockall need root (or rtprio limits)")
+
+
+def granted(summary: dict) -> None:
+    """Every real-time setting of both processes was applied (the premise of these tests)."""
+    for group in ("process_settings", "realtime_settings"):
+        for node, rep in summary[group].items():
+            assert rep and not rep["refused"], (group, node, rep)
+    assert summary["recorder_settings"] and not summary["recorder_settings"]["refused"]
+
+
+@needs_root
+def test_armed_station_keeping_on_a_busy_host_never_goes_neutral(tmp_path, busy_cpus):
+    busy_cpus(os.cpu_count() or 2)
+    s = run_sil(SilOptions(scenario="station-keeping", duration=6.0, seed=3, realtime=True), tmp_path)
+    granted(s)
+    loop = s["loop"]
+    print(f"busy host, 6 s armed: misses {loop['overruns']}/{loop['deadlines']} ({loop['deadline_miss_pct']:.3f} %), "
+          f"lateness p99 {1e3 * loop['lateness_p99_s']:.3f} ms, compute p99 {1e3 * loop['compute_p99_s']:.3f} ms, "
+          f"degraded ticks {s['counters']['degraded_ticks']}")
+    assert loop["ticks"] + loop["skipped"] == loop["deadlines"] == 1201  # every deadline run or counted
+    assert s["neutral_while_armed"] == 0 and s["counters"]["unhealthy_ticks"] == 0  # sensors alive: never neutral
+    ts = read_csv(tmp_path / "timeseries.csv")
+    assert np.all(ts["armed"] == 1) and np.all(ts["health"] != 2)
+    drift = np.sqrt(ts["x"] ** 2 + ts["y"] ** 2 + ts["z"] ** 2)
+    assert drift.max() <= 0.05, drift.max()  # station kept (started at the origin)
+
+
+@pytest.mark.slow
+@needs_root
+def test_poshold_from_a_ground_station_on_a_busy_host(tmp_path, busy_cpus, mavutil):
+    """25 s armed in POSHOLD, two busy processes: 0 neutral ticks, misses ≤ 1 %, drift ≤ 5 cm."""
+    busy_cpus(2)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind((HOST, 0))
+        port = sock.getsockname()[1]
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "rov_hil", "sil", "--realtime", "--scenario", "station-keeping", "--duration", "34",
+            "--no-plots", "--gcs", f"udpin:{HOST}:{port}", "--out", str(out)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    gcs = Gcs(mavutil, port)
+    try:
+        assert gcs.wait(lambda g: g.received("HEARTBEAT"), 60.0), "the vehicle never sent a heartbeat"
+        time.sleep(1.0)
+        gcs.set_mode(POSHOLD)
+        armed = False
+        for _ in range(20):  # arming waits for an ok estimate; a ground station asks again
+            gcs.arm()
+            armed = gcs.wait(lambda g: any(h.base_mode & 128 for h in g.received("HEARTBEAT")[-3:]), 1.0)
+            if armed:
+                break
+        assert armed, [m.text for m in gcs.received("STATUSTEXT")][-5:]
+        time.sleep(25.0)
+        gcs.arm(0)
+        time.sleep(1.0)
+        stdout, _ = proc.communicate(timeout=120)
+    finally:
+        gcs.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert proc.returncode == 0, stdout
+    s = json.loads((out / "summary.json").read_text())
+    granted(s)
+    ts = read_csv(out / "timeseries.csv")
+    on = np.flatnonzero(ts["armed"] == 1)
+    first, last = on[0], on[-1]
+    span = slice(first, last + 1)
+    p = np.column_stack([ts["x"], ts["y"], ts["z"]])
+    drift = float(np.linalg.norm(p[span] - p[first], axis=1).max())
+    loop = s["loop"]
+    print(f"busy host, POSHOLD {ts['t'][last] - ts['t'][first]:.1f} s: neutral ticks while armed "
+          f"{s['neutral_while_armed']}, misses {loop['overruns']}/{loop['deadlines']} "
+          f"({loop['deadline_miss_pct']:.3f} %), lateness p99 {1e3 * loop['lateness_p99_s']:.3f} ms, "
+          f"compute p99 {1e3 * loop['compute_p99_s']:.3f} ms, drift {100 * drift:.2f} cm, "
+          f"degraded ticks {s['counters']['degraded_ticks']}")
+    assert ts["t"][last] - ts["t"][first] >= 24.0
+    assert s["neutral_while_armed"] == 0 and np.all(ts["armed"][span] == 1)
+    assert loop["deadline_miss_pct"] <= 1.0
+    assert drift <= 0.05
