@@ -1,12 +1,31 @@
-"""Every Zenoh key expression of the stack, in one place (DESIGN §9).
+"""Every Zenoh key expression of the stack, in one place, and the key of each payload type.
 
 Concrete keys are for publishing; the ``*_ALL`` wildcards are for listening. ``vehicle`` is the
-vehicle id (one path segment: letters, digits, ``_`` and ``-``).
+vehicle id (one path segment: letters, digits, ``_`` and ``-``). :data:`PAYLOAD_KEYS` is the one
+table of which payload goes on which key: publishers and the mailbox's channels take it from
+:func:`key_for`.
 """
 
 from __future__ import annotations
 
 import re
+from typing import Callable
+
+from rov_hil.contract.messages import (
+    ArmJoints,
+    ControlStatus,
+    DepthSample,
+    Estimate,
+    ImuSample,
+    OperatorInput,
+    OperatorRequest,
+    Payload,
+    Setpoint,
+    SimClock,
+    SimTruth,
+    ThrusterCommand,
+    ThrusterStatus,
+)
 
 ROOT = "rov"
 _ID = re.compile(r"^[A-Za-z0-9_\-]+$")
@@ -93,3 +112,28 @@ def alive_all(vehicle: str) -> str:
 def vehicle_all(vehicle: str) -> str:
     """Wildcard over every key of one vehicle (recorders, bridges)."""
     return f"{_v(vehicle)}/**"
+
+
+#: The key each payload type is published on.
+PAYLOAD_KEYS: dict[type[Payload], Callable[[str], str]] = {
+    ArmJoints: sensor_arm,
+    ImuSample: sensor_imu,
+    DepthSample: sensor_depth,
+    ThrusterCommand: thrusters_cmd,
+    ThrusterStatus: thrusters_status,
+    Estimate: state_estimate,
+    ControlStatus: control_status,
+    OperatorInput: operator_input,
+    OperatorRequest: operator_request,
+    Setpoint: setpoint,
+    SimClock: sim_clock,
+    SimTruth: sim_truth,
+}
+
+
+def key_for(payload_type: type[Payload], vehicle: str) -> str:
+    """The concrete key a payload type is published on for ``vehicle``."""
+    try:
+        return PAYLOAD_KEYS[payload_type](vehicle)
+    except KeyError:
+        raise TypeError(f"no key for payload type {payload_type.__name__}") from None

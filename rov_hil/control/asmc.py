@@ -41,21 +41,21 @@ class ASMCState:
     rho: np.ndarray
 
 
-def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) -> np.ndarray:
+def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) -> tuple[float, float, float]:
     """dρ̂/dt of eq. 21 (sign per ``gains.adaptation_sign``) with dead zone, leakage and anti-windup.
 
-    Pure function: the caller integrates and projects.
+    Pure function on plain floats (:meth:`ASMC.update` calls it every tick); the caller integrates
+    and projects.
     """
-    phi = np.asarray(phi, dtype=float)
-    rho = np.asarray(rho, dtype=float)
     if s_norm < gains.dead_zone:
-        rate = np.zeros(3)
+        rate = (0.0, 0.0, 0.0)
     else:
-        rate = gains.adaptation_sign * s_norm * phi / gains.adapt_gain_inv  # ±c_i⁻¹ ‖s‖ φ_i
-    if gains.leakage > 0.0:
-        rate = rate - gains.leakage * (rho - gains.rho_initial)  # σ-modification
+        sg = gains.adaptation_sign * s_norm
+        rate = tuple(sg * f * ci for f, ci in zip(phi, gains.adapt_rate_gain))  # ±c_i⁻¹ ‖s‖ φ_i
+    if gains.leakage > 0.0:  # σ-modification
+        rate = tuple(r - gains.leakage * (x - x0) for r, x, x0 in zip(rate, rho, gains.rho_initial.tolist()))
     if saturated and gains.freeze_when_saturated:
-        rate = np.minimum(rate, 0.0)  # never grow while the thrusters cannot deliver
+        rate = tuple(min(r, 0.0) for r in rate)  # never grow while the thrusters cannot deliver
     return rate
 
 
@@ -96,9 +96,7 @@ class ASMC:
         self._kpd = g.k_pd.tolist()
         self._c = g.sat_slope.tolist()
         self._w = g.axis_scale.tolist()
-        self._cinv = (1.0 / g.adapt_gain_inv).tolist()
         self._rmax = g.rho_max.tolist()
-        self._rho0 = g.rho_initial.tolist()
         if hasattr(self, "_rho"):
             self.state.rho = project(self._rho, g.rho_max)  # ρ̂ is kept, within the new bounds
             self._rho = self.state.rho.tolist()
@@ -121,16 +119,7 @@ class ASMC:
         fb = [-kp * si - k * wi * _TWO_OVER_PI * atan(ci * si) for kp, si, wi, ci in zip(self._kpd, s, self._w, self._c)]
         tau_v = [a + b for a, b in zip(st.tau_cont_v, st.jt(fb))]  # τ_v = Jᵀ(τ_cont + fb)
         # dρ̂_i/dt = ±c_i⁻¹ ‖s‖ φ_i with dead zone, leakage, anti-windup; then projection
-        phi = (1.0, e_norm, ed_norm)
-        if s_norm < g.dead_zone:
-            rate = [0.0, 0.0, 0.0]
-        else:
-            sg = g.adaptation_sign * s_norm
-            rate = [sg * f * ci for f, ci in zip(phi, self._cinv)]
-        if g.leakage > 0.0:
-            rate = [r - g.leakage * (x - x0) for r, x, x0 in zip(rate, rho, self._rho0)]
-        if saturated and g.freeze_when_saturated:
-            rate = [min(r, 0.0) for r in rate]
+        rate = adaptation_rate(g, s_norm, (1.0, e_norm, ed_norm), rho, saturated)
         self._rho = [min(max(x + dt * r, 0.0), m) for x, r, m in zip(rho, rate, self._rmax)]
         self.state.rho = np.array(self._rho)
         return ControlOutput(tau_v=np.array(tau_v), tau=None, s=np.array(s), rho=self.state.rho.copy())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -55,6 +56,11 @@ class ASMCGains:
             raise ConfigError(f"asmc adaptation_sign must be +1 or -1, got {self.adaptation_sign!r}")
         if np.any(self.rho_initial < 0) or np.any(self.rho_initial > self.rho_max):
             raise ConfigError(f"asmc rho_initial {self.rho_initial} must lie in [0, rho_max={self.rho_max}]")
+
+    @cached_property
+    def adapt_rate_gain(self) -> tuple[float, float, float]:
+        """c_i⁻¹ of eq. 21 as plain floats (the adaptation law runs every tick)."""
+        return tuple((1.0 / self.adapt_gain_inv).tolist())
 
     @classmethod
     def from_section(cls, sec: Section) -> "ASMCGains":

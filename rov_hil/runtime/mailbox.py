@@ -38,7 +38,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, fields
 from typing import Iterable
 
-from rov_hil.contract import keys
+from rov_hil.contract.keys import key_for
 from rov_hil.contract.messages import (
     CONTRACT_VERSION,
     ArmJoints,
@@ -418,21 +418,21 @@ def vehicle_channels(vehicle: str, *, sensor_max_age: float = 0.1, ring_depth: i
 
     Operator keys come from topside over another host's clock: no age checks on them.
     """
-    a, d = sensor_max_age, ring_depth
-    chans = [
-        Channel("arm", keys.sensor_arm(vehicle), ArmJoints, d, a, a),
-        Channel("imu", keys.sensor_imu(vehicle), ImuSample, d, a, a),
-        Channel("depth", keys.sensor_depth(vehicle), DepthSample, d, a, a),
-        Channel("thruster_status", keys.thrusters_status(vehicle), ThrusterStatus, 1, a, a),
-        Channel("operator_input", keys.operator_input(vehicle), OperatorInput, d),
-        Channel("operator_requests", keys.operator_request(vehicle), OperatorRequest, d),
-        Channel("setpoint", keys.setpoint(vehicle), Setpoint, 1),
+    a, d, inf = sensor_max_age, ring_depth, math.inf
+    spec = [  # (Inputs field, payload, depth, max_age, max_future); the key is the payload's
+        ("arm", ArmJoints, d, a, a),
+        ("imu", ImuSample, d, a, a),
+        ("depth", DepthSample, d, a, a),
+        ("thruster_status", ThrusterStatus, 1, a, a),
+        ("operator_input", OperatorInput, d, inf, inf),
+        ("operator_requests", OperatorRequest, d, inf, inf),
+        ("setpoint", Setpoint, 1, inf, inf),
     ]
     if truth:
-        chans.append(Channel("truth", keys.sim_truth(vehicle), SimTruth, 1, a, a))
+        spec.append(("truth", SimTruth, 1, a, a))
     if clock:
-        chans.append(Channel("clock", keys.sim_clock(vehicle), SimClock, 8))
-    return chans
+        spec.append(("clock", SimClock, 8, inf, inf))
+    return [Channel(name, key_for(tp, vehicle), tp, depth, age, future) for name, tp, depth, age, future in spec]
 
 
 def simulator_channels(vehicle: str, *, depth: int = 8) -> list[Channel]:
@@ -440,4 +440,4 @@ def simulator_channels(vehicle: str, *, depth: int = 8) -> list[Channel]:
 
     No age check here: the simulated ESCs apply their own command timeout to the newest command.
     """
-    return [Channel("command", keys.thrusters_cmd(vehicle), ThrusterCommand, depth)]
+    return [Channel("command", key_for(ThrusterCommand, vehicle), ThrusterCommand, depth)]

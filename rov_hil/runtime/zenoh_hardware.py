@@ -48,16 +48,14 @@ import numpy as np
 import zenoh
 
 from rov_hil.contract import keys
+from rov_hil.contract.keys import key_for
 from rov_hil.contract.messages import (
     ArmJoints,
     ControlStatus,
     DepthSample,
     Estimate,
     ImuSample,
-    OperatorInput,
-    OperatorRequest,
     Payload,
-    Setpoint,
     SimClock,
     SimTruth,
     ThrusterCommand,
@@ -67,31 +65,6 @@ from rov_hil.runtime.inputs import Inputs
 from rov_hil.runtime.lockstep import LockstepFollower, LockstepLeader
 from rov_hil.runtime.mailbox import Channel, Mailbox, simulator_channels, vehicle_channels
 from rov_hil.runtime.zenoh_session import ContractPublisher
-
-#: The key each payload type is published on.
-PAYLOAD_KEYS: dict[type[Payload], Callable[[str], str]] = {
-    ArmJoints: keys.sensor_arm,
-    ImuSample: keys.sensor_imu,
-    DepthSample: keys.sensor_depth,
-    ThrusterCommand: keys.thrusters_cmd,
-    ThrusterStatus: keys.thrusters_status,
-    Estimate: keys.state_estimate,
-    ControlStatus: keys.control_status,
-    OperatorInput: keys.operator_input,
-    OperatorRequest: keys.operator_request,
-    Setpoint: keys.setpoint,
-    SimClock: keys.sim_clock,
-    SimTruth: keys.sim_truth,
-}
-
-
-def key_for(payload_type: type[Payload], vehicle: str) -> str:
-    """The concrete key a payload type is published on for ``vehicle``."""
-    try:
-        return PAYLOAD_KEYS[payload_type](vehicle)
-    except KeyError:
-        raise TypeError(f"no key for payload type {payload_type.__name__}") from None
-
 
 class Outbox:
     """Declared publishers of one vehicle, one per payload type.

@@ -57,15 +57,36 @@ def test_adaptation_law_signs():
 def test_dead_zone_leakage_and_freeze():
     phi = np.array([1.0, 0.2, 0.3])
     g = gains(dead_zone=0.5)
-    assert np.all(adaptation_rate(g, 0.4, phi, g.rho_initial, False) == 0.0)
+    assert np.all(np.asarray(adaptation_rate(g, 0.4, phi, g.rho_initial, False)) == 0.0)
     g = gains(leakage=0.1)
     rho = np.array([5.0, 0.5, 0.0])
     rate = adaptation_rate(g, 0.0, phi, rho, False)
     np.testing.assert_allclose(rate, [-0.4, 0.0, 0.0])  # −σ(ρ̂ − ρ̂_initial)
     g = gains(freeze_when_saturated=True)
-    assert np.all(adaptation_rate(g, 1.0, phi, g.rho_initial, True) <= 0.0)
+    assert np.all(np.asarray(adaptation_rate(g, 1.0, phi, g.rho_initial, True)) <= 0.0)
     g = gains(freeze_when_saturated=False)
-    assert np.all(adaptation_rate(g, 1.0, phi, g.rho_initial, True) > 0.0)
+    assert np.all(np.asarray(adaptation_rate(g, 1.0, phi, g.rho_initial, True)) > 0.0)
+
+
+def test_update_integrates_the_law_tested_above(vehicle, rng, monkeypatch):
+    """ASMC.update steps ρ̂ by exactly adaptation_rate (explicit Euler), then projects."""
+    import rov_hil.control.asmc as asmc
+
+    calls = []
+    law = asmc.adaptation_rate
+    monkeypatch.setattr(asmc, "adaptation_rate", lambda *a: calls.append(a) or law(*a))
+    c = make_controller("asmc", vehicle)
+    ref = make_reference("circle")
+    for k in range(5):
+        rho0 = c.rho
+        eta, nu = rng.normal(0, 0.3, 6), rng.normal(0, 0.2, 6)
+        out = c.update(0.01 * k, 0.005, eta, nu, ref.sample(0.01 * k), saturated=bool(k % 2))
+        g, s_norm, phi, rho, saturated = calls[-1]
+        assert g is c.gains and rho == rho0.tolist() and saturated == bool(k % 2)
+        assert s_norm == pytest.approx(np.linalg.norm(out.s), rel=1e-12) and phi[0] == 1.0
+        np.testing.assert_array_equal(out.rho, project(rho0 + 0.005 * np.asarray(law(g, s_norm, phi, rho, saturated)),
+                                                       g.rho_max))
+    assert len(calls) == 5
 
 
 def test_projection_bounds():
