@@ -172,7 +172,7 @@ def bench_traffic(seconds: float) -> None:
 
 
 def bench_arm_encoding() -> None:
-    """DESIGN §10: pose error of 14-bit counts (rovhil.ArmJointCounts) vs float16 (actuator.Status).
+    """Pose error of 14-bit counts (rovhil.ArmJointCounts) vs float16 (actuator.Status).
 
     Both start from the same 14-bit encoder reading; the standard message then rounds it to float16.
     """

@@ -1,4 +1,4 @@
-"""Benchmarks of the Core issue: ASMC + allocation step, plant RK4 step, in-process real-time factor.
+"""Benchmarks of the core: ASMC + allocation step, plant RK4 step, in-process real-time factor.
 
 Run:  python bench/bench_core.py [--quick]
 

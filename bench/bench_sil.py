@@ -22,7 +22,7 @@ Usage::
 
     python bench/bench_sil.py [--duration 60] [--estimator ekf] [--sweep] [--out DIR]
 
-The 60 s real-time run is the acceptance run of issue 4 (misses ≤ 0.1 %, p99 lateness ≤ 0.5 ms).
+The 60 s real-time run is the loop test's timing acceptance run (misses ≤ 0.1 %, p99 lateness ≤ 0.5 ms).
 Each run is bounded by the launcher and its children are reaped by pid.
 """
 

@@ -1,4 +1,4 @@
-"""Hardware drivers: real protocols ↔ the payload contract of :mod:`rov_hil.contract` (DESIGN §2, §10, §11).
+"""Hardware drivers: real protocols ↔ the payload contract of :mod:`rov_hil.contract`.
 
 Every thruster bus driver has the same lifecycle (shaped like a ros2_control hardware interface) and
 takes time as an argument; none of its loop methods blocks on I/O::

@@ -1,4 +1,4 @@
-"""The simulated vehicle as a node on the Zenoh bus (DESIGN §13, issue 4 items 3, 4, 7).
+"""The simulated vehicle as a node on the Zenoh bus.
 
 :class:`SimulatorNode` wraps the in-process simulator (:func:`firmware_sim.inprocess.create`) and a
 *link*, the simulator's end of the contract: it publishes what ``sim.read`` returns (sensor keys,
@@ -56,7 +56,7 @@ def trace_columns(n: int = 8) -> list[str]:
 
 
 class EscWatchdog:
-    """The simulated ESCs' command timeout (DESIGN §10, §13).
+    """The simulated ESCs' command timeout.
 
     The newest command received is applied while it is younger than ``timeout``; from the first
     step at which its age reaches ``timeout`` the output is neutral until the next command.

@@ -1,6 +1,6 @@
 """Truth plant of the simulated vehicle: Fossen 6-DOF rigid body in water, integrated by RK4.
 
-    M ν̇ + C(ν) ν + D(ν) ν + g(η) + d(t) = τ_v = B u,    η̇ = J(η) ν        (DESIGN §4, paper eq. 1)
+    M ν̇ + C(ν) ν + D(ν) ν + g(η) + d(t) = τ_v = B u,    η̇ = J(η) ν        (paper eq. 1)
 
 RK4 (Butcher's classical tableau, as :func:`firmware_sim.integrate.rk4_step`) runs on plain floats;
 the generic numpy version is the cross-check in the tests.

@@ -1,4 +1,4 @@
-"""Simulated sensors: passive-arm encoders, IMU and depth, each at its own rate (DESIGN §7, §13).
+"""Simulated sensors: passive-arm encoders, IMU and depth, each at its own rate.
 
 The simulator calls :meth:`SensorSuite.sample` after every plant step with the true state; the suite
 returns the contract payloads (:class:`~rov_hil.contract.messages.ArmJoints`,
@@ -11,7 +11,7 @@ not match any sensor rate. A sample carries ``t_sample`` = its grid time and is 
 Models (noise numbers from ``[sensors.*]``, see :mod:`rov_hil.estimation.specs`):
 
 * arm: q = IK(η) (warm-started), q_m = wrap(Δ · round((q + n_q) / Δ)), Δ = 2π / 2**bits, n_q ~ N(0, σ_q²);
-* IMU: ω_m = ω + b_g + n_g, f_m = v̇ + ω × v − Rᵀ g_n + b_a + n_a, g_n = [0, 0, g] (DESIGN §7);
+* IMU: ω_m = ω + b_g + n_g, f_m = v̇ + ω × v − Rᵀ g_n + b_a + n_a, g_n = [0, 0, g];
   per-sample white noise σ = N √f_s, biases b ← b + K √Δt · N(0, 1) from a turn-on value N(0, σ_b²);
 * depth: d = (p + R r_s)_z − z_surface + n_d.
 
@@ -40,7 +40,7 @@ SENSORS = ("arm", "imu", "depth")
 
 # --- pure measurement functions -------------------------------------------------------------
 def specific_force(eta, nu, nu_dot, g: float) -> np.ndarray:
-    """f = v̇ + ω × v − Rᵀ g_n with g_n = [0, 0, g] (DESIGN §7), body frame [m/s²].
+    """f = v̇ + ω × v − Rᵀ g_n with g_n = [0, 0, g], body frame [m/s²].
 
     Rᵀ g_n = g [−sin θ, cos θ sin φ, cos θ cos φ] (the third row of R, Fossen 2021 eq. 2.18).
     """

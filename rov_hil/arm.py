@@ -1,4 +1,4 @@
-"""Passive 6-joint serial arm: forward kinematics, its Jacobian and numeric inverse (DESIGN §7).
+"""Passive 6-joint serial arm: forward kinematics, its Jacobian and numeric inverse.
 
 The arm's base is fixed on the structure at a known earth-fixed pose; its tip holds the vehicle at a
 known mount. Joint encoders therefore measure the full vehicle pose η = [x, y, z, φ, θ, ψ].

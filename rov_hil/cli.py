@@ -37,7 +37,7 @@ def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
     p.add_argument("--duration", type=float, default=None, help="[s] default: 40 point-to-point, 60 circle/station")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--adaptation-sign", choices=("corrected", "paper"), default="corrected",
-                   help="eq. 21 as corrected (DESIGN §5) or as printed in the paper")
+                   help="eq. 21 as corrected or as printed in the paper")
     p.add_argument("--estimator", default="ekf", choices=("ekf", "ukf", "truth"),
                    help="Kalman filter on the simulated arm, IMU and depth sensors (default ekf), or the true state")
     p.add_argument("--conditions", default="paper", help="config/sim/<name>.toml or a path (paper, ideal)")

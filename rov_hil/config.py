@@ -1,4 +1,4 @@
-"""Configuration loading: TOML files in ``config/`` → validated dataclasses (DESIGN §2).
+"""Configuration loading: TOML files in ``config/`` → validated dataclasses.
 
 Every value has its unit in its key or comment. Loading checks shape, finiteness and range and raises
 :class:`~rov_hil.errors.ConfigError` naming the dotted field and the offending value. Nothing is read
@@ -131,7 +131,7 @@ class Section:
 # --- the vehicle ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ThrusterLayout:
-    """Thruster geometry and type (DESIGN §6)."""
+    """Thruster geometry and type."""
 
     positions: np.ndarray  # (n, 3) [m] body frame
     axes: np.ndarray  # (n, 3) [-] unit axis of positive thrust

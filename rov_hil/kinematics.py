@@ -1,4 +1,4 @@
-"""Rigid-body kinematics in Fossen's notation (DESIGN §3, §4).
+"""Rigid-body kinematics in Fossen's notation.
 
 η = [x, y, z, φ, θ, ψ] in the earth-fixed NED frame {n}; ν = [u, v, w, p, q, r] in the body-fixed
 FRD frame {b}. All functions are pure and take plain arrays; none reads a clock or mutates its input.
@@ -21,7 +21,7 @@ COS_THETA_MIN = 1e-3
 
 
 def wrap_angle(a):
-    """Smallest signed angle, wrapped to (−π, π] (DESIGN §3). Works element-wise on arrays."""
+    """Smallest signed angle, wrapped to (−π, π]. Works element-wise on arrays."""
     w = np.mod(np.asarray(a, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
     # np.mod maps +π to −π; the convention here is (−π, π].
     w = np.where(w == -math.pi, math.pi, w)
@@ -137,7 +137,7 @@ def eta_dot(eta, nu) -> np.ndarray:
 
 
 def pose_error(eta, eta_d) -> np.ndarray:
-    """e = η − η_d with the three angle components wrapped to (−π, π] (DESIGN §3)."""
+    """e = η − η_d with the three angle components wrapped to (−π, π]."""
     e = np.asarray(eta, dtype=float) - np.asarray(eta_d, dtype=float)
     e[3:] = wrap_angle(e[3:])
     return e

@@ -1,4 +1,4 @@
-"""Fossen 6-DOF vehicle model: M ν̇ + C(ν) ν + D(ν) ν + g(η) = τ_v (DESIGN §4).
+"""Fossen 6-DOF vehicle model: M ν̇ + C(ν) ν + D(ν) ν + g(η) = τ_v.
 
 :class:`VehicleParams` holds the physical parameters (SI units); :class:`VehicleModel` precomputes
 the constant matrices and offers pure functions of (η, ν). The controller uses a *nominal* model;
@@ -86,7 +86,7 @@ def rigid_body_mass(p: VehicleParams) -> np.ndarray:
 
 
 def added_mass(p: VehicleParams) -> np.ndarray:
-    """M_A = diag of added-mass magnitudes (DESIGN §4)."""
+    """M_A = diag of added-mass magnitudes."""
     return np.diag(np.asarray(p.added_mass, dtype=float))
 
 
@@ -164,7 +164,7 @@ class VehicleModel:
 
     # --- body frame -------------------------------------------------------------------------
     def coriolis(self, nu) -> np.ndarray:
-        """C(ν) = C_RB(ν) + C_A(ν), each from its own mass matrix by m2c (DESIGN §4)."""
+        """C(ν) = C_RB(ν) + C_A(ν), each from its own mass matrix by m2c."""
         return m2c(self.M_rb, nu) + m2c(self.M_a, nu)
 
     def damping(self, nu) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""DroneCAN (UAVCAN v0) on python-can: the ESC, arm-encoder, IMU and depth-sensor bus (DESIGN §10).
+"""DroneCAN (UAVCAN v0) on python-can: the ESC, arm-encoder, IMU and depth-sensor bus.
 
 Modules, protocol first:
 

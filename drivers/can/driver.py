@@ -1,4 +1,4 @@
-"""DroneCAN thruster and sensor driver on any python-can interface (DESIGN §10).
+"""DroneCAN thruster and sensor driver on any python-can interface.
 
 Output of :meth:`DroneCanDriver.read`: the contract payloads :class:`~rov_hil.contract.messages.ArmJoints`
 (from the vendor message ``rovhil.ArmJointCounts``), :class:`~rov_hil.contract.messages.ImuSample`

@@ -1,1 +1,1 @@
-"""MAVLink drivers (DESIGN §11): the operator link to the topside GCS and the thruster I/O board."""
+"""MAVLink drivers: the operator link to the topside GCS and the thruster I/O board."""

@@ -1,7 +1,6 @@
 """MAVLink 2 operator link, shaped like ArduSub so QGroundControl and MAVProxy work unchanged.
 
-DESIGN §11 (operator link) and §12; issue 6. The link turns ground-station traffic into the
-contract payloads (:class:`~rov_hil.contract.messages.OperatorInput`, ``OperatorRequest``,
+The link turns ground-station traffic into the contract payloads (:class:`~rov_hil.contract.messages.OperatorInput`, ``OperatorRequest``,
 ``Setpoint``) and the control side's ``Estimate`` / ``ControlStatus`` / ``ThrusterCommand`` into
 telemetry. It never blocks and never reads a clock for control: the loop passes ``t`` in.
 
@@ -186,7 +185,7 @@ def parse_url(url: str) -> tuple[str, str, int]:
     """Split ``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` / ``udp:HOST:PORT`` (= udpin, as pymavlink)
     / ``tcp:HOST:PORT`` / ``tcpin:HOST:PORT`` into (kind, host, port).
 
-    Broadcast and multicast are refused (DESIGN §16).
+    Broadcast and multicast are refused.
     """
     parts = url.split(":")
     if len(parts) != 3 or parts[0] not in ("udpin", "udpout", "udp", "tcp", "tcpin"):

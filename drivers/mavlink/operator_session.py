@@ -1,4 +1,4 @@
-"""The operator link in the control loop: a control core with a ground station attached (issue 6).
+"""The operator link in the control loop: a control core with a ground station attached.
 
 :class:`OperatorSession` wraps a control core (anything with ``update(t, dt, inputs) -> TickOutput``,
 ``arm()``, ``disarm()``) and an :class:`~drivers.mavlink.operator_link.OperatorLink`. Each tick::
@@ -14,7 +14,7 @@ core. Everything else (``armed``, ``controller``, ``counters``, ``last``, ...) i
 loop adds its own timing to the status only after the tick, so the status the link sends carries
 the nominal period and the time from poll to allocation: SYS_STATUS reports that load.
 
-The core is duck-typed: drivers may use only the contract side of ``rov_hil`` (DESIGN §2). The
+The core is duck-typed: drivers may use only the contract side of ``rov_hil``. The
 ModeMachine-equipped core and the parameter table are assembled on the core's side
 (:func:`rov_hil.jobs.operator.make_operator_session`).
 """

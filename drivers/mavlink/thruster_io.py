@@ -1,4 +1,4 @@
-"""MAVLink 2 thruster I/O: eight thruster commands to a board that owns the ESC outputs (DESIGN §11).
+"""MAVLink 2 thruster I/O: eight thruster commands to a board that owns the ESC outputs.
 
 Two command forms, chosen by ``mode`` in ``[bus.mavlink]``:
 

@@ -1,4 +1,4 @@
-"""Thrust allocator: split a body wrench over the healthy thrusters within their limits (DESIGN §6).
+"""Thrust allocator: split a body wrench over the healthy thrusters within their limits.
 
 Unconstrained solution (Hoang & Kreuzer eq. 28, weighted): u = W⁻¹Bᵀ(B W⁻¹ Bᵀ)⁻¹ τ_v.
 

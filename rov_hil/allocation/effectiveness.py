@@ -1,4 +1,4 @@
-"""Thruster effectiveness matrix B: τ_v = B u (Hoang & Kreuzer eq. 3; DESIGN §6)."""
+"""Thruster effectiveness matrix B: τ_v = B u (Hoang & Kreuzer eq. 3)."""
 
 from __future__ import annotations
 

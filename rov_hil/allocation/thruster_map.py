@@ -1,4 +1,4 @@
-"""Static force ↔ command map of one thruster type, and the command encodings (DESIGN §6).
+"""Static force ↔ command map of one thruster type, and the command encodings.
 
 The map is a measured table PWM [µs] → thrust [N] (Blue Robotics T200 at 16 V by default), with the
 dead band (zero thrust around 1500 µs) and asymmetric forward/reverse limits it contains. All

@@ -1,4 +1,4 @@
-"""The message and key contract between nodes (DESIGN §9).
+"""The message and key contract between nodes.
 
 :mod:`rov_hil.contract.keys` holds every Zenoh key expression; :mod:`rov_hil.contract.messages` the
 typed, versioned payloads. Drivers and the simulator import only this package (and config/math

@@ -1,4 +1,4 @@
-"""Typed, versioned, compact payloads of the contract (DESIGN §9).
+"""Typed, versioned, compact payloads of the contract.
 
 Every payload is little-endian: a common header followed by the fixed-size body of its type::
 

@@ -1,2 +1,2 @@
 """Controllers and references: the adaptive sliding-mode controller of Hoang & Kreuzer (asmc), the
-fixed-gain SMC and PID baselines, reference trajectories and the operator modes (DESIGN §5, §12)."""
+fixed-gain SMC and PID baselines, reference trajectories and the operator modes."""

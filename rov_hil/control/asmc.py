@@ -4,7 +4,7 @@
     dρ̂_i/dt = + c_i⁻¹ ‖s‖ φ_i,   φ = (1, ‖e‖, ‖ė‖)                 (eq. 21, sign corrected)
     τ_v = Jᵀ τ                                                    (eq. 7)
 
-**Erratum (DESIGN §5).** The paper prints dρ̂_i/dt = −c_i⁻¹‖s‖φ_i. Working its proof through, the
+**Erratum.** The paper prints dρ̂_i/dt = −c_i⁻¹‖s‖φ_i. Working its proof through, the
 term that cancels Σ c_i ρ̃_i dρ̂_i/dt against −‖s‖ Σ ρ̃_i φ_i needs the **+** sign: the estimated
 bounds grow while the vehicle is off the surface. ``adaptation_sign=-1`` keeps the printed law for
 comparison; its estimates only shrink and the robust term vanishes.

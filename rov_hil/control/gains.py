@@ -17,7 +17,7 @@ def _vec6(sec: Section, key: str, positive: bool = True) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ASMCGains:
-    """Gains of the adaptive SMC (Hoang & Kreuzer eq. 10, 17-21; DESIGN §5 bounded adaptation).
+    """Gains of the adaptive SMC (Hoang & Kreuzer eq. 10, 17-21, with the bounded adaptation of docs/control.md).
 
     Attributes
     ----------
@@ -30,7 +30,7 @@ class ASMCGains:
     dead_zone : no adaptation while ‖s‖ < dead_zone
     leakage : σ of the σ-modification −σ(ρ̂ − ρ̂_initial) [1/s]; 0 = off
     freeze_when_saturated : no growth of ρ̂ while the allocator saturates (anti-windup)
-    adaptation_sign : +1 the corrected law (DESIGN §5 erratum), −1 the law as printed
+    adaptation_sign : +1 the corrected law (the erratum in asmc.py), −1 the law as printed
     axis_scale : (6,) weight W_r of the robust term per axis, τ_dis = −(ρ̂·φ) W_r sat(s). The paper
         uses one scalar bound for forces and moments alike (W_r = I); a moment-axis weight of the
         order of the lever arm [m] keeps N and N·m commensurate. Any W_r > 0 keeps the proof: it is

@@ -1,4 +1,4 @@
-"""Operator modes, arming and failsafes: a pure state machine with time passed in (DESIGN §12).
+"""Operator modes, arming and failsafes: a pure state machine with time passed in.
 
 Each control tick the core calls :func:`step` (or :meth:`ModeMachine.update`) with a
 :class:`TickInputs` and gets back a :class:`ModeDecision`: armed or not, the active mode, whether the
@@ -430,7 +430,7 @@ def _clip(x, lo, hi):
 
 
 def _wrap_angles(p: np.ndarray) -> np.ndarray:
-    """Copy of a 6-vector with its angle entries (3..5) wrapped to (−π, π] (DESIGN §3)."""
+    """Copy of a 6-vector with its angle entries (3..5) wrapped to (−π, π]."""
     out = np.array(p, dtype=float)
     for i in (3, 4, 5):
         a = math.remainder(out[i], 2.0 * math.pi)  # in [−π, π]

@@ -1,7 +1,7 @@
-"""Reference trajectories η_d(t) with consistent η̇_d(t), η̈_d(t) (DESIGN §14).
+"""Reference trajectories η_d(t) with consistent η̇_d(t), η̈_d(t).
 
 Each reference is a pure function of time. Angles are not wrapped inside a reference (ψ_d of the
-circle grows without bound); the controller wraps the *error* (DESIGN §3).
+circle grows without bound); the controller wraps the *error*.
 """
 
 from __future__ import annotations
@@ -109,7 +109,7 @@ class Circle:
 
 SCENARIOS = ("point-to-point", "circle", "station-keeping")
 
-#: default duration [s] per scenario (issue: ≥ 40 s point-to-point, ≥ 60 s circle)
+#: default duration [s] per scenario (≥ 40 s point-to-point, ≥ 60 s circle)
 DEFAULT_DURATION = {"point-to-point": 40.0, "circle": 60.0, "station-keeping": 60.0}
 
 

@@ -1,4 +1,4 @@
-"""State estimation: passive arm + IMU (+ depth) fused by a Kalman filter (DESIGN §7).
+"""State estimation: passive arm + IMU (+ depth) fused by a Kalman filter.
 
     est = make_estimator(vehicle_config, kind="ekf")
     state = est.step(t, arm, imu, depth)            # once per control tick

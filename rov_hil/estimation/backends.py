@@ -1,4 +1,4 @@
-"""Two filter cores on filterpy behind one small interface: EKF and UKF (DESIGN §7).
+"""Two filter cores on filterpy behind one small interface: EKF and UKF.
 
 Both share the process model of :mod:`rov_hil.estimation.process` and the measurement models of
 :mod:`rov_hil.estimation.measurements`; they differ only in how mean and covariance are carried

@@ -1,4 +1,4 @@
-"""The estimator the control loop calls once per tick: asynchronous multi-rate fusion (DESIGN §7).
+"""The estimator the control loop calls once per tick: asynchronous multi-rate fusion.
 
 Samples arrive in batches, each carrying the time it was sampled (``t_sample``), late by their
 sensor's latency. The filter therefore runs on a *fusion horizon* a fixed ``fusion_delay_s`` behind

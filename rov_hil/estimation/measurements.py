@@ -1,4 +1,4 @@
-"""Measurement models of the estimator: arm pose (through forward kinematics) and depth (DESIGN §7).
+"""Measurement models of the estimator: arm pose (through forward kinematics) and depth.
 
 Each model gives the predicted measurement h(x), its Jacobian H = ∂h/∂x, the measurement noise R and
 the residual (angles wrapped). The arm's six joint angles are turned into a pose measurement
@@ -57,7 +57,7 @@ def wrap(a: float) -> float:
 
 
 def pose_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
-    """y = z − h(x) with the three angle components wrapped to (−π, π] (DESIGN §3)."""
+    """y = z − h(x) with the three angle components wrapped to (−π, π]."""
     z0, z1, z2, z3, z4, z5 = np.asarray(z, dtype=float).tolist()
     h0, h1, h2, h3, h4, h5 = np.asarray(hx, dtype=float).tolist()
     return np.array([z0 - h0, z1 - h1, z2 - h2, wrap(z3 - h3), wrap(z4 - h4), wrap(z5 - h5)])

@@ -1,4 +1,4 @@
-"""IMU-driven process model of the estimator: strapdown kinematics with bias states (DESIGN §7).
+"""IMU-driven process model of the estimator: strapdown kinematics with bias states.
 
 State (15): x = [p_n (3), Θ (3), v_b (3), b_g (3), b_a (3)]
   p_n = [x, y, z]  position of CO in NED [m]
@@ -7,7 +7,7 @@ State (15): x = [p_n (3), Θ (3), v_b (3), b_g (3), b_a (3)]
   b_g, b_a         gyro [rad/s] and accelerometer [m/s²] biases
 
 The IMU measures ω_m = ω + b_g + n_g and f_m = v̇_b + ω×v_b − Rᵀ g_n + b_a + n_a with
-g_n = [0, 0, g] (DESIGN §7). Solving for the rates gives the continuous model
+g_n = [0, 0, g]. Solving for the rates gives the continuous model
 
     ṗ  = R(Θ) v_b                                     (Fossen 2021 eq. 2.40, linear part)
     Θ̇  = T_Θ(φ, θ) ω,              ω = ω_m − b_g − n_g    (Fossen 2021 eq. 2.28)

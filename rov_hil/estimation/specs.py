@@ -1,4 +1,4 @@
-"""Sensor specifications, read from the ``[sensors.*]`` tables of a vehicle config (DESIGN §7).
+"""Sensor specifications, read from the ``[sensors.*]`` tables of a vehicle config.
 
 One description per sensor, shared by the simulated sensors (``firmware_sim.sensors``) and by the
 estimator's noise models: a datasheet is what the filter designer tunes against. Missing tables or

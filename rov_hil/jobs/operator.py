@@ -1,9 +1,9 @@
-"""A ground station in the live control loop: the operator core, its link, a real-time runner (issue 6).
+"""A ground station in the live control loop: the operator core, its link, a real-time runner.
 
 Three pieces, for ``rov-hil sil --realtime --gcs URL`` and ``rov-hil run`` with a GCS:
 
 - :func:`make_operator_core` — a :class:`~rov_hil.runtime.core.ControlCore` with the mode machine
-  of an operator config (arming, modes, failsafes; DESIGN §12).
+  of an operator config (arming, modes, failsafes).
 - :func:`make_operator_session` — that core wrapped with the MAVLink operator link
   (:class:`drivers.mavlink.operator_session.OperatorSession`), serving the parameter table
   :func:`operator_parameters` (failsafe settings and the live controller gains). A loop that calls
@@ -12,7 +12,7 @@ Three pieces, for ``rov-hil sil --realtime --gcs URL`` and ``rov-hil run`` with 
   vehicle on a :class:`~rov_hil.runtime.clock.WallClock` (absolute deadlines), bounded in time,
   stoppable, recording the true pose, the commands, the mode and the arming per tick.
 
-The core never imports ``drivers`` statically (DESIGN §2, ``tests/unit/test_layering.py``): the link
+The core never imports ``drivers`` statically (``tests/unit/test_layering.py``): the link
 is loaded by name when a session is made, the CLI-level plugin pattern of
 :mod:`rov_hil.runtime.backends`.
 """

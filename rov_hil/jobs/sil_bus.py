@@ -1,6 +1,6 @@
 """``rov-hil sil --bus can|mavlink``: the real drivers in the loop against the simulated bus firmware.
 
-Two processes, lockstep (issue 5 items 3-4, DESIGN §10, §11, §13):
+Two processes, lockstep:
 
 * the **simulator** — :mod:`firmware_sim.bus_vehicle`, started as ``python -m firmware_sim.bus_vehicle``:
   truth plant, thrusters and sensors behind the simulated device firmware (eight DroneCAN ESC nodes,
@@ -22,7 +22,7 @@ The outputs are those of ``rov-hil sim`` (``timeseries.csv``, ``summary.json``, 
 frame of the simulated CAN bus in candump format, stamped with the simulation time of its tick.
 
 ``drivers`` and ``firmware_sim`` are imported lazily (:func:`importlib.import_module`): the core
-package never depends on them statically (DESIGN §2).
+package never depends on them statically.
 """
 
 from __future__ import annotations

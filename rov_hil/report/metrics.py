@@ -43,7 +43,7 @@ def thrust_columns(ts: dict) -> np.ndarray:
 
 def summarize(ts: dict, dt: float, pos_tol: float = 0.05, yaw_tol: float = math.radians(1.0),
               settle_from: float = 10.0) -> dict:
-    """The comparison metrics of issue 2 / 8 for one run.
+    """The comparison metrics of one run.
 
     Returns a dict of plain floats: time to reach 5 cm / 1°, RMS error after convergence, peak error
     after ``settle_from``, control effort ∫Σ|u_i|dt [N·s], chattering (total variation of u) [N],

@@ -1,1 +1,1 @@
-"""The runtime: clocks, the fixed-rate loop, the control core, recorders (DESIGN §8)."""
+"""The runtime: clocks, the fixed-rate loop, the control core, recorders."""

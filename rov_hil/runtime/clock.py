@@ -1,4 +1,4 @@
-"""Clocks that pace the loop (DESIGN §3, §8).
+"""Clocks that pace the loop.
 
 The loop asks its clock for the next tick and passes the tick's time to ``read``, ``update`` and
 ``write``; no component reads the wall clock itself. Two clocks share one interface, ``wait() ->

@@ -1,4 +1,4 @@
-"""What the loop hands the control core each tick, and what it gets back (DESIGN §8).
+"""What the loop hands the control core each tick, and what it gets back.
 
 The hardware side (in-process simulator, Zenoh mailboxes, drivers) collects everything that arrived
 since the previous tick into an :class:`Inputs`; the core answers with a :class:`TickOutput`. Both

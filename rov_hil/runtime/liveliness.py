@@ -1,4 +1,4 @@
-"""Liveliness tokens ``rov/{v}/alive/<node>`` and a watcher over them (DESIGN §9).
+"""Liveliness tokens ``rov/{v}/alive/<node>`` and a watcher over them.
 
 A node declares :class:`AliveToken` once its subscribers are declared, so a peer that sees the token
 also knows the node is listening. The token lives as long as the node's session: a clean shutdown

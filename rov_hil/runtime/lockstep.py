@@ -1,4 +1,4 @@
-"""The cross-process lockstep handshake between the simulated vehicle and the control node (DESIGN §8, §13).
+"""The cross-process lockstep handshake between the simulated vehicle and the control node.
 
 As in ArduPilot SITL and PX4 lockstep, the simulator owns time and advances only when the controller
 has answered. Per tick ``k`` at simulated time ``t_k = t0 + k·T``:

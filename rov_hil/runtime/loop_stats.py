@@ -1,4 +1,4 @@
-"""Loop timing statistics: period, lateness, compute time, overruns (DESIGN §8).
+"""Loop timing statistics: period, lateness, compute time, overruns.
 
 The loop records one sample per tick, :meth:`LoopStats.record`, with the :class:`~rov_hil.runtime.clock.Tick`
 the clock returned and the compute time it measured. Recording is O(1) into preallocated arrays; the

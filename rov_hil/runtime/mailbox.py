@@ -1,4 +1,4 @@
-"""Where Zenoh samples wait for the loop: a latest-value slot or a bounded ring per key (DESIGN §8).
+"""Where Zenoh samples wait for the loop: a latest-value slot or a bounded ring per key.
 
 Zenoh calls :meth:`Mailbox.on_sample` on its own thread. The callback does only bounded, non-blocking
 work: it looks the key up, decodes the contract payload (a ``struct.unpack``), checks the order

@@ -1,4 +1,4 @@
-"""The control node: one vehicle's fixed-rate loop on the Zenoh bus (DESIGN §8, issue 4 items 2, 6, 7).
+"""The control node: one vehicle's fixed-rate loop on the Zenoh bus.
 
 Per tick, the three calls of ros2_control and nothing else::
 

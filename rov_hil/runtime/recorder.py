@@ -1,4 +1,4 @@
-"""Flight recorder: every tick of the loop to an MCAP file (DESIGN §8, issue 4 item 6).
+"""Flight recorder: every tick of the loop to an MCAP file.
 
 Why MCAP
 --------

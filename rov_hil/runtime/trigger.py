@@ -1,4 +1,4 @@
-"""Sample-triggered ticks: start each period when its sensor sample has arrived (DESIGN §8).
+"""Sample-triggered ticks: start each period when its sensor sample has arrived.
 
 A plain :class:`~rov_hil.runtime.clock.WallClock` tick runs at its deadline. When the sensor samples
 of a period are published at that same deadline by another process (the simulator, a driver node),

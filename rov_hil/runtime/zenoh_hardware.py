@@ -1,4 +1,4 @@
-"""The vehicle over Zenoh, in the same shape as the in-process simulator (DESIGN §8, §9, §13).
+"""The vehicle over Zenoh, in the same shape as the in-process simulator.
 
 :class:`ZenohHardware` is what the control node's loop talks to: ``configure / activate /
 read(t, dt) -> Inputs / write(t, dt, command) / deactivate / shutdown``, exactly the calls of

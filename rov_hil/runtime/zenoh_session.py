@@ -1,4 +1,4 @@
-"""Opening a Zenoh session from configuration, with the stack's network rules as defaults (DESIGN §9, §16).
+"""Opening a Zenoh session from configuration, with the stack's network rules as defaults.
 
 Defaults
 --------
@@ -179,7 +179,7 @@ class ZenohSettings:
         if section.has("multicast_scouting") and section.raw("multicast_scouting") is not False:
             raise ConfigError(
                 f"{section.label}: {section.path}.multicast_scouting = {section.raw('multicast_scouting')!r}: "
-                "multicast scouting stays off (DESIGN §16)"
+                "multicast scouting stays off"
             )
         known = {"mode", "listen", "connect", "gossip_scouting", "loopback_only", "config_file",
                  "connect_retry_ms", "multicast_scouting"}
@@ -236,7 +236,7 @@ class ZenohSettings:
             if scouting_on is True:
                 raise ConfigError(
                     f"zenoh.config_file {self.config_file!r} switches multicast scouting on; "
-                    "it stays off (DESIGN §16)"
+                    "it stays off"
                 )
         else:
             cfg = zenoh.Config()

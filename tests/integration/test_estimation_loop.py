@@ -1,4 +1,4 @@
-"""The Estimation issue's closed-loop acceptance: the controller acts on the EKF's estimate of the
+"""The estimator's closed-loop acceptance: the controller acts on the EKF's estimate of the
 simulated arm, IMU and depth sensors (paper conditions)."""
 
 import math

@@ -1,4 +1,4 @@
-"""Ground stations fly the simulated vehicle in real time (issue 6 acceptance, DESIGN §11-12).
+"""Ground stations fly the simulated vehicle in real time.
 
 The control loop is the real one of ``rov-hil sil --realtime --gcs URL``
 (:class:`rov_hil.jobs.operator.RealtimeGcsRun`: OperatorSession = operator link + ControlCore with

@@ -1,4 +1,4 @@
-"""Closed-loop acceptance of the Core issue: the paper's experiments in-process, lockstep."""
+"""Closed-loop acceptance of the core: the paper's experiments in-process, lockstep."""
 
 import json
 import math

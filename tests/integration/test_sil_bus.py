@@ -1,4 +1,4 @@
-"""The drivers in the loop against the simulated bus firmware in another process (issue 5 acceptance).
+"""The drivers in the loop against the simulated bus firmware in another process.
 
 ``--bus can``: DroneCanDriver on python-can's slcan (``slcan_bulk``) through the simulator's pty,
 eight simulated ESC nodes, arm-encoder, IMU and pressure nodes. ``--bus mavlink``: MavlinkThrusterIO

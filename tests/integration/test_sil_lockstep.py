@@ -1,4 +1,4 @@
-"""``rov-hil sil`` in lockstep: two processes over Zenoh give the same run as ``rov-hil sim`` (issue 4).
+"""``rov-hil sil`` in lockstep: two processes over Zenoh give the same run as ``rov-hil sim``.
 
 The control node (``rov-hil run``) and the simulated vehicle (``rov-hil firmware-sim``) are separate
 processes on 127.0.0.1 with multicast scouting off; the true-state columns of their
@@ -63,7 +63,7 @@ def test_sil_lockstep_circle_equals_sim_and_is_faster_than_real_time(tmp_path, c
 
 @pytest.mark.slow
 def test_sil_lockstep_full_circle_equals_sim(tmp_path):
-    """The acceptance run of issue 4: the paper's 60 s circle."""
+    """The acceptance run: the paper's 60 s circle."""
     sim_out, sil_out = run_both(tmp_path, 60.0, seed=0)
     s = assert_same_run(sim_out, sil_out, 60.0)
     assert all(c["pass"] for c in s["acceptance"].values()), s["acceptance"]

@@ -1,9 +1,9 @@
-"""``rov-hil sil --realtime``: both processes on wall clocks with one epoch, 200 Hz (issue 4).
+"""``rov-hil sil --realtime``: both processes on wall clocks with one epoch, 200 Hz.
 
 The default-suite run is short and asserts what holds on a loaded two-core machine too: the run
 completes in real time, every deadline is accounted for, the statistics land in ``summary.json``
 and the circle is tracked closely. The acceptance run (60 s: deadline misses ≤ 0.1 %, p99
-lateness ≤ 0.5 ms, the Core issue's circle bounds) is marked slow; ``bench/bench_sil.py`` measures
+lateness ≤ 0.5 ms, the paper scenario's circle bounds) is marked slow; ``bench/bench_sil.py`` measures
 the same numbers and the latencies.
 """
 
@@ -76,7 +76,7 @@ def test_sil_realtime_short_run(tmp_path):
 
 @pytest.mark.slow
 def test_sil_realtime_acceptance_60s(tmp_path):
-    """Issue 4: 60 s at 200 Hz, deadline misses ≤ 0.1 %, p99 lateness ≤ 0.5 ms, circle within bounds."""
+    """The timing acceptance run: 60 s at 200 Hz, misses ≤ 0.1 %, p99 lateness ≤ 0.5 ms, circle within bounds."""
     _, s = run(tmp_path, 60.0)
     failed = {k: c for k, c in s["acceptance"].items() if not c["pass"]}
     assert not failed, failed

@@ -1,4 +1,4 @@
-"""Passive arm: forward kinematics, Jacobians, inverse kinematics, degenerate geometry (DESIGN §7)."""
+"""Passive arm: forward kinematics, Jacobians, inverse kinematics, degenerate geometry."""
 
 from __future__ import annotations
 

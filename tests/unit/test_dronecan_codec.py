@@ -1,4 +1,4 @@
-"""The hand codec of drivers.can is byte-identical to the dronecan reference codec (DESIGN §10)."""
+"""The hand codec of drivers.can is byte-identical to the dronecan reference codec."""
 
 import math
 import struct

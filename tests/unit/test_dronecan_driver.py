@@ -246,7 +246,7 @@ def test_encoder_counts_round_trip_within_half_a_count():
 
 
 def test_vendor_counts_resolve_five_times_finer_than_float16_actuator_status():
-    """DESIGN §10: what the standard actuator.Status (float16 position) would cost near ±π."""
+    """What the standard actuator.Status (float16 position) would cost near ±π."""
     q = np.linspace(-math.pi, math.pi, 20001)
     err16 = np.abs(q.astype(np.float16).astype(float) - q)
     counts = counts_to_angles(angles_to_counts(q, (0,), (1,)), (0,), (1,))

@@ -1,4 +1,4 @@
-"""Estimator: process and measurement models, fusion, consistency, health, degradation (DESIGN §7)."""
+"""Estimator: process and measurement models, fusion, consistency, health, degradation."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Import directions of DESIGN §2, checked on the source (a cheap import-linter)."""
+"""Import directions between the packages, checked on the source (a cheap import-linter)."""
 
 import ast
 import pathlib

@@ -1,4 +1,4 @@
-"""Mode / arming / failsafe state machine (rov_hil.control.modes; DESIGN §12, issue 6)."""
+"""Mode / arming / failsafe state machine (rov_hil.control.modes)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""MAVLink operator link against real clients over loopback UDP (drivers.mavlink.operator_link; issue 6).
+"""MAVLink operator link against real clients over loopback UDP (drivers.mavlink.operator_link).
 
 A plain pymavlink client plays the ground station in most tests; MAVProxy itself drives the link in
 the tests at the end. No control loop is needed: the mode machine of rov_hil.control.modes stands

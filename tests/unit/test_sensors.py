@@ -1,4 +1,4 @@
-"""Simulated sensors: models, rates, time stamps, seeding, faults (DESIGN §7, §13)."""
+"""Simulated sensors: models, rates, time stamps, seeding, faults."""
 
 from __future__ import annotations
 
