@@ -1,4 +1,4 @@
-"""One test body over every thruster bus backend (python-can's Back2Back pattern, STYLE.md).
+"""One test body over every thruster bus backend (the Back2Back pattern of python-can).
 
 CAN: python-can virtual (hand codec and dronecan codec in the simulated firmware), the emulated slcan
 adapter on a pty, socketcan vcan0 where the kernel has it. MAVLink: UDP loopback and a serial pty,
