@@ -7,7 +7,7 @@ telemetry. It never blocks and never reads a clock for control: the loop passes 
 Per tick the loop calls::
 
     inputs, requests, setpoint, gcs_heartbeat_t = link.poll(t)
-    decision = modes.update(...)          # mode logic (rov_hil.control.modes), control, allocation
+    decision = modes.update(...)          # mode logic (rov_hil.supervisor), control, allocation
     link.acknowledge(t, decision.request_results)
     link.send_telemetry(t, estimate, status, command, decision.events)
 
@@ -351,7 +351,7 @@ class _SecureMAVLink(mavlink.MAVLink):
 
 # --- the parameter table --------------------------------------------------------------------
 class ParameterLike(Protocol):
-    """What the control side provides per parameter (e.g. ``rov_hil.control.modes.TunableParameter``)."""
+    """What the control side provides per parameter (e.g. ``rov_hil.control.parameters.TunableParameter``)."""
 
     name: str
     value: float

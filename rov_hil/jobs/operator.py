@@ -38,16 +38,17 @@ _NO_STICKS = np.full(4, np.nan)
 
 # --- the core and its parameter table ---------------------------------------------------------
 def operator_parameters(core) -> list:
-    """The parameter table served over MAVLink: ``core.modes.parameters()`` + the controller gains.
+    """The parameter table served over MAVLink: the supervisor's settings + the controller gains.
 
     A PARAM_SET of a gain calls the controller's ``set_gains`` at once (its state is kept); the
     ranges of :mod:`rov_hil.control.parameters` are enforced by the link.
     """
     from rov_hil.control.parameters import TABLES, controller_parameters  # noqa: PLC0415
+    from rov_hil.supervisor import mode_parameters  # noqa: PLC0415
 
     if core.modes is None:
         raise ConfigError("operator parameters need a control core with a mode machine (core.modes is None)")
-    table = list(core.modes.parameters())
+    table = mode_parameters(core.modes)
     if getattr(core.controller, "name", None) in TABLES:
         table += controller_parameters(core.controller)
     return table
@@ -67,7 +68,7 @@ def make_operator_core(vehicle_config: VehicleConfig, controller, reference, est
     trajectory_factory : callable(start_eta) -> reference, optional
         What AUTO follows, started where the vehicle is at mode entry (default: hold there).
     """
-    from rov_hil.control.modes import ModeMachine, load_operator_config  # noqa: PLC0415
+    from rov_hil.supervisor import ModeMachine, load_operator_config  # noqa: PLC0415
     from rov_hil.runtime.core import ControlCore  # noqa: PLC0415
 
     machine = ModeMachine.from_config(load_operator_config(operator_config))
@@ -101,7 +102,7 @@ def make_operator_session(core, gcs_url: str | None = None, operator_config: str
         address cannot be bound.
     """
     if core.modes is None:
-        from rov_hil.control.modes import ModeMachine, load_operator_config  # noqa: PLC0415
+        from rov_hil.supervisor import ModeMachine, load_operator_config  # noqa: PLC0415
 
         core.modes = ModeMachine.from_config(load_operator_config(operator_config))
     link_mod = importlib.import_module(LINK_MODULE)
@@ -134,7 +135,7 @@ class GcsRunResult:
     mode : (N,) int array
         [-] ArduSub custom-mode number after the tick.
     failsafe : (N,) int array
-        [-] failsafe bits (``rov_hil.control.modes.Failsafe``).
+        [-] failsafe bits (``rov_hil.supervisor.Failsafe``).
     requests : (N,) int array
         [-] operator requests the link delivered to this tick.
     lateness : (N,) array

@@ -102,7 +102,7 @@ def build_core(cfg, vehicle, rate_hz: float, *, wall: bool):
     reference = make_reference(cfg.scenario, start=eta0)
     modes = trajectory = None
     if cfg.operator:
-        from rov_hil.control.modes import ModeMachine, load_operator_config  # noqa: PLC0415
+        from rov_hil.supervisor import ModeMachine, load_operator_config  # noqa: PLC0415
 
         modes = ModeMachine.from_config(load_operator_config(cfg.operator))
 

@@ -12,8 +12,8 @@ lives here, in one place:
 * a non-finite or failed controller output → outputs neutral, counted (no thrust spike);
 * a thruster reported unhealthy → its column leaves the allocation and the rest re-solve.
 
-With a mode machine (:class:`rov_hil.control.modes.ModeMachine`, operator link in the loop) arming,
-the mode and the reference come from its :class:`~rov_hil.control.modes.ModeDecision` each tick:
+With a mode machine (:class:`rov_hil.supervisor.ModeMachine`, operator link in the loop) arming,
+the mode and the reference come from its :class:`~rov_hil.supervisor.ModeDecision` each tick:
 ``off`` → neutral; ``open_loop`` → the operator's body wrench (MANUAL); ``closed_loop`` → the
 controller on the held axes (its body-wrench components of the free axes dropped, which is exact
 for the level attitude STABILIZE and ALT_HOLD keep) plus the operator's wrench on the free ones.
@@ -31,7 +31,7 @@ from rov_hil.allocation.allocator import Allocator
 from rov_hil.allocation.effectiveness import effectiveness_matrix
 from rov_hil.config import VehicleConfig
 from rov_hil.contract.messages import ControlStatus, Estimate, ThrusterCommand
-from rov_hil.control.modes import TickInputs
+from rov_hil.supervisor import TickInputs
 from rov_hil.control.reference import StationKeeping
 from rov_hil.kinematics import jacobian
 from rov_hil.errors import ConfigError

@@ -55,5 +55,5 @@ class TickOutput:
     status: ControlStatus
     reference: object = None  # rov_hil.control.reference.ReferenceSample for recorders
     events: list[str] = field(default_factory=list)  # human-readable events (mode changes, failsafes)
-    decision: object = None  # rov_hil.control.modes.ModeDecision when a mode machine runs
+    decision: object = None  # rov_hil.supervisor.ModeDecision when a mode machine runs
     request_results: tuple = ()  # verdicts on this tick's operator requests (for COMMAND_ACK)

@@ -24,7 +24,7 @@ from rov_hil.contract import keys
 from rov_hil.contract.messages import (ArmJoints, ControlStatus, Estimate, ImuSample, OperatorRequest, SimTruth,
                                        ThrusterCommand)
 from rov_hil.control.factory import make_controller
-from rov_hil.control.modes import ModeMachine, load_operator_config
+from rov_hil.supervisor import ModeMachine, load_operator_config
 from rov_hil.control.reference import make_reference
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.clock import WallClock

@@ -1,4 +1,4 @@
-"""Mode / arming / failsafe state machine (rov_hil.control.modes)."""
+"""Mode / arming / failsafe state machine (rov_hil.supervisor)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from rov_hil.contract.messages import OperatorInput, OperatorRequest, Setpoint
-from rov_hil.control.modes import (
+from rov_hil.supervisor import (
+    mode_parameters,
     CLOSED_LOOP,
     OFF,
     OPEN_LOOP,
@@ -532,7 +533,7 @@ def test_failsafe_settings_reject_actions_that_cannot_help():
 # --- parameters and config ------------------------------------------------------------------
 def test_parameters_change_the_machine_live_and_validate():
     m = ModeMachine()
-    table = {p.name: p for p in m.parameters()}
+    table = {p.name: p for p in mode_parameters(m)}
     assert table["FS_GCS_TIMEOUT"].value == 5.0 and table["FS_PILOT_TIMEOUT"].value == 3.0
     table["FS_GCS_TIMEOUT"].apply(2.5)
     assert m.failsafe.gcs.timeout_s == 2.5

@@ -1,7 +1,7 @@
 """MAVLink operator link against real clients over loopback UDP (drivers.mavlink.operator_link).
 
 A plain pymavlink client plays the ground station in most tests; MAVProxy itself drives the link in
-the tests at the end. No control loop is needed: the mode machine of rov_hil.control.modes stands
+the tests at the end. No control loop is needed: the mode machine of rov_hil.supervisor stands
 in for the control core, fed with a fixed healthy estimate.
 """
 
@@ -23,7 +23,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.mavlink.operator_link import LinkSettings, OperatorLink, key_from_passphrase, load_link_settings
 from rov_hil.contract.messages import ControlStatus, Estimate, OperatorRequest, ThrusterCommand
-from rov_hil.control.modes import Failsafe, Mode, ModeMachine, ModeSettings, TickInputs, TunableParameter
+from rov_hil.control.parameters import TunableParameter
+from rov_hil.supervisor import Failsafe, Mode, ModeMachine, ModeSettings, TickInputs, mode_parameters
 from rov_hil.errors import ConfigError
 
 KEY = key_from_passphrase("correct horse battery staple")
@@ -88,7 +89,7 @@ def machine():
 
 @pytest.fixture
 def link(machine):
-    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=machine.parameters()) as lk:
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=mode_parameters(machine)) as lk:
         yield lk
 
 
@@ -250,7 +251,7 @@ def test_setpoint_local_ned(link, gcs):
 def test_parameter_protocol_list_read_set_and_refuse(machine):
     applied = []
     gain = TunableParameter("ASMC_KPD_X", 40.0, 0.0, 200.0, applied.append)
-    table = machine.parameters() + [gain]
+    table = mode_parameters(machine) + [gain]
     with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", param_burst=5), parameters=table) as link:
         g = Gcs(link.local_address)
         g.tx.param_request_list_send(1, 1)
@@ -361,7 +362,7 @@ def test_other_sysid_neither_commands_nor_counts_as_heartbeat(link, gcs, machine
 
 @pytest.fixture
 def signed_link(machine):
-    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", signing_key=KEY), parameters=machine.parameters()) as lk:
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", signing_key=KEY), parameters=mode_parameters(machine)) as lk:
         yield lk
 
 
@@ -516,7 +517,7 @@ def test_udpout_talks_first_and_ignores_other_addresses(machine):
 
 
 def test_tcpin_link(machine):
-    with OperatorLink(LinkSettings(url=f"tcpin:{HOST}:0"), parameters=machine.parameters()) as link:
+    with OperatorLink(LinkSettings(url=f"tcpin:{HOST}:0"), parameters=mode_parameters(machine)) as link:
         host, port = link.local_address
         assert port > 0 and link.poll(0.0).requests == []  # no client yet: returns at once
         c = socket.create_connection((host, port), timeout=2.0)
@@ -603,7 +604,7 @@ class MavProxy:
 def test_mavproxy_cmd_arm_rc_then_disarm(tmp_path):
     """``mavproxy.py --master=... --cmd="arm throttle; mode 19; rc 5 1700" --non-interactive``."""
     machine = ModeMachine(ModeSettings(stick_deadband=0.0, initial_mode=Mode.STABILIZE))  # `mode 19` must switch
-    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=machine.parameters()) as link:
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=mode_parameters(machine)) as link:
         v = Vehicle(link, machine)
         port = link.local_address[1]
         mp = MavProxy(port, "--cmd=arm throttle; mode 19; rc 5 1700", cwd=tmp_path)

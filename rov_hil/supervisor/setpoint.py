@@ -1,0 +1,155 @@
+"""Setpoint shaping: sticks → setpoint velocity → rate- and acceleration-limited setpoint on the held axes.
+
+Pure functions of numpy vectors; :func:`shape_setpoint` moves the setpoint of one tick of the
+active mode (the module docstring of :mod:`rov_hil.supervisor` tells the rules).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from rov_hil.supervisor.config import ModeSettings
+from rov_hil.supervisor.types import Mode
+
+if TYPE_CHECKING:
+    from rov_hil.supervisor.machine import Working
+
+def shape_sticks(axes, deadband: float, gain: float) -> np.ndarray:
+    """Dead band with rescale, clip to ±1, then gain: a(|a|>d) = sign(a)(|a|−d)/(1−d)."""
+    a = clip(np.asarray(axes, dtype=float), -1.0, 1.0)
+    mag = np.maximum(np.abs(a) - deadband, 0.0) / (1.0 - deadband)
+    return np.sign(a) * mag * gain
+
+
+def clip(x, lo, hi):
+    # np.minimum/np.maximum: the same as np.clip, several times cheaper on 6-vectors
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def wrap_pose(p: np.ndarray) -> np.ndarray:
+    """Copy of a 6-vector with its angle entries (3..5) wrapped to (−π, π]."""
+    out = np.array(p, dtype=float)
+    for i in (3, 4, 5):
+        a = math.remainder(out[i], 2.0 * math.pi)  # in [−π, π]
+        out[i] = math.pi if a == -math.pi else a
+    return out
+
+
+def pose_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a − b per η axis, angles wrapped to (−π, π]."""
+    return wrap_pose(np.asarray(a, dtype=float) - np.asarray(b, dtype=float))
+
+
+
+
+def rate_limited_step(p: np.ndarray, v: np.ndarray, v_cmd: np.ndarray, a_max: np.ndarray, dt: float):
+    """One step of a velocity command through an acceleration limit.
+
+    v⁺ = v + clip(v_cmd − v, −a dt, a dt);  p⁺ = p + ½(v + v⁺) dt  (trapezoidal, exact for const a).
+    """
+    dv = clip(v_cmd - v, -a_max * dt, a_max * dt)
+    v_new = v + dv
+    return p + 0.5 * (v + v_new) * dt, v_new
+
+
+def approach_velocity(err: np.ndarray, target_v: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
+                      k: float) -> np.ndarray:
+    """Velocity command toward a target: v = v_t + sign(e)·min(v_max, √(2 a |e|), k|e|).
+
+    The square-root branch stops at the target with deceleration a; the linear branch near the
+    target avoids chatter (a first-order approach with rate k).
+    """
+    mag = np.minimum(np.minimum(v_max, np.sqrt(2.0 * a_max * np.abs(err))), k * np.abs(err))
+    return clip(target_v + np.sign(err) * mag, -v_max - np.abs(target_v), v_max + np.abs(target_v))
+
+
+def open_loop_wrench(settings: ModeSettings, mode: Mode, axes: np.ndarray) -> np.ndarray:
+    """Body wrench [X, Y, Z, K, M, N] from shaped sticks (x, y, z, r) for the free axes of ``mode``."""
+    x, y, z, r = axes
+    f, m = settings.max_force_n, settings.max_moment_nm
+    if mode == Mode.MANUAL:
+        return np.array([x * f[0], y * f[1], z * f[2], 0.0, 0.0, r * m[2]])
+    if mode == Mode.STABILIZE:
+        return np.array([x * f[0], y * f[1], z * f[2], 0.0, 0.0, 0.0])
+    if mode == Mode.ALT_HOLD:
+        return np.array([x * f[0], y * f[1], 0.0, 0.0, 0.0, 0.0])
+    return np.zeros(6)
+
+
+
+def shape_setpoint(settings: ModeSettings, w: Working, p: np.ndarray, v: np.ndarray, eta: np.ndarray,
+           eta_dot: np.ndarray, dt: float, t: float):
+    """Move the setpoint (p, v) of the held axes for one tick of the active mode.
+
+    Returns the new p, v, the acceleration applied (|a| within the limits, also at a release
+    capture, so η̈_d has no spike) and which stick groups are active.
+    """
+    p, v = p.copy(), v.copy()
+    mode = w.mode
+    x, y, z, r = w.axes
+    v_max, a_max, leash, k = settings.v_max, settings.a_max, settings.leash, settings.approach_gain_1_s
+    v_cmd = np.zeros(6)
+    active = (False, False, False)
+    if mode in (Mode.STABILIZE, Mode.ALT_HOLD, Mode.POSHOLD):
+        # roll/pitch toward level
+        err = pose_diff(np.zeros(6), p)
+        v_cmd[3:5] = approach_velocity(err[3:5], np.zeros(2), v_max[3:5], a_max[3:5], k)[:]
+        v_cmd[5] = r * settings.yaw_rate_rad_s
+        active = (False, False, r != 0.0)
+        if mode in (Mode.ALT_HOLD, Mode.POSHOLD):
+            v_cmd[2] = z * settings.speed_z_m_s
+            active = (False, z != 0.0, r != 0.0)
+        if mode == Mode.POSHOLD:
+            psi = eta[5]
+            c, s = math.cos(psi), math.sin(psi)
+            vn = np.array([c * x - s * y, s * x + c * y]) * settings.speed_xy_m_s
+            n = float(np.hypot(*vn))
+            if n > settings.speed_xy_m_s:
+                vn *= settings.speed_xy_m_s / n
+            v_cmd[0:2] = vn
+            active = (x != 0.0 or y != 0.0, z != 0.0, r != 0.0)
+    elif mode == Mode.SURFACE:
+        target = p.copy()
+        target[2] = settings.surface_z_m
+        target[3:5] = 0.0
+        err = pose_diff(target, p)
+        vm = v_max.copy()
+        vm[2] = settings.surface_rate_m_s
+        v_cmd = approach_velocity(err, np.zeros(6), vm, a_max, k)
+        v_cmd[[0, 1, 5]] = 0.0  # hold x, y, heading (decelerate to rest)
+    elif mode == Mode.GUIDED:
+        if w.guided is None:
+            v_cmd = np.zeros(6)
+        else:
+            # dead-reckon the setpoint with its own rate for guided_extrapolate_s, then freeze it
+            age = max(t - w.guided_t, 0.0)
+            tv = np.asarray(w.guided.eta_dot, dtype=float)
+            target = np.asarray(w.guided.eta, dtype=float) + tv * min(age, settings.guided_extrapolate_s)
+            if age >= settings.guided_extrapolate_s:
+                tv = np.zeros(6)
+            err = pose_diff(target, p)
+            v_cmd = approach_velocity(err, tv, v_max, a_max, k)
+    a = a_max.copy()
+    prev = w.group_active
+    sticks = mode in (Mode.STABILIZE, Mode.ALT_HOLD, Mode.POSHOLD)
+    for g, idx in enumerate(STICK_GROUPS):
+        if sticks and not active[g]:
+            a[idx] = settings.brake[idx]  # centred stick: come to rest at the brake deceleration
+        if sticks and prev[g] and not active[g] and settings.capture_on_release:
+            # released: the setpoint is where the vehicle is, moving as it moves, then brakes
+            p[idx] = eta[idx]
+            v[idx] = clip(eta_dot[idx], -v_max[idx], v_max[idx])
+    p_new, v_new = rate_limited_step(p, v, v_cmd, a, dt)
+    acc = (v_new - v) / dt if dt > 0 else np.zeros(6)  # the applied, limited acceleration (η̈_d)
+    for g, idx in enumerate(STICK_GROUPS):
+        if active[g]:  # leash while a stick moves the setpoint
+            d = pose_diff(p_new, eta)[idx]
+            p_new[idx] = eta[idx] + clip(d, -leash[idx], leash[idx])
+    return p_new, v_new, acc, active
+
+
+#: stick groups: horizontal (x, y sticks → η x, y), vertical (z → z), yaw (r → ψ)
+STICK_GROUPS = ([0, 1], [2], [5])
