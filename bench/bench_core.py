@@ -21,8 +21,8 @@ from rov_hil.allocation.effectiveness import effectiveness_matrix
 from rov_hil.config import load_vehicle
 from rov_hil.control.factory import make_controller
 from rov_hil.control.reference import make_reference
-from rov_hil.jobs.simulate import SimOptions, run_simulation
-from rov_hil.runtime.backends import load_backend
+from rov_hil_app.jobs.simulate import SimOptions, run_simulation
+from rov_hil_app.hardware import load_backend
 
 TARGETS_US = {"asmc+allocation step": 150.0, "plant RK4 step": 60.0}
 TARGET_RTF = 10.0

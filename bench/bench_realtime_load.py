@@ -1,7 +1,7 @@
 """Real time on a quiet and on a busy host: the loop test's real-time settings against normal scheduling.
 
 Each run is ``rov-hil sil --realtime`` station keeping at 200 Hz with the EKF, armed from the start
-(:func:`rov_hil.jobs.sil.run_sil`), in four cells: {quiet host, a busy process on every CPU} ×
+(:func:`rov_hil_app.jobs.sil.run_sil`), in four cells: {quiet host, a busy process on every CPU} ×
 {the real-time settings ``rov-hil sil`` uses by default (SCHED_FIFO 55 for Zenoh's threads, 50 for
 the loop threads, 40 for the flight recorder, memory locked, 0.5 ms interpreter switch interval),
 normal scheduling as before (``fifo_priority=None``, the interpreter's 5 ms switch interval)}. Printed per
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rov_hil.jobs.sil import SilOptions, run_sil
+from rov_hil_app.jobs.sil import SilOptions, run_sil
 from rov_hil.runtime.timeseries import read_csv
 
 SETTINGS = {

@@ -1,7 +1,7 @@
 """The loop test over Zenoh, measured: lockstep equality and speed, real-time loop timing, latency, budget.
 
 Every run is ``rov-hil sil`` (two processes, ``tcp/127.0.0.1``, multicast scouting off) through
-:func:`rov_hil.jobs.sil.run_sil`:
+:func:`rov_hil_app.jobs.sil.run_sil`:
 
 1. **Lockstep** circle against the in-process ``rov-hil sim`` with the same seed: max |Δ| of the
    true-state columns, the loop's real-time factor and the lockstep round trip (the simulator
@@ -35,14 +35,14 @@ import sys
 import tempfile
 from pathlib import Path
 
-# one BLAS thread in this process too, as in the children of `rov-hil sil` (rov_hil.jobs.sil.CHILD_ENV)
+# one BLAS thread in this process too, as in the children of `rov-hil sil` (rov_hil_app.jobs.sil.CHILD_ENV)
 for _k, _v in {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}.items():
     os.environ.setdefault(_k, _v)
 
 import numpy as np  # noqa: E402 - after the BLAS thread setting
 
-from rov_hil.jobs.sil import SilOptions, run_sil  # noqa: E402
-from rov_hil.jobs.simulate import SimOptions, run_simulation  # noqa: E402
+from rov_hil_app.jobs.sil import SilOptions, run_sil  # noqa: E402
+from rov_hil_app.jobs.simulate import SimOptions, run_simulation  # noqa: E402
 from rov_hil.runtime.timeseries import POSE, VEL, read_csv  # noqa: E402
 
 TRUE_STATE = POSE + [f"{c}_true" for c in VEL] + [f"u{i}" for i in range(1, 9)]

@@ -1,7 +1,7 @@
 """The simulated vehicle behind its device firmware, as a process of its own: the bus side of ``sil --bus``.
 
 Run as ``python -m firmware_sim.bus_vehicle --bus can|mavlink --side-port PORT ...`` by
-:func:`rov_hil.jobs.sil_bus.run_bus_loop`; the control process runs the real driver against it.
+:func:`rov_hil_app.jobs.sil_bus.run_bus_loop`; the control process runs the real driver against it.
 
 What is simulated here: the truth plant, the thrusters and the sensors of
 :func:`firmware_sim.inprocess.create` (``sensors="default"``), and the device firmware the drivers

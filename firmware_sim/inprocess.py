@@ -110,7 +110,7 @@ class InProcessVehicle:
 
 def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper", seed: int = 0, eta0=None,
            disturbance: bool = True, sensors=None) -> InProcessVehicle:
-    """Factory used by the backend registry (``rov_hil.runtime.backends``).
+    """Factory used by the backend registry (``rov_hil_app.hardware``).
 
     ``sensors="default"`` builds the vehicle's simulated arm encoders, IMU and depth sensor
     (:class:`firmware_sim.sensors.SensorSuite`, seeded by ``seed``); ``None`` delivers truth only.

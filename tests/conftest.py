@@ -3,7 +3,7 @@
 Loop tests start real processes; these fixtures own them, so that every child is stopped by its
 pid and reaped whatever the test does:
 
-* ``sil_run(opts, out=None)`` starts the processes of one loop test (:class:`~rov_hil.jobs.sil.SilLauncher`);
+* ``sil_run(opts, out=None)`` starts the processes of one loop test (:class:`~rov_hil_app.jobs.sil.SilLauncher`);
 * ``busy_cpus(n)`` starts ``n`` processes that spin on a CPU each (a loaded host), bounded in time;
 * ``mavutil`` is pymavlink's mavutil speaking MAVLink 2, for ground stations (``mavlink_gcs.Gcs``).
 """
@@ -39,7 +39,7 @@ def rng():
 @pytest.fixture
 def sil_run(tmp_path):
     """Start a loop test: ``run = sil_run(SilOptions(...))`` returns the started launcher."""
-    from rov_hil.jobs.sil import SilLauncher
+    from rov_hil_app.jobs.sil import SilLauncher
 
     runs = []
 

@@ -9,14 +9,14 @@
     link.send_telemetry(t, out.estimate, out.status, out.command, out.events)
 
 so a loop that calls ``core.update`` every tick (the control node, the real-time runner of
-:mod:`rov_hil.jobs.operator`) gets the operator link by being handed the session instead of the
+:mod:`rov_hil_app.jobs.operator`) gets the operator link by being handed the session instead of the
 core. Everything else (``armed``, ``controller``, ``counters``, ``last``, ...) is the core's. The
 loop adds its own timing to the status only after the tick, so the status the link sends carries
 the nominal period and the time from poll to allocation: SYS_STATUS reports that load.
 
 The core is duck-typed: drivers may use only the contract side of ``rov_hil``. The
 ModeMachine-equipped core and the parameter table are assembled on the core's side
-(:func:`rov_hil.jobs.operator.make_operator_session`).
+(:func:`rov_hil_app.jobs.operator.make_operator_session`).
 """
 
 from __future__ import annotations

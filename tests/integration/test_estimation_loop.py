@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from rov_hil.jobs.simulate import SimOptions, run_simulation
+from rov_hil_app.jobs.simulate import SimOptions, run_simulation
 from rov_hil.kinematics import wrap_angle
-from rov_hil.report.metrics import position_error
+from rov_hil_app.report.metrics import position_error
 
 
 def est_errors(ts):

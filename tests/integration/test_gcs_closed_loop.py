@@ -1,7 +1,7 @@
 """Ground stations fly the simulated vehicle in real time.
 
 The control loop is the real one of ``rov-hil sil --realtime --gcs URL``
-(:class:`rov_hil.jobs.operator.RealtimeGcsRun`: OperatorSession = operator link + ControlCore with
+(:class:`rov_hil_app.jobs.operator.RealtimeGcsRun`: OperatorSession = operator link + ControlCore with
 the mode machine, the in-process simulated vehicle, a wall clock) running in a background thread;
 the ground station is MAVProxy (a child process, non-interactive, ``--cmd``) or a plain pymavlink
 client, over loopback UDP. Every check reads the *true* pose of the simulated plant.
@@ -24,7 +24,7 @@ import pytest
 
 from mavlink_gcs import Gcs
 from rov_hil.config import find_config
-from rov_hil.jobs.operator import RealtimeGcsRun, run_realtime_with_gcs
+from rov_hil_app.jobs.operator import RealtimeGcsRun, run_realtime_with_gcs
 
 HOST = "127.0.0.1"
 URL = f"udpin:{HOST}:0"  # the link binds a free port; clients send to it
@@ -380,8 +380,8 @@ def test_session_runs_inside_the_control_node(vehicle, mavutil):
     """``ControlNode(session, hardware, ...)``: the node's loop calls the session like a core."""
     from rov_hil.control.factory import make_controller
     from rov_hil.control.reference import StationKeeping
-    from rov_hil.jobs.operator import make_operator_core, make_operator_session
-    from rov_hil.runtime.backends import load_backend
+    from rov_hil_app.jobs.operator import make_operator_core, make_operator_session
+    from rov_hil_app.hardware import load_backend
     from rov_hil.runtime.clock import WallClock
     from rov_hil.estimation.truth import TruthEstimator
     from rov_hil.runtime.node import ControlNode

@@ -11,7 +11,7 @@ from rov_hil.contract.messages import OperatorInput, OperatorRequest
 from rov_hil.control.factory import make_controller
 from rov_hil.supervisor import Mode, ModeMachine, load_operator_config
 from rov_hil.control.reference import StationKeeping
-from rov_hil.runtime.backends import load_backend
+from rov_hil_app.hardware import load_backend
 from rov_hil.estimation.truth import TruthEstimator
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.inputs import Inputs

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from rov_hil.cli import main
-from rov_hil.jobs.simulate import SimOptions, run_simulation
-from rov_hil.report.metrics import position_error, yaw_error
+from rov_hil_app.cli import main
+from rov_hil_app.jobs.simulate import SimOptions, run_simulation
+from rov_hil_app.report.metrics import position_error, yaw_error
 from rov_hil.runtime.timeseries import columns, read_csv
 
 REQUIRED = "t,x,y,z,phi,theta,psi,x_d,y_d,z_d,phi_d,theta_d,psi_d,u1,u2,u3,u4,u5,u6,u7,u8,rho0,rho1,rho2".split(",")
@@ -91,7 +91,7 @@ def lyapunov_run(vehicle, sign):
     from rov_hil.control.factory import make_controller
     from rov_hil.control.reference import StationKeeping
     from rov_hil.control.sliding import lyapunov
-    from rov_hil.runtime.backends import load_backend
+    from rov_hil_app.hardware import load_backend
     from rov_hil.estimation.truth import TruthEstimator
     from rov_hil.runtime.core import ControlCore
 

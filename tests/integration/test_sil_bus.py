@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from rov_hil.allocation.thruster_map import int14_to_normalized
-from rov_hil.jobs.sil_bus import add_bus_arguments, command_log_matches, run_bus_loop
-from rov_hil.jobs.simulate import SimOptions
-from rov_hil.report.metrics import position_error
+from rov_hil_app.jobs.sil_bus import add_bus_arguments, command_log_matches, run_bus_loop
+from rov_hil_app.jobs.simulate import SimOptions
+from rov_hil_app.report.metrics import position_error
 from rov_hil.runtime.timeseries import read_csv
 
 CIRCLE_S = 25.0

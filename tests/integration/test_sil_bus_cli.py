@@ -5,12 +5,12 @@ import json
 
 import numpy as np
 
-from rov_hil.cli import main
+from rov_hil_app.cli import main
 from rov_hil.runtime.timeseries import read_csv
 
 
 def test_cli_sil_bus_can_writes_outputs_and_a_matching_can_log(tmp_path, capsys):
-    from rov_hil.jobs.sil_bus import command_log_matches
+    from rov_hil_app.jobs.sil_bus import command_log_matches
 
     out = tmp_path / "run"
     log = tmp_path / "bus.log"

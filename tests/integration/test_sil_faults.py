@@ -10,7 +10,7 @@
   lockstep it stops at once when the simulator's liveliness token disappears.
 
 The children are real processes on 127.0.0.1 (multicast scouting off), started and reaped by the
-``sil_run`` fixture (:class:`~rov_hil.jobs.sil.SilLauncher`); kills go by pid.
+``sil_run`` fixture (:class:`~rov_hil_app.jobs.sil.SilLauncher`); kills go by pid.
 """
 
 import json
@@ -24,7 +24,7 @@ import pytest
 
 from rov_hil.config import load_vehicle
 from rov_hil.estimation.tuning import EstimatorTuning
-from rov_hil.jobs.sil import SilOptions
+from rov_hil_app.jobs.sil import SilOptions
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import read_csv
 

@@ -38,7 +38,7 @@ def test_ground_station_arms_drives_and_disarms_the_loop_test(tmp_path):
 
     port = free_udp_port()
     out = tmp_path / "run"
-    argv = [sys.executable, "-m", "rov_hil", "sil", "--realtime", "--scenario", "station-keeping", "--duration", "16",
+    argv = [sys.executable, "-m", "rov_hil_app", "sil", "--realtime", "--scenario", "station-keeping", "--duration", "16",
             "--estimator", "truth", "--no-plots", "--gcs", f"udpin:{HOST}:{port}", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     conn = None

@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from rov_hil.cli import main
+from rov_hil_app.cli import main
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import POSE, VEL, read_csv
 

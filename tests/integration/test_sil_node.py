@@ -319,7 +319,7 @@ def test_node_config_errors_name_the_key(tmp_path):
 
 def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
     from rov_hil.config import load_vehicle
-    from rov_hil.jobs.run import _trigger_settings
+    from rov_hil_app.jobs.run import _trigger_settings
 
     f = tmp_path / "n.toml"
     f.write_text('[clock]\nmode = "wall"\ntrigger = "imu"\n[runtime]\nprocess_cpus = [1]\n')
@@ -353,7 +353,7 @@ def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
 
 def test_loop_test_asks_for_three_fifo_levels_and_locked_memory(tmp_path):
     """Zenoh's I/O above the loop, the flight recorder below it, in both processes' configs."""
-    from rov_hil.jobs.sil import SilLauncher, SilOptions
+    from rov_hil_app.jobs.sil import SilLauncher, SilOptions
     from rov_hil.runtime.node_config import load_simulator_config
 
     run = SilLauncher(SilOptions(realtime=True), tmp_path)
@@ -372,7 +372,7 @@ def test_loop_test_asks_for_three_fifo_levels_and_locked_memory(tmp_path):
 def test_loop_test_gives_each_process_its_own_cpu(monkeypatch):
     import os
 
-    from rov_hil.jobs import sil
+    from rov_hil_app.jobs import sil
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
     assert sil.process_cpus(True) == ([3], [2]) and sil.process_cpus(False) == ([], [])

@@ -16,8 +16,8 @@ import sys
 import numpy as np
 import pytest
 
-from rov_hil.cli import main
-from rov_hil.report.metrics import position_error
+from rov_hil_app.cli import main
+from rov_hil_app.report.metrics import position_error
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import POSE, read_csv
 
@@ -105,7 +105,7 @@ def test_vehicle_config_runs_alone_on_the_wall_clock_and_stays_disarmed(tmp_path
     lines += ["[outputs]", f'summary = "{tmp_path / "summary.json"}"']
     cfg = tmp_path / "vehicle.toml"
     cfg.write_text("\n".join(lines) + "\n")
-    child = subprocess.Popen([sys.executable, "-m", "rov_hil", "run", "--config", str(cfg)],
+    child = subprocess.Popen([sys.executable, "-m", "rov_hil_app", "run", "--config", str(cfg)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     try:

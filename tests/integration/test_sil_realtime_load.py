@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from mavlink_gcs import Gcs
-from rov_hil.jobs.sil import SilOptions, run_sil
+from rov_hil_app.jobs.sil import SilOptions, run_sil
 from rov_hil.runtime.timeseries import read_csv
 
 HOST = "127.0.0.1"
@@ -63,7 +63,7 @@ def test_poshold_from_a_ground_station_on_a_busy_host(tmp_path, busy_cpus, mavut
         sock.bind((HOST, 0))
         port = sock.getsockname()[1]
     out = tmp_path / "run"
-    argv = [sys.executable, "-m", "rov_hil", "sil", "--realtime", "--scenario", "station-keeping", "--duration", "34",
+    argv = [sys.executable, "-m", "rov_hil_app", "sil", "--realtime", "--scenario", "station-keeping", "--duration", "34",
             "--no-plots", "--gcs", f"udpin:{HOST}:{port}", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     gcs = Gcs(mavutil, port)

@@ -12,7 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from rov_hil.control.factory import CONTROLLERS
-from rov_hil.jobs.simulate import SimOptions, run_simulation, write_outputs
+from rov_hil_app.jobs.simulate import SimOptions, run_simulation, write_outputs
 
 COLUMNS = [
     ("time_to_reach_s", "reach 5cm/1° [s]", "{:.2f}"),

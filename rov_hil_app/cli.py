@@ -23,9 +23,9 @@ from rov_hil.errors import ConfigError
 
 #: name → "module:add_parser" for subcommands living outside this module
 COMMANDS: dict[str, str] = {
-    "run": "rov_hil.jobs.run:add_run_parser",
-    "firmware-sim": "rov_hil.jobs.run:add_firmware_sim_parser",
-    "sil": "rov_hil.jobs.sil:add_parser",
+    "run": "rov_hil_app.jobs.run:add_run_parser",
+    "firmware-sim": "rov_hil_app.jobs.run:add_firmware_sim_parser",
+    "sil": "rov_hil_app.jobs.sil:add_parser",
 }
 
 
@@ -46,7 +46,7 @@ def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
 
 
 def _options(a):
-    from rov_hil.jobs.simulate import SimOptions  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import SimOptions  # noqa: PLC0415
 
     return SimOptions(scenario=a.scenario, controller=getattr(a, "controller", "asmc"), vehicle=a.vehicle,
                       duration=a.duration, seed=a.seed, adaptation_sign=a.adaptation_sign, estimator=a.estimator,
@@ -54,7 +54,7 @@ def _options(a):
 
 
 def cmd_sim(a) -> int:
-    from rov_hil.jobs.simulate import human_summary, run_simulation, write_outputs  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import human_summary, run_simulation, write_outputs  # noqa: PLC0415
 
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix=f"rov-hil-{a.scenario}-"))
     res = run_simulation(_options(a))
@@ -65,7 +65,7 @@ def cmd_sim(a) -> int:
 
 
 def cmd_compare(a) -> int:
-    from rov_hil.jobs.compare import format_table, run_comparison  # noqa: PLC0415
+    from rov_hil_app.jobs.compare import format_table, run_comparison  # noqa: PLC0415
 
     rows = run_comparison(_options(a), out_dir=a.out)
     print(format_table(rows, a.scenario, a.seed))

@@ -21,13 +21,11 @@ The outputs are those of ``rov-hil sim`` (``timeseries.csv``, ``summary.json``, 
 ``summary["bus"]``: driver counters, drops and the simulator's report. ``--can-log`` writes every
 frame of the simulated CAN bus in candump format, stamped with the simulation time of its tick.
 
-``drivers`` and ``firmware_sim`` are imported lazily (:func:`importlib.import_module`): the core
-package never depends on them statically.
+``drivers`` and ``firmware_sim`` are imported where they are used, so ``rov-hil sim`` never loads them.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import select
@@ -77,7 +75,9 @@ def add_bus_arguments(parser) -> None:
 
 
 def _sim_module():
-    return importlib.import_module(SIM_MODULE)
+    import firmware_sim.bus_vehicle  # noqa: PLC0415
+
+    return firmware_sim.bus_vehicle
 
 
 class SideChannel:
@@ -274,7 +274,7 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
 
     Parameters
     ----------
-    opts : rov_hil.jobs.simulate.SimOptions
+    opts : rov_hil_app.jobs.simulate.SimOptions
         Scenario, controller, vehicle, seed, estimator, conditions, rate (``faults`` are in-process
         callables and are not supported here: use ``esc_failures``).
     bus : {"can", "mavlink"}
@@ -297,7 +297,7 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
 
     Returns
     -------
-    rov_hil.jobs.simulate.SimResult
+    rov_hil_app.jobs.simulate.SimResult
         As ``rov-hil sim``; ``summary["bus"]`` has the bus counters and the simulator's report,
         ``summary["completed"]`` is False when the simulator ended the run early.
 
@@ -308,14 +308,14 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
     BusLoopError
         The simulator did not come up or stopped answering.
     """
-    from rov_hil.jobs.simulate import SimResult, make_estimator, run_summary, write_outputs  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import SimResult, make_estimator, run_summary, write_outputs  # noqa: PLC0415
 
     if bus not in BUSES:
         raise ValueError(f"bus must be one of {', '.join(BUSES)}, got {bus!r}")
     if opts.faults:
         raise ValueError("opts.faults: in-process fault callables cannot reach the simulator process; "
                          "use esc_failures")
-    factory = importlib.import_module("drivers.factory")
+    import drivers.factory as factory  # noqa: PLC0415
     vehicle = load_vehicle(opts.vehicle)
     rate = opts.rate_hz or vehicle.control_rate_hz
     duration = opts.resolved_duration()
@@ -428,8 +428,7 @@ def command_log_matches(can_log, timeseries: dict, rate_hz: float, thrust_map) -
         ``ticks`` compared, ``matched``, ``mismatched`` (first few as ``(k, logged, expected)``),
         ``missing`` ticks without a logged command.
     """
-    candump = importlib.import_module("drivers.can.candump")
-    codec = importlib.import_module("drivers.can.codec")
+    from drivers.can import candump, codec  # noqa: PLC0415
     from rov_hil.allocation.thruster_map import normalized_to_int14  # noqa: PLC0415
 
     logged: dict[int, tuple] = {}

@@ -14,12 +14,11 @@ Three pieces, for ``rov-hil sil --realtime --gcs URL`` and ``rov-hil run`` with 
 
 The core never imports ``drivers`` statically (``tests/unit/test_layering.py``): the link
 is loaded by name when a session is made, the CLI-level plugin pattern of
-:mod:`rov_hil.runtime.backends`.
+:mod:`rov_hil_app.hardware`.
 """
 
 from __future__ import annotations
 
-import importlib
 import threading
 import time
 from dataclasses import dataclass, field
@@ -30,9 +29,6 @@ import numpy as np
 from rov_hil.config import VehicleConfig
 from rov_hil.errors import ConfigError
 
-#: where the operator link and its session live (loaded lazily, by name)
-LINK_MODULE = "drivers.mavlink.operator_link"
-SESSION_MODULE = "drivers.mavlink.operator_session"
 _NO_STICKS = np.full(4, np.nan)
 
 
@@ -105,8 +101,8 @@ def make_operator_session(core, gcs_url: str | None = None, operator_config: str
         from rov_hil.supervisor import ModeMachine, load_operator_config  # noqa: PLC0415
 
         core.modes = ModeMachine.from_config(load_operator_config(operator_config))
-    link_mod = importlib.import_module(LINK_MODULE)
-    session_mod = importlib.import_module(SESSION_MODULE)
+    from drivers.mavlink import operator_link as link_mod  # noqa: PLC0415
+    from drivers.mavlink import operator_session as session_mod  # noqa: PLC0415
     settings = link_mod.load_link_settings(operator_config, url=gcs_url)
     kw = {} if wall_clock is None else {"wall_clock": wall_clock}
     link = link_mod.OperatorLink(settings, parameters=operator_parameters(core), **kw)
@@ -189,7 +185,7 @@ class RealtimeGcsRun:
         What AUTO follows from mode entry (``rov_hil.control.reference.make_reference``).
     estimator : str
         ``"truth"`` (the simulator's truth, no sensors) or a filter of
-        :func:`rov_hil.jobs.simulate.make_estimator` (with the simulated sensors).
+        :func:`rov_hil_app.jobs.simulate.make_estimator` (with the simulated sensors).
     operator_config : str or path
         Modes, failsafes and link settings (``config/operator/<name>.toml``).
     conditions : str
@@ -206,7 +202,7 @@ class RealtimeGcsRun:
                  max_plant_step: int = 10):
         from rov_hil.control.factory import make_controller  # noqa: PLC0415
         from rov_hil.control.reference import make_reference  # noqa: PLC0415
-        from rov_hil.runtime.backends import load_backend  # noqa: PLC0415
+        from rov_hil_app.hardware import load_backend  # noqa: PLC0415
         from rov_hil.estimation.truth import TruthEstimator  # noqa: PLC0415
 
         self.vehicle = vehicle
@@ -218,7 +214,7 @@ class RealtimeGcsRun:
         if estimator == "truth":
             est, sensors = TruthEstimator.from_config(vehicle, stale_s=10 * self.dt), None
         else:
-            from rov_hil.jobs.simulate import make_estimator  # noqa: PLC0415
+            from rov_hil_app.jobs.simulate import make_estimator  # noqa: PLC0415
 
             est, sensors = make_estimator(estimator, vehicle), "default"
             if hasattr(est, "reset"):

@@ -18,8 +18,8 @@ import numpy as np
 from rov_hil.config import DEFAULT_VEHICLE, load_vehicle
 from rov_hil.control.factory import make_controller
 from rov_hil.control.reference import DEFAULT_DURATION, make_reference
-from rov_hil.report.metrics import summarize
-from rov_hil.runtime.backends import load_backend
+from rov_hil_app.report.metrics import summarize
+from rov_hil_app.hardware import load_backend
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.lockstep_inprocess import run_lockstep
 from rov_hil.runtime.timeseries import TimeseriesRecorder
@@ -160,7 +160,7 @@ def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) ->
     result.timeseries.write_csv(out / "timeseries.csv")
     files = ["timeseries.csv", "summary.json"]
     if plots:
-        from rov_hil.report.plots import write_figures  # noqa: PLC0415 — matplotlib only when plotting
+        from rov_hil_app.report.plots import write_figures  # noqa: PLC0415 — matplotlib only when plotting
 
         o = result.options
         files += write_figures(result.timeseries.frame(), out, f"{o.scenario} · {o.controller} · seed {o.seed}")

@@ -2,8 +2,8 @@
 
 The launcher writes one node config per process into the output folder (``control.toml``,
 ``firmware_sim.toml``: the exact setup of the run, to re-run by hand with ``rov-hil run`` /
-``rov-hil firmware-sim``), starts ``python -m rov_hil run`` (the Zenoh hub, listening on a free
-``tcp/127.0.0.1`` port) and ``python -m rov_hil firmware-sim`` (connecting to it), multicast
+``rov-hil firmware-sim``), starts ``python -m rov_hil_app run`` (the Zenoh hub, listening on a free
+``tcp/127.0.0.1`` port) and ``python -m rov_hil_app firmware-sim`` (connecting to it), multicast
 scouting off, and waits for both, bounded. The processes talk only over Zenoh.
 
 * **Lockstep** (default): the simulator publishes the sensors and ``sim/clock`` of tick ``k`` and
@@ -368,7 +368,7 @@ class SilLauncher:
         self.write_configs()
         self.t_started = time.monotonic()
         extra = ["--start-on-stdin"] if self.opts.realtime else []
-        base = [self.python, "-m", "rov_hil"]
+        base = [self.python, "-m", "rov_hil_app"]
         gcs = ["--gcs", self.opts.gcs] if self.opts.gcs else []
         self.children["control"] = Child("control", base + ["run", "--config", str(self.paths.control_config)] + gcs + extra,
                                          self.paths.log("control"))
@@ -445,8 +445,8 @@ def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
 
 def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> dict:
     """``summary.json`` of a finished run from the nodes' outputs."""
-    from rov_hil.jobs.simulate import acceptance  # noqa: PLC0415
-    from rov_hil.report.metrics import summarize  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import acceptance  # noqa: PLC0415
+    from rov_hil_app.report.metrics import summarize  # noqa: PLC0415
     from rov_hil.runtime.timeseries import read_csv  # noqa: PLC0415
 
     p = run.paths
@@ -519,7 +519,7 @@ def write_summary(summary: dict, out_dir: str | Path, plots: bool = True) -> lis
     out = Path(out_dir)
     files = ["timeseries.csv", "summary.json", "flight.mcap"]
     if plots:
-        from rov_hil.report.plots import write_figures  # noqa: PLC0415
+        from rov_hil_app.report.plots import write_figures  # noqa: PLC0415
 
         title = f"{summary['scenario']} · {summary['controller']} · seed {summary['seed']} · sil {summary['mode']}"
         files += write_figures(read_csv(out / "timeseries.csv"), out, title)
@@ -530,7 +530,7 @@ def write_summary(summary: dict, out_dir: str | Path, plots: bool = True) -> lis
 
 def human_summary(s: dict) -> str:
     """A few lines for the terminal."""
-    from rov_hil.jobs.simulate import acceptance_lines  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import acceptance_lines  # noqa: PLC0415
 
     m, loop = s["metrics"], s["loop"]
     lines = [
@@ -606,9 +606,9 @@ def cmd_sil(a) -> int:
 
 def _cmd_sil_bus(a) -> int:
     """``--bus can|mavlink``: the drivers in the loop against the simulated bus firmware (lockstep)."""
-    from rov_hil.cli import _options  # noqa: PLC0415 — the same options as `rov-hil sim`
-    from rov_hil.jobs.sil_bus import run_bus_loop  # noqa: PLC0415
-    from rov_hil.jobs.simulate import human_summary as sim_summary  # noqa: PLC0415
+    from rov_hil_app.cli import _options  # noqa: PLC0415 — the same options as `rov-hil sim`
+    from rov_hil_app.jobs.sil_bus import run_bus_loop  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import human_summary as sim_summary  # noqa: PLC0415
 
     if a.realtime or a.gcs:
         raise ConfigError("--bus can|mavlink runs lockstep: drop --realtime / --gcs")
@@ -622,7 +622,7 @@ def _cmd_sil_bus(a) -> int:
 
 def add_parser(subparsers) -> None:
     """``rov-hil sil --scenario S [--controller C] [--seed N] [--realtime] [--duration S] --out DIR``."""
-    from rov_hil.cli import _add_sim_args  # noqa: PLC0415 - the same flags as `rov-hil sim`
+    from rov_hil_app.cli import _add_sim_args  # noqa: PLC0415 - the same flags as `rov-hil sim`
 
     p = subparsers.add_parser("sil", help="loop test: control node and simulated vehicle as two processes over Zenoh")
     _add_sim_args(p)
@@ -657,7 +657,7 @@ def add_parser(subparsers) -> None:
                    help="real time: accept a ground station on this pymavlink connection string "
                         "(e.g. udpin:127.0.0.1:14550); the vehicle then arms only on the operator's request")
     p.add_argument("--operator", default="default", help="operator config (config/operator/<name>.toml) with --gcs")
-    from rov_hil.jobs.sil_bus import add_bus_arguments  # noqa: PLC0415
+    from rov_hil_app.jobs.sil_bus import add_bus_arguments  # noqa: PLC0415
 
     add_bus_arguments(p)  # --bus {can,mavlink} (default: Zenoh), --bus-config, --can-log
     p.set_defaults(func=cmd_sil)

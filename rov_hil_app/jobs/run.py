@@ -6,8 +6,8 @@
 ``rov-hil firmware-sim --config FILE``
     The simulated vehicle (:class:`firmware_sim.node.SimulatorNode`) behind the same keys. This
     process owns the Zenoh session and builds the simulator's link
-    (:class:`~rov_hil.runtime.zenoh_hardware.SimulatorLink`); the simulator itself is looked up by
-    name (``firmware_sim`` is never imported by ``rov_hil`` directly, as for ``rov-hil sim``).
+    (:class:`~rov_hil.runtime.zenoh_hardware.SimulatorLink`); the simulator comes from the hardware
+    registry (:mod:`rov_hil_app.hardware`), as for ``rov-hil sim``.
 
 Both read ``config/runtime/*.toml`` style files (:mod:`rov_hil.runtime.node_config`). A launcher
 (``rov-hil sil``) starts them with ``--start-on-stdin``: each prints one line ``ready {...}`` once
@@ -24,7 +24,6 @@ and closes its flight log with its footer.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import math
 import select
@@ -39,8 +38,6 @@ from rov_hil.config import load_vehicle
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.realtime import apply_process
 
-#: the simulated-vehicle node, imported by name when ``firmware-sim`` runs
-SIMULATOR_NODE = "firmware_sim.node:SimulatorNode"
 READY = "ready"
 START = "start"
 
@@ -77,22 +74,17 @@ class FromFirstTick:
         return self.reference.sample(t - self.t0)
 
 
-def _load(target: str):
-    module, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module), attr)
-
-
 def build_core(cfg, vehicle, rate_hz: float, *, wall: bool):
     """The control core of a node config, assembled as ``rov-hil sim`` assembles it.
 
     The truth estimator is degraded after ``input_timeout_periods`` control periods without
-    ``sim/truth`` and bad after the vehicle's IMU bad timeout; other estimators come from :func:`rov_hil.jobs.simulate.make_estimator`. With
+    ``sim/truth`` and bad after the vehicle's IMU bad timeout; other estimators come from :func:`rov_hil_app.jobs.simulate.make_estimator`. With
     ``control.operator`` the core runs the mode machine (arming, modes, failsafes from the operator
     keys) and AUTO follows the scenario from mode entry.
     """
     from rov_hil.control.factory import make_controller  # noqa: PLC0415
     from rov_hil.control.reference import make_reference  # noqa: PLC0415
-    from rov_hil.jobs.simulate import make_estimator  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import make_estimator  # noqa: PLC0415
     from rov_hil.estimation.truth import TruthEstimator  # noqa: PLC0415
     from rov_hil.runtime.core import ControlCore  # noqa: PLC0415
 
@@ -221,7 +213,7 @@ def cmd_run(a) -> int:
     core = build_core(cfg, vehicle, rate, wall=not lockstep)
     if getattr(a, "gcs", None):
         # the MAVLink operator link in the loop: it wraps the core (poll → update → ACKs, telemetry)
-        from rov_hil.jobs.operator import make_operator_session  # noqa: PLC0415
+        from rov_hil_app.jobs.operator import make_operator_session  # noqa: PLC0415
 
         core = make_operator_session(core, a.gcs, cfg.operator or "default")
     if cfg.runtime.gil_switch_interval_s > 0:
@@ -328,7 +320,7 @@ def _ms(v) -> str:
 def cmd_firmware_sim(a) -> int:
     """The simulated-vehicle process."""
     from rov_hil.contract import keys  # noqa: PLC0415
-    from rov_hil.runtime.backends import load_backend  # noqa: PLC0415
+    from rov_hil_app.hardware import load_backend  # noqa: PLC0415
     from rov_hil.runtime.clock import WallClock  # noqa: PLC0415
     from rov_hil.runtime.node_config import load_simulator_config  # noqa: PLC0415
     from rov_hil.runtime.realtime import apply_realtime  # noqa: PLC0415
@@ -348,7 +340,7 @@ def cmd_firmware_sim(a) -> int:
     n_ticks = _ticks(duration, rate)
     sim = load_backend("inprocess")(vehicle, conditions=cfg.conditions, seed=cfg.seed, eta0=np.zeros(6),
                                     disturbance=cfg.disturbance, sensors="default" if cfg.sensors else None)
-    node_cls = _load(SIMULATOR_NODE)
+    from firmware_sim.node import SimulatorNode as node_cls  # noqa: PLC0415
     tb = TimeBase()
     vid = cfg.node.vehicle_id
     rt_report = None

@@ -1,7 +1,8 @@
 """Registry of hardware backends, imported lazily by name (python-can's ``BACKENDS`` pattern).
 
-The core never imports :mod:`firmware_sim` or :mod:`drivers`; the CLI asks this registry for the
-backend a config names, so a missing vendor SDK (or an absent simulator) never breaks ``import rov_hil``.
+The jobs ask it for the backend a config names, so a missing vendor SDK (or an absent simulator)
+never breaks the command line's import. It is part of the application layer: the core never
+names a backend's package.
 """
 
 from __future__ import annotations

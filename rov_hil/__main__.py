@@ -1,3 +1,0 @@
-from rov_hil.cli import main
-
-raise SystemExit(main())

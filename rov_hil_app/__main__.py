@@ -1,0 +1,3 @@
+from rov_hil_app.cli import main
+
+raise SystemExit(main())
