@@ -99,8 +99,8 @@ class SilOptions:
     spin: float = 0.0003  # [s] real time: busy-wait the end of each sleep (both processes)
     gil_switch_interval: float = 0.0005  # [s] as the vehicle's config; 0 = the interpreter's default
     pin: bool = True  # one CPU per process (control node, simulator) when the host has two or more
-    fifo_priority: int | None = 50  # SCHED_FIFO of both loop threads (Zenoh's threads 5 above, the flight
-    #                                  recorder 10 below) and mlockall, where permitted (reported); None = normal
+    fifo_priority: int | None = 50  # real time: SCHED_FIFO of both loop threads (Zenoh's threads 5 above, the
+    #                                  flight recorder 10 below) and mlockall, where permitted; None = normal
     timeout: float | None = None  # [s] bound of the whole run; None = from the duration
     gcs: str | None = None  # pymavlink connection string of the operator link (real time only)
     operator: str = "default"  # operator config with a GCS in the loop
@@ -318,7 +318,7 @@ class SilLauncher:
         runtime = {"gil_switch_interval_s": o.gil_switch_interval}
         control_cpus, sim_cpus = process_cpus(o.pin)
         realtime, process_rt = {}, {}
-        if o.fifo_priority is not None:
+        if o.realtime and o.fifo_priority is not None:  # lockstep has no deadlines to protect
             realtime = {"fifo_priority": o.fifo_priority, "lock_memory": True}
             # Zenoh's I/O threads above the loops (a sample or a command never waits for a tick to
             # end), the flight recorder below them (a log flush never delays a tick)
@@ -648,9 +648,9 @@ def add_parser(subparsers) -> None:
                    help="[s] interpreter switch interval in both processes (default 0.5 ms, as on the vehicle; "
                         "0 = the interpreter's)")
     p.add_argument("--fifo-priority", type=int, default=50,
-                   help="SCHED_FIFO priority 1..99 of both loop threads (Zenoh's threads 5 above, the flight "
-                        "recorder 10 below) and locked memory, where the system permits (reported; default 50); "
-                        "0 = normal scheduling")
+                   help="real time: SCHED_FIFO priority 1..99 of both loop threads (Zenoh's threads 5 above, "
+                        "the flight recorder 10 below) and locked memory, where the system permits (reported; "
+                        "default 50); 0 = normal scheduling")
     p.add_argument("--timeout", type=float, default=None,
                    help="[s] bound of the whole run (default: from the duration)")
     p.add_argument("--gcs", default=None,

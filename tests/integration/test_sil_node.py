@@ -367,6 +367,11 @@ def test_loop_test_asks_for_three_fifo_levels_and_locked_memory(tmp_path):
     run.write_configs()
     ctl = load_control_config(run.paths.control_config)
     assert ctl.runtime.process_fifo_priority is None and not ctl.runtime.realtime.requested
+    run = SilLauncher(SilOptions(), tmp_path / "lockstep")  # lockstep: no deadlines, normal scheduling
+    run.paths.out.mkdir()
+    run.write_configs()
+    ctl = load_control_config(run.paths.control_config)
+    assert ctl.runtime.process_fifo_priority is None and not ctl.runtime.realtime.requested
 
 
 def test_loop_test_gives_each_process_its_own_cpu(monkeypatch):
