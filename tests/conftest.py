@@ -4,6 +4,8 @@ Loop tests start real processes; these fixtures own them, so that every child is
 pid and reaped whatever the test does:
 
 * ``sil_run(opts, out=None)`` starts the processes of one loop test (:class:`~rov_hil_app.jobs.sil.SilLauncher`);
+* ``rov_hil_cli(*args)`` starts ``rov-hil ARGS`` as a child process (e.g. a loop test a ground
+  station flies), killed by pid at the end if it still runs;
 * ``busy_cpus(n)`` starts ``n`` processes that spin on a CPU each (a loaded host), bounded in time;
 * ``mavutil`` is pymavlink's mavutil speaking MAVLink 2, for ground stations (``mavlink_gcs.Gcs``).
 """
@@ -52,6 +54,26 @@ def sil_run(tmp_path):
     yield start
     for run in runs:
         run.reap()
+
+
+@pytest.fixture
+def rov_hil_cli():
+    """``proc = rov_hil_cli("sil", "--realtime", ...)``: the command line as a child process."""
+    procs = []
+
+    def start(*args):
+        proc = subprocess.Popen([sys.executable, "-m", "rov_hil_app", *map(str, args)], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        procs.append(proc)
+        return proc
+
+    yield start
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+        p.wait(30)
+        if not p.stdout.closed:
+            p.stdout.close()
 
 
 @pytest.fixture

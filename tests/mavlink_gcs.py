@@ -1,10 +1,18 @@
 """A plain pymavlink ground station for the tests that fly the vehicle over its operator link."""
 
 import queue
+import socket
 import threading
 import time
 
 HOST = "127.0.0.1"
+
+
+def free_udp_port(host: str = HOST) -> int:
+    """A UDP port that is free on ``host`` now (for a ``udpin:`` link the test then points at)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
 
 
 class Gcs:

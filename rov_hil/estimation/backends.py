@@ -79,9 +79,10 @@ class EkfCore:
         self.kf.x = np.array(x, dtype=float)
         self.kf.P = np.array(P, dtype=float)
 
-    def predict(self, gyro, accel, dt: float) -> None:
+    def predict(self, gyro, accel, dt: float, noise: ProcessNoise | None = None) -> None:
+        """x = f(x, u), P = F P Fᵀ + Q over dt; ``noise`` replaces the IMU's densities (coasting)."""
         # linearise at the start of the interval, then x = f(x, u), P = F P Fᵀ + Q (filterpy)
-        self.kf.F, self.kf.Q, xdot = transition_and_rate(self.kf.x, gyro, accel, dt, self.g, self.noise)
+        self.kf.F, self.kf.Q, xdot = transition_and_rate(self.kf.x, gyro, accel, dt, self.g, noise or self.noise)
         self.kf.predict(u=(gyro, accel, dt, xdot))
 
     def update_pose(self, meas: Measurement, gate: float) -> tuple[bool, float]:
@@ -175,8 +176,8 @@ class UkfCore:
         self.kf.P = np.array(P, dtype=float)
         self._sigmas_current = False
 
-    def predict(self, gyro, accel, dt: float) -> None:
-        self.kf.Q = process_noise(self.kf.x, gyro, dt, self.noise)  # the same Q_d as the EKF's
+    def predict(self, gyro, accel, dt: float, noise: ProcessNoise | None = None) -> None:
+        self.kf.Q = process_noise(self.kf.x, gyro, dt, noise or self.noise)  # the same Q_d as the EKF's
         self.kf.predict(dt=dt, gyro=gyro, accel=accel)
         self._sigmas_current = True  # filterpy redraws the sigma points from the prior
 

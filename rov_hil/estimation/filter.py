@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from dataclasses import replace
 
 import numpy as np
 from scipy.stats import chi2
@@ -193,6 +194,8 @@ class KalmanEstimator:
         sig = np.repeat([tu.position_sigma_m, tu.attitude_sigma_rad, tu.velocity_sigma_m_s, gb, ab], 3)
         self.P0 = np.diag(sig**2)
         self._imu = ImuBuffer()
+        self._coast_noise = replace(core.noise, accel=max(core.noise.accel, tu.coast_accel_sigma_m_s2),
+                                    gyro=max(core.noise.gyro, tu.coast_gyro_sigma_rad_s))
         self._gyro_sigma = specs.imu.gyro_noise_density * math.sqrt(specs.imu.rate_hz)  # [rad/s] per sample
         self._events: list[tuple[float, int, str, object]] = []  # (t_sample, order, kind, payload)
         self._order = 0
@@ -310,12 +313,20 @@ class KalmanEstimator:
 
     def _predict_to(self, t_new: float) -> None:
         """Mean and covariance from the filter time to t_new, in pieces ≤ covariance_interval_s
-        (longer, at most :attr:`MAX_PIECES` of them, after a gap)."""
+        (longer, at most :attr:`MAX_PIECES` of them, after a gap).
+
+        A piece past the newest IMU sample predicts on the held IMU signal with the coasting
+        process noise (tuning ``coast_*``): the input is unknown there, and P must say so.
+        """
         dt_max = max(self.tuning.covariance_interval_s, (t_new - self._t_f) / self.MAX_PIECES)
+        ts = self._imu.t
         while t_new - self._t_f > 1e-12:
+            newest = ts[-1] if ts else -math.inf
             t1 = min(t_new, self._t_f + dt_max)
+            if self._t_f < newest < t1:
+                t1 = newest  # split at the newest sample: measured input before it, held after
             u = self._imu.mean(self._t_f, t1)
-            self.core.predict(u[:3], u[3:], t1 - self._t_f)
+            self.core.predict(u[:3], u[3:], t1 - self._t_f, None if t1 <= newest else self._coast_noise)
             self._t_f = t1
 
     def _fuse(self, kind: str, payload, ts: float) -> None:

@@ -12,7 +12,7 @@ health is
     OK        otherwise
 
 A late sample is normal on a busy vehicle computer; a thrust dropout is not. So only the bad
-timeouts (of the order of 0.1 s for the IMU, seconds for the arm and depth) stop the thrusters.
+timeouts (a few tenths of a second for the IMU, seconds for the arm and depth) stop the thrusters.
 
 The codes are those of :class:`rov_hil.contract.messages.Estimate`: health 0/1/2, the reason in
 ``sensor_flags`` (bit0 arm, bit1 IMU, bit2 depth stale, set for stale and for bad) and each
@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 HEALTH_OK = 0
 HEALTH_DEGRADED = 1
 HEALTH_BAD = 2
-HEALTH_NAMES = {HEALTH_OK: "ok", HEALTH_DEGRADED: "degraded", HEALTH_BAD: "bad"}
 
 FLAG_ARM_STALE = 1 << 0
 FLAG_IMU_STALE = 1 << 1

@@ -39,6 +39,11 @@ class EstimatorTuning:
         bad (thrusters neutral, estimator failsafe).
     position_sigma_bad_m : float
         [m] position 1-σ beyond which the estimate is reported bad (diverged).
+    coast_accel_sigma_m_s2, coast_gyro_sigma_rad_s : float
+        [m/s²], [rad/s] how far the true specific force and angular rate may be from the held IMU
+        signal while the filter predicts past its newest IMU sample (the IMU late or silent). Over
+        such a stretch the process noise densities are these times √(1 s), so the covariance grows
+        with the unknown input, not with the sensor's noise density alone.
     ukf_alpha, ukf_beta, ukf_kappa : float
         [-] Van der Merwe scaled sigma-point parameters of the UKF.
     """
@@ -56,10 +61,12 @@ class EstimatorTuning:
     arm_stale_s: float = 0.1
     arm_bad_s: float = 3.0
     imu_stale_s: float = 0.02
-    imu_bad_s: float = 0.1
+    imu_bad_s: float = 0.2
     depth_stale_s: float = 0.25
     depth_bad_s: float = 2.0
     position_sigma_bad_m: float = 0.25
+    coast_accel_sigma_m_s2: float = 0.5
+    coast_gyro_sigma_rad_s: float = 0.05
     ukf_alpha: float = 1.0
     ukf_beta: float = 2.0
     ukf_kappa: float = 0.0
@@ -99,6 +106,8 @@ class EstimatorTuning:
             depth_stale_s=s.number("depth_stale_s", d.depth_stale_s, lo=0.0, strict_lo=True),
             depth_bad_s=s.number("depth_bad_s", d.depth_bad_s, lo=0.0, strict_lo=True),
             position_sigma_bad_m=s.number("position_sigma_bad_m", d.position_sigma_bad_m, lo=0.0, strict_lo=True),
+            coast_accel_sigma_m_s2=s.number("coast_accel_sigma_m_s2", d.coast_accel_sigma_m_s2, lo=0.0),
+            coast_gyro_sigma_rad_s=s.number("coast_gyro_sigma_rad_s", d.coast_gyro_sigma_rad_s, lo=0.0),
             ukf_alpha=s.number("ukf_alpha", d.ukf_alpha, lo=0.0, strict_lo=True),
             ukf_beta=s.number("ukf_beta", d.ukf_beta, lo=0.0),
             ukf_kappa=s.number("ukf_kappa", d.ukf_kappa),

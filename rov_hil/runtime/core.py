@@ -171,9 +171,10 @@ class ControlCore:
         status = ControlStatus(seq=self._seq, t_sample=t, t_publish=t, mode=self.mode, armed=int(self.armed),
                                rho=rho_arr, s_norm=float(np.linalg.norm(s)), tau=tau_v, unallocated=unalloc,
                                ticks=self._seq, failsafe=0 if decision is None else int(decision.failsafe_bits))
-        self.last = {"est": est, "saturated": self._saturated and active, "rho": rho, "s": s}
+        self.last = {"est": est, "rho": rho, "s": s}
         return TickOutput(command=cmd, estimate=estimate, status=status, reference=ref, events=events,
-                          decision=decision, request_results=() if decision is None else decision.request_results)
+                          decision=decision, request_results=() if decision is None else decision.request_results,
+                          saturated=self._saturated and active)
 
     def _decide(self, t: float, est: EstimateState, inputs: Inputs):
         """Run the mode machine; returns the decision and the reference to track (or None)."""

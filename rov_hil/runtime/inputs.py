@@ -57,3 +57,4 @@ class TickOutput:
     events: list[str] = field(default_factory=list)  # human-readable events (mode changes, failsafes)
     decision: object = None  # rov_hil.supervisor.ModeDecision when a mode machine runs
     request_results: tuple = ()  # verdicts on this tick's operator requests (for COMMAND_ACK)
+    saturated: bool = False  # the allocator could not produce the demanded wrench (thrusters active)

@@ -362,7 +362,7 @@ class ControlNode:
                 self.report.timeseries_rows_before_truth += 1  # a row carries the true state, or is not written
             elif self.timeseries.n < self.timeseries.data.shape[0]:
                 row_inputs = inputs if inputs.truth is not None else dataclasses.replace(inputs, truth=self._truth)
-                self.timeseries.add(tick.t, row_inputs, out, self.core.last["saturated"])
+                self.timeseries.add(tick.t, row_inputs, out)
             else:
                 self.report.timeseries_rows_lost += 1
         self._track_health(tick.t, out)

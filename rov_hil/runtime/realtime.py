@@ -15,10 +15,12 @@ Zenoh or the recorder start a thread, it confines every thread to the given CPUs
 a SCHED_FIFO priority (new threads inherit their creator's affinity and scheduling). On a busy host
 that is what keeps a late sample from stopping the loop: a Zenoh callback or the recorder that holds
 the interpreter lock can no longer be preempted by ordinary work while the loop waits for the lock.
-The loop thread then raises itself above the rest (``fifo_priority`` > ``process_fifo_priority``), so
-it wakes first and the others run in its idle time. The loop test gives the control node and the
-simulated vehicle one CPU each that way: on a small host the simulator's integration otherwise
-competes for the CPU on which the control node's tick should wake.
+The loop thread and the recorder's writer then set their own levels. The node configs use three:
+Zenoh's I/O threads (the process level) above the loop, so a sample reaches the mailbox and a
+command leaves without waiting for a tick to end; the flight recorder below it, so a chunk flush
+never delays a tick (``docs/deployment.md`` has the measurements). The loop test also gives the
+control node and the simulated vehicle one CPU each: on a small host the simulator's integration
+otherwise competes for the CPU on which the control node's tick should wake.
 """
 
 from __future__ import annotations

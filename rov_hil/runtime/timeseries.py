@@ -43,7 +43,7 @@ class TimeseriesRecorder:
         self.n = 0
         self._nt = n_thrusters
 
-    def add(self, t: float, inputs, out, saturated: bool) -> None:
+    def add(self, t: float, inputs, out) -> None:
         row = self.data[self.n]
         ix = self.index
         nt = self._nt
@@ -63,7 +63,7 @@ class TimeseriesRecorder:
         row[ix["u_cmd1"]:ix["u_cmd1"] + nt] = out.command.force
         row[ix["tau_X"]:ix["tau_X"] + 6] = st.tau
         row[ix["s_norm"]] = st.s_norm
-        row[ix["saturated"]] = float(saturated)
+        row[ix["saturated"]] = float(out.saturated)
         row[ix["armed"]] = float(out.command.armed)
         row[ix["health"]] = float(out.estimate.health)
         self.n += 1

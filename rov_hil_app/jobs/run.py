@@ -37,6 +37,7 @@ import numpy as np
 from rov_hil.config import load_vehicle
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.realtime import apply_process
+from rov_hil_app.report.text import json_default, ms
 
 READY = "ready"
 START = "start"
@@ -172,17 +173,7 @@ class _StopOnSignal:
 def _write_json(path: Path | None, obj: dict) -> None:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    return str(o)
+        path.write_text(json.dumps(obj, indent=2, default=json_default) + "\n")
 
 
 def _ticks(duration: float, rate: float) -> int | None:
@@ -250,12 +241,14 @@ def cmd_run(a) -> int:
             with _StopOnSignal(node):
                 node.configure()
                 node.activate()
+                # before announcing itself: locking the memory can take longer than the launcher's lead
+                # to t = 0 on a busy host, and the first deadline must not start late
+                node.apply_realtime()
                 if a.start_on_stdin:
                     if not wait_for_peers(session, 1, cfg.clock.start_timeout_s):
                         raise TimeoutError(f"no Zenoh peer within {cfg.clock.start_timeout_s} s")
                     _announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
                     tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s)
-                node.apply_realtime()  # before the first deadline is chosen
                 if lockstep:
                     node.run(hw.clock)
                 else:
@@ -283,7 +276,7 @@ def cmd_run(a) -> int:
     loop = report.loop
     print(f"control node {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "
           f"stopped: {report.stop_reason}; overruns {loop.get('overruns')}, lateness p99 "
-          f"{_ms(loop.get('lateness_p99_s'))} ms, compute p99 {_ms(loop.get('compute_p99_s'))} ms", flush=True)
+          f"{ms(loop.get('lateness_p99_s'))} ms, compute p99 {ms(loop.get('compute_p99_s'))} ms", flush=True)
     failed = (report.recorder or {}).get("error")
     if failed:  # [recorder] on_error = "continue": the loop ran on; say so, and end non-zero
         print(f"control node {vid}/{cfg.node.name}: the flight log {cfg.recorder_path} failed "
@@ -310,10 +303,6 @@ def _trigger_settings(cfg, vehicle, dt: float):
         raise ConfigError(f"{cfg.label}: [clock] trigger_timeout_s = {settings.timeout} must be shorter than "
                           f"the period {dt} s")
     return settings
-
-
-def _ms(v) -> str:
-    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{1000 * v:.3f}"
 
 
 # --- rov-hil firmware-sim -------------------------------------------------------------------
@@ -357,6 +346,8 @@ def cmd_firmware_sim(a) -> int:
             with _StopOnSignal(node):
                 node.configure()
                 node.activate()
+                if cfg.runtime.realtime.requested:  # this (main) thread is the simulator's loop thread;
+                    rt_report = apply_realtime(cfg.runtime.realtime).as_dict()  # locked before t = 0
                 if a.start_on_stdin:
                     # connected and heard: the control node's wildcard subscriber matches sim/truth
                     if not (wait_for_peers(session, 1, cfg.clock.start_timeout_s)
@@ -365,8 +356,6 @@ def cmd_firmware_sim(a) -> int:
                     _announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
                     tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s)
                 limit = n_ticks if n_ticks is not None else sys.maxsize
-                if cfg.runtime.realtime.requested:  # this (main) thread is the simulator's loop thread
-                    rt_report = apply_realtime(cfg.runtime.realtime).as_dict()
                 if lockstep:
                     node.run_lockstep(limit)
                 else:

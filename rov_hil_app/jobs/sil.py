@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rov_hil.errors import ConfigError
+from rov_hil_app.report.text import acceptance_lines, ms
 
 START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
 #: [s] real time without a trigger: the control node ticks this long after the simulator, so that the
@@ -530,8 +531,6 @@ def write_summary(summary: dict, out_dir: str | Path, plots: bool = True) -> lis
 
 def human_summary(s: dict) -> str:
     """A few lines for the terminal."""
-    from rov_hil_app.jobs.simulate import acceptance_lines  # noqa: PLC0415
-
     m, loop = s["metrics"], s["loop"]
     lines = [
         f"sil {s['mode']}: {s['scenario']} with {s['controller']} on {s['vehicle']} (seed {s['seed']}, "
@@ -540,15 +539,15 @@ def human_summary(s: dict) -> str:
         f"{100 * m['peak_position_error_after_10s_m']:.2f} cm; "
         f"RMS after 15 s {1000 * m['rms_position_after_15s_m']:.2f} mm",
         f"  loop: {loop['ticks']} ticks, deadline misses {loop['overruns']} ({loop['deadline_miss_pct']:.3f} %), "
-        f"lateness p50/p99 {_ms(loop['lateness_p50_s'])}/{_ms(loop['lateness_p99_s'])} ms, "
-        f"compute p50/p99 {_ms(loop['compute_p50_s'])}/{_ms(loop['compute_p99_s'])} ms",
+        f"lateness p50/p99 {ms(loop['lateness_p50_s'])}/{ms(loop['lateness_p99_s'])} ms, "
+        f"compute p50/p99 {ms(loop['compute_p50_s'])}/{ms(loop['compute_p99_s'])} ms",
     ]
     e2e, rtt = s["latency"]["sensor_to_command"], s["latency"]["lockstep_round_trip"]
     if e2e and e2e.get("n"):
-        lines.append(f"  sensor publication → command: p50 {_ms(e2e['p50_s'])} ms, p99 {_ms(e2e['p99_s'])} ms")
+        lines.append(f"  sensor publication → command: p50 {ms(e2e['p50_s'])} ms, p99 {ms(e2e['p99_s'])} ms")
     if rtt:
-        lines.append(f"  lockstep: sensors published → command back p50 {_ms(rtt['p50_s'])} ms, "
-                     f"p99 {_ms(rtt['p99_s'])} ms")
+        lines.append(f"  lockstep: sensors published → command back p50 {ms(rtt['p50_s'])} ms, "
+                     f"p99 {ms(rtt['p99_s'])} ms")
     lines.append(f"  real-time factor {s['real_time_factor']:.2f}× (loop), {s['wall_time_total_s']:.1f} s wall "
                  f"in all; flight log {s['flight_log']}")
     lines += realtime_lines(s)
@@ -570,10 +569,6 @@ def realtime_lines(s: dict) -> list[str]:
         lines.append("  WARNING real-time settings NOT granted (deadlines may be missed on a busy host): "
                      + "; ".join(refused))
     return lines
-
-
-def _ms(v) -> str:
-    return "n/a" if v is None else f"{1000 * v:.3f}"
 
 
 # --- CLI ------------------------------------------------------------------------------------

@@ -369,7 +369,7 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
         hw.simulator = proc
 
         def on_tick(k, t, inputs, out):
-            rec.add(t, inputs, out, core.last["saturated"])
+            rec.add(t, inputs, out)
 
         t0 = time.perf_counter()
         try:

@@ -19,6 +19,7 @@ from rov_hil.config import DEFAULT_VEHICLE, load_vehicle
 from rov_hil.control.factory import make_controller
 from rov_hil.control.reference import DEFAULT_DURATION, make_reference
 from rov_hil_app.report.metrics import summarize
+from rov_hil_app.report.text import acceptance_lines, json_default
 from rov_hil_app.hardware import load_backend
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.lockstep_inprocess import run_lockstep
@@ -89,7 +90,7 @@ def run_simulation(opts: SimOptions, sensors=None) -> SimResult:
     def on_tick(k, t, inputs, out):
         while faults and faults[0][0] <= t + 1e-12:
             faults.pop(0)[1](hw, core)
-        rec.add(t, inputs, out, core.last["saturated"])
+        rec.add(t, inputs, out)
 
     t0 = time.perf_counter()
     run_lockstep(core, hw, rate, duration, on_tick=on_tick)
@@ -165,16 +166,8 @@ def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) ->
         o = result.options
         files += write_figures(result.timeseries.frame(), out, f"{o.scenario} · {o.controller} · seed {o.seed}")
     result.summary["files"] = files
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2, default=_json_default) + "\n")
+    (out / "summary.json").write_text(json.dumps(result.summary, indent=2, default=json_default) + "\n")
     return files
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
 
 
 def human_summary(result: SimResult) -> str:
@@ -198,15 +191,3 @@ def human_summary(result: SimResult) -> str:
     return "\n".join(lines)
 
 
-def acceptance_lines(checks: dict) -> list[str]:
-    """One terminal line per acceptance check: verdict, name, measured value against its bound."""
-    lines = []
-    for name, c in checks.items():
-        verdict = "n/a " if c["pass"] is None else ("PASS" if c["pass"] else "FAIL")
-        measured = next((v for k, v in c.items() if k.startswith("measured")), None)
-        bound = next((v for k, v in c.items() if k.startswith("bound")), None)
-        extra = "".join(f", {k.replace('_', ' ')} {v}" for k, v in c.items()
-                        if not k.startswith(("measured", "bound", "pass")))
-        value = "" if measured is None else f": {measured:.4g} (bound {bound:.4g}{extra})"
-        lines.append(f"  [{verdict}] {name}{value}")
-    return lines

@@ -108,7 +108,7 @@ def lyapunov_run(vehicle, sign):
         out = core.update(t, dt, inp)
         terms = ctrl.model.earth_frame(inp.truth.eta, inp.truth.nu)
         V.append(lyapunov(terms, core.last["s"], ctrl.rho - rho_true, ctrl.gains.adapt_gain_inv))
-        sat.append(core.last["saturated"])
+        sat.append(out.saturated)
         hw.write(t, dt, out.command)
     return np.array(V), sat
 

@@ -5,23 +5,13 @@ separate processes on loopback Zenoh; a plain pymavlink client arms it, drives i
 MANUAL_CONTROL and disarms it. What the vehicle did is read back from the run's timeseries.csv.
 """
 
-import socket
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
+from mavlink_gcs import HOST, free_udp_port
 from rov_hil.runtime.timeseries import read_csv
-
-HOST = "127.0.0.1"
-
-
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((HOST, 0))
-        return s.getsockname()[1]
 
 
 def wait_for(conn, kind, pred, timeout):
@@ -33,14 +23,13 @@ def wait_for(conn, kind, pred, timeout):
     return None
 
 
-def test_ground_station_arms_drives_and_disarms_the_loop_test(tmp_path):
+def test_ground_station_arms_drives_and_disarms_the_loop_test(tmp_path, rov_hil_cli):
     from pymavlink import mavutil
 
     port = free_udp_port()
     out = tmp_path / "run"
-    argv = [sys.executable, "-m", "rov_hil_app", "sil", "--realtime", "--scenario", "station-keeping", "--duration", "16",
-            "--estimator", "truth", "--no-plots", "--gcs", f"udpin:{HOST}:{port}", "--out", str(out)]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = rov_hil_cli("sil", "--realtime", "--scenario", "station-keeping", "--duration", 16, "--estimator", "truth",
+                       "--no-plots", "--gcs", f"udpin:{HOST}:{port}", "--out", out)
     conn = None
     try:
         conn = mavutil.mavlink_connection(f"udpout:{HOST}:{port}", source_system=255, source_component=190,
@@ -78,9 +67,6 @@ def test_ground_station_arms_drives_and_disarms_the_loop_test(tmp_path):
     finally:
         if conn is not None:
             conn.close()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
     assert proc.returncode == 0, stdout
     ts = read_csv(out / "timeseries.csv")
     armed = ts["armed"] == 1

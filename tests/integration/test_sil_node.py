@@ -139,7 +139,7 @@ def test_bad_payloads_are_counted_and_ignored_by_both_nodes(vehicle):
     clean_core = make_core(vehicle)
     reference.set_adaptive(True)
     run_lockstep(clean_core, create(vehicle, seed=5, eta0=np.zeros(6)), RATE, (N - 1) * DT,
-                 on_tick=lambda k, t, i, o: reference.add(t, i, o, clean_core.last["saturated"]))
+                 on_tick=lambda k, t, i, o: reference.add(t, i, o))
 
     core = make_core(vehicle)
     rows = TimeseriesRecorder(N, 8)

@@ -290,6 +290,20 @@ def test_imu_dropout_turns_stale_then_bad(cfg):
             assert st.health == HEALTH_BAD
 
 
+def test_imu_silence_coasts_with_a_growing_covariance_and_the_arm_is_taken_back(cfg):
+    """While the IMU is silent the prediction runs on the held signal with the coasting noise, so
+    the position and velocity σ grow as the unknown input says; when it is back, the arm is fused
+    again (no rejection streak, no re-acquisition) and the estimate returns to ok."""
+    est, _, rows = simulate(cfg, seed=9, duration=2.5, faults=lambda s: s.dropout("imu", 1.0, 1.15))
+    sig = {round(t, 3): st.sigma_eta for t, _, _, st in rows}
+    health = {round(t, 3): st.health for t, _, _, st in rows}
+    assert health[1.1] == HEALTH_DEGRADED and health[2.5] == HEALTH_OK
+    assert sig[1.15][0] > 2.0 * sig[0.95][0]  # the covariance grew while coasting (without: ×0.93)
+    assert est.counters["arm"]["rejected"] == 0 and est.reacquisitions == 0
+    err = max(np.max(np.abs(eta[:3] - st.eta[:3])) for t, eta, _, st in rows if t > 0.2)
+    assert err < 0.01
+
+
 def test_depth_dropout_flags_but_does_not_degrade(cfg):
     _, _, rows = simulate(cfg, seed=8, duration=2.0, faults=lambda s: s.dropout("depth", 0.5, 5.0))
     st = rows[-1][3]
@@ -335,7 +349,10 @@ def test_a_long_gap_costs_a_bounded_number_of_predictions(cfg):
     est.core.predict = lambda *a: (calls.append(a), predict(*a))
     pending = len(est._events)  # samples inside the fusion delay: one prediction each, then the gap
     st = est.step(rows[-1][0] + 100.0)  # the loop was paused for 100 s: no data at all
-    assert len(calls) <= est.MAX_PIECES + pending
+    # + 1: the gap is split once more where the measured IMU input ends (the rest coasts)
+    assert len(calls) <= est.MAX_PIECES + pending + 1
+    coasting = [c for c in calls if len(c) == 4 and c[3] is not None]
+    assert coasting and all(c[3].accel == cfg.section("estimator").number("coast_accel_sigma_m_s2") for c in coasting)
     assert st.health == HEALTH_BAD and st.sensor_flags & FLAG_ARM_STALE and st.sensor_flags & FLAG_IMU_STALE
 
 
