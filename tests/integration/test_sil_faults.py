@@ -69,8 +69,11 @@ def test_kill_control_node_log_survives_and_escs_stop(sil_run):
     assert stopped.size, "the ESCs never stopped"
     t_stop = t[stopped[0]]
     assert len(sim["esc_stops"]) == 1 and math.isclose(sim["esc_stops"][0][1], t_stop)
-    gap = t_stop - t_last_cmd
-    assert opts.esc_timeout - DT <= gap <= opts.esc_timeout + DT + 1e-3, gap
+    # on while the newest command is younger than the timeout, off once it is older (by tick time,
+    # so a host stall that skips simulator ticks cannot move the verdict)
+    gap = t - t_last_cmd
+    assert on[(gap > 0) & (gap < opts.esc_timeout - DT)].all()
+    assert not on[gap > opts.esc_timeout + DT + 1e-3].any()
     assert not on[stopped[0]:].any() and not outs[stopped[0]:].any()  # and stay stopped
     # the produced thrust follows the first-order lag (τ = 50 ms) down to zero
     f0 = np.abs(thrust[stopped[0]]).max()
@@ -95,7 +98,7 @@ def test_kill_firmware_sim_control_degrades_then_stops_thrust(sil_run, estimator
     assert log.complete
     t = log.column("/state/estimate", "t_sample")
     health = log.column("/state/estimate", "health")
-    age = log.column("/state/estimate", "sensor_age")
+    sensor_age = log.column("/state/estimate", "sensor_age")
     armed = log.column("/actuator/thrusters/cmd", "armed")
     normalized = log.column("/actuator/thrusters/cmd", "normalized")
     t_truth = log.column("/sim/truth", "t_sample").max()  # newest sim/truth the node received
@@ -103,20 +106,21 @@ def test_kill_firmware_sim_control_degrades_then_stops_thrust(sil_run, estimator
     # while the simulator lived: no neutral tick (a late sample degrades, it does not stop thrust)
     assert (armed[(t > 0.1) & (t < t_truth)] == 1).all()
     assert (health[(t > 0.1) & (t < t_truth)] != 2).all()
-    degraded = np.flatnonzero((t > t_truth) & (health != 0))
-    assert degraded.size, "the node never reported the estimate degraded"
-    t_degraded = t[degraded[0]]
-    assert t_degraded - t_truth <= 3 * DT + opts.resolved_phase() + 1e-6, (t_degraded - t_truth) / DT
-    bad = np.flatnonzero((t > t_truth) & (health == 2))
-    assert bad.size, "the node never reported the estimate bad"
+    # after the kill, by the age of the newest data (tick times, so a host stall that skips ticks
+    # cannot move the verdict): ok at most 3 periods, then degraded and still pushing, then bad and
+    # neutral once older than the bad timeout (the IMU's last sample may precede the truth's by a period)
+    age = t - t_truth
+    late = opts.resolved_phase() + 1e-6
+    after = t > t_truth
+    assert (health[after & (age > 3 * DT + late)] != 0).all()
+    coasting = after & (age > 3 * DT + late) & (age < bad_after - DT)
+    assert coasting.any() and (health[coasting] == 1).all() and (armed[coasting] == 1).all()  # degraded, not dead
+    dead = after & (age > bad_after + 3 * DT + late)
+    assert dead.any() and (health[dead] == 2).all() and (armed[dead] == 0).all() and not normalized[dead].any()
+    bad = np.flatnonzero(after & (health == 2))
     t_bad = t[bad[0]]
-    # bad once the newest data is older than the bad timeout (the IMU's last sample may precede the truth's)
-    assert bad_after - DT <= t_bad - t_truth <= bad_after + 3 * DT + opts.resolved_phase() + 1e-6, t_bad - t_truth
-    assert age[bad[0]].max() > bad_after  # the age that made it bad is published
-    coasting = (t >= t_degraded) & (t < t_bad)
-    assert (health[coasting] == 1).all() and (armed[coasting] == 1).all()  # degraded, not dead
-    assert (health[bad[0]:] == 2).all()
-    assert (armed[bad[0]:] == 0).all() and not normalized[bad[0]:].any()
+    assert (health[bad[0]:] == 2).all() and (armed[bad[0]:] == 0).all()  # and it stays so
+    assert sensor_age[bad[0]].max() > bad_after  # the age that made it bad is published
     assert ctl["neutral_while_armed"] >= int(np.sum(t >= t_bad))
     assert [h for _, h in ctl["health_transitions"]][-1] == 2
 

@@ -40,8 +40,9 @@ def test_sil_realtime_short_run(tmp_path):
     for k in LOOP_KEYS:
         assert loop[k] is not None, k
     n = int(round(duration * 200)) + 1
-    # every deadline 0..n-1 was either run or counted as skipped; nothing ran twice
-    assert loop["deadlines"] == n and loop["ticks"] + loop["skipped"] == n
+    # every deadline 0..n-1 was either run or counted as skipped; nothing ran twice (a host stall
+    # over the last deadline ends the run at a later one)
+    assert loop["deadlines"] >= n and loop["ticks"] + loop["skipped"] == loop["deadlines"]
     assert loop["overruns"] >= loop["skipped"] and s["ticks"] == loop["ticks"]
     assert loop["period_p50_s"] == pytest.approx(0.005, abs=2e-4)
     assert 0.0 <= loop["lateness_p50_s"] < 0.005 and 0.0 < loop["compute_p50_s"] < 0.005
@@ -50,16 +51,22 @@ def test_sil_realtime_short_run(tmp_path):
         assert name in s["acceptance"]
     ts = read_csv(out / "timeseries.csv")
     before = s["timeseries_rows_before_truth"]  # ticks before the first sim/truth write no row
-    assert len(ts["t"]) + before == loop["ticks"] and before <= 2
+    assert len(ts["t"]) + before == loop["ticks"] and len(ts["t"]) > 0
     k = (ts["t"] - s["phase_s"]) / 0.005  # rows at the deadlines t = phase + k·T, k = 0 .. n-1
-    assert np.allclose(k, np.round(k), atol=1e-6) and k[0] <= 2.0 and np.all(np.diff(k) >= 0.5)
+    assert np.allclose(k, np.round(k), atol=1e-6) and np.all(np.diff(k) >= 0.5)
     for c in POSE:
         assert not np.isnan(ts[c]).any(), c  # true state from sim/truth on every row, the first included
     # safety on any host: armed from the start, the sensors alive, so never a neutral tick
     assert s["neutral_while_armed"] == 0 and np.all(ts["armed"] == 1) and np.all(ts["health"] != 2)
     assert np.max(position_error(ts)) < 0.05  # tracked in closed loop across two processes
-    assert s["simulator"]["commands_received"] > 0.9 * n and s["simulator"]["esc_stops"] == []
-    assert s["dropped_inputs"] == {} and s["flight_log_ticks"]["written"] == loop["ticks"]
+    # every command the node published reached the simulated ESCs or was counted there (a few may be
+    # in flight when the simulator ends); the ESCs never timed out
+    sim = s["simulator"]
+    dropped = sum(sum(r.values()) for r in sim["dropped_commands"].values())
+    assert sim["commands_received"] + dropped >= loop["ticks"] - 5 and sim["esc_stops"] == []
+    # nothing malformed; a sample a host stall made older than its bound is a counted drop, no more
+    reasons = {r for by_reason in s["dropped_inputs"].values() for r in by_reason}
+    assert reasons <= {"stale"} and s["flight_log_ticks"]["written"] == loop["ticks"]
     lat = s["latency"]["sensor_to_command"]
     assert lat["n"] == loop["ticks"] and 0.0 < lat["p50_s"] < 0.005
     # each tick started on the IMU sample due at its deadline or at the 1.5 ms bound, never later

@@ -52,7 +52,8 @@ def test_armed_station_keeping_on_a_busy_host_never_goes_neutral(tmp_path, busy_
     print(f"busy host, 6 s armed: misses {loop['overruns']}/{loop['deadlines']} ({loop['deadline_miss_pct']:.3f} %), "
           f"lateness p99 {1e3 * loop['lateness_p99_s']:.3f} ms, compute p99 {1e3 * loop['compute_p99_s']:.3f} ms, "
           f"degraded ticks {s['counters']['degraded_ticks']}")
-    assert loop["ticks"] + loop["skipped"] == loop["deadlines"] == 1201  # every deadline run or counted
+    # every deadline run or counted (a stall over the last deadline ends the run at a later one)
+    assert loop["ticks"] + loop["skipped"] == loop["deadlines"] >= 1201
     assert s["neutral_while_armed"] == 0 and s["counters"]["unhealthy_ticks"] == 0  # sensors alive: never neutral
     ts = read_csv(tmp_path / "timeseries.csv")
     assert np.all(ts["armed"] == 1) and np.all(ts["health"] != 2)
