@@ -214,7 +214,7 @@ class SimulatorNodeConfig:
     disturbance: bool = True
     sensors: bool = False
     rate_hz: float | None = None  # [Hz] None = the vehicle's control rate
-    esc_timeout_s: float = 0.1  # [s]
+    esc_timeout_s: float = 0.25  # [s]
     max_catchup_periods: int = 20  # [-]
     trace_path: Path | None = None
     summary_path: Path | None = None
@@ -304,7 +304,7 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
         disturbance=s.boolean("disturbance", True),
         sensors=s.boolean("sensors", False),
         rate_hz=s.number("rate_hz", lo=1.0) if s.has("rate_hz") else None,
-        esc_timeout_s=s.number("esc_timeout_s", 0.1, lo=0.0, strict_lo=True),
+        esc_timeout_s=s.number("esc_timeout_s", 0.25, lo=0.0, strict_lo=True),
         max_catchup_periods=int(s.number("max_catchup_periods", 20, lo=0.0, hi=10000.0)),
         trace_path=_path(out, "trace"),
         summary_path=_path(out, "summary"),

@@ -91,7 +91,7 @@ class SilOptions:
     rate_hz: float | None = None  # [Hz] None = the vehicle's
     realtime: bool = False
     vehicle_id: str = "rov1"
-    esc_timeout: float = 0.1  # [s]
+    esc_timeout: float = 0.25  # [s] above the 100 ms stalls a busy host can inflict on the control node
     trigger: str = "auto"  # real time: channel releasing each control tick; auto = imu (truth without sensors); none
     trigger_timeout: float | None = None  # [s] real time: a triggered tick runs at its deadline plus this at the
     #                                       latest (None: 1.5 ms, at most 30 % of the period)
@@ -625,7 +625,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--vehicle-id", default="rov1", help="key segment rov/<id>/...")
-    p.add_argument("--esc-timeout", type=float, default=0.1, help="[s] simulated ESC command timeout")
+    p.add_argument("--esc-timeout", type=float, default=0.25,
+                   help="[s] simulated ESC command timeout (default 0.25 s: above a busy host's 100 ms stalls)")
     p.add_argument("--trigger", default="auto", choices=("auto", "imu", "arm", "depth", "truth", "none"),
                    help="real time: start each control tick when its sample on this key has arrived (auto: imu, "
                         "truth with --estimator truth; none: tick at fixed deadlines)")

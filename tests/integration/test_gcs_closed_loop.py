@@ -261,7 +261,9 @@ def test_gcs_silence_fires_failsafe_despite_a_stray_heartbeat(vehicle, mavutil, 
     hb_last = res.gcs_heartbeat_t[k]  # poll time of the last GCS heartbeat (the rogue's do not count)
     assert hb_last > t_armed
     delay = res.t[k] - hb_last
-    assert timeout < delay <= timeout + run.dt + 1e-9, f"failsafe {delay:.4f} s after the last heartbeat"
+    # it fires on the first tick past the timeout (by tick time: a host stall that skips ticks
+    # moves the tick, not the rule)
+    assert timeout < delay and res.t[k - 1] - hb_last <= timeout, f"failsafe {delay:.4f} s after the last heartbeat"
     assert res.mode[k] == POSHOLD and res.armed[k] == 1  # the configured action (poshold), at once
     assert run.link.drops["not_allowed_sysid"] > 0
     print(f"GCS failsafe {delay:.4f} s after the last GCS heartbeat (timeout {timeout} s, tick {run.dt} s)")
@@ -293,7 +295,11 @@ def test_pilot_silence_in_manual_goes_neutral(vehicle, mavutil, tmp_path):
     assert np.all(res.tau[k:] == 0) and np.all(res.normalized[k:] == 0)  # neutral from the first tick on
     assert np.all(res.armed[k:] == 1) and np.all(res.mode[k:] == MANUAL)  # still armed, the pilot can resume
     assert res.tau[k - 1, 0] == pytest.approx(surge_force(0.6))  # the last stick held until then
-    assert waited <= timeout + 0.2
+    # it fires on the first tick past the timeout after the last stick input that arrived (by tick
+    # time: a host stall that skips ticks moves the tick, not the rule)
+    heard = np.flatnonzero(~np.isnan(res.sticks[:k, 0]))
+    t_input = res.t[heard[-1]]
+    assert res.t[k] - t_input > timeout and res.t[k - 1] - t_input <= timeout
     print(f"pilot-input failsafe after {waited:.3f} s of silence (timeout {timeout} s)")
 
 

@@ -33,7 +33,7 @@ DT = 1.0 / RATE
 
 
 def test_kill_control_node_log_survives_and_escs_stop(sil_run):
-    opts = SilOptions(scenario="circle", duration=4.0, seed=1, realtime=True, esc_timeout=0.1)
+    opts = SilOptions(scenario="circle", duration=4.0, seed=1, realtime=True)  # ESC timeout 0.25 s
     run = sil_run(opts)
     run.sleep_until(2.3)
     t_kill = run.kill("control")
