@@ -46,8 +46,9 @@ def test_driver_and_simulator_in_two_processes(tmp_path, codec, interface):
     link = tmp_path / "sim-can0"
     proc = start_child(link, TICKS, codec)
     # python-can's own slcan writes through pyserial, which may report a write that took longer than its
-    # timeout as failed even when it completed: give it a timeout far above scheduling noise
-    send_timeout = 0.05 if interface == "slcan" else 0.0005
+    # timeout as failed even when it completed: give it a timeout far above scheduling noise and the
+    # 100 ms stalls a busy host can inflict (docs/benchmarks.md)
+    send_timeout = 0.5 if interface == "slcan" else 0.0005
     drv = DroneCanDriver(CanBusConfig(interface=interface, channel=str(link), timestamp_source="bus",
                                       send_timeout_s=send_timeout, max_frames_per_read=200,
                                       options={"sleep_after_open": 0.0, "timeout": 0.0}))

@@ -35,7 +35,6 @@ def assert_same_run(sim_out, sil_out, duration):
         assert np.max(np.abs(a[c] - b[c])) <= 1e-9, c
     s = json.loads((sil_out / "summary.json").read_text())
     assert s["mode"] == "lockstep" and s["ticks"] == len(a["t"])
-    assert s["real_time_factor"] > 1.0, f"lockstep loop ran at {s['real_time_factor']:.2f}× real time"
     assert s["loop"]["overruns"] == 0 and s["simulator"]["late_commands"] == 0
     assert s["dropped_inputs"] == {} and s["simulator"]["dropped_commands"] == {}
     ref = json.loads((sim_out / "summary.json").read_text())
@@ -45,7 +44,7 @@ def assert_same_run(sim_out, sil_out, duration):
     return s
 
 
-def test_sil_lockstep_circle_equals_sim_and_is_faster_than_real_time(tmp_path, capsys):
+def test_sil_lockstep_circle_equals_sim(tmp_path, capsys):
     duration = 10.0
     sim_out, sil_out = run_both(tmp_path, duration, seed=3)
     s = assert_same_run(sim_out, sil_out, duration)

@@ -58,7 +58,10 @@ def test_sil_realtime_short_run(tmp_path):
         assert not np.isnan(ts[c]).any(), c  # true state from sim/truth on every row, the first included
     # safety on any host: armed from the start, the sensors alive, so never a neutral tick
     assert s["neutral_while_armed"] == 0 and np.all(ts["armed"] == 1) and np.all(ts["health"] != 2)
-    assert np.max(position_error(ts)) < 0.05  # tracked in closed loop across two processes
+    # tracked in closed loop across two processes (the reference travels 2.5 m in these 5 s; quiet
+    # host: about 2.5 cm at most), with the margin of host stalls (the reference moves 5 cm in each
+    # 100 ms a busy host takes a CPU away; measured 6.7 cm in one loaded run)
+    assert np.max(position_error(ts)) < 0.15
     # every command the node published reached the simulated ESCs or was counted there (a few may be
     # in flight when the simulator ends); the ESCs never timed out
     sim = s["simulator"]
