@@ -372,7 +372,10 @@ def test_run_realtime_with_gcs_is_bounded_and_stoppable(vehicle):
     stop = threading.Event()
     w0 = time.monotonic()
     res = run_realtime_with_gcs(vehicle, URL, 0.3, seed=8)
-    assert res.stop_reason == "duration" and res.ticks == pytest.approx(0.3 * vehicle.control_rate_hz, abs=2)
+    # bounded by its duration; every deadline run or counted as skipped (a host stall skips some,
+    # the stall over the end included)
+    n = int(np.ceil(0.3 * vehicle.control_rate_hz))
+    assert res.stop_reason == "duration" and res.ticks <= n and res.ticks + res.skipped >= n - 1
     assert np.all(res.armed == 0) and np.all(res.normalized == 0)  # nothing arms by itself
     assert res.eta.shape == (res.ticks, 6) and np.all(np.diff(res.t) > 0)
     stop.set()

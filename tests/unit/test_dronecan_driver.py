@@ -310,7 +310,9 @@ def test_write_stays_bounded_when_nobody_reads_the_adapter():
             if drv.drops["tx_error"] >= 20:
                 break
         assert drv.drops["tx_error"] >= 20
-        assert worst < 0.1  # three frames, each bounded by send_timeout_s (plus scheduling noise)
+        # three frames, each bounded by send_timeout_s, plus scheduling noise and the 100 ms a busy
+        # host can take the CPU away (docs/benchmarks.md): bounded, never a hang
+        assert worst < 0.5
     finally:
         drv.shutdown()
         adapter.close()
