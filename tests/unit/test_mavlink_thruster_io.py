@@ -82,7 +82,12 @@ def test_servo_output_raw_feeds_back(endpoint):
     assert status[0].healthy_mask == 0 and status[-1].healthy_mask == 0xFF
     np.testing.assert_array_equal(drv.feedback.pwm, np.round(normalized_to_pwm(X)))
     np.testing.assert_allclose(drv.feedback.normalized, pwm_to_normalized(np.round(normalized_to_pwm(X))))
-    assert drv.board_heartbeat_t == pytest.approx(DT)  # sent at t = 0, read on the next tick
+    # sent at t = 0 and stamped with the tick that read it: the next one over UDP; over the pty the
+    # kernel hands the bytes on from a worker thread, so a later tick may read them
+    k = drv.board_heartbeat_t / DT
+    assert k == pytest.approx(round(k)) and 1 <= round(k) <= 40
+    if endpoint.url.startswith("udp"):
+        assert drv.board_heartbeat_t == pytest.approx(DT)
     drv.shutdown()
 
 
