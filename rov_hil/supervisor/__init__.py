@@ -27,8 +27,8 @@ acceleration limit, ``p`` integrates ``v``, and while a stick is deflected ``p``
 leash of the estimate. When a stick group returns to centre, ``p`` and ``v`` are captured from the
 estimate (where the vehicle is, moving as it moves) and ``v`` brakes to zero at the ``brake_*``
 deceleration: the vehicle stops where it was released plus the stopping distance v²/(2 a_brake)
-(2.25 cm from 0.3 m/s at 2 m/s²) and never goes back to where it was before the move (ArduPilot
-issue 28120).
+(2.25 cm from 0.3 m/s at 2 m/s²) and never goes back to where it was before the move (the bounce-back on
+stick release that ArduSub users report).
 
 Failsafes (bits in :class:`Failsafe`, published in ``ControlStatus.failsafe``), each with a timeout
 and an :class:`Action`; defaults modelled on ArduSub (FS_GCS 5 s, FS_PILOT_INPUT 3 s):
