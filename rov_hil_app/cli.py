@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "run": "rov_hil_app.jobs.run:add_run_parser",
     "firmware-sim": "rov_hil_app.jobs.run:add_firmware_sim_parser",
     "sil": "rov_hil_app.jobs.sil:add_parser",
+    "driver": "rov_hil_app.jobs.driver:add_parser",
 }
 
 

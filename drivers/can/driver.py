@@ -237,6 +237,13 @@ class DroneCanDriver:
         self._send_command(t, values)
         self._heartbeat(t)
 
+    def fileno(self) -> int | None:
+        """File descriptor that becomes readable when frames arrive (None: the interface has none; poll)."""
+        try:
+            return int(self._bus.fileno()) if self._bus is not None else None
+        except (NotImplementedError, can.CanError, OSError, AttributeError, TypeError, ValueError):
+            return None
+
     def health_mask(self, t: float) -> int:
         """Bit i set = ESC i healthy at time ``t`` (see :mod:`drivers.can.esc_health`)."""
         return self._health.mask(t)

@@ -439,6 +439,18 @@ class MavlinkThrusterIO:
         sock = getattr(self._link, "sock", None)
         return sock.getsockname() if sock is not None else None
 
+    def fileno(self) -> int | None:
+        """File descriptor that becomes readable when the board sends (None before configure)."""
+        link = self._link
+        try:
+            if getattr(link, "sock", None) is not None:
+                return link.sock.fileno()
+            if getattr(link, "port", None) is not None:
+                return link.port.fileno()
+        except (OSError, ValueError, AttributeError):
+            pass
+        return None
+
     def health_mask(self, t: float) -> int:
         """Bit i set = thruster i's output reported enabled within the feedback timeout."""
         fb = self.feedback

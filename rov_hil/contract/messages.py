@@ -329,3 +329,8 @@ class SimTruth(Payload):
 def payload_fields(cls: type[Payload]) -> list[str]:
     """Names of the body fields of a payload type (for recorders and docs)."""
     return [f.name for f in fields(cls) if f.name not in ("seq", "t_sample", "t_publish")]
+
+
+def neutral_command(t: float, n: int = 8) -> ThrusterCommand:
+    """Disarmed, every output neutral, sampled at ``t`` [s]."""
+    return ThrusterCommand(t_sample=t, armed=0, normalized=np.zeros(n), force=np.zeros(n))

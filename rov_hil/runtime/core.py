@@ -10,7 +10,8 @@ lives here, in one place:
   timeout) coasts on the filter's prediction and control continues, counted and flagged in the
   published health (:mod:`rov_hil.estimation.health`);
 * a non-finite or failed controller output → outputs neutral, counted (no thrust spike);
-* a thruster reported unhealthy → its column leaves the allocation and the rest re-solve.
+* a thruster reported unhealthy → its column leaves the allocation and the rest re-solve; every
+  thruster reported failed (their driver is gone) → outputs neutral, counted.
 
 With a mode machine (:class:`rov_hil.supervisor.ModeMachine`, operator link in the loop) arming,
 the mode and the reference come from its :class:`~rov_hil.supervisor.ModeDecision` each tick:
@@ -47,6 +48,7 @@ class CoreCounters:
     controller_faults: int = 0
     unhealthy_ticks: int = 0  # armed, estimate bad: thrusters neutral
     degraded_ticks: int = 0  # estimate degraded (coasting): control went on
+    no_thruster_ticks: int = 0  # armed, every thruster reported failed: outputs neutral
     reallocations: int = 0
     dropped_inputs: dict = field(default_factory=dict)
 
@@ -86,6 +88,7 @@ class ControlCore:
         self._saturated = False
         self._seq = 0
         self._n = th.count
+        self._any_healthy = True  # the newest thruster status reports at least one healthy thruster
         self.last = None  # the last tick's details for recorders: dict
 
     def arm(self) -> None:
@@ -99,6 +102,9 @@ class ControlCore:
         if st is None:
             return
         mask = np.array([(st.healthy_mask >> i) & 1 for i in range(self._n)], dtype=bool)
+        self._any_healthy = bool(mask.any())
+        if not self._any_healthy:
+            return  # nothing to allocate to: update() commands neutral while it lasts
         try:
             if self.allocator.set_healthy(mask):
                 self.counters.reallocations += 1
@@ -143,6 +149,10 @@ class ControlCore:
             events.append("estimate bad: thrusters neutral")
         elif est.health != HEALTH_OK:
             self.counters.degraded_ticks += 1
+        if active and not self._any_healthy:
+            self.counters.no_thruster_ticks += 1
+            active = False
+            events.append("every thruster reported failed: thrusters neutral")
         if active:
             try:
                 if open_loop is not None and held is None:

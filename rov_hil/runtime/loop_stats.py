@@ -180,3 +180,31 @@ class LoopStats:
             wait_max=self._wait_max if self._n else math.nan,
             window=int(min(self._n, self.capacity)),
         )
+
+
+class LatencyStats:
+    """Samples of one latency [s] in a preallocated ring; percentiles on request.
+
+    Parameters
+    ----------
+    capacity : int
+        Samples kept (the count covers all).
+    """
+
+    def __init__(self, capacity: int = 1 << 17):
+        self._a = np.zeros(int(capacity))
+        self.count = 0
+
+    def add(self, value: float) -> None:
+        self._a[self.count % self._a.size] = value
+        self.count += 1
+
+    def values(self) -> np.ndarray:
+        return self._a[: min(self.count, self._a.size)]
+
+    def summary(self) -> dict:
+        """``{"n", "p50_s", "p99_s", "max_s"}`` (None when empty)."""
+        v = self.values()
+        if v.size == 0:
+            return {"n": 0, "p50_s": None, "p99_s": None, "max_s": None}
+        return {"n": int(self.count), "p50_s": percentile(v, 50), "p99_s": percentile(v, 99), "max_s": float(v.max())}

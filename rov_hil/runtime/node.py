@@ -47,47 +47,18 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-import numpy as np
 
 from rov_hil.runtime.clock import Tick
 from rov_hil.runtime.inputs import Inputs, TickOutput
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepFollower, LockstepTimeout
-from rov_hil.runtime.loop_stats import LoopStats, percentile
+from rov_hil.runtime.loop_stats import LatencyStats, LoopStats
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
 from rov_hil.runtime.recorder import RecorderError
 
 UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 _WAIT_SLICE = 0.05  # [s] lockstep waits are cut into slices to check stop requests and liveliness
 _MAX_TRANSITIONS = 256
-
-
-class LatencyStats:
-    """Samples of one latency [s] in a preallocated ring; percentiles on request.
-
-    Parameters
-    ----------
-    capacity : int
-        Samples kept (the count covers all).
-    """
-
-    def __init__(self, capacity: int = 1 << 17):
-        self._a = np.zeros(int(capacity))
-        self.count = 0
-
-    def add(self, value: float) -> None:
-        self._a[self.count % self._a.size] = value
-        self.count += 1
-
-    def values(self) -> np.ndarray:
-        return self._a[: min(self.count, self._a.size)]
-
-    def summary(self) -> dict:
-        """``{"n", "p50_s", "p99_s", "max_s"}`` (None when empty)."""
-        v = self.values()
-        if v.size == 0:
-            return {"n": 0, "p50_s": None, "p99_s": None, "max_s": None}
-        return {"n": int(self.count), "p50_s": percentile(v, 50), "p99_s": percentile(v, 99), "max_s": float(v.max())}
 
 
 @dataclass
@@ -108,6 +79,7 @@ class NodeReport:
     realtime: dict = field(default_factory=dict)
     trigger: dict = field(default_factory=dict)  # sample-triggered ticks: channel, window, timeout, counts
     timeseries_rows_lost: int = 0
+    thrusters_lost_reads: int = 0  # reads while the driver node owning the thrusters was gone
     timeseries_rows_before_truth: int = 0  # ticks before the first sim/truth: no row (it would lack the true state)
 
     def as_dict(self) -> dict:
@@ -429,6 +401,7 @@ class ControlNode:
         r.tick_busy = self.busy.summary()
         mailbox = getattr(self.hardware, "mailbox", None)
         r.dropped_inputs = mailbox.dropped() if mailbox is not None else {}
+        r.thrusters_lost_reads = int(getattr(self.hardware, "thrusters_lost_reads", 0))
         r.counters = dataclasses.asdict(self.core.counters)
         if self.recorder is not None:
             failed = self._recorder_error

@@ -1,4 +1,7 @@
-"""Configuration of one node process: ``rov-hil run --config FILE`` and ``rov-hil firmware-sim --config FILE``.
+"""Configuration of one node process: ``rov-hil run``, ``rov-hil driver`` and ``rov-hil firmware-sim``.
+
+The vehicle's runtime file holds the control node and its bus driver node (``[bus]``, ``[driver]``):
+``rov-hil run --config FILE`` and ``rov-hil driver --config FILE`` read the same file.
 
 A node file is TOML, data only, with a unit in every key. Tables (every key optional unless said):
 
@@ -16,7 +19,11 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
 ``[sim]`` (simulated vehicle only)
     ``conditions``, ``seed``, ``disturbance``, ``sensors`` (simulated arm/IMU/depth on their keys),
     ``rate_hz``, ``esc_timeout_s`` (simulated ESCs stop when no command arrived for this long),
-    ``max_catchup_periods`` (real time: plant steps integrated after a late tick, at most).
+    ``max_catchup_periods`` (real time: plant steps integrated after a late tick, at most),
+    ``bus`` (``""``: the samples on the contract keys; ``can``: the simulated DroneCAN devices on an
+    emulated slcan adapter whose pty is linked at ``bus_link``; ``mavlink``: the simulated I/O board
+    on UDP ``127.0.0.1:bus_port``, the sensors on their keys), ``can_log`` (candump log of the
+    simulated CAN bus, ``""`` = none).
 ``[clock]``
     ``mode`` (``lockstep`` or ``wall``), ``phase_s`` (wall: tick this long after the period grid),
     ``trigger`` (control node, wall: start each tick when its sample on this channel has arrived,
@@ -32,6 +39,17 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     ``path`` (MCAP flight log, ``""`` = none), ``flush_period_s`` (≤ 1), ``fsync``, ``on_error``
     (``continue``: a failed log never stops the loop, the failure is reported and ``rov-hil run``
     exits with code 3 at its end; ``stop``: the loop stops, the ESCs stop on their timeout).
+``[bus]`` (control and driver node)
+    The thruster / sensor bus of the vehicle: ``config`` names a bus file (``config/buses/<name>.toml``
+    or a path) whose ``[bus]`` table is used, or the table holds ``kind`` and its sub-table inline
+    (:func:`drivers.factory.make_thruster_bus` validates it). With a ``[bus]`` the control node
+    watches the driver node's liveliness and reports every thruster failed while it is gone.
+``[driver]`` (driver node)
+    ``name`` (its liveliness token, default ``driver``), ``command_timeout_s`` (neutral once the
+    newest command is older), ``poll_period_s`` (longest sleep between two bus reads),
+    ``neutral_period_s`` (period of its own neutral commands), ``start_timeout_s``; sub-tables
+    ``[driver.zenoh]`` (default: connect to the control node's ``[zenoh] listen`` endpoints),
+    ``[driver.runtime]`` (as ``[runtime]``) and ``[driver.outputs]`` (``summary``).
 ``[outputs]``
     ``timeseries`` (control node: ``timeseries.csv`` of the run, needs ``sim/truth``), ``trace``
     (simulated vehicle: per-tick ESC output and thrust, CSV), ``summary`` (the node's report, JSON);
@@ -63,7 +81,7 @@ from rov_hil.runtime.trigger import TRIGGER_CHANNELS
 from rov_hil.runtime.zenoh_session import ZenohSettings
 
 CLOCK_MODES = ("lockstep", "wall")
-_TABLES_CONTROL = {"node", "control", "clock", "zenoh", "recorder", "outputs", "runtime"}
+_TABLES_CONTROL = {"node", "control", "clock", "zenoh", "recorder", "outputs", "runtime", "bus", "driver"}
 _TABLES_SIM = {"node", "sim", "clock", "zenoh", "outputs", "runtime"}
 
 
@@ -198,6 +216,25 @@ class ControlNodeConfig:
     recorder_on_error: str = "continue"  # continue | stop
     timeseries_path: Path | None = None
     summary_path: Path | None = None
+    thruster_node: str = ""  # the driver node's name when the file has a [bus]; "" = none
+
+
+@dataclass(frozen=True)
+class DriverNodeConfig:
+    """Everything ``rov-hil driver`` reads from the vehicle's runtime file."""
+
+    label: str
+    node: NodeSection  # vehicle_id, vehicle, duration_s of the vehicle; name = the driver's
+    bus: dict  # the resolved [bus] table (kind + its sub-table)
+    bus_label: str
+    zenoh: ZenohSettings
+    runtime: RuntimeSection
+    control_node: str = "control"
+    command_timeout_s: float = 0.1  # [s]
+    poll_period_s: float = 0.002  # [s]
+    neutral_period_s: float = 0.02  # [s]
+    start_timeout_s: float = 60.0  # [s]
+    summary_path: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -216,6 +253,10 @@ class SimulatorNodeConfig:
     rate_hz: float | None = None  # [Hz] None = the vehicle's control rate
     esc_timeout_s: float = 0.25  # [s]
     max_catchup_periods: int = 20  # [-]
+    bus: str = ""  # "" = the contract keys; "can" | "mavlink": the simulated devices on a bus
+    bus_link: Path | None = None  # CAN: where the slcan pty is linked
+    bus_port: int = 0  # MAVLink: UDP port of the I/O board on 127.0.0.1
+    can_log: Path | None = None
     trace_path: Path | None = None
     summary_path: Path | None = None
 
@@ -269,6 +310,84 @@ def load_control_config(path: str | Path) -> ControlNodeConfig:
         recorder_on_error=_choice(rec, "on_error", "continue", ("continue", "stop")),
         timeseries_path=_path(out, "timeseries"),
         summary_path=_path(out, "summary"),
+        thruster_node=_driver_name(root) if root.has("bus") else "",
+    )
+
+
+_DRIVER_KEYS = {"name", "command_timeout_s", "poll_period_s", "neutral_period_s", "start_timeout_s",
+                "zenoh", "runtime", "outputs"}
+
+
+def _driver_name(root: Section) -> str:
+    d = root.section("driver", required=False)
+    _keys(d, _DRIVER_KEYS)
+    name = d.string("name", "driver")
+    try:
+        keys.alive("x", name)
+    except ValueError as exc:
+        raise ConfigError(f"{root.label}: [driver] {exc}") from None
+    return name
+
+
+def bus_table(root: Section) -> tuple[dict, str]:
+    """The ``[bus]`` table of a runtime file, following ``config = NAME_OR_PATH``; (table, label)."""
+    from rov_hil.config import find_config  # noqa: PLC0415
+
+    b = root.section("bus")
+    if b.has("config"):
+        if set(b.data) != {"config"}:
+            raise ConfigError(f"{root.label}: [bus] config = ... names a bus file; put no other key beside it")
+        label, text = find_config(b.string("config"), "buses")
+        data = parse_toml(label, text)
+        if not isinstance(data.get("bus"), dict):
+            raise ConfigError(f"{label}: missing [bus] table")
+        return dict(data["bus"]), label
+    if not b.has("kind"):
+        raise ConfigError(f"{root.label}: [bus] needs config = NAME_OR_PATH or kind = \"can\" | \"mavlink\"")
+    return dict(b.data), root.label
+
+
+def _driver_zenoh(root: Section, d: Section) -> ZenohSettings:
+    """``[driver.zenoh]``, or a connection to the control node's listen endpoints."""
+    if d.has("zenoh"):
+        return ZenohSettings.from_section(d.section("zenoh"))
+    hub = ZenohSettings.from_section(root.section("zenoh", required=False))
+    listen = [e for e in (hub.listen or ()) if not e.endswith(":0")]
+    if not listen:
+        raise ConfigError(f"{root.label}: [driver.zenoh] is needed: [zenoh] lists no fixed listen endpoint of "
+                          "the control node to connect to")
+    return ZenohSettings(listen=("tcp/127.0.0.1:0",), connect=tuple(listen), loopback_only=hub.loopback_only)
+
+
+def load_driver_config(path: str | Path) -> DriverNodeConfig:
+    """Read and validate the driver node's part of a runtime file (module docstring).
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the dotted key and the offending value.
+    """
+    root = _root(path, _TABLES_CONTROL)
+    name = _driver_name(root)
+    d = root.section("driver", required=False)
+    bus, bus_label = bus_table(root)
+    node = NodeSection.from_section(root.section("node", required=False), "control")
+    control_name = node.name
+    out = d.section("outputs", required=False)
+    _keys(out, {"summary"})
+    return DriverNodeConfig(
+        label=root.label,
+        node=NodeSection(node.vehicle_id, node.vehicle, name, node.duration_s),
+        bus=bus,
+        bus_label=bus_label,
+        zenoh=_driver_zenoh(root, d),
+        runtime=RuntimeSection.from_section(d.section("runtime", required=False)),
+        control_node=control_name,
+        command_timeout_s=d.number("command_timeout_s", 0.1, lo=0.0, strict_lo=True),
+        poll_period_s=d.number("poll_period_s", 0.002, lo=0.0, hi=0.1, strict_lo=True),
+        neutral_period_s=d.number("neutral_period_s", 0.02, lo=0.0, hi=1.0, strict_lo=True),
+        start_timeout_s=d.number("start_timeout_s", 60.0, lo=0.0, strict_lo=True),
+        summary_path=_path(out, "summary"),
     )
 
 
@@ -287,7 +406,17 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
             raise ConfigError(f"{root.label}: clock.{k} is a control-node setting (the simulator ticks at its "
                               "deadlines and publishes the samples)")
     s = root.section("sim", required=False)
-    _keys(s, {"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods"})
+    _keys(s, {"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods",
+              "bus", "bus_link", "bus_port", "can_log"})
+    bus = _choice(s, "bus", "", ("", "can", "mavlink"))
+    if bus and clock.string("mode", "lockstep") != "wall":
+        raise ConfigError(f"{root.label}: sim.bus = {bus!r} needs clock.mode = 'wall' (the devices run on the "
+                          "simulator's real-time ticks)")
+    if bus == "can" and _path(s, "bus_link") is None:
+        raise ConfigError(f"{root.label}: sim.bus = 'can' needs sim.bus_link, the path the slcan pty is linked at")
+    port = s.raw("bus_port", 0)
+    if bus == "mavlink" and (isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535):
+        raise ConfigError(f"{root.label}: sim.bus = 'mavlink' needs sim.bus_port, a UDP port 1..65535, got {port!r}")
     out = root.section("outputs", required=False)
     _keys(out, {"trace", "summary"})
     seed = s.raw("seed", 0)
@@ -306,6 +435,10 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
         rate_hz=s.number("rate_hz", lo=1.0) if s.has("rate_hz") else None,
         esc_timeout_s=s.number("esc_timeout_s", 0.25, lo=0.0, strict_lo=True),
         max_catchup_periods=int(s.number("max_catchup_periods", 20, lo=0.0, hi=10000.0)),
+        bus=bus,
+        bus_link=_path(s, "bus_link"),
+        bus_port=int(port) if bus == "mavlink" else 0,
+        can_log=_path(s, "can_log"),
         trace_path=_path(out, "trace"),
         summary_path=_path(out, "summary"),
     )

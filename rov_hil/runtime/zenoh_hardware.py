@@ -44,11 +44,9 @@ from __future__ import annotations
 
 from typing import Callable
 
-import numpy as np
 import zenoh
 
 from rov_hil.contract import keys
-from rov_hil.contract.keys import key_for
 from rov_hil.contract.messages import (
     ArmJoints,
     ControlStatus,
@@ -60,57 +58,13 @@ from rov_hil.contract.messages import (
     SimTruth,
     ThrusterCommand,
     ThrusterStatus,
+    neutral_command,
 )
 from rov_hil.runtime.inputs import Inputs
+from rov_hil.runtime.liveliness import LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepFollower, LockstepLeader
 from rov_hil.runtime.mailbox import Channel, Mailbox, simulator_channels, vehicle_channels
-from rov_hil.runtime.zenoh_session import ContractPublisher
-
-class Outbox:
-    """Declared publishers of one vehicle, one per payload type.
-
-    Parameters
-    ----------
-    session : zenoh.Session
-    vehicle : str
-    types : iterable of Payload subclasses
-        Declared up front (a type not listed is refused by :meth:`put`).
-    express, block : bool
-        See :class:`~rov_hil.runtime.zenoh_session.ContractPublisher`; one setting for all, so the
-        node's publications keep their order across keys.
-    """
-
-    def __init__(self, session: zenoh.Session, vehicle: str, types, *, express: bool = True, block: bool = False):
-        self.vehicle = vehicle
-        self._pubs: dict[type[Payload], ContractPublisher] = {}
-        try:
-            for tp in types:
-                self._pubs[tp] = ContractPublisher(session, key_for(tp, vehicle), tp, express=express, block=block)
-        except BaseException:
-            self.close()
-            raise
-
-    def publisher(self, payload_type: type[Payload]) -> ContractPublisher:
-        """The publisher of one payload type."""
-        try:
-            return self._pubs[payload_type]
-        except KeyError:
-            raise TypeError(f"outbox of {self.vehicle!r} has no publisher for {payload_type.__name__}") from None
-
-    def put(self, payload: Payload, *, t_publish: float, seq: int | None = None) -> Payload:
-        """Publish one payload on its key; returns it as sent."""
-        return self.publisher(type(payload)).put(payload, t_publish=t_publish, seq=seq)
-
-    def close(self) -> None:
-        """Undeclare every publisher (idempotent)."""
-        while self._pubs:
-            self._pubs.popitem()[1].close()
-
-
-def neutral_command(t: float, n: int = 8) -> ThrusterCommand:
-    """Disarmed, every output neutral, sampled at ``t`` [s]."""
-    return ThrusterCommand(t_sample=t, armed=0, normalized=np.zeros(n), force=np.zeros(n))
-
+from rov_hil.runtime.zenoh_session import Outbox
 
 class ZenohHardware:
     """The control node's hardware interface over Zenoh.
@@ -134,6 +88,11 @@ class ZenohHardware:
         ``now() -> float`` [s] on the loop's time base, for ``t_publish``; default: the ``t`` passed in.
     lockstep_timeout : float
         [s] how long :attr:`clock` waits for a tick.
+    thruster_node : str
+        Name of the driver node that owns the thrusters ("" = none: a simulator on the keys). Once
+        its liveliness token has been seen, every :meth:`read` while it is gone reports every
+        thruster failed (``ThrusterStatus.healthy_mask = 0``), and the core goes neutral on that
+        tick: a killed driver is noticed when its Zenoh link drops, not at a status timeout.
     remote_only : bool
         Hear only other sessions (a node in its own process: saves the callbacks for its own
         publications, which the wildcard subscriber would otherwise see and ignore). Leave False
@@ -143,8 +102,11 @@ class ZenohHardware:
     def __init__(self, session: zenoh.Session, vehicle: str, *, channels: list[Channel] | None = None,
                  sensor_max_age: float = 0.1, truth: bool = False, lockstep_period: float | None = None,
                  now: Callable[[], float] | None = None, lockstep_timeout: float = 5.0,
-                 remote_only: bool = False):
+                 remote_only: bool = False, thruster_node: str = ""):
         self.session = session
+        self.thruster_node = thruster_node
+        self._watcher: LivelinessWatcher | None = None
+        self.thrusters_lost_reads = 0  # reads at which the driver node was gone
         self.vehicle = vehicle
         lockstep = lockstep_period is not None
         if channels is None:
@@ -173,10 +135,15 @@ class ZenohHardware:
             return
         self.mailbox.subscribe(self.session, keys.vehicle_all(self.vehicle), origin=self._origin)
         try:
+            if self.thruster_node:
+                self._watcher = LivelinessWatcher(self.session, self.vehicle)
             self._outbox = Outbox(self.session, self.vehicle, (ThrusterCommand, Estimate, ControlStatus),
                                   block=self._lockstep)
         except BaseException:
             self.mailbox.close()
+            if self._watcher is not None:
+                self._watcher.close()
+                self._watcher = None
             raise
 
     def activate(self) -> None:
@@ -202,6 +169,9 @@ class ZenohHardware:
         if self._outbox is not None:
             self._outbox.close()
             self._outbox = None
+        if self._watcher is not None:
+            self._watcher.close()
+            self._watcher = None
         self.mailbox.close()
 
     def __enter__(self) -> "ZenohHardware":
@@ -220,7 +190,11 @@ class ZenohHardware:
         MailboxFault
             Only if the mailbox's own callback failed (a bug); bad payloads never raise.
         """
-        return self.mailbox.take_inputs(t)
+        inputs = self.mailbox.take_inputs(t)
+        if self._watcher is not None and self._watcher.gone(self.thruster_node):
+            inputs.thruster_status = ThrusterStatus(t_sample=t, t_publish=self._stamp(t), healthy_mask=0)
+            self.thrusters_lost_reads += 1
+        return inputs
 
     def write(self, t: float, dt: float, command: ThrusterCommand) -> None:
         """Publish the thruster command of the tick at ``t`` [s].

@@ -35,6 +35,7 @@ from pathlib import Path
 import zenoh
 
 from rov_hil.config import Section
+from rov_hil.contract.keys import key_for
 from rov_hil.contract.messages import Payload
 from rov_hil.errors import ConfigError
 
@@ -390,3 +391,44 @@ class ContractPublisher:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class Outbox:
+    """Declared publishers of one vehicle, one per payload type.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    vehicle : str
+    types : iterable of Payload subclasses
+        Declared up front (a type not listed is refused by :meth:`put`).
+    express, block : bool
+        See :class:`~rov_hil.runtime.zenoh_session.ContractPublisher`; one setting for all, so the
+        node's publications keep their order across keys.
+    """
+
+    def __init__(self, session: zenoh.Session, vehicle: str, types, *, express: bool = True, block: bool = False):
+        self.vehicle = vehicle
+        self._pubs: dict[type[Payload], ContractPublisher] = {}
+        try:
+            for tp in types:
+                self._pubs[tp] = ContractPublisher(session, key_for(tp, vehicle), tp, express=express, block=block)
+        except BaseException:
+            self.close()
+            raise
+
+    def publisher(self, payload_type: type[Payload]) -> ContractPublisher:
+        """The publisher of one payload type."""
+        try:
+            return self._pubs[payload_type]
+        except KeyError:
+            raise TypeError(f"outbox of {self.vehicle!r} has no publisher for {payload_type.__name__}") from None
+
+    def put(self, payload: Payload, *, t_publish: float, seq: int | None = None) -> Payload:
+        """Publish one payload on its key; returns it as sent."""
+        return self.publisher(type(payload)).put(payload, t_publish=t_publish, seq=seq)
+
+    def close(self) -> None:
+        """Undeclare every publisher (idempotent)."""
+        while self._pubs:
+            self._pubs.popitem()[1].close()

@@ -138,11 +138,11 @@ def wait_for_start(timeout: float, stream=None) -> int:
 EXIT_RECORDER_FAILED = 3
 
 
-def _announce(node: str, **info) -> None:
+def announce(node: str, **info) -> None:
     print(f"{READY} {json.dumps({'node': node, **info})}", flush=True)
 
 
-def _first_deadline_ns(epoch_ns: int, period: float, phase: float, handshake: bool) -> int:
+def first_deadline_ns(epoch_ns: int, period: float, phase: float, handshake: bool) -> int:
     """Deadline 0: the epoch (launcher) or the next period boundary after a short margin, plus the phase."""
     period_ns = int(round(period * 1e9))
     if handshake:
@@ -153,7 +153,7 @@ def _first_deadline_ns(epoch_ns: int, period: float, phase: float, handshake: bo
     return base + int(round(phase * 1e9))
 
 
-class _StopOnSignal:
+class StopOnSignal:
     """SIGINT / SIGTERM → ``request_stop()`` of a node, for the duration of a ``with`` block."""
 
     def __init__(self, node):
@@ -170,7 +170,7 @@ class _StopOnSignal:
             signal.signal(sig, old)
 
 
-def _write_json(path: Path | None, obj: dict) -> None:
+def write_json(path: Path | None, obj: dict) -> None:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(obj, indent=2, default=json_default) + "\n")
@@ -222,7 +222,8 @@ def cmd_run(a) -> int:
         hw = ZenohHardware(session, vid, sensor_max_age=cfg.sensor_max_age_s,
                            truth=cfg.estimator == "truth" or timeseries is not None or cfg.clock.trigger == "truth",
                            lockstep_period=dt if lockstep else None, now=None if lockstep else tb.now,
-                           lockstep_timeout=cfg.clock.lockstep_timeout_s, remote_only=True)
+                           lockstep_timeout=cfg.clock.lockstep_timeout_s, remote_only=True,
+                           thruster_node=cfg.thruster_node)
         recorder = None
         if cfg.recorder_path is not None:
             cfg.recorder_path.parent.mkdir(parents=True, exist_ok=True)
@@ -238,7 +239,7 @@ def cmd_run(a) -> int:
                            stop_when_gone=cfg.clock.stop_when_gone, start_timeout=cfg.clock.start_timeout_s,
                            lockstep_timeout=cfg.clock.lockstep_timeout_s, realtime=cfg.runtime.realtime)
         try:
-            with _StopOnSignal(node):
+            with StopOnSignal(node):
                 node.configure()
                 node.activate()
                 # before announcing itself: locking the memory can take longer than the launcher's lead
@@ -247,7 +248,7 @@ def cmd_run(a) -> int:
                 if a.start_on_stdin:
                     if not wait_for_peers(session, 1, cfg.clock.start_timeout_s):
                         raise TimeoutError(f"no Zenoh peer within {cfg.clock.start_timeout_s} s")
-                    _announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
+                    announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
                     tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s)
                 if lockstep:
                     node.run(hw.clock)
@@ -255,7 +256,7 @@ def cmd_run(a) -> int:
                     clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
                     if trigger is not None:
                         clock = TriggeredClock(clock, hw.mailbox, trigger)
-                    node.run(clock, start_at_ns=_first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s,
+                    node.run(clock, start_at_ns=first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s,
                                                                    a.start_on_stdin))
         finally:
             node.shutdown()
@@ -266,7 +267,7 @@ def cmd_run(a) -> int:
     if timeseries is not None:
         cfg.timeseries_path.parent.mkdir(parents=True, exist_ok=True)
         timeseries.write_csv(cfg.timeseries_path)
-    _write_json(cfg.summary_path, {
+    write_json(cfg.summary_path, {
         "node": cfg.node.name, "config": cfg.label, "vehicle_id": vid, "vehicle": vehicle.name,
         "clock": cfg.clock.mode, "rate_hz": rate, "duration_s": duration, "phase_s": cfg.clock.phase_s,
         "epoch_ns": tb.epoch_ns, "controller": cfg.controller, "scenario": cfg.scenario,
@@ -336,14 +337,15 @@ def cmd_firmware_sim(a) -> int:
     t_wall0 = time.perf_counter()
     with open_session(cfg.zenoh) as session, \
             SimulatorLink(session, vid, lockstep=lockstep, now=None if lockstep else tb.now,
-                          lockstep_timeout=cfg.clock.lockstep_timeout_s) as link:
+                          lockstep_timeout=cfg.clock.lockstep_timeout_s) as zenoh_link, \
+            _device_link(cfg, zenoh_link, vehicle) as link:
         node = node_cls(sim, link, vehicle_id=vid, period=dt, esc_timeout=cfg.esc_timeout_s, name=cfg.node.name,
                         session=session, stop_when_gone=cfg.clock.stop_when_gone,
                         max_catchup=cfg.max_catchup_periods,
                         trace_rows=(n_ticks or 0) if cfg.trace_path is not None else 0,
                         start_timeout=cfg.clock.start_timeout_s, lockstep_timeout=cfg.clock.lockstep_timeout_s)
         try:
-            with _StopOnSignal(node):
+            with StopOnSignal(node):
                 node.configure()
                 node.activate()
                 if cfg.runtime.realtime.requested:  # this (main) thread is the simulator's loop thread;
@@ -351,16 +353,16 @@ def cmd_firmware_sim(a) -> int:
                 if a.start_on_stdin:
                     # connected and heard: the control node's wildcard subscriber matches sim/truth
                     if not (wait_for_peers(session, 1, cfg.clock.start_timeout_s)
-                            and link.outbox.publisher(SimTruth).wait_matched(cfg.clock.start_timeout_s)):
+                            and zenoh_link.outbox.publisher(SimTruth).wait_matched(cfg.clock.start_timeout_s)):
                         raise TimeoutError(f"no control node subscribed within {cfg.clock.start_timeout_s} s")
-                    _announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
+                    announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
                     tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s)
                 limit = n_ticks if n_ticks is not None else sys.maxsize
                 if lockstep:
                     node.run_lockstep(limit)
                 else:
                     clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
-                    clock.start(at_ns=_first_deadline_ns(tb.epoch_ns, dt, 0.0, a.start_on_stdin))
+                    clock.start(at_ns=first_deadline_ns(tb.epoch_ns, dt, 0.0, a.start_on_stdin))
                     node.run_wall(clock, limit)
         finally:
             node.shutdown()
@@ -368,7 +370,7 @@ def cmd_firmware_sim(a) -> int:
     wall = time.perf_counter() - t_wall0
     if cfg.trace_path is not None:
         _write_trace(cfg.trace_path, node.trace.frame())
-    _write_json(cfg.summary_path, {
+    write_json(cfg.summary_path, {
         "node": cfg.node.name, "config": cfg.label, "vehicle_id": vid, "vehicle": vehicle.name,
         "clock": cfg.clock.mode, "rate_hz": rate, "duration_s": duration, "epoch_ns": tb.epoch_ns,
         "conditions": cfg.conditions, "seed": cfg.seed, "disturbance": cfg.disturbance, "sensors": cfg.sensors,
@@ -378,6 +380,39 @@ def cmd_firmware_sim(a) -> int:
           f"stopped: {report.stop_reason}; commands {report.commands_received}, ESC stops "
           f"{len(report.esc_stops)}", flush=True)
     return 0
+
+
+class _NoDevices:
+    """The Zenoh link itself (no bus devices), as a context manager."""
+
+    def __init__(self, link):
+        self.link = link
+
+    def __enter__(self):
+        return self.link
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+
+def _device_link(cfg, zenoh_link, vehicle):
+    """The simulator's link: its Zenoh link, or the device firmware on the simulated bus (``[sim] bus``)."""
+    if not cfg.bus:
+        return _NoDevices(zenoh_link)
+    if cfg.bus == "can":
+        from firmware_sim.bus.can_vehicle import SimulatedCanVehicle  # noqa: PLC0415
+        from firmware_sim.bus_link import CanDevicesLink  # noqa: PLC0415
+
+        cfg.bus_link.parent.mkdir(parents=True, exist_ok=True)
+        devices = SimulatedCanVehicle.on_pty(cfg.bus_link, esc_count=vehicle.thrusters.count,
+                                             esc_command_timeout_s=cfg.esc_timeout_s, can_log=cfg.can_log)
+        return CanDevicesLink(zenoh_link, devices, vehicle.thrusters.count)
+    from firmware_sim.bus.mavlink_endpoints import UdpEndpoint  # noqa: PLC0415
+    from firmware_sim.bus_link import MavlinkBoardLink  # noqa: PLC0415
+    from firmware_sim.devices.mavlink_io_board import MavlinkIoBoard  # noqa: PLC0415
+
+    board = MavlinkIoBoard(UdpEndpoint("127.0.0.1", cfg.bus_port), command_timeout_s=cfg.esc_timeout_s)
+    return MavlinkBoardLink(zenoh_link, board, vehicle.thrusters.count)
 
 
 def _write_trace(path: Path, frame: dict) -> None:

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rov_hil.errors import ConfigError
+from rov_hil_app.jobs.driver import LINGER_S as DRIVER_LINGER_S
 from rov_hil_app.report.text import acceptance_lines, ms
 
 START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
@@ -50,6 +51,7 @@ START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
 #: samples of a period are in its mailbox (they arrive within about 1 ms of the simulator's deadline).
 FIXED_PHASE = 0.0015
 STOP_GRACE = 3.0  # [s] after SIGTERM, before SIGKILL
+STOP_ORDER = ("control", "driver", "firmware_sim")
 #: Environment of the children: one BLAS thread. The estimator's matrices are small (15 × 15); a
 #: second OpenBLAS thread only busy-waits between products (measured: ~90 % of a core in the control
 #: node, which then starved the simulator on a two-core host). Read by OpenBLAS when numpy loads.
@@ -105,6 +107,10 @@ class SilOptions:
     timeout: float | None = None  # [s] bound of the whole run; None = from the duration
     gcs: str | None = None  # pymavlink connection string of the operator link (real time only)
     operator: str = "default"  # operator config with a GCS in the loop
+    bus: str | None = None  # real time: "can" | "mavlink": the driver node in the loop, the simulated devices on the bus
+    bus_config: str | None = None  # [bus] file of the driver (default sim_slcan_pty / sim_mavlink_udp); channel replaced
+    can_log: str | None = None  # candump log of the simulated CAN bus
+    driver_command_timeout: float = 0.1  # [s] the driver node goes neutral when the newest command is older
 
     def resolved_duration(self) -> float:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
@@ -144,11 +150,19 @@ def _toml(v) -> str:
     return json.dumps(str(v))  # a TOML basic string
 
 
+def _table_lines(name: str, table: dict) -> list[str]:
+    """``[name]`` with its keys, then its sub-tables (dict values) as ``[name.key]``."""
+    lines = [f"\n[{name}]"] + [f"{k} = {_toml(v)}" for k, v in table.items() if not isinstance(v, dict)]
+    for k, v in table.items():
+        if isinstance(v, dict):
+            lines += _table_lines(f"{name}.{k}", v)
+    return lines
+
+
 def _write_toml(path: Path, tables: dict) -> None:
     lines = ["# written by rov-hil sil"]
     for name, table in tables.items():
-        lines.append(f"\n[{name}]")
-        lines += [f"{k} = {_toml(v)}" for k, v in table.items()]
+        lines += _table_lines(name, table)
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -280,6 +294,14 @@ class SilPaths:
     def sim_trace(self) -> Path:
         return self.out / "firmware_sim_trace.csv"
 
+    @property
+    def driver_summary(self) -> Path:
+        return self.out / "driver_summary.json"
+
+    @property
+    def can_link(self) -> Path:
+        return self.out / "sim-can0"
+
     def log(self, name: str) -> Path:
         return self.out / f"{name}.log"
 
@@ -325,6 +347,7 @@ class SilLauncher:
             # end), the flight recorder below them (a log flush never delays a tick)
             process_rt = {"process_fifo_priority": min(99, o.fifo_priority + 5),
                           **({"recorder_fifo_priority": o.fifo_priority - 10} if o.fifo_priority > 10 else {})}
+        bus_tables, sim_bus = self._bus_tables(port, runtime, process_rt)
         _write_toml(p.control_config, {
             "node": {**node, "name": "control"},
             "control": {"controller": o.controller, "adaptation_sign": o.adaptation_sign, "scenario": o.scenario,
@@ -341,11 +364,15 @@ class SilLauncher:
             "outputs": {"timeseries": str(p.timeseries.resolve()), "summary": str(p.control_summary.resolve())},
             "runtime": {**runtime, "process_cpus": control_cpus, **process_rt},
             **({"runtime.realtime": realtime} if realtime else {}),
+            **bus_tables,
         })
+        sim_node = dict(node)
+        if o.bus:  # the devices outlive the driver node, which outlives the control node (neutral last)
+            sim_node["duration_s"] = node["duration_s"] + DRIVER_LINGER_S + 0.5
         _write_toml(p.sim_config, {
-            "node": {**node, "name": "firmware_sim"},
+            "node": {**sim_node, "name": "firmware_sim"},
             "sim": {"conditions": conditions, "seed": o.seed, "disturbance": o.disturbance,
-                    "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout},
+                    "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout, **sim_bus},
             "clock": {"mode": mode, "spin_s": o.spin, "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
                       "stop_when_gone": "" if o.realtime else "control"},
             "zenoh": {"connect": [loopback_endpoint(port)], "multicast_scouting": False},
@@ -353,6 +380,43 @@ class SilLauncher:
             "runtime": {**runtime, "process_cpus": sim_cpus, **process_rt},
             **({"runtime.realtime": realtime} if realtime else {}),
         })
+
+    def _bus_tables(self, port: int, runtime: dict, process_rt: dict) -> tuple[dict, dict]:
+        """``[bus]`` and ``[driver]`` of the control node's file and the ``[sim]`` bus keys (``--bus``).
+
+        The driver's bus file is the simulated bus's (``sim_slcan_pty`` / ``sim_mavlink_udp``) with
+        its channel replaced: the pty linked in the output folder, or a free loopback UDP port.
+        """
+        o = self.opts
+        if not o.bus:
+            return {}, {}
+        import socket  # noqa: PLC0415
+
+        from rov_hil.config import find_config, parse_toml  # noqa: PLC0415
+        from rov_hil.runtime.zenoh_session import loopback_endpoint  # noqa: PLC0415
+
+        name = o.bus_config or {"can": "sim_slcan_pty", "mavlink": "sim_mavlink_udp"}[o.bus]
+        label, text = find_config(name, "buses")
+        bus = parse_toml(label, text).get("bus")
+        if not isinstance(bus, dict) or bus.get("kind") != o.bus:
+            raise ConfigError(f"{label}: [bus] kind must be {o.bus!r} for --bus {o.bus}")
+        if o.bus == "can":
+            bus["can"]["channel"] = str(self.paths.can_link.resolve())
+            sim = {"bus": "can", "bus_link": str(self.paths.can_link.resolve()),
+                   **({"can_log": str(Path(o.can_log).resolve())} if o.can_log else {})}
+        else:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.bind(("127.0.0.1", 0))
+                udp = sock.getsockname()[1]
+            bus["mavlink"]["url"] = f"udpout:127.0.0.1:{udp}"
+            sim = {"bus": "mavlink", "bus_port": udp}
+        _, driver_cpus = process_cpus(o.pin)  # beside the simulator: the control loop keeps its CPU to itself
+        driver = {"name": "driver", "command_timeout_s": o.driver_command_timeout,
+                  "zenoh": {"listen": [loopback_endpoint(0)], "connect": [loopback_endpoint(port)],
+                            "multicast_scouting": False},
+                  "runtime": {**runtime, "process_cpus": driver_cpus, **process_rt},
+                  "outputs": {"summary": str(self.paths.driver_summary.resolve())}}
+        return {"bus": bus, "driver": driver}, sim
 
     def bound(self) -> float:
         """[s] how long the run may take from start, at most."""
@@ -376,6 +440,10 @@ class SilLauncher:
         self.children["firmware_sim"] = Child(
             "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra,
             self.paths.log("firmware_sim"))
+        if self.opts.bus:  # after the simulator: it creates the bus the driver opens
+            self.children["firmware_sim"].wait_line("ready", time.monotonic() + START_TIMEOUT)
+            self.children["driver"] = Child("driver", base + ["driver", "--config", str(self.paths.control_config)]
+                                            + extra, self.paths.log("driver"))
         if self.opts.realtime:
             deadline = time.monotonic() + START_TIMEOUT
             for c in self.children.values():
@@ -407,9 +475,10 @@ class SilLauncher:
         return dict(self.returncodes)
 
     def reap(self) -> None:
-        """Stop (by pid) whatever still runs and reap everything."""
-        for c in self.children.values():
-            c.stop()
+        """Stop (by pid) whatever still runs and reap everything: the control node first (it sends
+        its neutral command), then the driver node (its last bus write is neutral), the simulator last."""
+        for name in sorted(self.children, key=STOP_ORDER.index):
+            self.children[name].stop()
         for name, c in self.children.items():
             c.reap()
             self.returncodes[name] = c.proc.returncode
@@ -502,6 +571,15 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         "phase_s": opts.resolved_phase(),
         "trigger": cr.get("trigger") or None,
     }
+    if opts.bus:
+        drv = json.loads(p.driver_summary.read_text())
+        summary["transport"] = (f"zenoh: 3 processes, tcp/127.0.0.1, multicast scouting off; {opts.bus} bus "
+                                f"between the driver node and the simulated devices")
+        summary["bus"] = opts.bus
+        summary["driver"] = drv["report"]
+        summary["thrusters_lost_reads"] = cr.get("thrusters_lost_reads", 0)
+        summary["realtime_settings"]["driver"] = None
+        summary["process_settings"]["driver"] = drv.get("process") or None
     checks = acceptance(opts.scenario, ts, summary["metrics"])
     if opts.realtime:
         checks["deadline_misses_le_0.1pct"] = {"measured_pct": loop["deadline_miss_pct"], "bound_pct": 0.1,
@@ -534,7 +612,7 @@ def human_summary(s: dict) -> str:
     m, loop = s["metrics"], s["loop"]
     lines = [
         f"sil {s['mode']}: {s['scenario']} with {s['controller']} on {s['vehicle']} (seed {s['seed']}, "
-        f"{s['duration_s']:.0f} s at {s['rate_hz']:.0f} Hz, estimator {s['estimator']}), 2 processes over Zenoh",
+        f"{s['duration_s']:.0f} s at {s['rate_hz']:.0f} Hz, estimator {s['estimator']}), {s['transport']}",
         f"  reached 5 cm / 1° at t = {m['time_to_reach_s']:.2f} s; peak error after 10 s "
         f"{100 * m['peak_position_error_after_10s_m']:.2f} cm; "
         f"RMS after 15 s {1000 * m['rms_position_after_15s_m']:.2f} mm",
@@ -558,7 +636,7 @@ def human_summary(s: dict) -> str:
 def realtime_lines(s: dict) -> list[str]:
     """What each process was granted of its real-time settings, and a plain warning for what it was not."""
     lines, refused = [], []
-    for node in ("control", "firmware_sim"):
+    for node in s["process_settings"]:
         reports = [r for r in (s["process_settings"][node], s["realtime_settings"][node],
                                s["recorder_settings"] if node == "control" else None) if r]
         granted = [a for r in reports for a in r["applied"]]
@@ -572,8 +650,25 @@ def realtime_lines(s: dict) -> list[str]:
 
 
 # --- CLI ------------------------------------------------------------------------------------
+class _TerminateAsInterrupt:
+    """SIGTERM (systemd, CI timeouts) raises KeyboardInterrupt like SIGINT, so the launcher's
+    ``with`` block stops and reaps every child it started instead of leaving them running."""
+
+    def __enter__(self):
+        self._old = signal.signal(signal.SIGTERM, self._raise)
+        return self
+
+    @staticmethod
+    def _raise(*_):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not interrupt the reaping
+        raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGTERM, self._old)
+
+
 def cmd_sil(a) -> int:
-    if getattr(a, "bus", None) in ("can", "mavlink"):
+    if getattr(a, "bus", None) in ("can", "mavlink") and not a.realtime:
         return _cmd_sil_bus(a)
     o = SilOptions(scenario=a.scenario, controller=a.controller, vehicle=a.vehicle, duration=a.duration, seed=a.seed,
                    adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
@@ -581,7 +676,7 @@ def cmd_sil(a) -> int:
                    esc_timeout=a.esc_timeout, phase=a.phase, trigger=a.trigger, trigger_timeout=a.trigger_timeout,
                    spin=a.spin, gil_switch_interval=a.gil_switch_interval,
                    fifo_priority=a.fifo_priority or None, timeout=a.timeout, gcs=a.gcs, operator=a.operator,
-                   pin=not a.no_pin)
+                   pin=not a.no_pin, bus=a.bus, bus_config=a.bus_config, can_log=a.can_log)
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
     bad_timeout = o.trigger_timeout is not None and not o.trigger_timeout > 0
@@ -589,7 +684,11 @@ def cmd_sil(a) -> int:
         raise ConfigError(f"--esc-timeout {o.esc_timeout} and --trigger-timeout {o.trigger_timeout} must be > 0, "
                           f"--phase {o.phase} and --spin {o.spin} ≥ 0")
     try:
-        summary = run_sil(o, a.out)
+        with _TerminateAsInterrupt():
+            summary = run_sil(o, a.out)
+    except KeyboardInterrupt:
+        print("rov-hil sil: stopped; every node it started was stopped by its pid", file=sys.stderr)
+        return 130
     except SilError as exc:
         print(f"rov-hil sil: {exc}", file=sys.stderr)
         return 1
@@ -605,8 +704,8 @@ def _cmd_sil_bus(a) -> int:
     from rov_hil_app.jobs.sil_bus import run_bus_loop  # noqa: PLC0415
     from rov_hil_app.jobs.simulate import human_summary as sim_summary  # noqa: PLC0415
 
-    if a.realtime or a.gcs:
-        raise ConfigError("--bus can|mavlink runs lockstep: drop --realtime / --gcs")
+    if a.gcs:
+        raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
     res = run_bus_loop(_options(a), a.bus, bus_config=a.bus_config, can_log=a.can_log, out_dir=a.out,
                        plots=not a.no_plots)
     print(sim_summary(res))

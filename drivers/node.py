@@ -1,0 +1,274 @@
+"""A thruster / sensor bus driver as a node on the Zenoh contract (``rov-hil driver --config FILE``).
+
+The node owns one bus driver (:func:`drivers.factory.make_thruster_bus`: DroneCAN over python-can
+or the MAVLink I/O board) and turns it into the contract keys:
+
+* bus → ``sensor/arm``, ``sensor/imu``, ``sensor/depth`` and ``actuator/thrusters/status``, each
+  published as soon as the driver decoded it, stamped ``t_publish`` on the node's time base (the
+  host's monotonic clock on a vehicle, as the driver stamps ``t_sample``);
+* ``actuator/thrusters/cmd`` → the bus, one bus write for every command received.
+
+One loop thread does all bus I/O (the drivers are not thread-safe): it sleeps in ``select`` until
+the bus has data (the driver's ``fileno``), a command arrives (the command subscriber writes one
+byte to a wake-up pipe) or ``poll_period`` passes (the drivers' own timers: heartbeats, status
+timeouts, the node's neutral commands); then it reads the bus, publishes what it decoded and
+writes the newest command. Either direction costs a thread wake-up, and nothing while idle. A
+driver without a file descriptor is polled every ``poll_period``.
+
+Safety. The node watches the control node's liveliness token. While the control node is gone (its
+token, once seen, vanished) or its newest command is older than ``command_timeout`` — and before
+any command ever came — the node writes neutral, disarmed commands itself every ``neutral_period``,
+so the ESCs stop now instead of at their own timeout and stay stopped. Stopping the node
+(``deactivate``) writes one neutral command last.
+
+Lifecycle as the control node's: ``configure`` (bus open, subscriber and publishers declared, then
+the liveliness token ``rov/<id>/alive/<name>``) → ``activate`` → ``run`` → ``deactivate`` →
+``shutdown``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import select
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterStatus
+from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
+from rov_hil.contract import keys
+from rov_hil.contract.messages import ThrusterCommand, neutral_command
+from rov_hil.runtime.mailbox import Mailbox, simulator_channels
+from rov_hil.runtime.loop_stats import LatencyStats
+from rov_hil.runtime.zenoh_session import Outbox
+
+UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
+PUBLISHED = (ArmJoints, ImuSample, DepthSample, ThrusterStatus)
+_MAX_EVENTS = 256
+
+
+@dataclass
+class DriverReport:
+    """What a driver node did, for its summary and the loop test's."""
+
+    stop_reason: str = ""
+    loops: int = 0
+    commands_received: int = 0
+    commands_written: int = 0  # control-node commands written to the bus
+    neutral_written: int = 0  # neutral commands the node wrote on its own (no fresh command)
+    published: dict = field(default_factory=dict)  # payload type → count
+    neutral_events: list = field(default_factory=list)  # [(t, reason)] when the node took over with neutral
+    command_age: dict = field(default_factory=dict)  # [s] command t_publish → written to the bus
+    bus_drops: dict = field(default_factory=dict)
+    dropped_commands: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class DriverNode:
+    """The bus driver node (module docstring).
+
+    Parameters
+    ----------
+    driver : DroneCanDriver or MavlinkThrusterIO
+        Not yet configured.
+    session : zenoh.Session
+    vehicle_id : str
+    name : str
+        Liveliness token name.
+    control_node : str
+        Name of the control node whose liveliness token is watched.
+    command_timeout : float
+        [s] a command older than this is stale: neutral from then on.
+    poll_period : float
+        [s] longest sleep of the loop (its timers' resolution).
+    neutral_period : float
+        [s] period of the node's own neutral commands.
+    now : callable
+        ``now() -> float`` [s], the node's time base (``time.monotonic`` on a vehicle).
+    n_thrusters : int
+    """
+
+    def __init__(self, driver, session, vehicle_id: str, *, name: str = "driver", control_node: str = "control",
+                 command_timeout: float = 0.1, poll_period: float = 0.002, neutral_period: float = 0.02,
+                 now: Callable[[], float] = time.monotonic, n_thrusters: int = 8):
+        for label, v in (("command_timeout", command_timeout), ("poll_period", poll_period),
+                         ("neutral_period", neutral_period)):
+            if not v > 0:
+                raise ValueError(f"driver node {label} {v!r} must be > 0 s")
+        self.driver = driver
+        self.session = session
+        self.vehicle_id = vehicle_id
+        self.name = name
+        self.control_node = control_node
+        self.command_timeout = float(command_timeout)
+        self.poll_period = float(poll_period)
+        self.neutral_period = float(neutral_period)
+        self.now = now
+        self.n = int(n_thrusters)
+        self.state = UNCONFIGURED
+        self.report = DriverReport()
+        self.command_age = LatencyStats()
+        self._stop = threading.Event()
+        self._commands: Mailbox | None = None
+        self._subscriber = None
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._fds: list[int] = [self._wake_r]
+        self._outbox: Outbox | None = None
+        self._token: AliveToken | None = None
+        self._watcher: LivelinessWatcher | None = None
+        self._t_command: float | None = None  # [s] when the newest command was written
+        self._t_neutral = -math.inf  # [s] when the node last wrote neutral on its own
+        self._neutral_reason = ""  # why the node is writing neutral now ("" = it is not)
+        self._published = {tp.__name__: 0 for tp in PUBLISHED}
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    def configure(self) -> None:
+        """Open the bus, declare the command subscriber and the publishers, then the token."""
+        if self.state != UNCONFIGURED:
+            raise RuntimeError(f"configure() in state {self.state}")
+        self.driver.configure()
+        try:
+            self._commands = Mailbox(simulator_channels(self.vehicle_id))
+            self._subscriber = self.session.declare_subscriber(keys.key_for(ThrusterCommand, self.vehicle_id),
+                                                               self._on_command)
+            self._outbox = Outbox(self.session, self.vehicle_id, PUBLISHED)
+            self._watcher = LivelinessWatcher(self.session, self.vehicle_id)
+            self._token = AliveToken(self.session, self.vehicle_id, self.name)
+        except BaseException:
+            self._close_zenoh()
+            self.driver.shutdown()
+            raise
+        fd = getattr(self.driver, "fileno", lambda: None)()
+        self._fds = [self._wake_r] + ([fd] if fd is not None and fd >= 0 else [])
+        self.state = INACTIVE
+
+    def _on_command(self, sample) -> None:
+        """Zenoh callback: into the mailbox (checked, ordered), then wake the loop."""
+        self._commands.on_sample(sample)
+        try:
+            os.write(self._wake_w, b"\0")
+        except (BlockingIOError, OSError):
+            pass  # the pipe is full: the loop is awake already
+
+    def activate(self) -> None:
+        if self.state != INACTIVE:
+            raise RuntimeError(f"activate() in state {self.state}")
+        self.driver.activate()
+        self.state = ACTIVE
+
+    def deactivate(self) -> None:
+        """Write one neutral command last and stop writing (idempotent)."""
+        if self.state != ACTIVE:
+            return
+        t = self.now()
+        self.driver.write(t, neutral_command(t, self.n))
+        self.report.neutral_written += 1
+        self.driver.deactivate(t)
+        self.state = INACTIVE
+
+    def shutdown(self) -> None:
+        """Deactivate, undeclare everything and close the bus (idempotent)."""
+        if self.state == FINALIZED:
+            return
+        try:
+            self.deactivate()
+        finally:
+            self._close_zenoh()
+            self.driver.shutdown()
+            for fd in (self._wake_r, self._wake_w):
+                os.close(fd)
+            self.state = FINALIZED
+
+    def _close_zenoh(self) -> None:
+        if self._subscriber is not None:
+            self._subscriber.undeclare()
+            self._subscriber = None
+        for attr in ("_token", "_watcher", "_outbox", "_commands"):
+            obj = getattr(self, attr)
+            if obj is not None:
+                obj.close()
+                setattr(self, attr, None)
+
+    def __enter__(self) -> "DriverNode":
+        self.configure()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.shutdown()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to return (safe from signal handlers and threads)."""
+        self._stop.set()
+
+    # --- the loop ----------------------------------------------------------------------------
+    def run(self, until: float | None = None) -> DriverReport:
+        """Serve the bus until :meth:`request_stop` or, if given, time ``until`` [s] on the node's base."""
+        if self.state != ACTIVE:
+            raise RuntimeError(f"run() in state {self.state}")
+        reason = "stop_requested"
+        while not self._stop.is_set():
+            if until is not None and self.now() >= until:
+                reason = "duration"
+                break
+            self.step()
+        self.report.stop_reason = reason
+        return self.finish_report()
+
+    def step(self) -> None:
+        """One pass: wait for bus data or a command (bounded), read and publish the bus, write the bus."""
+        ready, _, _ = select.select(self._fds, [], [], self.poll_period)
+        if self._wake_r in ready:
+            try:
+                os.read(self._wake_r, 4096)
+            except BlockingIOError:
+                pass
+        t = self.now()
+        out = self._outbox
+        for p in self.driver.read(t):
+            out.put(p, t_publish=self.now())
+            self._published[type(p).__name__] += 1
+        commands = self._commands.take_channel("command")
+        self.report.loops += 1
+        if commands:
+            cmd = commands[-1]
+            self.report.commands_received += len(commands)
+            self.driver.write(t, cmd)
+            self.command_age.add(self.now() - cmd.t_publish)
+            self.report.commands_written += 1
+            self._t_command = t
+        reason = self._stale(t)
+        if reason:
+            if reason != self._neutral_reason and len(self.report.neutral_events) < _MAX_EVENTS:
+                self.report.neutral_events.append((float(t), reason))
+            if commands or t - self._t_neutral >= self.neutral_period - 1e-9:
+                self.driver.write(t, neutral_command(t, self.n))
+                self.report.neutral_written += 1
+                self._t_neutral = t
+        self._neutral_reason = reason
+
+    def _stale(self, t: float) -> str:
+        """Why the node must write neutral itself at ``t`` ("" = the control node's command stands)."""
+        if self._watcher.gone(self.control_node):
+            return "control_gone"
+        if self._t_command is None:
+            return "no_command_yet"
+        if t - self._t_command >= self.command_timeout:
+            return "command_timeout"
+        return ""
+
+    # --- report ------------------------------------------------------------------------------
+    def finish_report(self) -> DriverReport:
+        r = self.report
+        r.published = dict(self._published)
+        r.command_age = self.command_age.summary()
+        r.bus_drops = dict(getattr(self.driver, "drops", {}))
+        r.dropped_commands = self._commands.dropped() if self._commands is not None else {}
+        return r
+

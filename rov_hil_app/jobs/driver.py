@@ -1,0 +1,83 @@
+"""``rov-hil driver --config FILE``: the vehicle's bus driver node, from the vehicle's runtime file.
+
+The file's ``[bus]`` chooses the driver (DroneCAN over any python-can interface, or the MAVLink
+I/O board) and ``[driver]`` the node's settings (:func:`rov_hil.runtime.node_config.load_driver_config`);
+the node itself is :class:`drivers.node.DriverNode`. It connects to the control node's Zenoh
+endpoint, so it may start before or after the control node: until the first command it holds the
+thrusters neutral.
+
+With ``--start-on-stdin`` (launchers) it prints ``ready {...}`` once its subscriber, publishers and
+token exist and waits for ``start <epoch_ns>``: ``t = 0`` of its time base, shared with the other
+nodes of the run. Without it the time base is the host's monotonic clock, as the control node's.
+SIGINT and SIGTERM stop it; its last bus write is a neutral command.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from rov_hil.runtime.realtime import apply_process
+from rov_hil_app.jobs.run import StopOnSignal, TimeBase, announce, wait_for_start, write_json
+from rov_hil_app.report.text import ms
+
+LINGER_S = 1.0  # [s] launcher runs: serve the bus this long past the run's duration (neutral once control ends)
+
+
+def cmd_driver(a) -> int:
+    """The driver node process."""
+    import drivers.factory as factory  # noqa: PLC0415
+    from drivers.node import DriverNode  # noqa: PLC0415
+    from rov_hil.contract import keys  # noqa: PLC0415
+    from rov_hil.runtime.node_config import load_driver_config  # noqa: PLC0415
+    from rov_hil.runtime.zenoh_session import open_session  # noqa: PLC0415
+
+    cfg = load_driver_config(a.config)
+    process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)
+    if cfg.runtime.gil_switch_interval_s > 0:
+        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
+    duration = cfg.node.duration_s if a.duration is None else float(a.duration)
+    driver = factory.make_thruster_bus(cfg.bus)
+    vid, name = cfg.node.vehicle_id, cfg.node.name
+    tb = TimeBase()
+    t_wall0 = time.perf_counter()
+    with open_session(cfg.zenoh) as session:
+        node = DriverNode(driver, session, vid, name=name, control_node=cfg.control_node,
+                          command_timeout=cfg.command_timeout_s, poll_period=cfg.poll_period_s,
+                          neutral_period=cfg.neutral_period_s, now=tb.now)
+        try:
+            with StopOnSignal(node):
+                node.configure()
+                node.activate()
+                if a.start_on_stdin:
+                    announce(name, vehicle_id=vid, key=keys.alive(vid, name), bus=cfg.bus.get("kind"))
+                    tb.epoch_ns = wait_for_start(cfg.start_timeout_s)
+                if duration <= 0:
+                    until = None
+                elif a.start_on_stdin:  # t = 0 is the run's start: outlive the control node's last tick
+                    until = duration + LINGER_S
+                else:
+                    until = tb.now() + duration
+                node.run(until=until)
+        finally:
+            node.shutdown()
+    report = node.finish_report()
+    write_json(cfg.summary_path, {"node": name, "config": cfg.label, "bus_config": cfg.bus_label,
+                                  "vehicle_id": vid, "bus": cfg.bus.get("kind"), "epoch_ns": tb.epoch_ns,
+                                  "wall_time_s": time.perf_counter() - t_wall0, "process": process_report.as_dict(),
+                                  "report": report.as_dict()})
+    age = report.command_age
+    print(f"driver node {vid}/{name} ({cfg.bus.get('kind')}): stopped: {report.stop_reason}; commands "
+          f"{report.commands_written} written, {report.neutral_written} neutral of its own; command age p99 "
+          f"{ms(age.get('p99_s'))} ms; bus drops {sum(report.bus_drops.values())}", flush=True)
+    return 0
+
+
+def add_parser(subparsers) -> None:
+    """``rov-hil driver --config FILE``."""
+    p = subparsers.add_parser("driver", help="the bus driver node (DroneCAN or MAVLink I/O board) from a runtime file")
+    p.add_argument("--config", required=True, help="the vehicle's runtime file (its [bus] and [driver] tables)")
+    p.add_argument("--duration", type=float, default=None, help="[s] override node.duration_s (0 = until stopped)")
+    p.add_argument("--start-on-stdin", action="store_true",
+                   help="print 'ready {...}' when listening, then wait for 'start <epoch_ns>' on stdin (launchers)")
+    p.set_defaults(func=cmd_driver)

@@ -1,0 +1,137 @@
+"""The bus driver node on real Zenoh sessions, against the simulated DroneCAN devices on a virtual bus.
+
+One process: the node's loop runs in a thread with the real :class:`DroneCanDriver` on python-can's
+``virtual`` interface; the test plays the control node on a second Zenoh session (commands and its
+liveliness token) and steps the simulated devices.
+"""
+
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+
+from drivers.can.config import CanBusConfig
+from drivers.can.driver import DroneCanDriver
+from drivers.node import DriverNode
+from firmware_sim.bus.can_vehicle import SimulatedCanVehicle
+from rov_hil.contract import keys
+from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus, decode
+from rov_hil.runtime.liveliness import AliveToken
+from rov_hil.runtime.zenoh_session import ContractPublisher, ZenohSettings, free_loopback_port, open_session
+
+VID = "drvtest"
+TIMEOUT = 0.1  # [s] the node's command timeout
+
+
+@pytest.fixture
+def rig():
+    """The node (running), the devices, the 'control' session, and what arrived on the sensor keys."""
+    port = free_loopback_port()
+    hub = open_session(ZenohSettings.listener(port))
+    spoke = open_session(ZenohSettings.connector(port))
+    channel = f"drv-{uuid.uuid4().hex}"
+    devices = SimulatedCanVehicle.on_python_can("virtual", channel)
+    driver = DroneCanDriver(CanBusConfig(interface="virtual", channel=channel, timestamp_source="receive"))
+    node = DriverNode(driver, spoke, VID, command_timeout=TIMEOUT, poll_period=0.001, neutral_period=0.01)
+    got = []
+    lock = threading.Lock()
+
+    def on_sample(sample):
+        with lock:
+            got.append((time.monotonic(), decode(sample.payload.to_bytes())))
+
+    subs = [hub.declare_subscriber(k, on_sample) for k in (f"rov/{VID}/sensor/*", keys.thrusters_status(VID))]
+    node.configure()
+    node.activate()
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    pub = ContractPublisher(hub, keys.thrusters_cmd(VID), ThrusterCommand)
+    try:
+        yield node, devices, hub, pub, got
+    finally:
+        node.request_stop()
+        thread.join(timeout=5)
+        node.shutdown()
+        pub.close()
+        for sub in subs:
+            sub.undeclare()
+        devices.close()
+        spoke.close()
+        hub.close()
+
+
+def step_devices(devices, seconds, every=0.002, command=None, pub=None, sensors=True):
+    """Run the devices (and optionally publish a command) for ``seconds`` of wall time; returns the
+    number of commands published."""
+    end = time.monotonic() + seconds
+    n = 0
+    while time.monotonic() < end:
+        t = time.monotonic()
+        if sensors:
+            devices.publish_sensors(t, [ArmJoints(joints=np.full(6, 0.1)), ImuSample(gyro=np.zeros(3),
+                                        accel=np.array([0.0, 0.0, -9.81])), DepthSample(depth=1.5)])
+        if command is not None:
+            pub.put(ThrusterCommand(t_sample=t, armed=1, normalized=np.full(8, command), force=np.zeros(8)),
+                    t_publish=t)
+            n += 1
+        devices.step(t)
+        time.sleep(every)
+    return n
+
+
+def test_sensors_reach_their_keys_and_commands_reach_the_escs(rig):
+    node, devices, hub, pub, got = rig
+    step_devices(devices, 0.3)
+    assert np.all(devices.outputs() == 0.0)  # no command yet: the node holds the ESCs neutral
+    assert node.report.neutral_written > 0
+    sent = step_devices(devices, 0.3, command=0.25, pub=pub)
+    time.sleep(0.05)
+    assert np.allclose(devices.outputs(), 0.25, atol=1e-3)
+    kinds = {type(p) for _, p in got}
+    assert {ArmJoints, ImuSample, DepthSample, ThrusterStatus} <= kinds
+    for t_rx, p in got:
+        assert p.t_publish <= t_rx + 1e-3  # stamped on the host's monotonic clock, before it arrived
+    r = node.finish_report()
+    assert r.commands_received == sent and 1 <= r.commands_written <= sent  # the newest of a burst is written
+    assert r.published["ImuSample"] >= 1
+    assert r.neutral_events[0][1] == "no_command_yet"
+
+
+def test_stale_commands_and_a_vanished_control_node_give_neutral(rig):
+    node, devices, hub, pub, got = rig
+    token = AliveToken(hub, VID, "control")
+    step_devices(devices, 0.3, command=0.3, pub=pub)
+    assert np.allclose(devices.outputs(), 0.3, atol=1e-3)
+    t_stop = time.monotonic()
+    step_devices(devices, 2 * TIMEOUT)  # commands stop
+    events = node.report.neutral_events
+    assert events[-1][1] == "command_timeout" and events[-1][0] - t_stop <= TIMEOUT + 0.05
+    assert np.all(devices.outputs() == 0.0)
+    step_devices(devices, 0.2, command=0.3, pub=pub)  # commands come back: the ESCs follow them again
+    assert np.allclose(devices.outputs(), 0.3, atol=1e-3)
+    t_gone = time.monotonic()
+    token.close()  # the control node goes; a last command still arrives
+    step_devices(devices, 0.3, command=0.3, pub=pub)
+    assert node.report.neutral_events[-1][1] == "control_gone"
+    assert node.report.neutral_events[-1][0] - t_gone < 0.25
+    assert np.all(devices.outputs() == 0.0)  # commands of a node that is gone are not obeyed
+
+
+def test_malformed_commands_are_counted_and_never_reach_the_bus(rig):
+    node, devices, hub, pub, got = rig
+    step_devices(devices, 0.2, command=0.2, pub=pub)
+    for junk in (b"", b"\x00" * 7, b"\xff" * 300):
+        pub.put_raw(junk)
+    bad = ThrusterCommand(t_sample=time.monotonic(), armed=1, normalized=np.full(8, np.nan), force=np.zeros(8))
+    pub.put(bad, t_publish=bad.t_sample)
+    def dropped():
+        return node.finish_report().dropped_commands.get("command", {})
+
+    deadline = time.monotonic() + 5.0
+    while sum(dropped().values()) < 4 and time.monotonic() < deadline:
+        step_devices(devices, 0.05)
+    step_devices(devices, 0.1)
+    assert sum(dropped().values()) == 4, dropped()  # the NaN one too: the contract refuses it
+    assert np.all(np.abs(devices.outputs()) <= 0.2 + 1e-3)  # never more than the last good command

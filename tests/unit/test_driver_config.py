@@ -1,0 +1,64 @@
+"""The driver node's part of the vehicle's runtime file, and the simulator's bus keys."""
+
+import pytest
+
+from rov_hil.config import config_root
+from rov_hil.errors import ConfigError
+from rov_hil.runtime.node_config import load_control_config, load_driver_config, load_simulator_config
+
+VEHICLE = config_root() / "runtime" / "vehicle_rov1.toml"
+
+
+def test_the_vehicle_file_names_its_bus_and_its_driver_node():
+    d = load_driver_config(VEHICLE)
+    assert d.bus["kind"] == "can" and d.bus["can"]["interface"] == "socketcan"
+    assert d.bus_label.endswith("vehicle_socketcan.toml")
+    assert d.node.name == "driver" and d.control_node == "control" and d.node.vehicle_id == "rov1"
+    assert d.zenoh.connect == ("tcp/127.0.0.1:7448",) and d.runtime.process_fifo_priority == 52
+    assert load_control_config(VEHICLE).thruster_node == "driver"  # the control node watches it
+
+
+def write(tmp_path, text):
+    p = tmp_path / "node.toml"
+    p.write_text(text)
+    return p
+
+
+def test_inline_bus_and_derived_connection(tmp_path):
+    p = write(tmp_path, '[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[bus]\nkind = "mavlink"\n[bus.mavlink]\n'
+                        'url = "udpout:127.0.0.1:14660"\n[driver]\nname = "io"\ncommand_timeout_s = 0.05\n')
+    d = load_driver_config(p)
+    assert d.bus["kind"] == "mavlink" and d.node.name == "io" and d.command_timeout_s == 0.05
+    assert d.zenoh.connect == ("tcp/127.0.0.1:7555",)  # the control node's listener
+    assert load_control_config(p).thruster_node == "io"
+
+
+@pytest.mark.parametrize("text, words", [
+    ('[bus]\nconfig = "vehicle_socketcan"\nkind = "can"\n', "no other key"),
+    ('[bus]\nchannel = "can0"\n', "needs config"),
+    ('[bus]\nconfig = "vehicle_socketcan"\n', "[driver.zenoh] is needed"),
+    ('[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[bus]\nconfig = "vehicle_socketcan"\n[driver]\ncommand_timeout_s = 0\n',
+     "command_timeout_s"),
+    ('[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[bus]\nconfig = "vehicle_socketcan"\n[driver]\ntimeout = 1\n',
+     "unknown key"),
+    ('[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[bus]\nconfig = "no_such_bus"\n', "no_such_bus"),
+])
+def test_bad_driver_configs_are_named(tmp_path, text, words):
+    with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]")):
+        load_driver_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize("text, words", [
+    ('[sim]\nbus = "can"\n[clock]\nmode = "wall"\n', "bus_link"),
+    ('[sim]\nbus = "mavlink"\n[clock]\nmode = "wall"\n', "bus_port"),
+    ('[sim]\nbus = "can"\nbus_link = "x"\n', "clock.mode = 'wall'"),
+    ('[sim]\nbus = "spi"\n[clock]\nmode = "wall"\n', "must be one of"),
+])
+def test_bad_simulator_bus_keys_are_named(tmp_path, text, words):
+    with pytest.raises(ConfigError, match=words):
+        load_simulator_config(write(tmp_path, text))
+
+
+def test_simulator_on_a_bus(tmp_path):
+    c = load_simulator_config(write(tmp_path, '[sim]\nbus = "mavlink"\nbus_port = 14700\n[clock]\nmode = "wall"\n'))
+    assert c.bus == "mavlink" and c.bus_port == 14700
