@@ -176,3 +176,35 @@ def test_mavproxy_flies_the_vehicle_processes(sil_run, tmp_path, bus):
     assert not u[tc > t[hold[-1]]].any()  # disarmed: zero thrust from the next tick on
     assert not u[tc < t[manual[0]]].any()  # and nothing before the operator armed it
     print(f"{bus}: forward {dx:.3f} m, POSHOLD drift {100 * drift:.1f} cm")
+
+
+@pytest.mark.slow
+@needs_mavproxy
+@pytest.mark.parametrize("bus", BUSES)
+def test_the_vehicle_set_keeps_station_for_60_s_armed_from_a_ground_station(sil_run, tmp_path, bus):
+    """MAVProxy arms in POSHOLD; the control node + driver node on the simulated bus hold station 60 s."""
+    port = free_udp_port()
+    opts = SilOptions(scenario="station-keeping", duration=200.0, realtime=True, bus=bus,
+                      gcs=f"udpin:{HOST}:{port}")
+    run = sil_run(opts)
+    mp = MavProxy(port, "mode 16; arm throttle", tmp_path)
+    try:
+        _until(mp, "ARMED")
+        t_armed = run.run_time()
+        run.sleep_until(t_armed + 63.0)
+    finally:
+        mp.stop()
+    run.reap()
+    assert run.returncodes == {"control": 0, "firmware_sim": 0, "driver": 0}
+    log = read_log(run.paths.flight_log)
+    t = log.column("/control/status", "t_sample")
+    hold = np.flatnonzero((log.column("/control/status", "armed") == 1)
+                          & (log.column("/control/status", "mode") == POSHOLD))
+    assert hold.size and t[hold[-1]] - t[hold[0]] >= 60.0  # armed in POSHOLD for the whole minute
+    assert np.all(np.diff(hold) == 1)  # and never dropped out of it
+    ts = read_csv(run.paths.timeseries)
+    sel = (ts["t"] >= t[hold[0]] + 3.0) & (ts["t"] <= t[hold[-1]])
+    p = np.column_stack([ts["x"], ts["y"], ts["z"]])[sel]
+    drift = float(np.max(np.linalg.norm(p - p[0], axis=1)))
+    assert drift <= 0.05, f"drift {drift:.3f} m over {t[hold[-1]] - t[hold[0]]:.0f} s"
+    print(f"{bus}: held {t[hold[-1]] - t[hold[0]]:.1f} s armed in POSHOLD, drift {100 * drift:.1f} cm")
