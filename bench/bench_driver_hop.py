@@ -40,7 +40,9 @@ def run(kind: str, duration: float, out: Path) -> dict:
     argv = [sys.executable, "-m", "rov_hil_app", "sil", "--realtime", "--scenario", "station-keeping",
             "--duration", str(duration), "--no-plots", "--out", str(out)]
     if kind != "keys":
-        argv += ["--bus", kind]
+        argv += ["--bus", kind.split("@")[0]]
+    if "@" in kind:  # e.g. can@0.003: the control tick's IMU trigger timeout [s]
+        argv += ["--trigger-timeout", kind.split("@")[1]]
     subprocess.run(argv, check=True, capture_output=True, timeout=duration + 120, cwd=HERE)
     log = read_log(out / "flight.mcap")
     age_imu = log.column("/control/health", "sensor_age")[:, 1]
@@ -67,7 +69,7 @@ def main() -> int:
     ap.add_argument("--kinds", default="keys,can,mavlink", help="comma-separated runs; the first is the reference")
     a = ap.parse_args()
     root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="bench-driver-hop-"))
-    rows = [run(k, a.duration, root / k) for k in a.kinds.split(",")]
+    rows = [run(k, a.duration, root / k.replace("@", "_timeout_")) for k in a.kinds.split(",")]  # "@" would end a serial path
     base = rows[0]
     print(f"sensor (IMU t_sample) → command published, 200 Hz real time, {a.duration:.0f} s each")
     print(f"{'run':8s} {'ticks':>6s} {'p50 ms':>7s} {'p99 ms':>7s} {'×p50':>6s} {'×p99':>6s} "
