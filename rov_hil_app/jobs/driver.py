@@ -18,7 +18,7 @@ import sys
 import time
 
 from rov_hil.runtime.realtime import apply_process
-from rov_hil_app.jobs.run import StopOnSignal, TimeBase, announce, wait_for_start, write_json
+from rov_hil_app.jobs.run import StartCancelled, StopOnSignal, TimeBase, announce, wait_for_start, write_json
 from rov_hil_app.report.text import ms
 
 LINGER_S = 1.0  # [s] launcher runs: serve the bus this long past the run's duration (neutral once control ends)
@@ -46,12 +46,12 @@ def cmd_driver(a) -> int:
                           command_timeout=cfg.command_timeout_s, poll_period=cfg.poll_period_s,
                           neutral_period=cfg.neutral_period_s, now=tb.now)
         try:
-            with StopOnSignal(node):
+            with StopOnSignal(node) as stop:
                 node.configure()
                 node.activate()
                 if a.start_on_stdin:
                     announce(name, vehicle_id=vid, key=keys.alive(vid, name), bus=cfg.bus.get("kind"))
-                    tb.epoch_ns = wait_for_start(cfg.start_timeout_s)
+                    tb.epoch_ns = wait_for_start(cfg.start_timeout_s, cancelled=lambda: stop.signalled)
                 if duration <= 0:
                     until = None
                 elif a.start_on_stdin:  # t = 0 is the run's start: outlive the control node's last tick
@@ -59,6 +59,8 @@ def cmd_driver(a) -> int:
                 else:
                     until = tb.now() + duration
                 node.run(until=until)
+        except StartCancelled:
+            node.report.stop_reason = "stopped_before_start"
         finally:
             node.shutdown()
     report = node.finish_report()

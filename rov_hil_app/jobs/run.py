@@ -116,19 +116,37 @@ def build_core(cfg, vehicle, rate_hz: float, *, wall: bool):
     return ControlCore(vehicle, controller, reference, estimator, modes=modes, trajectory_factory=trajectory)
 
 
-def wait_for_start(timeout: float, stream=None) -> int:
+class StartCancelled(Exception):
+    """SIGINT / SIGTERM came while the node waited for the launcher's ``start``: it never runs."""
+
+
+def wait_for_start(timeout: float, stream=None, cancelled=lambda: False) -> int:
     """Read ``start <epoch_ns>`` from ``stream`` (stdin), bounded by ``timeout`` [s].
+
+    The wait is cut into 0.1 s slices so that ``cancelled()`` (a stop signal arrived) ends it.
 
     Raises
     ------
     TimeoutError
         If no line arrives in time; ValueError for any other line.
+    StartCancelled
+        If ``cancelled()`` became true first, or stdin closed (the launcher is gone).
     """
     stream = sys.stdin if stream is None else stream
-    ready, _, _ = select.select([stream], [], [], timeout)
-    if not ready:
-        raise TimeoutError(f"no '{START} <epoch_ns>' line on stdin within {timeout} s")
-    line = stream.readline().split()
+    deadline = time.monotonic() + timeout
+    while True:
+        if cancelled():
+            raise StartCancelled("stopped before the start")
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise TimeoutError(f"no '{START} <epoch_ns>' line on stdin within {timeout} s")
+        ready, _, _ = select.select([stream], [], [], min(0.1, remaining))
+        if ready:
+            break
+    raw = stream.readline()
+    if not raw:
+        raise StartCancelled("the launcher closed stdin before the start")
+    line = raw.split()
     if len(line) != 2 or line[0] != START:
         raise ValueError(f"expected '{START} <epoch_ns>' on stdin, got {' '.join(line)!r}")
     return int(line[1])
@@ -158,11 +176,16 @@ class StopOnSignal:
 
     def __init__(self, node):
         self.node = node
+        self.signalled = False
         self._old = {}
+
+    def _on_signal(self, *_):
+        self.signalled = True
+        self.node.request_stop()
 
     def __enter__(self):
         for sig in (signal.SIGINT, signal.SIGTERM):
-            self._old[sig] = signal.signal(sig, lambda *_: self.node.request_stop())
+            self._old[sig] = signal.signal(sig, self._on_signal)
         return self
 
     def __exit__(self, *exc):
@@ -239,7 +262,7 @@ def cmd_run(a) -> int:
                            stop_when_gone=cfg.clock.stop_when_gone, start_timeout=cfg.clock.start_timeout_s,
                            lockstep_timeout=cfg.clock.lockstep_timeout_s, realtime=cfg.runtime.realtime)
         try:
-            with StopOnSignal(node):
+            with StopOnSignal(node) as stop:
                 node.configure()
                 node.activate()
                 # before announcing itself: locking the memory can take longer than the launcher's lead
@@ -249,7 +272,7 @@ def cmd_run(a) -> int:
                     if not wait_for_peers(session, 1, cfg.clock.start_timeout_s):
                         raise TimeoutError(f"no Zenoh peer within {cfg.clock.start_timeout_s} s")
                     announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
-                    tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s)
+                    tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s, cancelled=lambda: stop.signalled)
                 if lockstep:
                     node.run(hw.clock)
                 else:
@@ -258,6 +281,8 @@ def cmd_run(a) -> int:
                         clock = TriggeredClock(clock, hw.mailbox, trigger)
                     node.run(clock, start_at_ns=first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s,
                                                                    a.start_on_stdin))
+        except StartCancelled:
+            node.report.stop_reason = "stopped_before_start"
         finally:
             node.shutdown()
             if hasattr(core, "close"):
@@ -345,7 +370,7 @@ def cmd_firmware_sim(a) -> int:
                         trace_rows=(n_ticks or 0) if cfg.trace_path is not None else 0,
                         start_timeout=cfg.clock.start_timeout_s, lockstep_timeout=cfg.clock.lockstep_timeout_s)
         try:
-            with StopOnSignal(node):
+            with StopOnSignal(node) as stop:
                 node.configure()
                 node.activate()
                 if cfg.runtime.realtime.requested:  # this (main) thread is the simulator's loop thread;
@@ -356,7 +381,7 @@ def cmd_firmware_sim(a) -> int:
                             and zenoh_link.outbox.publisher(SimTruth).wait_matched(cfg.clock.start_timeout_s)):
                         raise TimeoutError(f"no control node subscribed within {cfg.clock.start_timeout_s} s")
                     announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
-                    tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s)
+                    tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s, cancelled=lambda: stop.signalled)
                 limit = n_ticks if n_ticks is not None else sys.maxsize
                 if lockstep:
                     node.run_lockstep(limit)
@@ -364,6 +389,8 @@ def cmd_firmware_sim(a) -> int:
                     clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
                     clock.start(at_ns=first_deadline_ns(tb.epoch_ns, dt, 0.0, a.start_on_stdin))
                     node.run_wall(clock, limit)
+        except StartCancelled:
+            node.report.stop_reason = "stopped_before_start"
         finally:
             node.shutdown()
     report = node.finish_report()
