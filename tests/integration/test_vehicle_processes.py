@@ -135,10 +135,15 @@ def _until(mp, text, timeout=40.0):
 @needs_mavproxy
 @pytest.mark.parametrize("bus", BUSES)
 def test_mavproxy_flies_the_vehicle_processes(sil_run, tmp_path, bus):
-    """arm, MANUAL, rc 5 1700 → forward > 0.3 m; POSHOLD holds within 5 cm; disarm → zero thrust."""
+    """arm, MANUAL, rc 5 1700 → forward > 0.3 m; POSHOLD holds within 5 cm; disarm → zero thrust.
+
+    Without the harmonic disturbance: in MANUAL (open loop) its phase when the operator happens to
+    arm, which a busy host shifts by seconds, would decide how far a fixed stick moves the vehicle.
+    The 60 s station-keeping test below keeps it.
+    """
     port = free_udp_port()
     opts = SilOptions(scenario="station-keeping", duration=120.0, realtime=True, bus=bus,
-                      gcs=f"udpin:{HOST}:{port}")
+                      gcs=f"udpin:{HOST}:{port}", disturbance=False)
     run = sil_run(opts)
     for cmd, done, then in (("arm throttle; mode 19; rc 5 1700", "Mode MANUAL", 4.0),
                             ("mode 16; rc 5 1500", "Mode POSHOLD", 8.0), ("disarm", "COMPONENT_ARM_DISARM: ACCEPTED", 0.5)):
