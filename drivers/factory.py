@@ -10,7 +10,7 @@ import importlib
 from collections.abc import Mapping
 from typing import Any
 
-from rov_hil.config import find_config, parse_toml
+from rov_hil.config import load_bus_table
 from rov_hil.errors import ConfigError
 
 #: ``kind`` of a ``[bus]`` table → ``module:class`` of its driver.
@@ -60,8 +60,4 @@ def make_thruster_bus(config_section: Any):
 
 def load_bus_config(name_or_path: str) -> dict:
     """The ``[bus]`` table of a packaged bus config (``config/buses/<name>.toml``) or of a TOML file."""
-    label, text = find_config(name_or_path, "buses")
-    data = parse_toml(label, text)
-    if not isinstance(data.get("bus"), dict):
-        raise ConfigError(f"{label}: missing [bus] table")
-    return data["bus"]
+    return load_bus_table(name_or_path)[0]

@@ -37,12 +37,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterStatus
-from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.contract import keys
-from rov_hil.contract.messages import ThrusterCommand, neutral_command
-from rov_hil.runtime.mailbox import Mailbox, simulator_channels
+from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus, neutral_command
+from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.loop_stats import LatencyStats
+from rov_hil.runtime.mailbox import Mailbox, simulator_channels
 from rov_hil.runtime.zenoh_session import Outbox
 
 UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
@@ -271,4 +270,3 @@ class DriverNode:
         r.bus_drops = dict(getattr(self.driver, "drops", {}))
         r.dropped_commands = self._commands.dropped() if self._commands is not None else {}
         return r
-

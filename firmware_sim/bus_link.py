@@ -39,7 +39,8 @@ class _DevicesLink:
         self._t = 0.0
         self._received = 0  # commands the devices took since the previous take_commands
 
-    def _publish_sensors(self, inputs) -> None:  # pragma: no cover - overridden
+    def _send(self, sample) -> None:  # pragma: no cover - overridden
+        """Put one sensor sample where the vehicle's devices put it."""
         raise NotImplementedError
 
     def publish_inputs(self, inputs) -> int:
@@ -48,9 +49,11 @@ class _DevicesLink:
         self._t = t
         if inputs.truth is not None:
             self.zenoh.publish(inputs.truth)
-        n = self._publish_sensors(inputs)
+        samples = [*inputs.arm, *inputs.depth, *inputs.imu]  # the IMU last, as the Zenoh link orders them
+        for sample in samples:
+            self._send(sample)
         self._received += self.devices.step(t)
-        return n + (inputs.truth is not None)
+        return len(samples) + (inputs.truth is not None)
 
     def take_commands(self) -> list[ThrusterCommand]:
         """One command when the devices received any since the previous call: what they drive now."""
@@ -83,11 +86,8 @@ class CanDevicesLink(_DevicesLink):
     devices : SimulatedCanVehicle
     """
 
-    def _publish_sensors(self, inputs) -> int:
-        samples = [*inputs.arm, *inputs.depth, *inputs.imu]
-        for s in samples:
-            self.devices.publish_sensors(s.t_sample, [s])
-        return len(samples)
+    def _send(self, sample) -> None:
+        self.devices.publish_sensors(sample.t_sample, [sample])  # its own time stamp on the bus
 
 
 class MavlinkBoardLink(_DevicesLink):
@@ -100,11 +100,8 @@ class MavlinkBoardLink(_DevicesLink):
     board : MavlinkIoBoard
     """
 
-    def _publish_sensors(self, inputs) -> int:
-        samples = [*inputs.arm, *inputs.depth, *inputs.imu]
-        for s in samples:
-            self.zenoh.publish(s)
-        return len(samples)
+    def _send(self, sample) -> None:
+        self.zenoh.publish(sample)
 
     def close(self) -> None:
         self.devices.endpoint.close()

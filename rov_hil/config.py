@@ -57,6 +57,21 @@ def parse_toml(label: str, text: str) -> dict:
         raise ConfigError(f"{label}: invalid TOML ({exc})") from exc
 
 
+def load_bus_table(name_or_path: str | Path) -> tuple[dict, str]:
+    """The ``[bus]`` table of a bus config (``config/buses/<name>.toml`` or a file), and its label.
+
+    Raises
+    ------
+    ConfigError
+        The file is missing, is not TOML or has no ``[bus]`` table.
+    """
+    label, text = find_config(name_or_path, "buses")
+    data = parse_toml(label, text)
+    if not isinstance(data.get("bus"), dict):
+        raise ConfigError(f"{label}: missing [bus] table")
+    return data["bus"], label
+
+
 # --- validated accessors --------------------------------------------------------------------
 class Section:
     """A TOML table with a dotted path, for validated reads with clear errors."""

@@ -178,6 +178,9 @@ class _UdpLink:
             return False
         return True
 
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
     def close(self) -> None:
         self.sock.close()
 
@@ -202,6 +205,9 @@ class _SerialLink:
             return self.port.write(data) == len(data)
         except self._timeout_error:
             return False
+
+    def fileno(self) -> int:
+        return self.port.fileno()
 
     def close(self) -> None:
         self.port.close()
@@ -441,15 +447,7 @@ class MavlinkThrusterIO:
 
     def fileno(self) -> int | None:
         """File descriptor that becomes readable when the board sends (None before configure)."""
-        link = self._link
-        try:
-            if getattr(link, "sock", None) is not None:
-                return link.sock.fileno()
-            if getattr(link, "port", None) is not None:
-                return link.port.fileno()
-        except (OSError, ValueError, AttributeError):
-            pass
-        return None
+        return self._link.fileno() if self._link is not None else None
 
     def health_mask(self, t: float) -> int:
         """Bit i set = thruster i's output reported enabled within the feedback timeout."""

@@ -47,7 +47,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-
 from rov_hil.runtime.clock import Tick
 from rov_hil.runtime.inputs import Inputs, TickOutput
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
@@ -79,8 +78,8 @@ class NodeReport:
     realtime: dict = field(default_factory=dict)
     trigger: dict = field(default_factory=dict)  # sample-triggered ticks: channel, window, timeout, counts
     timeseries_rows_lost: int = 0
-    thrusters_lost_reads: int = 0  # reads while the driver node owning the thrusters was gone
     timeseries_rows_before_truth: int = 0  # ticks before the first sim/truth: no row (it would lack the true state)
+    thrusters_lost_reads: int = 0  # reads while the driver node owning the thrusters was gone
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -71,7 +71,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rov_hil.config import DEFAULT_VEHICLE, Section, parse_toml
+from rov_hil.config import DEFAULT_VEHICLE, Section, load_bus_table, parse_toml
 from rov_hil.contract import keys
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
@@ -331,17 +331,12 @@ def _driver_name(root: Section) -> str:
 
 def bus_table(root: Section) -> tuple[dict, str]:
     """The ``[bus]`` table of a runtime file, following ``config = NAME_OR_PATH``; (table, label)."""
-    from rov_hil.config import find_config  # noqa: PLC0415
-
     b = root.section("bus")
     if b.has("config"):
         if set(b.data) != {"config"}:
             raise ConfigError(f"{root.label}: [bus] config = ... names a bus file; put no other key beside it")
-        label, text = find_config(b.string("config"), "buses")
-        data = parse_toml(label, text)
-        if not isinstance(data.get("bus"), dict):
-            raise ConfigError(f"{label}: missing [bus] table")
-        return dict(data["bus"]), label
+        table, label = load_bus_table(b.string("config"))
+        return dict(table), label
     if not b.has("kind"):
         raise ConfigError(f"{root.label}: [bus] needs config = NAME_OR_PATH or kind = \"can\" | \"mavlink\"")
     return dict(b.data), root.label

@@ -66,6 +66,7 @@ from rov_hil.runtime.lockstep import LockstepFollower, LockstepLeader
 from rov_hil.runtime.mailbox import Channel, Mailbox, simulator_channels, vehicle_channels
 from rov_hil.runtime.zenoh_session import Outbox
 
+
 class ZenohHardware:
     """The control node's hardware interface over Zenoh.
 

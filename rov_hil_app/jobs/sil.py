@@ -392,13 +392,12 @@ class SilLauncher:
             return {}, {}
         import socket  # noqa: PLC0415
 
-        from rov_hil.config import find_config, parse_toml  # noqa: PLC0415
+        from rov_hil.config import load_bus_table  # noqa: PLC0415
         from rov_hil.runtime.zenoh_session import loopback_endpoint  # noqa: PLC0415
 
         name = o.bus_config or {"can": "sim_slcan_pty", "mavlink": "sim_mavlink_udp"}[o.bus]
-        label, text = find_config(name, "buses")
-        bus = parse_toml(label, text).get("bus")
-        if not isinstance(bus, dict) or bus.get("kind") != o.bus:
+        bus, label = load_bus_table(name)
+        if bus.get("kind") != o.bus:
             raise ConfigError(f"{label}: [bus] kind must be {o.bus!r} for --bus {o.bus}")
         if o.bus == "can":
             bus["can"]["channel"] = str(self.paths.can_link.resolve())
