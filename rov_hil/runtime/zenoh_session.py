@@ -56,13 +56,13 @@ def loopback_endpoint(port: int, host: str = LOOPBACK_HOST, protocol: str = "tcp
     return f"{protocol}/{h}:{int(port)}"
 
 
-def free_loopback_port() -> int:
-    """A TCP port on 127.0.0.1 that is free right now (the OS picks it).
+def free_loopback_port(udp: bool = False) -> int:
+    """A TCP (or, with ``udp``, UDP) port on 127.0.0.1 that is free right now (the OS picks it).
 
     The port is released before returning, so another process could take it; callers that start a
     listener on it report the clash as :class:`ZenohSessionError`.
     """
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM if udp else socket.SOCK_STREAM) as s:
         s.bind((LOOPBACK_HOST, 0))
         return int(s.getsockname()[1])
 

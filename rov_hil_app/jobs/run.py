@@ -23,6 +23,7 @@ and closes its flight log with its footer.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -409,23 +410,10 @@ def cmd_firmware_sim(a) -> int:
     return 0
 
 
-class _NoDevices:
-    """The Zenoh link itself (no bus devices), as a context manager."""
-
-    def __init__(self, link):
-        self.link = link
-
-    def __enter__(self):
-        return self.link
-
-    def __exit__(self, *exc) -> None:
-        pass
-
-
 def _device_link(cfg, zenoh_link, vehicle):
     """The simulator's link: its Zenoh link, or the device firmware on the simulated bus (``[sim] bus``)."""
     if not cfg.bus:
-        return _NoDevices(zenoh_link)
+        return contextlib.nullcontext(zenoh_link)
     if cfg.bus == "can":
         from firmware_sim.bus.can_vehicle import SimulatedCanVehicle  # noqa: PLC0415
         from firmware_sim.bus_link import CanDevicesLink  # noqa: PLC0415

@@ -390,10 +390,8 @@ class SilLauncher:
         o = self.opts
         if not o.bus:
             return {}, {}
-        import socket  # noqa: PLC0415
-
         from rov_hil.config import load_bus_table  # noqa: PLC0415
-        from rov_hil.runtime.zenoh_session import loopback_endpoint  # noqa: PLC0415
+        from rov_hil.runtime.zenoh_session import free_loopback_port, loopback_endpoint  # noqa: PLC0415
 
         name = o.bus_config or {"can": "sim_slcan_pty", "mavlink": "sim_mavlink_udp"}[o.bus]
         bus, label = load_bus_table(name)
@@ -404,9 +402,7 @@ class SilLauncher:
             sim = {"bus": "can", "bus_link": str(self.paths.can_link.resolve()),
                    **({"can_log": str(Path(o.can_log).resolve())} if o.can_log else {})}
         else:
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-                sock.bind(("127.0.0.1", 0))
-                udp = sock.getsockname()[1]
+            udp = free_loopback_port(udp=True)
             bus["mavlink"]["url"] = f"udpout:127.0.0.1:{udp}"
             sim = {"bus": "mavlink", "bus_port": udp}
         _, driver_cpus = process_cpus(o.pin)  # beside the simulator: the control loop keeps its CPU to itself
