@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "firmware-sim": "rov_hil_app.jobs.run:add_firmware_sim_parser",
     "sil": "rov_hil_app.jobs.sil:add_parser",
     "driver": "rov_hil_app.jobs.driver:add_parser",
+    "link": "rov_hil_app.jobs.link:add_parser",
 }
 
 

@@ -6,7 +6,7 @@ telemetry. It never blocks and never reads a clock for control: the loop passes 
 
 Per tick the loop calls::
 
-    inputs, requests, setpoint, gcs_heartbeat_t = link.poll(t)
+    poll = link.poll(t)                   # inputs, requests, setpoint, GCS heartbeat time, parameter sets
     decision = modes.update(...)          # mode logic (rov_hil.supervisor), control, allocation
     link.acknowledge(t, decision.request_results)
     link.send_telemetry(t, estimate, status, command, decision.events)
@@ -30,7 +30,10 @@ Vehicle side, as ArduSub presents itself:
 - ``SET_POSITION_TARGET_LOCAL_NED`` (MAV_FRAME_LOCAL_NED) → ``Setpoint``.
 - Parameter protocol (PARAM_REQUEST_LIST / _READ / PARAM_SET → PARAM_VALUE, all REAL32) over a
   table the control side provides; out-of-range or rejected values keep the old value, which is
-  sent back, and a STATUSTEXT says why.
+  sent back, and a STATUSTEXT says why (:func:`rov_hil.contract.parameters.set_parameter`). With
+  ``remote_parameters`` the table lives in another process: a PARAM_SET leaves with the poll as a
+  ``ParamSet`` and PARAM_VALUE goes out when :meth:`OperatorLink.parameter_answers` hands back the
+  owner's ``ParamValue`` (or, after ``ack_timeout_s``, with the old value and a STATUSTEXT).
 - Telemetry: ATTITUDE, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, SERVO_OUTPUT_RAW,
   NAMED_VALUE_FLOAT (rho0, rho1, rho2, s_norm), STATUSTEXT for events.
 
@@ -60,7 +63,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.failures import DropCounter
 from rov_hil.config import Section, find_config, parse_toml
-from rov_hil.contract.messages import ControlStatus, Estimate, OperatorInput, OperatorRequest, Setpoint, ThrusterCommand
+from rov_hil.contract.messages import (ControlStatus, Estimate, OperatorInput, OperatorRequest, ParamSet, ParamValue,
+                                       Setpoint, ThrusterCommand)
+from rov_hil.contract.parameters import TunableParameter, check_table, f32, set_parameter
 from rov_hil.errors import ConfigError
 
 #: ArduSub custom_mode numbers (the names QGroundControl and MAVProxy show for MAV_TYPE_SUBMARINE)
@@ -228,6 +233,9 @@ class _Datagrams:
     def local_address(self):
         return self.sock.getsockname()[:2]
 
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
     def recv(self):
         """(bytes, address) or None when nothing is waiting."""
         try:
@@ -351,26 +359,13 @@ class _SecureMAVLink(mavlink.MAVLink):
 
 # --- the parameter table --------------------------------------------------------------------
 class ParameterLike(Protocol):
-    """What the control side provides per parameter (e.g. ``rov_hil.control.parameters.TunableParameter``)."""
+    """What the control side provides per parameter (``rov_hil.contract.parameters.TunableParameter``,
+    or a ``ParamValue`` of a remote table)."""
 
     name: str
     value: float
     min: float
     max: float
-    apply: Callable[[float], object] | None
-
-
-@dataclass
-class _Param:
-    name: str
-    value: float
-    lo: float
-    hi: float
-    apply: Callable[[float], object] | None
-
-
-def _f32(x: float) -> float:
-    return float(np.float32(x))
 
 
 class PollResult(NamedTuple):
@@ -380,6 +375,7 @@ class PollResult(NamedTuple):
     requests: list  # list[OperatorRequest], oldest first; answer with OperatorLink.acknowledge
     setpoint: Setpoint | None  # newest external setpoint of this poll
     gcs_heartbeat_t: float | None  # [s] poll time of the newest allow-listed GCS heartbeat, None: never
+    param_sets: list = []  # list[ParamSet] for the table's owner (remote_parameters only)
 
 
 # --- the link -------------------------------------------------------------------------------
@@ -390,20 +386,29 @@ class OperatorLink:
     ----------
     settings : LinkSettings
     parameters : sequence of ParameterLike
-        The live parameter table (gains, failsafe settings). ``apply(value)`` is called on a
-        PARAM_SET within range; raising ``ValueError`` refuses the value.
+        The live parameter table (gains, failsafe settings). Local (the default): a PARAM_SET is
+        decided here by :func:`~rov_hil.contract.parameters.set_parameter`, which calls the
+        entry's ``apply``. Remote: see ``remote_parameters``.
+    remote_parameters : bool
+        The table belongs to another process (the control node): PARAM_SET requests leave in
+        :attr:`PollResult.param_sets`, answers come back through :meth:`parameter_answers`, and
+        :meth:`set_parameters` replaces the table when the owner's arrives.
     wall_clock : callable() -> float
         [s] Unix time, used only for MAVLink 2 signing timestamps (a protocol requirement).
     """
 
     def __init__(self, settings: LinkSettings | None = None, parameters: Sequence[ParameterLike] = (),
-                 wall_clock: Callable[[], float] = time.time):
+                 wall_clock: Callable[[], float] = time.time, remote_parameters: bool = False):
         self.settings = settings or LinkSettings()
         self._pending: dict[tuple[int, int], tuple] = {}  # (source, seq) -> (command, sysid, compid, what, t)
         self._wall = wall_clock
-        self._params = self._table(parameters)
-        self._param_index = {p.name: i for i, p in enumerate(self._params)}
+        self.remote_parameters = bool(remote_parameters)
+        self._params: list = []
+        self._param_index: dict[str, int] = {}
         self._param_queue: deque[int] = deque()
+        self._param_sets: list[ParamSet] = []
+        self._param_pending: dict[str, float] = {}  # name -> t of a PARAM_SET sent to the table's owner
+        self.set_parameters(parameters)
         self._writer = _Writer()
         s = self.settings
         self.mav = _SecureMAVLink(self._writer, srcSystem=s.sysid, srcComponent=s.compid)
@@ -422,6 +427,7 @@ class OperatorLink:
         self.stats: Counter = Counter()
         self._seq = 0
         self._gcs_hb_t: float | None = None
+        self.gcs_heartbeat_source = 0  # system id of the newest allow-listed GCS heartbeat
         self._rc: dict[int, list[int]] = {}
         self._t0: float | None = None
         self._next = {"hb": -math.inf, "tel": -math.inf, "sys": -math.inf}
@@ -461,6 +467,11 @@ class OperatorLink:
         """(host, port) the link is bound to (useful with port 0)."""
         return None if self.transport is None else self.transport.local_address
 
+    def fileno(self) -> int | None:
+        """File descriptor to wait on for input (UDP), or None: poll periodically (TCP)."""
+        get = getattr(self.transport, "fileno", None)
+        return None if get is None else get()
+
     # --- receive -----------------------------------------------------------------------------
     def poll(self, t: float) -> PollResult:
         """Read everything waiting (at most ``max_datagrams_per_poll``) and return what it means.
@@ -474,8 +485,9 @@ class OperatorLink:
         inputs: list[OperatorInput] = []
         requests: list[OperatorRequest] = []
         setpoints: list[Setpoint] = []
+        self._param_sets = []
         if self.transport is None:
-            return PollResult(inputs, requests, None, self._gcs_hb_t)
+            return PollResult(inputs, requests, None, self._gcs_hb_t, [])
         for _ in range(self.settings.max_datagrams_per_poll):
             try:
                 got = self.transport.recv()
@@ -498,7 +510,8 @@ class OperatorLink:
             self.stats["poll_limit"] += 1
         self._stream_params()
         self._expire(t)
-        return PollResult(inputs, requests, setpoints[-1] if setpoints else None, self._gcs_hb_t)
+        sets, self._param_sets = self._param_sets, []
+        return PollResult(inputs, requests, setpoints[-1] if setpoints else None, self._gcs_hb_t, sets)
 
     def _parse(self, data: bytes) -> list:
         """Decode one chunk; count what is dropped. Datagrams never carry a packet over."""
@@ -558,6 +571,7 @@ class OperatorLink:
         try:
             if kind == "HEARTBEAT":
                 self._gcs_hb_t = t
+                self.gcs_heartbeat_source = src
             elif kind == "MANUAL_CONTROL":
                 if self._for_us(msg.target):
                     inputs.append(self._manual_control(t, msg, src))
@@ -583,7 +597,7 @@ class OperatorLink:
                     self._param_read(msg)
             elif kind == "PARAM_SET":
                 if self._for_us(msg.target_system, msg.target_component):
-                    self._param_set(msg)
+                    self._param_set(t, msg)
             elif kind == "SETUP_SIGNING":
                 if self._for_us(msg.target_system, msg.target_component):
                     self.stats["unsupported_command"] += 1
@@ -756,28 +770,28 @@ class OperatorLink:
         return sp
 
     # --- parameters --------------------------------------------------------------------------
-    @staticmethod
-    def _table(parameters) -> list[_Param]:
-        out, seen = [], set()
-        for p in parameters:
-            name = str(p.name)
-            if not name or len(name) > 16 or not name.isascii() or name in seen:
-                raise ValueError(f"parameter name {name!r} must be unique ASCII of 1..16 characters")
-            lo, hi, v = float(p.min), float(p.max), float(p.value)
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= v <= hi):
-                raise ValueError(f"parameter {name}: value {v} outside [{lo}, {hi}]")
-            seen.add(name)
-            out.append(_Param(name, _f32(v), lo, hi, p.apply))
-        return out
+    def set_parameters(self, parameters: Sequence[ParameterLike]) -> None:
+        """Serve this table from now on (a remote owner's table arrived, or it changed).
+
+        Raises
+        ------
+        ValueError
+            A name that is not unique ASCII of 1..16 characters, or a value outside its range.
+        """
+        if self.remote_parameters:  # a copy the link may update; the owner applies
+            parameters = [TunableParameter(p.name, f32(p.value), p.min, p.max) for p in parameters]
+        self._params = check_table(parameters)
+        self._param_index = {p.name: i for i, p in enumerate(self._params)}
+        self._param_queue.clear()
 
     @property
     def parameters(self) -> dict[str, float]:
         """Current parameter values as the link reports them (float32)."""
-        return {p.name: p.value for p in self._params}
+        return {p.name: f32(p.value) for p in self._params}
 
     def _param_value(self, i: int) -> None:
         p = self._params[i]
-        self.mav.param_value_send(p.name.encode("ascii"), p.value, mavlink.MAV_PARAM_TYPE_REAL32,
+        self.mav.param_value_send(p.name.encode("ascii"), f32(p.value), mavlink.MAV_PARAM_TYPE_REAL32,
                                   len(self._params), i)
 
     def _stream_params(self) -> None:
@@ -793,31 +807,51 @@ class OperatorLink:
         else:
             self.stats["ignored"] += 1
 
-    def _param_set(self, msg) -> None:
+    def _param_set(self, t: float, msg) -> None:
         name = str(msg.param_id)
         i = self._param_index.get(name)
         if i is None:
             self.stats["ignored"] += 1
             self.send_statustext(f"PARAM_SET {name}: unknown parameter", mavlink.MAV_SEVERITY_WARNING)
             return
-        p = self._params[i]
         v = float(msg.param_value)
-        reason = None
-        if not math.isfinite(v):
-            reason = "not a finite number"
-        elif v < _f32(p.lo) or v > _f32(p.hi):
-            reason = f"outside [{p.lo:g}, {p.hi:g}]"
-        elif p.apply is not None:
-            try:
-                p.apply(v)
-            except (ValueError, TypeError, ArithmeticError) as exc:
-                reason = str(exc) or type(exc).__name__
-        if reason is None:
-            p.value = _f32(v)
-        else:
-            self.stats["param_refused"] += 1
-            self.send_statustext(f"PARAM_SET {name}={v:g} refused: {reason}", mavlink.MAV_SEVERITY_WARNING)
+        if self.remote_parameters:
+            self._param_sets.append(ParamSet(t_sample=t, t_publish=t, name=name, value=v))
+            self._param_pending[name] = t
+            return
+        reason = set_parameter(self._params[i], v)
+        if reason is not None:
+            self._param_refused(name, v, reason)
         self._param_value(i)
+
+    def _param_refused(self, name: str, v: float, reason: str) -> None:
+        self.stats["param_refused"] += 1
+        self.send_statustext(f"PARAM_SET {name}={v:g} refused: {reason}", mavlink.MAV_SEVERITY_WARNING)
+
+    def parameter_answers(self, t: float, answers: Sequence[ParamValue]) -> None:
+        """The remote owner's answers to PARAM_SET: PARAM_VALUE for each, a STATUSTEXT per refusal.
+
+        Answers for names this link did not ask about (another link's) update the table silently.
+        Sets unanswered for ``ack_timeout_s`` get the old value back and a STATUSTEXT.
+        """
+        for a in answers:
+            i = self._param_index.get(a.name)
+            if i is None:
+                continue
+            p = self._params[i]
+            if a.accepted:
+                p.value = f32(a.value)
+            asked = self._param_pending.pop(a.name, None) is not None
+            if asked:
+                if not a.accepted:
+                    self._param_refused(a.name, a.value, a.reason or "refused")
+                self._param_value(i)
+        for name, t_set in list(self._param_pending.items()):
+            if t - t_set > self.settings.ack_timeout_s:
+                del self._param_pending[name]
+                self.stats["param_timeout"] += 1
+                self.send_statustext(f"PARAM_SET {name}: no answer from the control node", mavlink.MAV_SEVERITY_WARNING)
+                self._param_value(self._param_index[name])
 
     # --- telemetry ---------------------------------------------------------------------------
     def _clock(self, t: float) -> None:

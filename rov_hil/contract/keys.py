@@ -13,13 +13,18 @@ from typing import Callable
 
 from rov_hil.contract.messages import (
     ArmJoints,
+    ControlEvent,
     ControlStatus,
     DepthSample,
     Estimate,
+    GcsHeartbeat,
     ImuSample,
     OperatorInput,
     OperatorRequest,
+    ParamSet,
+    ParamValue,
     Payload,
+    RequestResult,
     Setpoint,
     SimClock,
     SimTruth,
@@ -87,6 +92,36 @@ def setpoint(vehicle: str) -> str:
     return f"{_v(vehicle)}/setpoint"
 
 
+def operator_heartbeat(vehicle: str) -> str:
+    """An allow-listed GCS heartbeat reached the link (:class:`~rov_hil.contract.messages.GcsHeartbeat`)."""
+    return f"{_v(vehicle)}/operator/heartbeat"
+
+
+def operator_result(vehicle: str) -> str:
+    """Verdicts on operator requests (:class:`~rov_hil.contract.messages.RequestResult`)."""
+    return f"{_v(vehicle)}/operator/result"
+
+
+def operator_param_set(vehicle: str) -> str:
+    """Parameter set requests from the link (:class:`~rov_hil.contract.messages.ParamSet`)."""
+    return f"{_v(vehicle)}/operator/param_set"
+
+
+def control_event(vehicle: str) -> str:
+    """Events of the control node (:class:`~rov_hil.contract.messages.ControlEvent`)."""
+    return f"{_v(vehicle)}/control/event"
+
+
+def control_param(vehicle: str) -> str:
+    """Answers to parameter sets (:class:`~rov_hil.contract.messages.ParamValue`)."""
+    return f"{_v(vehicle)}/control/param"
+
+
+def control_parameters(vehicle: str) -> str:
+    """Queryable of the control node: its whole parameter table, concatenated ``ParamValue`` payloads."""
+    return f"{_v(vehicle)}/control/parameters"
+
+
 def sim_clock(vehicle: str) -> str:
     """Lockstep clock ticks published by the simulator (:class:`~rov_hil.contract.messages.SimClock`)."""
     return f"{_v(vehicle)}/sim/clock"
@@ -126,6 +161,11 @@ PAYLOAD_KEYS: dict[type[Payload], Callable[[str], str]] = {
     OperatorInput: operator_input,
     OperatorRequest: operator_request,
     Setpoint: setpoint,
+    GcsHeartbeat: operator_heartbeat,
+    RequestResult: operator_result,
+    ParamSet: operator_param_set,
+    ControlEvent: control_event,
+    ParamValue: control_param,
     SimClock: sim_clock,
     SimTruth: sim_truth,
 }

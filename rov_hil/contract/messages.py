@@ -8,7 +8,8 @@ Every payload is little-endian: a common header followed by the fixed-size body 
     f64 t_sample     # [s] time the data was sampled (loop / simulation time base)
     f64 t_publish    # [s] time it was published (same time base); t_publish - t_sample = age
 
-Bodies are declared per class in ``FIELDS`` as ``(name, struct code, count, unit/purpose)``.
+Bodies are declared per class in ``FIELDS`` as ``(name, struct code, count, unit/purpose)``; code
+``s`` is one text field of ``count`` bytes (UTF-8, NUL-padded, cut at a character boundary).
 :func:`decode` rejects a wrong version, an unknown type, a wrong size and any non-finite float with
 :class:`~rov_hil.errors.ContractError`; the receiving loop counts such drops, never raises them.
 """
@@ -60,7 +61,9 @@ class Payload:
         values: list = [CONTRACT_VERSION, self.TYPE_ID, self.seq & 0xFFFFFFFF, self.t_sample, self.t_publish]
         for name, code, n, _ in self.FIELDS:
             v = getattr(self, name)
-            if n == 1:
+            if code == "s":
+                values.append(_text_bytes(v, n))
+            elif n == 1:
                 values.append(v)
             else:
                 arr = np.asarray(v).ravel()
@@ -82,6 +85,10 @@ class Payload:
         kw = {"seq": values[2], "t_sample": values[3], "t_publish": values[4]}
         i = 5
         for name, code, n, _ in cls.FIELDS:
+            if code == "s":
+                kw[name] = values[i].rstrip(b"\0").decode("utf-8", "replace")
+                i += 1
+                continue
             if n == 1:
                 kw[name] = values[i]
             else:
@@ -123,6 +130,14 @@ def decode(data: bytes | bytearray | memoryview, expected: type[Payload] | None 
         if isinstance(v, float) and not math.isfinite(v):
             raise ContractError(f"{cls.__name__}: non-finite value {v}")
     return cls._from_values(values)
+
+
+def _text_bytes(text: str, n: int) -> bytes:
+    """``text`` as at most ``n`` UTF-8 bytes, never cutting a character in two."""
+    b = str(text).encode("utf-8")
+    if len(b) <= n:
+        return b
+    return b[:n].decode("utf-8", "ignore").encode("utf-8")
 
 
 def _arr(n: int):
@@ -299,6 +314,77 @@ class Setpoint(Payload):
     )
     eta: np.ndarray = _arr(6)
     eta_dot: np.ndarray = _arr(6)
+
+
+@dataclass(frozen=True)
+class GcsHeartbeat(Payload):
+    """An allow-listed ground station's HEARTBEAT reached the operator link.
+
+    The control node times the GCS failsafe from when it takes this payload, on its own clock: the
+    link's stamps are on the link node's time base.
+    """
+
+    TYPE_ID: ClassVar[int] = 33
+    FIELDS: ClassVar[tuple] = (("source", "B", 1, "[-] MAVLink system id of the GCS"),)
+    source: int = 0
+
+
+@dataclass(frozen=True)
+class RequestResult(Payload):
+    """The mode machine's verdict on one :class:`OperatorRequest` (the link answers COMMAND_ACK)."""
+
+    TYPE_ID: ClassVar[int] = 34
+    FIELDS: ClassVar[tuple] = (
+        ("source", "B", 1, "[-] system id of the request's sender"),
+        ("request_seq", "I", 1, "[-] seq of the request answered"),
+        ("accepted", "B", 1, "[-] 1 accepted, 0 refused (the reason follows as a ControlEvent)"),
+    )
+    source: int = 0
+    request_seq: int = 0
+    accepted: int = 0
+
+
+@dataclass(frozen=True)
+class ParamSet(Payload):
+    """A ground station asks the control node to set one tunable parameter."""
+
+    TYPE_ID: ClassVar[int] = 35
+    FIELDS: ClassVar[tuple] = (
+        ("name", "s", 16, "[-] parameter name (ArduPilot style, ≤ 16 ASCII characters)"),
+        ("value", "d", 1, "[-] requested value, in the parameter's unit"),
+    )
+    name: str = ""
+    value: float = 0.0
+
+
+@dataclass(frozen=True)
+class ParamValue(Payload):
+    """One tunable parameter of the control node: an entry of its table, or the answer to a set."""
+
+    TYPE_ID: ClassVar[int] = 23
+    FIELDS: ClassVar[tuple] = (
+        ("name", "s", 16, "[-] parameter name"),
+        ("value", "d", 1, "[-] value now in force"),
+        ("min", "d", 1, "[-] lowest value accepted"),
+        ("max", "d", 1, "[-] highest value accepted"),
+        ("accepted", "B", 1, "[-] answer to a set: 1 applied, 0 refused (value unchanged)"),
+        ("reason", "s", 48, "[-] why a set was refused (empty otherwise)"),
+    )
+    name: str = ""
+    value: float = 0.0
+    min: float = 0.0
+    max: float = 0.0
+    accepted: int = 1
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class ControlEvent(Payload):
+    """A human-readable event of the control node (mode change, failsafe, refusal): STATUSTEXT."""
+
+    TYPE_ID: ClassVar[int] = 22
+    FIELDS: ClassVar[tuple] = (("text", "s", 50, "[-] the event, at most 50 bytes as MAVLink STATUSTEXT"),)
+    text: str = ""
 
 
 # --- simulation -----------------------------------------------------------------------------

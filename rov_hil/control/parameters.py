@@ -9,24 +9,14 @@ is kept).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import Callable
+from dataclasses import replace
 
 import numpy as np
 
+from rov_hil.contract.parameters import TunableParameter
+
 AXES = ("X", "Y", "Z", "K", "M", "N")
 
-
-@dataclass
-class TunableParameter:
-    """One entry of the parameter table the operator link serves (name, value, range, apply)."""
-
-    name: str
-    value: float
-    min: float
-    max: float
-    apply: Callable[[float], None] | None = None
-    description: str = ""
 
 #: (prefix, gains field, short name, min, max, description) per controller type
 TABLES = {

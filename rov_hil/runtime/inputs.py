@@ -17,6 +17,7 @@ from rov_hil.contract.messages import (
     ImuSample,
     OperatorInput,
     OperatorRequest,
+    ParamSet,
     Setpoint,
     SimTruth,
     ThrusterCommand,
@@ -40,9 +41,10 @@ class Inputs:
     operator_input: list[OperatorInput] = field(default_factory=list)
     operator_requests: list[OperatorRequest] = field(default_factory=list)
     setpoint: Setpoint | None = None
+    param_sets: list[ParamSet] = field(default_factory=list)  # parameter set requests (the node answers them)
     truth: SimTruth | None = None
     dropped: dict[str, int] = field(default_factory=dict)
-    gcs_heartbeat_t: float | None = None  # [s] last heartbeat of an allow-listed GCS (operator link)
+    gcs_heartbeat_t: float | None = None  # [s] last heartbeat of an allow-listed GCS (operator link), loop time
     overrun_streak: int = 0  # [-] consecutive late ticks of the loop so far
 
 

@@ -43,9 +43,11 @@ from rov_hil.contract.messages import (
     CONTRACT_VERSION,
     ArmJoints,
     DepthSample,
+    GcsHeartbeat,
     ImuSample,
     OperatorInput,
     OperatorRequest,
+    ParamSet,
     Payload,
     Setpoint,
     SimClock,
@@ -147,6 +149,8 @@ def check_payload(data: bytes | bytearray | memoryview, expected: type[Payload])
 
 
 _INPUT_FIELDS = {f.name: f for f in fields(Inputs) if f.name != "dropped"}
+#: channels whose arrival, not their content, fills an Inputs field: the time of the take
+_ARRIVAL_FIELDS = {"gcs_heartbeat": "gcs_heartbeat_t"}
 _INPUT_LISTS = {n for n, f in _INPUT_FIELDS.items() if f.default_factory is list}
 
 
@@ -297,7 +301,9 @@ class Mailbox:
     def take_inputs(self, t: float) -> Inputs:
         """Empty every channel named after an :class:`Inputs` field into one :class:`Inputs`.
 
-        List fields receive all kept samples, oldest first; single-value fields the newest.
+        List fields receive all kept samples, oldest first; single-value fields the newest. A
+        ``gcs_heartbeat`` sample sets ``Inputs.gcs_heartbeat_t = t``: the link stamps on its own
+        time base, so the loop times the GCS failsafe from when the heartbeat reached it.
         ``Inputs.dropped`` holds the drops of every channel since the previous call, by reason.
         Channels with other names (``clock``) are left alone.
 
@@ -306,11 +312,14 @@ class Mailbox:
         MailboxFault
             If the callback itself failed since the previous take.
         """
-        names = [n for n in self._slots if n in _INPUT_FIELDS]
+        names = [n for n in self._slots if n in _INPUT_FIELDS or n in _ARRIVAL_FIELDS]
         got = self.take(t, names)
         kw = {}
         for n, items in got.items():
-            if n in _INPUT_LISTS:
+            if n in _ARRIVAL_FIELDS:
+                if items:
+                    kw[_ARRIVAL_FIELDS[n]] = t
+            elif n in _INPUT_LISTS:
                 kw[n] = items
             elif items:
                 kw[n] = items[-1]
@@ -427,6 +436,8 @@ def vehicle_channels(vehicle: str, *, sensor_max_age: float = 0.1, ring_depth: i
         ("operator_input", OperatorInput, d, inf, inf),
         ("operator_requests", OperatorRequest, d, inf, inf),
         ("setpoint", Setpoint, 1, inf, inf),
+        ("param_sets", ParamSet, d, inf, inf),
+        ("gcs_heartbeat", GcsHeartbeat, 1, inf, inf),
     ]
     if truth:
         spec.append(("truth", SimTruth, 1, a, a))

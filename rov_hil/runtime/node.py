@@ -31,11 +31,14 @@ asked) → ``run`` → ``deactivate`` → ``shutdown``. ``run`` ends after ``max
 :meth:`ControlNode.request_stop`, or when the node named ``stop_when_gone`` has been seen and its
 liveliness token disappears (the simulator in lockstep).
 
-Where later work plugs in. Thruster buses: the DroneCAN / MAVLink drivers are driver nodes that
-turn the bus into the sensor keys and ``actuator/thrusters/status`` and take
-``actuator/thrusters/cmd``; this loop does not change. The operator link publishes
-``operator/input`` and ``operator/request``, which arrive in ``Inputs`` for the core's mode machine
-(a core built with ``modes``); its GCS heartbeat has no key yet (``Inputs.gcs_heartbeat_t``).
+The other nodes. The bus driver node turns the bus into the sensor keys and
+``actuator/thrusters/status`` and takes ``actuator/thrusters/cmd``. The operator-link node
+publishes ``operator/input``, ``operator/request``, ``setpoint``, ``operator/heartbeat`` and
+``operator/param_set``, which arrive in ``Inputs`` for the core's mode machine (a core built with
+``modes``). For the link the node publishes, after each tick, the verdicts on the tick's requests
+(``operator/result``), its events (``control/event``) and the answers to parameter sets
+(``control/param``); with a parameter table it serves the whole table on the
+``control/parameters`` queryable. Sets are applied by the loop thread, before the tick's update.
 """
 
 from __future__ import annotations
@@ -47,6 +50,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from rov_hil.contract import keys
+from rov_hil.contract.messages import ControlEvent, RequestResult
+from rov_hil.contract.parameters import ParameterTable, encode_table
 from rov_hil.runtime.clock import Tick
 from rov_hil.runtime.inputs import Inputs, TickOutput
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
@@ -58,6 +64,7 @@ from rov_hil.runtime.recorder import RecorderError
 UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 _WAIT_SLICE = 0.05  # [s] lockstep waits are cut into slices to check stop requests and liveliness
 _MAX_TRANSITIONS = 256
+_MAX_EVENTS_PER_TICK = 16  # events beyond these in one tick are counted, not published
 
 
 @dataclass
@@ -80,6 +87,9 @@ class NodeReport:
     timeseries_rows_lost: int = 0
     timeseries_rows_before_truth: int = 0  # ticks before the first sim/truth: no row (it would lack the true state)
     thrusters_lost_reads: int = 0  # reads while the driver node owning the thrusters was gone
+    parameter_sets: int = 0  # parameter set requests answered (refused ones included)
+    parameter_refused: int = 0
+    events_not_published: int = 0  # events beyond the per-tick bound
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -131,6 +141,9 @@ class ControlNode:
         [s] lockstep: bound of the wait for the first tick and for each later one.
     realtime : RealtimeSettings, optional
         Applied to the loop thread at the start of :meth:`run`.
+    parameters : ParameterTable, optional
+        The live tunable table (gains, failsafe settings): ``Inputs.param_sets`` are applied to it
+        and answered; with a session it is served on the ``control/parameters`` queryable.
     """
 
     def __init__(self, core, hardware, *, period: float, vehicle_id: str, name: str = "control", session=None,
@@ -138,8 +151,11 @@ class ControlNode:
                  wall: Callable[[], float] = time.perf_counter,
                  stamp: Callable[[], float] | None = None, arm_on_activate: bool = False,
                  max_ticks: int | None = None, stop_when_gone: str = "", start_timeout: float = 60.0,
-                 lockstep_timeout: float = 5.0, realtime: RealtimeSettings | None = None):
+                 lockstep_timeout: float = 5.0, realtime: RealtimeSettings | None = None,
+                 parameters: ParameterTable | None = None):
         self.core = core
+        self.parameters = parameters
+        self._queryable = None
         self.hardware = hardware
         self.clock = None
         self.vehicle_id = vehicle_id
@@ -185,8 +201,18 @@ class ControlNode:
         if self.session is not None:
             if self.stop_when_gone:
                 self._watcher = LivelinessWatcher(self.session, self.vehicle_id)
+            if self.parameters is not None:
+                self._queryable = self.session.declare_queryable(keys.control_parameters(self.vehicle_id),
+                                                                 self._on_parameter_query)
             self._token = AliveToken(self.session, self.vehicle_id, self.name)
         self.state = INACTIVE
+
+    def _on_parameter_query(self, query) -> None:
+        """Zenoh thread: reply with the whole table (values read as they stand; never raises)."""
+        try:
+            query.reply(keys.control_parameters(self.vehicle_id), encode_table(self.parameters.describe()))
+        except Exception:  # noqa: BLE001 - a failed reply costs the asking link a retry, never the loop
+            pass
 
     def activate(self) -> None:
         """Outputs on; arm the core if ``arm_on_activate``."""
@@ -221,6 +247,9 @@ class ControlNode:
             if self._token is not None:
                 self._token.close()
                 self._token = None
+            if self._queryable is not None:
+                self._queryable.undeclare()
+                self._queryable = None
             if self._watcher is not None:
                 self._watcher.close()
                 self._watcher = None
@@ -307,6 +336,7 @@ class ControlNode:
         self._streak = self._streak + 1 if tick.overruns > self._overruns else 0
         self._overruns = tick.overruns
         inputs.overrun_streak = self._streak  # for the core's OVERRUN failsafe
+        answers = self._apply_parameters(tick.t, inputs)
         out = self.core.update(tick.t, tick.dt, inputs)
         hw.write(tick.t, tick.dt, out.command)
         compute = self.wall() - w0
@@ -325,7 +355,7 @@ class ControlNode:
             out = dataclasses.replace(out, status=status)
         publish = getattr(hw, "publish_telemetry", None)
         if publish is not None:
-            publish(tick.t, out.estimate, status)
+            publish(tick.t, out.estimate, status, self._for_link(tick.t, out, answers))
         if self.recorder is not None:
             self._record(tick.t, out, sample, inputs)
         if self.timeseries is not None:
@@ -339,6 +369,30 @@ class ControlNode:
         self._track_health(tick.t, out)
         self.busy.add(self.wall() - w0)
         return out
+
+    def _apply_parameters(self, t: float, inputs: Inputs) -> list:
+        """Apply the tick's parameter sets (before its update); their answers for the link."""
+        if not inputs.param_sets:
+            return []
+        if self.parameters is None:  # nothing to tune: every set is refused, visibly
+            table = ParameterTable(())
+            answers = [table.set(r, t) for r in inputs.param_sets]
+        else:
+            answers = [self.parameters.set(r, t) for r in inputs.param_sets]
+        self.report.parameter_sets += len(answers)
+        self.report.parameter_refused += sum(1 for a in answers if not a.accepted)
+        return answers
+
+    def _for_link(self, t: float, out: TickOutput, answers: list) -> list:
+        """What the operator link answers with: request verdicts, events, parameter answers."""
+        if not (out.request_results or out.events or answers):
+            return answers
+        extra = [RequestResult(t_sample=t, source=int(src), request_seq=int(seq), accepted=int(reason is None))
+                 for src, seq, reason in out.request_results]
+        events = out.events[:_MAX_EVENTS_PER_TICK]
+        self.report.events_not_published += len(out.events) - len(events)
+        extra += [ControlEvent(t_sample=t, text=e) for e in events]
+        return extra + answers
 
     def _record(self, t: float, out: TickOutput, sample, inputs: Inputs) -> None:
         """Hand the tick to the flight recorder; a failed recorder stops the loop or is noted."""

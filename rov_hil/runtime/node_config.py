@@ -1,7 +1,8 @@
-"""Configuration of one node process: ``rov-hil run``, ``rov-hil driver`` and ``rov-hil firmware-sim``.
+"""Configuration of one node process: ``rov-hil run``, ``driver``, ``link`` and ``firmware-sim``.
 
-The vehicle's runtime file holds the control node and its bus driver node (``[bus]``, ``[driver]``):
-``rov-hil run --config FILE`` and ``rov-hil driver --config FILE`` read the same file.
+The vehicle's runtime file holds the control node, its bus driver node (``[bus]``, ``[driver]``)
+and its operator-link node (``[link]``): ``rov-hil run --config FILE``, ``rov-hil driver --config
+FILE`` and ``rov-hil link --config FILE`` read the same file.
 
 A node file is TOML, data only, with a unit in every key. Tables (every key optional unless said):
 
@@ -50,6 +51,11 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     ``neutral_period_s`` (period of its own neutral commands), ``start_timeout_s``; sub-tables
     ``[driver.zenoh]`` (default: connect to the control node's ``[zenoh] listen`` endpoints),
     ``[driver.runtime]`` (as ``[runtime]``) and ``[driver.outputs]`` (``summary``).
+``[link]`` (operator-link node)
+    ``name`` (its liveliness token, default ``link``), ``url`` (the ground-station connection string;
+    ``""`` = ``[operator] url`` of the operator config that ``control.operator`` names, which the
+    link needs), ``poll_period_s`` (longest sleep between two reads of the link), ``start_timeout_s``;
+    sub-tables ``[link.zenoh]``, ``[link.runtime]`` and ``[link.outputs]`` as the driver's.
 ``[outputs]``
     ``timeseries`` (control node: ``timeseries.csv`` of the run, needs ``sim/truth``), ``trace``
     (simulated vehicle: per-tick ESC output and thrust, CSV), ``summary`` (the node's report, JSON);
@@ -81,7 +87,7 @@ from rov_hil.runtime.trigger import TRIGGER_CHANNELS
 from rov_hil.runtime.zenoh_session import ZenohSettings
 
 CLOCK_MODES = ("lockstep", "wall")
-_TABLES_CONTROL = {"node", "control", "clock", "zenoh", "recorder", "outputs", "runtime", "bus", "driver"}
+_TABLES_CONTROL = {"node", "control", "clock", "zenoh", "recorder", "outputs", "runtime", "bus", "driver", "link"}
 _TABLES_SIM = {"node", "sim", "clock", "zenoh", "outputs", "runtime"}
 
 
@@ -238,6 +244,22 @@ class DriverNodeConfig:
 
 
 @dataclass(frozen=True)
+class LinkNodeConfig:
+    """Everything ``rov-hil link`` reads from the vehicle's runtime file."""
+
+    label: str
+    node: NodeSection  # vehicle_id, vehicle, duration_s of the vehicle; name = the link's
+    operator: str  # the operator config (ids, signing key file, rates of [operator])
+    url: str  # "" = the operator config's
+    zenoh: ZenohSettings
+    runtime: RuntimeSection
+    control_node: str = "control"
+    poll_period_s: float = 0.01  # [s]
+    start_timeout_s: float = 60.0  # [s]
+    summary_path: Path | None = None
+
+
+@dataclass(frozen=True)
 class SimulatorNodeConfig:
     """Everything ``rov-hil firmware-sim`` reads from its file."""
 
@@ -342,14 +364,14 @@ def bus_table(root: Section) -> tuple[dict, str]:
     return dict(b.data), root.label
 
 
-def _driver_zenoh(root: Section, d: Section) -> ZenohSettings:
-    """``[driver.zenoh]``, or a connection to the control node's listen endpoints."""
+def _peer_zenoh(root: Section, d: Section, table: str) -> ZenohSettings:
+    """``[<table>.zenoh]``, or a connection to the control node's listen endpoints."""
     if d.has("zenoh"):
         return ZenohSettings.from_section(d.section("zenoh"))
     hub = ZenohSettings.from_section(root.section("zenoh", required=False))
     listen = [e for e in (hub.listen or ()) if not e.endswith(":0")]
     if not listen:
-        raise ConfigError(f"{root.label}: [driver.zenoh] is needed: [zenoh] lists no fixed listen endpoint of "
+        raise ConfigError(f"{root.label}: [{table}.zenoh] is needed: [zenoh] lists no fixed listen endpoint of "
                           "the control node to connect to")
     return ZenohSettings(listen=("tcp/127.0.0.1:0",), connect=tuple(listen), loopback_only=hub.loopback_only)
 
@@ -375,12 +397,54 @@ def load_driver_config(path: str | Path) -> DriverNodeConfig:
         node=NodeSection(node.vehicle_id, node.vehicle, name, node.duration_s),
         bus=bus,
         bus_label=bus_label,
-        zenoh=_driver_zenoh(root, d),
+        zenoh=_peer_zenoh(root, d, "driver"),
         runtime=RuntimeSection.from_section(d.section("runtime", required=False)),
         control_node=control_name,
         command_timeout_s=d.number("command_timeout_s", 0.1, lo=0.0, strict_lo=True),
         poll_period_s=d.number("poll_period_s", 0.002, lo=0.0, hi=0.1, strict_lo=True),
         neutral_period_s=d.number("neutral_period_s", 0.02, lo=0.0, hi=1.0, strict_lo=True),
+        start_timeout_s=d.number("start_timeout_s", 60.0, lo=0.0, strict_lo=True),
+        summary_path=_path(out, "summary"),
+    )
+
+
+_LINK_KEYS = {"name", "url", "poll_period_s", "start_timeout_s", "zenoh", "runtime", "outputs"}
+
+
+def load_link_config(path: str | Path) -> LinkNodeConfig:
+    """Read and validate the operator-link node's part of a runtime file (module docstring).
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the dotted key and the offending value; also when ``control.operator``
+        names no operator config (nothing would answer the link's requests).
+    """
+    root = _root(path, _TABLES_CONTROL)
+    d = root.section("link", required=False)
+    _keys(d, _LINK_KEYS)
+    name = d.string("name", "link")
+    try:
+        keys.alive("x", name)
+    except ValueError as exc:
+        raise ConfigError(f"{root.label}: [link] {exc}") from None
+    c = root.section("control", required=False)
+    operator = c.string("operator", "") if c.has("operator") else ""
+    if not operator:
+        raise ConfigError(f"{root.label}: the operator link needs control.operator, the operator config whose "
+                          "mode machine answers its requests")
+    node = NodeSection.from_section(root.section("node", required=False), "control")
+    out = d.section("outputs", required=False)
+    _keys(out, {"summary"})
+    return LinkNodeConfig(
+        label=root.label,
+        node=NodeSection(node.vehicle_id, node.vehicle, name, node.duration_s),
+        operator=operator,
+        url=d.string("url", ""),
+        zenoh=_peer_zenoh(root, d, "link"),
+        runtime=RuntimeSection.from_section(d.section("runtime", required=False)),
+        control_node=node.name,
+        poll_period_s=d.number("poll_period_s", 0.01, lo=0.0, hi=0.1, strict_lo=True),
         start_timeout_s=d.number("start_timeout_s", 60.0, lo=0.0, strict_lo=True),
         summary_path=_path(out, "summary"),
     )

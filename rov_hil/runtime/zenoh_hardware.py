@@ -42,18 +42,21 @@ bit)::
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Sequence
 
 import zenoh
 
 from rov_hil.contract import keys
 from rov_hil.contract.messages import (
     ArmJoints,
+    ControlEvent,
     ControlStatus,
     DepthSample,
     Estimate,
     ImuSample,
+    ParamValue,
     Payload,
+    RequestResult,
     SimClock,
     SimTruth,
     ThrusterCommand,
@@ -65,6 +68,9 @@ from rov_hil.runtime.liveliness import LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepFollower, LockstepLeader
 from rov_hil.runtime.mailbox import Channel, Mailbox, simulator_channels, vehicle_channels
 from rov_hil.runtime.zenoh_session import Outbox
+
+#: what the control node publishes for the operator-link node besides its telemetry
+FOR_LINK = (RequestResult, ControlEvent, ParamValue)
 
 
 class ZenohHardware:
@@ -138,7 +144,7 @@ class ZenohHardware:
         try:
             if self.thruster_node:
                 self._watcher = LivelinessWatcher(self.session, self.vehicle)
-            self._outbox = Outbox(self.session, self.vehicle, (ThrusterCommand, Estimate, ControlStatus),
+            self._outbox = Outbox(self.session, self.vehicle, (ThrusterCommand, Estimate, ControlStatus) + FOR_LINK,
                                   block=self._lockstep)
         except BaseException:
             self.mailbox.close()
@@ -212,11 +218,13 @@ class ZenohHardware:
         self._last_t = max(self._last_t, command.t_sample)
         self.commands_sent += 1
 
-    def publish_telemetry(self, t: float, estimate: Estimate | None = None, status: ControlStatus | None = None) -> None:
-        """Publish ``state/estimate`` and ``control/status`` of the tick at ``t`` [s]."""
+    def publish_telemetry(self, t: float, estimate: Estimate | None = None, status: ControlStatus | None = None,
+                          extra: Sequence[Payload] = ()) -> None:
+        """Publish ``state/estimate`` and ``control/status`` of the tick at ``t`` [s], then ``extra``
+        (what the operator link answers with: :data:`FOR_LINK` payloads)."""
         if self._outbox is None:
             raise RuntimeError(f"ZenohHardware({self.vehicle!r}) is not configured")
-        for p in (estimate, status):
+        for p in (estimate, status, *extra):
             if p is not None:
                 self._outbox.put(p, t_publish=self._stamp(t))
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from rov_hil.control.parameters import TunableParameter
+from rov_hil.contract.parameters import TunableParameter
 from rov_hil.supervisor.machine import ModeMachine
 from rov_hil.supervisor.types import Action
 

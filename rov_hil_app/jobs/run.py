@@ -226,11 +226,12 @@ def cmd_run(a) -> int:
     dt = 1.0 / rate
     lockstep = cfg.clock.lockstep
     core = build_core(cfg, vehicle, rate, wall=not lockstep)
-    if getattr(a, "gcs", None):
-        # the MAVLink operator link in the loop: it wraps the core (poll → update → ACKs, telemetry)
-        from rov_hil_app.jobs.operator import make_operator_session  # noqa: PLC0415
+    parameters = None
+    if core.modes is not None:  # the table the operator-link node serves (gains, failsafe settings)
+        from rov_hil.contract.parameters import ParameterTable  # noqa: PLC0415
+        from rov_hil_app.jobs.operator import operator_parameters  # noqa: PLC0415
 
-        core = make_operator_session(core, a.gcs, cfg.operator or "default")
+        parameters = ParameterTable(operator_parameters(core))
     if cfg.runtime.gil_switch_interval_s > 0:
         sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
     n_ticks = _ticks(duration, rate)
@@ -261,7 +262,8 @@ def cmd_run(a) -> int:
                            stamp=None if lockstep else tb.now,
                            arm_on_activate=cfg.arm_on_start, max_ticks=n_ticks,
                            stop_when_gone=cfg.clock.stop_when_gone, start_timeout=cfg.clock.start_timeout_s,
-                           lockstep_timeout=cfg.clock.lockstep_timeout_s, realtime=cfg.runtime.realtime)
+                           lockstep_timeout=cfg.clock.lockstep_timeout_s, realtime=cfg.runtime.realtime,
+                           parameters=parameters)
         try:
             with StopOnSignal(node) as stop:
                 node.configure()
@@ -286,8 +288,6 @@ def cmd_run(a) -> int:
             node.report.stop_reason = "stopped_before_start"
         finally:
             node.shutdown()
-            if hasattr(core, "close"):
-                core.close()  # the operator link's socket
     report = node.finish_report()
     wall = time.perf_counter() - t_wall0
     if timeseries is not None:
@@ -452,8 +452,6 @@ def add_run_parser(subparsers) -> None:
     """``rov-hil run --config FILE``."""
     p = subparsers.add_parser("run", help="the vehicle-computer runtime: control node from a config file")
     _common(p)
-    p.add_argument("--gcs", default=None,
-                   help="MAVLink operator link, a pymavlink connection string (e.g. udpin:127.0.0.1:14550)")
     p.set_defaults(func=cmd_run)
 
 

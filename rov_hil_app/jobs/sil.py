@@ -51,7 +51,7 @@ START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
 #: samples of a period are in its mailbox (they arrive within about 1 ms of the simulator's deadline).
 FIXED_PHASE = 0.0015
 STOP_GRACE = 3.0  # [s] after SIGTERM, before SIGKILL
-STOP_ORDER = ("control", "driver", "firmware_sim")
+STOP_ORDER = ("link", "control", "driver", "firmware_sim")
 #: Environment of the children: one BLAS thread. The estimator's matrices are small (15 × 15); a
 #: second OpenBLAS thread only busy-waits between products (measured: ~90 % of a core in the control
 #: node, which then starved the simulator on a two-core host). Read by OpenBLAS when numpy loads.
@@ -299,6 +299,10 @@ class SilPaths:
         return self.out / "driver_summary.json"
 
     @property
+    def link_summary(self) -> Path:
+        return self.out / "link_summary.json"
+
+    @property
     def can_link(self) -> Path:
         return self.out / "sim-can0"
 
@@ -365,6 +369,7 @@ class SilLauncher:
             "runtime": {**runtime, "process_cpus": control_cpus, **process_rt},
             **({"runtime.realtime": realtime} if realtime else {}),
             **bus_tables,
+            **self._link_table(port, runtime, process_rt),
         })
         sim_node = dict(node)
         if o.bus:  # the devices outlive the driver node, which outlives the control node (neutral last)
@@ -413,6 +418,20 @@ class SilLauncher:
                   "outputs": {"summary": str(self.paths.driver_summary.resolve())}}
         return {"bus": bus, "driver": driver}, sim
 
+    def _link_table(self, port: int, runtime: dict, process_rt: dict) -> dict:
+        """``[link]`` of the control node's file with ``--gcs``: the operator-link node beside the simulator."""
+        o = self.opts
+        if not o.gcs:
+            return {}
+        from rov_hil.runtime.zenoh_session import loopback_endpoint  # noqa: PLC0415
+
+        _, cpus = process_cpus(o.pin)
+        return {"link": {"name": "link", "url": o.gcs,
+                         "zenoh": {"listen": [loopback_endpoint(0)], "connect": [loopback_endpoint(port)],
+                                   "multicast_scouting": False},
+                         "runtime": {**runtime, "process_cpus": cpus},
+                         "outputs": {"summary": str(self.paths.link_summary.resolve())}}}
+
     def bound(self) -> float:
         """[s] how long the run may take from start, at most."""
         if self.opts.timeout is not None:
@@ -423,15 +442,18 @@ class SilLauncher:
     def start(self) -> None:
         """Write the configs and start both processes (real time: up to the common start)."""
         self.out.mkdir(parents=True, exist_ok=True)
-        for f in (self.paths.timeseries, self.paths.control_summary, self.paths.sim_summary, self.paths.sim_trace):
+        for f in (self.paths.timeseries, self.paths.control_summary, self.paths.sim_summary, self.paths.sim_trace,
+                  self.paths.driver_summary, self.paths.link_summary):
             f.unlink(missing_ok=True)  # never report a previous run's files
         self.write_configs()
         self.t_started = time.monotonic()
         extra = ["--start-on-stdin"] if self.opts.realtime else []
         base = [self.python, "-m", "rov_hil_app"]
-        gcs = ["--gcs", self.opts.gcs] if self.opts.gcs else []
-        self.children["control"] = Child("control", base + ["run", "--config", str(self.paths.control_config)] + gcs + extra,
+        self.children["control"] = Child("control", base + ["run", "--config", str(self.paths.control_config)] + extra,
                                          self.paths.log("control"))
+        if self.opts.gcs:
+            self.children["link"] = Child("link", base + ["link", "--config", str(self.paths.control_config)] + extra,
+                                          self.paths.log("link"))
         self.children["firmware_sim"] = Child(
             "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra,
             self.paths.log("firmware_sim"))
@@ -537,7 +559,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         "duration_s": duration,
         "ticks": int(cr["ticks"]),  # the loop's ticks (timeseries.csv has a row for each after the first sim/truth)
         "mode": "realtime" if opts.realtime else "lockstep",
-        "transport": "zenoh: 2 processes, tcp/127.0.0.1, multicast scouting off",
+        "transport": f"zenoh: {len(run.children)} processes, tcp/127.0.0.1, multicast scouting off",
         "wall_time_s": sim_wall,  # the simulator's ticks, from tick 0 to the last
         "real_time_factor": duration / sim_wall if sim_wall > 0 else math.inf,
         "wall_time_total_s": wall_total,
@@ -568,13 +590,18 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
     }
     if opts.bus:
         drv = json.loads(p.driver_summary.read_text())
-        summary["transport"] = (f"zenoh: 3 processes, tcp/127.0.0.1, multicast scouting off; {opts.bus} bus "
+        summary["transport"] = (f"zenoh: {len(run.children)} processes, tcp/127.0.0.1, multicast scouting off; {opts.bus} bus "
                                 f"between the driver node and the simulated devices")
         summary["bus"] = opts.bus
         summary["driver"] = drv["report"]
         summary["thrusters_lost_reads"] = cr.get("thrusters_lost_reads", 0)
         summary["realtime_settings"]["driver"] = None
         summary["process_settings"]["driver"] = drv.get("process") or None
+    if opts.gcs:
+        link = json.loads(p.link_summary.read_text())
+        summary["link"] = link["report"]
+        summary["process_settings"]["link"] = link.get("process") or None
+        summary["realtime_settings"]["link"] = None
     checks = acceptance(opts.scenario, ts, summary["metrics"])
     if opts.realtime:
         checks["deadline_misses_le_0.1pct"] = {"measured_pct": loop["deadline_miss_pct"], "bound_pct": 0.1,

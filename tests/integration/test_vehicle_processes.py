@@ -154,7 +154,7 @@ def test_mavproxy_flies_the_vehicle_processes(sil_run, tmp_path, bus):
         finally:
             mp.stop()
     run.reap()  # SIGTERM, control node first: each ends its run and writes its outputs
-    assert run.returncodes == {"control": 0, "firmware_sim": 0, "driver": 0}
+    assert run.returncodes == {"link": 0, "control": 0, "firmware_sim": 0, "driver": 0}
     log = read_log(run.paths.flight_log)
     t = log.column("/control/status", "t_sample")
     mode = log.column("/control/status", "mode")
@@ -200,7 +200,7 @@ def test_the_vehicle_set_keeps_station_for_60_s_armed_from_a_ground_station(sil_
     finally:
         mp.stop()
     run.reap()
-    assert run.returncodes == {"control": 0, "firmware_sim": 0, "driver": 0}
+    assert run.returncodes == {"link": 0, "control": 0, "firmware_sim": 0, "driver": 0}
     log = read_log(run.paths.flight_log)
     t = log.column("/control/status", "t_sample")
     hold = np.flatnonzero((log.column("/control/status", "armed") == 1)

@@ -62,3 +62,26 @@ def test_bad_simulator_bus_keys_are_named(tmp_path, text, words):
 def test_simulator_on_a_bus(tmp_path):
     c = load_simulator_config(write(tmp_path, '[sim]\nbus = "mavlink"\nbus_port = 14700\n[clock]\nmode = "wall"\n'))
     assert c.bus == "mavlink" and c.bus_port == 14700
+
+
+def test_the_vehicle_file_names_its_operator_link_node():
+    from rov_hil.runtime.node_config import load_link_config
+
+    k = load_link_config(VEHICLE)
+    assert k.node.name == "link" and k.control_node == "control" and k.operator == "default" and k.url == ""
+    assert k.zenoh.connect == ("tcp/127.0.0.1:7448",) and k.poll_period_s == 0.01
+
+
+@pytest.mark.parametrize("text, words", [
+    ('[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[link]\nname = "l"\n', "needs control.operator"),
+    ('[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[control]\noperator = "default"\n[link]\nurl2 = "x"\n', "unknown key"),
+    ('[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[control]\noperator = "default"\n[link]\npoll_period_s = 0\n',
+     "poll_period_s"),
+    ('[control]\noperator = "default"\n[link]\nname = "l"\n', r"\[link.zenoh\] is needed"),
+    ('[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[control]\noperator = "default"\n[link]\nname = "a/b"\n', "key segment"),
+])
+def test_bad_link_configs_are_named(tmp_path, text, words):
+    from rov_hil.runtime.node_config import load_link_config
+
+    with pytest.raises(ConfigError, match=words):
+        load_link_config(write(tmp_path, text))

@@ -239,4 +239,15 @@ def test_vehicle_channels_are_per_vehicle_and_named_after_inputs():
     assert a["imu"] == "rov/alpha/sensor/imu" and b["imu"] == "rov/bravo/sensor/imu"
     assert not set(a.values()) & set(b.values())
     inputs_fields = set(Inputs.__dataclass_fields__) - {"dropped"}
-    assert set(a) - {"clock"} <= inputs_fields
+    assert set(a) - {"clock", "gcs_heartbeat"} <= inputs_fields
+
+
+def test_gcs_heartbeat_is_timed_by_its_arrival_at_the_loop():
+    """The link stamps on its own time base; the loop takes the heartbeat's time from its own clock."""
+    from rov_hil.contract.messages import GcsHeartbeat
+
+    mb = Mailbox(vehicle_channels("v"))
+    assert mb.take_inputs(1.0).gcs_heartbeat_t is None  # none yet
+    mb.offer_key(keys.key_for(GcsHeartbeat, "v"), GcsHeartbeat(seq=1, t_sample=9e5, source=255).encode())
+    assert mb.take_inputs(2.5).gcs_heartbeat_t == 2.5
+    assert mb.take_inputs(3.0).gcs_heartbeat_t is None  # nothing new since

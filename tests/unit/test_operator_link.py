@@ -283,6 +283,43 @@ def test_parameter_protocol_list_read_set_and_refuse(machine):
         g.close()
 
 
+def test_remote_parameters_go_to_the_owner_and_come_back_as_its_answers(machine):
+    """The link node's table is the control node's: PARAM_SET leaves as ParamSet, PARAM_VALUE follows the answer."""
+    from rov_hil.contract.parameters import ParameterTable
+
+    owner = ParameterTable(mode_parameters(machine))  # what the control node holds
+    link = OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", ack_timeout_s=0.5), remote_parameters=True).open()
+    try:
+        link.set_parameters(owner.describe())
+        g = Gcs(link.local_address)
+        g.tx.param_set_send(1, 1, b"FS_GCS_TIMEOUT", 2.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        g.tx.param_set_send(1, 1, b"FS_GCS_ACTION", 99.0, mavlink.MAV_PARAM_TYPE_REAL32)  # out of range
+        g.tx.param_set_send(1, 1, b"PILOT_GAIN", 0.5, mavlink.MAV_PARAM_TYPE_REAL32)  # never answered
+        settle()
+        sets = link.poll(1.0).param_sets
+        assert [(p.name, p.value) for p in sets] == [("FS_GCS_TIMEOUT", 2.0), ("FS_GCS_ACTION", 99.0),
+                                                     ("PILOT_GAIN", 0.5)]
+        assert of(g.receive(0.1), "PARAM_VALUE") == []  # nothing until the owner answered
+        answers = [owner.set(p, 1.0) for p in sets[:2]]
+        assert machine.failsafe.gcs.timeout_s == 2.0 and answers[1].accepted == 0 and owner.refused == 1
+        link.parameter_answers(1.1, answers)
+        link.send_telemetry(1.1)
+        msgs = g.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= 2 and statustexts(m))
+        assert [(m.param_id, m.param_value) for m in of(msgs, "PARAM_VALUE")] == [
+            ("FS_GCS_TIMEOUT", 2.0), ("FS_GCS_ACTION", float(machine.failsafe.gcs.action))]
+        assert any("FS_GCS_ACTION" in t and "refused" in t for t in statustexts(msgs))
+        link.parameter_answers(1.7, [])  # PILOT_GAIN: no answer within ack_timeout_s
+        link.send_telemetry(1.7)
+        msgs = g.receive(until=lambda m: of(m, "PARAM_VALUE") and statustexts(m))
+        assert [(m.param_id, m.param_value) for m in of(msgs, "PARAM_VALUE")] == [
+            ("PILOT_GAIN", pytest.approx(machine.settings.pilot_gain))]
+        assert any("no answer" in t for t in statustexts(msgs)) and link.stats["param_timeout"] == 1
+        assert link.parameters["FS_GCS_TIMEOUT"] == 2.0
+        g.close()
+    finally:
+        link.close()
+
+
 # --- telemetry ------------------------------------------------------------------------------
 def test_telemetry_from_contract_payloads(link, gcs, machine):
     hello(gcs, link, machine)

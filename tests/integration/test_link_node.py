@@ -1,0 +1,101 @@
+"""The operator link as its own process: ``rov-hil sil --realtime --gcs URL`` starts ``rov-hil link``.
+
+A plain pymavlink ground station talks to the link node; the link relays over Zenoh to the control
+node, whose mode machine decides and whose parameter table answers. The parameter protocol is
+checked end to end (list, set, refusal), then the link node is killed with ``kill -9`` and the
+control node's GCS failsafe must act as the ground station configured it. Verdicts are by tick
+time from the flight log; every process is reaped by pid.
+"""
+
+import json
+import signal
+
+import numpy as np
+import pytest
+
+from mavlink_gcs import HOST, Gcs, free_udp_port
+from rov_hil.runtime.recorder import read_log
+from rov_hil_app.jobs.sil import SilOptions
+from test_gcs_closed_loop import POSHOLD
+
+SURFACE = 9  # ArduSub custom_mode
+FS_SURFACE = 4  # FS_GCS_ACTION code: enter SURFACE
+FS_TIMEOUT = 2.0  # [s] set over the link
+
+
+@pytest.fixture
+def mavutil():
+    from pymavlink import mavutil
+
+    return mavutil
+
+
+def _param_values(gcs, name):
+    return [m for m in gcs.received("PARAM_VALUE") if m.param_id == name]
+
+
+def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(sil_run, mavutil):
+    port = free_udp_port()
+    opts = SilOptions(scenario="station-keeping", duration=14.0, realtime=True, estimator="truth",
+                      gcs=f"udpin:{HOST}:{port}")
+    run = sil_run(opts)
+    gcs = Gcs(mavutil, port)
+    try:
+        assert gcs.wait(lambda g: g.received("HEARTBEAT"), 20.0), "no heartbeat from the link node"
+        # the table is the control node's, fetched by the link from its queryable
+        gcs.do(lambda mav: mav.param_request_list_send(1, 1))
+        assert gcs.wait(lambda g: len({m.param_id for m in g.received("PARAM_VALUE")}) >= 20, 5.0)
+        values = gcs.received("PARAM_VALUE")
+        count = values[0].param_count
+        assert gcs.wait(lambda g: len({m.param_index for m in g.received("PARAM_VALUE")}) == count, 5.0)
+        names = {m.param_id for m in gcs.received("PARAM_VALUE")}
+        assert {"ASMC_KPD_X", "FS_GCS_ACTION", "FS_GCS_TIMEOUT"} <= names
+        old_kpd = _param_values(gcs, "ASMC_KPD_X")[-1].param_value
+
+        real32 = mavutil.mavlink.MAV_PARAM_TYPE_REAL32
+        n0 = len(_param_values(gcs, "ASMC_KPD_X"))
+        gcs.do(lambda mav: mav.param_set_send(1, 1, b"ASMC_KPD_X", 1e6, real32))  # out of range
+        assert gcs.wait(lambda g: len(_param_values(g, "ASMC_KPD_X")) > n0, 3.0)
+        assert _param_values(gcs, "ASMC_KPD_X")[-1].param_value == pytest.approx(old_kpd)  # old value back
+        assert gcs.wait(lambda g: any("refused" in m.text for m in g.received("STATUSTEXT")), 3.0)
+        for name, value in ((b"FS_GCS_TIMEOUT", FS_TIMEOUT), (b"FS_GCS_ACTION", float(FS_SURFACE))):
+            n0 = len(_param_values(gcs, name.decode()))
+            gcs.do(lambda mav, name=name, value=value: mav.param_set_send(1, 1, name, value, real32))
+            assert gcs.wait(lambda g, name=name: len(_param_values(g, name.decode())) > n0, 3.0)
+            assert _param_values(gcs, name.decode())[-1].param_value == pytest.approx(value)
+
+        gcs.set_mode(POSHOLD)
+        gcs.arm()
+        assert gcs.wait(lambda g: any(a.command == 400 and a.result == 0 for a in g.received("COMMAND_ACK")), 5.0)
+        run.sleep_until(run.run_time() + 2.0)
+        t_kill = run.kill("link")
+        codes = run.wait()
+    finally:
+        gcs.close()
+        run.reap()
+    assert codes == {"link": -signal.SIGKILL, "control": 0, "firmware_sim": 0}
+
+    ctl = json.loads(run.paths.control_summary.read_text())["report"]
+    assert ctl["parameter_sets"] == 3 and ctl["parameter_refused"] == 1
+    log = read_log(run.paths.flight_log)
+    t = log.column("/control/status", "t_sample")
+    mode = log.column("/control/status", "mode")
+    armed = log.column("/control/status", "armed")
+    held = np.flatnonzero((armed == 1) & (mode == POSHOLD) & (t < t_kill))
+    assert held.size > 100, "never armed in POSHOLD before the kill"
+    surfacing = np.flatnonzero((mode == SURFACE) & (t > t_kill))
+    assert surfacing.size, "the GCS failsafe never acted"
+    t_fs = t[surfacing[0]]
+    # heartbeats come at 1 Hz: the newest reached the vehicle up to 1 s before the kill
+    assert t_kill + FS_TIMEOUT - 1.1 <= t_fs <= t_kill + FS_TIMEOUT + 0.3, (t_kill, t_fs)
+    assert (mode[(t > t_kill) & (t < t_fs)] == POSHOLD).all()  # nothing else happened before it
+    assert (armed[t >= t[held[0]]] == 1).all()  # SURFACE keeps the vehicle armed
+    # no thrust spike: the commanded forces move smoothly through the mode change (a normalized
+    # command jumps across the ESCs' dead band, a force does not) and stay small
+    tc = log.column("/actuator/thrusters/cmd", "t_sample")
+    force = log.column("/actuator/thrusters/cmd", "force")
+    step = np.abs(np.diff(force, axis=0)).max(axis=1)[tc[1:] > t_kill]
+    peak = np.abs(force[tc > t_kill]).max()
+    assert step.max() <= 2.0 and peak <= 10.0, (step.max(), peak)  # [N] of a thruster's ~50 N
+    print(f"GCS failsafe {t_fs - t_kill:.2f} s after the kill; largest force step {step.max():.2f} N, "
+          f"peak {peak:.2f} N")
