@@ -1,59 +1,28 @@
-"""The tunable-parameter rule and the table as it travels on the contract (rov_hil.contract.parameters)."""
-
-import math
-
+import numpy as np
 import pytest
 
-from rov_hil.contract.messages import ControlEvent, ParamSet, ParamValue, decode
-from rov_hil.contract.parameters import ParameterTable, TunableParameter, decode_table, encode_table, set_parameter
-from rov_hil.errors import ContractError
+from rov_hil.control.factory import make_controller
+from rov_hil.control.parameters import controller_parameters
 
 
-def test_set_parameter_applies_in_range_and_refuses_the_rest():
-    applied = []
-    p = TunableParameter("K", 1.0, 0.0, 2.0, applied.append)
-    assert set_parameter(p, 1.5) is None and p.value == 1.5 and applied == [1.5]
-    for bad, why in ((math.nan, "finite"), (math.inf, "finite"), (2.5, "outside"), (-0.1, "outside")):
-        assert why in set_parameter(p, bad)
-    assert p.value == 1.5 and applied == [1.5]  # unchanged by refusals
-
-    def picky(v):
-        raise ValueError("must be an integer")
-
-    q = TunableParameter("N", 1.0, 0.0, 5.0, picky)
-    assert set_parameter(q, 2.5) == "must be an integer" and q.value == 1.0
+@pytest.mark.parametrize("name", ["asmc", "smc", "pid"])
+def test_every_gain_is_a_parameter_with_a_short_name(vehicle, name):
+    params = controller_parameters(make_controller(name, vehicle))
+    names = [p.name for p in params]
+    assert len(names) == len(set(names))
+    assert all(len(n) <= 16 and n == n.upper() for n in names)
+    for p in params:
+        assert p.min <= p.value <= p.max, p
 
 
-def test_table_answers_sets_and_travels_as_payloads():
-    table = ParameterTable([TunableParameter("A", 1.0, 0.0, 2.0), TunableParameter("B_LONG_NAME_16CH", 3.0, 3.0, 4.0)])
-    ok = table.set(ParamSet(name="A", value=1.25), t=7.0)
-    assert (ok.accepted, ok.value, ok.t_sample, ok.reason) == (1, 1.25, 7.0, "")
-    bad = table.set(ParamSet(name="A", value=9.0), t=7.5)
-    assert bad.accepted == 0 and bad.value == 1.25 and "outside" in bad.reason
-    unknown = table.set(ParamSet(name="Z", value=0.0), t=8.0)
-    assert unknown.accepted == 0 and unknown.reason == "unknown parameter" and table.refused == 2
-    back = decode_table(encode_table(table.describe()))
-    assert [(v.name, v.value, v.min, v.max) for v in back] == [("A", 1.25, 0.0, 2.0), ("B_LONG_NAME_16CH", 3.0, 3.0, 4.0)]
-    with pytest.raises(ContractError, match="whole number"):
-        decode_table(encode_table(table.describe())[:-1])
-
-
-@pytest.mark.parametrize("entries", [
-    [TunableParameter("", 0.0, 0.0, 1.0)],
-    [TunableParameter("X" * 17, 0.0, 0.0, 1.0)],
-    [TunableParameter("A", 0.0, 0.0, 1.0), TunableParameter("A", 0.0, 0.0, 1.0)],
-    [TunableParameter("A", 2.0, 0.0, 1.0)],
-])
-def test_bad_tables_are_refused(entries):
-    with pytest.raises(ValueError):
-        ParameterTable(entries)
-
-
-def test_text_fields_are_utf8_cut_at_a_character_boundary():
-    e = decode(ControlEvent(text="failsafe gcs: poshold").encode())
-    assert e.text == "failsafe gcs: poshold"
-    long = decode(ControlEvent(text="ü" * 40).encode()).text  # 80 bytes into 50
-    assert long == "ü" * 25
-    v = decode(ParamValue(name="ASMC_KPD_X", value=1.0, min=0.0, max=2.0, reason="x" * 100).encode())
-    assert v.name == "ASMC_KPD_X" and v.reason == "x" * 48
-    assert ControlEvent.size() == ControlEvent(text="").size()  # fixed size, whatever the text
+def test_applying_a_parameter_changes_the_live_controller_and_keeps_rho(vehicle):
+    c = make_controller("asmc", vehicle)
+    c._rho = [5.0, 0.1, 0.1]
+    params = {p.name: p for p in controller_parameters(c)}
+    params["ASMC_KPD_Z"].apply(99.0)
+    assert c.gains.k_pd[2] == 99.0 and c.gains.k_pd[0] == 40.0
+    params["ASMC_C0"].apply(0.5)
+    assert c.gains.adapt_gain_inv[0] == 0.5
+    params["ASMC_DZ"].apply(0.02)
+    assert c.gains.dead_zone == 0.02
+    np.testing.assert_allclose(c.rho, [5.0, 0.1, 0.1])
