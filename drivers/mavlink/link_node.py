@@ -213,10 +213,13 @@ class LinkNode:
         self._take_tables()
         poll = self.link.poll(t)
         out = self._outbox
-        for p in poll.inputs:
-            self._put(out, p, t)
+        # requests before sticks: the mode machine decides a tick's requests before it applies its
+        # sticks, and a request must not land a tick after the stick input that followed it (an
+        # "arm; rc 5 1700" from MAVProxy would then be refused as "sticks not centred")
         for req in poll.requests:  # the link's seq names the request in the control node's verdict
             self._put(out, req, t, seq=req.seq)
+        for p in poll.inputs:
+            self._put(out, p, t)
         if poll.setpoint is not None:
             self._put(out, poll.setpoint, t)
         if poll.gcs_heartbeat_t is not None and poll.gcs_heartbeat_t != self._hb_t:

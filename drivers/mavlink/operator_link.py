@@ -408,6 +408,7 @@ class OperatorLink:
         self._param_queue: deque[int] = deque()
         self._param_sets: list[ParamSet] = []
         self._param_pending: dict[str, float] = {}  # name -> t of a PARAM_SET sent to the table's owner
+        self._list_wanted = False  # PARAM_REQUEST_LIST while the remote table had not arrived
         self.set_parameters(parameters)
         self._writer = _Writer()
         s = self.settings
@@ -592,6 +593,7 @@ class OperatorLink:
             elif kind == "PARAM_REQUEST_LIST":
                 if self._for_us(msg.target_system, msg.target_component):
                     self._param_queue = deque(range(len(self._params)))
+                    self._list_wanted = self.remote_parameters and not self._params
             elif kind == "PARAM_REQUEST_READ":
                 if self._for_us(msg.target_system, msg.target_component):
                     self._param_read(msg)
@@ -783,6 +785,9 @@ class OperatorLink:
         self._params = check_table(parameters)
         self._param_index = {p.name: i for i, p in enumerate(self._params)}
         self._param_queue.clear()
+        if self._list_wanted and self._params:  # a list request came before the owner's table
+            self._list_wanted = False
+            self._param_queue.extend(range(len(self._params)))
 
     @property
     def parameters(self) -> dict[str, float]:

@@ -320,6 +320,28 @@ def test_remote_parameters_go_to_the_owner_and_come_back_as_its_answers(machine)
         link.close()
 
 
+def test_a_list_request_before_the_remote_table_is_served_when_the_table_arrives(machine):
+    from rov_hil.contract.parameters import ParameterTable
+
+    link = OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), remote_parameters=True).open()
+    try:
+        g = Gcs(link.local_address)
+        g.tx.param_request_list_send(1, 1)  # the control node's table has not come yet
+        settle()
+        link.poll(0.1)
+        link.send_telemetry(0.1)
+        assert of(g.receive(0.1), "PARAM_VALUE") == []
+        table = ParameterTable(mode_parameters(machine)).describe()
+        link.set_parameters(table)
+        for k in range(3):
+            link.poll(0.2 + 0.01 * k)
+        values = of(g.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= len(table)), "PARAM_VALUE")
+        assert sorted(v.param_index for v in values) == list(range(len(table)))
+        g.close()
+    finally:
+        link.close()
+
+
 # --- telemetry ------------------------------------------------------------------------------
 def test_telemetry_from_contract_payloads(link, gcs, machine):
     hello(gcs, link, machine)
