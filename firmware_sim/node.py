@@ -14,7 +14,7 @@ session (``rov-hil firmware-sim``) and passed in; anything with the same four me
 Two ways to run, the same ``t_k = k·T`` in both:
 
 **Lockstep** (:meth:`SimulatorNode.run_lockstep`), as ArduPilot SITL / PX4 lockstep and exactly the
-order of :func:`rov_hil.runtime.lockstep_inprocess.run_lockstep`: read the simulator at ``t_k``,
+order of :func:`rov_hil.runtime.node.run_in_process`: read the simulator at ``t_k``,
 publish its payloads, publish ``sim/clock`` tick ``k``, wait for the command answering ``k``,
 integrate ``[t_k, t_k+1)`` with it. Nothing is dropped and time waits for the controller, so the run
 is deterministic and as fast as both processes allow.

@@ -59,10 +59,11 @@ def cmd_sim(a) -> int:
     from rov_hil_app.jobs.simulate import human_summary, run_simulation, write_outputs  # noqa: PLC0415
 
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix=f"rov-hil-{a.scenario}-"))
-    res = run_simulation(_options(a))
+    res = run_simulation(_options(a), flight_log=out / "flight.mcap" if a.flight_log else None)
     write_outputs(res, out, plots=not a.no_plots)
     print(human_summary(res))
-    print(f"wrote {out}/ (timeseries.csv, summary.json{'' if a.no_plots else ', figures'})")
+    print(f"wrote {out}/ (timeseries.csv, summary.json{', flight.mcap' if a.flight_log else ''}"
+          f"{'' if a.no_plots else ', figures'})")
     return 0
 
 
@@ -81,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sim_args(p)
     p.add_argument("--out", default=None, help="output folder (default: a fresh temporary folder)")
     p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--flight-log", action="store_true",
+                   help="also write the control node's flight log, flight.mcap (every tick, as on the vehicle)")
     p.set_defaults(func=cmd_sim)
     p = sub.add_parser("compare", help="ASMC vs SMC vs PID on one scenario and seed")
     _add_sim_args(p, controller=False)

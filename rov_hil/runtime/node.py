@@ -53,7 +53,7 @@ from typing import Callable
 from rov_hil.contract import keys
 from rov_hil.contract.messages import ControlEvent, RequestResult
 from rov_hil.contract.parameters import ParameterTable, encode_table
-from rov_hil.runtime.clock import Tick
+from rov_hil.runtime.clock import LockstepClock, Tick
 from rov_hil.runtime.inputs import Inputs, TickOutput
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepFollower, LockstepTimeout
@@ -144,6 +144,9 @@ class ControlNode:
     parameters : ParameterTable, optional
         The live tunable table (gains, failsafe settings): ``Inputs.param_sets`` are applied to it
         and answered; with a session it is served on the ``control/parameters`` queryable.
+    on_update : callable, optional
+        ``on_update(tick, inputs, output)`` after the core's update, before the write: fault
+        schedules and hooks of in-process runs (:func:`run_in_process`).
     """
 
     def __init__(self, core, hardware, *, period: float, vehicle_id: str, name: str = "control", session=None,
@@ -152,8 +155,9 @@ class ControlNode:
                  stamp: Callable[[], float] | None = None, arm_on_activate: bool = False,
                  max_ticks: int | None = None, stop_when_gone: str = "", start_timeout: float = 60.0,
                  lockstep_timeout: float = 5.0, realtime: RealtimeSettings | None = None,
-                 parameters: ParameterTable | None = None):
+                 parameters: ParameterTable | None = None, on_update: Callable | None = None):
         self.core = core
+        self.on_update = on_update
         self.parameters = parameters
         self._queryable = None
         self.hardware = hardware
@@ -338,6 +342,8 @@ class ControlNode:
         inputs.overrun_streak = self._streak  # for the core's OVERRUN failsafe
         answers = self._apply_parameters(tick.t, inputs)
         out = self.core.update(tick.t, tick.dt, inputs)
+        if self.on_update is not None:
+            self.on_update(tick, inputs, out)
         hw.write(tick.t, tick.dt, out.command)
         compute = self.wall() - w0
         self._note_inputs(inputs)
@@ -472,3 +478,26 @@ class ControlNode:
         if trigger_report is not None:
             r.trigger = trigger_report()
         return r
+
+
+def run_in_process(core, hardware, rate_hz: float, duration: float, *, on_tick: Callable | None = None,
+                   arm: bool = True, timeseries=None, recorder=None, vehicle_id: str = "sim") -> NodeReport:
+    """The control node's loop on a :class:`~rov_hil.runtime.clock.LockstepClock`, in one process.
+
+    Ticks k = 0 .. round(duration · rate) at t = k / rate, as fast as the machine allows and
+    deterministic: simulated time advances only after the core answered the tick (ArduPilot SITL's
+    and PX4's lockstep, both sides in one process). ``on_tick(k, t, inputs, output)`` runs after
+    each update, before the write; ``timeseries`` and ``recorder`` get every tick as on the vehicle.
+    """
+    dt = 1.0 / rate_hz
+    n = int(round(duration * rate_hz)) + 1
+    hook = None if on_tick is None else (lambda tick, inputs, out: on_tick(tick.index, tick.t, inputs, out))
+    node = ControlNode(core, hardware, period=dt, vehicle_id=vehicle_id, timeseries=timeseries, recorder=recorder,
+                       arm_on_activate=arm, max_ticks=n, on_update=hook)
+    node.configure()
+    try:
+        node.activate()
+        node.run(LockstepClock(dt))
+    finally:
+        node.shutdown()
+    return node.finish_report()

@@ -27,7 +27,7 @@ Typical control node (lockstep)::
             hw.publish_telemetry(tick.t, out.estimate, out.status)
 
 and the simulated vehicle's node around the in-process simulator (same ``t_k = k·T`` as
-``run_lockstep``; measured: the truth of a 10 s circle run this way equals the in-process run bit for
+``run_in_process``; measured: the truth of a 10 s circle run this way equals the in-process run bit for
 bit)::
 
     with open_session(settings) as session, SimulatorLink(session, "rov1", lockstep=True) as link:

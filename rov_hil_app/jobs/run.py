@@ -201,7 +201,7 @@ def write_json(path: Path | None, obj: dict) -> None:
 
 
 def _ticks(duration: float, rate: float) -> int | None:
-    """Ticks k = 0 .. round(duration · rate), as ``run_lockstep``; None = until stopped."""
+    """Ticks k = 0 .. round(duration · rate), as ``run_in_process``; None = until stopped."""
     return int(round(duration * rate)) + 1 if duration > 0 else None
 
 

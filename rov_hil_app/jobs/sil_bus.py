@@ -44,7 +44,7 @@ from rov_hil.control.factory import make_controller
 from rov_hil.control.reference import make_reference
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.inputs import Inputs
-from rov_hil.runtime.lockstep_inprocess import run_lockstep
+from rov_hil.runtime.node import run_in_process
 from rov_hil.runtime.timeseries import TimeseriesRecorder
 
 BUSES = ("can", "mavlink")
@@ -368,12 +368,9 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
         hw.stop_commands_at = stop_commands_at
         hw.simulator = proc
 
-        def on_tick(k, t, inputs, out):
-            rec.add(t, inputs, out)
-
         t0 = time.perf_counter()
         try:
-            run_lockstep(core, hw, rate, duration, on_tick=on_tick)
+            run_in_process(core, hw, rate, duration, timeseries=rec)
         except SimulatorEnded:
             completed = False
         wall = time.perf_counter() - t0

@@ -22,7 +22,7 @@ from rov_hil_app.report.metrics import summarize
 from rov_hil_app.report.text import acceptance_lines, json_default
 from rov_hil_app.hardware import load_backend
 from rov_hil.runtime.core import ControlCore
-from rov_hil.runtime.lockstep_inprocess import run_lockstep
+from rov_hil.runtime.node import run_in_process
 from rov_hil.runtime.timeseries import TimeseriesRecorder
 
 
@@ -64,8 +64,12 @@ def make_estimator(name: str, vehicle):
     return make(vehicle, kind=name)
 
 
-def run_simulation(opts: SimOptions, sensors=None) -> SimResult:
-    """Run one scenario in-process and return its time series and summary."""
+def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None = None) -> SimResult:
+    """Run one scenario in-process and return its time series and summary.
+
+    With ``flight_log`` the control node's flight recorder writes every tick there (MCAP), as on
+    the vehicle; its queue holds the whole run, so nothing is dropped however fast the loop runs.
+    """
     vehicle = load_vehicle(opts.vehicle)
     rate = opts.rate_hz or vehicle.control_rate_hz
     duration = opts.resolved_duration()
@@ -90,13 +94,31 @@ def run_simulation(opts: SimOptions, sensors=None) -> SimResult:
     def on_tick(k, t, inputs, out):
         while faults and faults[0][0] <= t + 1e-12:
             faults.pop(0)[1](hw, core)
-        rec.add(t, inputs, out)
 
+    recorder = None
+    if flight_log is not None:
+        from rov_hil.runtime.recorder import FlightRecorder  # noqa: PLC0415
+
+        Path(flight_log).parent.mkdir(parents=True, exist_ok=True)
+        recorder = FlightRecorder(flight_log, queue_size=n + 1, metadata={
+            "vehicle": vehicle.name, "rate_hz": rate, "controller": opts.controller, "scenario": opts.scenario,
+            "estimator": opts.estimator, "clock": "lockstep (in-process)", "seed": opts.seed})
     t0 = time.perf_counter()
-    run_lockstep(core, hw, rate, duration, on_tick=on_tick)
+    report = run_in_process(core, hw, rate, duration, on_tick=on_tick if faults else None, timeseries=rec,
+                            recorder=recorder)
     wall = time.perf_counter() - t0
-    summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall)
+    summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop_summary(report))
     return SimResult(opts, rec, summary, core, hw, wall)
+
+
+def loop_summary(report) -> dict:
+    """What the control node's loop reports of an in-process run (its ``NodeReport``)."""
+    out = {"ticks": report.ticks, "stop_reason": report.stop_reason,
+           "health_transitions": report.health_transitions, "neutral_while_armed": report.neutral_while_armed,
+           "timeseries_rows_lost": report.timeseries_rows_lost}
+    if report.recorder:
+        out["flight_log"] = {k: report.recorder.get(k) for k in ("path", "written", "dropped", "error")}
+    return out
 
 
 def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: float, rec: TimeseriesRecorder,

@@ -30,7 +30,7 @@ from rov_hil.errors import ConfigError
 from rov_hil.runtime.clock import WallClock
 from rov_hil.estimation.truth import TruthEstimator
 from rov_hil.runtime.core import ControlCore
-from rov_hil.runtime.lockstep_inprocess import run_lockstep
+from rov_hil.runtime.node import run_in_process
 from rov_hil.runtime.mailbox import Channel, Mailbox
 from rov_hil.runtime.node import ControlNode
 from rov_hil.runtime.node_config import load_control_config, load_simulator_config
@@ -138,8 +138,7 @@ def test_bad_payloads_are_counted_and_ignored_by_both_nodes(vehicle):
     reference = TimeseriesRecorder(N, 8)
     clean_core = make_core(vehicle)
     reference.set_adaptive(True)
-    run_lockstep(clean_core, create(vehicle, seed=5, eta0=np.zeros(6)), RATE, (N - 1) * DT,
-                 on_tick=lambda k, t, i, o: reference.add(t, i, o))
+    run_in_process(clean_core, create(vehicle, seed=5, eta0=np.zeros(6)), RATE, (N - 1) * DT, timeseries=reference)
 
     core = make_core(vehicle)
     rows = TimeseriesRecorder(N, 8)
