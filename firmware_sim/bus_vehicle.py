@@ -221,9 +221,8 @@ def main(argv=None) -> int:
     vehicle = load_vehicle(a.vehicle) if a.vehicle else load_vehicle()
     hw = create(vehicle, conditions=a.conditions, seed=a.seed, eta0=np.zeros(6), disturbance=not a.no_disturbance,
                 sensors="default")
-    plant, bank, sensors = hw.plant, hw.thrusters, hw.sensors
+    plant, bank = hw.plant, hw.thrusters
     dt = 1.0 / a.rate_hz
-    substeps = hw.conditions.substeps
     esc_off = sorted((float(s.split("@")[1]), int(s.split("@")[0])) for s in a.esc_off)
     side = _Side(a.side_port)
     report: dict = {"bus": a.bus, "ticks_done": 0, "commands_missed": 0, "free_run_from_s": None,
@@ -309,13 +308,7 @@ def main(argv=None) -> int:
             u = dev.outputs(t)
             if report["t_outputs_zero_s"] is None and report["free_run_from_s"] is not None and not np.any(u):
                 report["t_outputs_zero_s"] = t
-            bank.set_command(u)
-            h = dt / substeps
-            for j in range(substeps):  # as InProcessVehicle.write: RK4 steps, sensors after each
-                f = bank.advance(h)
-                plant.step(h, hw.B @ f)
-                tj = t + (j + 1) * h
-                pending.extend(sensors.sample(tj, plant.x[:6], plant.x[6:], plant.nu_dot))
+            pending.extend(hw.advance(t, dt, u))  # the plant driven by what the ESCs output
             report["ticks_done"] = k + 1
         # the control side deactivates (one zero command) and says BYE; take both, bounded
         t_end = report["ticks_done"] * dt

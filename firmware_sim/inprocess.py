@@ -94,18 +94,27 @@ class InProcessVehicle:
     def write(self, t: float, dt: float, command: ThrusterCommand) -> None:
         """Apply the command over [t, t + dt) and advance the plant (and sensors) to t + dt."""
         if self.active and command.armed:
-            self.thrusters.set_command(command.normalized)
+            outputs = command.normalized
         else:
-            self.thrusters.set_command(np.zeros(self.thrusters.n))  # disarmed means zero thrust
+            outputs = np.zeros(self.thrusters.n)  # disarmed means zero thrust
+        self._pending.extend(self.advance(t, dt, outputs))
+
+    def advance(self, t: float, dt: float, outputs) -> list:
+        """Drive the thrusters with ``outputs`` (−1..1, what the ESCs apply) over [t, t + dt): the
+        thruster lag and the plant in ``substeps`` RK4 steps; returns the sensor samples taken on the
+        way (one set after each step). The simulated bus devices call it with their ESCs' outputs."""
+        self.thrusters.set_command(outputs)
         n = self.conditions.substeps
         h = dt / n
+        samples = []
         for k in range(n):
             u = self.thrusters.advance(h)
             self.plant.step(h, self.B @ u)
             if self.sensors is not None:
                 tk = t + (k + 1) * h
-                self._pending.extend(self.sensors.sample(tk, self.plant.x[:6], self.plant.x[6:], self.plant.nu_dot))
+                samples.extend(self.sensors.sample(tk, self.plant.x[:6], self.plant.x[6:], self.plant.nu_dot))
         self._seq += 1
+        return samples
 
 
 def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper", seed: int = 0, eta0=None,

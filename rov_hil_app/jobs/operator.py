@@ -9,8 +9,9 @@ Three pieces, for ``rov-hil sil --realtime --gcs URL`` and ``rov-hil run`` with 
   :func:`operator_parameters` (failsafe settings and the live controller gains). A loop that calls
   ``core.update`` each tick (the control node) takes the session in the core's place.
 - :class:`RealtimeGcsRun` / :func:`run_realtime_with_gcs` — the session and the in-process simulated
-  vehicle on a :class:`~rov_hil.runtime.clock.WallClock` (absolute deadlines), bounded in time,
-  stoppable, recording the true pose, the commands, the mode and the arming per tick.
+  vehicle in the control node's loop (:class:`~rov_hil.runtime.node.ControlNode`) on a
+  :class:`~rov_hil.runtime.clock.WallClock` (absolute deadlines), bounded in time, stoppable,
+  recording the true pose, the commands, the mode and the arming per tick.
 
 The core never imports ``drivers`` statically (``tests/unit/test_layering.py``): the link
 is loaded by name when a session is made, the CLI-level plugin pattern of
@@ -165,13 +166,38 @@ class GcsRunResult:
     link_stats: dict = field(default_factory=dict)
 
 
-class RealtimeGcsRun:
-    """The operator session and the in-process simulated vehicle on a wall clock.
+class _KeepingUp:
+    """The in-process vehicle, integrated up to the wall clock's time after a late tick.
 
-    ``read → session.update → write`` once per period on absolute deadlines. A late tick does not
-    cause catch-up ticks (the clock skips); the plant then integrates the skipped time with the
-    tick's command, so simulated time keeps up with the wall clock (at most ``max_plant_step``
-    periods per tick).
+    The control node's clock never runs catch-up ticks (it skips deadlines); this write integrates
+    the plant from where it stopped to the end of the tick's period, at most ``max_steps`` periods,
+    so simulated time keeps up with the wall clock.
+    """
+
+    def __init__(self, hardware, max_steps: int):
+        self.hardware = hardware
+        self.max_steps = max(1, int(max_steps))
+        self._t_end: float | None = None  # [s] where the plant's integration stopped
+
+    def __getattr__(self, name):  # configure, activate, read, deactivate, shutdown, fault injection
+        if name == "hardware":
+            raise AttributeError(name)
+        return getattr(self.hardware, name)
+
+    def write(self, t: float, dt: float, command) -> None:
+        span = dt if self._t_end is None else min(max(t + dt - self._t_end, dt), self.max_steps * dt)
+        self.hardware.write(t, span, command)
+        self._t_end = t + dt
+
+
+class RealtimeGcsRun:
+    """The operator session and the in-process simulated vehicle in the control node's loop.
+
+    ``read → session.update → write`` once per period on absolute deadlines
+    (:class:`~rov_hil.runtime.node.ControlNode` on a :class:`~rov_hil.runtime.clock.WallClock`). A
+    late tick does not cause catch-up ticks (the clock skips); the plant then integrates the skipped
+    time with the tick's command, so simulated time keeps up with the wall clock (at most
+    ``max_plant_step`` periods per tick).
 
     Parameters
     ----------
@@ -235,9 +261,8 @@ class RealtimeGcsRun:
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
         self._clock = None
+        self._node = None
         self.stop_reason = ""
-        self.hardware.configure()
-        self.hardware.activate()
 
     # --- lifecycle ---------------------------------------------------------------------------
     @property
@@ -260,6 +285,8 @@ class RealtimeGcsRun:
     def stop(self, timeout: float = 5.0, raise_error: bool = True) -> None:
         """Ask the loop to stop and wait for its thread (bounded); re-raise an error of the loop."""
         self._stop.set()
+        if self._node is not None:
+            self._node.request_stop()
         if self._thread is not None:
             self._thread.join(timeout)
             if self._thread.is_alive():
@@ -282,30 +309,18 @@ class RealtimeGcsRun:
         ``on_tick(out)`` is called with each tick's ``TickOutput``.
         """
         from rov_hil.runtime.clock import WallClock  # noqa: PLC0415
+        from rov_hil.runtime.node import ControlNode  # noqa: PLC0415
 
         if not np.isfinite(duration) or duration <= 0:
             raise ConfigError(f"duration {duration!r} s must be a finite number > 0")
         n_ticks = int(np.ceil(duration * self.rate_hz))
         epoch = time.monotonic_ns() + 2_000_000  # t = 0 a moment from now
         clock = WallClock(self.dt, epoch_ns=epoch)
-        clock.start(at_ns=epoch)
         self._clock = clock
-        streak, overruns = 0, 0
-        reason = "duration"
-        hw = self.hardware
-        while True:
-            if self._stop.is_set() or (stop is not None and stop.is_set()):
-                reason = "stopped"
-                break
-            tick = clock.wait()
-            if tick.index >= n_ticks:
-                break
-            inputs = hw.read(tick.t, tick.dt)
-            streak = streak + 1 if tick.overruns > overruns else 0
-            overruns = tick.overruns
-            inputs.overrun_streak = streak
-            out = self.session.update(tick.t, tick.dt, inputs)
-            hw.write(tick.t, tick.dt * min(1 + tick.skipped, self.max_plant_step), out.command)
+
+        def record(tick, inputs, out):
+            if stop is not None and stop.is_set():
+                node.request_stop()  # after this tick
             poll = self.session.last_poll
             row = (tick.t, inputs.truth.eta.copy(), np.asarray(out.command.normalized, dtype=float).copy(),
                    np.asarray(out.command.force, dtype=float).copy(), np.asarray(out.status.tau, dtype=float).copy(),
@@ -318,7 +333,20 @@ class RealtimeGcsRun:
                 self._events.extend((tick.t, e) for e in out.events)
             if on_tick is not None:
                 on_tick(out)
-        self.stop_reason = reason
+
+        node = ControlNode(self.session, _KeepingUp(self.hardware, self.max_plant_step), period=self.dt,
+                           vehicle_id="sim", max_ticks=n_ticks, on_update=record)
+        self._node = node
+        if self._stop.is_set() or (stop is not None and stop.is_set()):
+            node.request_stop()
+        node.configure()
+        try:
+            node.activate()
+            report = node.run(clock, start_at_ns=epoch)
+        finally:
+            node.shutdown()
+        self.stop_reason = {"ticks": "duration", "stop_requested": "stopped"}.get(report.stop_reason,
+                                                                                  report.stop_reason)
         return self.result()
 
     def start(self, duration: float) -> "RealtimeGcsRun":
