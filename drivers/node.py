@@ -39,12 +39,12 @@ from typing import Callable
 
 from rov_hil.contract import keys
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus, neutral_command
+from rov_hil.runtime.lifecycle import ACTIVE, Lifecycle, LifecycleError
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.loop_stats import LatencyStats
 from rov_hil.runtime.mailbox import Mailbox, simulator_channels
 from rov_hil.runtime.zenoh_session import Outbox
 
-UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 PUBLISHED = (ArmJoints, ImuSample, DepthSample, ThrusterStatus)
 _MAX_EVENTS = 256
 
@@ -68,7 +68,7 @@ class DriverReport:
         return dataclasses.asdict(self)
 
 
-class DriverNode:
+class DriverNode(Lifecycle):
     """The bus driver node (module docstring).
 
     Parameters
@@ -109,7 +109,6 @@ class DriverNode:
         self.neutral_period = float(neutral_period)
         self.now = now
         self.n = int(n_thrusters)
-        self.state = UNCONFIGURED
         self.report = DriverReport()
         self.command_age = LatencyStats()
         self._stop = threading.Event()
@@ -128,10 +127,8 @@ class DriverNode:
         self._published = {tp.__name__: 0 for tp in PUBLISHED}
 
     # --- lifecycle ---------------------------------------------------------------------------
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Open the bus, declare the command subscriber and the publishers, then the token."""
-        if self.state != UNCONFIGURED:
-            raise RuntimeError(f"configure() in state {self.state}")
         self.driver.configure()
         try:
             self._commands = Mailbox(simulator_channels(self.vehicle_id))
@@ -146,7 +143,6 @@ class DriverNode:
             raise
         fd = getattr(self.driver, "fileno", lambda: None)()
         self._fds = [self._wake_r] + ([fd] if fd is not None and fd >= 0 else [])
-        self.state = INACTIVE
 
     def _on_command(self, sample) -> None:
         """Zenoh callback: into the mailbox (checked, ordered), then wake the loop."""
@@ -156,34 +152,24 @@ class DriverNode:
         except (BlockingIOError, OSError):
             pass  # the pipe is full: the loop is awake already
 
-    def activate(self) -> None:
-        if self.state != INACTIVE:
-            raise RuntimeError(f"activate() in state {self.state}")
+    def on_activate(self) -> None:
         self.driver.activate()
-        self.state = ACTIVE
 
-    def deactivate(self) -> None:
-        """Write one neutral command last and stop writing (idempotent)."""
-        if self.state != ACTIVE:
-            return
+    def on_deactivate(self) -> None:
+        """Write one neutral command last and stop writing."""
         t = self.now()
         self.driver.write(t, neutral_command(t, self.n))
         self.report.neutral_written += 1
         self.driver.deactivate(t)
-        self.state = INACTIVE
 
-    def shutdown(self) -> None:
-        """Deactivate, undeclare everything and close the bus (idempotent)."""
-        if self.state == FINALIZED:
-            return
+    def on_shutdown(self) -> None:
+        """Undeclare everything and close the bus."""
         try:
-            self.deactivate()
-        finally:
             self._close_zenoh()
             self.driver.shutdown()
+        finally:
             for fd in (self._wake_r, self._wake_w):
                 os.close(fd)
-            self.state = FINALIZED
 
     def _close_zenoh(self) -> None:
         if self._subscriber is not None:
@@ -195,13 +181,6 @@ class DriverNode:
                 obj.close()
                 setattr(self, attr, None)
 
-    def __enter__(self) -> "DriverNode":
-        self.configure()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
-
     def request_stop(self) -> None:
         """Ask :meth:`run` to return (safe from signal handlers and threads)."""
         self._stop.set()
@@ -210,7 +189,7 @@ class DriverNode:
     def run(self, until: float | None = None) -> DriverReport:
         """Serve the bus until :meth:`request_stop` or, if given, time ``until`` [s] on the node's base."""
         if self.state != ACTIVE:
-            raise RuntimeError(f"run() in state {self.state}")
+            raise LifecycleError(f"run() in state {self.state}")
         reason = "stop_requested"
         while not self._stop.is_set():
             if until is not None and self.now() >= until:

@@ -38,6 +38,7 @@ import numpy as np
 
 from rov_hil.contract.messages import ThrusterCommand
 from rov_hil.runtime.clock import LockstepClock, Tick
+from rov_hil.runtime.lifecycle import Lifecycle
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepTimeout
 from rov_hil.runtime.loop_stats import LoopStats, percentile
@@ -152,7 +153,7 @@ class SimulatorReport:
     trace_rows_lost: int = 0
 
 
-class SimulatorNode:
+class SimulatorNode(Lifecycle):
     """The simulated vehicle node (module docstring).
 
     Parameters
@@ -210,7 +211,7 @@ class SimulatorNode:
         self._watcher: LivelinessWatcher | None = None
 
     # --- lifecycle ---------------------------------------------------------------------------
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Configure the simulator, then declare the liveliness token (the link already listens)."""
         self.sim.configure()
         if self.session is not None:
@@ -218,14 +219,14 @@ class SimulatorNode:
                 self._watcher = LivelinessWatcher(self.session, self.vehicle_id)
             self._token = AliveToken(self.session, self.vehicle_id, self.name)
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         self.sim.activate()
 
-    def deactivate(self) -> None:
+    def on_deactivate(self) -> None:
         self.sim.deactivate()
 
-    def shutdown(self) -> None:
-        """Stop the simulator and undeclare the token and watcher (idempotent; the link is the owner's)."""
+    def on_shutdown(self) -> None:
+        """Stop the simulator and undeclare the token and watcher (the link is the owner's)."""
         self.sim.shutdown()
         for attr in ("_token", "_watcher"):
             obj = getattr(self, attr)
@@ -234,12 +235,9 @@ class SimulatorNode:
                 setattr(self, attr, None)
 
     def __enter__(self) -> "SimulatorNode":
-        self.configure()
+        super().__enter__()
         self.activate()
         return self
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
 
     def request_stop(self) -> None:
         """Ask the run to return after the current tick (safe from signal handlers and threads)."""

@@ -47,12 +47,12 @@ from drivers.can.esc_health import EscHealth
 from drivers.can.transfer import Reassembler, segment
 from rov_hil.allocation.thruster_map import normalized_to_int14
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, Payload, ThrusterCommand, ThrusterStatus
+from rov_hil.runtime.lifecycle import ACTIVE, INACTIVE, Lifecycle
 
 N_THRUSTERS = ThrusterStatus.FIELDS[1][2]  # 8: the contract's thruster count
 N_JOINTS = ArmJoints.FIELDS[0][2]  # 6
 TWO_PI = 2.0 * math.pi
 
-UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 
 #: Interfaces of this package, beside python-can's own (``interface`` name → ``module:class``).
 LOCAL_INTERFACES = {"slcan_bulk": "drivers.can.slcan_bulk:BulkSlcanBus"}
@@ -65,7 +65,7 @@ def counts_to_angles(counts, zero_offset, direction) -> np.ndarray:
     return np.asarray(direction, dtype=float) * (TWO_PI / ArmJointCounts.COUNTS_PER_REV) * c
 
 
-class DroneCanDriver:
+class DroneCanDriver(Lifecycle):
     """A DroneCAN node commanding the ESCs and reading the sensors, on a python-can bus.
 
     Parameters
@@ -83,7 +83,6 @@ class DroneCanDriver:
             raise ValueError(f"esc_count {config.esc_count} exceeds the contract's {N_THRUSTERS} thrusters")
         self.config = config
         self.drops = DropCounter()
-        self.state = UNCONFIGURED
         self.frames_rx = 0
         self.frames_tx = 0
         self.transfers_rx: dict[int, int] = {}
@@ -123,7 +122,7 @@ class DroneCanDriver:
         return cls(CanBusConfig.from_table(bus_table, label))
 
     # --- lifecycle ------------------------------------------------------------------------------
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Open the bus (and the candump log, if configured).
 
         Raises
@@ -131,8 +130,6 @@ class DroneCanDriver:
         BusUnavailable
             The interface or channel cannot be opened; the message names both.
         """
-        if self.state != UNCONFIGURED:
-            return
         c = self.config
         if self._bus is None:
             try:
@@ -146,26 +143,19 @@ class DroneCanDriver:
                 raise BusUnavailable(f"cannot open CAN interface {c.interface!r} channel {c.channel!r}: {exc}") from exc
         if self._logger is None and c.log_file:
             self._logger = CandumpLogger(c.log_file, channel=c.channel)
-        self.state = INACTIVE
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """Start commanding: from now on :meth:`write` transmits."""
-        if self.state == INACTIVE:
-            self.state = ACTIVE
 
-    def deactivate(self, t: float | None = None) -> None:
+    def on_deactivate(self, t: float | None = None) -> None:
         """Send one all-zero command (the ESCs stop now rather than at their timeout) and stop commanding.
 
         ``t`` [s] stamps the log line; by default the latest time passed to read/write.
         """
-        if self.state == ACTIVE:
-            self._send_command(self._t_seen if t is None else t, (0,) * self.config.esc_count)
-            self.state = INACTIVE
+        self._send_command(self._t_seen if t is None else t, (0,) * self.config.esc_count)
 
-    def shutdown(self) -> None:
+    def on_shutdown(self) -> None:
         """Close the bus and the log; the driver cannot be used afterwards."""
-        if self.state == ACTIVE:
-            self.deactivate()
         if self._bus is not None and self._own_bus:
             try:
                 self._bus.shutdown()
@@ -174,14 +164,6 @@ class DroneCanDriver:
         if self._logger is not None and self._own_logger:
             self._logger.close()
         self._bus = None
-        self.state = FINALIZED
-
-    def __enter__(self) -> "DroneCanDriver":
-        self.configure()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
 
     # --- loop interface -------------------------------------------------------------------------
     def read(self, t: float) -> list[Payload]:

@@ -49,11 +49,11 @@ from rov_hil.contract.messages import (
 )
 from rov_hil.contract.parameters import decode_table
 from rov_hil.errors import ContractError
+from rov_hil.runtime.lifecycle import ACTIVE, Lifecycle, LifecycleError
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.mailbox import Channel, Mailbox
 from rov_hil.runtime.zenoh_session import Outbox
 
-UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 PUBLISHED = (OperatorInput, OperatorRequest, Setpoint, GcsHeartbeat, ParamSet)
 _RETRY_S = 2.0  # [s] ask for the parameter table again after this while none came
 _DEPTH = 64  # ring of the answer keys: more than a ground station asks for in one poll period
@@ -85,7 +85,7 @@ class LinkReport:
         return dataclasses.asdict(self)
 
 
-class LinkNode:
+class LinkNode(Lifecycle):
     """The operator-link node (module docstring).
 
     Parameters
@@ -120,7 +120,6 @@ class LinkNode:
         self.control_node = control_node
         self.poll_period = float(poll_period)
         self.now = now
-        self.state = UNCONFIGURED
         self.report = LinkReport()
         self._stop = threading.Event()
         self._mailbox: Mailbox | None = None
@@ -136,10 +135,8 @@ class LinkNode:
         self._published = {tp.__name__: 0 for tp in PUBLISHED}
 
     # --- lifecycle ---------------------------------------------------------------------------
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Open the link, declare subscribers and publishers, then the token."""
-        if self.state != UNCONFIGURED:
-            raise RuntimeError(f"configure() in state {self.state}")
         self.link.open()
         try:
             self._mailbox = Mailbox(link_channels(self.vehicle_id)).subscribe(self.session)
@@ -152,22 +149,13 @@ class LinkNode:
             raise
         fd = self.link.fileno()
         self._fds = [fd] if fd is not None and fd >= 0 else []
-        self.state = INACTIVE
 
-    def activate(self) -> None:
-        if self.state != INACTIVE:
-            raise RuntimeError(f"activate() in state {self.state}")
-        self.state = ACTIVE
-
-    def shutdown(self) -> None:
-        """Undeclare everything and close the link (idempotent)."""
-        if self.state == FINALIZED:
-            return
+    def on_shutdown(self) -> None:
+        """Undeclare everything and close the link."""
         try:
             self._close_zenoh()
         finally:
             self.link.close()
-            self.state = FINALIZED
 
     def _close_zenoh(self) -> None:
         for attr in ("_token", "_watcher", "_outbox", "_mailbox"):
@@ -175,13 +163,6 @@ class LinkNode:
             if obj is not None:
                 obj.close()
                 setattr(self, attr, None)
-
-    def __enter__(self) -> "LinkNode":
-        self.configure()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
 
     def request_stop(self) -> None:
         """Ask :meth:`run` to return (safe from signal handlers and threads)."""
@@ -191,7 +172,7 @@ class LinkNode:
     def run(self, until: float | None = None) -> LinkReport:
         """Serve the link until :meth:`request_stop` or, if given, time ``until`` [s] on the node's base."""
         if self.state != ACTIVE:
-            raise RuntimeError(f"run() in state {self.state}")
+            raise LifecycleError(f"run() in state {self.state}")
         reason = "stop_requested"
         while not self._stop.is_set():
             if until is not None and self.now() >= until:

@@ -51,11 +51,11 @@ from rov_hil.allocation.thruster_map import normalized_to_pwm, pwm_to_normalized
 from rov_hil.config import Section
 from rov_hil.contract.messages import Payload, ThrusterCommand, ThrusterStatus
 from rov_hil.errors import ConfigError
+from rov_hil.runtime.lifecycle import ACTIVE, INACTIVE, Lifecycle
 
 N_THRUSTERS = ThrusterStatus.FIELDS[1][2]  # 8
 UINT16_MAX = 65535
 MODES = ("actuator_control", "rc_override")
-UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 
 _BAD_DATA_REASONS = (
     ("invalid MAVLink CRC", "crc"),
@@ -323,7 +323,7 @@ class ServoFeedback:
 
 
 # --- the driver -------------------------------------------------------------------------------
-class MavlinkThrusterIO:
+class MavlinkThrusterIO(Lifecycle):
     """Thruster commands to, and output feedback from, a MAVLink I/O board.
 
     Parameters
@@ -338,7 +338,6 @@ class MavlinkThrusterIO:
     def __init__(self, config: MavlinkIoConfig, *, link=None):
         self.config = config
         self.drops = DropCounter()
-        self.state = UNCONFIGURED
         self.feedback = ServoFeedback()
         self.board_heartbeat_t = -math.inf
         self.packets_rx = 0
@@ -362,7 +361,7 @@ class MavlinkThrusterIO:
         return cls(MavlinkIoConfig.from_table(bus_table, label))
 
     # --- lifecycle ------------------------------------------------------------------------------
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Open the link.
 
         Raises
@@ -370,41 +369,24 @@ class MavlinkThrusterIO:
         BusUnavailable
             The socket cannot be bound or the serial device opened; the message names it.
         """
-        if self.state != UNCONFIGURED:
-            return
         if self._link is None:
             try:
                 self._link = open_link(self.config.url, self.config.serial_baud)
             except (OSError, ValueError, ImportError) as exc:
                 raise BusUnavailable(f"cannot open MAVLink link {self.config.url!r}: {exc}") from exc
-        self.state = INACTIVE
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """Start commanding: from now on :meth:`write` transmits."""
-        if self.state == INACTIVE:
-            self.state = ACTIVE
 
-    def deactivate(self, t: float | None = None) -> None:
+    def on_deactivate(self, t: float | None = None) -> None:
         """Send one neutral command and stop commanding."""
-        if self.state == ACTIVE:
-            self._send_command(self._t_seen if t is None else t, np.zeros(N_THRUSTERS))
-            self.state = INACTIVE
+        self._send_command(self._t_seen if t is None else t, np.zeros(N_THRUSTERS))
 
-    def shutdown(self) -> None:
+    def on_shutdown(self) -> None:
         """Close the link; the driver cannot be used afterwards."""
-        if self.state == ACTIVE:
-            self.deactivate()
         if self._link is not None and self._own_link:
             self._link.close()
         self._link = None
-        self.state = FINALIZED
-
-    def __enter__(self) -> "MavlinkThrusterIO":
-        self.configure()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
 
     # --- loop interface -------------------------------------------------------------------------
     def read(self, t: float) -> list[Payload]:

@@ -55,13 +55,13 @@ from rov_hil.contract.messages import ControlEvent, RequestResult
 from rov_hil.contract.parameters import ParameterTable, encode_table
 from rov_hil.runtime.clock import LockstepClock, Tick
 from rov_hil.runtime.inputs import Inputs, TickOutput
+from rov_hil.runtime.lifecycle import ACTIVE, Lifecycle, LifecycleError
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepFollower, LockstepTimeout
 from rov_hil.runtime.loop_stats import LatencyStats, LoopStats
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
 from rov_hil.runtime.recorder import RecorderError
 
-UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 _WAIT_SLICE = 0.05  # [s] lockstep waits are cut into slices to check stop requests and liveliness
 _MAX_TRANSITIONS = 256
 _MAX_EVENTS_PER_TICK = 16  # events beyond these in one tick are counted, not published
@@ -95,7 +95,7 @@ class NodeReport:
         return dataclasses.asdict(self)
 
 
-class ControlNode:
+class ControlNode(Lifecycle):
     """The fixed-rate loop of one vehicle (module docstring).
 
     Parameters
@@ -184,7 +184,6 @@ class ControlNode:
         self.stats = LoopStats(period)
         self.latency = LatencyStats()
         self.busy = LatencyStats()  # [s] whole tick: read → write plus telemetry, recording, bookkeeping
-        self.state = UNCONFIGURED
         self.report = NodeReport()
         self._stop = threading.Event()
         self._token: AliveToken | None = None
@@ -197,10 +196,8 @@ class ControlNode:
         self._newest_publish: float | None = None  # [s] newest t_publish of any sensor or truth sample
 
     # --- lifecycle ---------------------------------------------------------------------------
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Open the hardware (subscribers, publishers), then declare the liveliness token."""
-        if self.state != UNCONFIGURED:
-            raise RuntimeError(f"configure() in state {self.state}")
         self.hardware.configure()
         if self.session is not None:
             if self.stop_when_gone:
@@ -209,7 +206,6 @@ class ControlNode:
                 self._queryable = self.session.declare_queryable(keys.control_parameters(self.vehicle_id),
                                                                  self._on_parameter_query)
             self._token = AliveToken(self.session, self.vehicle_id, self.name)
-        self.state = INACTIVE
 
     def _on_parameter_query(self, query) -> None:
         """Zenoh thread: reply with the whole table (values read as they stand; never raises)."""
@@ -218,25 +214,19 @@ class ControlNode:
         except Exception:  # noqa: BLE001 - a failed reply costs the asking link a retry, never the loop
             pass
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """Outputs on; arm the core if ``arm_on_activate``."""
-        if self.state != INACTIVE:
-            raise RuntimeError(f"activate() in state {self.state}")
         self.hardware.activate()
         if self.arm_on_activate:
             self.core.arm()
-        self.state = ACTIVE
 
-    def deactivate(self) -> None:
-        """Disarm and send one neutral command (idempotent)."""
-        if self.state != ACTIVE:
-            return
+    def on_deactivate(self) -> None:
+        """Disarm and send one neutral command."""
         self.core.disarm()
         self.hardware.deactivate()
-        self.state = INACTIVE
 
-    def shutdown(self) -> None:
-        """Deactivate, undeclare everything, close the flight recorder (idempotent).
+    def on_shutdown(self) -> None:
+        """Undeclare everything, close the flight recorder.
 
         Raises
         ------
@@ -244,10 +234,7 @@ class ControlNode:
             With ``recorder_on_error = "stop"``, if the recorder's writer failed at any time (after
             everything else was closed); with ``continue`` the failure goes into the report.
         """
-        if self.state == FINALIZED:
-            return
         try:
-            self.deactivate()
             if self._token is not None:
                 self._token.close()
                 self._token = None
@@ -259,7 +246,6 @@ class ControlNode:
                 self._watcher = None
             self.hardware.shutdown()
         finally:
-            self.state = FINALIZED
             if self.recorder is not None:
                 try:
                     self.recorder.close()
@@ -268,13 +254,6 @@ class ControlNode:
                         raise
                     if self._recorder_error is None:
                         self._recorder_error = (math.nan, str(exc))
-
-    def __enter__(self) -> "ControlNode":
-        self.configure()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
 
     def request_stop(self) -> None:
         """Ask :meth:`run` to return after the current tick (safe from signal handlers and threads)."""
@@ -313,7 +292,7 @@ class ControlNode:
             The mailbox's callback failed (a bug, never a bad payload).
         """
         if self.state != ACTIVE:
-            raise RuntimeError(f"run() in state {self.state}")
+            raise LifecycleError(f"run() in state {self.state}")
         self.clock = clock
         self.lockstep = isinstance(clock, LockstepFollower)
         self.apply_realtime()
