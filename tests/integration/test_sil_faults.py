@@ -103,9 +103,14 @@ def test_kill_firmware_sim_control_degrades_then_stops_thrust(sil_run, estimator
     normalized = log.column("/actuator/thrusters/cmd", "normalized")
     t_truth = log.column("/sim/truth", "t_sample").max()  # newest sim/truth the node received
     assert 1.5 < t_truth < 2.5
-    # while the simulator lived: no neutral tick (a late sample degrades, it does not stop thrust)
-    assert (armed[(t > 0.1) & (t < t_truth)] == 1).all()
-    assert (health[(t > 0.1) & (t < t_truth)] != 2).all()
+    # while the simulator lived, thrust stops only for a bad estimate, and the estimate goes bad only
+    # for data older than its bad timeout (a host that stalls a process that long makes it so; a
+    # merely late sample degrades the estimate and keeps the thrust)
+    alive = (t > 0.1) & (t < t_truth)
+    assert (health[alive & (armed == 0)] == 2).all()
+    bad_alive = alive & (health == 2)
+    assert (sensor_age[bad_alive].max(axis=1) > bad_after).all()
+    assert (armed[alive & (health != 2)] == 1).all()
     # after the kill, by the age of the newest data (tick times, so a host stall that skips ticks
     # cannot move the verdict): ok at most 3 periods, then degraded and still pushing, then bad and
     # neutral once older than the bad timeout (the IMU's last sample may precede the truth's by a period)
