@@ -17,7 +17,7 @@ from firmware_sim.truth import SimConditions, make_disturbance, truth_params
 from rov_hil.allocation.effectiveness import effectiveness_matrix
 from rov_hil.config import VehicleConfig
 from rov_hil.contract.messages import SimTruth, ThrusterCommand, ThrusterStatus
-from rov_hil.runtime.inputs import Inputs
+from rov_hil.runtime.inputs import Inputs, add_payloads
 
 
 class InProcessVehicle:
@@ -78,14 +78,7 @@ class InProcessVehicle:
 
     def read(self, t: float, dt: float) -> Inputs:
         """Sensor samples since the previous read, thruster status, and the truth at t."""
-        inputs = Inputs(truth=self.truth(t))
-        for m in self._pending:
-            if hasattr(m, "joints"):
-                inputs.arm.append(m)
-            elif hasattr(m, "gyro"):
-                inputs.imu.append(m)
-            elif hasattr(m, "depth"):
-                inputs.depth.append(m)
+        inputs = add_payloads(Inputs(truth=self.truth(t)), self._pending)
         self._pending = []
         mask = sum(1 << i for i in range(self.thrusters.n) if self.thrusters.efficiency[i] > 0)
         inputs.thruster_status = ThrusterStatus(seq=self._seq, t_sample=t, t_publish=t, healthy_mask=mask)

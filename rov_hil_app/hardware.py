@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import importlib
 
-#: name → "module:factory" returning a hardware object (configure/activate/read/write/...)
+#: name → "module:factory" returning a hardware object (configure/activate/read/write/...): the
+#: in-process simulator (``rov-hil sim``), the Zenoh contract (the control node beside a driver
+#: node or a simulated vehicle), a bus driver in the control node's process (the one-process
+#: vehicle, ``[driver] in_process = true``; it joins the Zenoh hardware for the operator keys).
+#: ``tests/contract/test_hardware_contract.py`` runs one test body over all of them.
 HARDWARE_BACKENDS: dict[str, str] = {
     "inprocess": "firmware_sim.inprocess:create",
+    "zenoh": "rov_hil.runtime.zenoh_hardware:ZenohHardware",
+    "bus": "drivers.bus_hardware:BusDriverHardware",
 }
 
 

@@ -60,3 +60,31 @@ class TickOutput:
     decision: object = None  # rov_hil.supervisor.ModeDecision when a mode machine runs
     request_results: tuple = ()  # verdicts on this tick's operator requests (for COMMAND_ACK)
     saturated: bool = False  # the allocator could not produce the demanded wrench (thrusters active)
+
+
+#: The Inputs field each payload type goes into (lists append, single fields keep the newest).
+INPUT_FIELDS: dict[type, str] = {
+    ArmJoints: "arm", ImuSample: "imu", DepthSample: "depth", ThrusterStatus: "thruster_status",
+    OperatorInput: "operator_input", OperatorRequest: "operator_requests", Setpoint: "setpoint",
+    ParamSet: "param_sets", SimTruth: "truth",
+}
+_LISTS = {"arm", "imu", "depth", "operator_input", "operator_requests", "param_sets"}
+
+
+def add_payloads(inputs: Inputs, payloads) -> Inputs:
+    """Sort ``payloads`` (oldest first) into ``inputs`` by type; returns ``inputs``.
+
+    Raises
+    ------
+    TypeError
+        For a payload type the loop has no field for (a bug of the caller, not bad input).
+    """
+    for p in payloads:
+        name = INPUT_FIELDS.get(type(p))
+        if name is None:
+            raise TypeError(f"no Inputs field for {type(p).__name__}")
+        if name in _LISTS:
+            getattr(inputs, name).append(p)
+        else:
+            setattr(inputs, name, p)
+    return inputs

@@ -46,7 +46,8 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     (:func:`drivers.factory.make_thruster_bus` validates it). With a ``[bus]`` the control node
     watches the driver node's liveliness and reports every thruster failed while it is gone.
 ``[driver]`` (driver node)
-    ``name`` (its liveliness token, default ``driver``), ``command_timeout_s`` (neutral once the
+    ``name`` (its liveliness token, default ``driver``), ``in_process`` (``true``: no driver node;
+    the control node drives the bus itself, the one-process vehicle), ``command_timeout_s`` (neutral once the
     newest command is older), ``poll_period_s`` (longest sleep between two bus reads),
     ``neutral_period_s`` (period of its own neutral commands), ``start_timeout_s``; sub-tables
     ``[driver.zenoh]`` (default: connect to the control node's ``[zenoh] listen`` endpoints),
@@ -223,6 +224,7 @@ class ControlNodeConfig:
     timeseries_path: Path | None = None
     summary_path: Path | None = None
     thruster_node: str = ""  # the driver node's name when the file has a [bus]; "" = none
+    bus: dict | None = None  # [driver] in_process = true: the bus the control node drives itself
 
 
 @dataclass(frozen=True)
@@ -332,12 +334,18 @@ def load_control_config(path: str | Path) -> ControlNodeConfig:
         recorder_on_error=_choice(rec, "on_error", "continue", ("continue", "stop")),
         timeseries_path=_path(out, "timeseries"),
         summary_path=_path(out, "summary"),
-        thruster_node=_driver_name(root) if root.has("bus") else "",
+        thruster_node=_driver_name(root) if root.has("bus") and not _in_process(root) else "",
+        bus=bus_table(root)[0] if root.has("bus") and _in_process(root) else None,
     )
 
 
-_DRIVER_KEYS = {"name", "command_timeout_s", "poll_period_s", "neutral_period_s", "start_timeout_s",
+_DRIVER_KEYS = {"name", "in_process", "command_timeout_s", "poll_period_s", "neutral_period_s", "start_timeout_s",
                 "zenoh", "runtime", "outputs"}
+
+
+def _in_process(root: Section) -> bool:
+    """``[driver] in_process``: the control node drives the bus itself (the one-process vehicle)."""
+    return root.section("driver", required=False).boolean("in_process", False)
 
 
 def _driver_name(root: Section) -> str:
@@ -387,6 +395,9 @@ def load_driver_config(path: str | Path) -> DriverNodeConfig:
     root = _root(path, _TABLES_CONTROL)
     name = _driver_name(root)
     d = root.section("driver", required=False)
+    if _in_process(root):
+        raise ConfigError(f"{root.label}: driver.in_process = true: the control node drives this bus itself; "
+                          "no driver node runs beside it")
     bus, bus_label = bus_table(root)
     node = NodeSection.from_section(root.section("node", required=False), "control")
     control_name = node.name

@@ -104,13 +104,20 @@ class ZenohHardware:
         Hear only other sessions (a node in its own process: saves the callbacks for its own
         publications, which the wildcard subscriber would otherwise see and ignore). Leave False
         when both ends share one session (in-process tests).
+    bus : object, optional
+        The one-process vehicle: the bus driver's hardware in this process
+        (:class:`drivers.bus_hardware.BusDriverHardware`, with the same lifecycle and
+        ``read``/``write``). Its sensors and thruster status join each read; each command goes
+        to the bus first, then onto ``actuator/thrusters/cmd`` as always (logs, the link's
+        telemetry). The operator keys still come over Zenoh.
     """
 
     def __init__(self, session: zenoh.Session, vehicle: str, *, channels: list[Channel] | None = None,
                  sensor_max_age: float = 0.1, truth: bool = False, lockstep_period: float | None = None,
                  now: Callable[[], float] | None = None, lockstep_timeout: float = 5.0,
-                 remote_only: bool = False, thruster_node: str = ""):
+                 remote_only: bool = False, thruster_node: str = "", bus=None):
         self.session = session
+        self.bus = bus
         self.thruster_node = thruster_node
         self._watcher: LivelinessWatcher | None = None
         self.thrusters_lost_reads = 0  # reads at which the driver node was gone
@@ -140,6 +147,8 @@ class ZenohHardware:
         """
         if self._outbox is not None:
             return
+        if self.bus is not None:
+            self.bus.configure()
         self.mailbox.subscribe(self.session, keys.vehicle_all(self.vehicle), origin=self._origin)
         try:
             if self.thruster_node:
@@ -157,6 +166,8 @@ class ZenohHardware:
         """From now on :meth:`write` publishes."""
         if self._outbox is None:
             raise RuntimeError(f"ZenohHardware({self.vehicle!r}): configure() before activate()")
+        if self.bus is not None:
+            self.bus.activate()
         self.active = True
 
     def deactivate(self, t: float | None = None) -> None:
@@ -167,12 +178,16 @@ class ZenohHardware:
         """
         if self.active and self._outbox is not None:
             t_cmd = self._last_t if t is None else t
+            if self.bus is not None:
+                self.bus.deactivate(t_cmd)
             self._outbox.put(neutral_command(t_cmd), t_publish=self._stamp(t_cmd))
         self.active = False
 
     def shutdown(self) -> None:
         """Deactivate, then undeclare everything (idempotent)."""
         self.deactivate()
+        if self.bus is not None:
+            self.bus.shutdown()
         if self._outbox is not None:
             self._outbox.close()
             self._outbox = None
@@ -198,6 +213,14 @@ class ZenohHardware:
             Only if the mailbox's own callback failed (a bug); bad payloads never raise.
         """
         inputs = self.mailbox.take_inputs(t)
+        if self.bus is not None:
+            b = self.bus.read(t, dt)
+            inputs.arm += b.arm
+            inputs.imu += b.imu
+            inputs.depth += b.depth
+            inputs.thruster_status = b.thruster_status
+            for reason, n in b.dropped.items():
+                inputs.dropped[reason] = inputs.dropped.get(reason, 0) + n
         if self._watcher is not None and self._watcher.gone(self.thruster_node):
             inputs.thruster_status = ThrusterStatus(t_sample=t, t_publish=self._stamp(t), healthy_mask=0)
             self.thrusters_lost_reads += 1
@@ -213,6 +236,8 @@ class ZenohHardware:
         """
         if not self.active or self._outbox is None:
             raise RuntimeError(f"ZenohHardware({self.vehicle!r}).write() while not active")
+        if self.bus is not None:
+            self.bus.write(t, dt, command)
         seq = self.clock.command_seq() if self.clock is not None else None
         self.last_sent = self._outbox.put(command, t_publish=self._stamp(t), seq=seq)
         self._last_t = max(self._last_t, command.t_sample)

@@ -38,6 +38,7 @@ import numpy as np
 from rov_hil.config import load_vehicle
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.realtime import apply_process
+from rov_hil_app.hardware import load_backend
 from rov_hil_app.report.text import json_default, ms
 
 READY = "ready"
@@ -215,7 +216,6 @@ def cmd_run(a) -> int:
     from rov_hil.runtime.recorder import FlightRecorder  # noqa: PLC0415
     from rov_hil.runtime.timeseries import TimeseriesRecorder  # noqa: PLC0415
     from rov_hil.runtime.trigger import TriggeredClock  # noqa: PLC0415
-    from rov_hil.runtime.zenoh_hardware import ZenohHardware  # noqa: PLC0415
     from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
 
     cfg = load_control_config(a.config)
@@ -244,11 +244,11 @@ def cmd_run(a) -> int:
     vid = cfg.node.vehicle_id
     t_wall0 = time.perf_counter()
     with open_session(cfg.zenoh) as session:
-        hw = ZenohHardware(session, vid, sensor_max_age=cfg.sensor_max_age_s,
+        hw = load_backend("zenoh")(session, vid, sensor_max_age=cfg.sensor_max_age_s,
                            truth=cfg.estimator == "truth" or timeseries is not None or cfg.clock.trigger == "truth",
                            lockstep_period=dt if lockstep else None, now=None if lockstep else tb.now,
                            lockstep_timeout=cfg.clock.lockstep_timeout_s, remote_only=True,
-                           thruster_node=cfg.thruster_node)
+                           thruster_node=cfg.thruster_node, bus=_bus_hardware(cfg))
         recorder = None
         if cfg.recorder_path is not None:
             cfg.recorder_path.parent.mkdir(parents=True, exist_ok=True)
@@ -313,6 +313,15 @@ def cmd_run(a) -> int:
     return 0
 
 
+def _bus_hardware(cfg):
+    """The bus driver in this process (``[driver] in_process = true``), or None (a driver node has it)."""
+    if cfg.bus is None:
+        return None
+    from drivers.factory import make_thruster_bus  # noqa: PLC0415
+
+    return load_backend("bus")(make_thruster_bus(cfg.bus))
+
+
 def _trigger_settings(cfg, vehicle, dt: float):
     """The ``[clock]`` trigger of a wall-clock control node, or None (lockstep, or no trigger)."""
     from rov_hil.estimation.specs import SensorSpecs  # noqa: PLC0415
@@ -336,7 +345,6 @@ def _trigger_settings(cfg, vehicle, dt: float):
 def cmd_firmware_sim(a) -> int:
     """The simulated-vehicle process."""
     from rov_hil.contract import keys  # noqa: PLC0415
-    from rov_hil_app.hardware import load_backend  # noqa: PLC0415
     from rov_hil.runtime.clock import WallClock  # noqa: PLC0415
     from rov_hil.runtime.node_config import load_simulator_config  # noqa: PLC0415
     from rov_hil.runtime.realtime import apply_realtime  # noqa: PLC0415

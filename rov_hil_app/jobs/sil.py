@@ -111,6 +111,7 @@ class SilOptions:
     bus_config: str | None = None  # [bus] file of the driver (default sim_slcan_pty / sim_mavlink_udp); channel replaced
     can_log: str | None = None  # candump log of the simulated CAN bus
     driver_command_timeout: float = 0.1  # [s] the driver node goes neutral when the newest command is older
+    one_process: bool = False  # with bus: no driver node, the control node drives the bus itself
 
     def resolved_duration(self) -> float:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
@@ -122,6 +123,8 @@ class SilOptions:
         if not self.realtime or self.trigger == "none":
             return ""
         if self.trigger == "auto":
+            if self.bus and self.one_process:  # the samples come from the bus read inside the tick
+                return "truth" if self.estimator == "truth" else ""
             return "truth" if self.estimator == "truth" else "imu"
         return self.trigger
 
@@ -411,7 +414,7 @@ class SilLauncher:
             bus["mavlink"]["url"] = f"udpout:127.0.0.1:{udp}"
             sim = {"bus": "mavlink", "bus_port": udp}
         _, driver_cpus = process_cpus(o.pin)  # beside the simulator: the control loop keeps its CPU to itself
-        driver = {"name": "driver", "command_timeout_s": o.driver_command_timeout,
+        driver = {"name": "driver", "in_process": o.one_process, "command_timeout_s": o.driver_command_timeout,
                   "zenoh": {"listen": [loopback_endpoint(0)], "connect": [loopback_endpoint(port)],
                             "multicast_scouting": False},
                   "runtime": {**runtime, "process_cpus": driver_cpus, **process_rt},
@@ -449,15 +452,20 @@ class SilLauncher:
         self.t_started = time.monotonic()
         extra = ["--start-on-stdin"] if self.opts.realtime else []
         base = [self.python, "-m", "rov_hil_app"]
-        self.children["control"] = Child("control", base + ["run", "--config", str(self.paths.control_config)] + extra,
-                                         self.paths.log("control"))
+        control = base + ["run", "--config", str(self.paths.control_config)] + extra
+        one_process = bool(self.opts.bus) and self.opts.one_process
+        if not one_process:
+            self.children["control"] = Child("control", control, self.paths.log("control"))
         if self.opts.gcs:
             self.children["link"] = Child("link", base + ["link", "--config", str(self.paths.control_config)] + extra,
                                           self.paths.log("link"))
         self.children["firmware_sim"] = Child(
             "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra,
             self.paths.log("firmware_sim"))
-        if self.opts.bus:  # after the simulator: it creates the bus the driver opens
+        if one_process:  # once the simulator's bus exists (it announces itself only once the control node listens)
+            self._wait_for_bus(time.monotonic() + START_TIMEOUT)
+            self.children["control"] = Child("control", control, self.paths.log("control"))
+        elif self.opts.bus:  # after the simulator: it creates the bus the driver opens
             self.children["firmware_sim"].wait_line("ready", time.monotonic() + START_TIMEOUT)
             self.children["driver"] = Child("driver", base + ["driver", "--config", str(self.paths.control_config)]
                                             + extra, self.paths.log("driver"))
@@ -468,6 +476,15 @@ class SilLauncher:
             self.epoch_ns = time.monotonic_ns() + 200_000_000  # t = 0 a little ahead: both read it first
             for c in self.children.values():
                 c.send(f"start {self.epoch_ns}")
+
+    def _wait_for_bus(self, deadline: float) -> None:
+        """Until the simulated CAN bus's pty link exists (UDP needs no wait), bounded; the simulator must live."""
+        sim = self.children["firmware_sim"]
+        while self.opts.bus == "can" and not self.paths.can_link.exists():
+            if time.monotonic() > deadline or sim.proc.poll() is not None:
+                raise SilError(f"the simulated CAN bus {self.paths.can_link} did not appear "
+                               f"(see {self.paths.log('firmware_sim')})")
+            time.sleep(0.02)
 
     def run_time(self) -> float:
         """[s] now on the run's time base (real time: t = 0 at the common epoch)."""
@@ -588,7 +605,11 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         "phase_s": opts.resolved_phase(),
         "trigger": cr.get("trigger") or None,
     }
-    if opts.bus:
+    if opts.bus and opts.one_process:
+        summary["transport"] = (f"zenoh: {len(run.children)} processes, tcp/127.0.0.1, multicast scouting off; "
+                                f"{opts.bus} bus driven by the control node itself (one-process vehicle)")
+        summary["bus"] = opts.bus
+    elif opts.bus:
         drv = json.loads(p.driver_summary.read_text())
         summary["transport"] = (f"zenoh: {len(run.children)} processes, tcp/127.0.0.1, multicast scouting off; {opts.bus} bus "
                                 f"between the driver node and the simulated devices")
@@ -698,7 +719,13 @@ def cmd_sil(a) -> int:
                    esc_timeout=a.esc_timeout, phase=a.phase, trigger=a.trigger, trigger_timeout=a.trigger_timeout,
                    spin=a.spin, gil_switch_interval=a.gil_switch_interval,
                    fifo_priority=a.fifo_priority or None, timeout=a.timeout, gcs=a.gcs, operator=a.operator,
-                   pin=not a.no_pin, bus=a.bus, bus_config=a.bus_config, can_log=a.can_log)
+                   pin=not a.no_pin, bus=a.bus, bus_config=a.bus_config, can_log=a.can_log,
+                   one_process=a.one_process)
+    if o.one_process and not o.bus:
+        raise ConfigError("--one-process needs --bus can|mavlink: it puts that bus's driver into the control node")
+    if o.one_process and o.trigger in ("imu", "arm", "depth"):
+        raise ConfigError(f"--trigger {o.trigger} with --one-process: the control node reads its sensors from the "
+                          "bus inside the tick, so a sample cannot release it (use --trigger none)")
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
     bad_timeout = o.trigger_timeout is not None and not o.trigger_timeout > 0
@@ -728,6 +755,8 @@ def _cmd_sil_bus(a) -> int:
 
     if a.gcs:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
+    if a.one_process:
+        raise ConfigError("--one-process needs --realtime (the lockstep bus loop runs its drivers in the launcher)")
     res = run_bus_loop(_options(a), a.bus, bus_config=a.bus_config, can_log=a.can_log, out_dir=a.out,
                        plots=not a.no_plots)
     print(sim_summary(res))
@@ -774,6 +803,9 @@ def add_parser(subparsers) -> None:
                    help="real time: accept a ground station on this pymavlink connection string "
                         "(e.g. udpin:127.0.0.1:14550); the vehicle then arms only on the operator's request")
     p.add_argument("--operator", default="default", help="operator config (config/operator/<name>.toml) with --gcs")
+    p.add_argument("--one-process", action="store_true",
+                   help="real time with --bus: no driver node; the control node drives the bus itself "
+                        "([driver] in_process = true, the one-process vehicle)")
     from rov_hil_app.jobs.sil_bus import add_bus_arguments  # noqa: PLC0415
 
     add_bus_arguments(p)  # --bus {can,mavlink} (default: Zenoh), --bus-config, --can-log

@@ -39,11 +39,11 @@ from pathlib import Path
 import numpy as np
 
 from rov_hil.config import load_vehicle
-from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterStatus
+from rov_hil.contract.messages import ThrusterStatus
 from rov_hil.control.factory import make_controller
 from rov_hil.control.reference import make_reference
 from rov_hil.runtime.core import ControlCore
-from rov_hil.runtime.inputs import Inputs
+from rov_hil.runtime.inputs import Inputs, add_payloads
 from rov_hil.runtime.node import run_in_process
 from rov_hil.runtime.timeseries import TimeseriesRecorder
 
@@ -207,7 +207,6 @@ class BusHardware:
         deadline = w0 + self.tick_wait_s
         _, counts, side_payloads = self._tick_datagram(k, deadline)
         payloads = list(side_payloads)
-        got = [0, 0, 0]
         want_frames = counts[3]
         self.frames_announced = want_frames
         d = self.driver
@@ -221,23 +220,14 @@ class BusHardware:
             self.late_ticks += 1
             self.late_log.append((k, want_frames, d.frames_rx))
         self.max_wait_s = max(self.max_wait_s, time.monotonic() - w0)
-        inputs = Inputs()
+        if not self.pass_truth:
+            payloads = [p for p in payloads if type(p).__name__ != "SimTruth"]
         for p in payloads:
-            if isinstance(p, ArmJoints):
-                inputs.arm.append(p)
-                got[0] += 1
-            elif isinstance(p, ImuSample):
-                inputs.imu.append(p)
-                got[1] += 1
-            elif isinstance(p, DepthSample):
-                inputs.depth.append(p)
-                got[2] += 1
-            elif isinstance(p, ThrusterStatus):
+            if isinstance(p, ThrusterStatus):
                 if self._status is None or p.healthy_mask != self._status.healthy_mask:
                     self.mask_log.append((t, int(p.healthy_mask)))
                 self._status = p
-            elif self.pass_truth and type(p).__name__ == "SimTruth":
-                inputs.truth = p
+        inputs = add_payloads(Inputs(), payloads)
         inputs.thruster_status = self._status
         drops = dict(d.drops)
         inputs.dropped = {r: n - self._drops_before.get(r, 0) for r, n in drops.items() if n != self._drops_before.get(r, 0)}

@@ -85,3 +85,13 @@ def test_bad_link_configs_are_named(tmp_path, text, words):
 
     with pytest.raises(ConfigError, match=words):
         load_link_config(write(tmp_path, text))
+
+
+def test_in_process_bus_is_the_control_nodes_and_no_driver_node_runs(tmp_path):
+    p = write(tmp_path, '[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[bus]\nconfig = "vehicle_socketcan"\n'
+                        '[driver]\nin_process = true\n')
+    c = load_control_config(p)
+    assert c.bus["kind"] == "can" and c.thruster_node == ""  # nothing to watch: the bus is in this process
+    with pytest.raises(ConfigError, match="drives this bus itself"):
+        load_driver_config(p)
+    assert load_control_config(VEHICLE).bus is None  # the vehicle's file runs a driver node

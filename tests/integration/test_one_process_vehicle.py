@@ -1,0 +1,61 @@
+"""The one-process vehicle: ``[driver] in_process = true``, the control node drives the bus itself.
+
+``rov-hil sil --realtime --bus can|mavlink --one-process`` runs the control node with the bus driver
+inside it (no driver node) against the simulated vehicle's device firmware. It flies, and when the
+control node is killed with ``kill -9`` the bus goes silent with it and the simulated ESCs stop on
+their own command timeout. Verdicts by tick time; every process reaped by pid.
+"""
+
+import json
+import signal
+
+import numpy as np
+import pytest
+
+from rov_hil.runtime.recorder import read_log
+from rov_hil.runtime.timeseries import read_csv
+from rov_hil_app.jobs.sil import SilOptions
+
+DT = 1 / 200.0
+
+
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_the_control_node_drives_the_bus_itself(sil_run, bus):
+    opts = SilOptions(scenario="station-keeping", duration=4.0, realtime=True, bus=bus, one_process=True)
+    run = sil_run(opts)
+    codes = run.wait()
+    run.reap()
+    assert codes == {"control": 0, "firmware_sim": 0}  # no driver node
+    assert not run.paths.driver_summary.exists()
+    ctl = json.loads(run.paths.control_summary.read_text())["report"]
+    assert ctl["thrusters_lost_reads"] == 0 and ctl["counters"]["unhealthy_ticks"] == 0
+    log = read_log(run.paths.flight_log)
+    armed = log.column("/actuator/thrusters/cmd", "armed")
+    assert np.mean(armed == 1) > 0.95
+    tr = read_csv(run.paths.sim_trace)
+    outs = np.column_stack([tr[f"out{i}"] for i in range(1, 9)])
+    assert np.abs(outs[tr["t"] > 1.0]).max() > 0.0  # the simulated ESCs drove what the control node sent
+    ts = read_csv(run.paths.timeseries)
+    p = np.column_stack([ts["x"], ts["y"], ts["z"]])[ts["t"] > 1.0]
+    assert np.max(np.linalg.norm(p, axis=1)) < 0.05  # [m] kept station
+
+
+def test_kill_the_one_process_vehicle_the_escs_stop_on_their_timeout(sil_run):
+    opts = SilOptions(scenario="station-keeping", duration=5.0, realtime=True, bus="can", one_process=True)
+    run = sil_run(opts)
+    run.sleep_until(2.5)
+    t_kill = run.kill("control")
+    codes = run.wait()
+    run.reap()
+    assert codes == {"control": -signal.SIGKILL, "firmware_sim": 0}
+    tr = read_csv(run.paths.sim_trace)
+    ts, on = tr["t"], tr["esc_on"] == 1.0
+    t_last = np.nanmax(ts - tr["cmd_age"])  # when the devices took their newest command
+    assert t_last <= t_kill + DT
+    gap = ts - t_last
+    assert on[(gap > 0) & (gap < opts.esc_timeout - DT)].all()  # held the newest command until the timeout
+    assert not on[gap > opts.esc_timeout + 2 * DT].any()  # then stopped
+    outs = np.column_stack([tr[f"out{i}"] for i in range(1, 9)])
+    held = outs[np.flatnonzero(gap >= 0)[0]]
+    for row in outs[gap >= 0]:
+        assert np.array_equal(row, held) or not row.any()  # no spike: the newest command, then nothing
