@@ -1,10 +1,8 @@
 """A ground station in the live control loop: the operator core, its link, a real-time runner.
 
-Three pieces, for ``rov-hil sil --realtime --gcs URL`` and ``rov-hil run`` with a GCS:
+Two pieces, for a ground station flying the in-process simulated vehicle:
 
-- :func:`make_operator_core` — a :class:`~rov_hil.runtime.core.ControlCore` with the mode machine
-  of an operator config (arming, modes, failsafes).
-- :func:`make_operator_session` — that core wrapped with the MAVLink operator link
+- :func:`make_operator_session` — a core with a mode machine wrapped with the MAVLink operator link
   (:class:`drivers.mavlink.operator_session.OperatorSession`), serving the parameter table
   :func:`operator_parameters` (failsafe settings and the live controller gains). A loop that calls
   ``core.update`` each tick (the control node) takes the session in the core's place.
@@ -51,28 +49,6 @@ def operator_parameters(core) -> list:
     return table
 
 
-def make_operator_core(vehicle_config: VehicleConfig, controller, reference, estimator,
-                       operator_config: str = "default", trajectory_factory: Callable | None = None):
-    """A :class:`~rov_hil.runtime.core.ControlCore` run by the mode machine of ``operator_config``.
-
-    Parameters
-    ----------
-    vehicle_config : VehicleConfig
-    controller, reference, estimator : object
-        As for :class:`~rov_hil.runtime.core.ControlCore`.
-    operator_config : str or path
-        ``config/operator/<name>.toml`` or a file: ``[modes]`` and ``[failsafe.*]``.
-    trajectory_factory : callable(start_eta) -> reference, optional
-        What AUTO follows, started where the vehicle is at mode entry (default: hold there).
-    """
-    from rov_hil.supervisor import ModeMachine, load_operator_config  # noqa: PLC0415
-    from rov_hil.runtime.core import ControlCore  # noqa: PLC0415
-
-    machine = ModeMachine.from_config(load_operator_config(operator_config))
-    return ControlCore(vehicle_config, controller, reference, estimator, modes=machine,
-                       trajectory_factory=trajectory_factory)
-
-
 def make_operator_session(core, gcs_url: str | None = None, operator_config: str = "default",
                           wall_clock: Callable[[], float] | None = None):
     """Wrap ``core`` with an opened operator link on ``gcs_url``; returns the ``OperatorSession``.
@@ -80,7 +56,7 @@ def make_operator_session(core, gcs_url: str | None = None, operator_config: str
     Parameters
     ----------
     core : ControlCore
-        With a mode machine (:func:`make_operator_core`, or ``build_core`` of a node config with
+        With a mode machine (:func:`rov_hil.runtime.assembly.build_core` with an operator config, as a node config with
         ``control.operator``). A core without one gets the mode machine of ``operator_config``
         installed (AUTO then holds the pose of mode entry unless the core has a
         ``trajectory_factory``).
@@ -211,7 +187,7 @@ class RealtimeGcsRun:
         What AUTO follows from mode entry (``rov_hil.control.reference.make_reference``).
     estimator : str
         ``"truth"`` (the simulator's truth, no sensors) or a filter of
-        :func:`rov_hil_app.jobs.simulate.make_estimator` (with the simulated sensors).
+        Kalman filter of :func:`rov_hil.estimation.make_estimator` (with the simulated sensors).
     operator_config : str or path
         Modes, failsafes and link settings (``config/operator/<name>.toml``).
     conditions : str
@@ -226,10 +202,8 @@ class RealtimeGcsRun:
                  scenario: str = "station-keeping", estimator: str = "truth", operator_config: str = "default",
                  conditions: str = "paper", rate_hz: float | None = None, adaptation_sign: int = +1,
                  max_plant_step: int = 10):
-        from rov_hil.control.factory import make_controller  # noqa: PLC0415
-        from rov_hil.control.reference import make_reference  # noqa: PLC0415
+        from rov_hil.runtime.assembly import CoreSpec, build_core  # noqa: PLC0415
         from rov_hil_app.hardware import load_backend  # noqa: PLC0415
-        from rov_hil.estimation.truth import TruthEstimator  # noqa: PLC0415
 
         self.vehicle = vehicle
         self.rate_hz = float(rate_hz or vehicle.control_rate_hz)
@@ -237,21 +211,10 @@ class RealtimeGcsRun:
             raise ConfigError(f"control rate {self.rate_hz!r} Hz must be > 0")
         self.dt = 1.0 / self.rate_hz
         self.max_plant_step = max(1, int(max_plant_step))
-        if estimator == "truth":
-            est, sensors = TruthEstimator.from_config(vehicle, stale_s=10 * self.dt), None
-        else:
-            from rov_hil_app.jobs.simulate import make_estimator  # noqa: PLC0415
-
-            est, sensors = make_estimator(estimator, vehicle), "default"
-            if hasattr(est, "reset"):
-                est.reset(np.zeros(6), np.zeros(6), 0.0)
+        sensors = None if estimator == "truth" else "default"
         self.hardware = load_backend("inprocess")(vehicle, conditions=conditions, seed=seed, sensors=sensors)
-
-        def trajectory(start):  # AUTO: the scenario, from where the vehicle is at mode entry
-            return make_reference(scenario, start=start)
-
-        core = make_operator_core(vehicle, make_controller(controller, vehicle, adaptation_sign=adaptation_sign),
-                                  make_reference("station-keeping"), est, operator_config, trajectory)
+        core = build_core(CoreSpec(controller=controller, adaptation_sign=adaptation_sign, scenario=scenario,
+                                   estimator=estimator, operator=operator_config, truth_stale_s=10 * self.dt), vehicle)
         self.session = make_operator_session(core, gcs_url, operator_config)
         self.core = core
         self._lock = threading.Lock()

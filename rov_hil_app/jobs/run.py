@@ -60,62 +60,22 @@ class TimeBase:
         return (time.monotonic_ns() - self.epoch_ns) / 1e9
 
 
-class FromFirstTick:
-    """A reference whose time starts at the first tick it is sampled at (AUTO started on entry).
-
-    For wall-clock runs, whose tick times are not 0 at the start.
-    """
-
-    def __init__(self, reference):
-        self.reference = reference
-        self.name = getattr(reference, "name", "reference")
-        self.t0: float | None = None
-
-    def sample(self, t: float):
-        if self.t0 is None:
-            self.t0 = float(t)
-        return self.reference.sample(t - self.t0)
-
-
 def build_core(cfg, vehicle, rate_hz: float, *, wall: bool):
-    """The control core of a node config, assembled as ``rov-hil sim`` assembles it.
+    """The control core of a node config (:func:`rov_hil.runtime.assembly.build_core`).
 
     The truth estimator is degraded after ``input_timeout_periods`` control periods without
-    ``sim/truth`` and bad after the vehicle's IMU bad timeout; other estimators come from :func:`rov_hil_app.jobs.simulate.make_estimator`. With
-    ``control.operator`` the core runs the mode machine (arming, modes, failsafes from the operator
-    keys) and AUTO follows the scenario from mode entry.
+    ``sim/truth``; with ``control.operator`` the core runs the mode machine.
     """
-    from rov_hil.control.factory import make_controller  # noqa: PLC0415
-    from rov_hil.control.reference import make_reference  # noqa: PLC0415
-    from rov_hil_app.jobs.simulate import make_estimator  # noqa: PLC0415
-    from rov_hil.estimation.truth import TruthEstimator  # noqa: PLC0415
-    from rov_hil.runtime.core import ControlCore  # noqa: PLC0415
+    from rov_hil.runtime.assembly import CoreSpec  # noqa: PLC0415
+    from rov_hil.runtime.assembly import build_core as assemble  # noqa: PLC0415
 
-    sign = {"corrected": +1, "paper": -1}[cfg.adaptation_sign]
-    controller = make_controller(cfg.controller, vehicle, adaptation_sign=sign)
-    eta0 = np.zeros(6)
-    reference = make_reference(cfg.scenario, start=eta0)
-    modes = trajectory = None
-    if cfg.operator:
-        from rov_hil.supervisor import ModeMachine, load_operator_config  # noqa: PLC0415
-
-        modes = ModeMachine.from_config(load_operator_config(cfg.operator))
-
-        def trajectory(start):  # AUTO: the scenario, from where the vehicle is at mode entry
-            return make_reference(cfg.scenario, start=start)
-    elif wall:
-        reference = FromFirstTick(reference)
-    if cfg.estimator == "truth":
-        estimator = TruthEstimator.from_config(vehicle, stale_s=cfg.input_timeout_periods / rate_hz)
-    else:
-        try:
-            estimator = make_estimator(cfg.estimator, vehicle)
-        except ValueError as exc:
-            raise ConfigError(f"{cfg.label}: control.estimator = {cfg.estimator!r}: {exc}") from exc
-    if hasattr(estimator, "reset"):
-        # lockstep starts at t = 0 as `rov-hil sim` does; a wall-clock run at its first tick
-        estimator.reset(eta0, np.zeros(6), None if wall else 0.0)
-    return ControlCore(vehicle, controller, reference, estimator, modes=modes, trajectory_factory=trajectory)
+    spec = CoreSpec(controller=cfg.controller, adaptation_sign=cfg.adaptation_sign, scenario=cfg.scenario,
+                    estimator=cfg.estimator, operator=cfg.operator, truth_stale_s=cfg.input_timeout_periods / rate_hz,
+                    wall=wall)
+    try:
+        return assemble(spec, vehicle)
+    except ConfigError as exc:
+        raise ConfigError(f"{cfg.label}: control: {exc}") from exc
 
 
 class StartCancelled(Exception):

@@ -40,9 +40,6 @@ import numpy as np
 
 from rov_hil.config import load_vehicle
 from rov_hil.contract.messages import ThrusterStatus
-from rov_hil.control.factory import make_controller
-from rov_hil.control.reference import make_reference
-from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.inputs import Inputs, add_payloads
 from rov_hil.runtime.node import run_in_process
 from rov_hil.runtime.timeseries import TimeseriesRecorder
@@ -298,7 +295,8 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
     BusLoopError
         The simulator did not come up or stopped answering.
     """
-    from rov_hil_app.jobs.simulate import SimResult, make_estimator, run_summary, write_outputs  # noqa: PLC0415
+    from rov_hil.runtime.assembly import build_core  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import SimResult, core_spec, run_summary, write_outputs  # noqa: PLC0415
 
     if bus not in BUSES:
         raise ValueError(f"bus must be one of {', '.join(BUSES)}, got {bus!r}")
@@ -310,16 +308,9 @@ def run_bus_loop(opts, bus: str, bus_config=None, can_log=None, out_dir=None, *,
     rate = opts.rate_hz or vehicle.control_rate_hz
     duration = opts.resolved_duration()
     n_ticks = int(round(duration * rate)) + 1
-    sign = {"corrected": +1, "paper": -1}[opts.adaptation_sign]
-    controller = make_controller(opts.controller, vehicle, adaptation_sign=sign)
-    eta0 = np.zeros(6)
-    reference = make_reference(opts.scenario, start=eta0)
-    estimator = make_estimator(opts.estimator, vehicle)
-    if hasattr(estimator, "reset"):
-        estimator.reset(eta0, np.zeros(6), 0.0)
-    core = ControlCore(vehicle, controller, reference, estimator)
+    core = build_core(core_spec(opts), vehicle)
     rec = TimeseriesRecorder(n_ticks, vehicle.thrusters.count)
-    rec.set_adaptive(getattr(controller, "adaptive", False))
+    rec.set_adaptive(getattr(core.controller, "adaptive", False))
 
     tmp = tempfile.TemporaryDirectory(prefix="rov-hil-bus-")
     work = Path(tmp.name)

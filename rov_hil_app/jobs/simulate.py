@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from rov_hil.config import DEFAULT_VEHICLE, load_vehicle
-from rov_hil.control.factory import make_controller
-from rov_hil.control.reference import DEFAULT_DURATION, make_reference
+from rov_hil.control.reference import DEFAULT_DURATION
 from rov_hil_app.report.metrics import summarize
 from rov_hil_app.report.text import acceptance_lines, json_default
 from rov_hil_app.hardware import load_backend
+from rov_hil.runtime.assembly import CoreSpec, build_core
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.node import run_in_process
 from rov_hil.runtime.timeseries import TimeseriesRecorder
@@ -56,12 +56,10 @@ class SimResult:
     wall_time_s: float
 
 
-def make_estimator(name: str, vehicle):
-    """``truth`` (simulation only: the simulator's ground truth) or a Kalman filter, from the
-    registry of :mod:`rov_hil.estimation`."""
-    from rov_hil.estimation import make_estimator as make  # noqa: PLC0415
-
-    return make(vehicle, kind=name)
+def core_spec(opts: SimOptions) -> CoreSpec:
+    """The core of an in-process run (no operator: it follows the scenario, armed from the start)."""
+    return CoreSpec(controller=opts.controller, adaptation_sign=opts.adaptation_sign, scenario=opts.scenario,
+                    estimator=opts.estimator)
 
 
 def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None = None) -> SimResult:
@@ -73,22 +71,16 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     vehicle = load_vehicle(opts.vehicle)
     rate = opts.rate_hz or vehicle.control_rate_hz
     duration = opts.resolved_duration()
-    sign = {"corrected": +1, "paper": -1}[opts.adaptation_sign]
-    controller = make_controller(opts.controller, vehicle, adaptation_sign=sign)
     eta0 = np.zeros(6)
-    reference = make_reference(opts.scenario, start=eta0)
-    estimator = make_estimator(opts.estimator, vehicle)
+    core = build_core(core_spec(opts), vehicle, eta0)
     if sensors is None and opts.estimator != "truth":
         sensors = "default"  # the simulator's own sensor models
     create = load_backend("inprocess")
     hw = create(vehicle, conditions=opts.conditions, seed=opts.seed, eta0=eta0, disturbance=opts.disturbance,
                 sensors=sensors)
-    if hasattr(estimator, "reset"):
-        estimator.reset(eta0, np.zeros(6), 0.0)
-    core = ControlCore(vehicle, controller, reference, estimator)
     n = int(round(duration * rate)) + 1
     rec = TimeseriesRecorder(n, vehicle.thrusters.count)
-    rec.set_adaptive(getattr(controller, "adaptive", False))
+    rec.set_adaptive(getattr(core.controller, "adaptive", False))
     faults = sorted(opts.faults, key=lambda f: f[0])
 
     def on_tick(k, t, inputs, out):

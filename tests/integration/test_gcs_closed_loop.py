@@ -387,17 +387,15 @@ def test_run_realtime_with_gcs_is_bounded_and_stoppable(vehicle):
 # --- the control node takes the session in the core's place --------------------------------
 def test_session_runs_inside_the_control_node(vehicle, mavutil):
     """``ControlNode(session, hardware, ...)``: the node's loop calls the session like a core."""
-    from rov_hil.control.factory import make_controller
-    from rov_hil.control.reference import StationKeeping
-    from rov_hil_app.jobs.operator import make_operator_core, make_operator_session
+    from rov_hil.runtime.assembly import CoreSpec, build_core
+    from rov_hil_app.jobs.operator import make_operator_session
     from rov_hil_app.hardware import load_backend
     from rov_hil.runtime.clock import WallClock
-    from rov_hil.estimation.truth import TruthEstimator
     from rov_hil.runtime.node import ControlNode
 
     dt = 1.0 / vehicle.control_rate_hz
-    core = make_operator_core(vehicle, make_controller("asmc", vehicle), StationKeeping(np.zeros(6)),
-                              TruthEstimator(stale_s=10 * dt))
+    core = build_core(CoreSpec(scenario="station-keeping", estimator="truth", operator="default",
+                               truth_stale_s=10 * dt), vehicle)
     hw = load_backend("inprocess")(vehicle, conditions="paper", seed=9)
     session = make_operator_session(core, URL)
     gcs = Gcs(mavutil, session.link.local_address[1])
