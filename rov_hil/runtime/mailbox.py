@@ -57,7 +57,7 @@ from rov_hil.contract.messages import (
     decode,
 )
 from rov_hil.errors import ContractError
-from rov_hil.runtime.inputs import Inputs
+from rov_hil.runtime.inputs import INPUT_FIELDS, Inputs
 
 DROP_REASONS = (
     "malformed",
@@ -428,22 +428,23 @@ def vehicle_channels(vehicle: str, *, sensor_max_age: float = 0.1, ring_depth: i
     Operator keys come from topside over another host's clock: no age checks on them.
     """
     a, d, inf = sensor_max_age, ring_depth, math.inf
-    spec = [  # (Inputs field, payload, depth, max_age, max_future); the key is the payload's
-        ("arm", ArmJoints, d, a, a),
-        ("imu", ImuSample, d, a, a),
-        ("depth", DepthSample, d, a, a),
-        ("thruster_status", ThrusterStatus, 1, a, a),
-        ("operator_input", OperatorInput, d, inf, inf),
-        ("operator_requests", OperatorRequest, d, inf, inf),
-        ("setpoint", Setpoint, 1, inf, inf),
-        ("param_sets", ParamSet, d, inf, inf),
-        ("gcs_heartbeat", GcsHeartbeat, 1, inf, inf),
+    spec = [  # (payload, depth, max_age, max_future); the key is the payload's, the name its Inputs field
+        (ArmJoints, d, a, a),
+        (ImuSample, d, a, a),
+        (DepthSample, d, a, a),
+        (ThrusterStatus, 1, a, a),
+        (OperatorInput, d, inf, inf),
+        (OperatorRequest, d, inf, inf),
+        (Setpoint, 1, inf, inf),
+        (ParamSet, d, inf, inf),
     ]
     if truth:
-        spec.append(("truth", SimTruth, 1, a, a))
+        spec.append((SimTruth, 1, a, a))
+    out = [Channel(INPUT_FIELDS[tp], key_for(tp, vehicle), tp, depth, age, future) for tp, depth, age, future in spec]
+    out.append(Channel("gcs_heartbeat", key_for(GcsHeartbeat, vehicle), GcsHeartbeat, 1))  # its arrival counts
     if clock:
-        spec.append(("clock", SimClock, 8, inf, inf))
-    return [Channel(name, key_for(tp, vehicle), tp, depth, age, future) for name, tp, depth, age, future in spec]
+        out.append(Channel("clock", key_for(SimClock, vehicle), SimClock, 8))
+    return out
 
 
 def simulator_channels(vehicle: str, *, depth: int = 8) -> list[Channel]:
