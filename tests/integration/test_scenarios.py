@@ -74,6 +74,7 @@ def test_printed_adaptation_sign_fails_where_the_corrected_one_holds(vehicle):
     assert mp["rms_position_last_10s_m"] > 3 * mc["rms_position_last_10s_m"]
 
 
+@pytest.mark.slow  # a soak: ten simulated minutes, about a minute of this host
 def test_ten_minute_station_keeping_keeps_estimates_bounded(vehicle):
     res = run_simulation(SimOptions(scenario="station-keeping", seed=2, duration=600.0, estimator="truth"))
     ts = res.timeseries.frame()
