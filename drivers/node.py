@@ -32,14 +32,13 @@ import dataclasses
 import math
 import os
 import select
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 from rov_hil.contract import keys
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus, neutral_command
-from rov_hil.runtime.lifecycle import ACTIVE, Lifecycle, LifecycleError
+from rov_hil.runtime.lifecycle import ServingNode, close_all
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.loop_stats import LatencyStats
 from rov_hil.runtime.mailbox import Mailbox, simulator_channels
@@ -68,7 +67,7 @@ class DriverReport:
         return dataclasses.asdict(self)
 
 
-class DriverNode(Lifecycle):
+class DriverNode(ServingNode):
     """The bus driver node (module docstring).
 
     Parameters
@@ -111,7 +110,6 @@ class DriverNode(Lifecycle):
         self.n = int(n_thrusters)
         self.report = DriverReport()
         self.command_age = LatencyStats()
-        self._stop = threading.Event()
         self._commands: Mailbox | None = None
         self._subscriber = None
         self._wake_r, self._wake_w = os.pipe()
@@ -175,30 +173,9 @@ class DriverNode(Lifecycle):
         if self._subscriber is not None:
             self._subscriber.undeclare()
             self._subscriber = None
-        for attr in ("_token", "_watcher", "_outbox", "_commands"):
-            obj = getattr(self, attr)
-            if obj is not None:
-                obj.close()
-                setattr(self, attr, None)
+        close_all(self, "_token", "_watcher", "_outbox", "_commands")
 
-    def request_stop(self) -> None:
-        """Ask :meth:`run` to return (safe from signal handlers and threads)."""
-        self._stop.set()
-
-    # --- the loop ----------------------------------------------------------------------------
-    def run(self, until: float | None = None) -> DriverReport:
-        """Serve the bus until :meth:`request_stop` or, if given, time ``until`` [s] on the node's base."""
-        if self.state != ACTIVE:
-            raise LifecycleError(f"run() in state {self.state}")
-        reason = "stop_requested"
-        while not self._stop.is_set():
-            if until is not None and self.now() >= until:
-                reason = "duration"
-                break
-            self.step()
-        self.report.stop_reason = reason
-        return self.finish_report()
-
+    # --- the loop: ServingNode.run calls step() until stopped ---------------------------------
     def step(self) -> None:
         """One pass: wait for bus data or a command (bounded), read and publish the bus, write the bus."""
         ready, _, _ = select.select(self._fds, [], [], self.poll_period)

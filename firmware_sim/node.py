@@ -38,7 +38,7 @@ import numpy as np
 
 from rov_hil.contract.messages import ThrusterCommand
 from rov_hil.runtime.clock import LockstepClock, Tick
-from rov_hil.runtime.lifecycle import Lifecycle
+from rov_hil.runtime.lifecycle import Lifecycle, close_all
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepTimeout
 from rov_hil.runtime.loop_stats import LoopStats, percentile
@@ -228,11 +228,7 @@ class SimulatorNode(Lifecycle):
     def on_shutdown(self) -> None:
         """Stop the simulator and undeclare the token and watcher (the link is the owner's)."""
         self.sim.shutdown()
-        for attr in ("_token", "_watcher"):
-            obj = getattr(self, attr)
-            if obj is not None:
-                obj.close()
-                setattr(self, attr, None)
+        close_all(self, "_token", "_watcher")
 
     def __enter__(self) -> "SimulatorNode":
         super().__enter__()

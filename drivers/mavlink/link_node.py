@@ -49,7 +49,7 @@ from rov_hil.contract.messages import (
 )
 from rov_hil.contract.parameters import decode_table
 from rov_hil.errors import ContractError
-from rov_hil.runtime.lifecycle import ACTIVE, Lifecycle, LifecycleError
+from rov_hil.runtime.lifecycle import ServingNode, close_all
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
 from rov_hil.runtime.mailbox import Channel, Mailbox
 from rov_hil.runtime.zenoh_session import Outbox
@@ -85,7 +85,7 @@ class LinkReport:
         return dataclasses.asdict(self)
 
 
-class LinkNode(Lifecycle):
+class LinkNode(ServingNode):
     """The operator-link node (module docstring).
 
     Parameters
@@ -121,7 +121,6 @@ class LinkNode(Lifecycle):
         self.poll_period = float(poll_period)
         self.now = now
         self.report = LinkReport()
-        self._stop = threading.Event()
         self._mailbox: Mailbox | None = None
         self._outbox: Outbox | None = None
         self._token: AliveToken | None = None
@@ -158,30 +157,9 @@ class LinkNode(Lifecycle):
             self.link.close()
 
     def _close_zenoh(self) -> None:
-        for attr in ("_token", "_watcher", "_outbox", "_mailbox"):
-            obj = getattr(self, attr)
-            if obj is not None:
-                obj.close()
-                setattr(self, attr, None)
+        close_all(self, "_token", "_watcher", "_outbox", "_mailbox")
 
-    def request_stop(self) -> None:
-        """Ask :meth:`run` to return (safe from signal handlers and threads)."""
-        self._stop.set()
-
-    # --- the loop ----------------------------------------------------------------------------
-    def run(self, until: float | None = None) -> LinkReport:
-        """Serve the link until :meth:`request_stop` or, if given, time ``until`` [s] on the node's base."""
-        if self.state != ACTIVE:
-            raise LifecycleError(f"run() in state {self.state}")
-        reason = "stop_requested"
-        while not self._stop.is_set():
-            if until is not None and self.now() >= until:
-                reason = "duration"
-                break
-            self.step()
-        self.report.stop_reason = reason
-        return self.finish_report()
-
+    # --- the loop: ServingNode.run calls step() until stopped ---------------------------------
     def step(self) -> None:
         """One pass: wait for the ground station (bounded), relay both ways, send what is due."""
         if self._fds:

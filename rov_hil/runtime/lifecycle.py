@@ -14,6 +14,8 @@ only from active and ``shutdown`` deactivates first, so "neutral last" holds how
 
 from __future__ import annotations
 
+import threading
+
 UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 
 
@@ -84,3 +86,41 @@ class Lifecycle:
 
     def __exit__(self, *exc) -> None:
         self.shutdown()
+
+
+class ServingNode(Lifecycle):
+    """A node whose loop is ``step()`` until stopped or a time has come (the driver and link nodes).
+
+    Subclasses provide ``step()`` (one bounded pass), ``now()`` (their time base), ``report``
+    (with ``stop_reason``) and ``finish_report()``.
+    """
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to return after the current pass (safe from signal handlers and threads)."""
+        self._stop_requested().set()
+
+    def _stop_requested(self) -> threading.Event:
+        return self.__dict__.setdefault("_stop_event", threading.Event())  # made on first use, kept
+
+    def run(self, until: float | None = None):
+        """Serve until :meth:`request_stop` or, if given, time ``until`` [s] on the node's base."""
+        if self.state != ACTIVE:
+            raise LifecycleError(f"run() in state {self.state}")
+        stop = self._stop_requested()
+        reason = "stop_requested"
+        while not stop.is_set():
+            if until is not None and self.now() >= until:
+                reason = "duration"
+                break
+            self.step()
+        self.report.stop_reason = reason
+        return self.finish_report()
+
+
+def close_all(owner, *names: str) -> None:
+    """Close and forget the attributes ``names`` of ``owner`` that are set (subscribers, tokens, ...)."""
+    for name in names:
+        obj = getattr(owner, name)
+        if obj is not None:
+            obj.close()
+            setattr(owner, name, None)

@@ -18,7 +18,7 @@ import sys
 import time
 
 from rov_hil.runtime.realtime import apply_process
-from rov_hil_app.jobs.run import StartCancelled, StopOnSignal, TimeBase, announce, wait_for_start, write_json
+from rov_hil_app.jobs.run import TimeBase, serve_node, write_json
 from rov_hil_app.report.text import ms
 
 LINGER_S = 1.0  # [s] launcher runs: serve the bus this long past the run's duration (neutral once control ends)
@@ -28,7 +28,6 @@ def cmd_driver(a) -> int:
     """The driver node process."""
     import drivers.factory as factory  # noqa: PLC0415
     from drivers.node import DriverNode  # noqa: PLC0415
-    from rov_hil.contract import keys  # noqa: PLC0415
     from rov_hil.runtime.node_config import load_driver_config  # noqa: PLC0415
     from rov_hil.runtime.zenoh_session import open_session  # noqa: PLC0415
 
@@ -45,24 +44,8 @@ def cmd_driver(a) -> int:
         node = DriverNode(driver, session, vid, name=name, control_node=cfg.control_node,
                           command_timeout=cfg.command_timeout_s, poll_period=cfg.poll_period_s,
                           neutral_period=cfg.neutral_period_s, now=tb.now)
-        try:
-            with StopOnSignal(node) as stop:
-                node.configure()
-                node.activate()
-                if a.start_on_stdin:
-                    announce(name, vehicle_id=vid, key=keys.alive(vid, name), bus=cfg.bus.get("kind"))
-                    tb.epoch_ns = wait_for_start(cfg.start_timeout_s, cancelled=lambda: stop.signalled)
-                if duration <= 0:
-                    until = None
-                elif a.start_on_stdin:  # t = 0 is the run's start: outlive the control node's last tick
-                    until = duration + LINGER_S
-                else:
-                    until = tb.now() + duration
-                node.run(until=until)
-        except StartCancelled:
-            node.report.stop_reason = "stopped_before_start"
-        finally:
-            node.shutdown()
+        serve_node(node, name, vid, start_on_stdin=a.start_on_stdin, start_timeout_s=cfg.start_timeout_s,
+                   duration=duration, tb=tb, linger_s=LINGER_S, info=lambda: {"bus": cfg.bus.get("kind")})
     report = node.finish_report()
     write_json(cfg.summary_path, {"node": name, "config": cfg.label, "bus_config": cfg.bus_label,
                                   "vehicle_id": vid, "bus": cfg.bus.get("kind"), "epoch_ns": tb.epoch_ns,

@@ -15,14 +15,13 @@ import time
 
 from rov_hil.runtime.realtime import apply_process
 from rov_hil_app.jobs.driver import LINGER_S
-from rov_hil_app.jobs.run import StartCancelled, StopOnSignal, TimeBase, announce, wait_for_start, write_json
+from rov_hil_app.jobs.run import TimeBase, serve_node, write_json
 
 
 def cmd_link(a) -> int:
     """The operator-link node process."""
     from drivers.mavlink.link_node import LinkNode  # noqa: PLC0415
     from drivers.mavlink.operator_link import OperatorLink, load_link_settings  # noqa: PLC0415
-    from rov_hil.contract import keys  # noqa: PLC0415
     from rov_hil.runtime.node_config import load_link_config  # noqa: PLC0415
     from rov_hil.runtime.zenoh_session import open_session  # noqa: PLC0415
 
@@ -38,25 +37,9 @@ def cmd_link(a) -> int:
     with open_session(cfg.zenoh) as session:
         node = LinkNode(OperatorLink(settings, remote_parameters=True), session, vid, name=name,
                         control_node=cfg.control_node, poll_period=cfg.poll_period_s, now=tb.now)
-        try:
-            with StopOnSignal(node) as stop:
-                node.configure()
-                node.activate()
-                if a.start_on_stdin:
-                    host, port = node.link.local_address or ("", 0)
-                    announce(name, vehicle_id=vid, key=keys.alive(vid, name), url=settings.url, port=port)
-                    tb.epoch_ns = wait_for_start(cfg.start_timeout_s, cancelled=lambda: stop.signalled)
-                if duration <= 0:
-                    until = None
-                elif a.start_on_stdin:
-                    until = duration + LINGER_S
-                else:
-                    until = tb.now() + duration
-                node.run(until=until)
-        except StartCancelled:
-            node.report.stop_reason = "stopped_before_start"
-        finally:
-            node.shutdown()
+        serve_node(node, name, vid, start_on_stdin=a.start_on_stdin, start_timeout_s=cfg.start_timeout_s,
+                   duration=duration, tb=tb, linger_s=LINGER_S,
+                   info=lambda: {"url": settings.url, "port": (node.link.local_address or ("", 0))[1]})
     report = node.finish_report()
     write_json(cfg.summary_path, {"node": name, "config": cfg.label, "vehicle_id": vid, "url": settings.url,
                                   "epoch_ns": tb.epoch_ns, "wall_time_s": time.perf_counter() - t_wall0,

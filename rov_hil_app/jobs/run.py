@@ -155,6 +155,37 @@ class StopOnSignal:
             signal.signal(sig, old)
 
 
+def serve_node(node, name: str, vehicle_id: str, *, start_on_stdin: bool, start_timeout_s: float, duration: float,
+               tb: "TimeBase", linger_s: float, info=dict) -> None:
+    """Run a serving node (driver, link) to its end: configure, activate, the launcher's start, run, shutdown.
+
+    With ``start_on_stdin`` it announces itself (``info()`` adds to the ready line, read after
+    configure), takes ``t = 0`` from the launcher and serves until ``duration + linger_s`` on that
+    base, outliving the control node's last tick; otherwise ``duration`` from now (0 = until
+    stopped). SIGINT / SIGTERM stop it; shutdown runs whatever happens.
+    """
+    from rov_hil.contract import keys  # noqa: PLC0415
+
+    try:
+        with StopOnSignal(node) as stop:
+            node.configure()
+            node.activate()
+            if start_on_stdin:
+                announce(name, vehicle_id=vehicle_id, key=keys.alive(vehicle_id, name), **info())
+                tb.epoch_ns = wait_for_start(start_timeout_s, cancelled=lambda: stop.signalled)
+            if duration <= 0:
+                until = None
+            elif start_on_stdin:
+                until = duration + linger_s
+            else:
+                until = tb.now() + duration
+            node.run(until=until)
+    except StartCancelled:
+        node.report.stop_reason = "stopped_before_start"
+    finally:
+        node.shutdown()
+
+
 def write_json(path: Path | None, obj: dict) -> None:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
