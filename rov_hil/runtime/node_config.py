@@ -348,15 +348,20 @@ def _in_process(root: Section) -> bool:
     return root.section("driver", required=False).boolean("in_process", False)
 
 
-def _driver_name(root: Section) -> str:
-    d = root.section("driver", required=False)
-    _keys(d, _DRIVER_KEYS)
-    name = d.string("name", "driver")
+def _node_name(root: Section, table: str, allowed: set[str], default: str) -> str:
+    """``[<table>] name``, checked as a liveliness-token segment, after the table's keys are checked."""
+    d = root.section(table, required=False)
+    _keys(d, allowed)
+    name = d.string("name", default)
     try:
         keys.alive("x", name)
     except ValueError as exc:
-        raise ConfigError(f"{root.label}: [driver] {exc}") from None
+        raise ConfigError(f"{root.label}: [{table}] {exc}") from None
     return name
+
+
+def _driver_name(root: Section) -> str:
+    return _node_name(root, "driver", _DRIVER_KEYS, "driver")
 
 
 def bus_table(root: Section) -> tuple[dict, str]:
@@ -432,13 +437,8 @@ def load_link_config(path: str | Path) -> LinkNodeConfig:
         names no operator config (nothing would answer the link's requests).
     """
     root = _root(path, _TABLES_CONTROL)
+    name = _node_name(root, "link", _LINK_KEYS, "link")
     d = root.section("link", required=False)
-    _keys(d, _LINK_KEYS)
-    name = d.string("name", "link")
-    try:
-        keys.alive("x", name)
-    except ValueError as exc:
-        raise ConfigError(f"{root.label}: [link] {exc}") from None
     c = root.section("control", required=False)
     operator = c.string("operator", "") if c.has("operator") else ""
     if not operator:
