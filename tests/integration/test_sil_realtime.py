@@ -67,10 +67,11 @@ def test_sil_realtime_short_run(tmp_path):
     sim = s["simulator"]
     dropped = sum(sum(r.values()) for r in sim["dropped_commands"].values())
     assert sim["commands_received"] + dropped >= loop["ticks"] - 5 and sim["esc_stops"] == []
-    # nothing malformed: what a host stall costs is counted (samples older than their bound, or
-    # pushed out of a full ring), no more
+    # nothing malformed: what a host stall costs is counted (samples older than their bound, pushed
+    # out of a full ring, or stamped more than the bound after a tick whose read the stall delayed),
+    # no more
     reasons = {r for by_reason in s["dropped_inputs"].values() for r in by_reason}
-    assert reasons <= {"stale", "overflow"} and s["flight_log_ticks"]["written"] == loop["ticks"]
+    assert reasons <= {"stale", "overflow", "future"} and s["flight_log_ticks"]["written"] == loop["ticks"]
     lat = s["latency"]["sensor_to_command"]
     assert lat["n"] == loop["ticks"] and 0.0 < lat["p50_s"] < 0.005
     # each tick started on the IMU sample due at its deadline or at the 1.5 ms bound, never later
