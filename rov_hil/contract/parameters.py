@@ -13,7 +13,6 @@ payloads (:func:`encode_table`, :func:`decode_table`), the answer of the control
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
@@ -92,17 +91,19 @@ class ParameterTable:
     def __init__(self, parameters: Iterable[TunableParameter]):
         self.entries = check_table(parameters)
         self._by_name = {p.name: p for p in self.entries}
-        self.refused = 0  # sets refused (unknown name, out of range, apply refused)
+        self.sets = 0  # set requests answered
+        self.refused = 0  # of them refused (unknown name, out of range, apply refused)
 
     def __len__(self) -> int:
         return len(self.entries)
 
-    def entry(self, p: TunableParameter, accepted: bool = True, reason: str = "") -> ParamValue:
-        return ParamValue(name=p.name, value=float(p.value), min=float(p.min), max=float(p.max),
+    def entry(self, p: TunableParameter, t: float = 0.0, accepted: bool = True, reason: str = "") -> ParamValue:
+        return ParamValue(t_sample=t, name=p.name, value=float(p.value), min=float(p.min), max=float(p.max),
                           accepted=int(accepted), reason=reason)
 
     def set(self, request: ParamSet, t: float) -> ParamValue:
         """Apply one request at ``t`` [s]; the answer carries the value in force and any refusal."""
+        self.sets += 1
         p = self._by_name.get(request.name)
         if p is None:
             self.refused += 1
@@ -110,7 +111,7 @@ class ParameterTable:
         reason = set_parameter(p, request.value)
         if reason is not None:
             self.refused += 1
-        return dataclasses.replace(self.entry(p, reason is None, reason or ""), t_sample=t)
+        return self.entry(p, t, reason is None, reason or "")
 
     def describe(self) -> list[ParamValue]:
         """Every entry with its value now, in table order."""

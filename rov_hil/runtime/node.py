@@ -158,7 +158,8 @@ class ControlNode(Lifecycle):
                  parameters: ParameterTable | None = None, on_update: Callable | None = None):
         self.core = core
         self.on_update = on_update
-        self.parameters = parameters
+        # without a table every set is refused, visibly; only a real table is served to the link
+        self.parameters = parameters if parameters is not None else ParameterTable(())
         self._queryable = None
         self.hardware = hardware
         self.clock = None
@@ -202,7 +203,7 @@ class ControlNode(Lifecycle):
         if self.session is not None:
             if self.stop_when_gone:
                 self._watcher = LivelinessWatcher(self.session, self.vehicle_id)
-            if self.parameters is not None:
+            if len(self.parameters):
                 self._queryable = self.session.declare_queryable(keys.control_parameters(self.vehicle_id),
                                                                  self._on_parameter_query)
             self._token = AliveToken(self.session, self.vehicle_id, self.name)
@@ -357,16 +358,7 @@ class ControlNode(Lifecycle):
 
     def _apply_parameters(self, t: float, inputs: Inputs) -> list:
         """Apply the tick's parameter sets (before its update); their answers for the link."""
-        if not inputs.param_sets:
-            return []
-        if self.parameters is None:  # nothing to tune: every set is refused, visibly
-            table = ParameterTable(())
-            answers = [table.set(r, t) for r in inputs.param_sets]
-        else:
-            answers = [self.parameters.set(r, t) for r in inputs.param_sets]
-        self.report.parameter_sets += len(answers)
-        self.report.parameter_refused += sum(1 for a in answers if not a.accepted)
-        return answers
+        return [self.parameters.set(r, t) for r in inputs.param_sets]
 
     def _for_link(self, t: float, out: TickOutput, answers: list) -> list:
         """What the operator link answers with: request verdicts, events, parameter answers."""
@@ -440,6 +432,7 @@ class ControlNode(Lifecycle):
         mailbox = getattr(self.hardware, "mailbox", None)
         r.dropped_inputs = mailbox.dropped() if mailbox is not None else {}
         r.thrusters_lost_reads = int(getattr(self.hardware, "thrusters_lost_reads", 0))
+        r.parameter_sets, r.parameter_refused = self.parameters.sets, self.parameters.refused
         r.counters = dataclasses.asdict(self.core.counters)
         if self.recorder is not None:
             failed = self._recorder_error
