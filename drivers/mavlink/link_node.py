@@ -187,12 +187,9 @@ class LinkNode(ServingNode):
         for p in poll.param_sets:
             self._put(out, p, t)
         got = self._mailbox.take(None)
-        results = got["results"]
-        if results:
-            self.link.acknowledge(t, [(r.source, r.request_seq, None if r.accepted else "refused") for r in results])
-            self.report.acknowledged += len(results)
-        else:
-            self.link.acknowledge(t, ())  # expires what the control node never answered
+        results = got["results"]  # acknowledged; also expires what the control node never answered
+        self.link.acknowledge(t, [(r.source, r.request_seq, None if r.accepted else "refused") for r in results])
+        self.report.acknowledged += len(results)
         self.link.parameter_answers(t, got["answers"])
         events = [e.text for e in got["events"]]
         self.report.events += len(events)

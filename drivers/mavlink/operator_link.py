@@ -511,8 +511,7 @@ class OperatorLink:
             self.stats["poll_limit"] += 1
         self._stream_params()
         self._expire(t)
-        sets, self._param_sets = self._param_sets, []
-        return PollResult(inputs, requests, setpoints[-1] if setpoints else None, self._gcs_hb_t, sets)
+        return PollResult(inputs, requests, setpoints[-1] if setpoints else None, self._gcs_hb_t, self._param_sets)
 
     def _parse(self, data: bytes) -> list:
         """Decode one chunk; count what is dropped. Datagrams never carry a packet over."""
@@ -856,7 +855,8 @@ class OperatorLink:
                 del self._param_pending[name]
                 self.stats["param_timeout"] += 1
                 self.send_statustext(f"PARAM_SET {name}: no answer from the control node", mavlink.MAV_SEVERITY_WARNING)
-                self._param_value(self._param_index[name])
+                if name in self._param_index:  # a newer table of the owner may lack it
+                    self._param_value(self._param_index[name])
 
     # --- telemetry ---------------------------------------------------------------------------
     def _clock(self, t: float) -> None:
