@@ -7,7 +7,7 @@ are plain data: the core never touches I/O.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from rov_hil.contract.messages import (
     ArmJoints,
@@ -68,7 +68,8 @@ INPUT_FIELDS: dict[type, str] = {
     OperatorInput: "operator_input", OperatorRequest: "operator_requests", Setpoint: "setpoint",
     ParamSet: "param_sets", SimTruth: "truth",
 }
-_LISTS = {"arm", "imu", "depth", "operator_input", "operator_requests", "param_sets"}
+#: the Inputs fields that collect every sample (the others keep the newest)
+LIST_FIELDS = frozenset(f.name for f in fields(Inputs) if f.default_factory is list)
 
 
 def add_payloads(inputs: Inputs, payloads) -> Inputs:
@@ -83,7 +84,7 @@ def add_payloads(inputs: Inputs, payloads) -> Inputs:
         name = INPUT_FIELDS.get(type(p))
         if name is None:
             raise TypeError(f"no Inputs field for {type(p).__name__}")
-        if name in _LISTS:
+        if name in LIST_FIELDS:
             getattr(inputs, name).append(p)
         else:
             setattr(inputs, name, p)

@@ -57,7 +57,7 @@ from rov_hil.contract.messages import (
     decode,
 )
 from rov_hil.errors import ContractError
-from rov_hil.runtime.inputs import INPUT_FIELDS, Inputs
+from rov_hil.runtime.inputs import INPUT_FIELDS, Inputs, add_payloads
 
 DROP_REASONS = (
     "malformed",
@@ -151,7 +151,6 @@ def check_payload(data: bytes | bytearray | memoryview, expected: type[Payload])
 _INPUT_FIELDS = {f.name: f for f in fields(Inputs) if f.name != "dropped"}
 #: channels whose arrival, not their content, fills an Inputs field: the time of the take
 _ARRIVAL_FIELDS = {"gcs_heartbeat": "gcs_heartbeat_t"}
-_INPUT_LISTS = {n for n, f in _INPUT_FIELDS.items() if f.default_factory is list}
 
 
 class Mailbox:
@@ -314,16 +313,14 @@ class Mailbox:
         """
         names = [n for n in self._slots if n in _INPUT_FIELDS or n in _ARRIVAL_FIELDS]
         got = self.take(t, names)
-        kw = {}
+        inputs = Inputs(dropped=self.take_dropped())
         for n, items in got.items():
             if n in _ARRIVAL_FIELDS:
                 if items:
-                    kw[_ARRIVAL_FIELDS[n]] = t
-            elif n in _INPUT_LISTS:
-                kw[n] = items
-            elif items:
-                kw[n] = items[-1]
-        return Inputs(**kw, dropped=self.take_dropped())
+                    setattr(inputs, _ARRIVAL_FIELDS[n], t)
+            else:
+                add_payloads(inputs, items)
+        return inputs
 
     def take_dropped(self) -> dict[str, int]:
         """Drops by reason since the previous call (all channels)."""

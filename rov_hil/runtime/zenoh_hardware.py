@@ -63,7 +63,7 @@ from rov_hil.contract.messages import (
     ThrusterStatus,
     neutral_command,
 )
-from rov_hil.runtime.inputs import Inputs
+from rov_hil.runtime.inputs import Inputs, add_payloads
 from rov_hil.runtime.liveliness import LivelinessWatcher
 from rov_hil.runtime.lockstep import LockstepFollower, LockstepLeader
 from rov_hil.runtime.mailbox import Channel, Mailbox, simulator_channels, vehicle_channels
@@ -215,10 +215,7 @@ class ZenohHardware:
         inputs = self.mailbox.take_inputs(t)
         if self.bus is not None:
             b = self.bus.read(t, dt)
-            inputs.arm += b.arm
-            inputs.imu += b.imu
-            inputs.depth += b.depth
-            inputs.thruster_status = b.thruster_status
+            add_payloads(inputs, (*b.arm, *b.imu, *b.depth, *(() if b.thruster_status is None else (b.thruster_status,))))
             for reason, n in b.dropped.items():
                 inputs.dropped[reason] = inputs.dropped.get(reason, 0) + n
         if self._watcher is not None and self._watcher.gone(self.thruster_node):
