@@ -354,7 +354,7 @@ class SilLauncher:
             # end), the flight recorder below them (a log flush never delays a tick)
             process_rt = {"process_fifo_priority": min(99, o.fifo_priority + 5),
                           **({"recorder_fifo_priority": o.fifo_priority - 10} if o.fifo_priority > 10 else {})}
-        bus_tables, sim_bus = self._bus_tables(port, runtime, process_rt)
+        bus_tables, sim_bus = self._bus_tables(runtime, process_rt)
         _write_toml(p.control_config, {
             "node": {**node, "name": "control"},
             "control": {"controller": o.controller, "adaptation_sign": o.adaptation_sign, "scenario": o.scenario,
@@ -372,7 +372,7 @@ class SilLauncher:
             "runtime": {**runtime, "process_cpus": control_cpus, **process_rt},
             **({"runtime.realtime": realtime} if realtime else {}),
             **bus_tables,
-            **self._link_table(port, runtime, process_rt),
+            **self._link_table(runtime),
         })
         sim_node = dict(node)
         if o.bus:  # the devices outlive the driver node, which outlives the control node (neutral last)
@@ -389,7 +389,7 @@ class SilLauncher:
             **({"runtime.realtime": realtime} if realtime else {}),
         })
 
-    def _bus_tables(self, port: int, runtime: dict, process_rt: dict) -> tuple[dict, dict]:
+    def _bus_tables(self, runtime: dict, process_rt: dict) -> tuple[dict, dict]:
         """``[bus]`` and ``[driver]`` of the control node's file and the ``[sim]`` bus keys (``--bus``).
 
         The driver's bus file is the simulated bus's (``sim_slcan_pty`` / ``sim_mavlink_udp``) with
@@ -399,7 +399,7 @@ class SilLauncher:
         if not o.bus:
             return {}, {}
         from rov_hil.config import load_bus_table  # noqa: PLC0415
-        from rov_hil.runtime.zenoh_session import free_loopback_port, loopback_endpoint  # noqa: PLC0415
+        from rov_hil.runtime.zenoh_session import free_loopback_port  # noqa: PLC0415
 
         name = o.bus_config or {"can": "sim_slcan_pty", "mavlink": "sim_mavlink_udp"}[o.bus]
         bus, label = load_bus_table(name)
@@ -415,23 +415,17 @@ class SilLauncher:
             sim = {"bus": "mavlink", "bus_port": udp}
         _, driver_cpus = process_cpus(o.pin)  # beside the simulator: the control loop keeps its CPU to itself
         driver = {"name": "driver", "in_process": o.one_process, "command_timeout_s": o.driver_command_timeout,
-                  "zenoh": {"listen": [loopback_endpoint(0)], "connect": [loopback_endpoint(port)],
-                            "multicast_scouting": False},
                   "runtime": {**runtime, "process_cpus": driver_cpus, **process_rt},
                   "outputs": {"summary": str(self.paths.driver_summary.resolve())}}
         return {"bus": bus, "driver": driver}, sim
 
-    def _link_table(self, port: int, runtime: dict, process_rt: dict) -> dict:
+    def _link_table(self, runtime: dict) -> dict:
         """``[link]`` of the control node's file with ``--gcs``: the operator-link node beside the simulator."""
         o = self.opts
         if not o.gcs:
             return {}
-        from rov_hil.runtime.zenoh_session import loopback_endpoint  # noqa: PLC0415
-
-        _, cpus = process_cpus(o.pin)
+        _, cpus = process_cpus(o.pin)  # [link.zenoh]: derived from the hub's listen endpoint (node_config)
         return {"link": {"name": "link", "url": o.gcs,
-                         "zenoh": {"listen": [loopback_endpoint(0)], "connect": [loopback_endpoint(port)],
-                                   "multicast_scouting": False},
                          "runtime": {**runtime, "process_cpus": cpus},
                          "outputs": {"summary": str(self.paths.link_summary.resolve())}}}
 
@@ -605,15 +599,12 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         "phase_s": opts.resolved_phase(),
         "trigger": cr.get("trigger") or None,
     }
-    if opts.bus and opts.one_process:
-        summary["transport"] = (f"zenoh: {len(run.children)} processes, tcp/127.0.0.1, multicast scouting off; "
-                                f"{opts.bus} bus driven by the control node itself (one-process vehicle)")
+    if opts.bus:
         summary["bus"] = opts.bus
-    elif opts.bus:
+        summary["transport"] += (f"; {opts.bus} bus driven by the control node itself (one-process vehicle)"
+                                 if opts.one_process else f"; {opts.bus} bus between the driver node and the simulated devices")
+    if opts.bus and not opts.one_process:
         drv = json.loads(p.driver_summary.read_text())
-        summary["transport"] = (f"zenoh: {len(run.children)} processes, tcp/127.0.0.1, multicast scouting off; {opts.bus} bus "
-                                f"between the driver node and the simulated devices")
-        summary["bus"] = opts.bus
         summary["driver"] = drv["report"]
         summary["thrusters_lost_reads"] = cr.get("thrusters_lost_reads", 0)
         summary["realtime_settings"]["driver"] = None
