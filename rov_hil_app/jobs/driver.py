@@ -14,11 +14,8 @@ SIGINT and SIGTERM stop it; its last bus write is a neutral command.
 
 from __future__ import annotations
 
-import sys
-import time
 
-from rov_hil.runtime.realtime import apply_process
-from rov_hil_app.jobs.run import TimeBase, serve_node, write_json
+from rov_hil_app.jobs.run import add_node_arguments, serve_node_process
 from rov_hil_app.report.text import ms
 
 LINGER_S = 1.0  # [s] launcher runs: serve the bus this long past the run's duration (neutral once control ends)
@@ -29,28 +26,18 @@ def cmd_driver(a) -> int:
     import drivers.factory as factory  # noqa: PLC0415
     from drivers.node import DriverNode  # noqa: PLC0415
     from rov_hil.runtime.node_config import load_driver_config  # noqa: PLC0415
-    from rov_hil.runtime.zenoh_session import open_session  # noqa: PLC0415
 
     cfg = load_driver_config(a.config)
-    process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)
-    if cfg.runtime.gil_switch_interval_s > 0:
-        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
-    duration = cfg.node.duration_s if a.duration is None else float(a.duration)
     driver = factory.make_thruster_bus(cfg.bus)
     vid, name = cfg.node.vehicle_id, cfg.node.name
-    tb = TimeBase()
-    t_wall0 = time.perf_counter()
-    with open_session(cfg.zenoh) as session:
-        node = DriverNode(driver, session, vid, name=name, control_node=cfg.control_node,
+
+    def make(session, now):
+        return DriverNode(driver, session, vid, name=name, control_node=cfg.control_node,
                           command_timeout=cfg.command_timeout_s, poll_period=cfg.poll_period_s,
-                          neutral_period=cfg.neutral_period_s, now=tb.now)
-        serve_node(node, name, vid, start_on_stdin=a.start_on_stdin, start_timeout_s=cfg.start_timeout_s,
-                   duration=duration, tb=tb, linger_s=LINGER_S, info=lambda: {"bus": cfg.bus.get("kind")})
-    report = node.finish_report()
-    write_json(cfg.summary_path, {"node": name, "config": cfg.label, "bus_config": cfg.bus_label,
-                                  "vehicle_id": vid, "bus": cfg.bus.get("kind"), "epoch_ns": tb.epoch_ns,
-                                  "wall_time_s": time.perf_counter() - t_wall0, "process": process_report.as_dict(),
-                                  "report": report.as_dict()})
+                          neutral_period=cfg.neutral_period_s, now=now)
+
+    report = serve_node_process(cfg, a, make, linger_s=LINGER_S, info=lambda node: {"bus": cfg.bus.get("kind")},
+                                summary=lambda: {"bus_config": cfg.bus_label, "bus": cfg.bus.get("kind")})
     age = report.command_age
     print(f"driver node {vid}/{name} ({cfg.bus.get('kind')}): stopped: {report.stop_reason}; commands "
           f"{report.commands_written} written, {report.neutral_written} neutral of its own; command age p99 "
@@ -61,8 +48,5 @@ def cmd_driver(a) -> int:
 def add_parser(subparsers) -> None:
     """``rov-hil driver --config FILE``."""
     p = subparsers.add_parser("driver", help="the bus driver node (DroneCAN or MAVLink I/O board) from a runtime file")
-    p.add_argument("--config", required=True, help="the vehicle's runtime file (its [bus] and [driver] tables)")
-    p.add_argument("--duration", type=float, default=None, help="[s] override node.duration_s (0 = until stopped)")
-    p.add_argument("--start-on-stdin", action="store_true",
-                   help="print 'ready {...}' when listening, then wait for 'start <epoch_ns>' on stdin (launchers)")
+    add_node_arguments(p)
     p.set_defaults(func=cmd_driver)

@@ -186,6 +186,33 @@ def serve_node(node, name: str, vehicle_id: str, *, start_on_stdin: bool, start_
         node.shutdown()
 
 
+def serve_node_process(cfg, a, make_node, *, linger_s: float, info=lambda node: {}, summary=dict):
+    """A serving node's process (``rov-hil driver``, ``rov-hil link``) from its config ``cfg``.
+
+    Applies the process's real-time settings, opens its Zenoh session, builds the node with
+    ``make_node(session, now)``, serves it (:func:`serve_node`) and writes its summary JSON (the
+    common fields, ``summary()`` and the node's report). Returns the report.
+    """
+    from rov_hil.runtime.zenoh_session import open_session  # noqa: PLC0415
+
+    process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)
+    if cfg.runtime.gil_switch_interval_s > 0:
+        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
+    duration = cfg.node.duration_s if a.duration is None else float(a.duration)
+    vid, name = cfg.node.vehicle_id, cfg.node.name
+    tb = TimeBase()
+    t_wall0 = time.perf_counter()
+    with open_session(cfg.zenoh) as session:
+        node = make_node(session, tb.now)
+        serve_node(node, name, vid, start_on_stdin=a.start_on_stdin, start_timeout_s=cfg.start_timeout_s,
+                   duration=duration, tb=tb, linger_s=linger_s, info=lambda: info(node))
+    report = node.finish_report()
+    write_json(cfg.summary_path, {"node": name, "config": cfg.label, "vehicle_id": vid, **summary(),
+                                  "epoch_ns": tb.epoch_ns, "wall_time_s": time.perf_counter() - t_wall0,
+                                  "process": process_report.as_dict(), "report": report.as_dict()})
+    return report
+
+
 def write_json(path: Path | None, obj: dict) -> None:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -440,7 +467,8 @@ def _write_trace(path: Path, frame: dict) -> None:
 
 
 # --- CLI registration -----------------------------------------------------------------------
-def _common(p) -> None:
+def add_node_arguments(p) -> None:
+    """``--config``, ``--duration``, ``--start-on-stdin``: every node process's command line."""
     p.add_argument("--config", required=True, help="node config file (config/runtime/*.toml)")
     p.add_argument("--duration", type=float, default=None, help="[s] override node.duration_s (0 = until stopped)")
     p.add_argument("--start-on-stdin", action="store_true",
@@ -450,12 +478,12 @@ def _common(p) -> None:
 def add_run_parser(subparsers) -> None:
     """``rov-hil run --config FILE``."""
     p = subparsers.add_parser("run", help="the vehicle-computer runtime: control node from a config file")
-    _common(p)
+    add_node_arguments(p)
     p.set_defaults(func=cmd_run)
 
 
 def add_firmware_sim_parser(subparsers) -> None:
     """``rov-hil firmware-sim --config FILE``."""
     p = subparsers.add_parser("firmware-sim", help="the simulated vehicle node from a config file")
-    _common(p)
+    add_node_arguments(p)
     p.set_defaults(func=cmd_firmware_sim)
