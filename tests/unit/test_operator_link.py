@@ -320,6 +320,26 @@ def test_remote_parameters_go_to_the_owner_and_come_back_as_its_answers(machine)
         link.close()
 
 
+def test_a_pending_set_whose_parameter_left_the_owners_new_table_times_out_quietly(machine):
+    from rov_hil.contract.parameters import ParameterTable
+
+    link = OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", ack_timeout_s=0.5), remote_parameters=True).open()
+    try:
+        link.set_parameters(ParameterTable(mode_parameters(machine)).describe())
+        g = Gcs(link.local_address)
+        g.tx.param_set_send(1, 1, b"PILOT_GAIN", 0.5, mavlink.MAV_PARAM_TYPE_REAL32)
+        settle()
+        assert [p.name for p in link.poll(1.0).param_sets] == ["PILOT_GAIN"]
+        link.set_parameters([p for p in ParameterTable(mode_parameters(machine)).describe() if p.name != "PILOT_GAIN"])
+        link.parameter_answers(2.0, [])  # the owner restarted without it: no answer, no crash
+        link.send_telemetry(2.0)
+        msgs = g.receive(until=lambda m: statustexts(m))
+        assert any("no answer" in t for t in statustexts(msgs)) and of(msgs, "PARAM_VALUE") == []
+        g.close()
+    finally:
+        link.close()
+
+
 def test_a_list_request_before_the_remote_table_is_served_when_the_table_arrives(machine):
     from rov_hil.contract.parameters import ParameterTable
 
