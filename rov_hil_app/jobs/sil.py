@@ -456,13 +456,13 @@ class SilLauncher:
         self.children["firmware_sim"] = Child(
             "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra,
             self.paths.log("firmware_sim"))
-        if one_process:  # once the simulator's bus exists (it announces itself only once the control node listens)
+        if self.opts.bus:  # once the simulator's bus exists: the driver (or the control node) opens it
             self._wait_for_bus(time.monotonic() + START_TIMEOUT)
-            self.children["control"] = Child("control", control, self.paths.log("control"))
-        elif self.opts.bus:  # after the simulator: it creates the bus the driver opens
-            self.children["firmware_sim"].wait_line("ready", time.monotonic() + START_TIMEOUT)
-            self.children["driver"] = Child("driver", base + ["driver", "--config", str(self.paths.control_config)]
-                                            + extra, self.paths.log("driver"))
+            if one_process:
+                self.children["control"] = Child("control", control, self.paths.log("control"))
+            else:
+                self.children["driver"] = Child("driver", base + ["driver", "--config", str(self.paths.control_config)]
+                                                + extra, self.paths.log("driver"))
         if self.opts.realtime:
             deadline = time.monotonic() + START_TIMEOUT
             for c in self.children.values():
@@ -472,7 +472,11 @@ class SilLauncher:
                 c.send(f"start {self.epoch_ns}")
 
     def _wait_for_bus(self, deadline: float) -> None:
-        """Until the simulated CAN bus's pty link exists (UDP needs no wait), bounded; the simulator must live."""
+        """Until the simulated CAN bus's pty link exists (UDP needs no wait), bounded; the simulator must live.
+
+        Not the simulator's ``ready`` line: it comes only once the control node listens, which the
+        one-process vehicle's control node cannot before it has opened the bus.
+        """
         sim = self.children["firmware_sim"]
         while self.opts.bus == "can" and not self.paths.can_link.exists():
             if time.monotonic() > deadline or sim.proc.poll() is not None:
