@@ -21,6 +21,19 @@ any command ever came — the node writes neutral, disarmed commands itself ever
 so the ESCs stop now instead of at their own timeout and stay stopped. Stopping the node
 (``deactivate``) writes one neutral command last.
 
+Lockstep (loop tests against the simulated bus, ``lockstep_period``). The simulator closes each
+tick's frames with its bus time master's sync (DroneCAN ``GlobalTimeSync``, MAVLink ``SYSTEM_TIME``),
+which the driver reports as a :class:`~rov_hil.contract.messages.SimClock`. The node then runs on
+simulated time: it reads the bus at ``t_k`` of the tick it expects (``t_k = k·T``, as
+:class:`~rov_hil.runtime.clock.LockstepClock` computes it), publishes what it decoded, and on the
+sync of tick ``k`` publishes ``sim/clock`` tick ``k`` after them (after everything the read that took
+the sync returned: the thruster status comes at the end of a read), from the same session — the
+lockstep protocol of :mod:`rov_hil.runtime.lockstep`, so the control node has the tick's samples
+when it sees the tick. Every command goes to the bus, in order, at the time of the tick being
+answered; the one numbered ``k`` answers tick ``k``. Time waits for the control node, so commands
+cannot go stale: the node writes neutral on its own only when the control node is gone, and then
+stops. Outside lockstep a sync is counted and dropped.
+
 Lifecycle as the control node's: ``configure`` (bus open, subscriber and publishers declared, then
 the liveliness token ``rov/<id>/alive/<name>``) → ``activate`` → ``run`` → ``deactivate`` →
 ``shutdown``.
@@ -37,9 +50,12 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from rov_hil.contract import keys
-from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus, neutral_command
+from rov_hil.contract.messages import (ArmJoints, DepthSample, ImuSample, SimClock, ThrusterCommand, ThrusterStatus,
+                                      neutral_command)
+from rov_hil.runtime.clock import LockstepClock
 from rov_hil.runtime.lifecycle import ServingNode, close_all
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
+from rov_hil.runtime.lockstep import LockstepTimeout
 from rov_hil.runtime.loop_stats import LatencyStats
 from rov_hil.runtime.mailbox import Mailbox, simulator_channels
 from rov_hil.runtime.zenoh_session import Outbox
@@ -59,9 +75,13 @@ class DriverReport:
     neutral_written: int = 0  # neutral commands the node wrote on its own (no fresh command)
     published: dict = field(default_factory=dict)  # payload type → count
     neutral_events: list = field(default_factory=list)  # [(t, reason)] when the node took over with neutral
-    command_age: dict = field(default_factory=dict)  # [s] command t_publish → written to the bus
+    command_age: dict = field(default_factory=dict)  # [s] command t_publish → written to the bus (lockstep:
+    #                                                   sim/clock published → its answer written, wall time)
     bus_drops: dict = field(default_factory=dict)
     dropped_commands: dict = field(default_factory=dict)
+    ticks: int = 0  # lockstep: sim/clock ticks published
+    tick_gaps: int = 0  # lockstep: syncs that were not the tick expected (or no tick at all)
+    syncs_ignored: int = 0  # bus time syncs outside lockstep (not published)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -89,11 +109,16 @@ class DriverNode(ServingNode):
     now : callable
         ``now() -> float`` [s], the node's time base (``time.monotonic`` on a vehicle).
     n_thrusters : int
+    lockstep_period : float, optional
+        [s] run in lockstep with the simulated bus (module docstring); None = real time.
+    start_timeout : float
+        [s] lockstep: bound of the wait for the control node's clock subscriber.
     """
 
     def __init__(self, driver, session, vehicle_id: str, *, name: str = "driver", control_node: str = "control",
                  command_timeout: float = 0.1, poll_period: float = 0.002, neutral_period: float = 0.02,
-                 now: Callable[[], float] = time.monotonic, n_thrusters: int = 8):
+                 now: Callable[[], float] = time.monotonic, n_thrusters: int = 8,
+                 lockstep_period: float | None = None, start_timeout: float = 60.0):
         for label, v in (("command_timeout", command_timeout), ("poll_period", poll_period),
                          ("neutral_period", neutral_period)):
             if not v > 0:
@@ -123,6 +148,11 @@ class DriverNode(ServingNode):
         self._t_neutral = -math.inf  # [s] when the node last wrote neutral on its own
         self._neutral_reason = ""  # why the node is writing neutral now ("" = it is not)
         self._published = {tp.__name__: 0 for tp in PUBLISHED}
+        self.lockstep = LockstepClock(lockstep_period) if lockstep_period is not None else None
+        self.start_timeout = float(start_timeout)
+        self._tick = 0  # lockstep: the tick whose frames are being read
+        self._answering: int | None = None  # lockstep: the tick published on sim/clock, its command awaited
+        self._clock_wall = 0.0  # [s] lockstep: monotonic time the clock of the awaited tick was published
 
     # --- lifecycle ---------------------------------------------------------------------------
     def on_configure(self) -> None:
@@ -132,7 +162,9 @@ class DriverNode(ServingNode):
             self._commands = Mailbox(simulator_channels(self.vehicle_id))
             self._subscriber = self.session.declare_subscriber(keys.key_for(ThrusterCommand, self.vehicle_id),
                                                                self._on_command)
-            self._outbox = Outbox(self.session, self.vehicle_id, PUBLISHED)
+            lockstep = self.lockstep is not None
+            self._outbox = Outbox(self.session, self.vehicle_id, PUBLISHED + ((SimClock,) if lockstep else ()),
+                                  block=lockstep)
             self._watcher = LivelinessWatcher(self.session, self.vehicle_id)
             self._token = AliveToken(self.session, self.vehicle_id, self.name)
         except BaseException:
@@ -151,11 +183,20 @@ class DriverNode(ServingNode):
             pass  # the pipe is full: the loop is awake already
 
     def on_activate(self) -> None:
+        """Start commanding; in lockstep first wait until the control node listens to ``sim/clock``.
+
+        Raises
+        ------
+        LockstepTimeout
+            Lockstep, and no control node subscribed within ``start_timeout``.
+        """
         self.driver.activate()
+        if self.lockstep is not None and not self._outbox.publisher(SimClock).wait_matched(self.start_timeout):
+            raise LockstepTimeout(f"no control node on sim/clock within {self.start_timeout} s")
 
     def on_deactivate(self) -> None:
         """Write one neutral command last and stop writing."""
-        t = self.now()
+        t = self.now() if self.lockstep is None else self.lockstep.time_of(self._tick)
         self.driver.write(t, neutral_command(t, self.n))
         self.report.neutral_written += 1
         self.driver.deactivate(t)
@@ -176,17 +217,26 @@ class DriverNode(ServingNode):
         close_all(self, "_token", "_watcher", "_outbox", "_commands")
 
     # --- the loop: ServingNode.run calls step() until stopped ---------------------------------
-    def step(self) -> None:
-        """One pass: wait for bus data or a command (bounded), read and publish the bus, write the bus."""
+    def _wait(self) -> None:
         ready, _, _ = select.select(self._fds, [], [], self.poll_period)
         if self._wake_r in ready:
             try:
                 os.read(self._wake_r, 4096)
             except BlockingIOError:
                 pass
+
+    def step(self) -> None:
+        """One pass: wait for bus data or a command (bounded), read and publish the bus, write the bus."""
+        if self.lockstep is not None:
+            self._step_lockstep()
+            return
+        self._wait()
         t = self.now()
         out = self._outbox
         for p in self.driver.read(t):
+            if isinstance(p, SimClock):
+                self.report.syncs_ignored += 1
+                continue
             out.put(p, t_publish=self.now())
             self._published[type(p).__name__] += 1
         commands = self._commands.take_channel("command")
@@ -207,6 +257,47 @@ class DriverNode(ServingNode):
                 self.report.neutral_written += 1
                 self._t_neutral = t
         self._neutral_reason = reason
+
+    def _step_lockstep(self) -> None:
+        """One lockstep pass (module docstring): the bus at the expected tick's time, the clock after
+        the tick's frames, the answer to the bus."""
+        self._wait()
+        clock, out = self.lockstep, self._outbox
+        t = clock.time_of(self._tick)
+        sync = None
+        for p in self.driver.read(t):  # the sync last: the driver reports the thruster status after it
+            if isinstance(p, SimClock):
+                sync = p
+                continue
+            out.put(p, t_publish=t)
+            self._published[type(p).__name__] += 1
+        if sync is not None and not (math.isfinite(sync.t_sample) and sync.t_sample >= 0.0):
+            self.report.tick_gaps += 1  # a sync no tick can have: counted, not followed
+            sync = None
+        if sync is not None:
+            k = int(round(sync.t_sample / clock.period))
+            if k != self._tick:
+                self.report.tick_gaps += 1
+                self._tick = k
+            t = clock.time_of(k)
+            out.put(SimClock(t_sample=t, tick=k), t_publish=t, seq=k)
+            self._clock_wall = time.monotonic()
+            self.report.ticks += 1
+            self._answering = k
+        self.report.loops += 1
+        for cmd in self._commands.take_channel("command"):  # every one: time waits, none is stale
+            self.report.commands_received += 1
+            self.driver.write(t, cmd)
+            self.report.commands_written += 1
+            if self._answering is not None and cmd.seq == self._answering & 0xFFFFFFFF:
+                self.command_age.add(time.monotonic() - self._clock_wall)
+                self._tick, self._answering = self._answering + 1, None
+        if self._watcher.gone(self.control_node):
+            self.driver.write(t, neutral_command(t, self.n))
+            self.report.neutral_written += 1
+            if len(self.report.neutral_events) < _MAX_EVENTS:
+                self.report.neutral_events.append((float(t), "control_gone"))
+            self.request_stop("control_gone")
 
     def _stale(self, t: float) -> str:
         """Why the node must write neutral itself at ``t`` ("" = the control node's command stands)."""

@@ -151,6 +151,7 @@ class SimulatorReport:
     catchup_steps: int = 0  # real time: plant periods integrated after a late tick
     time_jumps: int = 0  # real time: late ticks beyond max_catchup (plant time then lags)
     trace_rows_lost: int = 0
+    devices: dict = field(default_factory=dict)  # a bus link's device counters (firmware_sim.bus_link)
 
 
 class SimulatorNode(Lifecycle):
@@ -362,4 +363,6 @@ class SimulatorNode(Lifecycle):
                             "max_s": float(a.max())}
         r.esc_stops = list(self.esc.stops)
         r.trace_rows_lost = self.trace.lost
+        devices = getattr(self.link, "report", None)
+        r.devices = devices() if devices is not None else {}
         return r

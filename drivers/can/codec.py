@@ -12,6 +12,7 @@ message                                    DTID   payload
 uavcan.equipment.esc.RawCommand            1030   int14[<=20] cmd (tail array, no length)
 uavcan.equipment.esc.Status                1034   14 bytes, a 3-frame transfer
 uavcan.protocol.NodeStatus                 341    7 bytes, single frame
+uavcan.protocol.GlobalTimeSync             4      7 bytes, single frame
 uavcan.equipment.ahrs.RawIMU               1003   47 bytes + covariance, 7 frames
 uavcan.equipment.air_data.StaticPressure   1028   6 bytes, single frame
 rovhil.ArmJointCounts (vendor, dsdl/)      20640  19 bytes for six joints, 3 frames
@@ -35,6 +36,7 @@ __all__ = [
     "RawCommand",
     "EscStatus",
     "NodeStatus",
+    "GlobalTimeSync",
     "RawImu",
     "StaticPressure",
     "ArmJointCounts",
@@ -166,6 +168,32 @@ class NodeStatus(Message):
         return cls(r.uint(32), r.uint(2), r.uint(3), r.uint(3), r.uint(16))
 
 
+@dataclass(frozen=True)
+class GlobalTimeSync(Message):
+    """``uavcan.protocol.GlobalTimeSync``: the time master's clock, broadcast at highest priority.
+
+    In the spec the field holds the master's time at its *previous* sync transmission. The
+    simulated bus's master puts the simulated time of the tick whose frames it closes, and a
+    lockstep driver node takes the tick from it (:mod:`drivers.node`).
+    """
+
+    DTID: ClassVar[int] = 4
+    NAME: ClassVar[str] = "uavcan.protocol.GlobalTimeSync"
+    SIGNATURE: ClassVar[int] = 0x20271116A793C2DB
+    MAX_BITS: ClassVar[int] = 56
+
+    previous_transmission_timestamp_usec: int = 0  # [µs] truncated to 56 bits, as uavcan.Timestamp
+
+    def encode(self) -> bytes:
+        w = BitWriter()
+        w.uint(self.previous_transmission_timestamp_usec, 56)
+        return w.to_bytes()
+
+    @classmethod
+    def decode(cls, payload: bytes) -> "GlobalTimeSync":
+        return cls(BitReader(payload).uint(56))
+
+
 def _vec(n: int):
     return field(default_factory=lambda: (0.0,) * n)
 
@@ -283,5 +311,5 @@ class ArmJointCounts(Message):
 
 #: DTID → message type, for the receiver's dispatch.
 MESSAGES: dict[int, type[Message]] = {
-    m.DTID: m for m in (RawCommand, EscStatus, NodeStatus, RawImu, StaticPressure, ArmJointCounts)
+    m.DTID: m for m in (RawCommand, EscStatus, NodeStatus, GlobalTimeSync, RawImu, StaticPressure, ArmJointCounts)
 }

@@ -4,7 +4,8 @@ Output of :meth:`DroneCanDriver.read`: the contract payloads :class:`~rov_hil.co
 (from the vendor message ``rovhil.ArmJointCounts``), :class:`~rov_hil.contract.messages.ImuSample`
 (``ahrs.RawIMU``), :class:`~rov_hil.contract.messages.DepthSample` (``air_data.StaticPressure``) and
 :class:`~rov_hil.contract.messages.ThrusterStatus` (``esc.Status`` + ``NodeStatus`` → telemetry and
-``healthy_mask``). Input of :meth:`DroneCanDriver.write`: a
+``healthy_mask``) and :class:`~rov_hil.contract.messages.SimClock` (``GlobalTimeSync`` from the bus's
+time master: ``t_sample`` is its time; what to do with it is the node's choice). Input of :meth:`DroneCanDriver.write`: a
 :class:`~rov_hil.contract.messages.ThrusterCommand`, sent as one ``esc.RawCommand`` transfer
 (int14 per thruster in thruster order, through
 :func:`rov_hil.allocation.thruster_map.normalized_to_int14`; all zeros when disarmed).
@@ -41,12 +42,14 @@ from drivers.failures import BusUnavailable, DropCounter
 from drivers.can import can_id as canid
 from drivers.can.bits import DecodeError, is_finite
 from drivers.can.candump import CandumpLogger
-from drivers.can.codec import ArmJointCounts, EscStatus, Message, NodeStatus, RawCommand, RawImu, StaticPressure
+from drivers.can.codec import (ArmJointCounts, EscStatus, GlobalTimeSync, Message, NodeStatus, RawCommand, RawImu,
+                               StaticPressure)
 from drivers.can.config import CanBusConfig
 from drivers.can.esc_health import EscHealth
 from drivers.can.transfer import Reassembler, segment
 from rov_hil.allocation.thruster_map import normalized_to_int14
-from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, Payload, ThrusterCommand, ThrusterStatus
+from rov_hil.contract.messages import (ArmJoints, DepthSample, ImuSample, Payload, SimClock, ThrusterCommand,
+                                      ThrusterStatus)
 from rov_hil.runtime.lifecycle import ACTIVE, INACTIVE, Lifecycle
 
 N_THRUSTERS = ThrusterStatus.FIELDS[1][2]  # 8: the contract's thruster count
@@ -108,6 +111,7 @@ class DroneCanDriver(Lifecycle):
             RawCommand.DTID: (RawCommand, self._on_foreign_command),
             EscStatus.DTID: (EscStatus, self._on_esc_status),
             NodeStatus.DTID: (NodeStatus, self._on_node_status),
+            GlobalTimeSync.DTID: (GlobalTimeSync, self._on_time_sync),
             RawImu.DTID: (RawImu, self._on_raw_imu),
             StaticPressure.DTID: (StaticPressure, self._on_static_pressure),
             ArmJointCounts.DTID: (ArmJointCounts, self._on_arm_counts),
@@ -299,6 +303,11 @@ class DroneCanDriver(Lifecycle):
 
     def _on_node_status(self, t: float, source: int, msg: NodeStatus) -> None:
         self._health.on_node_status(t, source, msg)
+
+    def _on_time_sync(self, t: float, source: int, msg: GlobalTimeSync) -> None:
+        seq = self._seq.get(SimClock, 0)
+        self._seq[SimClock] = seq + 1
+        self._pending.append(SimClock(seq=seq, t_sample=msg.previous_transmission_timestamp_usec * 1e-6, t_publish=t))
 
     def _foreign(self, source: int, expected: int) -> bool:
         """Whether a sensor message comes from a node other than the configured one (counted)."""

@@ -46,6 +46,8 @@ def to_reference(msg: codec.Message) -> Any:
     if isinstance(msg, codec.NodeStatus):
         return t(uptime_sec=msg.uptime_sec, health=msg.health, mode=msg.mode, sub_mode=msg.sub_mode,
                  vendor_specific_status_code=msg.vendor_specific_status_code)
+    if isinstance(msg, codec.GlobalTimeSync):
+        return t(previous_transmission_timestamp_usec=msg.previous_transmission_timestamp_usec)
     if isinstance(msg, codec.RawImu):
         return t(timestamp=data_type("uavcan.Timestamp")(usec=msg.timestamp_usec), integration_interval=msg.integration_interval,
                  rate_gyro_latest=list(msg.rate_gyro_latest), rate_gyro_integral=list(msg.rate_gyro_integral),
@@ -69,6 +71,8 @@ def from_reference(obj: Any) -> codec.Message:
                                obj.power_rating_pct, obj.esc_index)
     if name == codec.NodeStatus.NAME:
         return codec.NodeStatus(obj.uptime_sec, obj.health, obj.mode, obj.sub_mode, obj.vendor_specific_status_code)
+    if name == codec.GlobalTimeSync.NAME:
+        return codec.GlobalTimeSync(obj.previous_transmission_timestamp_usec)
     if name == codec.RawImu.NAME:
         return codec.RawImu(obj.timestamp.usec, obj.integration_interval, tuple(obj.rate_gyro_latest),
                             tuple(obj.rate_gyro_integral), tuple(obj.accelerometer_latest),

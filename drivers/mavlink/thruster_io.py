@@ -13,7 +13,8 @@ Disarmed sends neutral (0 / 1500 µs) every tick. ``SERVO_OUTPUT_RAW`` from the 
 :attr:`MavlinkThrusterIO.feedback` and into :class:`~rov_hil.contract.messages.ThrusterStatus`: bit i
 of ``healthy_mask`` is set while the board's output report is younger than ``feedback_timeout_s`` and
 thruster i's output is enabled (non-zero pulse). The board measures no rpm, current or temperature:
-those fields are 0.
+those fields are 0. ``SYSTEM_TIME`` from the board becomes a :class:`~rov_hil.contract.messages.SimClock`
+(``t_sample`` = its ``time_unix_usec``); what to do with it is the node's choice.
 
 Same lifecycle as every driver (``configure / activate / read(t) / write(t, cmd) / deactivate /
 shutdown``, see :mod:`drivers`); nothing blocks. Links: ``udpout:HOST:PORT`` (send to the board,
@@ -49,7 +50,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from drivers.failures import BusUnavailable, DropCounter
 from rov_hil.allocation.thruster_map import normalized_to_pwm, pwm_to_normalized
 from rov_hil.config import Section
-from rov_hil.contract.messages import Payload, ThrusterCommand, ThrusterStatus
+from rov_hil.contract.messages import Payload, SimClock, ThrusterCommand, ThrusterStatus
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.lifecycle import ACTIVE, INACTIVE, Lifecycle
 
@@ -348,6 +349,7 @@ class MavlinkThrusterIO(Lifecycle):
         self._tx = mavlink.MAVLink(_Sender(self), srcSystem=config.system_id, srcComponent=config.component_id)
         self._framer = MavlinkFramer(mavlink.MAVLink(None), self.drops)
         self._seq = 0
+        self._syncs = 0  # SYSTEM_TIME messages taken
         self._t_seen = 0.0
         self._t_heartbeat = -math.inf
         self._t_status = -math.inf
@@ -461,6 +463,9 @@ class MavlinkThrusterIO(Lifecycle):
             self._on_servo_output(t, msg)
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             self.board_heartbeat_t = t
+        elif mid == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+            self._syncs += 1
+            self._pending.append(SimClock(seq=self._syncs - 1, t_sample=msg.time_unix_usec * 1e-6, t_publish=t))
 
     def _on_servo_output(self, t: float, msg) -> None:
         port = int(msg.port)

@@ -37,12 +37,13 @@ from pathlib import Path
 import numpy as np
 
 from drivers.can.candump import CandumpLogger
-from drivers.can.codec import RawCommand
+from drivers.can import can_id as canid
+from drivers.can.codec import GlobalTimeSync, RawCommand
 from drivers.failures import DropCounter
 from firmware_sim.bus.python_can_adapter import PythonCanAdapter
 from firmware_sim.bus.slcan_adapter import SlcanAdapter
 from firmware_sim.devices.arm_encoder import SimArmEncoder
-from firmware_sim.devices.dronecan_node import Frame, make_codec
+from firmware_sim.devices.dronecan_node import Frame, SimNode, make_codec
 from firmware_sim.devices.esc import SimEsc
 from firmware_sim.devices.imu_node import SimImuNode
 from firmware_sim.devices.pressure_node import SimPressureNode
@@ -52,6 +53,7 @@ ESC_NODE_BASE = 20  # ESC i has node id 20 + i
 ARM_NODE_ID = 30
 IMU_NODE_ID = 31
 PRESSURE_NODE_ID = 32
+TIME_MASTER_NODE_ID = 125  # the simulator's clock on the bus (lockstep runs)
 
 
 class SimulatedCanVehicle:
@@ -91,6 +93,7 @@ class SimulatedCanVehicle:
                                         surface_pressure_pa=surface_pressure_pa,
                                         water_density_kg_m3=water_density_kg_m3, gravity_m_s2=gravity_m_s2)
         self.nodes = [*self.escs, self.arm, self.imu, self.pressure]
+        self.time_master = SimNode(node_id=TIME_MASTER_NODE_ID, codec=self.codec)  # sends only when asked
         self.logger = CandumpLogger(can_log) if can_log else None
         self.commands_received = 0
         self.frames_from_host = 0
@@ -166,6 +169,12 @@ class SimulatedCanVehicle:
             else:
                 self.drops.drop("not_a_bus_sensor")
         self._send(t, out)
+
+    def publish_time_sync(self, t: float) -> None:
+        """Send ``GlobalTimeSync`` with time ``t`` [s] from the time master: in lockstep it closes the
+        frames of the tick at ``t`` (:mod:`drivers.node`)."""
+        msg = GlobalTimeSync(previous_transmission_timestamp_usec=int(round(t * 1e6)))
+        self._send(t, self.time_master.emit(msg, canid.PRIORITY_HIGHEST))
 
     def inject(self, t: float, frames: Iterable[Frame]) -> None:
         """Put raw frames ``(can_id, data)`` on the bus toward the host (fault injection, fuzzing)."""

@@ -89,6 +89,10 @@ class PtyLink:
         self._out += data
         self.flush()
 
+    def fileno(self) -> int:
+        """The master side: readable when the driver wrote."""
+        return self._master
+
     def flush(self) -> None:
         """Push queued output into the terminal (non-blocking)."""
         while self._out:

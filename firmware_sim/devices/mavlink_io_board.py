@@ -113,6 +113,12 @@ class MavlinkIoBoard:
             self._tx.servo_output_raw_send(int(t * 1e6) & 0xFFFFFFFF, 0, *raw)
         return self.commands_received - before
 
+    def publish_time_sync(self, t: float) -> None:
+        """Send ``SYSTEM_TIME`` with ``time_unix_usec`` = ``t`` [s] in µs (the simulation's epoch is 0):
+        in lockstep it closes the board's messages of the tick at ``t`` (:mod:`drivers.node`)."""
+        self._file.enabled = self.powered
+        self._tx.system_time_send(int(round(t * 1e6)), int(round(t * 1e3)) & 0xFFFFFFFF)
+
     def pwm(self, t: float | None = None) -> np.ndarray:
         """Pulse width [µs] of each thruster output at ``t`` (neutral when off or timed out)."""
         t = self._t if t is None else t

@@ -95,8 +95,10 @@ class ServingNode(Lifecycle):
     (with ``stop_reason``) and ``finish_report()``.
     """
 
-    def request_stop(self) -> None:
-        """Ask :meth:`run` to return after the current pass (safe from signal handlers and threads)."""
+    def request_stop(self, reason: str = "stop_requested") -> None:
+        """Ask :meth:`run` to return after the current pass (safe from signal handlers and threads);
+        ``reason`` becomes the report's ``stop_reason`` (the first one given wins)."""
+        self.__dict__.setdefault("_stop_reason", reason)
         self._stop_requested().set()
 
     def _stop_requested(self) -> threading.Event:
@@ -107,13 +109,13 @@ class ServingNode(Lifecycle):
         if self.state != ACTIVE:
             raise LifecycleError(f"run() in state {self.state}")
         stop = self._stop_requested()
-        reason = "stop_requested"
+        reason = None
         while not stop.is_set():
             if until is not None and self.now() >= until:
                 reason = "duration"
                 break
             self.step()
-        self.report.stop_reason = reason
+        self.report.stop_reason = reason or self.__dict__.get("_stop_reason", "stop_requested")
         return self.finish_report()
 
 

@@ -25,6 +25,13 @@ a timeout, for the one it needs. Lockstep keys use blocking congestion control, 
 on a full queue. Start: the simulator waits until its clock publisher has a matching subscriber
 (:meth:`LockstepLeader.wait_ready`) before publishing tick 0, so no tick is published into the void.
 
+On a simulated bus (``rov-hil sil --bus``) the bus carries the tick: the simulator ends the tick's
+frames with its time master's sync, and the driver node publishes ``sim/clock`` after the samples it
+decoded from them, from its own session (:mod:`drivers.node`, :mod:`firmware_sim.bus_link`). The
+simulator's own Zenoh samples of the tick (``sim/truth``, last) come from another session, so the
+follower is given that channel too (``after``) and returns tick ``k`` only once its sample of
+``t_k`` has arrived. With one publisher of both (the Zenoh simulator) it is already there.
+
 Timeouts raise :class:`LockstepTimeout` (a :class:`TimeoutError`); what to do then (stop the run,
 zero the thrusters) is the node's policy. The simulator takes ``t_k`` from a
 :class:`rov_hil.runtime.clock.LockstepClock` (``t0 + k·T``, as the in-process loop does) and the
@@ -61,11 +68,18 @@ class LockstepFollower:
         [s] default bound of :meth:`wait`.
     channel : str
         Name of the clock channel in the mailbox.
+    after : str, optional
+        A channel whose sample stamped ``t_k`` must have arrived too before tick ``k`` is returned
+        (module docstring).
     """
 
-    def __init__(self, mailbox: Mailbox, period: float, *, timeout: float = 5.0, channel: str = "clock"):
+    def __init__(self, mailbox: Mailbox, period: float, *, timeout: float = 5.0, channel: str = "clock",
+                 after: str | None = None):
         if channel not in mailbox.channels or mailbox.channels[channel].payload is not SimClock:
             raise ValueError(f"mailbox has no SimClock channel {channel!r}")
+        if after is not None and after not in mailbox.channels:
+            raise ValueError(f"mailbox has no channel {after!r}")
+        self._after = after
         if not period > 0:
             raise ValueError(f"period {period!r} must be > 0 s")
         self._mailbox = mailbox
@@ -94,6 +108,11 @@ class LockstepFollower:
         msg = self._queue.pop(0)
         if self.current is not None and msg.tick != self.current.index + 1:
             self.gaps += 1
+        if self._after is not None:
+            bound = self.timeout if timeout is None else timeout
+            if self._mailbox.wait_due(self._after, msg.t_sample, time.monotonic_ns() + int(bound * 1e9)) is None:
+                self._queue.insert(0, msg)
+                raise LockstepTimeout(f"no {self._after} sample of tick {msg.tick} within {bound} s")
         self.current = Tick(int(msg.tick), float(msg.t_sample), self.period)
         return self.current
 

@@ -77,6 +77,7 @@ class NodeReport:
     sensor_to_command: dict = field(default_factory=dict)
     tick_busy: dict = field(default_factory=dict)  # [s] the loop thread's whole work per tick
     health_transitions: list = field(default_factory=list)  # [(t, health)] when the estimate's health changed
+    thruster_health: list = field(default_factory=list)  # [(t, healthy_mask)] when the thruster status changed
     neutral_while_armed: int = 0  # ticks the core refused to command thrust while armed
     ticks_without_new_truth: int = 0  # ticks at which no new sim/truth had arrived (after the first one)
     dropped_inputs: dict = field(default_factory=dict)  # channel → reason → count
@@ -190,6 +191,7 @@ class ControlNode(Lifecycle):
         self._token: AliveToken | None = None
         self._watcher: LivelinessWatcher | None = None
         self._last_health: int | None = None
+        self._last_mask: int | None = None  # the newest thruster status's healthy_mask
         self._realtime_report: RealtimeReport | None = None
         self._overruns = 0  # the clock's overrun count at the previous tick
         self._streak = 0  # consecutive ticks that came late
@@ -326,7 +328,7 @@ class ControlNode(Lifecycle):
             self.on_update(tick, inputs, out)
         hw.write(tick.t, tick.dt, out.command)
         compute = self.wall() - w0
-        self._note_inputs(inputs)
+        self._note_inputs(tick.t, inputs)
         if self.stamp is not None and self._newest_publish is not None:
             self.latency.add(self.stamp() - self._newest_publish)
         sample = self.stats.record(tick, compute)
@@ -384,8 +386,14 @@ class ControlNode(Lifecycle):
             self._recorder_error = (float(t), str(exc))
             self._recorder_lost += 1
 
-    def _note_inputs(self, inputs: Inputs) -> None:
-        """Keep the newest truth and the newest sensor publication time seen so far."""
+    def _note_inputs(self, t: float, inputs: Inputs) -> None:
+        """Keep the newest truth and the newest sensor publication time seen so far; note thruster
+        health changes."""
+        st = inputs.thruster_status
+        if st is not None and int(st.healthy_mask) != self._last_mask:
+            self._last_mask = int(st.healthy_mask)
+            if len(self.report.thruster_health) < _MAX_TRANSITIONS:
+                self.report.thruster_health.append((float(t), self._last_mask))
         if inputs.truth is not None:
             self._truth = inputs.truth
         else:

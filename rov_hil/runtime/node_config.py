@@ -24,7 +24,10 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     ``bus`` (``""``: the samples on the contract keys; ``can``: the simulated DroneCAN devices on an
     emulated slcan adapter whose pty is linked at ``bus_link``; ``mavlink``: the simulated I/O board
     on UDP ``127.0.0.1:bus_port``, the sensors on their keys), ``can_log`` (candump log of the
-    simulated CAN bus, ``""`` = none).
+    simulated CAN bus, ``""`` = none). ``[sim.faults]`` (with a bus): ``power_off`` (``[[index,
+    t_s], ...]``: that ESC, or the I/O board, loses power at simulated time ``t_s``),
+    ``fuzz_frames``, ``fuzz_per_tick``, ``fuzz_start_s``, ``fuzz_seed`` (CAN: random and mutated
+    frames injected beside the devices').
 ``[clock]``
     ``mode`` (``lockstep`` or ``wall``), ``phase_s`` (wall: tick this long after the period grid),
     ``trigger`` (control node, wall: start each tick when its sample on this channel has arrived,
@@ -75,6 +78,7 @@ Relative paths are taken relative to the working directory of the process.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -243,6 +247,8 @@ class DriverNodeConfig:
     neutral_period_s: float = 0.02  # [s]
     start_timeout_s: float = 60.0  # [s]
     summary_path: Path | None = None
+    lockstep: bool = False  # [clock] mode = "lockstep": the bus's time syncs pace the run (loop tests)
+    rate_hz: float | None = None  # [Hz] control.rate_hz; None = the vehicle's (the lockstep period)
 
 
 @dataclass(frozen=True)
@@ -283,6 +289,33 @@ class SimulatorNodeConfig:
     can_log: Path | None = None
     trace_path: Path | None = None
     summary_path: Path | None = None
+    faults: dict = field(default_factory=dict)  # [sim.faults]: firmware_sim.bus_link.BusFaults fields
+
+
+def _faults(s: Section, bus: str) -> dict:
+    """``[sim.faults]``, checked: the keyword arguments of :class:`firmware_sim.bus_link.BusFaults`."""
+    f = s.section("faults", required=False)
+    _keys(f, {"power_off", "fuzz_frames", "fuzz_per_tick", "fuzz_start_s", "fuzz_seed"})
+    if f.data and not bus:
+        raise ConfigError(f"{f.label}: faults are injected by the simulated devices: they need sim.bus")
+    power_off = []
+    for entry in f.raw("power_off", []):
+        ok = (isinstance(entry, list) and len(entry) == 2 and isinstance(entry[0], int)
+              and not isinstance(entry[0], bool) and 0 <= entry[0] < 8 and isinstance(entry[1], (int, float))
+              and not isinstance(entry[1], bool) and math.isfinite(entry[1]) and entry[1] >= 0)
+        if not ok:
+            raise ConfigError(f"{f.label}.power_off: entries are [index 0..7, t_s ≥ 0], got {entry!r}")
+        power_off.append((float(entry[1]), int(entry[0])))
+    out = {"power_off": tuple(power_off)}
+    for key, lo, default in (("fuzz_frames", 0, 0), ("fuzz_per_tick", 1, 20), ("fuzz_seed", 0, 0)):
+        v = f.raw(key, default)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise ConfigError(f"{f.label}.{key} = {v!r} must be an integer ≥ {lo}")
+        out[key] = v
+    if out["fuzz_frames"] and bus != "can":
+        raise ConfigError(f"{f.label}.fuzz_frames: fuzz frames are CAN frames (sim.bus = 'can')")
+    out["fuzz_start_s"] = f.number("fuzz_start_s", 1.0, lo=0.0)
+    return out
 
 
 def _root(path: str | Path, tables: set[str]) -> Section:
@@ -408,6 +441,7 @@ def load_driver_config(path: str | Path) -> DriverNodeConfig:
     control_name = node.name
     out = d.section("outputs", required=False)
     _keys(out, {"summary"})
+    ctl = root.section("control", required=False)
     return DriverNodeConfig(
         label=root.label,
         node=NodeSection(node.vehicle_id, node.vehicle, name, node.duration_s),
@@ -421,6 +455,8 @@ def load_driver_config(path: str | Path) -> DriverNodeConfig:
         neutral_period_s=d.number("neutral_period_s", 0.02, lo=0.0, hi=1.0, strict_lo=True),
         start_timeout_s=d.number("start_timeout_s", 60.0, lo=0.0, strict_lo=True),
         summary_path=_path(out, "summary"),
+        lockstep=ClockSection.from_section(root.section("clock", required=False), "firmware_sim").lockstep,
+        rate_hz=ctl.number("rate_hz", lo=1.0) if ctl.has("rate_hz") else None,
     )
 
 
@@ -477,11 +513,8 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
                               "deadlines and publishes the samples)")
     s = root.section("sim", required=False)
     _keys(s, {"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods",
-              "bus", "bus_link", "bus_port", "can_log"})
+              "bus", "bus_link", "bus_port", "can_log", "faults"})
     bus = _choice(s, "bus", "", ("", "can", "mavlink"))
-    if bus and clock.string("mode", "lockstep") != "wall":
-        raise ConfigError(f"{root.label}: sim.bus = {bus!r} needs clock.mode = 'wall' (the devices run on the "
-                          "simulator's real-time ticks)")
     if bus == "can" and _path(s, "bus_link") is None:
         raise ConfigError(f"{root.label}: sim.bus = 'can' needs sim.bus_link, the path the slcan pty is linked at")
     port = s.raw("bus_port", 0)
@@ -511,4 +544,5 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
         can_log=_path(s, "can_log"),
         trace_path=_path(out, "trace"),
         summary_path=_path(out, "summary"),
+        faults=_faults(s, bus),
     )

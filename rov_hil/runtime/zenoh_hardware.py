@@ -126,7 +126,9 @@ class ZenohHardware:
         if channels is None:
             channels = vehicle_channels(vehicle, sensor_max_age=sensor_max_age, truth=truth, clock=lockstep)
         self.mailbox = Mailbox(channels)
-        self.clock = LockstepFollower(self.mailbox, lockstep_period, timeout=lockstep_timeout) if lockstep else None
+        self.clock = (LockstepFollower(self.mailbox, lockstep_period, timeout=lockstep_timeout,
+                                       after="truth" if "truth" in self.mailbox.channels else None)
+                      if lockstep else None)
         self._now = now
         self._lockstep = lockstep
         self._origin = zenoh.Locality.REMOTE if remote_only else None

@@ -9,7 +9,9 @@ thrusters neutral.
 With ``--start-on-stdin`` (launchers) it prints ``ready {...}`` once its subscriber, publishers and
 token exist and waits for ``start <epoch_ns>``: ``t = 0`` of its time base, shared with the other
 nodes of the run. Without it the time base is the host's monotonic clock, as the control node's.
-SIGINT and SIGTERM stop it; its last bus write is a neutral command.
+SIGINT and SIGTERM stop it; its last bus write is a neutral command. With ``[clock] mode =
+"lockstep"`` (loop tests against the simulated bus) the bus's time syncs pace it on simulated time and
+it serves until the control node is gone (:mod:`drivers.node`).
 """
 
 from __future__ import annotations
@@ -30,13 +32,19 @@ def cmd_driver(a) -> int:
     cfg = load_driver_config(a.config)
     driver = factory.make_thruster_bus(cfg.bus)
     vid, name = cfg.node.vehicle_id, cfg.node.name
+    period = None
+    if cfg.lockstep:
+        from rov_hil.config import load_vehicle  # noqa: PLC0415
+
+        period = 1.0 / (cfg.rate_hz or load_vehicle(cfg.node.vehicle).control_rate_hz)
 
     def make(session, now):
         return DriverNode(driver, session, vid, name=name, control_node=cfg.control_node,
                           command_timeout=cfg.command_timeout_s, poll_period=cfg.poll_period_s,
-                          neutral_period=cfg.neutral_period_s, now=now)
+                          neutral_period=cfg.neutral_period_s, now=now, lockstep_period=period,
+                          start_timeout=cfg.start_timeout_s)
 
-    report = serve_node_process(cfg, a, make, linger_s=LINGER_S, info=lambda node: {"bus": cfg.bus.get("kind")},
+    report = serve_node_process(cfg, a, make, linger_s=LINGER_S, until_stopped=cfg.lockstep, info=lambda node: {"bus": cfg.bus.get("kind")},
                                 summary=lambda: {"bus_config": cfg.bus_label, "bus": cfg.bus.get("kind")})
     age = report.command_age
     print(f"driver node {vid}/{name} ({cfg.bus.get('kind')}): stopped: {report.stop_reason}; commands "

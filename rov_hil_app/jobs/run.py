@@ -186,19 +186,21 @@ def serve_node(node, name: str, vehicle_id: str, *, start_on_stdin: bool, start_
         node.shutdown()
 
 
-def serve_node_process(cfg, a, make_node, *, linger_s: float, info=lambda node: {}, summary=dict):
+def serve_node_process(cfg, a, make_node, *, linger_s: float, info=lambda node: {}, summary=dict,
+                       until_stopped: bool = False):
     """A serving node's process (``rov-hil driver``, ``rov-hil link``) from its config ``cfg``.
 
     Applies the process's real-time settings, opens its Zenoh session, builds the node with
-    ``make_node(session, now)``, serves it (:func:`serve_node`) and writes its summary JSON (the
-    common fields, ``summary()`` and the node's report). Returns the report.
+    ``make_node(session, now)``, serves it (:func:`serve_node`; ``until_stopped``: no duration, the
+    node ends itself) and writes its summary JSON (the common fields, ``summary()`` and the node's
+    report). Returns the report.
     """
     from rov_hil.runtime.zenoh_session import open_session  # noqa: PLC0415
 
     process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)
     if cfg.runtime.gil_switch_interval_s > 0:
         sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
-    duration = cfg.node.duration_s if a.duration is None else float(a.duration)
+    duration = 0.0 if until_stopped else cfg.node.duration_s if a.duration is None else float(a.duration)
     vid, name = cfg.node.vehicle_id, cfg.node.name
     tb = TimeBase()
     t_wall0 = time.perf_counter()
@@ -440,6 +442,10 @@ def _device_link(cfg, zenoh_link, vehicle):
     """The simulator's link: its Zenoh link, or the device firmware on the simulated bus (``[sim] bus``)."""
     if not cfg.bus:
         return contextlib.nullcontext(zenoh_link)
+    from firmware_sim.bus_link import BusFaults  # noqa: PLC0415
+
+    kw = {"lockstep": cfg.clock.lockstep, "lockstep_timeout": cfg.clock.lockstep_timeout_s,
+          "faults": BusFaults(**cfg.faults)}
     if cfg.bus == "can":
         from firmware_sim.bus.can_vehicle import SimulatedCanVehicle  # noqa: PLC0415
         from firmware_sim.bus_link import CanDevicesLink  # noqa: PLC0415
@@ -447,13 +453,13 @@ def _device_link(cfg, zenoh_link, vehicle):
         cfg.bus_link.parent.mkdir(parents=True, exist_ok=True)
         devices = SimulatedCanVehicle.on_pty(cfg.bus_link, esc_count=vehicle.thrusters.count,
                                              esc_command_timeout_s=cfg.esc_timeout_s, can_log=cfg.can_log)
-        return CanDevicesLink(zenoh_link, devices, vehicle.thrusters.count)
+        return CanDevicesLink(zenoh_link, devices, vehicle.thrusters.count, **kw)
     from firmware_sim.bus.mavlink_endpoints import UdpEndpoint  # noqa: PLC0415
     from firmware_sim.bus_link import MavlinkBoardLink  # noqa: PLC0415
     from firmware_sim.devices.mavlink_io_board import MavlinkIoBoard  # noqa: PLC0415
 
     board = MavlinkIoBoard(UdpEndpoint("127.0.0.1", cfg.bus_port), command_timeout_s=cfg.esc_timeout_s)
-    return MavlinkBoardLink(zenoh_link, board, vehicle.thrusters.count)
+    return MavlinkBoardLink(zenoh_link, board, vehicle.thrusters.count, **kw)
 
 
 def _write_trace(path: Path, frame: dict) -> None:

@@ -8,7 +8,10 @@ scouting off, and waits for both, bounded. The processes talk only over Zenoh.
 
 * **Lockstep** (default): the simulator publishes the sensors and ``sim/clock`` of tick ``k`` and
   integrates only after the control node's command for ``k``; the run is deterministic and its
-  ``timeseries.csv`` equals ``rov-hil sim`` with the same options.
+  ``timeseries.csv`` equals ``rov-hil sim`` with the same options. With ``--bus`` the driver node is
+  the third process and the bus carries the ticks: the simulated devices close each tick's frames
+  with their time master's sync, which the driver node publishes as ``sim/clock``
+  (:mod:`firmware_sim.bus_link`, :mod:`drivers.node`).
 * **Real time** (``--realtime``): both run on wall clocks with one epoch (``t = 0`` at the same
   instant: the launcher sends ``start <epoch_ns>`` once both printed ``ready``); the control node
   starts each tick when the IMU sample due at its deadline has arrived (``--trigger``, at most
@@ -107,11 +110,16 @@ class SilOptions:
     timeout: float | None = None  # [s] bound of the whole run; None = from the duration
     gcs: str | None = None  # pymavlink connection string of the operator link (real time only)
     operator: str = "default"  # operator config with a GCS in the loop
-    bus: str | None = None  # real time: "can" | "mavlink": the driver node in the loop, the simulated devices on the bus
+    bus: str | None = None  # "can" | "mavlink": the driver node in the loop, the simulated devices on the bus
     bus_config: str | None = None  # [bus] file of the driver (default sim_slcan_pty / sim_mavlink_udp); channel replaced
     can_log: str | None = None  # candump log of the simulated CAN bus
     driver_command_timeout: float = 0.1  # [s] the driver node goes neutral when the newest command is older
-    one_process: bool = False  # with bus: no driver node, the control node drives the bus itself
+    one_process: bool = False  # with bus, real time: no driver node, the control node drives the bus itself
+    esc_failures: tuple = ()  # with bus: ((t, index), ...) that ESC (or the I/O board) loses power at t [s]
+    fuzz_frames: int = 0  # with bus can: random / mutated frames injected in total ...
+    fuzz_per_tick: int = 20  # ... this many a tick ...
+    fuzz_start_s: float = 1.0  # ... from this simulated time [s] ...
+    fuzz_seed: int = 0  # ... from this seed
 
     def resolved_duration(self) -> float:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
@@ -413,6 +421,11 @@ class SilLauncher:
             udp = free_loopback_port(udp=True)
             bus["mavlink"]["url"] = f"udpout:127.0.0.1:{udp}"
             sim = {"bus": "mavlink", "bus_port": udp}
+        faults = {"power_off": [[int(i), float(t)] for t, i in o.esc_failures]}
+        if o.fuzz_frames:
+            faults.update(fuzz_frames=o.fuzz_frames, fuzz_per_tick=o.fuzz_per_tick, fuzz_start_s=o.fuzz_start_s,
+                          fuzz_seed=o.fuzz_seed)
+        sim["faults"] = faults
         _, driver_cpus = process_cpus(o.pin)  # beside the simulator: the control loop keeps its CPU to itself
         driver = {"name": "driver", "in_process": o.one_process, "command_timeout_s": o.driver_command_timeout,
                   "runtime": {**runtime, "process_cpus": driver_cpus, **process_rt},
@@ -590,6 +603,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         "flight_log_ticks": {k: cr["recorder"].get(k) for k in ("written", "dropped", "flushes")},
         "dropped_inputs": cr["dropped_inputs"],
         "health_transitions": cr["health_transitions"],
+        "thruster_health": cr["thruster_health"],
         "neutral_while_armed": cr["neutral_while_armed"],
         "timeseries_rows_before_truth": cr["timeseries_rows_before_truth"],
         "simulator": {k: sr[k] for k in ("ticks", "commands_received", "dropped_commands", "late_commands",
@@ -610,6 +624,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
     if opts.bus and not opts.one_process:
         drv = json.loads(p.driver_summary.read_text())
         summary["driver"] = drv["report"]
+        summary["simulator"]["devices"] = sr.get("devices") or {}
         summary["thrusters_lost_reads"] = cr.get("thrusters_lost_reads", 0)
         summary["realtime_settings"]["driver"] = None
         summary["process_settings"]["driver"] = drv.get("process") or None
@@ -706,8 +721,6 @@ class _TerminateAsInterrupt:
 
 
 def cmd_sil(a) -> int:
-    if getattr(a, "bus", None) in ("can", "mavlink") and not a.realtime:
-        return _cmd_sil_bus(a)
     o = SilOptions(scenario=a.scenario, controller=a.controller, vehicle=a.vehicle, duration=a.duration, seed=a.seed,
                    adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
                    disturbance=not a.no_disturbance, rate_hz=a.rate, realtime=a.realtime, vehicle_id=a.vehicle_id,
@@ -718,6 +731,8 @@ def cmd_sil(a) -> int:
                    one_process=a.one_process)
     if o.one_process and not o.bus:
         raise ConfigError("--one-process needs --bus can|mavlink: it puts that bus's driver into the control node")
+    if o.one_process and not o.realtime:
+        raise ConfigError("--one-process needs --realtime: in lockstep the driver node carries the bus's ticks")
     if o.one_process and o.trigger in ("imu", "arm", "depth"):
         raise ConfigError(f"--trigger {o.trigger} with --one-process: the control node reads its sensors from the "
                           "bus inside the tick, so a sample cannot release it (use --trigger none)")
@@ -738,24 +753,7 @@ def cmd_sil(a) -> int:
         return 1
     write_summary(summary, a.out, plots=not a.no_plots)
     print(human_summary(summary))
-    print(f"wrote {a.out}/ (timeseries.csv, summary.json, flight.mcap{'' if a.no_plots else ', figures'})")
-    return 0
-
-
-def _cmd_sil_bus(a) -> int:
-    """``--bus can|mavlink``: the drivers in the loop against the simulated bus firmware (lockstep)."""
-    from rov_hil_app.cli import _options  # noqa: PLC0415 — the same options as `rov-hil sim`
-    from rov_hil_app.jobs.sil_bus import run_bus_loop  # noqa: PLC0415
-    from rov_hil_app.jobs.simulate import human_summary as sim_summary  # noqa: PLC0415
-
-    if a.gcs:
-        raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
-    if a.one_process:
-        raise ConfigError("--one-process needs --realtime (the lockstep bus loop runs its drivers in the launcher)")
-    res = run_bus_loop(_options(a), a.bus, bus_config=a.bus_config, can_log=a.can_log, out_dir=a.out,
-                       plots=not a.no_plots)
-    print(sim_summary(res))
-    print(f"wrote {a.out}/ (timeseries.csv, summary.json{'' if a.no_plots else ', figures'})"
+    print(f"wrote {a.out}/ (timeseries.csv, summary.json, flight.mcap{'' if a.no_plots else ', figures'})"
           + (f"; CAN log {a.can_log}" if a.can_log else ""))
     return 0
 

@@ -135,3 +135,93 @@ def test_malformed_commands_are_counted_and_never_reach_the_bus(rig):
     step_devices(devices, 0.1)
     assert sum(dropped().values()) == 4, dropped()  # the NaN one too: the contract refuses it
     assert np.all(np.abs(devices.outputs()) <= 0.2 + 1e-3)  # never more than the last good command
+
+
+def test_lockstep_the_bus_sync_becomes_sim_clock_after_the_tick_samples():
+    """In lockstep the node reads the bus on simulated time, publishes sim/clock after a tick's
+    samples (the sync closes them), writes nothing before the answer and stops when control goes."""
+    from rov_hil.contract.messages import SimClock
+
+    port = free_loopback_port()
+    hub = open_session(ZenohSettings.listener(port))
+    spoke = open_session(ZenohSettings.connector(port))
+    channel = f"drv-{uuid.uuid4().hex}"
+    devices = SimulatedCanVehicle.on_python_can("virtual", channel)
+    driver = DroneCanDriver(CanBusConfig(interface="virtual", channel=channel, timestamp_source="receive"))
+    period = 0.005
+    node = DriverNode(driver, spoke, VID, poll_period=0.001, lockstep_period=period, start_timeout=10.0)
+    got = []
+    lock = threading.Lock()
+
+    def on_sample(sample):
+        with lock:
+            got.append(decode(sample.payload.to_bytes()))
+
+    # one wildcard subscriber, as the control node's mailbox: it sees one publisher's samples in order
+    subs = [hub.declare_subscriber(keys.vehicle_all(VID), on_sample)]
+    token = AliveToken(hub, VID, "control")
+    pub = ContractPublisher(hub, keys.thrusters_cmd(VID), ThrusterCommand)
+    thread = None
+    try:
+        node.configure()
+        node.activate()  # returns once our clock subscriber matches
+        thread = threading.Thread(target=node.run, daemon=True)
+        thread.start()
+
+        def clocks():
+            with lock:
+                return [p for p in got if isinstance(p, SimClock)]
+
+        def wait_for(cond, timeout=5.0):
+            end = time.monotonic() + timeout
+            while not cond() and time.monotonic() < end:
+                time.sleep(0.002)
+            assert cond()
+
+        for k in range(3):
+            t = k * period
+            devices.publish_sensors(t, [ImuSample(gyro=np.zeros(3), accel=np.array([0.0, 0.0, -9.81])),
+                                        DepthSample(depth=1.0)])
+            devices.step(t)
+            devices.publish_time_sync(t)
+            wait_for(lambda: len(clocks()) == k + 1)
+            time.sleep(0.02)  # nothing is written before the answer: time waits for the control node
+            assert devices.commands_received == k
+            clock_k = clocks()[k]
+            with lock:
+                before = got[: got.index(clock_k)]
+            tick_samples = [p for p in before if isinstance(p, (ImuSample, DepthSample)) and p.t_publish == t]
+            assert len(tick_samples) == 2  # the tick's samples, stamped t_k, came before its clock
+            assert (clocks()[k].tick, clocks()[k].t_sample, clocks()[k].seq) == (k, t, k)
+            pub.put(ThrusterCommand(t_sample=t, armed=1, normalized=np.full(8, 0.2), force=np.zeros(8)),
+                    t_publish=t, seq=k)
+            if k < 2:
+                wait_for(lambda: devices.step(t) or devices.commands_received == k + 1)
+        # a second command right behind the answer (the control node's last tick, then its neutral):
+        # both reach the bus, in order, not only the newest
+        pub.put(ThrusterCommand(t_sample=t, armed=1, normalized=np.full(8, 0.3), force=np.zeros(8)), t_publish=t)
+        wait_for(lambda: devices.step(t) or devices.commands_received == 4)
+        assert np.allclose(devices.outputs(2 * period), 0.3, atol=1e-3)
+        assert node.report.commands_written == 4
+        devices.publish_time_sync(5 * period)  # a tick the node did not expect: counted, followed
+        wait_for(lambda: len(clocks()) == 4)
+        assert clocks()[-1].tick == 5 and node.report.tick_gaps == 1
+        token.close()  # the control node goes: neutral, and the node ends
+        thread.join(timeout=5)
+        assert not thread.is_alive()
+        devices.step(5 * period)
+        assert np.all(devices.outputs(5 * period) == 0.0)
+        r = node.finish_report()
+        assert r.stop_reason == "control_gone" and r.ticks == 4 and r.neutral_events[-1][1] == "control_gone"
+    finally:
+        node.request_stop()
+        if thread is not None:
+            thread.join(timeout=5)
+        node.shutdown()
+        pub.close()
+        for sub in subs:
+            sub.undeclare()
+        token.close()
+        devices.close()
+        spoke.close()
+        hub.close()

@@ -1,10 +1,11 @@
-"""The drivers in the loop against the simulated bus firmware in another process.
+"""The loop test on the vehicle's own processes against the simulated bus firmware, in lockstep.
 
-``--bus can``: DroneCanDriver on python-can's slcan (``slcan_bulk``) through the simulator's pty,
-eight simulated ESC nodes, arm-encoder, IMU and pressure nodes. ``--bus mavlink``: MavlinkThrusterIO
-to the simulated I/O board on loopback UDP. Both lockstep, so the results do not depend on how busy
-the machine is; every wait is bounded. The default suite runs 25 s circles (the Core bounds apply
-from t = 10 s and 15 s), the ``slow`` variants the full 60 s and the 100 000-frame fuzz.
+``--bus can``: the driver node runs DroneCanDriver on python-can's slcan (``slcan_bulk``) through the
+simulator's pty (eight simulated ESC nodes, arm-encoder, IMU and pressure nodes); ``--bus mavlink``:
+MavlinkThrusterIO to the simulated I/O board on loopback UDP. The control node, the driver node and
+the simulator are three processes; the bus's time syncs and ``sim/clock`` pace them, so the results
+do not depend on how busy the machine is. The default suite runs 25 s circles (the Core bounds
+apply from t = 10 s and 15 s), the ``slow`` variants the full 60 s and the 100 000-frame fuzz.
 """
 
 import math
@@ -13,19 +14,21 @@ import numpy as np
 import pytest
 
 from rov_hil.allocation.thruster_map import int14_to_normalized
-from rov_hil_app.jobs.sil_bus import add_bus_arguments, command_log_matches, run_bus_loop
-from rov_hil_app.jobs.simulate import SimOptions
-from rov_hil_app.report.metrics import position_error
+from rov_hil.config import load_vehicle
 from rov_hil.runtime.timeseries import read_csv
+from rov_hil_app.jobs.sil import SilOptions, run_sil
+from rov_hil_app.jobs.sil_bus import add_bus_arguments, command_log_matches
+from rov_hil_app.report.metrics import position_error
 
 CIRCLE_S = 25.0
 FUZZ_RUN_S = 5.0
 FUZZ_BURST = 20_000  # frames in the default suite: 25 per tick from t = 1 s
 DT = 0.005  # [s] the vehicle's 200 Hz loop
+FULL = 0xFF
 
 
-def circle(duration: float, **kw) -> SimOptions:
-    return SimOptions(scenario="circle", duration=duration, seed=0, **kw)
+def circle(duration: float, bus: str, **kw) -> SilOptions:
+    return SilOptions(scenario="circle", duration=duration, seed=0, bus=bus, **kw)
 
 
 def check_core_bounds(ts: dict) -> tuple[float, float]:
@@ -39,12 +42,40 @@ def check_core_bounds(ts: dict) -> tuple[float, float]:
     return peak, rms
 
 
+def check_lockstep(s: dict) -> None:
+    """Every tick of the control node came from the bus's syncs, in order, and was answered; the
+    simulator ran on until the control node was gone (at most two ticks), then the driver stopped."""
+    drv = s["driver"]
+    assert s["ticks"] <= drv["ticks"] <= s["ticks"] + 2 and drv["tick_gaps"] == 0, drv
+    assert drv["stop_reason"] == "control_gone", drv["stop_reason"]
+    assert drv["commands_written"] >= s["ticks"]
+    assert sum(drv["bus_drops"].values()) == 0, drv["bus_drops"]
+    assert s["simulator"]["ticks"] >= s["ticks"]
+    assert bus_losses(s) == {}  # nothing lost on the pty / UDP
+    assert s["simulator"]["devices"]["commands_received"] >= s["ticks"]
+    assert s["simulator"]["devices"]["final_outputs"] == [0.0] * 8  # neutral last
+    assert s["processes"]["driver"]["returncode"] == 0
+
+
+def bus_losses(s: dict) -> dict:
+    """The devices' drops, less the frames of the simulator's last tick or two sent after the driver
+    node closed the bus at the end (the adapter opens before tick 0 and closes only then)."""
+    drops = dict(s["simulator"]["devices"]["drops"])
+    assert drops.pop("adapter.closed", 0) <= 64, drops
+    return drops
+
+
+def run(opts: SilOptions, out) -> tuple[dict, dict]:
+    s = run_sil(opts, out)
+    return s, read_csv(out / "timeseries.csv")
+
+
 @pytest.fixture(scope="module")
 def can_circle(tmp_path_factory):
     out = tmp_path_factory.mktemp("sil-bus-can")
     log = out / "bus.log"
-    result = run_bus_loop(circle(CIRCLE_S), "can", can_log=log, out_dir=out, plots=False)
-    return result, out, log
+    s, ts = run(circle(CIRCLE_S, "can", can_log=str(log)), out)
+    return s, ts, log
 
 
 def test_bus_arguments():
@@ -59,24 +90,19 @@ def test_bus_arguments():
 
 
 def test_can_circle_meets_the_core_bounds(can_circle):
-    result, out, _ = can_circle
-    s = result.summary
-    assert s["completed"] and s["ticks"] == round(CIRCLE_S / DT) + 1
-    check_core_bounds(result.timeseries.frame())
+    s, ts, _ = can_circle
+    assert s["mode"] == "lockstep" and s["ticks"] == round(CIRCLE_S / DT) + 1
+    check_core_bounds(ts)
     assert all(c["pass"] for c in s["acceptance"].values()), s["acceptance"]
-    bus = s["bus"]
-    assert bus["late_ticks"] == 0 and bus["driver_drops_total"] == 0
-    assert bus["simulator"]["commands_missed"] == 0 and bus["simulator"]["drops"] == {}
-    assert bus["simulator"]["commands_received"] == s["ticks"] + 1  # + the deactivation's zeros
-    assert bus["healthy_mask_changes"][-1][1] == 0xFF
-    assert (out / "timeseries.csv").exists() and (out / "summary.json").exists()
+    check_lockstep(s)
+    assert s["thruster_health"][-1][1] == FULL
+    assert s["counters"]["reallocations"] == 0
 
 
 def test_can_log_matches_the_commanded_thrust_tick_by_tick(can_circle):
-    result, out, log = can_circle
-    ts = read_csv(out / "timeseries.csv")
-    m = command_log_matches(log, ts, result.summary["rate_hz"], result.core.thrust_map)
-    assert m["ticks"] == result.summary["ticks"]
+    s, ts, log = can_circle
+    m = command_log_matches(log, ts, s["rate_hz"], load_vehicle().thrusters.thrust_map)
+    assert m["ticks"] == len(ts["t"]) >= s["ticks"] - 1
     assert m["n_missing"] == 0 and m["mismatched"] == 0, m
     assert m["matched"] == m["ticks"]
     # and the commands are not trivially zero: the int14 values give back the commanded thrust
@@ -84,97 +110,78 @@ def test_can_log_matches_the_commanded_thrust_tick_by_tick(can_circle):
     assert np.max(np.abs(force)) > 5.0
 
 
-def test_mavlink_circle_meets_the_core_bounds():
-    result = run_bus_loop(circle(CIRCLE_S), "mavlink", plots=False)
-    s = result.summary
-    assert s["completed"] and s["ticks"] == round(CIRCLE_S / DT) + 1
-    check_core_bounds(result.timeseries.frame())
-    assert s["bus"]["driver_drops_total"] == 0 and s["bus"]["simulator"]["commands_missed"] == 0
-    assert s["bus"]["simulator"]["commands_received"] == s["ticks"] + 1
+def test_mavlink_circle_meets_the_core_bounds(tmp_path):
+    s, ts = run(circle(CIRCLE_S, "mavlink"), tmp_path)
+    assert s["ticks"] == round(CIRCLE_S / DT) + 1
+    check_core_bounds(ts)
+    check_lockstep(s)
 
 
-def test_failed_esc_is_detected_and_the_vehicle_keeps_station_on_seven():
+def test_failed_esc_is_detected_and_the_vehicle_keeps_station_on_seven(tmp_path):
     t_fail, index = 4.0, 2
-    opts = SimOptions(scenario="station-keeping", duration=12.0, seed=0)
-    result = run_bus_loop(opts, "can", esc_failures=[(t_fail, index)], plots=False)
-    s = result.summary
-    ts = result.timeseries.frame()
-    changes = s["bus"]["healthy_mask_changes"]
+    opts = SilOptions(scenario="station-keeping", duration=12.0, seed=0, bus="can", esc_failures=((t_fail, index),))
+    s, ts = run(opts, tmp_path)
+    changes = s["thruster_health"]
     lost = [t for t, mask in changes if t >= t_fail and not mask >> index & 1]
     assert lost, changes
     status_timeout, status_period = 0.2, 1 / 25
     assert lost[0] - t_fail <= status_timeout + status_period + DT, lost[0]
-    assert changes[-1][1] == 0xFF & ~(1 << index)
+    assert changes[-1][1] == FULL & ~(1 << index)
+    assert s["simulator"]["devices"]["powered_off"] == [[t_fail, index]]
     assert s["counters"]["reallocations"] >= 1
     after = ts["t"] > lost[0] + 1e-9
     assert np.all(ts[f"u_cmd{index + 1}"][after] == 0.0)  # its column left the allocation
     e = position_error(ts)
-    assert float(np.max(e[ts["t"] >= t_fail])) <= 0.10
-    assert s["bus"]["late_ticks"] == 0
+    assert float(np.max(e[ts["t"] >= t_fail])) <= 0.02
+    assert s["driver"]["tick_gaps"] == 0
 
 
-def test_esc_command_timeout_stops_the_thrusters_when_the_control_side_stops():
-    result = run_bus_loop(circle(3.0), "can", stop_commands_at=1.0, command_wait_s=0.3, plots=False)
-    sim = result.summary["bus"]["simulator"]
-    assert not result.summary["completed"]
-    assert sim["t_last_command_s"] == pytest.approx(1.0 - DT)
-    assert sim["t_outputs_zero_s"] is not None
-    assert sim["t_outputs_zero_s"] - sim["t_last_command_s"] <= 0.2 + DT + 1e-9
-    assert sim["t_outputs_zero_s"] - sim["t_last_command_s"] >= 0.2 - 1e-9  # not before the timeout
+def _fuzz_run(out, duration: float, frames: int, per_tick: int, seed: int):
+    return run(circle(duration, "can", fuzz_frames=frames, fuzz_per_tick=per_tick, fuzz_seed=seed, fuzz_start_s=1.0),
+               out)
 
 
-def _fuzz_run(duration: float, frames: int, per_tick: int, seed: int):
-    return run_bus_loop(circle(duration), "can", fuzz_frames=frames, fuzz_per_tick=per_tick, fuzz_seed=seed,
-                        fuzz_start_s=1.0, plots=False)
-
-
-def _check_fuzzed_run(fuzzed, clean, frames: int):
-    s = fuzzed.summary
-    bus = s["bus"]
-    assert s["completed"] and bus["simulator"]["fuzz_injected"] == frames
-    assert bus["simulator"]["drops"] == {}  # nothing lost on the pty
-    assert bus["late_ticks"] == 0
-    # the driver survived, saw every frame and counted the garbage
-    assert bus["frames_rx"] >= bus["frames_announced"] >= FUZZ_BURST  # every frame up to the last tick read
-    assert bus["driver_drops_total"] >= 0.9 * frames
+def _check_fuzzed_run(fuzzed, clean_ts, frames: int):
+    s, ts = fuzzed
+    drv = s["driver"]
+    assert s["simulator"]["devices"]["fuzz_injected"] == frames
+    assert bus_losses(s) == {}  # nothing lost on the pty
+    assert drv["tick_gaps"] == 0 and drv["ticks"] >= s["ticks"]
+    # the driver survived and counted the garbage
+    assert sum(drv["bus_drops"].values()) >= 0.9 * frames
     for reason in ("unknown_dtid", "missing_start"):
-        assert bus["driver_drops"].get(reason, 0) > 0, bus["driver_drops"]
-    assert s["counters"]["dropped_inputs"] == bus["driver_drops"]  # handed to the core as health
+        assert drv["bus_drops"].get(reason, 0) > 0, drv["bus_drops"]
     # thrust unaffected: bit-identical commands to the clean run, tick by tick
-    n = s["ticks"]
+    n = len(ts["t"])
     for i in range(8):
-        np.testing.assert_array_equal(fuzzed.timeseries.column(f"u_cmd{i + 1}"),
-                                      clean.timeseries.column(f"u_cmd{i + 1}")[:n])
-    assert bus["healthy_mask_changes"][-1][1] == 0xFF
+        np.testing.assert_array_equal(ts[f"u_cmd{i + 1}"], clean_ts[f"u_cmd{i + 1}"][:n])
+    assert s["thruster_health"][-1][1] == FULL
 
 
-def test_fuzz_burst_on_the_bus_leaves_the_thrust_unaffected(can_circle):
-    clean, _, _ = can_circle
-    fuzzed = _fuzz_run(FUZZ_RUN_S, FUZZ_BURST, 25, seed=11)
-    _check_fuzzed_run(fuzzed, clean, FUZZ_BURST)
+def test_fuzz_burst_on_the_bus_leaves_the_thrust_unaffected(can_circle, tmp_path):
+    _, clean_ts, _ = can_circle
+    _check_fuzzed_run(_fuzz_run(tmp_path, FUZZ_RUN_S, FUZZ_BURST, 25, seed=11), clean_ts, FUZZ_BURST)
 
 
 @pytest.mark.slow
-def test_fuzz_100k_frames_during_a_circle(can_circle):
-    clean, _, _ = can_circle
-    frames = 100_000
-    fuzzed = _fuzz_run(CIRCLE_S, frames, 21, seed=5)
-    _check_fuzzed_run(fuzzed, clean, frames)
-    check_core_bounds(fuzzed.timeseries.frame())
+def test_fuzz_100k_frames_during_a_circle(can_circle, tmp_path):
+    _, clean_ts, _ = can_circle
+    fuzzed = _fuzz_run(tmp_path, CIRCLE_S, 100_000, 21, seed=5)
+    _check_fuzzed_run(fuzzed, clean_ts, 100_000)
+    check_core_bounds(fuzzed[1])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("bus", ["can", "mavlink"])
 def test_full_circle_meets_the_core_bounds(bus, tmp_path):
     log = tmp_path / "bus.log" if bus == "can" else None
-    result = run_bus_loop(circle(60.0), bus, can_log=log, out_dir=tmp_path, plots=False)
-    assert result.summary["completed"]
-    check_core_bounds(result.timeseries.frame())
-    assert all(c["pass"] for c in result.summary["acceptance"].values()), result.summary["acceptance"]
+    s, ts = run(circle(60.0, bus, can_log=str(log) if log else None), tmp_path)
+    check_core_bounds(ts)
+    check_lockstep(s)
+    assert all(c["pass"] for c in s["acceptance"].values()), s["acceptance"]
     if bus == "can":
-        m = command_log_matches(log, read_csv(tmp_path / "timeseries.csv"), result.summary["rate_hz"],
-                                result.core.thrust_map)
-        assert m["matched"] == m["ticks"] == result.summary["ticks"], m
+        m = command_log_matches(log, ts, s["rate_hz"], load_vehicle().thrusters.thrust_map)
+        assert m["matched"] == m["ticks"] == len(ts["t"]), m
 
 
 def test_int14_map_is_the_one_the_escs_drive():

@@ -51,8 +51,15 @@ def test_bad_driver_configs_are_named(tmp_path, text, words):
 @pytest.mark.parametrize("text, words", [
     ('[sim]\nbus = "can"\n[clock]\nmode = "wall"\n', "bus_link"),
     ('[sim]\nbus = "mavlink"\n[clock]\nmode = "wall"\n', "bus_port"),
-    ('[sim]\nbus = "can"\nbus_link = "x"\n', "clock.mode = 'wall'"),
     ('[sim]\nbus = "spi"\n[clock]\nmode = "wall"\n', "must be one of"),
+    ('[sim.faults]\npower_off = [[2, 4.0]]\n', "need sim.bus"),
+    ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\npower_off = [[8, 4.0]]\n', "index 0..7"),
+    ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\npower_off = [[1, -1.0]]\n', "t_s"),
+    ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\npower_off = [2, 4.0]\n', "entries"),
+    ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\nfuzz_frames = -3\n', "fuzz_frames"),
+    ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\nfuzz_per_tick = 0\n', "fuzz_per_tick"),
+    ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\nfuz_frames = 3\n', "unknown key"),
+    ('[sim]\nbus = "mavlink"\nbus_port = 14700\n[sim.faults]\nfuzz_frames = 3\n', "CAN frames"),
 ])
 def test_bad_simulator_bus_keys_are_named(tmp_path, text, words):
     with pytest.raises(ConfigError, match=words):
@@ -61,7 +68,24 @@ def test_bad_simulator_bus_keys_are_named(tmp_path, text, words):
 
 def test_simulator_on_a_bus(tmp_path):
     c = load_simulator_config(write(tmp_path, '[sim]\nbus = "mavlink"\nbus_port = 14700\n[clock]\nmode = "wall"\n'))
-    assert c.bus == "mavlink" and c.bus_port == 14700
+    assert c.bus == "mavlink" and c.bus_port == 14700 and c.faults["power_off"] == ()
+
+
+def test_simulator_bus_faults_in_lockstep(tmp_path):
+    c = load_simulator_config(write(tmp_path, '[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\n'
+                                              'power_off = [[2, 4.0], [0, 1]]\nfuzz_frames = 100\nfuzz_seed = 3\n'))
+    assert c.clock.lockstep
+    assert c.faults == {"power_off": ((4.0, 2), (1.0, 0)), "fuzz_frames": 100, "fuzz_per_tick": 20, "fuzz_seed": 3,
+                        "fuzz_start_s": 1.0}
+
+
+def test_the_driver_follows_the_file_clock(tmp_path):
+    base = '[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\n[bus]\nconfig = "vehicle_socketcan"\n'
+    wall = load_driver_config(write(tmp_path, base + '[clock]\nmode = "wall"\n'))
+    assert not wall.lockstep and wall.rate_hz is None
+    lock = load_driver_config(write(tmp_path, base + '[control]\nrate_hz = 250.0\n[clock]\nmode = "lockstep"\n'))
+    assert lock.lockstep and lock.rate_hz == 250.0
+    assert not load_driver_config(VEHICLE).lockstep  # the vehicle runs on the wall clock
 
 
 def test_the_vehicle_file_names_its_operator_link_node():

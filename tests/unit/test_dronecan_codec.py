@@ -93,6 +93,7 @@ esc_status = st.builds(codec.EscStatus, st.integers(-5, 2**33), floats, floats, 
                        st.integers(-3, 140), st.integers(0, 40))
 node_status = st.builds(codec.NodeStatus, st.integers(-1, 2**33), st.integers(0, 4), st.integers(0, 8),
                         st.integers(0, 8), st.integers(-1, 70000))
+time_sync = st.builds(codec.GlobalTimeSync, st.integers(0, 2**60))
 vec3 = st.tuples(floats, floats, floats)
 raw_imu = st.builds(codec.RawImu, st.integers(0, 2**60), floats, vec3, vec3, vec3, vec3,
                     st.lists(floats, max_size=36).map(tuple))
@@ -102,13 +103,13 @@ arm_counts = st.builds(codec.ArmJointCounts, st.integers(0, 2**60), st.integers(
 
 
 @SETTINGS
-@given(st.one_of(esc_status, node_status, raw_imu, static_pressure, arm_counts))
+@given(st.one_of(esc_status, node_status, time_sync, raw_imu, static_pressure, arm_counts))
 def test_message_bytes_identical_to_dronecan(msg):
     assert msg.encode() == reference.encode(msg)
 
 
 @SETTINGS
-@given(st.one_of(esc_status, node_status, raw_imu, static_pressure, arm_counts))
+@given(st.one_of(esc_status, node_status, time_sync, raw_imu, static_pressure, arm_counts))
 def test_decode_agrees_with_dronecan(msg):
     payload = msg.encode()
     ours = type(msg).decode(payload)

@@ -316,3 +316,16 @@ def test_write_stays_bounded_when_nobody_reads_the_adapter():
     finally:
         drv.shutdown()
         adapter.close()
+
+
+def test_global_time_sync_becomes_a_sim_clock_at_the_bus_time(pair, tmp_path):
+    from rov_hil.contract.messages import SimClock
+
+    drv, sim = pair
+    sim.publish_time_sync(2.345)
+    syncs = [p for p in drv.read(0.5) if isinstance(p, SimClock)]
+    assert len(syncs) == 1 and syncs[0].t_sample == pytest.approx(2.345, abs=1e-9) and syncs[0].t_publish == 0.5
+    assert drv.drops.total == 0
+    sim.close()  # the log, decoded with the dronecan package: one GlobalTimeSync from the time master
+    (tr,) = read_transfers(tmp_path / "bus.log", dtid=codec.GlobalTimeSync.DTID)
+    assert tr.message.previous_transmission_timestamp_usec == 2_345_000 and tr.source == 125

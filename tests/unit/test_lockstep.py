@@ -88,3 +88,23 @@ def test_wait_ready_and_wiring_checks():
         LockstepFollower(Mailbox(vehicle_channels("v")), 0.01)
     with pytest.raises(ValueError, match="ThrusterCommand channel"):
         LockstepLeader(pub, Mailbox(vehicle_channels("v")))
+
+
+def test_follower_waits_for_the_tick_sample_of_another_publisher():
+    """With the clock from the driver node, tick k is returned only once the simulator's sim/truth of
+    t_k is in the mailbox too; a tick whose truth is late stays queued, not lost."""
+    from rov_hil.contract.messages import SimTruth
+
+    control = Mailbox(vehicle_channels("v", clock=True, truth=True))
+    clock = LoopbackPublisher(control, "clock", SimClock)
+    follower = LockstepFollower(control, 0.01, timeout=0.05, after="truth")
+    clock.put(SimClock(t_sample=0.0, tick=0), t_publish=0.0, seq=0)
+    with pytest.raises(LockstepTimeout, match="no truth sample of tick 0"):
+        follower.wait()
+    control.offer("truth", SimTruth(seq=0, t_sample=0.0, t_publish=0.0).encode())
+    assert follower.wait().index == 0
+    control.offer("truth", SimTruth(seq=1, t_sample=0.01, t_publish=0.01).encode())  # before its clock: fine
+    clock.put(SimClock(t_sample=0.01, tick=1), t_publish=0.01, seq=1)
+    assert follower.wait().index == 1
+    with pytest.raises(ValueError, match="no channel"):
+        LockstepFollower(Mailbox(vehicle_channels("v", clock=True)), 0.01, after="truth")

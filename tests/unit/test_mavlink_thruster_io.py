@@ -152,3 +152,18 @@ def test_config_and_url_errors():
         make_thruster_bus({**table, "mavlink": {**table["mavlink"], "channels": [1, 1, 2, 3, 4, 5, 6, 7]}})
     with pytest.raises(ConfigError, match="channels"):
         make_thruster_bus({**table, "mavlink": {**table["mavlink"], "channels": [1, 2, 3, 4, 5, 6, 7, 9]}})
+
+
+def test_system_time_becomes_a_sim_clock_at_the_board_time(endpoint):
+    from rov_hil.contract.messages import SimClock
+
+    drv, board = make(endpoint, "actuator_control")
+    run(drv, board, 2, ThrusterCommand(armed=1, normalized=X))  # the board learns the driver's address
+    board.publish_time_sync(1.235)
+    syncs = []
+    for k in range(200):  # over the pty the bytes may take a few reads
+        syncs += [p for p in drv.read(0.01 + k * DT) if isinstance(p, SimClock)]
+        if syncs:
+            break
+    assert len(syncs) == 1 and syncs[0].t_sample == pytest.approx(1.235, abs=1e-9) and syncs[0].tick == 0
+    drv.shutdown()
