@@ -18,7 +18,10 @@ immutable payloads on a bounded queue (O(1), never blocks; a full queue is count
 :attr:`FlightRecorder.dropped`). A writer thread turns them into JSON, adds them to the current chunk
 and, every ``flush_period`` (0.5 s by default, must be ≤ 1 s), closes the chunk and flushes it to the
 operating system, optionally with ``fsync`` as well. A ``kill -9`` therefore loses at most the last
-``flush_period`` plus the queue's latency; :func:`read_log` reads a file with or without its footer.
+``flush_period`` plus the queue's latency. After every flush the file is a valid MCAP file
+(:mod:`rov_hil.runtime.valid_mcap`: it ends with a footer without summary), so what was flushed before
+a kill opens with the ``mcap`` package's default reader, and in Foxglove, without a recovery step;
+:func:`read_log` reads it too.
 The writer thread never swallows an error: it stops, and the next ``record_*`` or ``close`` raises
 :class:`RecorderError` from it.
 
@@ -66,6 +69,7 @@ from rov_hil.contract.messages import (
 from rov_hil.runtime.inputs import TickOutput
 from rov_hil.runtime.loop_stats import LoopSample
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
+from rov_hil.runtime.valid_mcap import ValidTailFile
 
 PROFILE = ""  # no ROS profile: JSON messages with JSON Schema
 LIBRARY = "rov_hil flight recorder"
@@ -236,9 +240,8 @@ class FlightRecorder:
             raise ValueError(f"compression {compression!r} must be one of {', '.join(_COMPRESSION)}")
         self.path = Path(path)
         self.flush_period = float(flush_period)
-        self._fsync = fsync
         self._queue: queue.Queue = queue.Queue(maxsize=int(queue_size))
-        self._file = open(self.path, "wb")  # noqa: SIM115 - owned by the writer thread, closed in close()
+        self._file = ValidTailFile(self.path, fsync=fsync)  # owned by the writer thread, closed in close()
         self._writer = Writer(self._file, compression=_COMPRESSION[compression])
         self._writer.start(profile=PROFILE, library=LIBRARY)
         meta = {"contract_version": str(CONTRACT_VERSION), **{str(k): str(v) for k, v in (metadata or {}).items()}}
@@ -361,21 +364,15 @@ class FlightRecorder:
                     self._write_tick(item)
                     self.written += 1
             self._writer.finish()
-            self._sync()
+            self._file.finish()
         except BaseException as exc:  # noqa: BLE001 - kept and raised by the loop's next call
             self._error = exc
         finally:
             self._file.close()
 
     def _flush(self) -> None:
-        self._writer.flush()
-        self._sync()
+        self._writer.flush()  # ends the chunk and flushes the file: data, then a valid tail (valid_mcap)
         self.flushes += 1
-
-    def _sync(self) -> None:
-        self._file.flush()
-        if self._fsync:
-            os.fsync(self._file.fileno())
 
     def _add(self, topic: str, log_time: int, publish_time: int, obj: dict) -> None:
         self._writer.add_message(self._channels[topic], log_time=log_time, publish_time=publish_time,
@@ -447,8 +444,10 @@ class FlightLog:
 def read_log(path: str | Path) -> FlightLog:
     """Read a flight log front to back, without relying on its summary or footer.
 
-    A file whose writer was killed ends inside a record; reading stops there and
-    :attr:`FlightLog.complete` is False. Any other inconsistency (bad magic, a message on an
+    A file whose writer was killed ends with the tail of its last flush, a footer without a summary
+    (:mod:`rov_hil.runtime.valid_mcap`), or, written by another writer, inside a record; reading stops
+    there and :attr:`FlightLog.complete` is False (a closed log's footer points at its summary).
+    Any other inconsistency (bad magic, a message on an
     unknown channel, a corrupt record) raises :class:`mcap.exceptions.McapError`.
     """
     log = FlightLog()
@@ -472,7 +471,8 @@ def read_log(path: str | Path) -> FlightLog:
                     row["_log_time"] = rec.log_time
                     log.rows.setdefault(ch.topic, []).append(row)
                 elif isinstance(rec, Footer):
-                    log.complete = True
+                    log.complete = rec.summary_start > 0
+                    break
                 elif isinstance(rec, Metadata):
                     log.metadata[rec.name] = dict(rec.metadata)
         except (EndOfFile, struct.error):  # the cut-off tail of a killed writer: keep what was read

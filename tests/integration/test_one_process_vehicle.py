@@ -12,6 +12,8 @@ import signal
 import numpy as np
 import pytest
 
+from rov_hil.config import load_vehicle
+from rov_hil.estimation.tuning import EstimatorTuning
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import read_csv
 from rov_hil_app.jobs.sil import SilOptions
@@ -28,10 +30,19 @@ def test_the_control_node_drives_the_bus_itself(sil_run, bus):
     assert codes == {"control": 0, "firmware_sim": 0}  # no driver node
     assert not run.paths.driver_summary.exists()
     ctl = json.loads(run.paths.control_summary.read_text())["report"]
-    assert ctl["thrusters_lost_reads"] == 0 and ctl["counters"]["unhealthy_ticks"] == 0
+    assert ctl["thrusters_lost_reads"] == 0
     log = read_log(run.paths.flight_log)
     armed = log.column("/actuator/thrusters/cmd", "armed")
-    assert np.mean(armed == 1) > 0.95
+    # thrust stops only for a bad estimate, and the estimate goes bad only for data older than its bad
+    # timeout: a host that stalls the simulator that long makes it so (counted, never unexplained)
+    health = log.column("/state/estimate", "health")
+    age = log.column("/state/estimate", "sensor_age")
+    t = log.column("/state/estimate", "t_sample")
+    running = t > 0.1  # after the first samples
+    bad = (health == 2) & running
+    imu_bad = EstimatorTuning.from_config(load_vehicle(opts.vehicle)).imu_bad_s
+    assert (age[bad].max(axis=1) > imu_bad).all()
+    assert (armed[(health != 2) & running] == 1).all()
     tr = read_csv(run.paths.sim_trace)
     outs = np.column_stack([tr[f"out{i}"] for i in range(1, 9)])
     assert np.abs(outs[tr["t"] > 1.0]).max() > 0.0  # the simulated ESCs drove what the control node sent

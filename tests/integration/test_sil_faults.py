@@ -42,9 +42,13 @@ def test_kill_control_node_log_survives_and_escs_stop(sil_run):
     assert codes["control"] == -signal.SIGKILL and codes["firmware_sim"] == 0
     assert not run.paths.timeseries.exists()  # the control node never got to write it
 
-    # the flight log of the killed process: no footer, every tick up to ≤ 1 s before the kill
+    # the flight log of the killed process: no summary, every tick up to ≤ 1 s before the kill
     log = read_log(run.paths.flight_log)
     assert not log.complete
+    from mcap.reader import make_reader  # and the mcap package's default reader opens it as it is
+
+    with open(run.paths.flight_log, "rb") as f:
+        assert sum(1 for _ in make_reader(f).iter_messages()) == sum(len(rows) for rows in log.rows.values())
     loop = log.topic("/control/loop")
     n = len(loop)
     assert [r["ticks"] for r in loop] == list(range(1, n + 1))

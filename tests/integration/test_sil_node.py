@@ -410,34 +410,23 @@ def test_simulator_publishes_the_imu_last(vehicle):
 
 
 class _DiskFillsAt:
-    """A file that takes ``limit`` bytes and then fails as a full disk does (ENOSPC)."""
+    """``os.pwrite`` of the flight log's file that takes ``limit`` bytes and then fails as a full disk
+    does (ENOSPC)."""
 
-    def __init__(self, path, limit):
-        import io
+    def __init__(self, limit):
+        import os
 
-        self._f = io.open(path, "wb", buffering=0)
         self.limit = limit
         self.written = 0
+        self._pwrite = os.pwrite
 
-    def write(self, b):
+    def __call__(self, fd, data, offset):
         import errno
 
-        if self.written + len(b) > self.limit:
+        if self.written + len(data) > self.limit:
             raise OSError(errno.ENOSPC, "No space left on device")
-        self.written += len(b)
-        return self._f.write(b)
-
-    def tell(self):
-        return self.written
-
-    def flush(self):
-        pass
-
-    def fileno(self):
-        return self._f.fileno()
-
-    def close(self):
-        self._f.close()
+        self.written += len(data)
+        return self._pwrite(fd, data, offset)
 
 
 class _QuietHardware:
@@ -470,11 +459,11 @@ class _QuietHardware:
 @pytest.mark.parametrize("policy", ["continue", "stop"])
 def test_flight_log_on_a_full_disk_keeps_the_loop_or_stops_it_as_configured(vehicle, tmp_path, monkeypatch,
                                                                                policy):
-    from rov_hil.runtime import recorder as recorder_module
+    from rov_hil.runtime import valid_mcap
     from rov_hil.runtime.recorder import FlightRecorder, RecorderError, read_log
 
     path = tmp_path / "flight.mcap"
-    monkeypatch.setattr(recorder_module, "open", lambda p, mode: _DiskFillsAt(p, 40_000), raising=False)
+    monkeypatch.setattr(valid_mcap.os, "pwrite", _DiskFillsAt(40_000))
     rec = FlightRecorder(path, flush_period=0.05)
     hw = _QuietHardware()
     node = ControlNode(make_core(vehicle), hw, period=DT, vehicle_id=V, recorder=rec, recorder_on_error=policy,
@@ -496,6 +485,6 @@ def test_flight_log_on_a_full_disk_keeps_the_loop_or_stops_it_as_configured(vehi
     assert len(hw.written) >= report.ticks  # every tick commanded (plus the neutral one on deactivate)
     assert "No space left" in r["error"] and 0.0 <= r["failed_at_s"] and r["ticks_not_recorded"] > 0
     assert r["written"] + r["ticks_not_recorded"] <= report.ticks
-    monkeypatch.undo()  # the module's own open() again
+    monkeypatch.undo()  # the real os.pwrite again
     log = read_log(path)  # what reached the disk before it filled is readable
     assert not log.complete and 0 < len(log.topic("/control/status")) <= r["written"]

@@ -164,7 +164,14 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path):
         child.stderr.close()
     assert child.returncode == -signal.SIGKILL
     log = read_log(path)
-    assert not log.complete  # no footer: the writer never got to close
+    assert not log.complete  # the writer never got to close: no summary
+    # the mcap package's default reader opens it as it is (so does Foxglove): every message read_log has
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        default = [(ch.topic, m.log_time) for _, ch, m in make_reader(f).iter_messages()]
+    assert len(default) == sum(len(rows) for rows in log.rows.values())
+    assert [lt for topic, lt in default if topic == "/control/loop"] == [r["_log_time"] for r in log.topic("/control/loop")]
     loop = log.topic("/control/loop")
     ticks = [r["ticks"] for r in loop]
     assert ticks == list(range(1, len(ticks) + 1))  # every tick up to the last flushed one, no hole
