@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 import tempfile
 from pathlib import Path
@@ -31,20 +32,48 @@ COMMANDS: dict[str, str] = {
 }
 
 
+MAX_DURATION_S = 86_400.0  # [s] a day: the longest run an option may ask for
+MAX_RATE_HZ = 10_000.0  # [Hz] the highest control rate an option may ask for
+
+
+def number(lo: float | None = None, hi: float | None = None, *, strict_lo: bool = False, integer: bool = False):
+    """An :mod:`argparse` type: a finite number within [lo, hi] (``strict_lo``: above ``lo``).
+
+    A bad value is a usage error: argparse prints one line and the command exits with code 2.
+    """
+
+    def parse(text: str):
+        try:
+            v = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if integer else 'a number'}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not finite")
+        if lo is not None and (v <= lo if strict_lo else v < lo):
+            raise argparse.ArgumentTypeError(f"{text} must be {'>' if strict_lo else '≥'} {lo:g}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"{text} must be ≤ {hi:g}")
+        return v
+
+    return parse
+
+
 def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
     p.add_argument("--scenario", choices=SCENARIOS, default="point-to-point")
     if controller:
         p.add_argument("--controller", choices=CONTROLLERS, default="asmc")
     p.add_argument("--vehicle", default="bluerov2_heavy", help="packaged vehicle name or a TOML path")
-    p.add_argument("--duration", type=float, default=None, help="[s] default: 40 point-to-point, 60 circle/station")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=number(0.0, MAX_DURATION_S), default=None,
+                   help=f"[s] 0..{MAX_DURATION_S:g}; default: 40 point-to-point, 60 circle/station")
+    p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0, help="random seed, 0..2^32-1")
     p.add_argument("--adaptation-sign", choices=("corrected", "paper"), default="corrected",
                    help="eq. 21 as corrected or as printed in the paper")
     p.add_argument("--estimator", default="ekf", choices=("ekf", "ukf", "truth"),
                    help="Kalman filter on the simulated arm, IMU and depth sensors (default ekf), or the true state")
     p.add_argument("--conditions", default="paper", help="config/sim/<name>.toml or a path (paper, ideal)")
     p.add_argument("--no-disturbance", action="store_true", help="switch the harmonic disturbance off")
-    p.add_argument("--rate", type=float, default=None, help="[Hz] control rate (default: the vehicle's, 200)")
+    p.add_argument("--rate", type=number(1.0, MAX_RATE_HZ), default=None,
+                   help=f"[Hz] control rate, 1..{MAX_RATE_HZ:g} (default: the vehicle's, 200)")
 
 
 def _options(a):
@@ -64,7 +93,13 @@ def cmd_sim(a) -> int:
     print(human_summary(res))
     print(f"wrote {out}/ (timeseries.csv, summary.json{', flight.mcap' if a.flight_log else ''}"
           f"{'' if a.no_plots else ', figures'})")
-    return 0
+    return acceptance_exit_code(res.summary["acceptance"])
+
+
+def acceptance_exit_code(checks: dict) -> int:
+    """1 when an acceptance check failed (so scripts can rely on the exit code), else 0; a check the
+    run was too short to evaluate (``pass`` None) fails nothing."""
+    return 1 if any(c.get("pass") is False for c in checks.values()) else 0
 
 
 def cmd_compare(a) -> int:
@@ -102,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(a.func(a) or 0)
     except ConfigError as exc:
         print(f"rov-hil: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a path that cannot be written or read, a port that is taken: the user's to fix
+        print(f"rov-hil: {exc}", file=sys.stderr)
         return 2
 
 

@@ -755,7 +755,9 @@ def cmd_sil(a) -> int:
     print(human_summary(summary))
     print(f"wrote {a.out}/ (timeseries.csv, summary.json, flight.mcap{'' if a.no_plots else ', figures'})"
           + (f"; CAN log {a.can_log}" if a.can_log else ""))
-    return 0
+    from rov_hil_app.cli import acceptance_exit_code  # noqa: PLC0415
+
+    return acceptance_exit_code(summary["acceptance"])
 
 
 def add_parser(subparsers) -> None:

@@ -145,17 +145,23 @@ def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: floa
 
 
 def acceptance(scenario: str, ts: dict, m: dict) -> dict:
-    """The paper scenario's bounds, each with its measured value, and the estimate's health counts."""
+    """The paper scenario's bounds, each with its measured value, and the estimate's health counts.
+
+    The last-10-s RMS is evaluated only on a run of at least 20 s, whose last 10 s come after the
+    10 s the scenarios allow to settle; like a window a run did not reach, it is None otherwise.
+    """
     checks: dict = {}
+    t = ts["t"]
+    last_10s = m["rms_position_last_10s_m"] if t.size and t[-1] >= 20.0 - 1e-9 else math.nan
     if scenario == "point-to-point":
         checks["position_within_5cm_after_10s"] = {"measured_m": m["peak_position_error_after_10s_m"], "bound_m": 0.05}
         checks["yaw_within_1deg_after_10s"] = {"measured_deg": m["peak_yaw_error_after_10s_deg"], "bound_deg": 1.0}
-        checks["rms_position_last_10s"] = {"measured_m": m["rms_position_last_10s_m"], "bound_m": 0.01}
+        checks["rms_position_last_10s"] = {"measured_m": last_10s, "bound_m": 0.01}
     elif scenario == "circle":
         checks["position_within_5cm_after_10s"] = {"measured_m": m["peak_position_error_after_10s_m"], "bound_m": 0.05}
         checks["rms_position_after_15s"] = {"measured_m": m["rms_position_after_15s_m"], "bound_m": 0.02}
     elif scenario == "station-keeping":
-        checks["rms_position_last_10s"] = {"measured_m": m["rms_position_last_10s_m"], "bound_m": 0.015}
+        checks["rms_position_last_10s"] = {"measured_m": last_10s, "bound_m": 0.015}
     # a degraded estimate (coasting on its prediction) is flown on and counted; a bad one is not
     health = ts["health"]
     checks["estimate_never_bad"] = {"measured_bad_ticks": int(np.sum(health == 2)), "bound_bad_ticks": 0,

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 import pytest
 
-from rov_hil_app.cli import main
+from rov_hil_app.cli import acceptance_exit_code, main
 from rov_hil_app.report.metrics import position_error
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import POSE, read_csv
@@ -27,9 +27,12 @@ LOOP_KEYS = ("ticks", "deadlines", "overruns", "skipped", "miss_ratio", "deadlin
 
 def run(tmp_path, duration, *extra):
     out = tmp_path / "rt"
-    assert main(["sil", "--scenario", "circle", "--realtime", "--duration", str(duration), "--seed", "4",
-                 "--out", str(out), *extra]) == 0
-    return out, json.loads((out / "summary.json").read_text())
+    code = main(["sil", "--scenario", "circle", "--realtime", "--duration", str(duration), "--seed", "4",
+                 "--out", str(out), *extra])
+    s = json.loads((out / "summary.json").read_text())
+    # 1 when a check failed (on a loaded host: the real-time timing checks), else 0
+    assert code == acceptance_exit_code(s["acceptance"])
+    return out, s
 
 
 def test_sil_realtime_short_run(tmp_path):

@@ -1,0 +1,42 @@
+"""Bad input on the command line gets one line and exit code 2; a failed acceptance check exits 1."""
+
+import pytest
+
+from rov_hil_app.cli import acceptance_exit_code, main
+
+
+@pytest.mark.parametrize("args", [
+    ["--rate", "0"], ["--rate", "-200"], ["--rate", "0.001"], ["--rate", "1e9"], ["--rate", "nan"],
+    ["--rate", "inf"], ["--rate", "fast"],
+    ["--duration", "-1"], ["--duration", "nan"], ["--duration", "inf"], ["--duration", "1e9"],
+    ["--seed", "-1"], ["--seed", "1.5"], ["--seed", str(2**40)],
+])
+@pytest.mark.parametrize("command", ["sim", "sil", "compare"])
+def test_out_of_range_numbers_are_a_usage_error(command, args, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main([command, *args, "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "error: argument" in err and args[0] in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()  # nothing ran
+
+
+def test_an_output_folder_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["sim", "--duration", "0.05", "--no-plots", "--out", str(blocker / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rov-hil: ") and "file" in err[0]
+
+
+def test_exit_code_follows_the_acceptance_checks():
+    assert acceptance_exit_code({"a": {"pass": True}, "b": {"pass": None}}) == 0  # None: window not reached
+    assert acceptance_exit_code({"a": {"pass": True}, "b": {"pass": False}}) == 1
+    assert acceptance_exit_code({}) == 0
+
+
+def test_sim_exits_1_when_the_paper_scenario_fails(tmp_path, capsys):
+    # PID on the 20 s circle misses the Core bounds (peak 31.5 cm after 10 s, bound 5 cm)
+    code = main(["sim", "--scenario", "circle", "--controller", "pid", "--duration", "20", "--no-plots",
+                 "--out", str(tmp_path / "pid")])
+    assert code == 1 and "[FAIL] position_within_5cm_after_10s" in capsys.readouterr().out
