@@ -43,7 +43,9 @@ def run(kind: str, duration: float, out: Path) -> dict:
         argv += ["--bus", kind.split("@")[0]]
     if "@" in kind:  # e.g. can@0.003: the control tick's IMU trigger timeout [s]
         argv += ["--trigger-timeout", kind.split("@")[1]]
-    subprocess.run(argv, check=True, capture_output=True, timeout=duration + 120, cwd=HERE)
+    done = subprocess.run(argv, capture_output=True, timeout=duration + 120, cwd=HERE)
+    if done.returncode not in (0, 1):  # 1: an acceptance check failed, which the summary reports
+        raise subprocess.CalledProcessError(done.returncode, argv, done.stdout, done.stderr)
     log = read_log(out / "flight.mcap")
     age_imu = log.column("/control/health", "sensor_age")[:, 1]
     cmd_t = log.column("/actuator/thrusters/cmd", "t_sample")

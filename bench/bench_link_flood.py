@@ -145,7 +145,7 @@ def one(repo: Path, out: Path, rate: float, flood: float, settle: float, seed: i
             if p is not None and p.poll() is None:
                 os.kill(p.pid, signal.SIGTERM)
                 p.wait(10)
-    if proc.returncode != 0:
+    if proc.returncode not in (0, 1):  # 1: an acceptance check failed, which the summary reports
         raise RuntimeError(f"{' '.join(argv)} failed:\n{stdout[-3000:]}")
     summary = json.loads((out / "summary.json").read_text())
     log = read_log(out / "flight.mcap")

@@ -53,7 +53,7 @@ def one(repo: Path, out: Path, duration: float, busy: int, seed: int, flags: lis
             h.kill()
         for h in hogs:
             h.wait(10)
-    if run.returncode != 0:
+    if run.returncode not in (0, 1):  # 1: an acceptance check failed, which the summary reports
         raise RuntimeError(f"{' '.join(argv)} failed:\n{run.stdout[-2000:]}\n{run.stderr[-2000:]}")
     s = json.loads((out / "summary.json").read_text())
     ctl = json.loads((out / "control_summary.json").read_text())["report"]

@@ -21,6 +21,7 @@ import pytest
 from mavlink_gcs import HOST, Gcs, free_udp_port
 from rov_hil_app.jobs.sil import SilOptions, process_cpus, run_sil
 from rov_hil.runtime.timeseries import read_csv
+from rov_hil_app.cli import acceptance_exit_code
 
 POSHOLD = 16
 needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO and mlockall need root (or rtprio limits)")
@@ -94,8 +95,8 @@ def test_poshold_from_a_ground_station_on_a_busy_host(tmp_path, busy_cpus, mavut
     finally:
         gcs.close()
     stolen = steal_s(cpu) - stolen0
-    assert proc.returncode == 0, stdout
     s = json.loads((out / "summary.json").read_text())
+    assert proc.returncode == acceptance_exit_code(s["acceptance"]), stdout  # 1 when a timing check failed
     granted(s)
     ts = read_csv(out / "timeseries.csv")
     on = np.flatnonzero(ts["armed"] == 1)
