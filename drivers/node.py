@@ -80,7 +80,7 @@ class DriverReport:
     bus_drops: dict = field(default_factory=dict)
     dropped_commands: dict = field(default_factory=dict)
     ticks: int = 0  # lockstep: sim/clock ticks published
-    tick_gaps: int = 0  # lockstep: syncs that were not the tick expected (or no tick at all)
+    tick_gaps: int = 0  # lockstep: syncs that were not the tick expected
     syncs_ignored: int = 0  # bus time syncs outside lockstep (not published)
 
     def as_dict(self) -> dict:
@@ -232,13 +232,7 @@ class DriverNode(ServingNode):
             return
         self._wait()
         t = self.now()
-        out = self._outbox
-        for p in self.driver.read(t):
-            if isinstance(p, SimClock):
-                self.report.syncs_ignored += 1
-                continue
-            out.put(p, t_publish=self.now())
-            self._published[type(p).__name__] += 1
+        self.report.syncs_ignored += len(self._publish_read(t, self.now))
         commands = self._commands.take_channel("command")
         self.report.loops += 1
         if commands:
@@ -262,25 +256,16 @@ class DriverNode(ServingNode):
         """One lockstep pass (module docstring): the bus at the expected tick's time, the clock after
         the tick's frames, the answer to the bus."""
         self._wait()
-        clock, out = self.lockstep, self._outbox
+        clock = self.lockstep
         t = clock.time_of(self._tick)
-        sync = None
-        for p in self.driver.read(t):  # the sync last: the driver reports the thruster status after it
-            if isinstance(p, SimClock):
-                sync = p
-                continue
-            out.put(p, t_publish=t)
-            self._published[type(p).__name__] += 1
-        if sync is not None and not (math.isfinite(sync.t_sample) and sync.t_sample >= 0.0):
-            self.report.tick_gaps += 1  # a sync no tick can have: counted, not followed
-            sync = None
-        if sync is not None:
-            k = int(round(sync.t_sample / clock.period))
+        syncs = self._publish_read(t, lambda: t)  # the clock after them: the thruster status ends a read
+        if syncs:  # the bus's time is whole µs (both drivers): a finite tick
+            k = int(round(syncs[-1].t_sample / clock.period))
             if k != self._tick:
                 self.report.tick_gaps += 1
                 self._tick = k
             t = clock.time_of(k)
-            out.put(SimClock(t_sample=t, tick=k), t_publish=t, seq=k)
+            self._outbox.put(SimClock(t_sample=t, tick=k), t_publish=t, seq=k)
             self._clock_wall = time.monotonic()
             self.report.ticks += 1
             self._answering = k
@@ -298,6 +283,17 @@ class DriverNode(ServingNode):
             if len(self.report.neutral_events) < _MAX_EVENTS:
                 self.report.neutral_events.append((float(t), "control_gone"))
             self.request_stop("control_gone")
+
+    def _publish_read(self, t: float, stamp: Callable[[], float]) -> list[SimClock]:
+        """Read the bus at ``t``, publish what it decoded (``t_publish = stamp()``); return its time syncs."""
+        syncs = []
+        for p in self.driver.read(t):
+            if isinstance(p, SimClock):
+                syncs.append(p)
+                continue
+            self._outbox.put(p, t_publish=stamp())
+            self._published[type(p).__name__] += 1
+        return syncs
 
     def _stale(self, t: float) -> str:
         """Why the node must write neutral itself at ``t`` ("" = the control node's command stands)."""

@@ -116,7 +116,7 @@ class _DevicesLink:
         t = inputs.truth.t_sample if inputs.truth is not None else self._t
         self._t = t
         while self._power_off and self._power_off[0][0] <= t + 1e-12:
-            t_off, index = self._power_off.pop(0)
+            _, index = self._power_off.pop(0)
             self._power(index)
             self.powered_off.append((t, index))
         samples = [*inputs.arm, *inputs.depth, *inputs.imu]  # the IMU last, as the Zenoh link orders them
@@ -187,15 +187,10 @@ class BusLockstepLeader:
         ------
         LockstepTimeout
         """
-        bound = self.timeout if timeout is None else timeout
-        deadline = time.monotonic() + bound
         link = self.link
-        while not link.ready():
-            if time.monotonic() >= deadline:
-                raise LockstepTimeout(f"the driver did not open the simulated bus within {bound} s")
-            link.wait_io(0.005)
+        deadline = self._until(link.ready, timeout, "the driver did not open the simulated bus")
         if not link.zenoh.outbox.publisher(SimTruth).wait_matched(max(0.0, deadline - time.monotonic())):
-            raise LockstepTimeout(f"no control node subscribed to sim/truth within {bound} s")
+            raise LockstepTimeout("no control node subscribed to sim/truth in time")
 
     def publish_tick(self, tick: int, t: float) -> None:
         """The time master's sync of tick ``tick`` at ``t`` [s], after the tick's frames."""
@@ -209,17 +204,25 @@ class BusLockstepLeader:
         ------
         LockstepTimeout
         """
+        got: list[ThrusterCommand] = []
+
+        def arrived() -> bool:
+            got.extend(self.link.take_commands())
+            return bool(got)
+
+        self._until(arrived, timeout, f"no thruster command on the bus for tick {tick}")
+        return got[-1]
+
+    def _until(self, done, timeout: float | None, what: str) -> float:
+        """Wait on the driver's bytes until ``done()``, bounded; returns the deadline (monotonic [s])."""
         bound = self.timeout if timeout is None else timeout
         deadline = time.monotonic() + bound
-        link = self.link
-        while True:
-            got = link.take_commands()
-            if got:
-                return got[-1]
+        while not done():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise LockstepTimeout(f"no thruster command on the bus for tick {tick} within {bound} s")
-            link.wait_io(min(remaining, _IO_SLICE))
+                raise LockstepTimeout(f"{what} within {bound} s")
+            self.link.wait_io(min(remaining, _IO_SLICE))
+        return deadline
 
 
 class CanDevicesLink(_DevicesLink):

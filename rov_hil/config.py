@@ -113,6 +113,15 @@ class Section:
             raise ConfigError(f"{self._where(key)}: {v} must be ≤ {hi}")
         return v
 
+    def integer(self, key: str, default: int | None = None, *, lo: int | None = None, hi: int | None = None) -> int:
+        """An integer (a TOML integer, not a float or a boolean) within [lo, hi]."""
+        v = self.raw(key, default if default is not None else ...)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(f"{self._where(key)}: expected an integer, got {v!r}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise ConfigError(f"{self._where(key)}: {v} must be in {'' if lo is None else lo}..{'' if hi is None else hi}")
+        return v
+
     def boolean(self, key: str, default: bool | None = None) -> bool:
         v = self.raw(key, default if default is not None else ...)
         if not isinstance(v, bool):

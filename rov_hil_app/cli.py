@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import sys
 import tempfile
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
+from rov_hil_app.options import MAX_DURATION_S, MAX_RATE_HZ, number
 
 #: name → "module:add_parser" for subcommands living outside this module
 COMMANDS: dict[str, str] = {
@@ -30,32 +30,6 @@ COMMANDS: dict[str, str] = {
     "driver": "rov_hil_app.jobs.driver:add_parser",
     "link": "rov_hil_app.jobs.link:add_parser",
 }
-
-
-MAX_DURATION_S = 86_400.0  # [s] a day: the longest run an option may ask for
-MAX_RATE_HZ = 10_000.0  # [Hz] the highest control rate an option may ask for
-
-
-def number(lo: float | None = None, hi: float | None = None, *, strict_lo: bool = False, integer: bool = False):
-    """An :mod:`argparse` type: a finite number within [lo, hi] (``strict_lo``: above ``lo``).
-
-    A bad value is a usage error: argparse prints one line and the command exits with code 2.
-    """
-
-    def parse(text: str):
-        try:
-            v = int(text) if integer else float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if integer else 'a number'}") from None
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{text!r} is not finite")
-        if lo is not None and (v <= lo if strict_lo else v < lo):
-            raise argparse.ArgumentTypeError(f"{text} must be {'>' if strict_lo else '≥'} {lo:g}")
-        if hi is not None and v > hi:
-            raise argparse.ArgumentTypeError(f"{text} must be ≤ {hi:g}")
-        return v
-
-    return parse
 
 
 def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
@@ -85,21 +59,15 @@ def _options(a):
 
 
 def cmd_sim(a) -> int:
-    from rov_hil_app.jobs.simulate import human_summary, run_simulation, write_outputs  # noqa: PLC0415
+    from rov_hil_app.jobs import simulate  # noqa: PLC0415
 
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix=f"rov-hil-{a.scenario}-"))
-    res = run_simulation(_options(a), flight_log=out / "flight.mcap" if a.flight_log else None)
-    write_outputs(res, out, plots=not a.no_plots)
-    print(human_summary(res))
+    res = simulate.run_simulation(_options(a), flight_log=out / "flight.mcap" if a.flight_log else None)
+    simulate.write_outputs(res, out, plots=not a.no_plots)
+    print(simulate.human_summary(res))
     print(f"wrote {out}/ (timeseries.csv, summary.json{', flight.mcap' if a.flight_log else ''}"
           f"{'' if a.no_plots else ', figures'})")
-    return acceptance_exit_code(res.summary["acceptance"])
-
-
-def acceptance_exit_code(checks: dict) -> int:
-    """1 when an acceptance check failed (so scripts can rely on the exit code), else 0; a check the
-    run was too short to evaluate (``pass`` None) fails nothing."""
-    return 1 if any(c.get("pass") is False for c in checks.values()) else 0
+    return simulate.acceptance_exit_code(res.summary["acceptance"])
 
 
 def cmd_compare(a) -> int:

@@ -306,12 +306,8 @@ def _faults(s: Section, bus: str) -> dict:
         if not ok:
             raise ConfigError(f"{f.label}.power_off: entries are [index 0..7, t_s ≥ 0], got {entry!r}")
         power_off.append((float(entry[1]), int(entry[0])))
-    out = {"power_off": tuple(power_off)}
-    for key, lo, default in (("fuzz_frames", 0, 0), ("fuzz_per_tick", 1, 20), ("fuzz_seed", 0, 0)):
-        v = f.raw(key, default)
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise ConfigError(f"{f.label}.{key} = {v!r} must be an integer ≥ {lo}")
-        out[key] = v
+    out = {"power_off": tuple(power_off), "fuzz_frames": f.integer("fuzz_frames", 0, lo=0),
+           "fuzz_per_tick": f.integer("fuzz_per_tick", 20, lo=1), "fuzz_seed": f.integer("fuzz_seed", 0, lo=0)}
     if out["fuzz_frames"] and bus != "can":
         raise ConfigError(f"{f.label}.fuzz_frames: fuzz frames are CAN frames (sim.bus = 'can')")
     out["fuzz_start_s"] = f.number("fuzz_start_s", 1.0, lo=0.0)
@@ -522,9 +518,7 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
         raise ConfigError(f"{root.label}: sim.bus = 'mavlink' needs sim.bus_port, a UDP port 1..65535, got {port!r}")
     out = root.section("outputs", required=False)
     _keys(out, {"trace", "summary"})
-    seed = s.raw("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"{root.label}: sim.seed = {seed!r} must be an integer ≥ 0")
+    seed = s.integer("seed", 0, lo=0)
     return SimulatorNodeConfig(
         label=root.label,
         node=NodeSection.from_section(root.section("node", required=False), "firmware_sim"),

@@ -20,7 +20,7 @@ and, every ``flush_period`` (0.5 s by default, must be ≤ 1 s), closes the chun
 operating system, optionally with ``fsync`` as well. A ``kill -9`` therefore loses at most the last
 ``flush_period`` plus the queue's latency. After every flush the file is a valid MCAP file
 (:mod:`rov_hil.runtime.valid_mcap`: it ends with a footer without summary), so what was flushed before
-a kill opens with the ``mcap`` package's default reader, and in Foxglove, without a recovery step;
+a kill opens with the ``mcap`` package's default reader without a recovery step (Foxglove itself was not tried);
 :func:`read_log` reads it too.
 The writer thread never swallows an error: it stops, and the next ``record_*`` or ``close`` raises
 :class:`RecorderError` from it.

@@ -73,31 +73,31 @@ class ValidTailFile:
         """Put what was written on disk, followed by a tail: the file is a valid MCAP file now."""
         if self._tail and not self._buf:
             return
-        self._put(bytes(self._buf) + TAIL)
-        self._tail = True
+        self._put(TAIL)
 
     def finish(self) -> None:
         """Put the rest (the writer's summary, footer and magic) on disk, without a tail, and cut there."""
-        self._put(bytes(self._buf))
-        self._tail = False
+        self._put(b"")
         os.ftruncate(self._fd, self._end)
         self._sync()
 
-    def _put(self, data: bytes) -> None:
-        payload = len(self._buf)
-        if self._tail:  # the new end first, then the data up to it, then the old tail becomes padding
-            start = self._end + len(TAIL)
-            if data.endswith(TAIL):
-                os.pwrite(self._fd, TAIL, start + payload)
+    def _put(self, tail: bytes) -> None:
+        """The buffered data, then ``tail`` after it (module docstring for the order of the writes)."""
+        data = bytes(self._buf)
+        if self._tail:
+            start = self._end + len(TAIL)  # past the old tail
+            if tail:
+                os.pwrite(self._fd, tail, start + len(data))  # the new end first
                 self._sync()
             os.pwrite(self._fd, data, start)
             self._sync()
-            os.pwrite(self._fd, PAD, self._end)
-            self._end += len(TAIL) + payload
+            os.pwrite(self._fd, PAD, self._end)  # then the old tail becomes padding
+            self._end = start + len(data)
         else:
-            os.pwrite(self._fd, data, self._end)
-            self._end += payload
+            os.pwrite(self._fd, data + tail, self._end)
+            self._end += len(data)
         self._buf.clear()
+        self._tail = bool(tail)
         self._sync()
 
     def _sync(self) -> None:

@@ -44,7 +44,8 @@ def cmd_driver(a) -> int:
                           neutral_period=cfg.neutral_period_s, now=now, lockstep_period=period,
                           start_timeout=cfg.start_timeout_s)
 
-    report = serve_node_process(cfg, a, make, linger_s=LINGER_S, until_stopped=cfg.lockstep, info=lambda node: {"bus": cfg.bus.get("kind")},
+    report = serve_node_process(cfg, a, make, linger_s=LINGER_S, until_stopped=cfg.lockstep,
+                                info=lambda node: {"bus": cfg.bus.get("kind")},
                                 summary=lambda: {"bus_config": cfg.bus_label, "bus": cfg.bus.get("kind")})
     age = report.command_age
     print(f"driver node {vid}/{name} ({cfg.bus.get('kind')}): stopped: {report.stop_reason}; commands "

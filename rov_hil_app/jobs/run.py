@@ -39,6 +39,7 @@ from rov_hil.config import load_vehicle
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.realtime import apply_process
 from rov_hil_app.hardware import load_backend
+from rov_hil_app.options import MAX_DURATION_S, number
 from rov_hil_app.report.text import json_default, ms
 
 READY = "ready"
@@ -476,7 +477,8 @@ def _write_trace(path: Path, frame: dict) -> None:
 def add_node_arguments(p) -> None:
     """``--config``, ``--duration``, ``--start-on-stdin``: every node process's command line."""
     p.add_argument("--config", required=True, help="node config file (config/runtime/*.toml)")
-    p.add_argument("--duration", type=float, default=None, help="[s] override node.duration_s (0 = until stopped)")
+    p.add_argument("--duration", type=number(0.0, MAX_DURATION_S), default=None,
+                   help=f"[s] 0..{MAX_DURATION_S:g}, overrides node.duration_s (0 = until stopped)")
     p.add_argument("--start-on-stdin", action="store_true",
                    help="print 'ready {...}' when listening, then wait for 'start <epoch_ns>' on stdin (launchers)")
 

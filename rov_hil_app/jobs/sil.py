@@ -115,11 +115,7 @@ class SilOptions:
     can_log: str | None = None  # candump log of the simulated CAN bus
     driver_command_timeout: float = 0.1  # [s] the driver node goes neutral when the newest command is older
     one_process: bool = False  # with bus, real time: no driver node, the control node drives the bus itself
-    esc_failures: tuple = ()  # with bus: ((t, index), ...) that ESC (or the I/O board) loses power at t [s]
-    fuzz_frames: int = 0  # with bus can: random / mutated frames injected in total ...
-    fuzz_per_tick: int = 20  # ... this many a tick ...
-    fuzz_start_s: float = 1.0  # ... from this simulated time [s] ...
-    fuzz_seed: int = 0  # ... from this seed
+    faults: dict = field(default_factory=dict)  # with bus: the simulator's [sim.faults] (rov_hil.runtime.node_config)
 
     def resolved_duration(self) -> float:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
@@ -421,11 +417,7 @@ class SilLauncher:
             udp = free_loopback_port(udp=True)
             bus["mavlink"]["url"] = f"udpout:127.0.0.1:{udp}"
             sim = {"bus": "mavlink", "bus_port": udp}
-        faults = {"power_off": [[int(i), float(t)] for t, i in o.esc_failures]}
-        if o.fuzz_frames:
-            faults.update(fuzz_frames=o.fuzz_frames, fuzz_per_tick=o.fuzz_per_tick, fuzz_start_s=o.fuzz_start_s,
-                          fuzz_seed=o.fuzz_seed)
-        sim["faults"] = faults
+        sim["faults"] = dict(o.faults)  # checked by the simulator's config loader
         _, driver_cpus = process_cpus(o.pin)  # beside the simulator: the control loop keeps its CPU to itself
         driver = {"name": "driver", "in_process": o.one_process, "command_timeout_s": o.driver_command_timeout,
                   "runtime": {**runtime, "process_cpus": driver_cpus, **process_rt},
@@ -755,7 +747,7 @@ def cmd_sil(a) -> int:
     print(human_summary(summary))
     print(f"wrote {a.out}/ (timeseries.csv, summary.json, flight.mcap{'' if a.no_plots else ', figures'})"
           + (f"; CAN log {a.can_log}" if a.can_log else ""))
-    from rov_hil_app.cli import acceptance_exit_code  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import acceptance_exit_code  # noqa: PLC0415
 
     return acceptance_exit_code(summary["acceptance"])
 

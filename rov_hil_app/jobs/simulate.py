@@ -174,6 +174,12 @@ def acceptance(scenario: str, ts: dict, m: dict) -> dict:
     return checks
 
 
+def acceptance_exit_code(checks: dict) -> int:
+    """1 when an acceptance check failed (so scripts can rely on the exit code), else 0; a check the
+    run was too short to evaluate (``pass`` None) fails nothing."""
+    return 1 if any(c.get("pass") is False for c in checks.values()) else 0
+
+
 def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) -> list[str]:
     """Write timeseries.csv, summary.json and the figures into ``out_dir``."""
     out = Path(out_dir)

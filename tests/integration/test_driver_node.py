@@ -5,9 +5,11 @@ One process: the node's loop runs in a thread with the real :class:`DroneCanDriv
 liveliness token) and steps the simulated devices.
 """
 
+import contextlib
 import threading
 import time
 import uuid
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -25,16 +27,18 @@ VID = "drvtest"
 TIMEOUT = 0.1  # [s] the node's command timeout
 
 
-@pytest.fixture
-def rig():
-    """The node (running), the devices, the 'control' session, and what arrived on the sensor keys."""
+@contextlib.contextmanager
+def node_rig(key_exprs, **node_kw):
+    """A driver node running in a thread on a virtual bus with the simulated devices, a 'control'
+    session (the hub) with a command publisher, and what arrived on ``key_exprs``, as
+    ``(monotonic time, payload)`` under ``lock``; everything closed at the end."""
     port = free_loopback_port()
     hub = open_session(ZenohSettings.listener(port))
     spoke = open_session(ZenohSettings.connector(port))
     channel = f"drv-{uuid.uuid4().hex}"
     devices = SimulatedCanVehicle.on_python_can("virtual", channel)
     driver = DroneCanDriver(CanBusConfig(interface="virtual", channel=channel, timestamp_source="receive"))
-    node = DriverNode(driver, spoke, VID, command_timeout=TIMEOUT, poll_period=0.001, neutral_period=0.01)
+    node = DriverNode(driver, spoke, VID, poll_period=0.001, **node_kw)
     got = []
     lock = threading.Lock()
 
@@ -42,17 +46,18 @@ def rig():
         with lock:
             got.append((time.monotonic(), decode(sample.payload.to_bytes())))
 
-    subs = [hub.declare_subscriber(k, on_sample) for k in (f"rov/{VID}/sensor/*", keys.thrusters_status(VID))]
-    node.configure()
-    node.activate()
-    thread = threading.Thread(target=node.run, daemon=True)
-    thread.start()
+    subs = [hub.declare_subscriber(k, on_sample) for k in key_exprs]
     pub = ContractPublisher(hub, keys.thrusters_cmd(VID), ThrusterCommand)
+    thread = threading.Thread(target=node.run, daemon=True)
     try:
-        yield node, devices, hub, pub, got
+        node.configure()
+        node.activate()
+        thread.start()
+        yield SimpleNamespace(node=node, devices=devices, hub=hub, pub=pub, got=got, lock=lock, thread=thread)
     finally:
         node.request_stop()
-        thread.join(timeout=5)
+        if thread.is_alive():
+            thread.join(timeout=5)
         node.shutdown()
         pub.close()
         for sub in subs:
@@ -60,6 +65,14 @@ def rig():
         devices.close()
         spoke.close()
         hub.close()
+
+
+@pytest.fixture
+def rig():
+    """The node (running), the devices, the 'control' session, and what arrived on the sensor keys."""
+    with node_rig((f"rov/{VID}/sensor/*", keys.thrusters_status(VID)), command_timeout=TIMEOUT,
+                  neutral_period=0.01) as r:
+        yield r.node, r.devices, r.hub, r.pub, r.got
 
 
 def step_devices(devices, seconds, every=0.002, command=None, pub=None, sensors=True):
@@ -142,35 +155,19 @@ def test_lockstep_the_bus_sync_becomes_sim_clock_after_the_tick_samples():
     samples (the sync closes them), writes nothing before the answer and stops when control goes."""
     from rov_hil.contract.messages import SimClock
 
-    port = free_loopback_port()
-    hub = open_session(ZenohSettings.listener(port))
-    spoke = open_session(ZenohSettings.connector(port))
-    channel = f"drv-{uuid.uuid4().hex}"
-    devices = SimulatedCanVehicle.on_python_can("virtual", channel)
-    driver = DroneCanDriver(CanBusConfig(interface="virtual", channel=channel, timestamp_source="receive"))
     period = 0.005
-    node = DriverNode(driver, spoke, VID, poll_period=0.001, lockstep_period=period, start_timeout=10.0)
-    got = []
-    lock = threading.Lock()
+    # one wildcard subscriber, as the control node's mailbox: it sees one publisher's samples in order;
+    # activate() returns once it matches the node's sim/clock
+    with node_rig((keys.vehicle_all(VID),), lockstep_period=period, start_timeout=10.0) as r:
+        node, devices, pub, lock, thread = r.node, r.devices, r.pub, r.lock, r.thread
+        token = AliveToken(r.hub, VID, "control")
 
-    def on_sample(sample):
-        with lock:
-            got.append(decode(sample.payload.to_bytes()))
-
-    # one wildcard subscriber, as the control node's mailbox: it sees one publisher's samples in order
-    subs = [hub.declare_subscriber(keys.vehicle_all(VID), on_sample)]
-    token = AliveToken(hub, VID, "control")
-    pub = ContractPublisher(hub, keys.thrusters_cmd(VID), ThrusterCommand)
-    thread = None
-    try:
-        node.configure()
-        node.activate()  # returns once our clock subscriber matches
-        thread = threading.Thread(target=node.run, daemon=True)
-        thread.start()
+        def payloads():
+            with lock:
+                return [p for _, p in r.got]
 
         def clocks():
-            with lock:
-                return [p for p in got if isinstance(p, SimClock)]
+            return [p for p in payloads() if isinstance(p, SimClock)]
 
         def wait_for(cond, timeout=5.0):
             end = time.monotonic() + timeout
@@ -187,9 +184,8 @@ def test_lockstep_the_bus_sync_becomes_sim_clock_after_the_tick_samples():
             wait_for(lambda: len(clocks()) == k + 1)
             time.sleep(0.02)  # nothing is written before the answer: time waits for the control node
             assert devices.commands_received == k
-            clock_k = clocks()[k]
-            with lock:
-                before = got[: got.index(clock_k)]
+            got = payloads()
+            before = got[: got.index(clocks()[k])]
             tick_samples = [p for p in before if isinstance(p, (ImuSample, DepthSample)) and p.t_publish == t]
             assert len(tick_samples) == 2  # the tick's samples, stamped t_k, came before its clock
             assert (clocks()[k].tick, clocks()[k].t_sample, clocks()[k].seq) == (k, t, k)
@@ -211,17 +207,5 @@ def test_lockstep_the_bus_sync_becomes_sim_clock_after_the_tick_samples():
         assert not thread.is_alive()
         devices.step(5 * period)
         assert np.all(devices.outputs(5 * period) == 0.0)
-        r = node.finish_report()
-        assert r.stop_reason == "control_gone" and r.ticks == 4 and r.neutral_events[-1][1] == "control_gone"
-    finally:
-        node.request_stop()
-        if thread is not None:
-            thread.join(timeout=5)
-        node.shutdown()
-        pub.close()
-        for sub in subs:
-            sub.undeclare()
-        token.close()
-        devices.close()
-        spoke.close()
-        hub.close()
+        rep = node.finish_report()
+        assert rep.stop_reason == "control_gone" and rep.ticks == 4 and rep.neutral_events[-1][1] == "control_gone"

@@ -119,7 +119,8 @@ def test_mavlink_circle_meets_the_core_bounds(tmp_path):
 
 def test_failed_esc_is_detected_and_the_vehicle_keeps_station_on_seven(tmp_path):
     t_fail, index = 4.0, 2
-    opts = SilOptions(scenario="station-keeping", duration=12.0, seed=0, bus="can", esc_failures=((t_fail, index),))
+    opts = SilOptions(scenario="station-keeping", duration=12.0, seed=0, bus="can",
+                      faults={"power_off": [[index, t_fail]]})
     s, ts = run(opts, tmp_path)
     changes = s["thruster_health"]
     lost = [t for t, mask in changes if t >= t_fail and not mask >> index & 1]
@@ -137,8 +138,8 @@ def test_failed_esc_is_detected_and_the_vehicle_keeps_station_on_seven(tmp_path)
 
 
 def _fuzz_run(out, duration: float, frames: int, per_tick: int, seed: int):
-    return run(circle(duration, "can", fuzz_frames=frames, fuzz_per_tick=per_tick, fuzz_seed=seed, fuzz_start_s=1.0),
-               out)
+    faults = {"fuzz_frames": frames, "fuzz_per_tick": per_tick, "fuzz_seed": seed, "fuzz_start_s": 1.0}
+    return run(circle(duration, "can", faults=faults), out)
 
 
 def _check_fuzzed_run(fuzzed, clean_ts, frames: int):

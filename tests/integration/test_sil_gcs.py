@@ -13,7 +13,7 @@ import pytest
 
 from mavlink_gcs import HOST, free_udp_port
 from rov_hil.runtime.timeseries import read_csv
-from rov_hil_app.cli import acceptance_exit_code
+from rov_hil_app.jobs.simulate import acceptance_exit_code
 
 
 def wait_for(conn, kind, pred, timeout):

@@ -16,7 +16,8 @@ import sys
 import numpy as np
 import pytest
 
-from rov_hil_app.cli import acceptance_exit_code, main
+from rov_hil_app.cli import main
+from rov_hil_app.jobs.simulate import acceptance_exit_code
 from rov_hil_app.report.metrics import position_error
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import POSE, read_csv

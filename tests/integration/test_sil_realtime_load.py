@@ -21,7 +21,7 @@ import pytest
 from mavlink_gcs import HOST, Gcs, free_udp_port
 from rov_hil_app.jobs.sil import SilOptions, process_cpus, run_sil
 from rov_hil.runtime.timeseries import read_csv
-from rov_hil_app.cli import acceptance_exit_code
+from rov_hil_app.jobs.simulate import acceptance_exit_code
 
 POSHOLD = 16
 needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO and mlockall need root (or rtprio limits)")

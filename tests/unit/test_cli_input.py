@@ -2,7 +2,8 @@
 
 import pytest
 
-from rov_hil_app.cli import acceptance_exit_code, main
+from rov_hil_app.cli import main
+from rov_hil_app.jobs.simulate import acceptance_exit_code
 
 
 @pytest.mark.parametrize("args", [
@@ -19,6 +20,14 @@ def test_out_of_range_numbers_are_a_usage_error(command, args, capsys, tmp_path)
     err = capsys.readouterr().err
     assert "error: argument" in err and args[0] in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()  # nothing ran
+
+
+@pytest.mark.parametrize("command", ["run", "driver", "link", "firmware-sim"])
+@pytest.mark.parametrize("duration", ["-1", "nan", "1e9"])
+def test_a_node_process_refuses_a_bad_duration(command, duration, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--config", "no-such-file.toml", "--duration", duration])
+    assert exc.value.code == 2 and "error: argument --duration" in capsys.readouterr().err
 
 
 def test_an_output_folder_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, capsys):

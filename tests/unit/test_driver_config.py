@@ -60,6 +60,9 @@ def test_bad_driver_configs_are_named(tmp_path, text, words):
     ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\nfuzz_per_tick = 0\n', "fuzz_per_tick"),
     ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\nfuz_frames = 3\n', "unknown key"),
     ('[sim]\nbus = "mavlink"\nbus_port = 14700\n[sim.faults]\nfuzz_frames = 3\n', "CAN frames"),
+    ('[sim]\nbus = "can"\nbus_link = "x"\n[sim.faults]\nfuzz_seed = 1.5\n', "fuzz_seed: expected an integer"),
+    ('[sim]\nseed = -1\n', "sim.seed: -1 must be in 0.."),
+    ('[sim]\nseed = true\n', "sim.seed: expected an integer"),
 ])
 def test_bad_simulator_bus_keys_are_named(tmp_path, text, words):
     with pytest.raises(ConfigError, match=words):
