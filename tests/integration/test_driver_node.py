@@ -169,6 +169,12 @@ def test_lockstep_the_bus_sync_becomes_sim_clock_after_the_tick_samples():
         def clocks():
             return [p for p in payloads() if isinstance(p, SimClock)]
 
+        def commands_at(n):
+            """Run the devices once; whether they have received ``n`` commands (what one step
+            received is not the condition: it may be an earlier command still in flight)."""
+            devices.step(t)
+            return devices.commands_received == n
+
         def wait_for(cond, timeout=5.0):
             end = time.monotonic() + timeout
             while not cond() and time.monotonic() < end:
@@ -192,11 +198,11 @@ def test_lockstep_the_bus_sync_becomes_sim_clock_after_the_tick_samples():
             pub.put(ThrusterCommand(t_sample=t, armed=1, normalized=np.full(8, 0.2), force=np.zeros(8)),
                     t_publish=t, seq=k)
             if k < 2:
-                wait_for(lambda: devices.step(t) or devices.commands_received == k + 1)
+                wait_for(lambda: commands_at(k + 1))
         # a second command right behind the answer (the control node's last tick, then its neutral):
         # both reach the bus, in order, not only the newest
         pub.put(ThrusterCommand(t_sample=t, armed=1, normalized=np.full(8, 0.3), force=np.zeros(8)), t_publish=t)
-        wait_for(lambda: devices.step(t) or devices.commands_received == 4)
+        wait_for(lambda: commands_at(4))
         assert np.allclose(devices.outputs(2 * period), 0.3, atol=1e-3)
         assert node.report.commands_written == 4
         devices.publish_time_sync(5 * period)  # a tick the node did not expect: counted, followed
