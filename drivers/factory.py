@@ -51,7 +51,7 @@ def make_thruster_bus(config_section: Any):
     """
     table = _table(config_section)
     kind = table.get("kind")
-    if kind not in BACKENDS:
+    if not isinstance(kind, str) or kind not in BACKENDS:
         raise ConfigError(f"bus.kind: {kind!r} is not one of {', '.join(sorted(BACKENDS))}")
     module_name, class_name = BACKENDS[kind].split(":")
     cls = getattr(importlib.import_module(module_name), class_name)

@@ -12,6 +12,7 @@ import numpy as np
 
 from firmware_sim.disturbance import HarmonicDisturbance
 from rov_hil.config import Section, find_config, parse_toml
+from rov_hil.errors import ConfigError
 from rov_hil.model import VehicleParams
 
 
@@ -36,10 +37,12 @@ class SimConditions:
     @classmethod
     def load(cls, name_or_path: str = "paper") -> "SimConditions":
         label, text = find_config(name_or_path, "sim")
-        root = Section(parse_toml(label, text), "", label)
+        root = Section(parse_toml(label, text), "", label).check_keys({"truth", "disturbance", "plant"})
         tr, di, pl = root.section("truth"), root.section("disturbance"), root.section("plant")
         fr = di.array("frequency_rad_s", (2,), lo=0.0)
-        return cls(
+        if fr[0] > fr[1]:
+            raise ConfigError(f"{label}: disturbance.frequency_rad_s = {fr.tolist()} must be [low, high]")
+        conditions = cls(
             name=str(name_or_path),
             mass_error=tr.number("mass_error", lo=0.0, hi=0.5),
             inertia_error=tr.number("inertia_error", lo=0.0, hi=0.5),
@@ -53,6 +56,9 @@ class SimConditions:
             substeps=int(pl.number("substeps", 1, lo=1, hi=100)),
             thruster_time_constant=pl.number("thruster_time_constant_s", 0.05, lo=0.0, hi=2.0),
         )
+        for sec in (tr, di, pl):
+            sec.check_keys()
+        return conditions
 
     def without_disturbance(self) -> "SimConditions":
         return replace(self, disturbance_on=False)

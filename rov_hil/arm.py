@@ -190,7 +190,7 @@ class ArmGeometry:
         else:
             sec = vehicle_config.section("arm", required=False)
         d = DEFAULT_ARM
-        return cls(
+        geometry = cls(
             base_rotation=rotation_zyx(*sec.array("base_euler_zyx_rad", (3,), d["base_euler_zyx_rad"])),
             base_position=sec.array("base_position_m", (3,), d["base_position_m"]),
             axes=sec.array("joint_axes", (N_JOINTS, 3), d["joint_axes"]),
@@ -204,6 +204,8 @@ class ArmGeometry:
             ik_max_step_rad=sec.number("ik_max_step_rad", d["ik_max_step_rad"], lo=0.0, strict_lo=True),
             singular_value_min=sec.number("singular_value_min", d["singular_value_min"], lo=0.0, strict_lo=True),
         )
+        sec.check_keys()
+        return geometry
 
     # --- kinematics -----------------------------------------------------------------------
     def transform(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -8,7 +8,9 @@ defaults is chosen by name (``bluerov2_heavy``).
 
 from __future__ import annotations
 
+import difflib
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -22,6 +24,30 @@ from rov_hil.errors import ConfigError
 from rov_hil.model import VehicleParams
 
 DEFAULT_VEHICLE = "bluerov2_heavy"
+_PACKAGED_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")  # no separators, no "..": stays in config/<kind>/
+
+#: Tables of a vehicle file; each is read (and its keys checked) by the module that owns it.
+VEHICLE_TABLES = {"vehicle", "rigid_body", "added_mass", "damping", "thrusters", "allocation", "control", "arm",
+                  "estimator", "sensors"}
+
+#: Orders of magnitude a vehicle's physical values must lie within: from a hand-sized test vehicle to a
+#: work-class ROV, with margin. A value outside is a typo or a unit error (grams for kilograms), and
+#: running on it ends in NaN, not in a result. Inertia and added mass are bounded relative to the mass.
+LIMITS = {
+    "mass_kg": (0.1, 1e5),
+    "buoyancy_ratio": (0.5, 2.0),  # [-] ρ V / m
+    "radius_of_gyration_m": (0.01, 10.0),  # √(I_ii / m)
+    "added_mass_ratio": (0.0, 10.0),  # [-] added mass / mass, added inertia / largest inertia
+    "linear_damping": (0.0, 1e6),  # [N·s/m], [N·m·s/rad]
+    "quadratic_damping": (0.0, 1e6),  # [N·s²/m²], [N·m·s²/rad²]
+    "offset_m": (-10.0, 10.0),  # r_g, r_b, thruster positions
+    "water_density_kg_m3": (900.0, 1100.0),
+    "gravity_m_s2": (9.0, 10.5),
+    "thrust_n": (0.01, 1e5),  # largest forward and reverse thrust of one thruster
+    "thrust_scale": (0.01, 100.0),
+    "time_constant_s": (0.0, 5.0),
+    "rate_hz": (1.0, 10_000.0),  # as the command line's --rate
+}
 
 
 def config_root():
@@ -41,7 +67,13 @@ def find_config(name_or_path: str | Path, kind: str) -> tuple[str, str]:
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise ConfigError(f"{kind} config file {str(p)!r} does not exist")
-        return str(p), p.read_text()
+        try:
+            return str(p), p.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{kind} config file {str(p)!r} cannot be read ({exc})") from exc
+    if not _PACKAGED_NAME.fullmatch(str(name_or_path)):
+        raise ConfigError(f"{kind} {str(name_or_path)!r}: a packaged config is named by a plain name "
+                          "(letters, digits, _ . -); a file of your own ends in .toml")
     entry = config_root().joinpath(kind, f"{name_or_path}.toml")
     if not entry.is_file():
         known = sorted(e.name[:-5] for e in config_root().joinpath(kind).iterdir() if e.name.endswith(".toml"))
@@ -80,14 +112,36 @@ class Section:
         if not isinstance(data, dict):
             raise ConfigError(f"{label}: [{path}] must be a table, got {type(data).__name__}")
         self.data, self.path, self.label = data, path, label
+        self.asked: set[str] = set()  # every key a reader asked for (read, tested or defaulted)
 
     def _where(self, key: str) -> str:
         return f"{self.label}: {self.path + '.' if self.path else ''}{key}"
 
+    def check_keys(self, known=None) -> "Section":
+        """Refuse keys this table does not know, naming the closest known one.
+
+        ``known`` defaults to the keys asked for so far, so a reader that reads its table and then
+        calls this needs no second list of its keys. A misspelt key must not fall back to a default
+        silently (``mas_kg`` for ``mass_kg``).
+        """
+        known = set(self.asked if known is None else known)
+        unknown = sorted(set(self.data) - known)
+        if not unknown:
+            return self
+        hints = []
+        for k in unknown:
+            close = difflib.get_close_matches(k, sorted(known), n=1, cutoff=0.6)
+            hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        where = f"[{self.path}]" if self.path else "top level"
+        raise ConfigError(f"{self.label}: {where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(hints)}; "
+                          f"known: {', '.join(sorted(known)) or 'none'}")
+
     def has(self, key: str) -> bool:
+        self.asked.add(key)
         return key in self.data
 
     def section(self, key: str, required: bool = True) -> "Section":
+        self.asked.add(key)
         if key not in self.data:
             if required:
                 raise ConfigError(f"{self._where(key)}: missing table")
@@ -95,9 +149,12 @@ class Section:
         return Section(self.data[key], f"{self.path}.{key}".strip("."), self.label)
 
     def raw(self, key: str, default: Any = ...) -> Any:
+        self.asked.add(key)
         if key not in self.data:
             if default is ...:
-                raise ConfigError(f"{self._where(key)}: missing")
+                close = difflib.get_close_matches(key, sorted(self.data), n=1, cutoff=0.6)
+                hint = f" (is {close[0]!r} a misspelling of it?)" if close else ""
+                raise ConfigError(f"{self._where(key)}: missing{hint}")
             return default
         return self.data[key]
 
@@ -121,6 +178,26 @@ class Section:
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             raise ConfigError(f"{self._where(key)}: {v} must be in {'' if lo is None else lo}..{'' if hi is None else hi}")
         return v
+
+    def file(self, key: str, default: str | None = None) -> Path:
+        """A file named by this config: relative to the config's own folder, never outside it.
+
+        An absolute path is taken as written (a deployment's ``/etc/...``); a relative one may not
+        climb out of the folder of the file that names it (``../`` or a symlink pointing out).
+        Packaged configs name only packaged files, by name, so they have no file keys.
+        """
+        text = self.string(key, default)
+        p = Path(text)
+        if p.is_absolute():
+            return p
+        folder = Path(self.label).parent
+        if not Path(self.label).is_file():
+            raise ConfigError(f"{self._where(key)}: {text!r}: a relative path needs a config file on disk to be "
+                              f"relative to (this config is {self.label!r})")
+        resolved = (folder / p).resolve()
+        if not resolved.is_relative_to(folder.resolve()):
+            raise ConfigError(f"{self._where(key)}: {text!r} leaves the config's folder {str(folder)!r}")
+        return resolved
 
     def boolean(self, key: str, default: bool | None = None) -> bool:
         v = self.raw(key, default if default is not None else ...)
@@ -196,50 +273,104 @@ class VehicleConfig:
         return s
 
 
+def _limited(sec: Section, key: str, limit: str, default: float | None = None, *, scale: float = 1.0) -> float:
+    """A number within ``LIMITS[limit]`` (× ``scale``), e.g. the mass within 0.1..1e5 kg."""
+    lo, hi = LIMITS[limit]
+    return sec.number(key, default, lo=lo * scale, hi=hi * scale)
+
+
+def _limited_array(sec: Section, key: str, shape, limit: str, default=None, *, scale: float = 1.0) -> np.ndarray:
+    a = sec.array(key, shape, default)
+    lo, hi = LIMITS[limit]
+    if np.any(a < lo * scale) or np.any(a > hi * scale):
+        raise ConfigError(f"{sec._where(key)}: values must lie in [{lo * scale:g}, {hi * scale:g}], got {a.tolist()}")
+    return a
+
+
 def _vehicle_params(root: Section, name: str) -> VehicleParams:
     rb = root.section("rigid_body")
     am = root.section("added_mass")
     dm = root.section("damping")
+    mass = _limited(rb, "mass_kg", "mass_kg")
     if rb.has("inertia_kg_m2"):
+        if rb.has("inertia_diag_kg_m2"):
+            raise ConfigError(f"{rb._where('inertia_kg_m2')}: give inertia_kg_m2 or inertia_diag_kg_m2, not both")
         inertia = rb.array("inertia_kg_m2", (3, 3))
     else:
         inertia = np.diag(rb.array("inertia_diag_kg_m2", (3,), lo=0.0, strict_lo=True))
     if not np.allclose(inertia, inertia.T) or np.any(np.linalg.eigvalsh(0.5 * (inertia + inertia.T)) <= 0):
         raise ConfigError(f"{root.label}: rigid_body inertia must be symmetric positive definite, got {inertia.tolist()}")
-    return VehicleParams(
-        mass=rb.number("mass_kg", lo=0.0, strict_lo=True),
-        volume=rb.number("volume_m3", lo=0.0, strict_lo=True),
+    lo, hi = LIMITS["radius_of_gyration_m"]
+    gyration = np.sqrt(np.diag(inertia) / mass)
+    if np.any(gyration < lo) or np.any(gyration > hi):
+        raise ConfigError(f"{root.label}: rigid_body inertia {np.diag(inertia).tolist()} kg·m² for {mass:g} kg is a "
+                          f"radius of gyration of {gyration.round(4).tolist()} m, outside [{lo:g}, {hi:g}] m")
+    rho = _limited(rb, "water_density_kg_m3", "water_density_kg_m3", 1000.0)
+    volume = rb.number("volume_m3", lo=0.0, strict_lo=True)
+    lo, hi = LIMITS["buoyancy_ratio"]
+    if not lo <= rho * volume / mass <= hi:
+        raise ConfigError(f"{rb._where('volume_m3')}: {volume:g} m³ displaces {rho * volume:g} kg of water for a "
+                          f"{mass:g} kg vehicle; buoyancy / weight must lie in [{lo:g}, {hi:g}]")
+    ratio = LIMITS["added_mass_ratio"][1]
+    added = am.array("diag", (6,), lo=0.0)
+    bound = np.r_[np.full(3, ratio * mass), np.full(3, ratio * float(np.max(np.diag(inertia))))]
+    if np.any(added > bound):
+        raise ConfigError(f"{am._where('diag')}: {added.tolist()} exceeds {ratio:g}× the mass (translation) "
+                          f"or the largest inertia (rotation): {bound.tolist()}")
+    params = VehicleParams(
+        mass=mass,
+        volume=volume,
         inertia=inertia,
-        r_g=rb.array("r_g_m", (3,)),
-        r_b=rb.array("r_b_m", (3,)),
-        added_mass=am.array("diag", (6,), lo=0.0),
-        linear_damping=dm.array("linear_N_s_m", (6,), lo=0.0),
-        quadratic_damping=dm.array("quadratic_N_s2_m2", (6,), lo=0.0),
-        rho=rb.number("water_density_kg_m3", 1000.0, lo=0.0, strict_lo=True),
-        g=rb.number("gravity_m_s2", 9.81, lo=0.0, strict_lo=True),
+        r_g=_limited_array(rb, "r_g_m", (3,), "offset_m"),
+        r_b=_limited_array(rb, "r_b_m", (3,), "offset_m"),
+        added_mass=added,
+        linear_damping=_limited_array(dm, "linear_N_s_m", (6,), "linear_damping"),
+        quadratic_damping=_limited_array(dm, "quadratic_N_s2_m2", (6,), "quadratic_damping"),
+        rho=rho,
+        g=_limited(rb, "gravity_m_s2", "gravity_m_s2", 9.81),
         name=name,
     )
+    for sec in (rb, am, dm):
+        sec.check_keys()
+    return params
+
+
+def _thrust_map(th: Section) -> ThrusterMap:
+    """The thruster table: a packaged name (``config/thrusters/<name>.csv``) or a ``.csv`` file."""
+    table = th.string("table", "t200_16v")
+    if table.endswith(".csv"):
+        return load_thruster_table(th.file("table"), name=Path(table).stem)
+    packaged = sorted(e.name[:-4] for e in config_root().joinpath("thrusters").iterdir() if e.name.endswith(".csv"))
+    if not _PACKAGED_NAME.fullmatch(table) or table not in packaged:
+        raise ConfigError(f"{th._where('table')}: {table!r} is not a packaged thruster table ({', '.join(packaged)}); "
+                          "a file of your own ends in .csv")
+    return load_thruster_table(name=table)
 
 
 def _thrusters(root: Section) -> ThrusterLayout:
     th = root.section("thrusters")
-    pos = np.array(th.raw("positions_m"), dtype=float) if isinstance(th.raw("positions_m"), list) else None
-    if pos is None or pos.ndim != 2 or pos.shape[1] != 3:
-        raise ConfigError(f"{root.label}: thrusters.positions_m must be a list of [x, y, z], got {th.raw('positions_m')!r}")
-    n = pos.shape[0]
-    pos = th.array("positions_m", (n, 3))
+    raw = th.raw("positions_m")
+    n = len(raw) if isinstance(raw, list) else 0
+    if n == 0:
+        raise ConfigError(f"{root.label}: thrusters.positions_m must be a list of [x, y, z], got {raw!r}")
+    pos = _limited_array(th, "positions_m", (n, 3), "offset_m")
     axes = th.array("axes", (n, 3))
     norms = np.linalg.norm(axes, axis=1)
     if np.any(norms < 1e-9):
         raise ConfigError(f"{root.label}: thrusters.axes has a zero axis: {axes.tolist()}")
     axes = axes / norms[:, None]
-    table = th.string("table", "t200_16v")
-    p = Path(table)
-    tmap = load_thruster_table(p if p.suffix == ".csv" else None, name=table if p.suffix != ".csv" else p.stem)
-    scale = th.number("thrust_scale", 1.0, lo=0.0, strict_lo=True)
+    tmap = _thrust_map(th)
+    scale = _limited(th, "thrust_scale", "thrust_scale", 1.0)
     if scale != 1.0:
         tmap = tmap.scaled(scale)
-    return ThrusterLayout(pos, axes, tmap, th.number("time_constant_s", 0.05, lo=0.0))
+    lo, hi = LIMITS["thrust_n"]
+    peak = (tmap.max_forward, -tmap.max_reverse)
+    if not all(lo <= f <= hi for f in peak):
+        raise ConfigError(f"{th._where('table')}: largest thrust forward / reverse {peak[0]:g} / {peak[1]:g} N is "
+                          f"outside [{lo:g}, {hi:g}] N")
+    layout = ThrusterLayout(pos, axes, tmap, _limited(th, "time_constant_s", "time_constant_s", 0.05))
+    th.check_keys()
+    return layout
 
 
 def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> VehicleConfig:
@@ -252,8 +383,10 @@ def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> VehicleConfig:
     """
     label, text = find_config(name_or_path, "vehicles")
     data = parse_toml(label, text)
-    root = Section(data, "", label)
-    name = root.section("vehicle").string("name")
+    root = Section(data, "", label).check_keys(VEHICLE_TABLES)
+    v = root.section("vehicle")
+    name = v.string("name")
+    v.check_keys()
     params = _vehicle_params(root, name)
     thr = _thrusters(root)
     al = root.section("allocation", required=False)
@@ -266,5 +399,8 @@ def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> VehicleConfig:
     flat = sorted(i for g in groups for i in g)
     if flat != list(range(6)):
         raise ConfigError(f"{label}: allocation.priority_groups must cover axes 0..5 exactly once, got {groups_raw!r}")
-    rate = root.section("control").number("rate_hz", 200.0, lo=1.0)
+    al.check_keys()
+    control = root.section("control")
+    rate = _limited(control, "rate_hz", "rate_hz", 200.0)
+    control.check_keys({"rate_hz", "asmc", "smc", "pid"})
     return VehicleConfig(name, label, params, thr, weights, groups, rate, data)

@@ -30,12 +30,6 @@ _KEYS = {
 }
 
 
-def _check_keys(sec: Section, allowed: set) -> None:
-    unknown = sorted(set(sec.data) - allowed)
-    if unknown:
-        raise ConfigError(f"{sec.label}: {sec.path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(allowed))}")
-
-
 def _int(sec: Section, key: str, default: int, lo: int, hi: int) -> int:
     v = sec.number(key, float(default), lo=lo, hi=hi)
     if v != int(v):
@@ -83,7 +77,7 @@ class CanBusConfig:
         imu = can.section("imu", required=False)
         depth = can.section("depth", required=False)
         for sec, name in ((can, "can"), (escs, "escs"), (arm, "arm"), (imu, "imu"), (depth, "depth")):
-            _check_keys(sec, _KEYS[name])
+            sec.check_keys(_KEYS[name])
         options = can.raw("options", {})
         if not isinstance(options, dict):
             raise ConfigError(f"{label}: bus.can.options must be a table, got {options!r}")

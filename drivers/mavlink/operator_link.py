@@ -138,12 +138,10 @@ def load_link_settings(name_or_path: str | Path = "default", url: str | None = N
     """
     label, text = find_config(name_or_path, "operator")
     op = Section(parse_toml(label, text), "", label).section("operator")
-    unknown = sorted(set(op.data) - _OPERATOR_KEYS)
-    if unknown:
-        raise ConfigError(f"{label}: [operator] unknown key(s) {', '.join(unknown)}")
+    op.check_keys(_OPERATOR_KEYS)
     d = LinkSettings()
     key = None
-    kfile = op.string("signing_passphrase_file", "") if op.has("signing_passphrase_file") else ""
+    kfile = str(op.file("signing_passphrase_file")) if op.string("signing_passphrase_file", "") else ""
     if kfile:
         p = Path(kfile)
         try:

@@ -90,9 +90,7 @@ class MavlinkIoConfig:
         """Build from a ``[bus]`` table (reads its ``mavlink`` sub-table)."""
         m = Section(bus, "bus", label).section("mavlink")
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(m.data) - known)
-        if unknown:
-            raise ConfigError(f"{label}: bus.mavlink: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        m.check_keys(known)
 
         def integer(key: str, default: int, lo: int, hi: int) -> int:
             v = m.number(key, float(default), lo=lo, hi=hi)

@@ -64,7 +64,7 @@ class ASMCGains:
 
     @classmethod
     def from_section(cls, sec: Section) -> "ASMCGains":
-        return cls(
+        gains = cls(
             lam=_vec6(sec, "lambda_1_s"),
             k_pd=_vec6(sec, "k_pd", positive=False),
             sat_slope=_vec6(sec, "sat_slope"),
@@ -76,6 +76,8 @@ class ASMCGains:
             freeze_when_saturated=sec.boolean("freeze_when_saturated", True),
             axis_scale=sec.array("axis_scale", (6,), default=[1.0] * 6, lo=0.0, strict_lo=True),
         )
+        sec.check_keys()
+        return gains
 
     def with_(self, **kw) -> "ASMCGains":
         """Copy with some fields replaced (validated again)."""
@@ -92,7 +94,9 @@ class SMCGains:
 
     @classmethod
     def from_section(cls, sec: Section) -> "SMCGains":
-        return cls(lam=_vec6(sec, "lambda_1_s"), k=_vec6(sec, "k", positive=False), sat_slope=_vec6(sec, "sat_slope"))
+        gains = cls(lam=_vec6(sec, "lambda_1_s"), k=_vec6(sec, "k", positive=False), sat_slope=_vec6(sec, "sat_slope"))
+        sec.check_keys()
+        return gains
 
 
 @dataclass(frozen=True)
@@ -106,12 +110,14 @@ class PIDGains:
 
     @classmethod
     def from_section(cls, sec: Section) -> "PIDGains":
-        return cls(
+        gains = cls(
             kp=_vec6(sec, "kp", positive=False),
             ki=_vec6(sec, "ki", positive=False),
             kd=_vec6(sec, "kd", positive=False),
             integral_limit=_vec6(sec, "integral_limit", positive=False),
         )
+        sec.check_keys()
+        return gains
 
 
 def gain_names(cls) -> list[str]:

@@ -168,4 +168,6 @@ class SensorSpecs:
             surface_z_m=d.number("surface_z_m", D.surface_z_m),
             required=d.boolean("required", D.required),
         )
+        for sec in (s, a, i, d):
+            sec.check_keys()
         return cls(arm, imu, depth)

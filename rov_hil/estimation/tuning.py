@@ -112,6 +112,7 @@ class EstimatorTuning:
             ukf_beta=s.number("ukf_beta", d.ukf_beta, lo=0.0),
             ukf_kappa=s.number("ukf_kappa", d.ukf_kappa),
         )
+        s.check_keys()
         for name in ("arm", "imu", "depth"):
             stale, bad = getattr(tuning, f"{name}_stale_s"), getattr(tuning, f"{name}_bad_s")
             if bad < stale:

@@ -78,6 +78,31 @@ class _AutoTrajectory:
         return make_reference(self.scenario, start=start)
 
 
+def check_vehicle(vehicle) -> None:
+    """Read every table of the vehicle file once, so that a wrong key or value anywhere fails now.
+
+    ``load_vehicle`` checks the tables the model needs; the gains of every controller (not only the
+    one chosen), the sensors, the estimator and the arm are read by the modules that own them.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the dotted field and the offending value (or the unknown key).
+    """
+    from rov_hil.arm import ArmGeometry  # noqa: PLC0415
+    from rov_hil.control.gains import ASMCGains, PIDGains, SMCGains  # noqa: PLC0415
+    from rov_hil.estimation.specs import SensorSpecs  # noqa: PLC0415
+    from rov_hil.estimation.tuning import EstimatorTuning  # noqa: PLC0415
+
+    control = vehicle.section("control")
+    for key, gains in (("asmc", ASMCGains), ("smc", SMCGains), ("pid", PIDGains)):
+        if control.has(key):
+            gains.from_section(control.section(key))
+    SensorSpecs.from_config(vehicle)
+    EstimatorTuning.from_config(vehicle)
+    ArmGeometry.from_config(vehicle)
+
+
 def build_core(spec: CoreSpec, vehicle, eta0=None):
     """The :class:`~rov_hil.runtime.core.ControlCore` of ``spec`` for ``vehicle``, starting at ``eta0``.
 
@@ -94,6 +119,7 @@ def build_core(spec: CoreSpec, vehicle, eta0=None):
 
     if spec.adaptation_sign not in _SIGNS:
         raise ConfigError(f"adaptation sign {spec.adaptation_sign!r}: 'corrected' or 'paper'")
+    check_vehicle(vehicle)
     eta0 = np.zeros(6) if eta0 is None else np.asarray(eta0, dtype=float)
     controller = make_controller(spec.controller, vehicle, adaptation_sign=_SIGNS[spec.adaptation_sign])
     reference = make_reference(spec.scenario, start=eta0)

@@ -96,12 +96,6 @@ _TABLES_CONTROL = {"node", "control", "clock", "zenoh", "recorder", "outputs", "
 _TABLES_SIM = {"node", "sim", "clock", "zenoh", "outputs", "runtime"}
 
 
-def _keys(s: Section, allowed: set[str]) -> None:
-    unknown = sorted(set(s.data) - allowed)
-    if unknown:
-        raise ConfigError(f"{s.label}: unknown key(s) in [{s.path}]: {', '.join(unknown)}")
-
-
 def _choice(s: Section, key: str, default: str, choices) -> str:
     v = s.string(key, default)
     if v not in choices:
@@ -125,7 +119,7 @@ class NodeSection:
 
     @classmethod
     def from_section(cls, s: Section, default_name: str) -> "NodeSection":
-        _keys(s, {"vehicle_id", "vehicle", "name", "duration_s"})
+        s.check_keys({"vehicle_id", "vehicle", "name", "duration_s"})
         out = cls(s.string("vehicle_id", "rov1"), s.string("vehicle", DEFAULT_VEHICLE),
                   s.string("name", default_name), s.number("duration_s", 0.0, lo=0.0))
         try:
@@ -155,7 +149,7 @@ class ClockSection:
 
     @classmethod
     def from_section(cls, s: Section, default_stop: str) -> "ClockSection":
-        _keys(s, {"mode", "phase_s", "trigger", "trigger_timeout_s", "trigger_window_s", "spin_s",
+        s.check_keys({"mode", "phase_s", "trigger", "trigger_timeout_s", "trigger_window_s", "spin_s",
                   "start_timeout_s", "lockstep_timeout_s", "stop_when_gone"})
         mode = _choice(s, "mode", "lockstep", CLOCK_MODES)
         trigger = _choice(s, "trigger", "", ("",) + TRIGGER_CHANNELS)
@@ -183,7 +177,7 @@ class RuntimeSection:
 
     @classmethod
     def from_section(cls, s: Section) -> "RuntimeSection":
-        _keys(s, {"gil_switch_interval_s", "process_cpus", "process_fifo_priority", "recorder_fifo_priority",
+        s.check_keys({"gil_switch_interval_s", "process_cpus", "process_fifo_priority", "recorder_fifo_priority",
                   "realtime"})
         cpus = s.raw("process_cpus", [])
         if not (isinstance(cpus, list) and all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
@@ -295,7 +289,7 @@ class SimulatorNodeConfig:
 def _faults(s: Section, bus: str) -> dict:
     """``[sim.faults]``, checked: the keyword arguments of :class:`firmware_sim.bus_link.BusFaults`."""
     f = s.section("faults", required=False)
-    _keys(f, {"power_off", "fuzz_frames", "fuzz_per_tick", "fuzz_start_s", "fuzz_seed"})
+    f.check_keys({"power_off", "fuzz_frames", "fuzz_per_tick", "fuzz_start_s", "fuzz_seed"})
     if f.data and not bus:
         raise ConfigError(f"{f.label}: faults are injected by the simulated devices: they need sim.bus")
     power_off = []
@@ -319,7 +313,7 @@ def _root(path: str | Path, tables: set[str]) -> Section:
     if not p.is_file():
         raise ConfigError(f"node config file {str(p)!r} does not exist")
     root = Section(parse_toml(str(p), p.read_text()), "", str(p))
-    _keys(root, tables)
+    root.check_keys(tables)
     return root
 
 
@@ -333,15 +327,15 @@ def load_control_config(path: str | Path) -> ControlNodeConfig:
     """
     root = _root(path, _TABLES_CONTROL)
     c = root.section("control", required=False)
-    _keys(c, {"controller", "adaptation_sign", "scenario", "estimator", "rate_hz", "arm_on_start", "operator",
+    c.check_keys({"controller", "adaptation_sign", "scenario", "estimator", "rate_hz", "arm_on_start", "operator",
               "input_timeout_periods", "sensor_max_age_s"})
     if c.has("operator") and c.string("operator") and c.boolean("arm_on_start", False):
         raise ConfigError(f"{root.label}: control.arm_on_start = true with control.operator = "
                           f"{c.string('operator')!r}: with an operator in the loop only an operator request arms")
     rec = root.section("recorder", required=False)
-    _keys(rec, {"path", "flush_period_s", "fsync", "on_error"})
+    rec.check_keys({"path", "flush_period_s", "fsync", "on_error"})
     out = root.section("outputs", required=False)
-    _keys(out, {"timeseries", "summary"})
+    out.check_keys({"timeseries", "summary"})
     return ControlNodeConfig(
         label=root.label,
         node=NodeSection.from_section(root.section("node", required=False), "control"),
@@ -380,7 +374,7 @@ def _in_process(root: Section) -> bool:
 def _node_name(root: Section, table: str, allowed: set[str], default: str) -> str:
     """``[<table>] name``, checked as a liveliness-token segment, after the table's keys are checked."""
     d = root.section(table, required=False)
-    _keys(d, allowed)
+    d.check_keys(allowed)
     name = d.string("name", default)
     try:
         keys.alive("x", name)
@@ -399,7 +393,8 @@ def bus_table(root: Section) -> tuple[dict, str]:
     if b.has("config"):
         if set(b.data) != {"config"}:
             raise ConfigError(f"{root.label}: [bus] config = ... names a bus file; put no other key beside it")
-        table, label = load_bus_table(b.string("config"))
+        name = b.string("config")
+        table, label = load_bus_table(b.file("config") if name.endswith(".toml") else name)
         return dict(table), label
     if not b.has("kind"):
         raise ConfigError(f"{root.label}: [bus] needs config = NAME_OR_PATH or kind = \"can\" | \"mavlink\"")
@@ -436,7 +431,7 @@ def load_driver_config(path: str | Path) -> DriverNodeConfig:
     node = NodeSection.from_section(root.section("node", required=False), "control")
     control_name = node.name
     out = d.section("outputs", required=False)
-    _keys(out, {"summary"})
+    out.check_keys({"summary"})
     ctl = root.section("control", required=False)
     return DriverNodeConfig(
         label=root.label,
@@ -478,7 +473,7 @@ def load_link_config(path: str | Path) -> LinkNodeConfig:
                           "mode machine answers its requests")
     node = NodeSection.from_section(root.section("node", required=False), "control")
     out = d.section("outputs", required=False)
-    _keys(out, {"summary"})
+    out.check_keys({"summary"})
     return LinkNodeConfig(
         label=root.label,
         node=NodeSection(node.vehicle_id, node.vehicle, name, node.duration_s),
@@ -508,7 +503,7 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
             raise ConfigError(f"{root.label}: clock.{k} is a control-node setting (the simulator ticks at its "
                               "deadlines and publishes the samples)")
     s = root.section("sim", required=False)
-    _keys(s, {"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods",
+    s.check_keys({"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods",
               "bus", "bus_link", "bus_port", "can_log", "faults"})
     bus = _choice(s, "bus", "", ("", "can", "mavlink"))
     if bus == "can" and _path(s, "bus_link") is None:
@@ -517,7 +512,7 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
     if bus == "mavlink" and (isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535):
         raise ConfigError(f"{root.label}: sim.bus = 'mavlink' needs sim.bus_port, a UDP port 1..65535, got {port!r}")
     out = root.section("outputs", required=False)
-    _keys(out, {"trace", "summary"})
+    out.check_keys({"trace", "summary"})
     seed = s.integer("seed", 0, lo=0)
     return SimulatorNodeConfig(
         label=root.label,

@@ -75,9 +75,7 @@ class RealtimeSettings:
     @classmethod
     def from_section(cls, section: Section) -> "RealtimeSettings":
         """Read ``fifo_priority``, ``cpus`` and ``lock_memory`` (all optional)."""
-        unknown = sorted(set(section.data) - {"fifo_priority", "cpus", "lock_memory"})
-        if unknown:
-            raise ConfigError(f"{section.label}: unknown key(s) in [{section.path}]: {', '.join(unknown)}")
+        section.check_keys({"fifo_priority", "cpus", "lock_memory"})
         prio = section.raw("fifo_priority", None)
         cpus = section.raw("cpus", None)
         if cpus is not None and not isinstance(cpus, list):

@@ -184,9 +184,7 @@ class ZenohSettings:
             )
         known = {"mode", "listen", "connect", "gossip_scouting", "loopback_only", "config_file",
                  "connect_retry_ms", "multicast_scouting"}
-        unknown = sorted(set(section.data) - known)
-        if unknown:
-            raise ConfigError(f"{section.label}: unknown key(s) in [{section.path}]: {', '.join(unknown)}")
+        section.check_keys(known)
 
         def endpoints(key):
             if not section.has(key):
@@ -196,7 +194,7 @@ class ZenohSettings:
                 raise ConfigError(f"{section.label}: {section.path}.{key} must be a list of strings, got {v!r}")
             return tuple(v)
 
-        cfg_file = section.string("config_file") if section.has("config_file") else None
+        cfg_file = str(section.file("config_file")) if section.has("config_file") else None
         try:
             return cls(
                 mode=section.string("mode", "peer"),

@@ -210,13 +210,6 @@ _FAILSAFE_KEYS = {"gcs": {"timeout_s", "action"}, "pilot_input": {"timeout_s", "
                   "overrun": {"streak_ticks", "action"}}
 
 
-def _check_keys(sec: Section, known) -> None:
-    unknown = sorted(set(sec.data) - set(known))
-    if unknown:
-        raise ConfigError(f"{sec.label}: [{sec.path}] unknown key(s) {', '.join(unknown)}; "
-                          f"known: {', '.join(sorted(known))}")
-
-
 def mode_settings_from(root: Section) -> tuple[ModeSettings, FailsafeSettings]:
     """Read ``[modes]``, ``[failsafe.*]`` and the allow-list of ``[operator]`` from a parsed file.
 
@@ -224,10 +217,10 @@ def mode_settings_from(root: Section) -> tuple[ModeSettings, FailsafeSettings]:
     """
     d = ModeSettings()
     m = root.section("modes", required=False)
-    _check_keys(m, _MODE_KEYS)
-    _check_keys(root.section("failsafe", required=False), _FAILSAFE_KEYS)
+    m.check_keys(_MODE_KEYS)
+    root.section("failsafe", required=False).check_keys(_FAILSAFE_KEYS)
     for name, keys in _FAILSAFE_KEYS.items():
-        _check_keys(root.section("failsafe", required=False).section(name, required=False), keys)
+        root.section("failsafe", required=False).section(name, required=False).check_keys(keys)
     op = root.section("operator", required=False)
     vehicle_sysid = int(op.number("sysid", 1, lo=1, hi=255))
     gcs = _sysids(op, "gcs_sysids", [255])
@@ -283,5 +276,6 @@ def load_operator_config(name_or_path: str | Path = "default") -> OperatorConfig
     """
     label, text = find_config(name_or_path, "operator")
     root = Section(parse_toml(label, text), "", label)
+    root.check_keys({"modes", "failsafe", "operator"})
     modes, failsafe = mode_settings_from(root)
     return OperatorConfig(label, modes, failsafe)

@@ -77,7 +77,15 @@ def process_cpus(pin: bool) -> tuple[list[int], list[int]]:
 
 
 class SilError(RuntimeError):
-    """A child process failed, or did not finish in time."""
+    """A child process failed, or did not finish in time; ``code`` is the exit code of ``rov-hil sil``.
+
+    A child that refused its input (exit code 2: a bad config, a port that is taken) makes it 2 as
+    well, since the cause is the user's to fix, not the stack's.
+    """
+
+    def __init__(self, message: str, code: int = 1):
+        super().__init__(message)
+        self.code = code
 
 
 @dataclass
@@ -217,8 +225,12 @@ class Child:
             if remaining <= 0:
                 raise SilError(f"{self.name} printed no '{prefix}' line in time (see {self._log.name})")
             if not self._read_some(min(remaining, 0.2)) and self.proc.poll() is not None:
-                raise SilError(f"{self.name} exited with code {self.proc.returncode} before '{prefix}' "
-                               f"(see {self._log.name})")
+                code = self.proc.returncode
+                if code == 2:  # the child's own one-line refusal of its input
+                    self._log.flush()
+                    last = Path(self._log.name).read_text(errors="replace").strip().splitlines()[-1:]
+                    raise SilError(f"{self.name}: {''.join(last)} (see {self._log.name})", code=2)
+                raise SilError(f"{self.name} exited with code {code} before '{prefix}' (see {self._log.name})")
 
     def send(self, line: str) -> None:
         self.proc.stdin.write((line + "\n").encode())
@@ -730,10 +742,6 @@ def cmd_sil(a) -> int:
                           "bus inside the tick, so a sample cannot release it (use --trigger none)")
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
-    bad_timeout = o.trigger_timeout is not None and not o.trigger_timeout > 0
-    if o.esc_timeout <= 0 or (o.phase is not None and o.phase < 0) or o.spin < 0 or bad_timeout:
-        raise ConfigError(f"--esc-timeout {o.esc_timeout} and --trigger-timeout {o.trigger_timeout} must be > 0, "
-                          f"--phase {o.phase} and --spin {o.spin} ≥ 0")
     try:
         with _TerminateAsInterrupt():
             summary = run_sil(o, a.out)
@@ -742,7 +750,7 @@ def cmd_sil(a) -> int:
         return 130
     except SilError as exc:
         print(f"rov-hil sil: {exc}", file=sys.stderr)
-        return 1
+        return exc.code
     write_summary(summary, a.out, plots=not a.no_plots)
     print(human_summary(summary))
     print(f"wrote {a.out}/ (timeseries.csv, summary.json, flight.mcap{'' if a.no_plots else ', figures'})"
@@ -755,6 +763,7 @@ def cmd_sil(a) -> int:
 def add_parser(subparsers) -> None:
     """``rov-hil sil --scenario S [--controller C] [--seed N] [--realtime] [--duration S] --out DIR``."""
     from rov_hil_app.cli import _add_sim_args  # noqa: PLC0415 - the same flags as `rov-hil sim`
+    from rov_hil_app.options import MAX_DURATION_S, number  # noqa: PLC0415
 
     p = subparsers.add_parser("sil", help="loop test: control node and simulated vehicle as two processes over Zenoh")
     _add_sim_args(p)
@@ -762,29 +771,29 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--vehicle-id", default="rov1", help="key segment rov/<id>/...")
-    p.add_argument("--esc-timeout", type=float, default=0.25,
+    p.add_argument("--esc-timeout", type=number(1e-3, 60.0), default=0.25,
                    help="[s] simulated ESC command timeout (default 0.25 s: above a busy host's 100 ms stalls)")
     p.add_argument("--trigger", default="auto", choices=("auto", "imu", "arm", "depth", "truth", "none"),
                    help="real time: start each control tick when its sample on this key has arrived (auto: imu, "
                         "truth with --estimator truth; none: tick at fixed deadlines)")
-    p.add_argument("--trigger-timeout", type=float, default=None,
+    p.add_argument("--trigger-timeout", type=number(1e-6, 1.0), default=None,
                    help="[s] real time: a triggered tick runs at its deadline plus this at the latest "
                         "(default 1.5 ms, at most 30 %% of the period)")
-    p.add_argument("--phase", type=float, default=None,
+    p.add_argument("--phase", type=number(0.0, 1.0), default=None,
                    help="[s] real time: control deadlines this long after the simulator's "
                         "(default 0 with a trigger, 1.5 ms with --trigger none)")
-    p.add_argument("--spin", type=float, default=0.0003,
+    p.add_argument("--spin", type=number(0.0, 0.01), default=0.0003,
                    help="[s] real time: busy-wait the end of each sleep, both processes (default 0.3 ms)")
     p.add_argument("--no-pin", action="store_true",
                    help="leave both processes on every CPU (default: one CPU each when there are two or more)")
-    p.add_argument("--gil-switch-interval", type=float, default=0.0005,
+    p.add_argument("--gil-switch-interval", type=number(0.0, 1.0), default=0.0005,
                    help="[s] interpreter switch interval in both processes (default 0.5 ms, as on the vehicle; "
                         "0 = the interpreter's)")
-    p.add_argument("--fifo-priority", type=int, default=50,
+    p.add_argument("--fifo-priority", type=number(0, 99, integer=True), default=50,
                    help="real time: SCHED_FIFO priority 1..99 of both loop threads (Zenoh's threads 5 above, "
                         "the flight recorder 10 below) and locked memory, where the system permits (reported; "
                         "default 50); 0 = normal scheduling")
-    p.add_argument("--timeout", type=float, default=None,
+    p.add_argument("--timeout", type=number(0.1, 2 * MAX_DURATION_S), default=None,
                    help="[s] bound of the whole run (default: from the duration)")
     p.add_argument("--gcs", default=None,
                    help="real time: accept a ground station on this pymavlink connection string "

@@ -304,7 +304,7 @@ def test_node_config_errors_name_the_key(tmp_path):
     with pytest.raises(ConfigError, match="multicast scouting stays off"):
         load_simulator_config(f)
     f.write_text("[sim]\nesc_timeout = 0.1\n")
-    with pytest.raises(ConfigError, match=r"unknown key\(s\) in \[sim\]: esc_timeout"):
+    with pytest.raises(ConfigError, match=r"\[sim\]: unknown key 'esc_timeout' \(did you mean 'esc_timeout_s'\?\)"):
         load_simulator_config(f)
     f.write_text('[clock]\nmode = "wall"\ntrigger = "imu"\n')
     with pytest.raises(ConfigError, match="control-node setting"):

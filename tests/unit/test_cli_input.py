@@ -49,3 +49,28 @@ def test_sim_exits_1_when_the_paper_scenario_fails(tmp_path, capsys):
     code = main(["sim", "--scenario", "circle", "--controller", "pid", "--duration", "20", "--no-plots",
                  "--out", str(tmp_path / "pid")])
     assert code == 1 and "[FAIL] position_within_5cm_after_10s" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args", [
+    ["--esc-timeout", "0"], ["--esc-timeout", "nan"], ["--trigger-timeout", "-1"], ["--phase", "inf"],
+    ["--spin", "-0.1"], ["--gil-switch-interval", "1e9"], ["--fifo-priority", "100"], ["--fifo-priority", "x"],
+    ["--timeout", "0"], ["--timeout", "nan"],
+])
+def test_every_number_of_sil_is_range_checked(args, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["sil", *args, "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2 and f"error: argument {args[0]}" in capsys.readouterr().err
+
+
+def test_a_taken_ground_station_port_is_one_line_and_exit_2(tmp_path, capsys):
+    """The link node, a child of ``sil``, cannot listen: its one-line refusal, and exit code 2."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        code = main(["sil", "--realtime", "--duration", "1", "--no-plots", "--gcs", f"udpin:127.0.0.1:{port}",
+                     "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and "Address already in use" in err[0] and "Traceback" not in err[0]
