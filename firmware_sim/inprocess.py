@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from firmware_sim.faults import Fault, FaultSchedule, faults_from_tables
 from firmware_sim.plant import TruthPlant
 from firmware_sim.thrusters import ThrusterBank
 from firmware_sim.truth import SimConditions, make_disturbance, truth_params
@@ -36,9 +37,13 @@ class InProcessVehicle:
     sensors : object, optional
         A sensor suite with ``sample(t, eta, nu, nu_dot) -> list[payload]``; without one, only the
         truth is delivered (``--estimator truth``).
+    faults : FaultSchedule, optional
+        The run's faults: the thrusters' and the sample transport's act here, the sensors' in the
+        sensor suite (which shares the schedule).
     """
 
-    def __init__(self, vehicle: VehicleConfig, conditions: SimConditions, seed: int = 0, eta0=None, sensors=None):
+    def __init__(self, vehicle: VehicleConfig, conditions: SimConditions, seed: int = 0, eta0=None, sensors=None,
+                 faults: FaultSchedule | None = None):
         self.vehicle = vehicle
         self.conditions = conditions
         rng = np.random.default_rng(seed)
@@ -48,6 +53,7 @@ class InProcessVehicle:
         self.B = effectiveness_matrix(vehicle.thrusters.positions, vehicle.thrusters.axes)
         self.thrusters = ThrusterBank(vehicle.thrusters.thrust_map, conditions.thruster_time_constant, vehicle.thrusters.count)
         self.sensors = sensors
+        self.faults = faults if faults is not None else FaultSchedule()
         self._pending: list = []
         self._seq = 0
         self.active = False
@@ -78,9 +84,10 @@ class InProcessVehicle:
 
     def read(self, t: float, dt: float) -> Inputs:
         """Sensor samples since the previous read, thruster status, and the truth at t."""
-        inputs = add_payloads(Inputs(truth=self.truth(t)), self._pending)
+        inputs = add_payloads(Inputs(truth=self.truth(t)), self.faults.transport(t, self._pending))
         self._pending = []
-        mask = sum(1 << i for i in range(self.thrusters.n) if self.thrusters.efficiency[i] > 0)
+        failed = self.faults.reported_failed(t)
+        mask = sum(1 << i for i in range(self.thrusters.n) if self.thrusters.efficiency[i] > 0 and not failed >> i & 1)
         inputs.thruster_status = ThrusterStatus(seq=self._seq, t_sample=t, t_publish=t, healthy_mask=mask)
         return inputs
 
@@ -96,6 +103,7 @@ class InProcessVehicle:
         """Drive the thrusters with ``outputs`` (−1..1, what the ESCs apply) over [t, t + dt): the
         thruster lag and the plant in ``substeps`` RK4 steps; returns the sensor samples taken on the
         way (one set after each step). The simulated bus devices call it with their ESCs' outputs."""
+        outputs, self.thrusters.fault_factor = self.faults.thruster_outputs(t, outputs)
         self.thrusters.set_command(outputs)
         n = self.conditions.substeps
         h = dt / n
@@ -111,12 +119,16 @@ class InProcessVehicle:
 
 
 def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper", seed: int = 0, eta0=None,
-           disturbance: bool = True, sensors=None) -> InProcessVehicle:
+           disturbance: bool = True, sensors=None, faults=()) -> InProcessVehicle:
     """Factory used by the backend registry (``rov_hil_app.hardware``).
 
     ``sensors="default"`` builds the vehicle's simulated arm encoders, IMU and depth sensor
     (:class:`firmware_sim.sensors.SensorSuite`, seeded by ``seed``); ``None`` delivers truth only.
+    ``faults`` are :class:`firmware_sim.faults.Fault` objects (or their ``[[sim.fault]]`` tables), one
+    schedule seeded by ``seed`` for the thrusters, the sensors and the sample transport.
     """
+    schedule = FaultSchedule(tuple(f if isinstance(f, Fault) else faults_from_tables([f], "fault")[0] for f in faults),
+                             seed=seed)
     cond = conditions if isinstance(conditions, SimConditions) else SimConditions.load(conditions)
     if not disturbance:
         cond = cond.without_disturbance()
@@ -125,5 +137,5 @@ def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper",
             raise ValueError(f"sensors must be None, 'default' or a sensor suite, got {sensors!r}")
         from firmware_sim.sensors import SensorSuite  # noqa: PLC0415
 
-        sensors = SensorSuite(vehicle, seed=seed)
-    return InProcessVehicle(vehicle, cond, seed=seed, eta0=eta0, sensors=sensors)
+        sensors = SensorSuite(vehicle, seed=seed, faults=schedule)
+    return InProcessVehicle(vehicle, cond, seed=seed, eta0=eta0, sensors=sensors, faults=schedule)

@@ -16,19 +16,21 @@ Models (noise numbers from ``[sensors.*]``, see :mod:`rov_hil.estimation.specs`)
 * depth: d = (p + R r_s)_z − z_surface + n_d.
 
 Noise is drawn from one numpy Generator per sensor, spawned from the seed, so a fault on one sensor
-or a change of one rate leaves the others' noise sequences unchanged. Faults are explicit method
-calls (:meth:`SensorSuite.dropout`, :meth:`SensorSuite.glitch_joint`), never special values in data.
+or a change of one rate leaves the others' noise sequences unchanged. Faults come from the run's
+:class:`~firmware_sim.faults.FaultSchedule` (dropout, freeze, bias, glitch, noise burst per sensor),
+never from special values in data; a sample is measured first, so the noise streams advance whether
+or not a fault suppresses or changes it.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
+from firmware_sim.faults import Fault, FaultSchedule
 from rov_hil.arm import ArmGeometry, ArmIK
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample
 from rov_hil.errors import SingularityError
@@ -134,8 +136,8 @@ class ArmEncoderSim:
         self.ik = ArmIK(geometry)
         self.ik_failures = 0
 
-    def measure(self, truth: _Truth, offsets: np.ndarray | None = None) -> np.ndarray | None:
-        """Encoder angles for the true pose, or None if the pose is outside the arm's workspace."""
+    def angles(self, truth: _Truth) -> np.ndarray | None:
+        """Joint angles with electrical noise, before quantization; None outside the arm's workspace."""
         noise = self.rng.normal(0.0, self.spec.noise_rad, 6)
         try:
             q = self.ik.solve(truth.eta)
@@ -143,9 +145,16 @@ class ArmEncoderSim:
             self.ik_failures += 1
             self.ik.reset()
             return None
-        if offsets is not None:
-            q = q + offsets
-        return np.array(_quantize_list((q + noise).tolist(), self.spec.step_rad))
+        return q + noise
+
+    def quantize(self, angles: np.ndarray) -> np.ndarray:
+        """What the encoders report for ``angles``."""
+        return np.array(_quantize_list(np.asarray(angles).tolist(), self.spec.step_rad))
+
+    def measure(self, truth: _Truth) -> np.ndarray | None:
+        """Encoder angles for the true pose, or None if the pose is outside the arm's workspace."""
+        q = self.angles(truth)
+        return None if q is None else self.quantize(q)
 
 
 class ImuSim:
@@ -194,21 +203,6 @@ class DepthSim:
         return sensor_depth(truth.eta, self.spec.position_m, self.spec.surface_z_m) + noise
 
 
-@dataclass(frozen=True)
-class _Dropout:
-    sensor: str
-    t_start: float
-    t_end: float
-
-
-@dataclass
-class _Glitch:
-    joint: int
-    t: float
-    offset: float
-    done: bool = False
-
-
 class SensorSuite:
     """All sensors of one simulated vehicle, seeded.
 
@@ -222,10 +216,12 @@ class SensorSuite:
         Override the arm geometry / sensor specs of the config.
     g : float, optional
         [m/s²] gravity; default the vehicle's.
+    faults : FaultSchedule, optional
+        The run's faults; the sensor faults act here (:meth:`FaultSchedule.sensor_sample`).
     """
 
     def __init__(self, vehicle_config=None, seed: int = 0, *, geometry: ArmGeometry | None = None,
-                 specs: SensorSpecs | None = None, g: float | None = None):
+                 specs: SensorSpecs | None = None, g: float | None = None, faults: FaultSchedule | None = None):
         self.specs = specs if specs is not None else SensorSpecs.from_config(vehicle_config)
         geometry = geometry if geometry is not None else ArmGeometry.from_config(vehicle_config)
         if g is None:
@@ -244,41 +240,27 @@ class SensorSuite:
         self._prev: _Truth | None = None
         self._queue: list[tuple[float, int, object]] = []  # (t_publish, order, payload)
         self._order = 0
-        self._dropouts: list[_Dropout] = []
-        self._glitches: list[_Glitch] = []
+        self.faults = faults if faults is not None else FaultSchedule()
         self.dropped = {k: 0 for k in SENSORS}  # samples suppressed by a dropout fault
 
-    # --- fault injection ------------------------------------------------------------------
+    # --- fault injection (shorthands for the schedule) -------------------------------------
     def dropout(self, sensor: str, t_start: float, t_end: float) -> None:
         """No samples from ``sensor`` with t_sample in [t_start, t_end) (noise streams still advance)."""
         if sensor not in SENSORS:
             raise ValueError(f"dropout: unknown sensor {sensor!r}; known: {', '.join(SENSORS)}")
         if not t_end > t_start:
             raise ValueError(f"dropout: t_end = {t_end} must be after t_start = {t_start}")
-        self._dropouts.append(_Dropout(sensor, float(t_start), float(t_end)))
+        self.faults.add(Fault(f"{sensor}_dropout", float(t_start), float(t_end) - float(t_start)))
 
     def glitch_joint(self, joint: int, t: float, offset_rad: float) -> None:
         """Add ``offset_rad`` to joint ``joint`` (0-based) of the first arm sample with t_sample ≥ t."""
         if not 0 <= int(joint) < 6:
             raise ValueError(f"glitch_joint: joint index {joint} outside 0..5")
-        self._glitches.append(_Glitch(int(joint), float(t), float(offset_rad)))
+        self.faults.add(Fault("arm_glitch", float(t), magnitude=float(offset_rad), target=int(joint)))
 
     def clear_faults(self) -> None:
-        """Remove every scheduled fault."""
-        self._dropouts.clear()
-        self._glitches.clear()
-
-    def _dropped_out(self, sensor: str, t: float) -> bool:
-        return any(d.sensor == sensor and d.t_start <= t < d.t_end for d in self._dropouts)
-
-    def _glitch_offsets(self, t: float) -> np.ndarray | None:
-        offsets = None
-        for gl in self._glitches:
-            if not gl.done and t >= gl.t:
-                offsets = np.zeros(6) if offsets is None else offsets
-                offsets[gl.joint] += gl.offset
-                gl.done = True
-        return offsets
+        """No faults from now on (a fresh, empty schedule)."""
+        self.faults = FaultSchedule()
 
     # --- the simulator's call -------------------------------------------------------------
     def sample(self, t: float, eta, nu, nu_dot) -> list:
@@ -310,19 +292,30 @@ class SensorSuite:
 
     def _take(self, name: str, ts: float, truth: _Truth) -> None:
         # measure first, so the noise streams advance whether or not a fault suppresses the sample
+        faults = self.faults if self.faults.on(name) else None
         if name == "arm":
-            joints = self.arm.measure(truth, self._glitch_offsets(ts))
-            if joints is None:
+            q = self.arm.angles(truth)
+            if q is None:
                 return
-            cls, body = ArmJoints, {"joints": joints}
+            if faults is not None and (q := faults.sensor_sample(name, ts, q)) is None:
+                self.dropped[name] += 1
+                return
+            cls, body = ArmJoints, {"joints": self.arm.quantize(q)}
         elif name == "imu":
             gyro, accel = self.imu.measure(truth)
+            if faults is not None and (gyro := faults.sensor_sample(name, ts, gyro)) is None:
+                self.dropped[name] += 1
+                return
             cls, body = ImuSample, {"gyro": gyro, "accel": accel}
         else:
-            cls, body = DepthSample, {"depth": self.depth.measure(truth)}
-        if self._dropped_out(name, ts):
-            self.dropped[name] += 1
-            return
+            depth = self.depth.measure(truth)
+            if faults is not None:
+                d = faults.sensor_sample(name, ts, np.array([depth]))
+                if d is None:
+                    self.dropped[name] += 1
+                    return
+                depth = float(d[0])
+            cls, body = DepthSample, {"depth": depth}
         self._seq[name] += 1
         tp = ts + self._latency[name]
         payload = cls(seq=self._seq[name], t_sample=ts, t_publish=tp, **body)

@@ -30,7 +30,8 @@ class ThrusterBank:
         self.map = thrust_map
         self.time_constant = float(time_constant)
         self.n = n
-        self.efficiency = np.ones(n)  # fault injection: 0 = dead, 0.5 = half thrust
+        self.efficiency = np.ones(n)  # 0 = dead, 0.5 = half thrust (a test's direct setting)
+        self.fault_factor = np.ones(n)  # the thrust factors of the run's faults (firmware_sim.faults)
         self.force = np.zeros(n)  # [N] thrust currently produced
         self.command = np.zeros(n)  # [-] normalized command being applied
 
@@ -41,7 +42,7 @@ class ThrusterBank:
 
     def static_force(self) -> np.ndarray:
         """Steady-state thrust for the current command [N]."""
-        return self.map.normalized_to_force(self.command) * self.efficiency
+        return self.map.normalized_to_force(self.command) * self.efficiency * self.fault_factor
 
     def advance(self, h: float) -> np.ndarray:
         """Advance the lag by h seconds; returns the thrust at the end of the step [N]."""

@@ -20,7 +20,7 @@ from pathlib import Path
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
-from rov_hil_app.options import MAX_DURATION_S, MAX_RATE_HZ, number
+from rov_hil_app.options import MAX_DURATION_S, MAX_RATE_HZ, fault, number
 
 #: name → "module:add_parser" for subcommands living outside this module
 COMMANDS: dict[str, str] = {
@@ -48,6 +48,9 @@ def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
     p.add_argument("--no-disturbance", action="store_true", help="switch the harmonic disturbance off")
     p.add_argument("--rate", type=number(1.0, MAX_RATE_HZ), default=None,
                    help=f"[Hz] control rate, 1..{MAX_RATE_HZ:g} (default: the vehicle's, 200)")
+    p.add_argument("--fault", type=fault, action="append", default=[], metavar="KIND[:TARGET]@ONSET[+DURATION][*MAG]",
+                   help="inject a fault in the simulated vehicle (repeatable; docs/faults.md lists the kinds), "
+                        "e.g. thruster_dead:3@8, imu_bias@8+5*0.02")
 
 
 def _options(a):
@@ -55,7 +58,8 @@ def _options(a):
 
     return SimOptions(scenario=a.scenario, controller=getattr(a, "controller", "asmc"), vehicle=a.vehicle,
                       duration=a.duration, seed=a.seed, adaptation_sign=a.adaptation_sign, estimator=a.estimator,
-                      conditions=a.conditions, disturbance=not a.no_disturbance, rate_hz=a.rate)
+                      conditions=a.conditions, disturbance=not a.no_disturbance, rate_hz=a.rate,
+                      faults=tuple(a.fault))
 
 
 def cmd_sim(a) -> int:

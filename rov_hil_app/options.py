@@ -29,3 +29,14 @@ def number(lo: float | None = None, hi: float | None = None, *, integer: bool = 
         return v
 
     return parse
+
+
+def fault(text: str):
+    """An :mod:`argparse` type: one ``--fault KIND[:TARGET]@ONSET[+DURATION][*MAGNITUDE]``."""
+    from firmware_sim.faults import parse_fault  # noqa: PLC0415
+    from rov_hil.errors import ConfigError  # noqa: PLC0415
+
+    try:
+        return parse_fault(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None

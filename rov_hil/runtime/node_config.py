@@ -284,6 +284,7 @@ class SimulatorNodeConfig:
     trace_path: Path | None = None
     summary_path: Path | None = None
     faults: dict = field(default_factory=dict)  # [sim.faults]: firmware_sim.bus_link.BusFaults fields
+    fault: tuple = ()  # [[sim.fault]] tables: firmware_sim.faults.Fault, checked by faults_from_tables
 
 
 def _faults(s: Section, bus: str) -> dict:
@@ -306,6 +307,14 @@ def _faults(s: Section, bus: str) -> dict:
         raise ConfigError(f"{f.label}.fuzz_frames: fuzz frames are CAN frames (sim.bus = 'can')")
     out["fuzz_start_s"] = f.number("fuzz_start_s", 1.0, lo=0.0)
     return out
+
+
+def _fault_tables(s: Section) -> tuple:
+    """``[[sim.fault]]``: an array of tables (each checked by ``firmware_sim.faults.faults_from_tables``)."""
+    tables = s.raw("fault", [])
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        raise ConfigError(f"{s.label}: sim.fault must be an array of tables ([[sim.fault]]), got {tables!r}")
+    return tuple(tables)
 
 
 def _root(path: str | Path, tables: set[str]) -> Section:
@@ -504,7 +513,7 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
                               "deadlines and publishes the samples)")
     s = root.section("sim", required=False)
     s.check_keys({"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods",
-              "bus", "bus_link", "bus_port", "can_log", "faults"})
+              "bus", "bus_link", "bus_port", "can_log", "faults", "fault"})
     bus = _choice(s, "bus", "", ("", "can", "mavlink"))
     if bus == "can" and _path(s, "bus_link") is None:
         raise ConfigError(f"{root.label}: sim.bus = 'can' needs sim.bus_link, the path the slcan pty is linked at")
@@ -534,4 +543,5 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
         trace_path=_path(out, "trace"),
         summary_path=_path(out, "summary"),
         faults=_faults(s, bus),
+        fault=_fault_tables(s),
     )

@@ -383,8 +383,12 @@ def cmd_firmware_sim(a) -> int:
     if cfg.runtime.gil_switch_interval_s > 0:
         sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
     n_ticks = _ticks(duration, rate)
+    from firmware_sim.faults import faults_from_tables  # noqa: PLC0415
+
+    faults = faults_from_tables(list(cfg.fault), cfg.label)
     sim = load_backend("inprocess")(vehicle, conditions=cfg.conditions, seed=cfg.seed, eta0=np.zeros(6),
-                                    disturbance=cfg.disturbance, sensors="default" if cfg.sensors else None)
+                                    disturbance=cfg.disturbance, sensors="default" if cfg.sensors else None,
+                                    faults=faults)
     from firmware_sim.node import SimulatorNode as node_cls  # noqa: PLC0415
     tb = TimeBase()
     vid = cfg.node.vehicle_id
@@ -431,6 +435,7 @@ def cmd_firmware_sim(a) -> int:
         "node": cfg.node.name, "config": cfg.label, "vehicle_id": vid, "vehicle": vehicle.name,
         "clock": cfg.clock.mode, "rate_hz": rate, "duration_s": duration, "epoch_ns": tb.epoch_ns,
         "conditions": cfg.conditions, "seed": cfg.seed, "disturbance": cfg.disturbance, "sensors": cfg.sensors,
+        "faults": {"schedule": [f.label() for f in faults], "applied": dict(sim.faults.applied)},
         "wall_time_s": wall, "realtime": rt_report, "process": process_report.as_dict(),
         "report": dataclasses.asdict(report)})
     print(f"firmware_sim {vid}/{cfg.node.name}: {report.ticks} ticks ({cfg.clock.mode}, {rate:.0f} Hz), "

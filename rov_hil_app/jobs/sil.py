@@ -123,7 +123,8 @@ class SilOptions:
     can_log: str | None = None  # candump log of the simulated CAN bus
     driver_command_timeout: float = 0.1  # [s] the driver node goes neutral when the newest command is older
     one_process: bool = False  # with bus, real time: no driver node, the control node drives the bus itself
-    faults: dict = field(default_factory=dict)  # with bus: the simulator's [sim.faults] (rov_hil.runtime.node_config)
+    bus_faults: dict = field(default_factory=dict)  # with bus: the simulator's [sim.faults] (rov_hil.runtime.node_config)
+    faults: tuple = ()  # firmware_sim.faults.Fault objects (or their tables): the simulator's [[sim.fault]]
 
     def resolved_duration(self) -> float:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
@@ -162,6 +163,8 @@ def _toml(v) -> str:
         return repr(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table (an element of an array of tables)
+        return "{" + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + "}"
     return json.dumps(str(v))  # a TOML basic string
 
 
@@ -396,7 +399,8 @@ class SilLauncher:
         _write_toml(p.sim_config, {
             "node": {**sim_node, "name": "firmware_sim"},
             "sim": {"conditions": conditions, "seed": o.seed, "disturbance": o.disturbance,
-                    "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout, **sim_bus},
+                    "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout, **sim_bus,
+                    **({"fault": [f if isinstance(f, dict) else f.as_table() for f in o.faults]} if o.faults else {})},
             "clock": {"mode": mode, "spin_s": o.spin, "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
                       "stop_when_gone": "" if o.realtime else "control"},
             "zenoh": {"connect": [loopback_endpoint(port)], "multicast_scouting": False},
@@ -429,7 +433,7 @@ class SilLauncher:
             udp = free_loopback_port(udp=True)
             bus["mavlink"]["url"] = f"udpout:127.0.0.1:{udp}"
             sim = {"bus": "mavlink", "bus_port": udp}
-        sim["faults"] = dict(o.faults)  # checked by the simulator's config loader
+        sim["faults"] = dict(o.bus_faults)  # checked by the simulator's config loader
         _, driver_cpus = process_cpus(o.pin)  # beside the simulator: the control loop keeps its CPU to itself
         driver = {"name": "driver", "in_process": o.one_process, "command_timeout_s": o.driver_command_timeout,
                   "runtime": {**runtime, "process_cpus": driver_cpus, **process_rt},
@@ -732,7 +736,7 @@ def cmd_sil(a) -> int:
                    spin=a.spin, gil_switch_interval=a.gil_switch_interval,
                    fifo_priority=a.fifo_priority or None, timeout=a.timeout, gcs=a.gcs, operator=a.operator,
                    pin=not a.no_pin, bus=a.bus, bus_config=a.bus_config, can_log=a.can_log,
-                   one_process=a.one_process)
+                   one_process=a.one_process, faults=tuple(a.fault))
     if o.one_process and not o.bus:
         raise ConfigError("--one-process needs --bus can|mavlink: it puts that bus's driver into the control node")
     if o.one_process and not o.realtime:

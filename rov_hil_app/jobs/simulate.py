@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +40,7 @@ class SimOptions:
     conditions: str = "paper"  # config/sim/<name>.toml
     disturbance: bool = True
     rate_hz: float | None = None  # None = the vehicle's control.rate_hz
-    faults: list = field(default_factory=list)  # [(t, callable(hardware, core))]
+    faults: tuple = ()  # firmware_sim.faults.Fault objects (or [[sim.fault]] tables): the simulator's faults
 
     def resolved_duration(self) -> float:
         return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
@@ -77,16 +77,10 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
         sensors = "default"  # the simulator's own sensor models
     create = load_backend("inprocess")
     hw = create(vehicle, conditions=opts.conditions, seed=opts.seed, eta0=eta0, disturbance=opts.disturbance,
-                sensors=sensors)
+                sensors=sensors, faults=opts.faults)
     n = int(round(duration * rate)) + 1
     rec = TimeseriesRecorder(n, vehicle.thrusters.count)
     rec.set_adaptive(getattr(core.controller, "adaptive", False))
-    faults = sorted(opts.faults, key=lambda f: f[0])
-
-    def on_tick(k, t, inputs, out):
-        while faults and faults[0][0] <= t + 1e-12:
-            faults.pop(0)[1](hw, core)
-
     recorder = None
     if flight_log is not None:
         from rov_hil.runtime.recorder import FlightRecorder  # noqa: PLC0415
@@ -96,7 +90,7 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
             "vehicle": vehicle.name, "rate_hz": rate, "controller": opts.controller, "scenario": opts.scenario,
             "estimator": opts.estimator, "clock": "lockstep (in-process)", "seed": opts.seed})
     t0 = time.perf_counter()
-    report = run_in_process(core, hw, rate, duration, on_tick=on_tick if faults else None, timeseries=rec,
+    report = run_in_process(core, hw, rate, duration, timeseries=rec,
                             recorder=recorder)
     wall = time.perf_counter() - t0
     summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop_summary(report))

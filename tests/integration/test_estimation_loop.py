@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from firmware_sim.faults import Fault
 from rov_hil_app.jobs.simulate import SimOptions, run_simulation
 from rov_hil.kinematics import wrap_angle
 from rov_hil_app.report.metrics import position_error
@@ -49,11 +50,8 @@ def test_station_keeping_on_the_estimate():
 
 
 def test_arm_dropout_coasts_on_the_imu_and_reconverges():
-    def drop(hw, core):
-        hw.sensors.dropout("arm", 20.0, 22.0)
-
     res = run_simulation(SimOptions(scenario="station-keeping", seed=1, estimator="ekf", duration=30,
-                                    faults=[(0.0, drop)]))
+                                    faults=(Fault("arm_dropout", 20.0, 2.0),)))
     ts = res.timeseries.frame()
     t = ts["t"]
     during = (t >= 20.0) & (t < 22.0)
@@ -68,11 +66,8 @@ def test_arm_dropout_coasts_on_the_imu_and_reconverges():
 
 
 def test_joint_glitch_is_rejected_and_does_not_move_the_vehicle():
-    def glitch(hw, core):
-        hw.sensors.glitch_joint(0, 15.0, math.radians(20.0))
-
     res = run_simulation(SimOptions(scenario="station-keeping", seed=2, estimator="ekf", duration=25,
-                                    faults=[(0.0, glitch)]))
+                                    faults=(Fault("arm_glitch", 15.0, magnitude=math.radians(20.0), target=0),)))
     ts = res.timeseries.frame()
     t = ts["t"]
     before = np.array([ts[c][np.searchsorted(t, 14.9)] for c in ("x", "y", "z")])

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from firmware_sim.faults import Fault
 from rov_hil_app.cli import main
 from rov_hil_app.jobs.simulate import SimOptions, run_simulation
 from rov_hil_app.report.metrics import position_error, yaw_error
@@ -173,10 +174,8 @@ def test_bad_vehicle_config_is_a_clear_error(tmp_path, capsys):
 def test_failed_thruster_station_keeping_on_seven(vehicle):
     """A thruster dies at t = 5 s; its status bit drops, the allocator re-solves on seven thrusters
     and the vehicle keeps station within 10 cm (paper conditions: disturbance, model error)."""
-    def kill_thruster(hw, core):
-        hw.set_thruster_efficiency(1, 0.0)
-
-    res = run_simulation(SimOptions(scenario="station-keeping", seed=4, duration=40.0, faults=[(5.0, kill_thruster)]))
+    res = run_simulation(SimOptions(scenario="station-keeping", seed=4, duration=40.0,
+                                    faults=(Fault("thruster_dead", 5.0, target=1),)))
     ts = res.timeseries.frame()
     assert res.core.counters.reallocations == 1
     late = ts["t"] >= 5.0

@@ -120,7 +120,7 @@ def test_mavlink_circle_meets_the_core_bounds(tmp_path):
 def test_failed_esc_is_detected_and_the_vehicle_keeps_station_on_seven(tmp_path):
     t_fail, index = 4.0, 2
     opts = SilOptions(scenario="station-keeping", duration=12.0, seed=0, bus="can",
-                      faults={"power_off": [[index, t_fail]]})
+                      bus_faults={"power_off": [[index, t_fail]]})
     s, ts = run(opts, tmp_path)
     changes = s["thruster_health"]
     lost = [t for t, mask in changes if t >= t_fail and not mask >> index & 1]

@@ -1,0 +1,347 @@
+"""Faults as data: what the simulated vehicle can get wrong, when, for how long and how badly.
+
+A :class:`Fault` names a kind of :data:`KINDS`, its onset and duration on simulated time, its
+magnitude (the kind's default when not given) and, for thrusters and arm joints, which one. A run's
+faults form a :class:`FaultSchedule`; the parts of the simulator a fault acts on ask it, tick by
+tick, what is active: the thrusters (:meth:`FaultSchedule.thruster_outputs`), the sensors
+(:meth:`FaultSchedule.sensor_sample`) and the sample transport to the vehicle computer
+(:meth:`FaultSchedule.transport`). Nothing is a magic value in the data, and a run without faults
+draws no random number the faults own, so it stays bit-identical to one without a schedule.
+
+Faults are written ``KIND[:TARGET]@ONSET[+DURATION][*MAGNITUDE]`` on the command line
+(``thruster_dead:3@8``, ``imu_bias@8+5*0.02``) or as ``[[sim.fault]]`` tables with the keys ``kind``,
+``onset_s``, ``duration_s``, ``magnitude``, ``target``. ``docs/faults.md`` lists every kind with the
+reaction the stack is meant to show and what the campaign measured.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rov_hil.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class FaultKind:
+    """One kind of fault: where it acts, its target, its magnitude and the safe reaction to it."""
+
+    name: str
+    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport"
+    effect: str  # what the simulator does
+    magnitude: float  # the default magnitude
+    unit: str
+    reaction: str  # what the stack is meant to do (docs/faults.md)
+    targets: int = 0  # how many targets (thrusters, joints, gyro axes); 0 = none
+    default_target: int = 0
+    single_sample: bool = False  # a glitch: one sample, the duration does not apply
+
+
+_SENSOR_EFFECTS = {
+    "dropout": ("no samples", 0.0, "-"),
+    "freeze": ("the last value repeats, with fresh time stamps", 0.0, "-"),
+    "bias": ("a constant offset", None, None),
+    "glitch": ("one sample off by the magnitude", None, None),
+    "noise": ("extra white noise of this σ", None, None),
+}
+_SENSOR_SIZES = {  # magnitude of bias / glitch / noise per sensor, and its unit
+    "arm": ({"bias": 0.05, "glitch": 0.35, "noise": 0.01}, "rad", 6, 0),
+    "imu": ({"bias": 0.02, "glitch": 1.0, "noise": 0.05}, "rad/s", 3, 2),
+    "depth": ({"bias": 0.10, "glitch": 1.0, "noise": 0.05}, "m", 0, 0),
+}
+_SENSOR_REACTIONS = {
+    "dropout": "the estimate coasts on the prediction (degraded) while the sensor is stale, goes bad past its "
+               "bad timeout (thrust to neutral); the sensor's samples are taken again when it returns",
+    "freeze": "a frozen sensor looks healthy: the innovation gate rejects what disagrees with the others, "
+              "the estimate stays within its bounds",
+    "bias": "not observable as a fault: the estimate follows the biased sensor as far as the others allow; "
+            "the vehicle holds station within the bias",
+    "glitch": "the innovation gate rejects the sample; no thrust step",
+    "noise": "the filter weights the noisy sensor by its model; the estimate stays within its bounds",
+}
+
+
+def _build_kinds() -> dict[str, FaultKind]:
+    kinds = {
+        "thruster_dead": FaultKind("thruster_dead", "thrusters", "no thrust; its ESC reports the failure", 0.0, "-",
+                                   "the allocator drops the failed thruster and spreads its share over the others",
+                                   targets=8),
+        "thruster_weak": FaultKind("thruster_weak", "thrusters", "thrust × the magnitude (fouled propeller)", 0.5, "-",
+                                   "not reported by an ESC: the adaptive term takes up the missing thrust",
+                                   targets=8),
+        "thruster_reversed": FaultKind("thruster_reversed", "thrusters", "thrust × −1 (propeller mounted backwards)",
+                                       -1.0, "-", "not reported by an ESC: the controller fights a reversed thruster; "
+                                       "the vehicle must stay bounded", targets=8),
+        "thruster_stuck": FaultKind("thruster_stuck", "thrusters", "the command of the onset is held", 0.0, "-",
+                                    "not reported by an ESC: the other thrusters compensate", targets=8),
+    }
+    for sensor, (sizes, unit, targets, default_target) in _SENSOR_SIZES.items():
+        for effect, (what, mag, u) in _SENSOR_EFFECTS.items():
+            name = f"{sensor}_{effect}"
+            kinds[name] = FaultKind(name, sensor, what, sizes.get(effect, mag) if mag is None else mag,
+                                    unit if u is None else u, _SENSOR_REACTIONS[effect],
+                                    targets=targets if effect in ("bias", "glitch") else 0,
+                                    default_target=default_target, single_sample=effect == "glitch")
+    kinds["zenoh_loss"] = FaultKind("zenoh_loss", "transport", "each sensor sample lost with this probability", 0.3,
+                                    "-", "gaps in the sensor streams: the estimate coasts across them, "
+                                    "losses are counted by sequence number")
+    kinds["zenoh_delay"] = FaultKind("zenoh_delay", "transport", "sensor samples delayed by this much", 0.05, "s",
+                                     "late samples are fused at their sample time within the fusion delay, "
+                                     "older ones are dropped as stale; the estimate coasts")
+    return kinds
+
+
+#: Every kind the simulator can inject, by name.
+KINDS: dict[str, FaultKind] = _build_kinds()
+
+_SPEC = re.compile(r"(?P<kind>[a-z_]+)(?::(?P<target>\d+))?@(?P<onset>[^+*]+)(?:\+(?P<duration>[^*]+))?"
+                   r"(?:\*(?P<magnitude>.+))?")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault: ``kind`` (a key of :data:`KINDS`) from ``onset_s`` for ``duration_s`` [s]."""
+
+    kind: str
+    onset_s: float
+    duration_s: float = math.inf
+    magnitude: float | None = None  # None: the kind's default
+    target: int | None = None  # thruster, arm joint or gyro axis, 0-based; None: the kind's default
+
+    def __post_init__(self):
+        k = KINDS.get(self.kind)
+        if k is None:
+            raise ConfigError(f"fault kind {self.kind!r} is not one of {', '.join(sorted(KINDS))}")
+        if not (math.isfinite(self.onset_s) and self.onset_s >= 0):
+            raise ConfigError(f"fault {self.kind}: onset {self.onset_s!r} must be a finite time ≥ 0 s")
+        if not self.duration_s > 0:  # inf allowed: until the end of the run
+            raise ConfigError(f"fault {self.kind}: duration {self.duration_s!r} must be > 0 s")
+        if self.magnitude is not None and not math.isfinite(self.magnitude):
+            raise ConfigError(f"fault {self.kind}: magnitude {self.magnitude!r} must be finite")
+        if self.kind == "zenoh_loss" and not 0.0 <= self.size <= 1.0:
+            raise ConfigError(f"fault zenoh_loss: magnitude {self.size} is a probability, 0..1")
+        if self.kind == "zenoh_delay" and not 0.0 <= self.size <= 10.0:
+            raise ConfigError(f"fault zenoh_delay: magnitude {self.size} s must be in 0..10 s")
+        if self.kind == "thruster_weak" and not 0.0 <= self.size <= 1.0:
+            raise ConfigError(f"fault thruster_weak: magnitude {self.size} is a fraction of the thrust, 0..1")
+        if self.target is not None and not 0 <= self.target < max(k.targets, 1):
+            raise ConfigError(f"fault {self.kind}: target {self.target} outside 0..{max(k.targets, 1) - 1}")
+
+    @property
+    def spec(self) -> FaultKind:
+        return KINDS[self.kind]
+
+    @property
+    def size(self) -> float:
+        """The magnitude in effect."""
+        return self.spec.magnitude if self.magnitude is None else float(self.magnitude)
+
+    @property
+    def index(self) -> int:
+        """The target in effect."""
+        return self.spec.default_target if self.target is None else int(self.target)
+
+    @property
+    def end_s(self) -> float:
+        return self.onset_s + self.duration_s
+
+    def active(self, t: float) -> bool:
+        return self.onset_s <= t < self.end_s
+
+    def label(self) -> str:
+        """The fault in the command-line form."""
+        out = self.kind + (f":{self.index}" if self.spec.targets else "") + f"@{self.onset_s:g}"
+        if math.isfinite(self.duration_s) and not self.spec.single_sample:
+            out += f"+{self.duration_s:g}"
+        return out + f"*{self.size:g}"
+
+    def as_table(self) -> dict:
+        """The ``[[sim.fault]]`` table of this fault."""
+        out = {"kind": self.kind, "onset_s": self.onset_s}
+        if math.isfinite(self.duration_s):
+            out["duration_s"] = self.duration_s
+        if self.magnitude is not None:
+            out["magnitude"] = self.magnitude
+        if self.target is not None:
+            out["target"] = self.target
+        return out
+
+
+def parse_fault(text: str) -> Fault:
+    """``KIND[:TARGET]@ONSET[+DURATION][*MAGNITUDE]`` → :class:`Fault` (:class:`ConfigError` if malformed)."""
+    m = _SPEC.fullmatch(text.strip())
+    if m is None:
+        raise ConfigError(f"fault {text!r}: write KIND[:TARGET]@ONSET[+DURATION][*MAGNITUDE], e.g. imu_bias@8+5*0.02")
+
+    def num(key):
+        v = m.group(key)
+        if v is None:
+            return None
+        try:
+            return float(v)
+        except ValueError:
+            raise ConfigError(f"fault {text!r}: {key} {v!r} is not a number") from None
+
+    duration = num("duration")
+    return Fault(m.group("kind"), num("onset"), math.inf if duration is None else duration, num("magnitude"),
+                 None if m.group("target") is None else int(m.group("target")))
+
+
+def faults_from_tables(entries, label: str) -> tuple[Fault, ...]:
+    """The ``[[sim.fault]]`` tables of a config, checked (unknown keys refused)."""
+    from rov_hil.config import Section  # noqa: PLC0415
+
+    if not isinstance(entries, list):
+        raise ConfigError(f"{label}: sim.fault must be an array of tables ([[sim.fault]]), got {entries!r}")
+    out = []
+    for i, entry in enumerate(entries):
+        s = Section(entry, f"sim.fault[{i}]", label)
+        kind = s.string("kind")
+        fault = Fault(kind, s.number("onset_s", lo=0.0),
+                      s.number("duration_s", lo=0.0, strict_lo=True) if s.has("duration_s") else math.inf,
+                      s.number("magnitude") if s.has("magnitude") else None,
+                      s.integer("target", lo=0) if s.has("target") else None)
+        s.check_keys()
+        out.append(fault)
+    return tuple(out)
+
+
+@dataclass
+class FaultSchedule:
+    """The faults of one run, asked on simulated time by the parts of the simulator they act on.
+
+    Parameters
+    ----------
+    faults : sequence of Fault
+    seed : int
+        Seeds the faults' own random draws (extra noise, sample loss): one stream, spawned apart from
+        every other stream of the simulator.
+    """
+
+    faults: tuple[Fault, ...] = ()
+    seed: int = 0
+    applied: dict = field(default_factory=dict)  # kind → samples / ticks it changed
+    _rng: np.random.Generator | None = None
+    _held: dict = field(default_factory=dict)  # (kind, index) → the value a stuck / frozen target holds
+    _glitched: set = field(default_factory=set)  # glitches that have fired
+    _delayed: list = field(default_factory=list)  # transport: samples held back by a delay
+
+    def __post_init__(self):
+        self.faults = tuple(self.faults)
+        self._by_layer = {}
+        for f in self.faults:
+            self._by_layer.setdefault(f.spec.acts_on, []).append(f)
+
+    def __bool__(self) -> bool:
+        return bool(self.faults)
+
+    def on(self, layer: str) -> bool:
+        """Whether any fault acts on ``layer`` at all (a cheap test before the per-tick work)."""
+        return layer in self._by_layer
+
+    def _count(self, kind: str, n: int = 1) -> None:
+        self.applied[kind] = self.applied.get(kind, 0) + n
+
+    def _random(self) -> np.random.Generator:
+        if self._rng is None:
+            self._rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0x0FA017]))
+        return self._rng
+
+    def add(self, fault: Fault) -> None:
+        """Schedule one more fault."""
+        self.faults = (*self.faults, fault)
+        self._by_layer.setdefault(fault.spec.acts_on, []).append(fault)
+
+    # --- thrusters -----------------------------------------------------------------------------
+    def thruster_outputs(self, t: float, outputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the thrusters are driven with at ``t``, and their thrust factors (1 = healthy).
+
+        ``outputs`` are the ESCs' normalized outputs. A stuck thruster holds the output of its onset;
+        dead, weak and reversed ones scale the thrust.
+        """
+        factors = np.ones(len(outputs))
+        if "thrusters" not in self._by_layer:
+            return outputs, factors
+        outputs = np.array(outputs, dtype=float)
+        for f in self._by_layer["thrusters"]:
+            i = f.index
+            if not f.active(t):
+                continue
+            self._count(f.kind)
+            if f.kind == "thruster_stuck":
+                outputs[i] = self._held.setdefault((f.kind, i, f.onset_s), float(outputs[i]))
+            else:
+                factors[i] *= f.size
+        return outputs, factors
+
+    def reported_failed(self, t: float) -> int:
+        """Bit mask of thrusters whose ESC reports a failure at ``t`` (a dead thruster's)."""
+        mask = 0
+        for f in self._by_layer.get("thrusters", ()):
+            if f.kind == "thruster_dead" and f.active(t):
+                mask |= 1 << f.index
+        return mask
+
+    # --- sensors -------------------------------------------------------------------------------
+    def sensor_sample(self, sensor: str, t: float, values: np.ndarray) -> np.ndarray | None:
+        """The sensor's values at sample time ``t`` after its faults (None: no sample).
+
+        ``values`` is the clean measurement: the arm's six joint angles (before quantization), the
+        IMU's gyro (the accelerometer is left alone) or the depth as a 1-vector.
+        """
+        faults = self._by_layer.get(sensor)
+        if not faults:
+            return values
+        out = np.array(values, dtype=float)
+        for f in faults:
+            effect = f.kind.split("_", 1)[1]
+            if effect == "glitch":
+                key = (f.kind, f.index, f.onset_s)
+                if t >= f.onset_s and key not in self._glitched:
+                    self._glitched.add(key)
+                    out[f.index] += f.size
+                    self._count(f.kind)
+                continue
+            if not f.active(t):
+                continue
+            self._count(f.kind)
+            if effect == "dropout":
+                return None
+            if effect == "freeze":
+                out = self._held.setdefault((f.kind, f.onset_s), self._held.get((sensor, "last"), out)).copy()
+            elif effect == "bias":
+                out[f.index] += f.size
+            elif effect == "noise":
+                out = out + self._random().normal(0.0, f.size, out.shape)
+        self._held[(sensor, "last")] = out.copy()
+        return out
+
+    # --- transport -----------------------------------------------------------------------------
+    def transport(self, t: float, samples: list) -> list:
+        """The sensor samples that reach the vehicle computer by ``t``: lost and delayed ones held back."""
+        faults = self._by_layer.get("transport")
+        if not faults:
+            return samples
+        out = []
+        for p in samples:
+            lost = delayed = 0.0
+            for f in faults:
+                if f.active(p.t_sample):
+                    if f.kind == "zenoh_loss":
+                        lost = max(lost, f.size)
+                    else:
+                        delayed = max(delayed, f.size)
+            if lost and self._random().random() < lost:
+                self._count("zenoh_loss")
+                continue
+            if delayed:
+                self._count("zenoh_delay")
+                self._delayed.append((p.t_publish + delayed, p))
+            else:
+                out.append(p)
+        due = [p for tp, p in self._delayed if tp <= t + 1e-12]
+        self._delayed = [(tp, p) for tp, p in self._delayed if tp > t + 1e-12]
+        return due + out
