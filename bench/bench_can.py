@@ -30,7 +30,7 @@ from drivers.can.driver import DroneCanDriver
 from drivers.can.transfer import Reassembler, segment
 from drivers.can.wire import frame_bits
 from drivers.failures import DropCounter
-from firmware_sim.bus.can_vehicle import SimulatedCanVehicle
+from firmware_sim.bus.can_vehicle import SENSOR_NODE_IDS, SimulatedCanVehicle
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand
 
 BITRATE = 1_000_000  # [bit/s]
@@ -106,10 +106,12 @@ def run_scenario(loop_hz: float, sensor_hz: float, seconds: float, transport: st
     if transport == "virtual":
         channel = f"bench-{uuid.uuid4().hex}"
         sim = SimulatedCanVehicle.on_python_can("virtual", channel)
-        cfg = CanBusConfig(interface="virtual", channel=channel, timestamp_source="bus", max_frames_per_read=2000)
+        cfg = CanBusConfig(**SENSOR_NODE_IDS, interface="virtual", channel=channel, timestamp_source="bus",
+                           max_frames_per_read=2000)
     else:
         sim = SimulatedCanVehicle.on_pty()
-        cfg = CanBusConfig(interface=transport, channel=sim.channel, timestamp_source="bus", max_frames_per_read=2000,
+        cfg = CanBusConfig(**SENSOR_NODE_IDS, interface=transport, channel=sim.channel, timestamp_source="bus",
+                           max_frames_per_read=2000,
                            send_timeout_s=0.05 if transport == "slcan" else 0.0005,
                            options={"sleep_after_open": 0.0, "timeout": 0.0})
     tap = Tap(sim.adapter)

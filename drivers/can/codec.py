@@ -51,6 +51,7 @@ class Message:
     NAME: ClassVar[str]
     SIGNATURE: ClassVar[int]
     MAX_BITS: ClassVar[int]
+    MIN_BITS: ClassVar[int]  # with the tail array empty (tail array optimization: no length field)
     BASE_CRC: ClassVar[int]
 
     def __init_subclass__(cls, **kw):
@@ -61,6 +62,11 @@ class Message:
     def max_payload(cls) -> int:
         """Largest payload in bytes."""
         return (cls.MAX_BITS + 7) // 8
+
+    @classmethod
+    def min_payload(cls) -> int:
+        """Smallest payload in bytes: a shorter one does not decode (a frame short of it is dropped)."""
+        return (cls.MIN_BITS + 7) // 8
 
     def encode(self) -> bytes:  # pragma: no cover - overridden
         raise NotImplementedError
@@ -78,6 +84,7 @@ class RawCommand(Message):
     NAME: ClassVar[str] = "uavcan.equipment.esc.RawCommand"
     SIGNATURE: ClassVar[int] = 0x217F5C87D7EC951D
     MAX_BITS: ClassVar[int] = 285
+    MIN_BITS: ClassVar[int] = 0
     MAX_LEN: ClassVar[int] = 20
 
     cmd: tuple[int, ...] = ()
@@ -105,6 +112,7 @@ class EscStatus(Message):
     NAME: ClassVar[str] = "uavcan.equipment.esc.Status"
     SIGNATURE: ClassVar[int] = 0xA9AF28AEA2FBB254
     MAX_BITS: ClassVar[int] = 110
+    MIN_BITS: ClassVar[int] = 110
 
     error_count: int = 0  # [-] resets when the motor restarts
     voltage: float = 0.0  # [V]
@@ -139,6 +147,7 @@ class NodeStatus(Message):
     NAME: ClassVar[str] = "uavcan.protocol.NodeStatus"
     SIGNATURE: ClassVar[int] = 0x0F0868D0C1A7C6F1
     MAX_BITS: ClassVar[int] = 56
+    MIN_BITS: ClassVar[int] = 56
     HEALTH_OK: ClassVar[int] = 0
     HEALTH_WARNING: ClassVar[int] = 1
     HEALTH_ERROR: ClassVar[int] = 2
@@ -181,6 +190,7 @@ class GlobalTimeSync(Message):
     NAME: ClassVar[str] = "uavcan.protocol.GlobalTimeSync"
     SIGNATURE: ClassVar[int] = 0x20271116A793C2DB
     MAX_BITS: ClassVar[int] = 56
+    MIN_BITS: ClassVar[int] = 56
 
     previous_transmission_timestamp_usec: int = 0  # [µs] truncated to 56 bits, as uavcan.Timestamp
 
@@ -210,6 +220,7 @@ class RawImu(Message):
     NAME: ClassVar[str] = "uavcan.equipment.ahrs.RawIMU"
     SIGNATURE: ClassVar[int] = 0x8280632C40E574B5
     MAX_BITS: ClassVar[int] = 958
+    MIN_BITS: ClassVar[int] = 376
     MAX_COVARIANCE: ClassVar[int] = 36
 
     timestamp_usec: int = 0  # [µs] bus time base, truncated to 56 bits
@@ -259,6 +270,7 @@ class StaticPressure(Message):
     NAME: ClassVar[str] = "uavcan.equipment.air_data.StaticPressure"
     SIGNATURE: ClassVar[int] = 0xCDC7C43412BDC89A
     MAX_BITS: ClassVar[int] = 48
+    MIN_BITS: ClassVar[int] = 48
 
     static_pressure: float = 0.0  # [Pa]
     static_pressure_variance: float = 0.0  # [Pa²]
@@ -283,6 +295,7 @@ class ArmJointCounts(Message):
     NAME: ClassVar[str] = "rovhil.ArmJointCounts"
     SIGNATURE: ClassVar[int] = 0x87ABACC1FC02718E
     MAX_BITS: ClassVar[int] = 180
+    MIN_BITS: ClassVar[int] = 64
     MAX_JOINTS: ClassVar[int] = 8
     COUNTS_PER_REV: ClassVar[int] = 16384
 

@@ -3,6 +3,12 @@
 Every key has its unit in the name or the comment of the example files; defaults are the values of
 ``config/buses/vehicle_socketcan.toml``. Invalid values raise :class:`~rov_hil.errors.ConfigError`
 naming the dotted key.
+
+The node ids of the sensors (``[bus.can.arm]``, ``[bus.can.imu]``, ``[bus.can.depth]`` ``node_id``)
+have no default: every bus config names them, 1..127, none equal to the driver's own ``node_id``.
+Sensor frames from any other node are dropped before reassembly (``foreign_sensor``). DroneCAN v0
+has no authentication, so this keeps out misaddressed and stray traffic, not a node that sends in
+the sensor's name (``docs/vehicle_bringup.md``, "What a forged frame can do").
 """
 
 from __future__ import annotations
@@ -28,6 +34,10 @@ _KEYS = {
     "imu": {"node_id", "use_integrals"},
     "depth": {"node_id", "surface_pressure_pa", "water_density_kg_m3", "gravity_m_s2"},
 }
+
+
+#: the sensor tables and the config field holding each one's node id
+SENSOR_NODE_KEYS = {"arm": "arm_node_id", "imu": "imu_node_id", "depth": "depth_node_id"}
 
 
 def _check_keys(sec: Section, allowed: set) -> None:
@@ -66,12 +76,22 @@ class CanBusConfig:
     arm_zero_offset_counts: tuple = (0,) * N_JOINTS  # [counts] encoder count at joint angle 0, joints 1..6
     arm_direction: tuple = (1,) * N_JOINTS  # [-] +1 or −1: encoder count direction vs joint angle
     imu_use_integrals: bool = True  # use the float32 integrals (rate = integral / interval) when available
-    arm_node_id: int = 0  # [-] node id the arm samples must come from, 1..127; 0 = any node
-    imu_node_id: int = 0  # [-] node id the IMU samples must come from; 0 = any node
-    depth_node_id: int = 0  # [-] node id the pressure samples must come from; 0 = any node
+    arm_node_id: int = field(kw_only=True)  # [-] node id the arm samples must come from, 1..127 (required)
+    imu_node_id: int = field(kw_only=True)  # [-] node id the IMU samples must come from, 1..127 (required)
+    depth_node_id: int = field(kw_only=True)  # [-] node id the pressure samples must come from, 1..127 (required)
     surface_pressure_pa: float = 101_325.0  # [Pa] absolute pressure at the surface
     water_density_kg_m3: float = 1000.0  # [kg/m³]
     gravity_m_s2: float = 9.81  # [m/s²]
+
+    def __post_init__(self):
+        for name in ("node_id", *SENSOR_NODE_KEYS.values()):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 127:
+                raise ConfigError(f"CanBusConfig.{name}: expected a DroneCAN node id 1..127, got {v!r}")
+        for key, name in SENSOR_NODE_KEYS.items():
+            if getattr(self, name) == self.node_id:
+                raise ConfigError(f"CanBusConfig.{name}: {self.node_id} is the driver's own node_id; "
+                                  f"bus.can.{key}.node_id must name the sensor's node")
 
     @classmethod
     def from_table(cls, bus: dict, label: str = "bus config") -> "CanBusConfig":
@@ -79,9 +99,9 @@ class CanBusConfig:
         root = Section(bus, "bus", label)
         can = root.section("can")
         escs = can.section("escs", required=False)
-        arm = can.section("arm", required=False)
-        imu = can.section("imu", required=False)
-        depth = can.section("depth", required=False)
+        arm = can.section("arm")  # required: each holds its sensor's node id
+        imu = can.section("imu")
+        depth = can.section("depth")
         for sec, name in ((can, "can"), (escs, "escs"), (arm, "arm"), (imu, "imu"), (depth, "depth")):
             _check_keys(sec, _KEYS[name])
         options = can.raw("options", {})
@@ -97,12 +117,23 @@ class CanBusConfig:
             raise ConfigError(f"{label}: bus.can.arm.direction must be +1 or -1 per joint, got {direction.tolist()}")
         if np.any(offsets < 0) or np.any(offsets >= 16384) or np.any(offsets != np.round(offsets)):
             raise ConfigError(f"{label}: bus.can.arm.zero_offset_counts must be integers 0..16383, got {offsets.tolist()}")
+        own = _int(can, "node_id", 10, 1, 127)
+        sensor_ids = {}
+        for sec in (arm, imu, depth):
+            name = sec.path.rsplit(".", 1)[-1]
+            if not sec.has("node_id"):
+                raise ConfigError(f"{label}: {sec.path}.node_id: missing; the node id (1..127) the {name} samples "
+                                  "come from is required in every bus config")
+            v = sec.integer("node_id", lo=1, hi=127)
+            if v == own:
+                raise ConfigError(f"{label}: {sec.path}.node_id: {v} is bus.can.node_id, the driver's own node id")
+            sensor_ids[SENSOR_NODE_KEYS[name]] = v
         return cls(
             interface=can.string("interface"),
             channel=can.string("channel"),
             bitrate_bit_s=_int(can, "bitrate_bit_s", 1_000_000, 10_000, 8_000_000),
             options=dict(options),
-            node_id=_int(can, "node_id", 10, 1, 127),
+            node_id=own,
             command_priority=_int(can, "command_priority", 8, 0, 31),
             send_timeout_s=can.number("send_timeout_s", 0.0005, lo=0.0, strict_lo=True, hi=0.1),
             max_frames_per_read=_int(can, "max_frames_per_read", 500, 1, 1_000_000),
@@ -117,9 +148,7 @@ class CanBusConfig:
             arm_zero_offset_counts=tuple(int(v) for v in offsets),
             arm_direction=tuple(int(v) for v in direction),
             imu_use_integrals=imu.boolean("use_integrals", True),
-            arm_node_id=_int(arm, "node_id", 0, 0, 127),
-            imu_node_id=_int(imu, "node_id", 0, 0, 127),
-            depth_node_id=_int(depth, "node_id", 0, 0, 127),
+            **sensor_ids,
             surface_pressure_pa=depth.number("surface_pressure_pa", 101_325.0, lo=0.0, strict_lo=True),
             water_density_kg_m3=depth.number("water_density_kg_m3", 1000.0, lo=0.0, strict_lo=True),
             gravity_m_s2=depth.number("gravity_m_s2", 9.81, lo=0.0, strict_lo=True),

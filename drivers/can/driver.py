@@ -22,10 +22,14 @@ Usage (the loop passes its time in; nothing blocks)::
 Malformed traffic is counted in ``driver.drops`` (a :class:`~drivers.failures.DropCounter`) and dropped: frame
 level (``error_frame``, ``bus_off``, ``remote_frame``, ``standard_id``, ``fd_frame``, ``empty``,
 ``oversize``, ``service_frame``, ``anonymous``, ``unknown_dtid``, ``node_id_conflict``,
-``foreign_command``, ``foreign_sensor``: a sensor message from a node other than the one configured
-for that sensor in ``[bus.can.arm|imu|depth] node_id``), transfer level (see :mod:`drivers.can.transfer`), content level (``decode``,
-``nonfinite``, ``esc_index``, ``arm_joint_count``, ``arm_fault``, ``bad_command``) and I/O
-(``rx_error``, ``rx_garbage``, ``tx_error``). :meth:`DroneCanDriver.ingest` is the frame handler the
+``foreign_command``, ``foreign_sensor``: a frame of a sensor's data type from a node other than the one
+configured for that sensor in ``[bus.can.arm|imu|depth] node_id``, dropped before reassembly), transfer
+level (``missing_start``, ``transfer_id``, ``toggle``, ``short_frame``, ``too_long``, ``too_short``,
+``crc``, ``duplicate``, ``conflict``, ``ambiguous``, ``truncated``, ``timeout``: see
+:mod:`drivers.can.transfer`), content level (``decode``, ``nonfinite``, ``esc_index``,
+``arm_joint_count``, ``arm_fault``, ``bad_command``) and I/O (``rx_error``, ``rx_garbage``,
+``tx_error``). What a forged frame can and cannot do, and which of these counters it moves:
+``docs/vehicle_bringup.md``. :meth:`DroneCanDriver.ingest` is the frame handler the
 bus loop feeds; tests and fuzzers call it directly.
 """
 
@@ -117,6 +121,9 @@ class DroneCanDriver(Lifecycle):
             ArmJointCounts.DTID: (ArmJointCounts, self._on_arm_counts),
         }
         self._max_payload = {d: m.max_payload() for d, (m, _) in self._handlers.items()}
+        self._min_payload = {d: m.min_payload() for d, (m, _) in self._handlers.items()}
+        self._sensor_node = {RawImu.DTID: config.imu_node_id, StaticPressure.DTID: config.depth_node_id,
+                             ArmJointCounts.DTID: config.arm_node_id}
         self._arm_zero = np.array(config.arm_zero_offset_counts[:N_JOINTS], dtype=np.int64)
         self._arm_dir = np.array(config.arm_direction[:N_JOINTS], dtype=float)
 
@@ -275,8 +282,12 @@ class DroneCanDriver(Lifecycle):
         if source == self.config.node_id:
             self.drops.drop("node_id_conflict")
             return
+        if self._sensor_node.get(dtid, source) != source:
+            self.drops.drop("foreign_sensor")
+            return
         mtype, on_message = handler
-        payload = self._reassembler.push(t, (dtid, source), bytes(data), mtype.BASE_CRC, self._max_payload[dtid])
+        payload = self._reassembler.push(t, (dtid, source), bytes(data), mtype.BASE_CRC, self._max_payload[dtid],
+                                         self._min_payload[dtid])
         if payload is None:
             return
         try:
@@ -309,16 +320,7 @@ class DroneCanDriver(Lifecycle):
         self._seq[SimClock] = seq + 1
         self._pending.append(SimClock(seq=seq, t_sample=msg.previous_transmission_timestamp_usec * 1e-6, t_publish=t))
 
-    def _foreign(self, source: int, expected: int) -> bool:
-        """Whether a sensor message comes from a node other than the configured one (counted)."""
-        if expected and source != expected:
-            self.drops.drop("foreign_sensor")
-            return True
-        return False
-
     def _on_raw_imu(self, t: float, source: int, msg: RawImu) -> None:
-        if self._foreign(source, self.config.imu_node_id):
-            return
         dt = msg.integration_interval
         if self.config.imu_use_integrals and dt > 0.0 and math.isfinite(dt):
             gyro = [v / dt for v in msg.rate_gyro_integral]
@@ -331,8 +333,6 @@ class DroneCanDriver(Lifecycle):
         self._stamp(ImuSample, t, msg.timestamp_usec, gyro=np.array(gyro), accel=np.array(accel))
 
     def _on_static_pressure(self, t: float, source: int, msg: StaticPressure) -> None:
-        if self._foreign(source, self.config.depth_node_id):
-            return
         p = msg.static_pressure
         if not math.isfinite(p):
             self.drops.drop("nonfinite")
@@ -342,8 +342,6 @@ class DroneCanDriver(Lifecycle):
         self._stamp(DepthSample, t, 0, depth=depth)
 
     def _on_arm_counts(self, t: float, source: int, msg: ArmJointCounts) -> None:
-        if self._foreign(source, self.config.arm_node_id):
-            return
         if len(msg.count) < N_JOINTS:
             self.drops.drop("arm_joint_count")
             return

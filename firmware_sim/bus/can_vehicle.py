@@ -54,6 +54,9 @@ ARM_NODE_ID = 30
 IMU_NODE_ID = 31
 PRESSURE_NODE_ID = 32
 TIME_MASTER_NODE_ID = 125  # the simulator's clock on the bus (lockstep runs)
+#: the driver's sensor node ids for these devices: ``CanBusConfig(..., **SENSOR_NODE_IDS)``, and the
+#: ``[bus.can.arm|imu|depth] node_id`` of ``config/buses/sim_*.toml``
+SENSOR_NODE_IDS = {"arm_node_id": ARM_NODE_ID, "imu_node_id": IMU_NODE_ID, "depth_node_id": PRESSURE_NODE_ID}
 
 
 class SimulatedCanVehicle:

@@ -17,6 +17,7 @@ import pytest
 
 from drivers.can.config import CanBusConfig
 from drivers.can.driver import DroneCanDriver
+from firmware_sim.bus.can_vehicle import SENSOR_NODE_IDS
 from rov_hil.allocation.thruster_map import int14_to_normalized, normalized_to_int14
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus
 
@@ -49,7 +50,7 @@ def test_driver_and_simulator_in_two_processes(tmp_path, codec, interface):
     # timeout as failed even when it completed: give it a timeout far above scheduling noise and the
     # 100 ms stalls a busy host can inflict (docs/benchmarks.md)
     send_timeout = 0.5 if interface == "slcan" else 0.0005
-    drv = DroneCanDriver(CanBusConfig(interface=interface, channel=str(link), timestamp_source="bus",
+    drv = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface=interface, channel=str(link), timestamp_source="bus",
                                       send_timeout_s=send_timeout, max_frames_per_read=200,
                                       options={"sleep_after_open": 0.0, "timeout": 0.0}))
     x = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7, -0.8])

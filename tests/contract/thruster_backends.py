@@ -18,7 +18,7 @@ import numpy as np
 from drivers.can.config import CanBusConfig
 from drivers.can.driver import DroneCanDriver
 from drivers.mavlink.thruster_io import MavlinkIoConfig, MavlinkThrusterIO
-from firmware_sim.bus.can_vehicle import SimulatedCanVehicle
+from firmware_sim.bus.can_vehicle import SENSOR_NODE_IDS, SimulatedCanVehicle
 from firmware_sim.bus.mavlink_endpoints import PtySerialEndpoint, UdpEndpoint
 from firmware_sim.devices.mavlink_io_board import MavlinkIoBoard
 from rov_hil.allocation.thruster_map import int14_to_normalized, normalized_to_int14, normalized_to_pwm, pwm_to_normalized
@@ -68,15 +68,15 @@ def make_backend(name: str) -> Backend:
         if kind in ("virtual", "virtual-dronecan"):
             channel = f"contract-{uuid.uuid4().hex}"
             sim = SimulatedCanVehicle.on_python_can("virtual", channel, codec="dronecan" if "dronecan" in kind else "fast")
-            cfg = CanBusConfig(interface="virtual", channel=channel, timestamp_source="bus")
+            cfg = CanBusConfig(**SENSOR_NODE_IDS, interface="virtual", channel=channel, timestamp_source="bus")
         elif kind in ("slcan-pty", "slcan_bulk-pty"):
             sim = SimulatedCanVehicle.on_pty()
-            cfg = CanBusConfig(interface=kind[:-4], channel=sim.channel, timestamp_source="bus",
+            cfg = CanBusConfig(**SENSOR_NODE_IDS, interface=kind[:-4], channel=sim.channel, timestamp_source="bus",
                                send_timeout_s=0.05 if kind == "slcan-pty" else 0.0005,
                                options={"sleep_after_open": 0.0, "timeout": 0.0})
         elif kind == "socketcan-vcan":
             sim = SimulatedCanVehicle.on_python_can("socketcan", "vcan0")
-            cfg = CanBusConfig(interface="socketcan", channel="vcan0", timestamp_source="bus")
+            cfg = CanBusConfig(**SENSOR_NODE_IDS, interface="socketcan", channel="vcan0", timestamp_source="bus")
         else:
             raise ValueError(name)
         drv = DroneCanDriver(cfg)

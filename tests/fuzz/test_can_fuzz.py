@@ -20,7 +20,7 @@ from drivers.can import codec
 from drivers.can.config import CanBusConfig
 from drivers.can.driver import DroneCanDriver
 from drivers.mavlink.thruster_io import MavlinkIoConfig, MavlinkThrusterIO
-from firmware_sim.bus.can_vehicle import SimulatedCanVehicle
+from firmware_sim.bus.can_vehicle import SENSOR_NODE_IDS, SimulatedCanVehicle
 from firmware_sim.bus.mavlink_endpoints import UdpEndpoint
 from firmware_sim.devices.mavlink_io_board import MavlinkIoBoard
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus, decode
@@ -101,7 +101,7 @@ class CanRun:
         self.channel = f"fuzz-{uuid.uuid4().hex}"
         self.adapter = CaptureAdapter()
         self.sim = SimulatedCanVehicle(self.adapter)
-        self.drv = DroneCanDriver(CanBusConfig(interface="virtual", channel=self.channel, timestamp_source="bus"))
+        self.drv = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="virtual", channel=self.channel, timestamp_source="bus"))
         self.drv.configure()
         self.drv.activate()
         self.listener = can.Bus(interface="virtual", channel=self.channel)
@@ -210,7 +210,7 @@ def test_can_fuzz_through_the_slcan_pty():
     """100 000 random and mutated frames injected on the simulated bus and read through python-can's slcan."""
     rng = random.Random(7)
     sim = SimulatedCanVehicle.on_pty()
-    drv = DroneCanDriver(CanBusConfig(interface="slcan", channel=sim.channel, timestamp_source="bus",
+    drv = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="slcan", channel=sim.channel, timestamp_source="bus",
                                       max_frames_per_read=2000, options={"sleep_after_open": 0.0, "timeout": 0.0}))
     x = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7, -0.8])
     arms = []

@@ -17,7 +17,7 @@ import pytest
 from drivers.can.config import CanBusConfig
 from drivers.can.driver import DroneCanDriver
 from drivers.node import DriverNode
-from firmware_sim.bus.can_vehicle import SimulatedCanVehicle
+from firmware_sim.bus.can_vehicle import SENSOR_NODE_IDS, SimulatedCanVehicle
 from rov_hil.contract import keys
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus, decode
 from rov_hil.runtime.liveliness import AliveToken
@@ -37,7 +37,7 @@ def node_rig(key_exprs, **node_kw):
     spoke = open_session(ZenohSettings.connector(port))
     channel = f"drv-{uuid.uuid4().hex}"
     devices = SimulatedCanVehicle.on_python_can("virtual", channel)
-    driver = DroneCanDriver(CanBusConfig(interface="virtual", channel=channel, timestamp_source="receive"))
+    driver = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="virtual", channel=channel, timestamp_source="receive"))
     node = DriverNode(driver, spoke, VID, poll_period=0.001, **node_kw)
     got = []
     lock = threading.Lock()

@@ -39,6 +39,17 @@ def test_type_constants_match_dronecan(mtype):
     assert t.get_data_type_signature() == mtype.SIGNATURE
     assert t.base_crc == mtype.BASE_CRC
     assert t.get_max_bitlen() == mtype.MAX_BITS
+    assert t.get_min_bitlen() == mtype.MIN_BITS
+
+
+@pytest.mark.parametrize("mtype", list(codec.MESSAGES.values()), ids=lambda m: m.NAME)
+def test_min_payload_is_the_shortest_that_decodes(mtype):
+    """The reassembler drops a transfer shorter than min_payload: exactly the ones decode rejects."""
+    n = mtype.min_payload()
+    mtype.decode(bytes(range(n)))
+    if n:
+        with pytest.raises(DecodeError):
+            mtype.decode(bytes(range(n - 1)))
 
 
 def test_vendor_type_is_loaded_from_the_repository_dsdl():

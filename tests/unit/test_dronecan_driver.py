@@ -14,7 +14,7 @@ from drivers.can.config import CanBusConfig
 from drivers.can.driver import DroneCanDriver, counts_to_angles
 from drivers.factory import load_bus_config, make_thruster_bus
 from drivers.failures import BusUnavailable
-from firmware_sim.bus.can_vehicle import SimulatedCanVehicle
+from firmware_sim.bus.can_vehicle import SENSOR_NODE_IDS, SimulatedCanVehicle
 from firmware_sim.devices.arm_encoder import angles_to_counts
 from rov_hil.allocation.thruster_map import int14_to_normalized, normalized_to_int14
 from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, ThrusterCommand, ThrusterStatus, decode
@@ -31,7 +31,7 @@ def pair(tmp_path):
     """A driver and the simulated vehicle on a fresh virtual channel."""
     channel = f"test-{uuid.uuid4().hex}"
     sim = SimulatedCanVehicle.on_python_can("virtual", channel, can_log=tmp_path / "bus.log")
-    drv = DroneCanDriver(CanBusConfig(interface="virtual", channel=channel, timestamp_source="bus"))
+    drv = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="virtual", channel=channel, timestamp_source="bus"))
     drv.configure()
     drv.activate()
     yield drv, sim
@@ -194,8 +194,7 @@ def test_sensor_messages_from_an_unexpected_node_are_dropped():
     from drivers.can import can_id as canid
     from drivers.can.transfer import segment
 
-    drv = DroneCanDriver(CanBusConfig(interface="virtual", channel=f"test-{uuid.uuid4().hex}",
-                                      depth_node_id=32, imu_node_id=31, arm_node_id=30))
+    drv = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="virtual", channel=f"test-{uuid.uuid4().hex}"))
     frame = segment(codec.StaticPressure(static_pressure=101_325.0 + 1000.0 * 9.81 * 2.0).encode(), 0,
                     codec.StaticPressure.BASE_CRC)
     assert len(frame) == 1
@@ -206,13 +205,50 @@ def test_sensor_messages_from_an_unexpected_node_are_dropped():
     assert drv.drops == {"foreign_sensor": 1}
 
 
-def test_sensor_node_ids_default_to_any_and_are_checked():
+def test_foreign_sensor_frames_are_dropped_before_reassembly():
+    """Every frame of an IMU transfer from another node is counted and leaves no transfer open."""
+    from drivers.can import can_id as canid
+    from drivers.can.transfer import segment
+
+    drv = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="virtual", channel=f"test-{uuid.uuid4().hex}"))
+    frames = segment(codec.RawImu(timestamp_usec=5).encode(), 3, codec.RawImu.BASE_CRC)
+    for f in frames:
+        drv.ingest(0.0, canid.message_id(16, codec.RawImu.DTID, 41), f)
+    assert drv.drops == {"foreign_sensor": len(frames)} and drv._reassembler.in_progress == 0
+    for f in frames:
+        drv.ingest(0.0, canid.message_id(16, codec.RawImu.DTID, SENSOR_NODE_IDS["imu_node_id"]), f)
+    assert [type(p) for p in drv._pending] == [ImuSample] and drv.drops.total == len(frames)
+
+
+def test_sensor_node_ids_are_required_in_every_bus_config():
+    """No default, no 0 = any node: a bus config names each sensor's node id, 1..127."""
     cfg = CanBusConfig.from_table(load_bus_config("sim_virtual"))
     assert (cfg.arm_node_id, cfg.imu_node_id, cfg.depth_node_id) == (30, 31, 32)  # the simulated nodes
-    assert CanBusConfig().depth_node_id == 0  # 0 = any node
     from firmware_sim.bus import can_vehicle
 
     assert (can_vehicle.ARM_NODE_ID, can_vehicle.IMU_NODE_ID, can_vehicle.PRESSURE_NODE_ID) == (30, 31, 32)
+    assert SENSOR_NODE_IDS == {"arm_node_id": 30, "imu_node_id": 31, "depth_node_id": 32}
+    for name in ("vehicle_socketcan", "sim_virtual", "sim_slcan_pty"):
+        table = load_bus_config(name)
+        for sensor in ("arm", "imu", "depth"):
+            sub = {k: v for k, v in table["can"][sensor].items() if k != "node_id"}
+            with pytest.raises(ConfigError, match=rf"bus\.can\.{sensor}\.node_id: missing"):
+                CanBusConfig.from_table({**table, "can": {**table["can"], sensor: sub}}, name)
+            rest = {k: v for k, v in table["can"].items() if k != sensor}
+            with pytest.raises(ConfigError, match=rf"bus\.can\.{sensor}: missing table"):
+                CanBusConfig.from_table({**table, "can": rest}, name)
+            for bad, words in ((0, "must be in 1..127"), (128, "must be in 1..127"), (31.0, "expected an integer"),
+                               (True, "expected an integer"), (10, "driver's own node id")):
+                sub = {**table["can"][sensor], "node_id": bad}
+                with pytest.raises(ConfigError, match=rf"bus\.can\.{sensor}\.node_id: .*{words}"):
+                    CanBusConfig.from_table({**table, "can": {**table["can"], sensor: sub}}, name)
+    with pytest.raises(TypeError, match="arm_node_id"):
+        CanBusConfig(imu_node_id=31, depth_node_id=32)  # the dataclass has no default either
+    for bad in (0, 128, -1, 30.0):
+        with pytest.raises(ConfigError, match="CanBusConfig.imu_node_id: expected a DroneCAN node id 1..127"):
+            CanBusConfig(**{**SENSOR_NODE_IDS, "imu_node_id": bad})
+    with pytest.raises(ConfigError, match="depth_node_id: 10 is the driver's own node_id"):
+        CanBusConfig(**{**SENSOR_NODE_IDS, "depth_node_id": 10})
 
 
 def test_raw_command_on_the_bus_is_what_dronecan_decodes(pair):
@@ -283,7 +319,7 @@ def test_every_packaged_bus_config_builds_its_driver(name):
 
 
 def test_unopenable_bus_raises_bus_unavailable(tmp_path):
-    drv = DroneCanDriver(CanBusConfig(interface="slcan", channel=str(tmp_path / "no-such-port"),
+    drv = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="slcan", channel=str(tmp_path / "no-such-port"),
                                       options={"sleep_after_open": 0}))
     with pytest.raises(BusUnavailable, match="no-such-port"):
         drv.configure()
@@ -297,7 +333,7 @@ def test_write_stays_bounded_when_nobody_reads_the_adapter():
     from firmware_sim.bus.slcan_adapter import SlcanAdapter
 
     adapter = SlcanAdapter()  # its pty is never read: the host's output piles up
-    drv = DroneCanDriver(CanBusConfig(interface="slcan_bulk", channel=adapter.channel,
+    drv = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="slcan_bulk", channel=adapter.channel,
                                       options={"sleep_after_open": 0.0, "timeout": 0.0}))
     try:
         drv.configure()
