@@ -8,7 +8,7 @@ The node ids of the sensors (``[bus.can.arm]``, ``[bus.can.imu]``, ``[bus.can.de
 have no default: every bus config names them, 1..127, none equal to the driver's own ``node_id``.
 Sensor frames from any other node are dropped before reassembly (``foreign_sensor``). DroneCAN v0
 has no authentication, so this keeps out misaddressed and stray traffic, not a node that sends in
-the sensor's name (``docs/vehicle_bringup.md``, "What a forged frame can do").
+the sensor's name (``docs/vehicle_bringup.md``, "What a forged frame can and cannot do").
 """
 
 from __future__ import annotations

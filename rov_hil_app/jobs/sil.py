@@ -173,6 +173,19 @@ def _write_toml(path: Path, tables: dict) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def _check_sensor_node_ids(bus: dict, label: str) -> None:
+    """The ``[bus.can]`` table must be valid and name the simulated sensors' node ids: the driver
+    drops every sensor frame from another node, so a mismatch would run the loop blind."""
+    from drivers.can.config import SENSOR_NODE_KEYS, CanBusConfig  # noqa: PLC0415
+    from firmware_sim.bus.can_vehicle import SENSOR_NODE_IDS  # noqa: PLC0415
+
+    cfg = CanBusConfig.from_table(bus, label)
+    for key, name in SENSOR_NODE_KEYS.items():
+        if getattr(cfg, name) != SENSOR_NODE_IDS[name]:
+            raise ConfigError(f"{label}: bus.can.{key}.node_id = {getattr(cfg, name)}, but the simulated "
+                              f"{key} node is {SENSOR_NODE_IDS[name]}")
+
+
 class Child:
     """One child process: started, its stdout lines read with a bound, stopped by pid, reaped."""
 
@@ -410,6 +423,7 @@ class SilLauncher:
         if bus.get("kind") != o.bus:
             raise ConfigError(f"{label}: [bus] kind must be {o.bus!r} for --bus {o.bus}")
         if o.bus == "can":
+            _check_sensor_node_ids(bus, label)
             bus["can"]["channel"] = str(self.paths.can_link.resolve())
             sim = {"bus": "can", "bus_link": str(self.paths.can_link.resolve()),
                    **({"can_log": str(Path(o.can_log).resolve())} if o.can_log else {})}

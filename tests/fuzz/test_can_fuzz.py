@@ -11,12 +11,16 @@ import random
 import socket
 import time
 import uuid
+from collections import Counter
 
 import can
 import numpy as np
 import pytest
 
-from drivers.can import codec
+import can_forgery as forgery
+from drivers.can import can_id, codec
+from drivers.can.crc import crc16
+from drivers.can.transfer import segment
 from drivers.can.config import CanBusConfig
 from drivers.can.driver import DroneCanDriver
 from drivers.mavlink.thruster_io import MavlinkIoConfig, MavlinkThrusterIO
@@ -182,7 +186,8 @@ def test_can_driver_survives_100k_random_and_mutated_frames():
         # counted, by every reason the fuzz can reach
         for reason in ("unknown_dtid", "crc", "toggle", "transfer_id", "missing_start", "truncated", "duplicate",
                        "decode", "standard_id", "remote_frame", "empty", "oversize", "anonymous", "service_frame",
-                       "fd_frame", "foreign_command", "short_frame"):
+                       "fd_frame", "foreign_command", "short_frame", "too_short", "conflict", "foreign_sensor",
+                       "timeout"):
             assert d.drops[reason] > 0, reason
         assert d.drops["error_frame"] + d.drops["bus_off"] > 0
         assert d.drops.total >= 0.9 * FUZZ_FRAMES
@@ -255,6 +260,182 @@ def test_can_fuzz_through_the_slcan_pty():
     finally:
         drv.shutdown()
         sim.close()
+
+
+# --- forged frames in a genuine sender's name ---------------------------------------------------
+FORGED_TRANSFERS = 1500  # genuine transfers per part in the default suite (~ 20 000 frames in all)
+SLOW_FRAMES = 1_000_000
+
+
+def _genuine(rng: random.Random, n: int):
+    """``n`` genuine transfers of the simulated IMU (RawIMU, 7-8 frames) and arm (ArmJointCounts, 3
+    frames), in random order: (key, message type, transfer id, payload, frames); message i is stamped
+    i ms, so every sample is told apart by its time."""
+    tids = {}
+    for i in range(n):
+        if rng.random() < 0.5:
+            mtype, source = codec.RawImu, SENSOR_NODE_IDS["imu_node_id"]
+            msg = codec.RawImu(timestamp_usec=1000 * (i + 1), integration_interval=0.005,
+                               rate_gyro_integral=tuple(rng.uniform(-0.01, 0.01) for _ in range(3)),
+                               accelerometer_integral=tuple(rng.uniform(-0.06, 0.06) for _ in range(3)),
+                               covariance=tuple(rng.uniform(-1, 1) for _ in range(rng.randrange(4))))
+        else:
+            mtype, source = codec.ArmJointCounts, SENSOR_NODE_IDS["arm_node_id"]
+            msg = codec.ArmJointCounts(timestamp_usec=1000 * (i + 1), count=tuple(rng.randrange(16384) for _ in range(6)))
+        tid = tids.get(mtype.DTID, 0)
+        tids[mtype.DTID] = (tid + 1) & 31
+        payload = msg.encode()
+        yield (mtype.DTID, source), mtype, tid, payload, segment(payload, tid, mtype.BASE_CRC)
+
+
+def _assembled_from(frames: list[bytes], payload: bytes, base_crc: int) -> bool:
+    """Whether ``payload`` and its CRC are the data of some of ``frames``, in bus order, with the start,
+    toggle and end bits and one transfer id of a transfer: one that the forged frames made."""
+    crc = crc16(payload, base_crc)
+    stream = bytes((crc & 0xFF, crc >> 8)) + payload
+    chunks = [stream[i:i + 7] for i in range(0, len(stream), 7)]
+    for s, start in enumerate(frames):
+        if (start[-1] & 0xE0) != 0x80 or start[:-1] != chunks[0]:
+            continue
+        want = 1
+        for f in frames[s + 1:]:
+            last = want == len(chunks) - 1
+            if (f[:-1] == chunks[want] and (f[-1] & 0x1F) == (start[-1] & 0x1F)
+                    and (f[-1] & 0xE0) == (0x40 if last else 0) | (0x20 if want % 2 else 0)):
+                if last:
+                    return True
+                want += 1
+    return False
+
+
+class ForgedRun:
+    """The drivers' receive path (ingest, read) for genuine sensor transfers, with forged frames in the
+    genuine sender's name between their frames (``fuzzed``) and without (``clean``)."""
+
+    def __init__(self):
+        self.clean = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="virtual",
+                                                 channel=f"forged-{uuid.uuid4().hex}", timestamp_source="bus"))
+        self.fuzzed = DroneCanDriver(CanBusConfig(**SENSOR_NODE_IDS, interface="virtual",
+                                                  channel=f"forged-{uuid.uuid4().hex}", timestamp_source="bus"))
+        for d in (self.clean, self.fuzzed):
+            d.configure()
+            d.activate()
+        self.delivered = []  # every payload the fuzzed driver's reassembler completed
+        push = self.fuzzed._reassembler.push
+
+        def spy(*args):
+            p = push(*args)
+            if p is not None:
+                self.delivered.append(p)
+            return p
+
+        self.fuzzed._reassembler.push = spy
+        self.frames = 0
+        self.out_clean, self.out_fuzzed = [], []
+        self.t = 0.0
+
+    def transfer(self, key, tid, frames, bus_frames) -> tuple[int, int]:
+        """Feed one genuine transfer (and, to the fuzzed driver, its forged frames too); returns
+        (payloads delivered, drops counted) while the genuine end frame was fed."""
+        self.t += 0.001
+        cid = can_id.message_id(16, key[0], key[1])
+        for f in frames:
+            self.clean.ingest(self.t, cid, f)
+        end, result = frames[-1], (0, 0)
+        for f in bus_frames:
+            n0, d0 = len(self.delivered), self.fuzzed.drops.total
+            self.fuzzed.ingest(self.t, cid, f)
+            if f is end:
+                result = len(self.delivered) - n0, self.fuzzed.drops.total - d0
+        self.frames += len(bus_frames)
+        self.out_clean.append(_values(self.clean.read(self.t)))
+        self.out_fuzzed.append(_values(self.fuzzed.read(self.t)))
+        return result
+
+    def close(self):
+        for d in (self.clean, self.fuzzed):
+            d.shutdown()
+
+
+def forged_fuzz(n_single: int, n_multi: int, seed: int) -> dict:
+    """Part 1: one forged frame (or none) per genuine transfer, never one that makes a rival transfer
+    with a valid CRC: every genuine transfer is delivered, every forged frame counted exactly once, for
+    the reason tests/can_forgery.py gives. Part 2: up to four forged frames per transfer: every genuine
+    transfer is delivered unchanged or counted as dropped at its end frame; nothing else is delivered
+    but transfers the received frames really make with a valid CRC (1 in 65 536 random arrangements)."""
+    rng = random.Random(seed)
+    run = ForgedRun()
+    stats = Counter()
+    try:
+        expected = Counter()
+        prev = {}
+        for key, mtype, tid, payload, frames in _genuine(rng, n_single):
+            lo, hi = mtype.min_payload(), mtype.max_payload()
+            forged = []
+            if rng.random() < 0.7:
+                f = forgery.forged_frame(rng, len(frames), tid)
+                while forgery.forms_a_valid_transfer(frames, f, mtype.BASE_CRC, lo, hi):
+                    stats["rerolled"] += 1
+                    f = forgery.forged_frame(rng, len(frames), tid)
+                forged.append(f)
+                expected[forgery.expected_drop(f, tid, prev.get(key), lo, hi)] += 1
+            n_out = len(run.delivered)
+            run.transfer(key, tid, frames, forgery.interleave(frames, forged))
+            assert run.delivered[n_out:] == [payload], (key, tid, forged)
+            prev[key] = tid
+            stats["forged_single"] += len(forged)
+        assert run.fuzzed.drops == expected, (dict(run.fuzzed.drops), dict(expected))
+        assert run.out_fuzzed == run.out_clean  # the driver's samples: the same as without the forged frames
+        assert run.clean.drops.total == 0
+        before = dict(run.fuzzed.drops)
+        for key, mtype, tid, payload, frames in _genuine(rng, n_multi):
+            forged = [forgery.forged_frame(rng, len(frames), tid) for _ in range(rng.randrange(5))]
+            bus = forgery.interleave(frames, forged)
+            n_out = len(run.delivered)
+            got, counted = run.transfer(key, tid, frames, bus)
+            for p in run.delivered[n_out:]:
+                if p == payload:
+                    stats["delivered"] += 1
+                else:  # a forged transfer: only one the frames on the bus really make
+                    assert _assembled_from(bus, p, mtype.BASE_CRC), (key, tid, forged, p)
+                    stats["crc_valid_forgeries"] += 1
+            if payload not in run.delivered[n_out:]:
+                stats["lost"] += 1
+                assert counted >= 1 or stats["crc_valid_forgeries"], (key, tid, forged)  # counted at its end
+            stats["forged_multi"] += len(forged)
+        stats["transfers"] = n_single + n_multi
+        stats["frames"] = run.frames
+        stats.update({f"drop.{k}": v for k, v in run.fuzzed.drops.since(before).items()})
+        # every sample out of the fuzzed driver is the clean driver's sample of the same time, except
+        # those of a forged transfer that happened to check
+        clean = {v for tick in run.out_clean for v in tick}
+        wrong = [v for tick in run.out_fuzzed for v in tick if v not in clean]
+        assert len(wrong) <= stats["crc_valid_forgeries"], wrong[:3]
+        return dict(stats)
+    finally:
+        run.close()
+
+
+def test_genuine_transfers_survive_forged_frames_in_their_senders_name():
+    s = forged_fuzz(FORGED_TRANSFERS, FORGED_TRANSFERS, seed=77)
+    assert s["frames"] >= 18_000
+    assert s.get("crc_valid_forgeries", 0) == 0 and s.get("rerolled", 0) == 0
+    assert s["forged_single"] >= 0.6 * FORGED_TRANSFERS and s["forged_multi"] >= 1.8 * FORGED_TRANSFERS
+    # up to four forged frames a transfer: most genuine transfers still come through, none wrong
+    assert s["delivered"] + s.get("lost", 0) == FORGED_TRANSFERS
+    assert s["delivered"] >= 0.9 * FORGED_TRANSFERS, s
+
+
+@pytest.mark.slow
+def test_a_million_frames_of_genuine_and_forged_transfers():
+    """≥ 10⁶ frames through the driver's receive path, seeded; bounded by the frame count."""
+    per_part = 80_000  # ~ 6.7 frames a transfer with its forged ones
+    s = forged_fuzz(per_part, per_part, seed=2026)
+    assert s["frames"] >= SLOW_FRAMES, s
+    assert s["delivered"] + s.get("lost", 0) == per_part
+    assert s["delivered"] >= 0.9 * per_part, s
+    # random forged frames make a valid rival transfer 1 time in 65 536 rival arrangements at most
+    assert s.get("crc_valid_forgeries", 0) <= 1e-4 * s["forged_multi"], s
 
 
 # --- MAVLink ------------------------------------------------------------------------------------

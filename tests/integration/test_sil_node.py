@@ -373,6 +373,37 @@ def test_loop_test_asks_for_three_fifo_levels_and_locked_memory(tmp_path):
     assert ctl.runtime.process_fifo_priority is None and not ctl.runtime.realtime.requested
 
 
+def test_loop_test_on_the_can_bus_writes_the_simulated_sensors_node_ids(tmp_path):
+    """The driver's bus file names the simulated sensor nodes; a --bus-config naming none, or
+    others, is refused before any process starts (the driver would drop every sensor frame)."""
+    import re
+    import tomllib
+
+    from drivers.can.config import CanBusConfig
+    from firmware_sim.bus.can_vehicle import SENSOR_NODE_IDS
+    from rov_hil.config import config_root
+    from rov_hil.errors import ConfigError
+    from rov_hil_app.jobs.sil import SilLauncher, SilOptions
+
+    run = SilLauncher(SilOptions(bus="can"), tmp_path / "ok")
+    run.paths.out.mkdir(parents=True)
+    run.write_configs()
+    bus = tomllib.loads(run.paths.control_config.read_text())["bus"]
+    cfg = CanBusConfig.from_table(bus)
+    assert {k: getattr(cfg, k) for k in SENSOR_NODE_IDS} == SENSOR_NODE_IDS
+    base = config_root().joinpath("buses", "sim_slcan_pty.toml").read_text()
+    for name, edited, words in (
+            ("none", re.sub(r"(?m)^node_id = 31 .*$", "", base), r"bus\.can\.imu\.node_id: missing"),
+            ("other", re.sub(r"(?m)^node_id = 32 ", "node_id = 42 ", base),
+             r"bus\.can\.depth\.node_id = 42, but the simulated depth node is 32")):
+        f = tmp_path / f"{name}.toml"
+        f.write_text(edited)
+        run = SilLauncher(SilOptions(bus="can", bus_config=str(f)), tmp_path / name)
+        run.paths.out.mkdir(parents=True)
+        with pytest.raises(ConfigError, match=words):
+            run.write_configs()
+
+
 def test_loop_test_gives_each_process_its_own_cpu(monkeypatch):
     import os
 
