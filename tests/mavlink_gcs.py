@@ -19,13 +19,16 @@ class Gcs:
     """A plain pymavlink ground station on ``udpout``: heartbeat at 1 Hz, MANUAL_CONTROL at 20 Hz.
 
     One thread owns the connection; :meth:`do` queues a one-off send for it, received messages
-    are kept in :attr:`msgs`.
+    are kept in :attr:`msgs`. With a signing ``key``, ``signing_timestamp`` [10 µs since
+    2015-01-01] starts the signing clock elsewhere than at wall time (a ground station whose clock
+    is wrong).
     """
 
-    def __init__(self, mavutil, port, sysid=255, key=None, heartbeat=True, sticks=(0, 0, 500, 0), host=HOST):
+    def __init__(self, mavutil, port, sysid=255, key=None, heartbeat=True, sticks=(0, 0, 500, 0), host=HOST,
+                 signing_timestamp=None):
         self.conn = mavutil.mavlink_connection(f"udpout:{host}:{port}", source_system=sysid, source_component=190)
         if key is not None:
-            self.conn.setup_signing(key, sign_outgoing=True)
+            self.conn.setup_signing(key, sign_outgoing=True, initial_timestamp=signing_timestamp)
         self.mavlink = mavutil.mavlink
         self.heartbeat = heartbeat
         self.sticks = sticks  # MANUAL_CONTROL x, y, z, r; None: send none

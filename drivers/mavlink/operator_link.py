@@ -25,12 +25,15 @@ Vehicle side, as ArduSub presents itself:
   or COMMAND_INT) become ``OperatorRequest``; the mode logic decides on the next tick and the loop
   hands its verdicts back with :meth:`OperatorLink.acknowledge`, which sends ``COMMAND_ACK``
   accepted or denied (the reason reaches the GCS as a STATUSTEXT from the tick's events). A request
-  nobody answers within ``ack_timeout_s`` is acknowledged ``MAV_RESULT_FAILED``. Malformed requests
-  are denied at once; every other command is answered ``MAV_RESULT_UNSUPPORTED``.
+  nobody answers within ``ack_timeout_s`` is acknowledged ``MAV_RESULT_FAILED``; one beyond 16
+  waiting is ``MAV_RESULT_TEMPORARILY_REJECTED``. Malformed requests are denied at once; every other
+  command is answered ``MAV_RESULT_UNSUPPORTED``.
 - ``SET_POSITION_TARGET_LOCAL_NED`` (MAV_FRAME_LOCAL_NED) → ``Setpoint``.
 - Parameter protocol (PARAM_REQUEST_LIST / _READ / PARAM_SET → PARAM_VALUE, all REAL32) over a
   table the control side provides; out-of-range or rejected values keep the old value, which is
-  sent back, and a STATUSTEXT says why (:func:`rov_hil.contract.parameters.set_parameter`). With
+  sent back, and a STATUSTEXT says why (:func:`rov_hil.contract.parameters.set_parameter`); so do
+  names read-only by the operator policy (the failsafe ``FS_*`` ones while signing is off,
+  :class:`~drivers.mavlink.operator_policy.ParameterPolicy`), which never reach the table. With
   ``remote_parameters`` the table lives in another process: a PARAM_SET leaves with the poll as a
   ``ParamSet`` and PARAM_VALUE goes out when :meth:`OperatorLink.parameter_answers` hands back the
   owner's ``ParamValue`` (or, after ``ack_timeout_s``, with the old value and a STATUSTEXT).
@@ -43,6 +46,12 @@ from the allow-listed GCS system ids are acted on; anything else neither command
 GCS heartbeat, and on a ``udpin`` link only addresses that sent an accepted packet receive
 telemetry. ``SETUP_SIGNING`` is refused: the key is installed on the vehicle from its key file.
 Malformed input is counted in :attr:`OperatorLink.drops` by reason, never raised.
+
+Refusals are visible and bounded: every refusal (COMMAND_ACK that is not ACCEPTED, PARAM_VALUE of a
+refused set, the STATUSTEXT with its reason) passes one :class:`~drivers.mavlink.operator_policy.RefusalLimiter`.
+A command from a system id not on the allow-list, and a signed packet whose timestamp is behind
+(a ground station whose clock is late), are answered to the sender's address only, at most once
+per second per address; unsigned or badly signed packets get nothing.
 """
 
 from __future__ import annotations
@@ -62,6 +71,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.failures import DropCounter
+from drivers.mavlink.operator_policy import ParameterPolicy, RefusalLimiter, check_read_only_names
 from rov_hil.config import Section, find_config, parse_toml
 from rov_hil.contract.messages import (ControlStatus, Estimate, OperatorInput, OperatorRequest, ParamSet, ParamValue,
                                        Setpoint, ThrusterCommand)
@@ -73,6 +83,9 @@ ARDUSUB_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "SURFACE
 #: MAV_CMD_COMPONENT_ARM_DISARM param2 magic that forces arm/disarm past the checks (ArduPilot)
 FORCE_MAGIC = 21196
 _SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink 2 signing epoch [s]
+_SIGNING_WINDOW = 6_000_000  # [10 µs] a new signing stream may lag our timestamp by 60 s
+_REPLAY_SPAN = 100_000  # [10 µs] a timestamp at most 1 s behind its stream's last is a replay, further: behind
+_MAX_PENDING = 16  # requests awaiting the control loop's verdict; more are TEMPORARILY_REJECTED
 _PWM_NEUTRAL, _PWM_SPAN = 1500, 400  # [µs]
 _MAX_PEERS = 4
 
@@ -95,6 +108,10 @@ class LinkSettings:
     max_datagrams_per_poll: int = 200
     statustext_queue: int = 32
     ack_timeout_s: float = 1.0
+    failsafe_parameters_read_only: str | bool = "auto"  # "auto": read-only while signing is off
+    read_only_parameters: tuple = ()  # names, or prefixes ending in "*"
+    refusal_rate_hz: float = 10.0
+    refusal_burst: int = 20
 
     def __post_init__(self):
         if not 1 <= self.sysid <= 255 or not 0 <= self.compid <= 255:
@@ -111,18 +128,31 @@ class LinkSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 < v <= 1000):
                 raise ConfigError(f"operator.{name} must be in (0, 1000] Hz, got {v!r}")
+        ro = self.failsafe_parameters_read_only
+        if not (isinstance(ro, bool) or ro == "auto"):
+            raise ConfigError(f'operator.failsafe_parameters_read_only must be "auto", true or false, got {ro!r}')
+        object.__setattr__(self, "read_only_parameters", check_read_only_names(self.read_only_parameters))
+        if not (math.isfinite(self.refusal_rate_hz) and 0 < self.refusal_rate_hz <= 1000):
+            raise ConfigError(f"operator.refusal_rate_hz must be in (0, 1000] Hz, got {self.refusal_rate_hz!r}")
         if not (math.isfinite(self.ack_timeout_s) and self.ack_timeout_s > 0):
             raise ConfigError(f"operator.ack_timeout_s must be > 0, got {self.ack_timeout_s!r}")
-        for name in ("param_burst", "max_datagrams_per_poll", "statustext_queue"):
+        for name in ("param_burst", "max_datagrams_per_poll", "statustext_queue", "refusal_burst"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"operator.{name} must be ≥ 1, got {getattr(self, name)!r}")
         parse_url(self.url)
+
+    @property
+    def parameter_policy(self) -> ParameterPolicy:
+        """The PARAM_SET names refused over the link (``auto``: the failsafe ones while signing is off)."""
+        ro = self.failsafe_parameters_read_only
+        signing = self.signing_key is not None
+        return ParameterPolicy(self.read_only_parameters, (not signing) if ro == "auto" else ro, signing)
 
 
 _OPERATOR_KEYS = frozenset({
     "url", "sysid", "compid", "gcs_sysids", "signing_passphrase_file", "signing_link_id", "heartbeat_rate_hz",
     "telemetry_rate_hz", "sys_status_rate_hz", "param_burst", "max_datagrams_per_poll", "statustext_queue",
-    "ack_timeout_s"})
+    "ack_timeout_s", "failsafe_parameters_read_only", "read_only_parameters", "refusal_rate_hz", "refusal_burst"})
 
 
 def key_from_passphrase(passphrase: str) -> bytes:
@@ -180,6 +210,10 @@ def load_link_settings(name_or_path: str | Path = "default", url: str | None = N
             max_datagrams_per_poll=num("max_datagrams_per_poll", d.max_datagrams_per_poll, True),
             statustext_queue=num("statustext_queue", d.statustext_queue, True),
             ack_timeout_s=num("ack_timeout_s", d.ack_timeout_s),
+            failsafe_parameters_read_only=op.raw("failsafe_parameters_read_only", d.failsafe_parameters_read_only),
+            read_only_parameters=op.raw("read_only_parameters", list(d.read_only_parameters)),
+            refusal_rate_hz=num("refusal_rate_hz", d.refusal_rate_hz),
+            refusal_burst=num("refusal_burst", d.refusal_burst, True),
         )
     except ConfigError as exc:
         raise ConfigError(f"{label}: {exc}") from None
@@ -254,6 +288,14 @@ class _Datagrams:
         if self.kind == "udpin" and addr is not None and addr not in self.peers:
             self.peers.append(addr)
 
+    def write_to(self, buf: bytes, addr) -> int:
+        """Send to ``addr`` only (a refusal to a sender that is not a trusted peer)."""
+        try:
+            self.sock.sendto(buf, addr)
+        except OSError:
+            return 1
+        return 0
+
     def write(self, buf: bytes) -> int:
         errors = 0
         for peer in list(self.peers):
@@ -308,19 +350,30 @@ class _Stream:
             return 1
         return 0
 
+    def write_to(self, buf: bytes, addr) -> int:
+        return self.write(buf)  # one peer
+
     def close(self):
         self.conn.close()
 
 
 class _Writer:
-    """File-like sink for pymavlink's ``MAVLink.send``; counts send errors."""
+    """File-like sink for pymavlink's ``MAVLink.send``; counts send errors.
+
+    ``to`` set: packets go to that address only, not to the trusted peers.
+    """
 
     def __init__(self):
         self.transport = None
         self.errors = 0
+        self.to = None
 
     def write(self, buf):
-        if self.transport is not None:
+        if self.transport is None:
+            return
+        if self.to is not None:
+            self.errors += self.transport.write_to(bytes(buf), self.to)
+        else:
             self.errors += self.transport.write(bytes(buf))
 
 
@@ -332,12 +385,18 @@ class _SecureMAVLink(mavlink.MAVLink):
     replay. Here the HMAC (SHA-256 of key ‖ packet, first 6 bytes) is checked first; only then the
     timestamp must increase per (link id, sysid, compid) stream, and a new stream may lag our
     timestamp by at most 60 s (MAVLink 2 signing rules).
+
+    A rejected timestamp within 1 s of the stream's last is a replay (or a duplicate); one further
+    back, or a new stream beyond the 60 s window, is *behind*: a ground station whose clock is
+    late. Its system id goes to :attr:`behind` for the link to tell it (once per poll it is read).
     """
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
         self.bad_signatures = 0
         self.replays = 0
+        self.stale = 0  # timestamps behind (counted apart from replays)
+        self.behind: list[int] = []  # system ids of packets behind, since the link last took them
 
     def check_signature(self, msgbuf, srcSystem, srcComponent):
         key = self.signing.secret_key
@@ -349,8 +408,12 @@ class _SecureMAVLink(mavlink.MAVLink):
         stamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
         stream = (link_id, srcSystem, srcComponent)
         last = self.signing.stream_timestamps.get(stream)
-        if (last is not None and stamp <= last) or (last is None and stamp + 6_000_000 < self.signing.timestamp):
-            self.replays += 1
+        if (last is not None and stamp <= last) or (last is None and stamp + _SIGNING_WINDOW < self.signing.timestamp):
+            if last is not None and last - stamp <= _REPLAY_SPAN:
+                self.replays += 1
+            else:
+                self.stale += 1
+                self.behind.append(srcSystem)
             return False
         self.signing.stream_timestamps[stream] = stamp
         self.signing.timestamp = max(self.signing.timestamp, stamp)
@@ -412,6 +475,10 @@ class OperatorLink:
         self.set_parameters(parameters)
         self._writer = _Writer()
         s = self.settings
+        #: which PARAM_SET names are refused (LinkSettings.parameter_policy)
+        self.policy = s.parameter_policy
+        #: the one limiter every refusal passes (operator_policy.RefusalLimiter)
+        self.refusals = RefusalLimiter(s.refusal_rate_hz, s.refusal_burst)
         self.mav = _SecureMAVLink(self._writer, srcSystem=s.sysid, srcComponent=s.compid)
         self.mav.robust_parsing = True
         if s.signing_key is not None:
@@ -424,7 +491,9 @@ class OperatorLink:
         #: dropped input by reason (the drivers' one failure policy, :class:`drivers.failures.DropCounter`)
         self.drops = DropCounter()
         #: traffic that was not dropped: datagrams, packets, accepted, ignored (no handler),
-        #: unsupported_command, param_refused, poll_limit (a poll stopped at max_datagrams_per_poll)
+        #: unsupported_command, param_refused, param_read_only, poll_limit (a poll stopped at
+        #: max_datagrams_per_poll), refused (refusals decided) and refusal_suppressed (of them not sent:
+        #: the refusal limiter)
         self.stats: Counter = Counter()
         self._seq = 0
         self._gcs_hb_t: float | None = None
@@ -505,8 +574,12 @@ class OperatorLink:
                 self.drops.drop("foreign_address")
                 continue
             for msg in self._parse(data):
-                if self._handle(t, msg, inputs, requests, setpoints):
-                    self.transport.trust(addr)
+                self._handle(t, msg, addr, inputs, requests, setpoints)
+            behind, self.mav.behind = self.mav.behind, []
+            if any(src in self.settings.gcs_sysids for src in behind):
+                # authentic but late: a replay, or a ground station whose clock is behind. The signed
+                # answer carries our timestamp, which a MAVLink 2 receiver adopts when it is newer
+                self._refuse_sender(t, addr, text="Signing timestamp behind: check the GCS clock")
         else:
             self.stats["poll_limit"] += 1
         self._stream_params()
@@ -515,7 +588,7 @@ class OperatorLink:
 
     def _parse(self, data: bytes) -> list:
         """Decode one chunk; count what is dropped. Datagrams never carry a packet over."""
-        sig_before = (self.mav.bad_signatures, self.mav.replays)
+        sig_before = (self.mav.bad_signatures, self.mav.replays, self.mav.stale)
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises odd things on hostile input; a driver never dies of it
@@ -538,8 +611,10 @@ class OperatorLink:
                 out.append(m)
         bad = self.mav.bad_signatures - sig_before[0]
         replay = self.mav.replays - sig_before[1]
-        unsigned = rejected_sig - bad - replay
-        for reason, n in (("bad_signature", bad), ("replayed", replay), ("unsigned", unsigned)):
+        behind = self.mav.stale - sig_before[2]
+        unsigned = rejected_sig - bad - replay - behind
+        for reason, n in (("bad_signature", bad), ("replayed", replay), ("timestamp_behind", behind),
+                          ("unsigned", unsigned)):
             if n > 0:
                 self.drops.drop(reason, n)
         if self.transport is not None and self.transport.datagram and self.mav.buf_len() > 0:
@@ -560,12 +635,15 @@ class OperatorLink:
             self.drops.drop("not_for_us")
         return ok
 
-    def _handle(self, t, msg, inputs, requests, setpoints) -> bool:
-        """Act on one authenticated packet; True if it came from an allow-listed GCS."""
+    def _handle(self, t, msg, addr, inputs, requests, setpoints) -> None:
+        """Act on one authenticated packet from ``addr``; an allow-listed sender's address is trusted
+        (receives telemetry) before any answer to this packet goes out."""
         src = msg.get_srcSystem()
         if src not in self.settings.gcs_sysids:
             self.drops.drop("not_allowed_sysid")
-            return False
+            self._refuse_not_allowed(t, msg, src, addr)
+            return
+        self.transport.trust(addr)
         self.stats["accepted"] += 1
         kind = msg.get_type()
         try:
@@ -602,13 +680,67 @@ class OperatorLink:
             elif kind == "SETUP_SIGNING":
                 if self._for_us(msg.target_system, msg.target_component):
                     self.stats["unsupported_command"] += 1
-                    self.send_statustext("SETUP_SIGNING refused: install the key on the vehicle",
-                                         mavlink.MAV_SEVERITY_WARNING)
+                    self._refuse(t, text="SETUP_SIGNING refused: install the key on the vehicle")
             else:
                 self.stats["ignored"] += 1
         except (ValueError, TypeError, OverflowError, AttributeError):
             self.drops.drop("malformed")
+
+    # --- refusals ----------------------------------------------------------------------------
+    def _refuse(self, t: float, reply: Callable[[], None] | None = None, text: str | None = None) -> bool:
+        """One refusal to an allow-listed GCS, if the refusal limiter lets it out (counted either way).
+
+        ``reply`` sends the protocol's answer (COMMAND_ACK, PARAM_VALUE) at once; ``text`` (the reason
+        for a human) is queued as a STATUSTEXT. Both reach the trusted peers.
+        """
+        self.stats["refused"] += 1
+        if not self.refusals.allow(t):
+            self.stats["refusal_suppressed"] += 1
+            return False
+        if reply is not None:
+            reply()
+        if text is not None:
+            self.send_statustext(text, mavlink.MAV_SEVERITY_WARNING)
         return True
+
+    def _refuse_sender(self, t: float, addr, reply: Callable[[], None] | None = None, text: str | None = None) -> bool:
+        """A refusal to the address a packet came from, which is no trusted peer and may be forged.
+
+        Sent at once to that address only, at most once per second per address and within the
+        same limiter as every other refusal, so it can be no amplifier; it says only what the
+        sender already knows (its packet was not obeyed) and why, never the key or our timestamp
+        in words (the signature carries it, as on every signed packet).
+        """
+        self.stats["refused"] += 1
+        if not self.refusals.allow(t, sender=("addr", addr)):
+            self.stats["refusal_suppressed"] += 1
+            return False
+        errors0 = self._writer.errors
+        self._writer.to = addr
+        try:
+            if reply is not None:
+                reply()
+            if text is not None:
+                self._statustext_now(text, mavlink.MAV_SEVERITY_WARNING)
+        finally:
+            self._writer.to = None
+        if self._writer.errors > errors0:
+            self.drops.drop("send_error", self._writer.errors - errors0)
+        return True
+
+    def _refuse_not_allowed(self, t, msg, src, addr) -> None:
+        """A command, mode change or parameter set addressed to this vehicle from a system id not on
+        the allow-list: COMMAND_ACK DENIED (for commands) and a STATUSTEXT, to its address only."""
+        kind = msg.get_type()
+        if kind not in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET") or \
+                msg.target_system != self.settings.sysid:
+            return  # streams (heartbeat, sticks) and broadcasts are not answered
+        comp = msg.get_srcComponent()
+        command = mavlink.MAVLINK_MSG_ID_SET_MODE if kind == "SET_MODE" else getattr(msg, "command", None)
+        reply = None
+        if command is not None:
+            reply = lambda: self._ack(int(command), mavlink.MAV_RESULT_DENIED, src, comp)  # noqa: E731
+        self._refuse_sender(t, addr, reply, f"Refused: sysid {src} is not an allowed GCS")
 
     # --- operator input ----------------------------------------------------------------------
     def _next_seq(self) -> int:
@@ -644,6 +776,11 @@ class OperatorLink:
 
     # --- requests ----------------------------------------------------------------------------
     def _request(self, t, kind, mode, src, comp, requests, ack_command, what) -> None:
+        if len(self._pending) >= _MAX_PENDING:  # the control loop has this many still to answer
+            self.stats["busy"] += 1
+            self._deny(t, ack_command, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, src, comp, what,
+                       "busy, try again")
+            return
         req = OperatorRequest(seq=self._next_seq(), t_sample=t, t_publish=t, kind=kind, mode=mode, source=src)
         requests.append(req)
         self._pending[(src, req.seq)] = (ack_command, src, comp, what, t)
@@ -664,8 +801,10 @@ class OperatorLink:
             if entry is None:
                 continue
             command, src, comp, what, _ = entry
-            # the refusal's text reaches the GCS as a STATUSTEXT through ModeDecision.events
-            self._ack(command, mavlink.MAV_RESULT_ACCEPTED if reason is None else mavlink.MAV_RESULT_DENIED, src, comp)
+            if reason is None:
+                self._ack(command, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+            else:  # the reason reaches the GCS as a STATUSTEXT through ModeDecision.events
+                self._deny(t, command, mavlink.MAV_RESULT_DENIED, src, comp)
         self._expire(t)
 
     def _expire(self, t: float) -> None:
@@ -673,27 +812,28 @@ class OperatorLink:
             if t - t_req > self.settings.ack_timeout_s:
                 del self._pending[key]
                 self.stats["ack_timeout"] += 1
-                self._ack(command, mavlink.MAV_RESULT_FAILED, src, comp)
-                self._deny(what, "no answer from the control loop")
+                self._deny(t, command, mavlink.MAV_RESULT_FAILED, src, comp, what, "no answer from the control loop")
 
     def _ack(self, command: int, result: int, src: int, comp: int) -> None:
         self.mav.command_ack_send(command, result, 0, 0, src, comp)
 
-    def _deny(self, what: str, reason: str) -> None:
-        self.send_statustext(f"{what}: {reason}", mavlink.MAV_SEVERITY_WARNING)
+    def _deny(self, t: float, command: int, result: int, src: int, comp: int, what: str | None = None,
+              reason: str | None = None) -> None:
+        """COMMAND_ACK ``result`` and, with a ``reason``, a STATUSTEXT "what: reason" (one refusal)."""
+        self._refuse(t, lambda: self._ack(command, result, src, comp),
+                     None if reason is None else f"{what}: {reason}")
 
     def _set_mode_msg(self, t, msg, src, requests) -> None:
         comp = msg.get_srcComponent()
         if not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, mavlink.MAV_RESULT_DENIED, src, comp)
-            self._deny("Mode change", "only custom modes are supported")
+            self._deny(t, mavlink.MAVLINK_MSG_ID_SET_MODE, mavlink.MAV_RESULT_DENIED, src, comp, "Mode change",
+                       "only custom modes are supported")
             return
         self._mode_request(t, int(msg.custom_mode), src, comp, requests, mavlink.MAVLINK_MSG_ID_SET_MODE)
 
     def _mode_request(self, t, mode, src, comp, requests, ack_command) -> None:
         if mode not in ARDUSUB_MODES.values():
-            self._ack(ack_command, mavlink.MAV_RESULT_DENIED, src, comp)
-            self._deny("Mode change", f"unknown mode {mode}")
+            self._deny(t, ack_command, mavlink.MAV_RESULT_DENIED, src, comp, "Mode change", f"unknown mode {mode}")
             return
         self._request(t, OperatorRequest.SET_MODE, mode, src, comp, requests, ack_command, "Mode change")
 
@@ -702,20 +842,18 @@ class OperatorLink:
         p = [float(getattr(msg, f"param{i}")) for i in range(1, 5)]
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] not in (0.0, 1.0):
-                self._ack(cmd, mavlink.MAV_RESULT_DENIED, src, comp)
-                self._deny("Arm", f"param1 must be 0 or 1, got {p[0]}")
+                self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Arm", f"param1 must be 0 or 1, got {p[0]}")
                 return
             arm = p[0] == 1.0
             kind = OperatorRequest.ARM if arm else OperatorRequest.DISARM
             self._request(t, kind, 0, src, comp, requests, cmd, "Arm" if arm else "Disarm")
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                self._ack(cmd, mavlink.MAV_RESULT_DENIED, src, comp)
-                self._deny("Mode change", "only custom modes are supported")
+                self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Mode change",
+                           "only custom modes are supported")
                 return
             if not math.isfinite(p[1]) or p[1] != int(p[1]):
-                self._ack(cmd, mavlink.MAV_RESULT_DENIED, src, comp)
-                self._deny("Mode change", f"bad mode {p[1]}")
+                self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Mode change", f"bad mode {p[1]}")
                 return
             self._mode_request(t, int(p[1]), src, comp, requests, cmd)
         elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or (
@@ -727,7 +865,7 @@ class OperatorLink:
             self._heartbeat()
         else:
             self.stats["unsupported_command"] += 1
-            self._ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)
+            self._deny(t, cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)  # the result says it all
 
     def _autopilot_version(self) -> None:
         caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
@@ -739,8 +877,7 @@ class OperatorLink:
     def _setpoint(self, t, msg) -> Setpoint | None:
         if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
             self.drops.drop("setpoint_rejected")
-            self.send_statustext(f"Setpoint frame {msg.coordinate_frame} unsupported (use LOCAL_NED)",
-                                 mavlink.MAV_SEVERITY_WARNING)
+            self._refuse(t, text=f"Setpoint frame {msg.coordinate_frame} unsupported (use LOCAL_NED)")
             return None
         mask = int(msg.type_mask)
         prev = self._last_setpoint
@@ -816,21 +953,29 @@ class OperatorLink:
         i = self._param_index.get(name)
         if i is None:
             self.stats["ignored"] += 1
-            self.send_statustext(f"PARAM_SET {name}: unknown parameter", mavlink.MAV_SEVERITY_WARNING)
+            self._refuse(t, text=f"PARAM_SET {name}: unknown parameter")
             return
         v = float(msg.param_value)
+        why = self.policy.refusal(name)
+        if why is not None:  # neither applied nor sent to the table's owner; the value in force goes back
+            self.stats["param_read_only"] += 1
+            self.stats["param_refused"] += 1
+            self._refuse(t, lambda: self._param_value(i), f"PARAM_SET {name}: {why}")
+            return
         if self.remote_parameters:
             self._param_sets.append(ParamSet(t_sample=t, t_publish=t, name=name, value=v))
             self._param_pending[name] = t
             return
         reason = set_parameter(self._params[i], v)
         if reason is not None:
-            self._param_refused(name, v, reason)
-        self._param_value(i)
+            self._param_refused(t, i, v, reason)
+        else:
+            self._param_value(i)
 
-    def _param_refused(self, name: str, v: float, reason: str) -> None:
+    def _param_refused(self, t: float, i: int, v: float, reason: str) -> None:
+        """PARAM_VALUE with the value in force and a STATUSTEXT why (one refusal)."""
         self.stats["param_refused"] += 1
-        self.send_statustext(f"PARAM_SET {name}={v:g} refused: {reason}", mavlink.MAV_SEVERITY_WARNING)
+        self._refuse(t, lambda: self._param_value(i), f"PARAM_SET {self._params[i].name}={v:g} refused: {reason}")
 
     def parameter_answers(self, t: float, answers: Sequence[ParamValue]) -> None:
         """The remote owner's answers to PARAM_SET: PARAM_VALUE for each, a STATUSTEXT per refusal.
@@ -848,15 +993,16 @@ class OperatorLink:
             asked = self._param_pending.pop(a.name, None) is not None
             if asked:
                 if not a.accepted:
-                    self._param_refused(a.name, a.value, a.reason or "refused")
-                self._param_value(i)
+                    self._param_refused(t, i, a.value, a.reason or "refused")
+                else:
+                    self._param_value(i)
         for name, t_set in list(self._param_pending.items()):
             if t - t_set > self.settings.ack_timeout_s:
                 del self._param_pending[name]
                 self.stats["param_timeout"] += 1
-                self.send_statustext(f"PARAM_SET {name}: no answer from the control node", mavlink.MAV_SEVERITY_WARNING)
-                if name in self._param_index:  # a newer table of the owner may lack it
-                    self._param_value(self._param_index[name])
+                i = self._param_index.get(name)  # a newer table of the owner may lack it
+                self._refuse(t, None if i is None else (lambda i=i: self._param_value(i)),
+                             f"PARAM_SET {name}: no answer from the control node")
 
     # --- telemetry ---------------------------------------------------------------------------
     def _clock(self, t: float) -> None:
@@ -878,15 +1024,17 @@ class OperatorLink:
 
     def _flush_text(self) -> None:
         while self._text:
-            text, severity = self._text.popleft()
-            raw = text.encode("ascii", "replace")
-            chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
-            if len(chunks) == 1:
-                self.mav.statustext_send(severity, chunks[0], 0, 0)
-                continue
-            self._text_id = self._text_id % 65535 + 1
-            for n, c in enumerate(chunks):
-                self.mav.statustext_send(severity, c, self._text_id, n)
+            self._statustext_now(*self._text.popleft())
+
+    def _statustext_now(self, text: str, severity: int) -> None:
+        raw = text.encode("ascii", "replace")
+        chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
+        if len(chunks) == 1:
+            self.mav.statustext_send(severity, chunks[0], 0, 0)
+            return
+        self._text_id = self._text_id % 65535 + 1
+        for n, c in enumerate(chunks):
+            self.mav.statustext_send(severity, c, self._text_id, n)
 
     def _heartbeat(self) -> None:
         st = self._status
@@ -992,7 +1140,8 @@ class OperatorLink:
         load = 0
         if st is not None and st.period > 0:
             load = int(min(st.compute / st.period, 1.0) * 1000)
-        dropped = sum(self.drops[k] for k in ("malformed", "truncated", "unsigned", "bad_signature", "replayed"))
+        dropped = sum(self.drops[k] for k in ("malformed", "truncated", "unsigned", "bad_signature", "replayed",
+                                              "timestamp_behind"))
         total = max(self.stats["packets"] + self.drops["truncated"], 1)
         self.mav.sys_status_send(present, present, health, load, 65535, -1, -1,
                                  min(int(10000 * dropped / total), 10000), min(dropped, 65535), 0, 0, 0, 0)

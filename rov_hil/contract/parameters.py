@@ -23,6 +23,8 @@ from rov_hil.contract.messages import ParamSet, ParamValue, decode
 from rov_hil.errors import ContractError
 
 NAME_MAX = 16  # [characters] MAVLink param_id
+#: Name prefix of the failsafe parameters (ArduPilot's: FS_GCS_ENABLE, FS_PILOT_TIMEOUT, ...)
+FAILSAFE_PREFIX = "FS_"
 
 
 @dataclass
@@ -40,6 +42,11 @@ class TunableParameter:
 def f32(x: float) -> float:
     """``x`` rounded to float32, as MAVLink carries parameter values."""
     return float(np.float32(x))
+
+
+def is_failsafe_parameter(name: str) -> bool:
+    """Is ``name`` a failsafe setting (action, timeout, streak of a failsafe)?"""
+    return str(name).startswith(FAILSAFE_PREFIX)
 
 
 def check_table(parameters: Iterable[TunableParameter]) -> list[TunableParameter]:

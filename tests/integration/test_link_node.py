@@ -1,10 +1,11 @@
 """The operator link as its own process: ``rov-hil sil --realtime --gcs URL`` starts ``rov-hil link``.
 
 A plain pymavlink ground station talks to the link node; the link relays over Zenoh to the control
-node, whose mode machine decides and whose parameter table answers. The parameter protocol is
-checked end to end (list, set, refusal), then the link node is killed with ``kill -9`` and the
-control node's GCS failsafe must act as the ground station configured it. Verdicts are by tick
-time from the flight log; every process is reaped by pid.
+node, whose mode machine decides and whose parameter table answers. The link signs, so the
+failsafe parameters are the authenticated operator's to set. The parameter protocol is checked end
+to end (list, set, refusal), then the link node is killed with ``kill -9`` and the control node's
+GCS failsafe must act as the ground station configured it. Verdicts are by tick time from the
+flight log; every process is reaped by pid.
 """
 
 import json
@@ -13,35 +14,29 @@ import signal
 import numpy as np
 import pytest
 
+from drivers.mavlink.operator_link import key_from_passphrase
 from flight_checks import steady
 from mavlink_gcs import HOST, Gcs, free_udp_port
 from rov_hil.config import load_vehicle
 from rov_hil.runtime.recorder import read_log
 from rov_hil_app.jobs.sil import SilOptions
-from test_gcs_closed_loop import POSHOLD
+from test_gcs_closed_loop import PASSPHRASE, POSHOLD, signing_config
 
 SURFACE = 9  # ArduSub custom_mode
 FS_SURFACE = 4  # FS_GCS_ACTION code: enter SURFACE
 FS_TIMEOUT = 2.0  # [s] set over the link
 
 
-@pytest.fixture
-def mavutil():
-    from pymavlink import mavutil
-
-    return mavutil
-
-
 def _param_values(gcs, name):
     return [m for m in gcs.received("PARAM_VALUE") if m.param_id == name]
 
 
-def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(sil_run, mavutil):
+def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(sil_run, mavutil, tmp_path):
     port = free_udp_port()
     opts = SilOptions(scenario="station-keeping", duration=14.0, realtime=True, estimator="truth",
-                      gcs=f"udpin:{HOST}:{port}")
+                      gcs=f"udpin:{HOST}:{port}", operator=signing_config(tmp_path))
     run = sil_run(opts)
-    gcs = Gcs(mavutil, port)
+    gcs = Gcs(mavutil, port, key=key_from_passphrase(PASSPHRASE))
     try:
         assert gcs.wait(lambda g: g.received("HEARTBEAT"), 20.0), "no heartbeat from the link node"
         # the table is the control node's, fetched by the link from its queryable

@@ -22,9 +22,12 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.mavlink.operator_link import LinkSettings, OperatorLink, key_from_passphrase, load_link_settings
+from drivers.mavlink.operator_policy import ParameterPolicy, RefusalLimiter
+from mavlink_gcs import Gcs as GroundStation
 from rov_hil.contract.messages import ControlStatus, Estimate, OperatorRequest, ThrusterCommand
+from rov_hil.contract.parameters import ParameterTable
 from rov_hil.control.parameters import TunableParameter
-from rov_hil.supervisor import Failsafe, Mode, ModeMachine, ModeSettings, TickInputs, mode_parameters
+from rov_hil.supervisor import Action, Failsafe, Mode, ModeMachine, ModeSettings, TickInputs, mode_parameters
 from rov_hil.errors import ConfigError
 
 KEY = key_from_passphrase("correct horse battery staple")
@@ -252,7 +255,8 @@ def test_parameter_protocol_list_read_set_and_refuse(machine):
     applied = []
     gain = TunableParameter("ASMC_KPD_X", 40.0, 0.0, 200.0, applied.append)
     table = mode_parameters(machine) + [gain]
-    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", param_burst=5), parameters=table) as link:
+    settings = LinkSettings(url=f"udpin:{HOST}:0", param_burst=5, failsafe_parameters_read_only=False)
+    with OperatorLink(settings, parameters=table) as link:
         g = Gcs(link.local_address)
         g.tx.param_request_list_send(1, 1)
         settle()
@@ -288,7 +292,8 @@ def test_remote_parameters_go_to_the_owner_and_come_back_as_its_answers(machine)
     from rov_hil.contract.parameters import ParameterTable
 
     owner = ParameterTable(mode_parameters(machine))  # what the control node holds
-    link = OperatorLink(LinkSettings(url=f"udpin:{HOST}:0", ack_timeout_s=0.5), remote_parameters=True).open()
+    settings = LinkSettings(url=f"udpin:{HOST}:0", ack_timeout_s=0.5, failsafe_parameters_read_only=False)
+    link = OperatorLink(settings, remote_parameters=True).open()
     try:
         link.set_parameters(owner.describe())
         g = Gcs(link.local_address)
@@ -435,7 +440,11 @@ def test_other_sysid_neither_commands_nor_counts_as_heartbeat(link, gcs, machine
     # silence counts from the later of the last allow-listed heartbeat (0 s) and arming (0.2 s)
     assert fired is not None and 5.2 < fired <= 5.2 + 0.1 + 1e-9
     assert d.mode == Mode.POSHOLD
-    assert not rogue.receive(0.1)  # and it is not sent telemetry either
+    # its arm was refused to its own address (once), and it is sent no telemetry
+    got = rogue.receive(0.1)
+    assert [m.get_type() for m in got] == ["COMMAND_ACK", "STATUSTEXT"], got
+    assert (got[0].command, got[0].result) == (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_DENIED)
+    assert got[1].text == "Refused: sysid 42 is not an allowed GCS"
     rogue.close()
 
 
@@ -492,6 +501,7 @@ def test_signing_replay_and_forged_timestamp(signed_link, machine):
     settle()
     res = link.poll(0.3)
     assert link.drops["bad_signature"] == 1 and len(res.requests) == 1
+    assert link.drops["timestamp_behind"] == 0 and link.stats["refused"] == 0  # a replay gets no answer
     good.close()
 
 
@@ -506,6 +516,196 @@ def test_setup_signing_is_refused(signed_link, machine):
     assert any("SETUP_SIGNING refused" in m.text for m in of(msgs, "STATUSTEXT"))
     assert signed_link.mav.signing.secret_key == KEY
     good.close()
+
+
+# --- operator policy: read-only parameters, visible and rate-limited refusals ---------------
+def param_set(gcs, name, value):
+    gcs.tx.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+
+
+def param_values(msgs):
+    return [(m.param_id, m.param_value) for m in of(msgs, "PARAM_VALUE")]
+
+
+def test_failsafes_cannot_be_switched_off_without_signing(link, gcs, machine):
+    """Signing off (the default): FS_GCS_ACTION = 0 comes back unchanged with the reason, not applied."""
+    for name, value in (("FS_GCS_ACTION", 0.0), ("FS_GCS_TIMEOUT", 120.0), ("PILOT_GAIN", 0.5)):
+        param_set(gcs, name, value)  # the first packet of this GCS: its answers must reach it
+    settle()
+    link.poll(1.0)
+    link.send_telemetry(1.0)
+    msgs = gcs.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= 3 and len(statustexts(m)) >= 2)
+    assert param_values(msgs) == [("FS_GCS_ACTION", float(Action.POSHOLD)), ("FS_GCS_TIMEOUT", 5.0),
+                                  ("PILOT_GAIN", 0.5)]
+    assert machine.failsafe.gcs.action == Action.POSHOLD and machine.failsafe.gcs.timeout_s == 5.0
+    assert machine.settings.pilot_gain == 0.5  # not a failsafe parameter: set
+    assert statustexts(msgs) == ["PARAM_SET FS_GCS_ACTION: read-only, signing off",
+                                 "PARAM_SET FS_GCS_TIMEOUT: read-only, signing off"]
+    assert link.stats["param_read_only"] == 2 and link.stats["param_refused"] == 2
+
+
+def test_a_read_only_set_never_reaches_the_tables_owner(machine):
+    owner = ParameterTable(mode_parameters(machine))
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), remote_parameters=True) as link:
+        link.set_parameters(owner.describe())
+        g = Gcs(link.local_address)
+        param_set(g, "FS_EKF_TIMEOUT", 120.0)
+        param_set(g, "PILOT_GAIN", 0.5)
+        settle()
+        assert [(p.name, p.value) for p in link.poll(1.0).param_sets] == [("PILOT_GAIN", 0.5)]
+        link.send_telemetry(1.0)
+        msgs = g.receive(until=lambda m: of(m, "PARAM_VALUE") and statustexts(m))
+        assert param_values(msgs) == [("FS_EKF_TIMEOUT", 0.5)]  # at once, the value in force
+        assert statustexts(msgs) == ["PARAM_SET FS_EKF_TIMEOUT: read-only, signing off"]
+        g.close()
+
+
+def test_with_signing_failsafes_are_writable_unless_configured_read_only():
+    machine = ModeMachine(ModeSettings())
+    signed = LinkSettings(url=f"udpin:{HOST}:0", signing_key=KEY)
+    with OperatorLink(signed, parameters=mode_parameters(machine)) as link:
+        g = Gcs(link.local_address, key=KEY)
+        param_set(g, "FS_GCS_ACTION", 0.0)  # "auto": an authenticated operator may
+        settle()
+        link.poll(1.0)
+        assert param_values(g.receive(until=lambda m: of(m, "PARAM_VALUE"))) == [("FS_GCS_ACTION", 0.0)]
+        assert machine.failsafe.gcs.action == Action.NONE
+        g.close()
+    machine = ModeMachine(ModeSettings())
+    settings = LinkSettings(url=f"udpin:{HOST}:0", signing_key=KEY, failsafe_parameters_read_only=True,
+                            read_only_parameters=("PILOT_*", "SURFACE_RATE"))
+    with OperatorLink(settings, parameters=mode_parameters(machine)) as link:
+        g = Gcs(link.local_address, key=KEY)
+        for name in ("FS_GCS_ACTION", "PILOT_SPEED_XY", "SURFACE_RATE"):
+            param_set(g, name, 0.5)
+        settle()
+        link.poll(1.0)
+        link.send_telemetry(1.0)
+        msgs = g.receive(until=lambda m: len(statustexts(m)) >= 3)
+        assert param_values(msgs) == [("FS_GCS_ACTION", float(Action.POSHOLD)), ("PILOT_SPEED_XY", pytest.approx(0.3)),
+                                      ("SURFACE_RATE", pytest.approx(0.2))]
+        assert all(t.endswith(": read-only by config") for t in statustexts(msgs))
+        g.close()
+
+
+def test_parameter_policy_names_prefixes_and_the_failsafe_switch():
+    p = ParameterPolicy(("ASMC_*", "PILOT_GAIN"), failsafe_read_only=False)
+    assert p.refusal("ASMC_KPD_X") == p.refusal("PILOT_GAIN") == "read-only by config"
+    assert p.refusal("FS_GCS_ACTION") is None and p.refusal("PILOT_GAIN2") is None
+    assert ParameterPolicy(("*",), False).refusal("ANY") == "read-only by config"
+    assert ParameterPolicy().refusal("FS_OVR_STREAK") == "read-only, signing off"
+    assert LinkSettings().parameter_policy.failsafe_read_only  # "auto", signing off
+    assert not LinkSettings(signing_key=KEY).parameter_policy.failsafe_read_only
+    assert LinkSettings(signing_key=KEY, failsafe_parameters_read_only=True).parameter_policy.failsafe_read_only
+    assert not LinkSettings(failsafe_parameters_read_only=False).parameter_policy.failsafe_read_only
+
+
+def test_refusal_limiter_bucket_and_per_sender_spacing():
+    lim = RefusalLimiter(rate_hz=10.0, burst=3)
+    assert [lim.allow(0.0) for _ in range(4)] == [True, True, True, False]
+    assert lim.allow(0.05) is False and lim.allow(0.1) is True  # 10/s: one token per 0.1 s
+    assert lim.allow(1.0, sender="a") and not lim.allow(1.5, sender="a") and lim.allow(1.5, sender="b")
+    assert lim.allow(2.0, sender="a")  # 1 s later
+    assert (lim.granted, lim.suppressed) == (7, 3)
+
+
+def test_a_signing_clock_behind_gets_a_statustext_not_silence(signed_link, machine):
+    """A signed packet behind the window is dropped as before, but its sender hears why (once a second)."""
+    link = signed_link
+    late = Gcs(link.local_address, key=KEY)
+    late.tx.signing.timestamp -= 600 * 100_000  # its clock is 10 min late: a new stream beyond the 60 s window
+    late.tx.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    arm_cmd(late)
+    settle()
+    res = link.poll(0.1)
+    assert res.requests == [] and res.gcs_heartbeat_t is None and link.drops["timestamp_behind"] == 2
+    msgs = late.receive(until=statustexts)
+    assert statustexts(msgs) == ["Signing timestamp behind: check the GCS clock"] and len(msgs) == 1
+    assert late.rx.signing.goodsig_count == 1  # signed by the vehicle, with its (newer) timestamp
+    assert link.stats["refusal_suppressed"] == 1  # the second packet's, within the same second
+    # a MAVLink 2 codec sends with the newest timestamp it has received (mavutil's does: next test)
+    late.tx.signing.timestamp = max(late.tx.signing.timestamp, late.rx.signing.timestamp)
+    arm_cmd(late)
+    settle()
+    assert len(link.poll(0.2).requests) == 1
+    late.tx.signing.timestamp -= 5 * 100_000  # a known stream going back 5 s is behind too
+    arm_cmd(late)
+    settle()
+    assert link.poll(1.2).requests == [] and link.drops["timestamp_behind"] == 3
+    assert statustexts(late.receive(until=statustexts)) == ["Signing timestamp behind: check the GCS clock"]
+    late.close()
+
+
+def test_a_pymavlink_gcs_with_a_late_clock_is_told_and_catches_up(machine, mavutil):
+    signed = LinkSettings(url=f"udpin:{HOST}:0", signing_key=KEY)
+    with OperatorLink(signed, parameters=mode_parameters(machine)) as link:
+        v = Vehicle(link, machine)
+        now = int((time.time() - 1420070400) * 100_000)
+        g = GroundStation(mavutil, link.local_address[1], key=KEY, signing_timestamp=now - 600 * 100_000)
+        try:
+            assert v.run_until(lambda d: link.stats["accepted"] > 0, 5.0) is not None
+            g.arm()
+            assert v.run_until(lambda d: d.armed, 5.0) is not None
+            assert "Signing timestamp behind: check the GCS clock" in [m.text for m in g.received("STATUSTEXT")]
+            assert link.drops["timestamp_behind"] >= 1
+        finally:
+            g.close()
+
+
+def test_requests_beyond_what_the_loop_has_to_answer_are_temporarily_rejected(link, gcs, machine):
+    hello(gcs, link, machine)
+    for _ in range(20):
+        arm_cmd(gcs)
+    settle()
+    assert len(link.poll(0.1).requests) == 16  # the loop never answers in this test
+    msgs = gcs.receive(until=lambda m: len(of(m, "COMMAND_ACK")) >= 4)
+    assert acks(msgs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_TEMPORARILY_REJECTED] * 4
+    assert link.stats["busy"] == 4
+
+
+def test_refusals_share_one_bounded_rate_whatever_floods_in(machine):
+    """Every kind of refusal draws on one bucket: 300 refused requests in one datagram get 20 answers,
+    half a second later 5 more (10/s), however many senders; an accepted request is still answered."""
+    settings = LinkSettings(url=f"udpin:{HOST}:0", refusal_burst=20, refusal_rate_hz=10.0)
+    with OperatorLink(settings, parameters=mode_parameters(machine)) as link:
+        g = Gcs(link.local_address)
+        hello(g, link, machine)
+        g.receive(0.1)
+        tx = g.tx
+        packets = []
+        for _ in range(100):
+            packets += [tx.command_long_encode(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, *[0] * 7),  # unsupported
+                        tx.param_set_encode(1, 1, b"FS_GCS_ACTION", 0.0, mavlink.MAV_PARAM_TYPE_REAL32),  # read-only
+                        tx.set_mode_encode(1, 0, 19)]  # not a custom mode
+        g.raw(b"".join(p.pack(tx) for p in packets))
+        settle()
+        link.poll(1.0)
+        link.send_telemetry(1.0)
+        msgs = g.receive(0.3)
+        # in datagram order: 7 unsupported, 7 read-only, 6 mode refusals, then the bucket is empty
+        assert len(of(msgs, "COMMAND_ACK")) == 13 and len(of(msgs, "PARAM_VALUE")) == 7
+        assert len(statustexts(msgs)) == 13
+        assert link.stats["refused"] == 300 and link.stats["refusal_suppressed"] == 280
+        rogues = [Gcs(link.local_address, sysid=42) for _ in range(3)]
+        for r in rogues:
+            r.raw(b"".join(r.tx.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                           .pack(r.tx) for _ in range(50)))
+        g.raw(b"".join(p.pack(tx) for p in packets))
+        settle()
+        link.poll(1.5)
+        link.send_telemetry(1.5)
+        rogue_got = [len(r.receive(0.2)) for r in rogues]
+        msgs = g.receive(0.2)
+        assert rogue_got == [2, 2, 2]  # ACK DENIED + STATUSTEXT each, once (one per second per sender)
+        assert len(of(msgs, "COMMAND_ACK")) + len(of(msgs, "PARAM_VALUE")) == 2  # 5 tokens, 3 went to the rogues
+        arm_cmd(g)
+        settle()
+        _, d = cycle(link, machine, 1.6)
+        assert d.armed
+        assert acks(g.receive(until=lambda m: of(m, "COMMAND_ACK")), mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [
+            mavlink.MAV_RESULT_ACCEPTED]
+        for r in rogues + [g]:
+            r.close()
 
 
 # --- robustness -----------------------------------------------------------------------------
@@ -555,6 +755,12 @@ def test_link_settings_from_config(tmp_path):
     s = load_link_settings(cfg, url="udpout:127.0.0.1:14551")
     assert s.signing_key == hashlib.sha256(b"correct horse battery staple").digest() == KEY
     assert s.url == "udpout:127.0.0.1:14551" and s.gcs_sysids == frozenset({200, 255})
+    assert s.failsafe_parameters_read_only == "auto" and not s.parameter_policy.failsafe_read_only  # signed
+    cfg.write_text('[operator]\nfailsafe_parameters_read_only = true\nread_only_parameters = ["ASMC_*"]\n'
+                   'refusal_rate_hz = 5.0\nrefusal_burst = 8\n')
+    s = load_link_settings(cfg)
+    assert s.parameter_policy == ParameterPolicy(("ASMC_*",), True, False)
+    assert (s.refusal_rate_hz, s.refusal_burst) == (5.0, 8)
 
 
 @pytest.mark.parametrize("text, match", [
@@ -564,6 +770,10 @@ def test_link_settings_from_config(tmp_path):
     ('[operator]\nurl = "serial"\n', "expected udpin"),
     ('[operator]\ngcs_sysids = [1]\n', "own sysid"),
     ('[operator]\nheartbeat_hz = 1\n', "unknown key"),
+    ('[operator]\nfailsafe_parameters_read_only = "yes"\n', "failsafe_parameters_read_only"),
+    ('[operator]\nread_only_parameters = "FS_GCS_ACTION"\n', "list of parameter names"),
+    ('[operator]\nread_only_parameters = ["A*B"]\n', "prefix ending in"),
+    ('[operator]\nrefusal_burst = 0\n', "refusal_burst"),
 ])
 def test_bad_link_config_refused(tmp_path, text, match):
     p = tmp_path / "op.toml"
@@ -730,5 +940,12 @@ def test_mavproxy_interactive_arm_mode_by_name_rc_and_disarm(link, machine, tmp_
         out = mp.out.decode(errors="replace")
         assert out.count("COMPONENT_ARM_DISARM: ACCEPTED") == 2 and out.count("DO_SET_MODE: ACCEPTED") == 2, out
         assert "mode MANUAL -> POSHOLD" in out and "fence breach" not in out
+        # no signing on this link: switching the GCS failsafe off is refused, and MAVProxy shows why
+        mp.send("param fetch FS_GCS_ACTION")  # MAVProxy sets only parameters it has seen
+        v.run_until(lambda d: b"FS_GCS_ACTION" in mp.out, 5.0, mp)
+        mp.send("param set FS_GCS_ACTION 0")
+        v.run_until(lambda d: b"read-only, signing off" in mp.out, 5.0, mp)
+        assert b"PARAM_SET FS_GCS_ACTION: read-only, signing off" in mp.out, mp.out.decode(errors="replace")[-2000:]
+        assert machine.failsafe.gcs.action == Action.POSHOLD
     finally:
         mp.stop()

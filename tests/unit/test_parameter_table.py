@@ -5,7 +5,8 @@ import math
 import pytest
 
 from rov_hil.contract.messages import ControlEvent, ParamSet, ParamValue, decode
-from rov_hil.contract.parameters import ParameterTable, TunableParameter, decode_table, encode_table, set_parameter
+from rov_hil.contract.parameters import (ParameterTable, TunableParameter, decode_table, encode_table,
+                                         is_failsafe_parameter, set_parameter)
 from rov_hil.errors import ContractError
 
 
@@ -57,3 +58,19 @@ def test_text_fields_are_utf8_cut_at_a_character_boundary():
     v = decode(ParamValue(name="ASMC_KPD_X", value=1.0, min=0.0, max=2.0, reason="x" * 100).encode())
     assert v.name == "ASMC_KPD_X" and v.reason == "x" * 48
     assert ControlEvent.size() == ControlEvent(text="").size()  # fixed size, whatever the text
+
+
+def test_the_failsafe_parameters_are_exactly_those_that_change_the_failsafes():
+    """The link's read-only policy finds them by name: every entry that changes ``machine.failsafe``
+    is a failsafe parameter, and no other is."""
+    from rov_hil.supervisor import ModeMachine, mode_parameters
+
+    machine = ModeMachine()
+    failsafe = []
+    for p in mode_parameters(machine):
+        before = machine.failsafe
+        p.apply(p.value)  # the value in force: a new settings object, nothing else changes
+        if machine.failsafe is not before:
+            failsafe.append(p.name)
+        assert is_failsafe_parameter(p.name) == (machine.failsafe is not before), p.name
+    assert len(failsafe) == 10 and "FS_GCS_ACTION" in failsafe and not is_failsafe_parameter("PILOT_GAIN")
