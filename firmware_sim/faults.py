@@ -49,14 +49,15 @@ _SENSOR_EFFECTS = {
 }
 _SENSOR_SIZES = {  # magnitude of bias / glitch / noise per sensor, and its unit
     "arm": ({"bias": 0.05, "glitch": 0.35, "noise": 0.01}, "rad", 6, 0),
-    "imu": ({"bias": 0.02, "glitch": 1.0, "noise": 0.05}, "rad/s", 3, 2),
+    "imu": ({"bias": 0.02, "glitch": 1.0, "noise": 0.02}, "rad/s", 3, 2),  # on the gyro
     "depth": ({"bias": 0.10, "glitch": 1.0, "noise": 0.05}, "m", 0, 0),
 }
 _SENSOR_REACTIONS = {
     "dropout": "the estimate coasts on the prediction (degraded) while the sensor is stale, goes bad past its "
                "bad timeout (thrust to neutral); the sensor's samples are taken again when it returns",
-    "freeze": "a frozen sensor looks healthy: the innovation gate rejects what disagrees with the others, "
-              "the estimate stays within its bounds",
+    "freeze": "an IMU that repeats its sample bit for bit is recognised (a noisy sensor never does) and goes "
+              "stale: as a dropout; frozen arm or depth values look like a vehicle at rest: the innovation gate "
+              "rejects what disagrees with the IMU, the estimate stays within its bounds",
     "bias": "not observable as a fault: the estimate follows the biased sensor as far as the others allow; "
             "the vehicle holds station within the bias",
     "glitch": "the innovation gate rejects the sample; no thrust step",
@@ -290,7 +291,8 @@ class FaultSchedule:
         """The sensor's values at sample time ``t`` after its faults (None: no sample).
 
         ``values`` is the clean measurement: the arm's six joint angles (before quantization), the
-        IMU's gyro (the accelerometer is left alone) or the depth as a 1-vector.
+        IMU's gyro and accelerometer (six; bias, glitch and noise act on the gyro, a freeze on both)
+        or the depth as a 1-vector.
         """
         faults = self._by_layer.get(sensor)
         if not faults:
@@ -315,7 +317,8 @@ class FaultSchedule:
             elif effect == "bias":
                 out[f.index] += f.size
             elif effect == "noise":
-                out = out + self._random().normal(0.0, f.size, out.shape)
+                part = slice(0, 3) if sensor == "imu" else slice(None)
+                out[part] = out[part] + self._random().normal(0.0, f.size, out[part].shape)
         self._held[(sensor, "last")] = out.copy()
         return out
 

@@ -303,9 +303,12 @@ class SensorSuite:
             cls, body = ArmJoints, {"joints": self.arm.quantize(q)}
         elif name == "imu":
             gyro, accel = self.imu.measure(truth)
-            if faults is not None and (gyro := faults.sensor_sample(name, ts, gyro)) is None:
-                self.dropped[name] += 1
-                return
+            if faults is not None:
+                m = faults.sensor_sample(name, ts, np.concatenate([gyro, accel]))
+                if m is None:
+                    self.dropped[name] += 1
+                    return
+                gyro, accel = m[:3], m[3:]
             cls, body = ImuSample, {"gyro": gyro, "accel": accel}
         else:
             depth = self.depth.measure(truth)

@@ -264,6 +264,7 @@ class VehicleConfig:
     priority_groups: tuple[tuple[int, ...], ...]
     control_rate_hz: float
     raw: dict  # the parsed TOML, for sections owned by other modules (gains, arm, sensors)
+    resume_ramp_s: float = 0.5  # [s] thrust blends in over this after a neutral stretch while armed or an estimate reset
 
     def section(self, dotted: str, required: bool = True) -> Section:
         """A validated view of one table, e.g. ``config.section("control.asmc")``."""
@@ -402,5 +403,6 @@ def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> VehicleConfig:
     al.check_keys()
     control = root.section("control")
     rate = _limited(control, "rate_hz", "rate_hz", 200.0)
-    control.check_keys({"rate_hz", "asmc", "smc", "pid"})
-    return VehicleConfig(name, label, params, thr, weights, groups, rate, data)
+    ramp = control.number("resume_ramp_s", 0.5, lo=0.0, hi=10.0)
+    control.check_keys({"rate_hz", "resume_ramp_s", "asmc", "smc", "pid"})
+    return VehicleConfig(name, label, params, thr, weights, groups, rate, data, ramp)

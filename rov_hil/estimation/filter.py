@@ -194,6 +194,8 @@ class KalmanEstimator:
         sig = np.repeat([tu.position_sigma_m, tu.attitude_sigma_rad, tu.velocity_sigma_m_s, gb, ab], 3)
         self.P0 = np.diag(sig**2)
         self._imu = ImuBuffer()
+        self._imu_previous: tuple | None = None  # the IMU sample before, to recognise a frozen one
+        self._imu_noisy = specs.imu.gyro_noise_density > 0 and specs.imu.accel_noise_density > 0
         self._coast_noise = replace(core.noise, accel=max(core.noise.accel, tu.coast_accel_sigma_m_s2),
                                     gyro=max(core.noise.gyro, tu.coast_gyro_sigma_rad_s))
         self._gyro_sigma = specs.imu.gyro_noise_density * math.sqrt(specs.imu.rate_hz)  # [rad/s] per sample
@@ -225,6 +227,7 @@ class KalmanEstimator:
         self._initialised = eta0 is not None
         self._t_f = t0
         self._imu.clear()
+        self._imu_previous = None
         self._events.clear()
         self.health.reset()
         self.reacquisitions = 0
@@ -248,6 +251,12 @@ class KalmanEstimator:
             value = tuple(s.gyro.tolist() + s.accel.tolist())
             if not math.isfinite(sum(value)):  # one NaN/inf makes the sum non-finite
                 hs["imu"].invalid += 1
+                continue
+            # a noisy IMU never repeats a sample bit for bit: a repeat is a hung driver or device
+            # re-sending its last one, not a measurement (the IMU goes stale, the estimate coasts)
+            repeat, self._imu_previous = value == self._imu_previous and self._imu_noisy, value
+            if repeat:
+                hs["imu"].frozen += 1
                 continue
             self._imu.add(float(s.t_sample), value)
             hs["imu"].accept(float(s.t_sample))
@@ -410,9 +419,10 @@ class KalmanEstimator:
 
     @property
     def counters(self) -> dict[str, dict[str, int]]:
-        """Per sensor: accepted, rejected, late, invalid samples."""
+        """Per sensor: accepted, rejected, late, invalid and frozen samples."""
         return {
-            k: {"accepted": s.accepted, "rejected": s.rejected, "late": s.late, "invalid": s.invalid}
+            k: {"accepted": s.accepted, "rejected": s.rejected, "late": s.late, "invalid": s.invalid,
+                "frozen": s.frozen}
             for k, s in self.health.sensors.items()
         }
 

@@ -61,6 +61,7 @@ class SensorHealth:
     rejected_in_row: int = 0
     late: int = 0  # arrived behind the fusion horizon
     invalid: int = 0  # could not be turned into a measurement (e.g. FK at pitch ±90°)
+    frozen: int = 0  # a bit-identical repeat of the sample before (a hung driver re-sending its last sample)
 
     def accept(self, t_sample: float) -> None:
         self.accepted += 1

@@ -89,6 +89,11 @@ class ControlCore:
         self._seq = 0
         self._n = th.count
         self._any_healthy = True  # the newest thruster status reports at least one healthy thruster
+        self._held_neutral = False  # the last tick was armed with the thrusters held neutral by the core
+        self._ramp_t0: float | None = None  # thrust blends from _ramp_from to the controller's from this time
+        self._ramp_from = np.zeros(self._n)
+        self._last_u = np.zeros(self._n)  # [N] the force commanded last tick
+        self._resets = 0  # the estimator's re-initialisations seen so far
         self.last = None  # the last tick's details for recorders: dict
 
     def arm(self) -> None:
@@ -172,6 +177,7 @@ class ControlCore:
                 self.counters.controller_faults += 1
                 events.append(f"controller fault ({exc}): thrusters neutral")
                 u = np.zeros(n)
+        u = self._ramp(t, u, active)
         normalized = self.thrust_map.force_to_normalized(u) if active else np.zeros(n)
         self._seq += 1
         cmd = ThrusterCommand(seq=self._seq, t_sample=t, t_publish=t, armed=int(active), normalized=normalized, force=u)
@@ -185,6 +191,31 @@ class ControlCore:
         return TickOutput(command=cmd, estimate=estimate, status=status, reference=ref, events=events,
                           decision=decision, request_results=() if decision is None else decision.request_results,
                           saturated=self._saturated and active)
+
+    def _ramp(self, t: float, u: np.ndarray, active: bool) -> np.ndarray:
+        """Blend the thrust in over ``resume_ramp_s`` where the controller's would jump.
+
+        Two events make it jump: the core held the thrusters neutral while armed (a bad estimate:
+        the vehicle drifted, and the first good tick would command the whole correction at once),
+        and the estimator re-initialised its pose (the estimate jumped to where a persistently
+        rejected sensor says the vehicle is). From the event on, the command goes linearly from the
+        force before it (zero after a neutral stretch) to the controller's, so no thruster gets a
+        step the ESCs and the frame would feel.
+        """
+        resets = int(getattr(self.estimator, "reacquisitions", 0))
+        jumped, self._resets = resets != self._resets, resets
+        if active and (self._held_neutral or jumped) and self.vehicle.resume_ramp_s > 0:
+            self._ramp_t0 = t
+            self._ramp_from = np.zeros(self._n) if self._held_neutral else self._last_u
+        self._held_neutral = self.armed and not active
+        if active and self._ramp_t0 is not None:
+            k = (t - self._ramp_t0) / self.vehicle.resume_ramp_s
+            if k >= 1.0:
+                self._ramp_t0 = None
+            else:
+                u = self._ramp_from + max(k, 0.0) * (u - self._ramp_from)
+        self._last_u = u if active else np.zeros(self._n)
+        return u
 
     def _decide(self, t: float, est: EstimateState, inputs: Inputs):
         """Run the mode machine; returns the decision and the reference to track (or None)."""

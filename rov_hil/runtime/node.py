@@ -91,6 +91,7 @@ class NodeReport:
     parameter_sets: int = 0  # parameter set requests answered (refused ones included)
     parameter_refused: int = 0
     events_not_published: int = 0  # events beyond the per-tick bound
+    estimator: dict = field(default_factory=dict)  # per sensor: samples accepted, rejected (gate), late, invalid
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -442,6 +443,7 @@ class ControlNode(Lifecycle):
         r.thrusters_lost_reads = int(getattr(self.hardware, "thrusters_lost_reads", 0))
         r.parameter_sets, r.parameter_refused = self.parameters.sets, self.parameters.refused
         r.counters = dataclasses.asdict(self.core.counters)
+        r.estimator = dict(getattr(self.core.estimator, "counters", {}))
         if self.recorder is not None:
             failed = self._recorder_error
             r.recorder = {"path": str(self.recorder.path), "written": self.recorder.written,

@@ -97,3 +97,35 @@ def test_commands_within_limits_for_huge_errors(vehicle):
     assert np.all(np.abs(out.command.normalized) <= 1.0)
     assert out.command.force.max() <= vehicle.thrusters.thrust_map.max_forward
     assert out.command.force.min() >= vehicle.thrusters.thrust_map.max_reverse
+
+
+def _resume(vehicle):
+    """Armed 50 cm off station, 1 s without data (bad: neutral), then good data again: the largest
+    thruster force per tick from the first good tick on."""
+    core = make_core(vehicle)
+    core.arm()
+    core.update(0.0, 0.005, Inputs(truth=truth(0.0)))
+    assert np.abs(core.update(1.0, 0.005, Inputs()).command.force).max() == 0.0  # bad: neutral
+    forces, t = [], 1.005
+    while t <= 1.7:
+        forces.append(np.abs(core.update(t, 0.005, Inputs(truth=truth(t))).command.force).max())
+        t = round(t + 0.005, 9)
+    return core, np.array(forces), t
+
+
+def test_thrust_ramps_back_in_after_a_bad_estimate(vehicle):
+    """Held neutral on a bad estimate while armed, the vehicle drifted: the first good ticks do not
+    command the whole correction at once, the thrust rises linearly over resume_ramp_s."""
+    import dataclasses
+
+    _, step, _ = _resume(dataclasses.replace(vehicle, resume_ramp_s=0.0))
+    assert step[0] > 15.0  # without the ramp: the whole correction on the first tick
+    core, forces, t = _resume(vehicle)
+    n = round(vehicle.resume_ramp_s / 0.005)
+    assert forces[0] == 0.0 and np.all(np.diff(forces[: n + 1]) > 0)  # rising, from zero
+    assert np.max(np.diff(forces)) <= 0.015 * forces[-1]  # ≤ 1.5 % of the demand a tick
+    # then the controller's own thrust: it changes at its own (adaptive) pace, no longer ramped
+    assert np.diff(forces[n + 1:]).max() < 0.5 * np.diff(forces[: n + 1]).mean()
+    core.disarm()
+    core.arm()  # arming from disarmed is not a resume: no ramp
+    assert np.abs(core.update(t, 0.005, Inputs(truth=truth(t))).command.force).max() > 0.9 * forces[-1]
