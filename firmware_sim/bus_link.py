@@ -16,7 +16,9 @@ so the vehicle's own driver node (``rov-hil driver``) is in the loop:
 
 Both publish ``sim/truth`` on Zenoh for the loop test's records, after everything else of the tick,
 and neither publishes ``actuator/thrusters/status``: the driver node derives it from the devices'
-reports. ``commands`` is None (no Zenoh command mailbox).
+reports. ``commands`` is None (no Zenoh command mailbox). The leak detector stays on its Zenoh key
+(``sensor/leak``) on both: neither bus carries it here (a probe read by the vehicle computer's own
+input, whose reader publishes that key).
 
 **Lockstep** (``lockstep=True``): :class:`BusLockstepLeader` is the simulator's half of the protocol
 of :mod:`rov_hil.runtime.lockstep`, carried by the bus. After tick ``k``'s frames the bus's time
@@ -112,13 +114,16 @@ class _DevicesLink:
 
     # --- link interface ------------------------------------------------------------------------
     def publish_inputs(self, inputs) -> int:
-        """The sensors through the devices, the devices' reports due now, the truth on Zenoh last."""
+        """The sensors through the devices (the leak detector on Zenoh), the devices' reports due now,
+        the truth on Zenoh last."""
         t = inputs.truth.t_sample if inputs.truth is not None else self._t
         self._t = t
         while self._power_off and self._power_off[0][0] <= t + 1e-12:
             _, index = self._power_off.pop(0)
             self._power(index)
             self.powered_off.append((t, index))
+        for leak in inputs.leak:  # on Zenoh, before the truth that closes the tick
+            self.zenoh.publish(leak)
         samples = [*inputs.arm, *inputs.depth, *inputs.imu]  # the IMU last, as the Zenoh link orders them
         for sample in samples:
             self._send(sample)
@@ -127,7 +132,7 @@ class _DevicesLink:
         if inputs.truth is not None:
             self.zenoh.publish(inputs.truth)
         self._ticks += 1
-        return len(samples) + (inputs.truth is not None)
+        return len(inputs.leak) + len(samples) + (inputs.truth is not None)
 
     def take_commands(self) -> list[ThrusterCommand]:
         """One command when the devices received any since the previous call: what they drive now."""

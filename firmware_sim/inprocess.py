@@ -5,6 +5,10 @@ write(t, dt, command) / deactivate / shutdown`` — so the control core cannot t
 vehicle. ``write`` applies the thruster command for [t, t + dt) and advances the truth plant by
 ``substeps`` RK4 steps; ``read`` returns what the sensors delivered since the previous read and,
 for tests and logs, the ground truth.
+
+The hull's leak detector (``[sensors.leak]`` of the vehicle) is part of the vehicle, not of the
+sensor suite: it reports dry at its rate with or without the other sensors, and wet after
+:meth:`InProcessVehicle.set_leak`.
 """
 
 from __future__ import annotations
@@ -12,11 +16,13 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_sim.plant import TruthPlant
+from firmware_sim.sensors import LeakDetectorSim
 from firmware_sim.thrusters import ThrusterBank
 from firmware_sim.truth import SimConditions, make_disturbance, truth_params
 from rov_hil.allocation.effectiveness import effectiveness_matrix
 from rov_hil.config import VehicleConfig
 from rov_hil.contract.messages import SimTruth, ThrusterCommand, ThrusterStatus
+from rov_hil.estimation.specs import SensorSpecs
 from rov_hil.runtime.inputs import Inputs, add_payloads
 
 
@@ -48,6 +54,8 @@ class InProcessVehicle:
         self.B = effectiveness_matrix(vehicle.thrusters.positions, vehicle.thrusters.axes)
         self.thrusters = ThrusterBank(vehicle.thrusters.thrust_map, conditions.thruster_time_constant, vehicle.thrusters.count)
         self.sensors = sensors
+        leak = SensorSpecs.from_config(vehicle).leak
+        self.leak = LeakDetectorSim(leak) if leak.enabled else None  # None: the vehicle has no leak detector
         self._pending: list = []
         self._seq = 0
         self.active = False
@@ -70,6 +78,18 @@ class InProcessVehicle:
     def set_thruster_efficiency(self, index: int, efficiency: float) -> None:
         """Thruster ``index`` (0-based) produces ``efficiency`` × its thrust (0 = failed)."""
         self.thrusters.efficiency[index] = float(efficiency)
+
+    def set_leak(self, wet: bool, probe: int = 0) -> None:
+        """The leak detector's probe ``probe`` reports water (``wet``) from its next sample on.
+
+        Raises
+        ------
+        RuntimeError
+            If the vehicle has no leak detector (``[sensors.leak] enabled = false``).
+        """
+        if self.leak is None:
+            raise RuntimeError(f"{self.vehicle.name}: no leak detector ([sensors.leak] enabled = false)")
+        self.leak.set_wet(wet, probe)
 
     # --- I/O --------------------------------------------------------------------------------
     def truth(self, t: float) -> SimTruth:
@@ -103,9 +123,11 @@ class InProcessVehicle:
         for k in range(n):
             u = self.thrusters.advance(h)
             self.plant.step(h, self.B @ u)
+            tk = t + (k + 1) * h
             if self.sensors is not None:
-                tk = t + (k + 1) * h
                 samples.extend(self.sensors.sample(tk, self.plant.x[:6], self.plant.x[6:], self.plant.nu_dot))
+            if self.leak is not None:
+                samples.extend(self.leak.sample(tk))
         self._seq += 1
         return samples
 

@@ -1,4 +1,4 @@
-"""Simulated sensors: passive-arm encoders, IMU and depth, each at its own rate.
+"""Simulated sensors: passive-arm encoders, IMU and depth, each at its own rate, and the leak detector.
 
 The simulator calls :meth:`SensorSuite.sample` after every plant step with the true state; the suite
 returns the contract payloads (:class:`~rov_hil.contract.messages.ArmJoints`,
@@ -15,6 +15,9 @@ Models (noise numbers from ``[sensors.*]``, see :mod:`rov_hil.estimation.specs`)
   per-sample white noise σ = N √f_s, biases b ← b + K √Δt · N(0, 1) from a turn-on value N(0, σ_b²);
 * depth: d = (p + R r_s)_z − z_surface + n_d.
 
+The leak detector (:class:`LeakDetectorSim`) is no estimator input: it reads water probes on its own
+grid, dry until a fault (:meth:`LeakDetectorSim.set_wet`) wets a probe, and needs no truth or noise.
+
 Noise is drawn from one numpy Generator per sensor, spawned from the seed, so a fault on one sensor
 or a change of one rate leaves the others' noise sequences unchanged. Faults are explicit method
 calls (:meth:`SensorSuite.dropout`, :meth:`SensorSuite.glitch_joint`), never special values in data.
@@ -30,9 +33,9 @@ from typing import NamedTuple
 import numpy as np
 
 from rov_hil.arm import ArmGeometry, ArmIK
-from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample
+from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, LeakStatus
 from rov_hil.errors import SingularityError
-from rov_hil.estimation.specs import ArmEncoderSpec, DepthSpec, ImuSpec, SensorSpecs
+from rov_hil.estimation.specs import ArmEncoderSpec, DepthSpec, ImuSpec, LeakSpec, SensorSpecs
 from rov_hil.kinematics import wrap_angle
 
 SENSORS = ("arm", "imu", "depth")
@@ -192,6 +195,43 @@ class DepthSim:
     def measure(self, truth: _Truth) -> float:
         noise = float(self.rng.normal(0.0, self.spec.noise_m))
         return sensor_depth(truth.eta, self.spec.position_m, self.spec.surface_z_m) + noise
+
+
+class LeakDetectorSim:
+    """Water probes inside the hull, read together on their grid and published when read.
+
+    A sample reports the probes wet at the moment it is taken: :meth:`set_wet` between two samples
+    shows from the next one on. Eight probes at most (``LeakStatus.wet_mask``).
+    """
+
+    PROBES = 8
+
+    def __init__(self, spec: LeakSpec):
+        self.spec = spec
+        self._grid = _Grid(spec.rate_hz, spec.phase_s)
+        self._started = False
+        self.wet_mask = 0
+        self.seq = 0
+
+    def set_wet(self, wet: bool, probe: int = 0) -> None:
+        """Probe ``probe`` (0-based) reports water (``wet``) or not, from the next sample on."""
+        if not 0 <= int(probe) < self.PROBES:
+            raise ValueError(f"leak probe index {probe} outside 0..{self.PROBES - 1}")
+        bit = 1 << int(probe)
+        self.wet_mask = (self.wet_mask | bit) if wet else (self.wet_mask & ~bit)
+
+    def sample(self, t: float) -> list[LeakStatus]:
+        """The samples due in (t_prev, t] (all of them before the first call's t are skipped)."""
+        if not self._started:
+            self._grid.skip_before(t)
+            self._started = True
+        out = []
+        while self._grid.next <= t + 1e-12:
+            ts = self._grid.next
+            self._grid.k += 1
+            self.seq += 1
+            out.append(LeakStatus(seq=self.seq, t_sample=ts, t_publish=ts, wet_mask=self.wet_mask))
+        return out
 
 
 @dataclass(frozen=True)

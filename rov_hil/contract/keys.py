@@ -19,6 +19,7 @@ from rov_hil.contract.messages import (
     Estimate,
     GcsHeartbeat,
     ImuSample,
+    LeakStatus,
     OperatorInput,
     OperatorRequest,
     ParamSet,
@@ -55,6 +56,11 @@ def sensor_imu(vehicle: str) -> str:
 def sensor_depth(vehicle: str) -> str:
     """Depth from the pressure sensor (:class:`~rov_hil.contract.messages.DepthSample`)."""
     return f"{_v(vehicle)}/sensor/depth"
+
+
+def sensor_leak(vehicle: str) -> str:
+    """The hull's leak detector (:class:`~rov_hil.contract.messages.LeakStatus`)."""
+    return f"{_v(vehicle)}/sensor/leak"
 
 
 def thrusters_cmd(vehicle: str) -> str:
@@ -154,6 +160,7 @@ PAYLOAD_KEYS: dict[type[Payload], Callable[[str], str]] = {
     ArmJoints: sensor_arm,
     ImuSample: sensor_imu,
     DepthSample: sensor_depth,
+    LeakStatus: sensor_leak,
     ThrusterCommand: thrusters_cmd,
     ThrusterStatus: thrusters_status,
     Estimate: state_estimate,

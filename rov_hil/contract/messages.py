@@ -176,6 +176,23 @@ class DepthSample(Payload):
     depth: float = 0.0
 
 
+@dataclass(frozen=True)
+class LeakStatus(Payload):
+    """The hull's leak detector: which of its probes report water (ArduSub's LEAKn detectors).
+
+    Published at a low rate whatever the state, so a silent detector is told apart from a dry one.
+    """
+
+    TYPE_ID: ClassVar[int] = 4
+    FIELDS: ClassVar[tuple] = (("wet_mask", "B", 1, "[-] bit i set = probe i reports water; 0 = every probe dry"),)
+    wet_mask: int = 0
+
+    @property
+    def wet(self) -> bool:
+        """Any probe reports water."""
+        return self.wet_mask != 0
+
+
 # --- actuators ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ThrusterCommand(Payload):

@@ -122,21 +122,41 @@ class DepthSpec:
 
 
 @dataclass(frozen=True)
+class LeakSpec:
+    """Leak detector inside the hull (water probes read together); the supervisor's input, not the filter's.
+
+    Attributes
+    ----------
+    enabled : bool
+        Whether the vehicle carries one (the simulated vehicle then publishes it).
+    rate_hz, phase_s : float
+        [Hz], [s] as for :class:`ArmEncoderSpec`; the reading is published when taken.
+    """
+
+    enabled: bool = True
+    rate_hz: float = 5.0
+    phase_s: float = 0.0
+
+
+@dataclass(frozen=True)
 class SensorSpecs:
     """All sensor descriptions of one vehicle."""
 
     arm: ArmEncoderSpec = field(default_factory=ArmEncoderSpec)
     imu: ImuSpec = field(default_factory=ImuSpec)
     depth: DepthSpec = field(default_factory=DepthSpec)
+    leak: LeakSpec = field(default_factory=LeakSpec)
 
     @classmethod
     def from_config(cls, vehicle_config=None) -> "SensorSpecs":
-        """Read ``[sensors.arm]``, ``[sensors.imu]``, ``[sensors.depth]``; absent keys take defaults."""
+        """Read ``[sensors.arm]``, ``[sensors.imu]``, ``[sensors.depth]``, ``[sensors.leak]``; absent keys
+        take defaults."""
         if vehicle_config is None:
             return cls()
         s = vehicle_config.section("sensors", required=False)
         a, i, d = s.section("arm", False), s.section("imu", False), s.section("depth", False)
-        A, I, D = ArmEncoderSpec(), ImuSpec(), DepthSpec()
+        lk = s.section("leak", False)
+        A, I, D, L = ArmEncoderSpec(), ImuSpec(), DepthSpec(), LeakSpec()
         bits = a.number("resolution_bits", A.resolution_bits, lo=1.0, hi=32.0)
         if bits != int(bits):
             raise ConfigError(f"{vehicle_config.source}: sensors.arm.resolution_bits must be an integer, got {bits}")
@@ -168,6 +188,11 @@ class SensorSpecs:
             surface_z_m=d.number("surface_z_m", D.surface_z_m),
             required=d.boolean("required", D.required),
         )
-        for sec in (s, a, i, d):
+        leak = LeakSpec(
+            enabled=lk.boolean("enabled", L.enabled),
+            rate_hz=lk.number("rate_hz", L.rate_hz, lo=0.0, hi=100.0, strict_lo=True),
+            phase_s=lk.number("phase_s", L.phase_s, lo=0.0),
+        )
+        for sec in (s, a, i, d, lk):
             sec.check_keys()
-        return cls(arm, imu, depth)
+        return cls(arm, imu, depth, leak)

@@ -15,6 +15,7 @@ from rov_hil.contract.messages import (
     DepthSample,
     Estimate,
     ImuSample,
+    LeakStatus,
     OperatorInput,
     OperatorRequest,
     ParamSet,
@@ -37,6 +38,7 @@ class Inputs:
     arm: list[ArmJoints] = field(default_factory=list)
     imu: list[ImuSample] = field(default_factory=list)
     depth: list[DepthSample] = field(default_factory=list)
+    leak: list[LeakStatus] = field(default_factory=list)  # the leak detector's readings (the supervisor's)
     thruster_status: ThrusterStatus | None = None
     operator_input: list[OperatorInput] = field(default_factory=list)
     operator_requests: list[OperatorRequest] = field(default_factory=list)
@@ -64,7 +66,7 @@ class TickOutput:
 
 #: The Inputs field each payload type goes into (lists append, single fields keep the newest).
 INPUT_FIELDS: dict[type, str] = {
-    ArmJoints: "arm", ImuSample: "imu", DepthSample: "depth", ThrusterStatus: "thruster_status",
+    ArmJoints: "arm", ImuSample: "imu", DepthSample: "depth", LeakStatus: "leak", ThrusterStatus: "thruster_status",
     OperatorInput: "operator_input", OperatorRequest: "operator_requests", Setpoint: "setpoint",
     ParamSet: "param_sets", SimTruth: "truth",
 }

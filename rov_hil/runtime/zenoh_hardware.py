@@ -54,6 +54,7 @@ from rov_hil.contract.messages import (
     DepthSample,
     Estimate,
     ImuSample,
+    LeakStatus,
     ParamValue,
     Payload,
     RequestResult,
@@ -217,7 +218,8 @@ class ZenohHardware:
         inputs = self.mailbox.take_inputs(t)
         if self.bus is not None:
             b = self.bus.read(t, dt)
-            add_payloads(inputs, (*b.arm, *b.imu, *b.depth, *(() if b.thruster_status is None else (b.thruster_status,))))
+            add_payloads(inputs, (*b.arm, *b.imu, *b.depth, *b.leak,
+                                  *(() if b.thruster_status is None else (b.thruster_status,))))
             for reason, n in b.dropped.items():
                 inputs.dropped[reason] = inputs.dropped.get(reason, 0) + n
         if self._watcher is not None and self._watcher.gone(self.thruster_node):
@@ -256,7 +258,8 @@ class ZenohHardware:
 class SimulatorLink:
     """The simulated vehicle's end of the Zenoh contract.
 
-    Publishes sensors, ESC status, truth and (lockstep) the clock; collects thruster commands.
+    Publishes sensors (the leak detector too), ESC status, truth and (lockstep) the clock; collects
+    thruster commands.
 
     Parameters
     ----------
@@ -270,7 +273,7 @@ class SimulatorLink:
         [s] bound of the leader's waits.
     """
 
-    PUBLISHED = (ArmJoints, ImuSample, DepthSample, ThrusterStatus, SimTruth, SimClock)
+    PUBLISHED = (ArmJoints, ImuSample, DepthSample, LeakStatus, ThrusterStatus, SimTruth, SimClock)
 
     def __init__(self, session: zenoh.Session, vehicle: str, *, lockstep: bool = False,
                  now: Callable[[], float] | None = None, lockstep_timeout: float = 5.0):
@@ -293,7 +296,8 @@ class SimulatorLink:
 
     def publish_inputs(self, inputs: Inputs) -> int:
         """Publish every payload an in-process simulator's ``read`` returned, in a fixed order
-        (ESC status, truth, then the arm, depth and IMU samples, each oldest first); returns how many.
+        (ESC status, leak detector, truth, then the arm, depth and IMU samples, each oldest first);
+        returns how many.
 
         The IMU samples come last: a control node whose ticks are triggered by the IMU sample
         (:mod:`rov_hil.runtime.trigger`) then finds everything else of the period already in its
@@ -301,7 +305,7 @@ class SimulatorLink:
         sample is the last one.
         """
         n = 0
-        for p in (inputs.thruster_status, inputs.truth, *inputs.arm, *inputs.depth, *inputs.imu):
+        for p in (inputs.thruster_status, *inputs.leak, inputs.truth, *inputs.arm, *inputs.depth, *inputs.imu):
             if p is not None:
                 self.publish(p)
                 n += 1

@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 
 from rov_hil.contract import keys
+from rov_hil.contract.messages import decode
+from rov_hil.errors import ContractError
 from rov_hil.contract.messages import (
     CONTRACT_VERSION,
     ArmJoints,
     DepthSample,
     ImuSample,
+    LeakStatus,
     OperatorRequest,
     SimClock,
     ThrusterStatus,
@@ -84,6 +87,27 @@ def test_check_payload_reasons():
     t_inf = bytearray(good)
     struct.pack_into("<d", t_inf, 6, math.inf)  # t_sample sits after u8 u8 u32
     assert check_payload(bytes(t_inf), ImuSample) == (None, "non_finite")
+
+
+def test_leak_status_on_its_key_strictly_decoded():
+    wet = LeakStatus(seq=3, t_sample=0.4, t_publish=0.4, wet_mask=0b10)
+    back = decode(wet.encode(), LeakStatus)
+    assert back == wet and back.wet and not LeakStatus().wet
+    assert keys.key_for(LeakStatus, V) == keys.sensor_leak(V) == "rov/rov1/sensor/leak"
+    data = wet.encode()
+    with pytest.raises(ContractError, match="size"):
+        decode(data + b"\0", LeakStatus)
+    with pytest.raises(ContractError, match="version"):
+        decode(bytes([CONTRACT_VERSION + 1]) + data[1:], LeakStatus)
+    assert check_payload(data[:-1], LeakStatus) == (None, "malformed")
+    assert check_payload(DepthSample().encode(), LeakStatus) == (None, "wrong_type")
+    mb = box()
+    assert mb.offer_key(keys.sensor_leak(V), data) is None
+    assert mb.offer_key(keys.sensor_leak(V), DepthSample(seq=4, t_sample=0.5).encode()) == "wrong_type"
+    got = mb.take_inputs(0.45)
+    assert got.leak == [wet] and got.dropped == {"wrong_type": 1}
+    mb.offer_key(keys.sensor_leak(V), LeakStatus(seq=4, t_sample=0.6, wet_mask=1).encode())
+    assert mb.take_inputs(0.8).dropped == {"stale": 1}  # the sensors' age bound holds for it too
 
 
 def test_every_reason_is_counted_and_nothing_raises():

@@ -8,10 +8,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from firmware_sim.sensors import SensorSuite, quantize_angles, sensor_depth, specific_force
+from firmware_sim.inprocess import create
+from firmware_sim.sensors import LeakDetectorSim, SensorSuite, quantize_angles, sensor_depth, specific_force
 from rov_hil.arm import ArmGeometry
-from rov_hil.config import load_vehicle
-from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, decode
+from rov_hil.config import config_root, load_vehicle
+from rov_hil.contract.messages import ArmJoints, DepthSample, ImuSample, decode, neutral_command
+from rov_hil.errors import ConfigError
 from rov_hil.estimation.specs import SensorSpecs
 from rov_hil.kinematics import rotation_zyx, wrap_angle
 
@@ -21,6 +23,10 @@ G = 9.81
 @pytest.fixture(scope="module")
 def cfg():
     return load_vehicle()
+
+
+def cfg_text() -> str:
+    return config_root().joinpath("vehicles", "bluerov2_heavy.toml").read_text()
 
 
 def quiet_specs(cfg) -> SensorSpecs:
@@ -236,3 +242,50 @@ def test_rotation_is_seen_by_gyro_in_body_frame(cfg):
         np.testing.assert_allclose(m.gyro, nu[3:], atol=1e-15)
         R = rotation_zyx(*eta[3:])
         np.testing.assert_allclose(m.accel, -R.T @ [0, 0, cfg.params.g], atol=1e-14)
+
+
+# --- the leak detector ----------------------------------------------------------------------
+def test_leak_detector_reads_dry_on_its_grid_and_wet_from_the_next_sample(cfg):
+    det = LeakDetectorSim(SensorSpecs.from_config(cfg).leak)  # 5 Hz, phase 0
+    got = [m for k in range(1, 201) for m in det.sample(k * 0.005)]  # (0, 1] s at 200 Hz
+    assert [m.t_sample for m in got] == pytest.approx([0.2, 0.4, 0.6, 0.8, 1.0], abs=1e-12)
+    assert [m.seq for m in got] == [1, 2, 3, 4, 5] and not any(m.wet for m in got)
+    assert all(m.t_publish == m.t_sample for m in got)
+    det.set_wet(True, probe=2)
+    assert det.sample(1.1) == []
+    wet = det.sample(1.2)[0]
+    assert wet.wet_mask == 0b100 and wet.t_sample == pytest.approx(1.2) and decode(wet.encode()) == wet
+    det.set_wet(False, probe=2)
+    assert det.sample(1.4)[0].wet_mask == 0
+    with pytest.raises(ValueError, match="probe index 8 outside 0..7"):
+        det.set_wet(True, probe=8)
+
+
+def test_the_simulated_vehicle_has_a_leak_detector_with_or_without_sensors(cfg):
+    dt = 1.0 / cfg.control_rate_hz
+    sim = create(cfg, seed=0, sensors=None)  # truth only: the hull's detector is there all the same
+    sim.activate()
+    readings = []
+    for k in range(200):  # 1 s
+        t = k * dt
+        readings += sim.read(t, dt).leak
+        if k == 100:
+            sim.set_leak(True)  # at t = 0.5 s, between two readings
+        sim.write(t, dt, neutral_command(t))
+    assert [round(m.t_sample, 9) for m in readings] == [0.2, 0.4, 0.6, 0.8]
+    assert [m.wet for m in readings] == [False, False, True, True]  # from the next sample on
+
+
+def test_leak_detector_config(cfg, tmp_path):
+    text = cfg_text()
+    off = tmp_path / "dry.toml"
+    off.write_text(text.replace("[sensors.leak]\n", "[sensors.leak]\nenabled = false\n", 1).replace(
+        "enabled = true                           # [-] the vehicle carries a leak detector\n", "", 1))
+    sim = create(load_vehicle(off), sensors=None)
+    assert sim.leak is None
+    with pytest.raises(RuntimeError, match="no leak detector"):
+        sim.set_leak(True)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("rate_hz = 5.0 ", "rate_hz = 0.0 ", 1))
+    with pytest.raises(ConfigError, match="sensors.leak.rate_hz: 0.0 must be > 0.0"):
+        SensorSpecs.from_config(load_vehicle(bad))
