@@ -197,6 +197,7 @@ class ControlCore:
             t=t, eta=est.eta, estimate_health=est.health, eta_dot=eta_dot,
             operator_inputs=inputs.operator_input, requests=inputs.operator_requests, setpoint=inputs.setpoint,
             gcs_heartbeat_t=inputs.gcs_heartbeat_t, thruster_healthy_mask=mask, overrun_streak=inputs.overrun_streak,
+            leak=inputs.leak,
         ))
         ref = d.reference
         if d.control == "closed_loop" and d.reference_source == "trajectory":

@@ -40,7 +40,12 @@ and an :class:`Action`; defaults modelled on ArduSub (FS_GCS 5 s, FS_PILOT_INPUT
 - ESTIMATOR: estimate bad (``Estimate.health == 2``) for ``timeout_s`` (a degraded estimate, coasting
   on its prediction, is still flown on);
 - THRUSTER: a thruster unhealthy for ``timeout_s`` (the allocator already drops its column);
-- OVERRUN: ``overrun_streak`` consecutive late ticks ≥ ``streak_ticks``.
+- OVERRUN: ``overrun_streak`` consecutive late ticks ≥ ``streak_ticks``;
+- LEAK: the leak detector (``LeakStatus``) reported water, ArduSub's FS_LEAK_ENABLE (warn, or
+  enter SURFACE and stay armed). It fires on the first wet reading and is latched: it stays set
+  when the probe dries (the water is still in the hull) until the failsafe is disabled
+  (``none`` / FS_LEAK_ENABLE = 0). A silent or absent detector is not a leak. While it holds the
+  vehicle in SURFACE, another failsafe's hold-mode action does not stop the ascent.
 
 An action runs once on the rising edge of its bit and only while armed; the bit stays set while the
 condition lasts. A mode change forced by a failsafe to a mode that needs the estimate while the
@@ -59,6 +64,7 @@ from rov_hil.supervisor.arming import check_request
 from rov_hil.supervisor.config import (
     FailsafeRule,
     FailsafeSettings,
+    LeakRule,
     ModeSettings,
     OperatorConfig,
     OverrunRule,
@@ -73,6 +79,7 @@ from rov_hil.supervisor.types import (
     CLOSED_LOOP,
     FAILSAFE_ORDER,
     HELD_AXES,
+    LEAK_ENABLE_CODES,
     NEEDS_ESTIMATE,
     OFF,
     OPEN_LOOP,
@@ -86,7 +93,7 @@ from rov_hil.supervisor.types import (
 
 __all__ = [
     "ALLOWED_ACTIONS", "CLOSED_LOOP", "FAILSAFE_ORDER", "HELD_AXES", "NEEDS_ESTIMATE", "OFF", "OPEN_LOOP",
-    "Action", "Failsafe", "FailsafeRule", "FailsafeSettings", "Mode", "ModeDecision", "ModeMachine",
+    "Action", "Failsafe", "FailsafeRule", "FailsafeSettings", "LEAK_ENABLE_CODES", "LeakRule", "Mode", "ModeDecision", "ModeMachine",
     "ModeSettings", "ModeState", "OperatorConfig", "OverrunRule", "TickInputs", "approach_velocity",
     "check_request", "initial_state", "load_operator_config", "mode_parameters", "mode_settings_from",
     "open_loop_wrench", "rate_limited_step", "shape_sticks", "step",

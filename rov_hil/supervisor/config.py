@@ -15,7 +15,7 @@ import numpy as np
 
 from rov_hil.config import Section, find_config, parse_toml
 from rov_hil.errors import ConfigError
-from rov_hil.supervisor.types import ALLOWED_ACTIONS, Action, Mode
+from rov_hil.supervisor.types import ALLOWED_ACTIONS, FAILSAFE_ORDER, Action, Mode
 
 @dataclass(frozen=True)
 class FailsafeRule:
@@ -34,6 +34,13 @@ class OverrunRule:
 
 
 @dataclass(frozen=True)
+class LeakRule:
+    """Leak failsafe (ArduSub FS_LEAK_ENABLE): ``action`` on the first wet reading, no timeout, latched."""
+
+    action: Action
+
+
+@dataclass(frozen=True)
 class FailsafeSettings:
     """All failsafes (``[failsafe.*]`` of ``config/operator/*.toml``)."""
 
@@ -42,15 +49,16 @@ class FailsafeSettings:
     estimator: FailsafeRule = FailsafeRule(0.5, Action.MANUAL)
     thruster: FailsafeRule = FailsafeRule(0.5, Action.WARN)
     overrun: OverrunRule = OverrunRule(100, Action.DISARM)
+    leak: LeakRule = LeakRule(Action.SURFACE)
     thruster_count: int = 8
 
     def __post_init__(self):
-        for name in ("gcs", "pilot_input", "estimator", "thruster", "overrun"):
+        for name in FAILSAFE_ORDER:
             rule = getattr(self, name)
             if rule.action not in ALLOWED_ACTIONS[name]:
                 allowed = ", ".join(sorted(a.name.lower() for a in ALLOWED_ACTIONS[name]))
                 raise ConfigError(f"failsafe.{name}.action {rule.action.name.lower()!r} is not one of {allowed}")
-            if name != "overrun" and not (math.isfinite(rule.timeout_s) and rule.timeout_s >= 0):
+            if isinstance(rule, FailsafeRule) and not (math.isfinite(rule.timeout_s) and rule.timeout_s >= 0):
                 raise ConfigError(f"failsafe.{name}.timeout_s must be a finite number ≥ 0, got {rule.timeout_s!r}")
         if self.overrun.streak_ticks < 1:
             raise ConfigError(f"failsafe.overrun.streak_ticks must be ≥ 1, got {self.overrun.streak_ticks!r}")
@@ -207,7 +215,7 @@ _MODE_KEYS = frozenset({
     "dt_max_s", "capture_on_release", "stick_override", "require_centred_sticks"})
 _FAILSAFE_KEYS = {"gcs": {"timeout_s", "action"}, "pilot_input": {"timeout_s", "action"},
                   "estimator": {"timeout_s", "action"}, "thruster": {"timeout_s", "action", "count"},
-                  "overrun": {"streak_ticks", "action"}}
+                  "overrun": {"streak_ticks", "action"}, "leak": {"action"}}
 
 
 def mode_settings_from(root: Section) -> tuple[ModeSettings, FailsafeSettings]:
@@ -258,6 +266,7 @@ def mode_settings_from(root: Section) -> tuple[ModeSettings, FailsafeSettings]:
     if streak != int(streak):
         raise ConfigError(f"{root.label}: failsafe.overrun.streak_ticks must be an integer, got {streak}")
     rules["overrun"] = OverrunRule(int(streak), _action(osec, "action", dfs.overrun.action))
+    rules["leak"] = LeakRule(_action(f.section("leak", required=False), "action", dfs.leak.action))
     count = f.section("thruster", required=False).number("count", dfs.thruster_count, lo=1, hi=16)
     try:
         failsafe = FailsafeSettings(**rules, thruster_count=int(count))

@@ -2,8 +2,9 @@
 
 Each failsafe has a condition with a start time; a timed one (estimator, thruster) fires once its
 condition has lasted ``timeout_s``; the others carry their timeout in the condition itself (GCS
-heartbeat and pilot input older than it, an overrun streak of ``streak_ticks``). A failsafe whose
-action is ``none`` never fires. The mode machine acts on the rising edge
+heartbeat and pilot input older than it, an overrun streak of ``streak_ticks``). The leak fires on
+the first wet reading and its condition is latched from then on (``ModeState.leak_t``): water in the
+hull does not go away because a probe dries. A failsafe whose action is ``none`` never fires. The mode machine acts on the rising edge
 (:func:`rov_hil.supervisor.machine.step`).
 """
 
@@ -21,7 +22,8 @@ def conditions(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, w
                health: int) -> dict[str, float | None]:
     """[s] since when each failsafe's condition holds (None: it does not hold).
 
-    ``w`` is the tick's working state (armed, mode, the GCS and pilot times as of this tick).
+    ``w`` is the tick's working state (armed, mode, the GCS and pilot times and the leak latch as of
+    this tick).
     """
     t = float(tick.t)
     full_mask = (1 << fs.thruster_count) - 1
@@ -38,6 +40,7 @@ def conditions(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, w
         "thruster": ((state.onset[3] if state.onset[3] is not None else t)
                      if (int(tick.thruster_healthy_mask) & full_mask) != full_mask else None),
         "overrun": t if int(tick.overrun_streak) >= fs.overrun.streak_ticks else None,
+        "leak": w.leak_t,
     }
 
 

@@ -62,6 +62,24 @@ def disarm(w: Working, why: str) -> None:
     w.set(armed=False, armed_t=None)
 
 
+def latch_leak(w: Working, readings, t: float) -> None:
+    """Latch a leak: the first wet reading's tick time, and every probe that ever reported water.
+
+    A dry reading, or no reading at all (a silent or absent detector), never clears the latch and
+    never sets it.
+    """
+    for reading in readings:
+        mask = int(reading.wet_mask)
+        if mask:
+            w.set(leak_t=t if w.leak_t is None else w.leak_t, leak_mask=w.leak_mask | mask)
+
+
+def leak_probes(w: Working) -> str:
+    """`` (probes 0,2 wet)``: the probes that reported water, for the failsafe's event."""
+    probes = [str(i) for i in range(8) if w.leak_mask >> i & 1]
+    return f" (probe{'s' if len(probes) > 1 else ''} {','.join(probes)} wet)"
+
+
 def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: TickInputs
          ) -> tuple[ModeState, ModeDecision]:
     """Advance the mode machine by one tick.
@@ -121,18 +139,23 @@ def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: T
     # 3. failsafes: which ones hold (failsafe.py), then their actions on the rising edge
     if tick.gcs_heartbeat_t is not None:
         w.set(gcs_seen=True, gcs_last_t=float(tick.gcs_heartbeat_t))
+    latch_leak(w, tick.leak, t)
     bits, rising, onset, cleared = evaluate_failsafes(settings, fs, state, w, tick, health)
     w.onset[:] = onset
     w.events.extend(f"failsafe {name} cleared" for name in cleared)
     for name in rising:
         rule = getattr(fs, name)
-        w.events.append(f"failsafe {name}: {rule.action.name.lower()}")
+        w.events.append(f"failsafe {name}: {rule.action.name.lower()}{leak_probes(w) if name == 'leak' else ''}")
         if not w.armed or rule.action in (Action.WARN, Action.NEUTRAL):
             continue
         if rule.action == Action.DISARM:
             disarm(w, f"failsafe {name}")
             continue
         target = ACTION_MODE[rule.action]
+        if (name != "leak" and target != Mode.MANUAL and w.mode == Mode.SURFACE and bits & FAILSAFE_BIT["leak"]
+                and fs.leak.action == Action.SURFACE):
+            w.events.append(f"failsafe {name}: SURFACE kept (leak)")  # a hold mode would stop the ascent
+            continue
         if target in NEEDS_ESTIMATE and not usable(health):
             disarm(w, f"failsafe {name}: {target.name} needs an estimate (it is bad)")
         elif name == "estimator" and w.mode not in NEEDS_ESTIMATE:

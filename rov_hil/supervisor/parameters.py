@@ -1,7 +1,9 @@
 """The supervisor's tunable settings as a live parameter table (served over MAVLink's parameter protocol).
 
-ArduSub-like names: ``FS_GCS_ACTION`` and ``FS_GCS_TIMEOUT`` per failsafe, ``PILOT_SPEED_XY`` and the
-other stick and setpoint limits. An accepted value replaces the machine's frozen settings at once.
+ArduSub-like names: ``FS_GCS_ACTION`` and ``FS_GCS_TIMEOUT`` per failsafe (action codes of
+:class:`~rov_hil.supervisor.types.Action`), ``PILOT_SPEED_XY`` and the other stick and setpoint
+limits. The leak failsafe has ArduSub's own name and codes, ``FS_LEAK_ENABLE`` 0 disabled, 1 warn
+only, 2 enter surface mode. An accepted value replaces the machine's frozen settings at once.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from dataclasses import replace
 
 from rov_hil.contract.parameters import TunableParameter
 from rov_hil.supervisor.machine import ModeMachine
-from rov_hil.supervisor.types import Action
+from rov_hil.supervisor.types import LEAK_ENABLE_CODES, Action
 
 
 def mode_parameters(machine: ModeMachine) -> list[TunableParameter]:
@@ -28,6 +30,9 @@ def mode_parameters(machine: ModeMachine) -> list[TunableParameter]:
         else:
             out.append(TunableParameter(f"{pname}_TIMEOUT", float(rule.timeout_s), 0.0, 120.0,
                                         _fs_setter(machine, fsname, "timeout_s"), f"[s] failsafe {fsname} timeout"))
+    code = {a: c for c, a in LEAK_ENABLE_CODES.items()}[machine.failsafe.leak.action]
+    out.append(TunableParameter("FS_LEAK_ENABLE", float(code), min(LEAK_ENABLE_CODES), max(LEAK_ENABLE_CODES),
+                                _leak_setter(machine), "leak failsafe: 0 disabled, 1 warn only, 2 surface"))
     for name, attr, lo, hi in (("PILOT_SPEED_XY", "speed_xy_m_s", 0.01, 2.0),
                                ("PILOT_SPEED_Z", "speed_z_m_s", 0.01, 2.0),
                                ("PILOT_YAW_RATE", "yaw_rate_rad_s", 0.01, 3.0),
@@ -48,6 +53,15 @@ def _fs_setter(machine: ModeMachine, fsname: str, attr: str):
                 raise ValueError(f"{fsname} {attr} must be an integer, got {value}")
             value = Action(int(value)) if attr == "action" else int(value)
         machine.failsafe = replace(machine.failsafe, **{fsname: replace(rule, **{attr: value})})
+    return apply
+
+
+def _leak_setter(machine: ModeMachine):
+    def apply(value: float) -> None:
+        if value not in LEAK_ENABLE_CODES:
+            raise ValueError(f"FS_LEAK_ENABLE must be 0, 1 or 2, got {value:g}")
+        rule = replace(machine.failsafe.leak, action=LEAK_ENABLE_CODES[int(value)])
+        machine.failsafe = replace(machine.failsafe, leak=rule)
     return apply
 
 

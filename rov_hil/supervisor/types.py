@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rov_hil.contract.messages import OperatorInput, OperatorRequest, Setpoint
+from rov_hil.contract.messages import LeakStatus, OperatorInput, OperatorRequest, Setpoint
 from rov_hil.control.reference import ReferenceSample
 
 OFF = "off"
@@ -58,6 +58,7 @@ class Failsafe(IntFlag):
     ESTIMATOR = 1 << 2
     THRUSTER = 1 << 3
     OVERRUN = 1 << 4
+    LEAK = 1 << 5
 
 
 class Action(IntEnum):
@@ -83,7 +84,11 @@ ALLOWED_ACTIONS: dict[str, frozenset[Action]] = {
     "estimator": frozenset({Action.NONE, Action.WARN, Action.DISARM, Action.MANUAL}),
     "thruster": frozenset(Action) - {Action.MANUAL, Action.NEUTRAL},
     "overrun": frozenset(Action) - {Action.MANUAL, Action.NEUTRAL},
+    "leak": frozenset({Action.NONE, Action.WARN, Action.SURFACE}),  # ArduSub's FS_LEAK_ENABLE choices
 }
+
+#: ArduSub's FS_LEAK_ENABLE codes (0 disabled, 1 warn only, 2 enter surface mode) and the actions they mean
+LEAK_ENABLE_CODES: dict[int, Action] = {0: Action.NONE, 1: Action.WARN, 2: Action.SURFACE}
 
 
 
@@ -115,6 +120,9 @@ class TickInputs:
         ``ThrusterStatus.healthy_mask``: bit i set = thruster i healthy.
     overrun_streak : int
         Consecutive ticks, up to the previous one, that missed their deadline.
+    leak : sequence of LeakStatus
+        The leak detector's readings that arrived since the previous tick (none: nothing new, or
+        no detector; silence is not a leak).
     """
 
     t: float
@@ -127,6 +135,7 @@ class TickInputs:
     gcs_heartbeat_t: float | None = None
     thruster_healthy_mask: int = 0xFFFF
     overrun_streak: int = 0
+    leak: Sequence[LeakStatus] = ()
 
 
 @dataclass(frozen=True)
@@ -210,13 +219,15 @@ class ModeState:
     guided_t: float = 0.0
     gcs_seen: bool = False
     gcs_last_t: float | None = None
-    onset: tuple = (None, None, None, None, None)  # condition start per failsafe (time), FAILSAFE_ORDER
+    onset: tuple = (None,) * 6  # condition start per failsafe (time), FAILSAFE_ORDER
     failsafe_bits: int = 0
+    leak_t: float | None = None  # [s] tick that first took a wet leak reading: the leak is latched from then
+    leak_mask: int = 0  # [-] every probe that has reported water (LeakStatus.wet_mask bits, latched)
     blend_t0: float = -math.inf
     surfaced: bool = False
     last_health: int = 0
 
 
-FAILSAFE_ORDER = ("gcs", "pilot_input", "estimator", "thruster", "overrun")
+FAILSAFE_ORDER = ("gcs", "pilot_input", "estimator", "thruster", "overrun", "leak")
 FAILSAFE_BIT = {"gcs": int(Failsafe.GCS), "pilot_input": int(Failsafe.PILOT_INPUT), "estimator": int(Failsafe.ESTIMATOR),
-        "thruster": int(Failsafe.THRUSTER), "overrun": int(Failsafe.OVERRUN)}
+        "thruster": int(Failsafe.THRUSTER), "overrun": int(Failsafe.OVERRUN), "leak": int(Failsafe.LEAK)}

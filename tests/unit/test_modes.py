@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rov_hil.contract.messages import OperatorInput, OperatorRequest, Setpoint
+from rov_hil.contract.messages import LeakStatus, OperatorInput, OperatorRequest, Setpoint
 from rov_hil.supervisor import (
     mode_parameters,
     CLOSED_LOOP,
@@ -18,6 +18,7 @@ from rov_hil.supervisor import (
     Failsafe,
     FailsafeRule,
     FailsafeSettings,
+    LeakRule,
     Mode,
     ModeMachine,
     ModeSettings,
@@ -65,12 +66,21 @@ class Rig:
         self.mask = 0xFF
         self.overrun = 0
         self.hb = None
+        self.leak = None  # the leak detector's wet_mask, read every leak_every ticks (None: no detector)
+        self.leak_every = 40  # 5 Hz at 200 Hz
+
+    def leak_readings(self):
+        k = int(round(self.t / DT))
+        if self.leak is None or k % self.leak_every:
+            return ()
+        return (LeakStatus(seq=k // self.leak_every + 1, t_sample=self.t, t_publish=self.t, wet_mask=self.leak),)
 
     def tick(self, inputs=(), requests=(), setpoint=None, move=True):
         d = self.m.update(TickInputs(t=self.t, eta=self.eta.copy(), estimate_health=self.health,
                                      eta_dot=self.eta_dot.copy(), operator_inputs=list(inputs),
                                      requests=list(requests), setpoint=setpoint, gcs_heartbeat_t=self.hb,
-                                     thruster_healthy_mask=self.mask, overrun_streak=self.overrun))
+                                     thruster_healthy_mask=self.mask, overrun_streak=self.overrun,
+                                     leak=self.leak_readings()))
         if move:
             if d.reference is not None:
                 err = d.reference.eta - self.eta
@@ -515,6 +525,141 @@ def test_overrun_streak_failsafe_disarms():
     assert not d.armed and d.control == OFF and d.failsafe_bits & Failsafe.OVERRUN
 
 
+def leak_rig(action, mode=Mode.POSHOLD, eta=(1.0, 2.0, 3.0, 0.0, 0.0, 0.3)):
+    rig = Rig(failsafe=FailsafeSettings(leak=LeakRule(action)), eta=eta, tau=0.2)
+    rig.leak = 0  # a detector that reports dry
+    rig.armed_in(mode)
+    ds = rig.run(1.0, inputs=[sticks()])
+    assert all(not q.failsafe_bits for q in ds) and ds[-1].mode == mode
+    return rig
+
+
+def test_leak_surface_enters_surface_at_the_next_reading_and_stays_armed():
+    """FS_LEAK_ENABLE = 2: SURFACE on the first wet reading, still armed (ArduSub), the ascent shaped."""
+    rig = leak_rig(Action.SURFACE)
+    t_wet = rig.t
+    rig.leak = 0b1
+    ds = rig.run(3.0, inputs=[sticks()])
+    fired = _first(ds, lambda q: q.failsafe_bits & Failsafe.LEAK)
+    assert fired is not None and fired.t - t_wet <= rig.leak_every * DT + 1e-9  # within one detector period
+    assert fired.mode == Mode.SURFACE and fired.armed and fired.mode_changed
+    assert "failsafe leak: surface (probe 0 wet)" in fired.events
+    after = [q for q in ds if q.t >= fired.t]
+    assert all(q.armed and q.mode == Mode.SURFACE and q.control == CLOSED_LOOP for q in after)
+    z = np.array([q.reference.eta[2] for q in after])
+    assert np.all(np.diff(z) <= 1e-12) and z[0] - z[-1] > 0.3  # ascending toward surface_z_m
+    np.testing.assert_allclose(after[-1].reference.eta[[0, 1, 5]], [1.0, 2.0, 0.3], atol=1e-9)
+
+
+def test_leak_warn_only_keeps_the_mode_and_reports_the_event():
+    rig = leak_rig(Action.WARN)
+    rig.leak = 0b101
+    ds = rig.run(1.0, inputs=[sticks()])
+    fired = _first(ds, lambda q: q.failsafe_bits & Failsafe.LEAK)
+    assert fired is not None and fired.events == ("failsafe leak: warn (probes 0,2 wet)",)
+    assert all(q.mode == Mode.POSHOLD and q.armed for q in ds)
+    assert sum("failsafe leak" in e for q in ds for e in q.events) == 1  # once, on the rising edge
+    d = rig.tick(requests=[disarm()])
+    d = rig.tick(requests=[arm()])
+    assert d.armed and d.failsafe_bits & Failsafe.LEAK  # warn only does not block arming
+
+
+def test_leak_disabled_does_nothing():
+    rig = leak_rig(Action.NONE)
+    rig.leak = 0xFF
+    ds = rig.run(2.0, inputs=[sticks()])
+    assert all(q.failsafe_bits == 0 and q.mode == Mode.POSHOLD and q.armed and not q.events for q in ds)
+
+
+def test_leak_latches_when_the_probe_dries_and_blocks_arming():
+    rig = leak_rig(Action.SURFACE)
+    rig.leak = 0b1
+    rig.run(0.5, inputs=[sticks()])
+    rig.leak = 0  # the probe dries (water sloshed away from it): the hull is still wet
+    ds = rig.run(2.0, inputs=[sticks()])
+    assert all(q.failsafe_bits & Failsafe.LEAK and q.mode == Mode.SURFACE and q.armed for q in ds)
+    assert not any("cleared" in e for q in ds for e in q.events)
+    d = rig.tick(requests=[set_mode(Mode.MANUAL)], inputs=[sticks()])  # the pilot may still drive it home
+    assert d.mode == Mode.MANUAL and d.armed
+    rig.tick(requests=[disarm()])
+    d = rig.tick(requests=[arm()])
+    assert not d.armed and d.request_results[0][2] == "failsafe active: leak"
+    assert rig.tick().control == OFF
+
+
+def test_leak_latch_is_released_only_by_disabling_the_failsafe():
+    rig = leak_rig(Action.SURFACE)
+    rig.leak = 0b1
+    rig.run(0.5, inputs=[sticks()])
+    rig.tick(requests=[disarm()])
+    table = {p.name: p for p in mode_parameters(rig.m)}
+    table["FS_LEAK_ENABLE"].apply(0.0)  # the operator's deliberate act
+    d = rig.tick()
+    assert not d.failsafe_bits and "failsafe leak cleared" in d.events
+    rig.tick(requests=[set_mode(Mode.MANUAL)])
+    assert rig.tick(requests=[arm()]).armed
+    table["FS_LEAK_ENABLE"].apply(1.0)  # enabled again: the water is still there
+    d = rig.tick()
+    assert d.failsafe_bits & Failsafe.LEAK and d.events == ("failsafe leak: warn (probe 0 wet)",)
+
+
+def test_a_silent_or_absent_leak_detector_is_not_a_leak():
+    rig = leak_rig(Action.SURFACE)
+    rig.leak = None  # the detector stops publishing
+    ds = rig.run(5.0, inputs=[sticks()])
+    assert all(not q.failsafe_bits and q.mode == Mode.POSHOLD for q in ds)
+    rig = Rig()  # a vehicle without a detector arms and flies
+    rig.armed_in(Mode.POSHOLD)
+    assert not any(q.failsafe_bits for q in rig.run(2.0, inputs=[sticks()]))
+
+
+def test_leak_while_disarmed_never_arms_and_keeps_zero_output():
+    rig = Rig(failsafe=FailsafeSettings(leak=LeakRule(Action.SURFACE)))
+    rig.leak = 0b1
+    ds = rig.run(1.0)
+    fired = _first(ds, lambda q: q.failsafe_bits & Failsafe.LEAK)
+    assert fired is not None and "failsafe leak: surface (probe 0 wet)" in fired.events
+    assert all(not q.armed and q.control == OFF and np.all(q.wrench_body_open_loop == 0) for q in ds)
+    assert ds[-1].mode == Mode.MANUAL  # the action runs only while armed
+
+
+def test_leak_surface_is_kept_against_a_later_hold_mode_failsafe():
+    rig = leak_rig(Action.SURFACE)
+    rig.m.failsafe = replace(rig.m.failsafe, gcs=FailsafeRule(1.0, Action.POSHOLD))
+    rig.hb = rig.t
+    rig.leak = 0b1
+    rig.run(0.5, inputs=[sticks()])
+    ds = rig.run(1.5, inputs=[sticks()])  # the GCS goes silent during the ascent
+    fired = _first(ds, lambda q: q.failsafe_bits & Failsafe.GCS)
+    assert fired is not None and "failsafe gcs: SURFACE kept (leak)" in fired.events
+    assert all(q.mode == Mode.SURFACE and q.armed for q in ds)
+
+
+def test_leak_surface_with_a_bad_estimate_disarms():
+    rig = leak_rig(Action.SURFACE)
+    rig.health = 2  # bad, before the estimator failsafe's timeout: SURFACE cannot be flown
+    rig.leak = 0b1
+    ds = rig.run(0.3, inputs=[sticks()])
+    fired = _first(ds, lambda q: q.failsafe_bits & Failsafe.LEAK)
+    assert fired is not None and not fired.armed and fired.control == OFF
+    assert any("failsafe leak: SURFACE needs an estimate" in e for e in fired.events)
+
+
+def test_leak_settings_and_parameter_use_ardusub_codes():
+    with pytest.raises(ConfigError, match="leak.action 'poshold'"):
+        FailsafeSettings(leak=LeakRule(Action.POSHOLD))
+    m = ModeMachine()
+    assert m.failsafe.leak.action == Action.SURFACE
+    p = {q.name: q for q in mode_parameters(m)}["FS_LEAK_ENABLE"]
+    assert (p.value, p.min, p.max) == (2.0, 0.0, 2.0)
+    for code, action in ((0, Action.NONE), (1, Action.WARN), (2, Action.SURFACE)):
+        p.apply(float(code))
+        assert m.failsafe.leak.action == action
+    with pytest.raises(ValueError, match="FS_LEAK_ENABLE must be 0, 1 or 2"):
+        p.apply(1.5)
+    assert m.failsafe.leak.action == Action.SURFACE
+
+
 def test_arming_refused_while_a_blocking_failsafe_is_active():
     rig = Rig(failsafe=FailsafeSettings(thruster=FailsafeRule(0.0, Action.DISARM)))
     rig.mask = 0x0F
@@ -550,6 +695,7 @@ def test_parameters_change_the_machine_live_and_validate():
 def test_default_config_loads_with_ardusub_timeouts():
     cfg = load_operator_config("default")
     assert cfg.failsafe.gcs.timeout_s == 5.0 and cfg.failsafe.pilot_input.timeout_s == 3.0
+    assert cfg.failsafe.leak.action == Action.SURFACE
     assert cfg.modes.initial_mode == Mode.MANUAL and cfg.modes.allowed_sources == frozenset({1, 255})
 
 
@@ -559,6 +705,8 @@ def test_default_config_loads_with_ardusub_timeouts():
     ('[modes]\nspeed_xy_m_s = -1.0\n', "speed_xy_m_s"),
     ('[modes]\ninitial_mode = "ACRO"\n', "initial_mode"),
     ('[failsafe.estimator]\naction = "poshold"\n', "estimator.action"),
+    ('[failsafe.leak]\naction = "disarm"\n', "leak.action 'disarm' is not one of none, surface, warn"),
+    ('[failsafe.leak]\ntimeout_s = 1.0\n', "unknown key 'timeout_s'"),
 ])
 def test_bad_config_is_refused_naming_the_field(tmp_path, text, match):
     p = tmp_path / "bad.toml"
