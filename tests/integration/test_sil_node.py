@@ -24,7 +24,7 @@ from rov_hil.contract import keys
 from rov_hil.contract.messages import (ArmJoints, ControlStatus, Estimate, ImuSample, OperatorRequest, SimTruth,
                                        ThrusterCommand)
 from rov_hil.control.factory import make_controller
-from rov_hil.supervisor import ModeMachine, load_operator_config
+from rov_hil.supervisor import Failsafe, Mode, ModeMachine, load_operator_config
 from rov_hil.control.reference import make_reference
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.clock import WallClock
@@ -85,11 +85,12 @@ class JunkLink:
             p.close()
 
 
-def run_pair(vehicle, core, wrap_link, *, arm=True, rows=None):
+def run_pair(vehicle, core, wrap_link, *, arm=True, rows=None, sim=None):
     """Control node (in a thread) and simulated vehicle (here) in lockstep on one session, N ticks.
 
-    ``wrap_link(link, session)`` may wrap the simulator's link; returns the two reports and the
-    estimates and statuses the control node published.
+    ``wrap_link(link, session)`` may wrap the simulator's link; ``sim`` is the in-process simulator
+    (default: seed 5 at the origin). Returns the two reports and the estimates and statuses the
+    control node published.
     """
     errors = []
     with open_session(ZenohSettings(gossip_scouting=False)) as session:
@@ -100,8 +101,8 @@ def run_pair(vehicle, core, wrap_link, *, arm=True, rows=None):
                            arm_on_activate=arm, max_ticks=N, start_timeout=20.0)
         link = SimulatorLink(session, V, lockstep=True, lockstep_timeout=10.0)
         wrapped = wrap_link(link, session)
-        sim = SimulatorNode(create(vehicle, seed=5, eta0=np.zeros(6)), wrapped, vehicle_id=V, period=DT,
-                            start_timeout=20.0, lockstep_timeout=10.0)
+        sim = SimulatorNode(create(vehicle, seed=5, eta0=np.zeros(6)) if sim is None else sim, wrapped,
+                            vehicle_id=V, period=DT, start_timeout=20.0, lockstep_timeout=10.0)
 
         def control():
             try:
@@ -199,6 +200,29 @@ def test_operator_requests_reach_the_mode_machine_over_zenoh(vehicle):
     modes = np.array([s.mode for s in statuses])
     assert not armed[:20].any() and (modes[:20] == 19).all()  # boots disarmed in MANUAL
     assert armed[20:].all() and (modes[20:] == 16).all()  # POSHOLD and armed from the tick they arrived
+
+
+def test_a_leak_reaches_the_mode_machine_over_zenoh(vehicle):
+    """The simulated vehicle's leak detector on ``sensor/leak``: dry at 5 Hz, then its first wet reading
+    puts the armed vehicle in SURFACE on the tick it arrives, latched, still armed."""
+    sim_vehicle = create(vehicle, seed=5, eta0=np.zeros(6))
+
+    class WetAtHalfASecond(OperatorLink):
+        def publish_inputs(self, inputs):
+            super().publish_inputs(inputs)
+            if self.k == 101:  # tick 100 (t = 0.5 s) published: the next reading, 0.6 s, is wet
+                sim_vehicle.set_leak(True)
+
+    modes = ModeMachine.from_config(load_operator_config("default"))
+    core = ControlCore(vehicle, make_controller("asmc", vehicle), make_reference("station-keeping", start=np.zeros(6)),
+                       TruthEstimator(stale_s=2.5 * DT), modes=modes)
+    report, _, _, statuses = run_pair(vehicle, core, WetAtHalfASecond, arm=False, sim=sim_vehicle)
+    assert report.ticks == N and report.dropped_inputs == {}
+    leak = np.array([bool(s.failsafe & Failsafe.LEAK) for s in statuses])
+    modes = np.array([s.mode for s in statuses])
+    assert not leak[:120].any() and leak[120:].all()  # the 0.6 s reading, taken on tick 120
+    assert (modes[20:120] == Mode.POSHOLD).all() and (modes[120:] == Mode.SURFACE).all()
+    assert all(s.armed for s in statuses[20:])
 
 
 def test_esc_watchdog_applies_the_newest_command_until_its_timeout():
