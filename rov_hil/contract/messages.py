@@ -270,7 +270,7 @@ class ControlStatus(Payload):
         ("compute", "d", 1, "[s] compute time of the last tick"),
         ("overruns", "I", 1, "[-] ticks that missed their deadline so far"),
         ("ticks", "I", 1, "[-] ticks run so far"),
-        ("failsafe", "H", 1, "[-] bit field of active failsafes"),
+        ("failsafe", "H", 1, "[-] active failsafes: bit 0 gcs, 1 pilot input, 2 estimator, 3 thruster, 4 overrun, 5 leak"),
     )
     mode: int = 0
     armed: int = 0
