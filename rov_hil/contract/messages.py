@@ -176,6 +176,23 @@ class DepthSample(Payload):
     depth: float = 0.0
 
 
+@dataclass(frozen=True)
+class LeakStatus(Payload):
+    """The hull's leak detector: which of its probes report water (ArduSub's LEAKn detectors).
+
+    Published at a low rate whatever the state, so a silent detector is told apart from a dry one.
+    """
+
+    TYPE_ID: ClassVar[int] = 4
+    FIELDS: ClassVar[tuple] = (("wet_mask", "B", 1, "[-] bit i set = probe i reports water; 0 = every probe dry"),)
+    wet_mask: int = 0
+
+    @property
+    def wet(self) -> bool:
+        """Any probe reports water."""
+        return self.wet_mask != 0
+
+
 # --- actuators ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ThrusterCommand(Payload):
@@ -253,7 +270,7 @@ class ControlStatus(Payload):
         ("compute", "d", 1, "[s] compute time of the last tick"),
         ("overruns", "I", 1, "[-] ticks that missed their deadline so far"),
         ("ticks", "I", 1, "[-] ticks run so far"),
-        ("failsafe", "H", 1, "[-] bit field of active failsafes"),
+        ("failsafe", "H", 1, "[-] active failsafes: bit 0 gcs, 1 pilot input, 2 estimator, 3 thruster, 4 overrun, 5 leak"),
     )
     mode: int = 0
     armed: int = 0
