@@ -30,7 +30,7 @@ class FaultKind:
     """One kind of fault: where it acts, its target, its magnitude and the safe reaction to it."""
 
     name: str
-    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport"
+    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport", "vehicle" (the hull's leak probes)
     effect: str  # what the simulator does
     magnitude: float  # the default magnitude
     unit: str
@@ -92,6 +92,9 @@ def _build_kinds() -> dict[str, FaultKind]:
     kinds["zenoh_delay"] = FaultKind("zenoh_delay", "transport", "sensor samples delayed by this much", 0.05, "s",
                                      "late samples are fused at their sample time within the fusion delay, "
                                      "older ones are dropped as stale; the estimate coasts")
+    kinds["leak"] = FaultKind("leak", "vehicle", "a probe of the leak detector reports water", 1.0, "-",
+                              "FS_LEAK: warn, or (default) SURFACE, armed, ascending; latched, arming refused "
+                              "while it holds", targets=8)
     return kinds
 
 
@@ -285,6 +288,13 @@ class FaultSchedule:
             if f.kind == "thruster_dead" and f.active(t):
                 mask |= 1 << f.index
         return mask
+
+    def wet_probes(self, t: float) -> dict[int, bool]:
+        """Leak probes a fault concerns, and whether each is wet at ``t``."""
+        out: dict[int, bool] = {}
+        for f in self._by_layer.get("vehicle", ()):
+            out[f.index] = out.get(f.index, False) or f.active(t)
+        return out
 
     # --- sensors -------------------------------------------------------------------------------
     def sensor_sample(self, sensor: str, t: float, values: np.ndarray) -> np.ndarray | None:

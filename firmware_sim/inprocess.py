@@ -124,6 +124,9 @@ class InProcessVehicle:
         thruster lag and the plant in ``substeps`` RK4 steps; returns the sensor samples taken on the
         way (one set after each step). The simulated bus devices call it with their ESCs' outputs."""
         outputs, self.thrusters.fault_factor = self.faults.thruster_outputs(t, outputs)
+        if self.leak is not None and self.faults.on("vehicle"):
+            for probe, wet in self.faults.wet_probes(t).items():
+                self.leak.set_wet(wet, probe)
         self.thrusters.set_command(outputs)
         n = self.conditions.substeps
         h = dt / n

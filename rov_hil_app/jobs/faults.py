@@ -48,6 +48,12 @@ class CampaignSettings:
         return Fault(kind, self.onset_s, math.inf if k.single_sample else self.fault_duration_s)
 
 
+#: The kinds the campaign runs by default. The lockstep loop test keeps station on the scenario
+#: without the operator's mode machine, so the failsafes of the mode machine (the leak's among them)
+#: are outside it: the leak failsafe is tested in the closed loop with a ground station's inputs
+#: (``tests/integration/test_leak_failsafe.py``).
+CAMPAIGN_KINDS = tuple(sorted(k for k, v in KINDS.items() if v.acts_on != "vehicle"))
+
 COLUMNS = ("fault", "detected_after_s", "reaction", "peak_deviation_m", "final_error_m", "peak_yaw_error_deg",
            "largest_rise_n", "spikes", "armed_at_end", "data_lost", "passed")
 
@@ -182,7 +188,7 @@ def format_table(rows: list[dict]) -> str:
 
 
 def cmd_faults(a) -> int:
-    kinds = sorted(KINDS) if not a.kinds else [k.strip() for k in a.kinds.split(",") if k.strip()]
+    kinds = list(CAMPAIGN_KINDS) if not a.kinds else [k.strip() for k in a.kinds.split(",") if k.strip()]
     unknown = [k for k in kinds if k not in KINDS]
     if unknown:
         raise ConfigError(f"unknown fault kind(s) {', '.join(unknown)}; known: {', '.join(sorted(KINDS))}")
@@ -200,7 +206,8 @@ def add_parser(subparsers) -> None:
     from rov_hil_app.options import MAX_DURATION_S, number  # noqa: PLC0415
 
     p = subparsers.add_parser("faults", help="fault campaign: every fault kind in the loop test, as a table")
-    p.add_argument("--kinds", default="", help=f"comma-separated kinds (default all {len(KINDS)}: docs/faults.md)")
+    p.add_argument("--kinds", default="",
+                   help=f"comma-separated kinds (default the {len(CAMPAIGN_KINDS)} of the loop test: docs/faults.md)")
     p.add_argument("--duration", type=number(1.0, MAX_DURATION_S), default=CampaignSettings.duration_s,
                    help="[s] station keeping per run (default 20)")
     p.add_argument("--onset", type=number(0.0, MAX_DURATION_S), default=CampaignSettings.onset_s,

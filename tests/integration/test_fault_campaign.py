@@ -5,9 +5,8 @@ import json
 
 import pytest
 
-from firmware_sim.faults import KINDS
 from rov_hil_app.cli import main
-from rov_hil_app.jobs.faults import CampaignSettings, run_campaign
+from rov_hil_app.jobs.faults import CAMPAIGN_KINDS, CampaignSettings, run_campaign
 
 
 def test_a_short_campaign_writes_the_table_and_a_row_reproduces_alone(tmp_path, capsys):
@@ -45,7 +44,7 @@ def test_an_unknown_kind_is_one_line_and_exit_2(tmp_path, capsys):
 def test_the_whole_campaign(tmp_path):
     """Every kind in the loop test: each row has no thrust spike, loses nothing from the log and
     passes its bounds (docs/faults.md has the measured table)."""
-    rows = run_campaign(sorted(KINDS), CampaignSettings(), tmp_path)
-    assert len(rows) == len(KINDS) + 1
+    rows = run_campaign(CAMPAIGN_KINDS, CampaignSettings(), tmp_path)
+    assert len(rows) == len(CAMPAIGN_KINDS) + 1 >= 21
     failed = [r for r in rows if not r["passed"]]
     assert not failed, failed

@@ -13,7 +13,7 @@ from rov_hil.errors import ConfigError
 def test_there_are_at_least_twenty_kinds_each_with_its_reaction():
     assert len(KINDS) >= 20
     for k in KINDS.values():
-        assert k.reaction and k.effect and k.acts_on in ("thrusters", "arm", "imu", "depth", "transport")
+        assert k.reaction and k.effect and k.acts_on in ("thrusters", "arm", "imu", "depth", "transport", "vehicle")
 
 
 @pytest.mark.parametrize("text,fault", [
@@ -122,3 +122,18 @@ def test_a_permanent_fault_lasts_to_the_end():
     f = parse_fault("thruster_dead:1@5")
     assert math.isinf(f.duration_s) and f.active(1e9) and not f.active(4.99)
     assert f.as_table() == {"kind": "thruster_dead", "onset_s": 5.0, "target": 1}
+
+
+def test_a_leak_fault_wets_the_detector_of_the_simulated_vehicle(vehicle):
+    from firmware_sim.inprocess import create
+    from rov_hil.contract.messages import ThrusterCommand
+
+    sim = create(vehicle, faults=(parse_fault("leak:2@0.5"),))
+    sim.activate()
+    wet = []
+    for k in range(200):
+        t = k * 0.005
+        sim.write(t, 0.005, ThrusterCommand(t_sample=t))
+        wet += [(p.t_sample, p.wet_mask) for p in sim.read(t + 0.005, 0.005).leak]
+    assert wet and all(m == (0b100 if ts >= 0.5 else 0) for ts, m in wet)
+    assert any(ts >= 0.5 for ts, _ in wet) and any(ts < 0.5 for ts, _ in wet)
