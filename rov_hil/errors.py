@@ -13,4 +13,4 @@ class SingularityError(ArithmeticError):
 
 
 class ContractError(ValueError):
-    """A payload does not decode: wrong version, wrong size or non-finite content."""
+    """A payload does not decode: wrong version, wrong size, non-finite content or a field out of range."""

@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "sil": "rov_hil_app.jobs.sil:add_parser",
     "driver": "rov_hil_app.jobs.driver:add_parser",
     "link": "rov_hil_app.jobs.link:add_parser",
+    "credentials": "rov_hil_app.jobs.credentials:add_parser",
 }
 
 

@@ -177,3 +177,23 @@ def key_for(payload_type: type[Payload], vehicle: str) -> str:
         return PAYLOAD_KEYS[payload_type](vehicle)
     except KeyError:
         raise TypeError(f"no key for payload type {payload_type.__name__}") from None
+
+
+#: Who may publish what on one vehicle: node name → the payload types it puts. The vehicle hub's
+#: access-control list (:mod:`rov_hil.runtime.zenoh_access`) is made from this table, default deny:
+#: thruster commands only from the control node, sensors and ESC status only from the driver node,
+#: operator keys and the GCS heartbeat only from the operator-link node.
+NODE_PUBLISHES: dict[str, tuple[type[Payload], ...]] = {
+    "control": (ThrusterCommand, Estimate, ControlStatus, RequestResult, ControlEvent, ParamValue),
+    "driver": (ArmJoints, ImuSample, DepthSample, ThrusterStatus),
+    "link": (OperatorInput, OperatorRequest, Setpoint, GcsHeartbeat, ParamSet),
+}
+#: What loop tests add: the simulated vehicle stands where the hardware is, and the lockstep clock
+#: (``sim/*``) is published by the simulator or, on a simulated bus, by the driver node.
+LOOP_TEST_PUBLISHES: dict[str, tuple[type[Payload], ...]] = {
+    "driver": (SimClock,),
+    "firmware_sim": (ArmJoints, ImuSample, DepthSample, ThrusterStatus, SimTruth, SimClock),
+}
+#: Node name → the queryables it declares (the control node's parameter table) and the keys it queries.
+NODE_QUERYABLES: dict[str, tuple[Callable[[str], str], ...]] = {"control": (control_parameters,)}
+NODE_QUERIES: dict[str, tuple[Callable[[str], str], ...]] = {"link": (control_parameters,)}

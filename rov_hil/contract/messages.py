@@ -80,6 +80,10 @@ class Payload:
         """Encoded size in bytes."""
         return cls._STRUCT.size
 
+    def check_range(self) -> None:
+        """Raise :class:`~rov_hil.errors.ContractError` for a field outside the contract's range
+        (:func:`decode` calls it; the base has no ranges)."""
+
     @classmethod
     def _from_values(cls, values: tuple) -> "Payload":
         kw = {"seq": values[2], "t_sample": values[3], "t_publish": values[4]}
@@ -110,7 +114,8 @@ def decode(data: bytes | bytearray | memoryview, expected: type[Payload] | None 
     Raises
     ------
     ContractError
-        With a message naming what was wrong.
+        With a message naming what was wrong (also a field out of its range,
+        :meth:`Payload.check_range`).
     """
     data = bytes(data)
     if len(data) < _HEADER_SIZE:
@@ -129,7 +134,9 @@ def decode(data: bytes | bytearray | memoryview, expected: type[Payload] | None 
     for v in values[3:]:
         if isinstance(v, float) and not math.isfinite(v):
             raise ContractError(f"{cls.__name__}: non-finite value {v}")
-    return cls._from_values(values)
+    payload = cls._from_values(values)
+    payload.check_range()
+    return payload
 
 
 def _text_bytes(text: str, n: int) -> bytes:
@@ -183,7 +190,7 @@ class ThrusterCommand(Payload):
 
     ``normalized`` is what the ESC side speaks (−1..1, 0 = neutral); ``force`` the thrust the
     controller asked for, kept for logs and feedback checks. ``armed`` = 0 means every output is
-    neutral, whatever the arrays say.
+    neutral, whatever the arrays say; any value but 0 or 1 is refused by :func:`decode`.
     """
 
     TYPE_ID: ClassVar[int] = 10
@@ -195,6 +202,10 @@ class ThrusterCommand(Payload):
     armed: int = 0
     normalized: np.ndarray = _arr(8)
     force: np.ndarray = _arr(8)
+
+    def check_range(self) -> None:
+        if self.armed not in (0, 1):
+            raise ContractError(f"ThrusterCommand: armed = {self.armed} is neither 0 nor 1")
 
 
 @dataclass(frozen=True)

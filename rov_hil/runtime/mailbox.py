@@ -8,19 +8,28 @@ happens when the loop calls :meth:`Mailbox.take_inputs` with its own time.
 
 Nothing a publisher sends can raise into the loop. A payload is dropped and counted under one reason:
 
-``malformed``     shorter than the header, or the wrong size for its type
+``malformed``     shorter than the header, the wrong size for its type, or a field outside its
+                  range (a thruster command whose ``armed`` is neither 0 nor 1)
 ``version``       contract version byte is not :data:`~rov_hil.contract.messages.CONTRACT_VERSION`
 ``wrong_type``    a payload type other than the one the key carries
 ``non_finite``    a NaN or infinity in any float
-``duplicate``     the same ``seq`` as the previous accepted sample of the key
+``duplicate``     the same ``seq`` as the previous accepted sample of the key from the same publisher
 ``out_of_order``  ``seq`` (modulo 2**32, serial-number arithmetic) or ``t_sample`` went backwards
+                  within one publisher's stream
 ``stale``         at take time, older than the channel's ``max_age`` (``t - t_sample > max_age``)
 ``future``        at take time, ``t_sample - t > max_future`` (a publisher on another time base)
 ``overflow``      a ring of depth > 1 was full and its oldest sample was pushed out
 
-A publisher that restarts numbers from zero again; after ``resync_after`` consecutive order
-rejections on one key the mailbox accepts the newest sample as the start of a new stream (counted in
-:attr:`Mailbox.resyncs`). A bug inside the callback (not a bad payload) is kept and raised as
+Sequence numbers are scoped to the publishing session. Each publisher of the stack
+(:class:`~rov_hil.runtime.zenoh_session.ContractPublisher`) sends Zenoh's source info with every
+sample: its entity's global id (session id and publisher id) and the payload's ``seq``. The mailbox
+checks the order per key *and* source, so a restarted publisher (a new session id) starts a stream of
+its own at once, and a second publisher on the key (a forged one, if the hub's access list ever let
+it through) cannot push a genuine stream's numbers forward and have its samples dropped as out of
+order. Samples without source info (other tools) form one stream of their own. At most
+:data:`MAX_STREAMS` sources are followed per key; a new one then replaces the one heard from
+longest ago. Within one stream, after ``resync_after`` consecutive order rejections the mailbox
+accepts the newest sample as the start of a new stream (counted in :attr:`Mailbox.resyncs`). A bug inside the callback (not a bad payload) is kept and raised as
 :class:`MailboxFault` by the next take, so no thread error vanishes.
 
 Order across keys: subscribe with one wildcard key expression (``keys.vehicle_all(v)``) and Zenoh
@@ -35,7 +44,7 @@ import struct
 import threading
 import time
 from collections import Counter, deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Iterable
 
 from rov_hil.contract.keys import key_for
@@ -71,12 +80,22 @@ DROP_REASONS = (
     "overflow",
 )
 _HEADER_SIZE = struct.calcsize("<BBIdd")  # version, type_id, seq, t_sample, t_publish (see messages)
+MAX_STREAMS = 8  # publishing sources followed per key
 _SEQ_MOD = 1 << 32
 _SEQ_HALF = 1 << 31
 
 
 class MailboxFault(RuntimeError):
     """The mailbox's own callback failed (a bug, not a bad payload)."""
+
+
+def sample_source(sample):
+    """The publishing entity of a Zenoh sample, ``(session id, entity id)``, or None without source info."""
+    info = sample.source_info
+    if info is None:
+        return None
+    sid = info.source_id
+    return (str(sid.zid), int(sid.eid))
 
 
 @dataclass(frozen=True)
@@ -118,12 +137,20 @@ class Channel:
 
 
 @dataclass
+class _Stream:
+    """Order state of one publisher's samples on one key."""
+
+    last_seq: int
+    last_t: float
+    streak: int = 0
+
+
+@dataclass
 class _Slot:
     channel: Channel
     ring: deque
-    last_seq: int | None = None
-    last_t: float = -math.inf
-    streak: int = 0
+    streams: dict = field(default_factory=dict)  # source → _Stream, least recently accepted first
+    last_t: float = -math.inf  # [s] t_sample of the newest accepted sample (any source)
     arrival_ns: int = 0  # [ns] monotonic time the newest accepted sample was accepted
 
 
@@ -200,13 +227,17 @@ class Mailbox:
         return {n: s.channel for n, s in self._slots.items()}
 
     # --- producer side (Zenoh threads) -----------------------------------------------------
-    def offer(self, name: str, data: bytes | bytearray | memoryview) -> str | None:
-        """Hand one encoded payload to channel ``name``; returns the drop reason or None if kept."""
+    def offer(self, name: str, data: bytes | bytearray | memoryview, source=None) -> str | None:
+        """Hand one encoded payload to channel ``name``; returns the drop reason or None if kept.
+
+        ``source`` (hashable) names the publisher the payload came from; ``seq`` order is checked per
+        source (module docstring). None is the stream of samples without a known source.
+        """
         slot = self._slots[name]
         payload, reason = check_payload(data, slot.channel.payload)
         with self._lock:
             if reason is None:
-                reason = self._order(slot, payload)
+                reason = self._order(slot, payload, source)
             if reason is not None:
                 self._count(name, reason)
                 return reason
@@ -221,19 +252,19 @@ class Mailbox:
                 self._due.notify_all()  # wake the loop once, not on every sample before its trigger
         return None
 
-    def offer_key(self, key: str, data: bytes | bytearray | memoryview) -> str | None:
+    def offer_key(self, key: str, data: bytes | bytearray | memoryview, source=None) -> str | None:
         """Like :meth:`offer`, by key; a key without a channel is ignored (returns ``"ignored"``)."""
         slot = self._by_key.get(key)
         if slot is None:
             with self._lock:
                 self.ignored += 1
             return "ignored"
-        return self.offer(slot.channel.name, data)
+        return self.offer(slot.channel.name, data, source)
 
     def on_sample(self, sample) -> None:
         """The Zenoh subscriber callback. Never raises: a bug is kept for the next take."""
         try:
-            self.offer_key(str(sample.key_expr), sample.payload.to_bytes())
+            self.offer_key(str(sample.key_expr), sample.payload.to_bytes(), sample_source(sample))
         except Exception as exc:  # noqa: BLE001 - handed to the loop, see take()
             with self._lock:
                 if self._fault is None:
@@ -241,21 +272,24 @@ class Mailbox:
                 self._arrived.notify_all()
                 self._due.notify_all()
 
-    def _order(self, slot: _Slot, p: Payload) -> str | None:
-        if slot.last_seq is not None:
-            d = (p.seq - slot.last_seq) % _SEQ_MOD
+    def _order(self, slot: _Slot, p: Payload, source) -> str | None:
+        stream = slot.streams.get(source)
+        if stream is not None:
+            d = (p.seq - stream.last_seq) % _SEQ_MOD
             reason = None
             if d == 0:
                 reason = "duplicate"
-            elif d >= _SEQ_HALF or p.t_sample < slot.last_t:
+            elif d >= _SEQ_HALF or p.t_sample < stream.last_t:
                 reason = "out_of_order"
             if reason is not None:
-                slot.streak += 1
-                if slot.streak < self._resync_after:
+                stream.streak += 1
+                if stream.streak < self._resync_after:
                     return reason
                 self.resyncs[slot.channel.name] += 1
-        slot.streak = 0
-        slot.last_seq = p.seq
+            del slot.streams[source]  # re-inserted last: the most recently accepted source
+        elif len(slot.streams) >= MAX_STREAMS:
+            del slot.streams[next(iter(slot.streams))]  # the source accepted longest ago
+        slot.streams[source] = _Stream(p.seq, p.t_sample)
         slot.last_t = p.t_sample
         return None
 

@@ -38,7 +38,10 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     the other side), ``lockstep_timeout_s`` (bound of each lockstep wait once running),
     ``stop_when_gone`` (name of a node whose vanished liveliness token ends the run; ``""`` = none).
 ``[zenoh]``
-    See :meth:`rov_hil.runtime.zenoh_session.ZenohSettings.from_section`.
+    See :meth:`rov_hil.runtime.zenoh_session.ZenohSettings.from_section`. A node process that
+    listens (the hub) needs ``access``, every other one ``credentials`` (its Zenoh user, which must be
+    the node's name): :func:`rov_hil.runtime.zenoh_access.check_node_identity`; the files are made by
+    ``rov-hil credentials``.
 ``[recorder]`` (control node only)
     ``path`` (MCAP flight log, ``""`` = none), ``flush_period_s`` (≤ 1), ``fsync``, ``on_error``
     (``continue``: a failed log never stops the loop, the failure is reported and ``rov-hil run``
@@ -53,7 +56,8 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     the control node drives the bus itself, the one-process vehicle), ``command_timeout_s`` (neutral once the
     newest command is older), ``poll_period_s`` (longest sleep between two bus reads),
     ``neutral_period_s`` (period of its own neutral commands), ``start_timeout_s``; sub-tables
-    ``[driver.zenoh]`` (default: connect to the control node's ``[zenoh] listen`` endpoints),
+    ``[driver.zenoh]`` (default: a client of the control node's ``[zenoh] listen`` endpoints, its
+    credentials ``<name>.toml`` in the folder of the control node's ``[zenoh] access``),
     ``[driver.runtime]`` (as ``[runtime]``) and ``[driver.outputs]`` (``summary``).
 ``[link]`` (operator-link node)
     ``name`` (its liveliness token, default ``link``), ``url`` (the ground-station connection string;
@@ -406,8 +410,9 @@ def bus_table(root: Section) -> tuple[dict, str]:
     return dict(b.data), root.label
 
 
-def _peer_zenoh(root: Section, d: Section, table: str) -> ZenohSettings:
-    """``[<table>.zenoh]``, or a connection to the control node's listen endpoints."""
+def _peer_zenoh(root: Section, d: Section, table: str, name: str) -> ZenohSettings:
+    """``[<table>.zenoh]``, or a client of the control node's listen endpoints whose credentials
+    file is ``<name>.toml`` beside the control node's access file."""
     if d.has("zenoh"):
         return ZenohSettings.from_section(d.section("zenoh"))
     hub = ZenohSettings.from_section(root.section("zenoh", required=False))
@@ -415,7 +420,10 @@ def _peer_zenoh(root: Section, d: Section, table: str) -> ZenohSettings:
     if not listen:
         raise ConfigError(f"{root.label}: [{table}.zenoh] is needed: [zenoh] lists no fixed listen endpoint of "
                           "the control node to connect to")
-    return ZenohSettings(listen=("tcp/127.0.0.1:0",), connect=tuple(listen), loopback_only=hub.loopback_only)
+    folder = hub.access or hub.credentials  # the deployment's credentials folder
+    credentials = str(Path(folder).with_name(f"{name}.toml")) if folder else None
+    return ZenohSettings(mode="client", listen=(), connect=tuple(listen), loopback_only=hub.loopback_only,
+                         credentials=credentials)
 
 
 def load_driver_config(path: str | Path) -> DriverNodeConfig:
@@ -443,7 +451,7 @@ def load_driver_config(path: str | Path) -> DriverNodeConfig:
         node=NodeSection(node.vehicle_id, node.vehicle, name, node.duration_s),
         bus=bus,
         bus_label=bus_label,
-        zenoh=_peer_zenoh(root, d, "driver"),
+        zenoh=_peer_zenoh(root, d, "driver", name),
         runtime=RuntimeSection.from_section(d.section("runtime", required=False)),
         control_node=control_name,
         command_timeout_s=d.number("command_timeout_s", 0.1, lo=0.0, strict_lo=True),
@@ -484,7 +492,7 @@ def load_link_config(path: str | Path) -> LinkNodeConfig:
         node=NodeSection(node.vehicle_id, node.vehicle, name, node.duration_s),
         operator=operator,
         url=d.string("url", ""),
-        zenoh=_peer_zenoh(root, d, "link"),
+        zenoh=_peer_zenoh(root, d, "link", name),
         runtime=RuntimeSection.from_section(d.section("runtime", required=False)),
         control_node=node.name,
         poll_period_s=d.number("poll_period_s", 0.01, lo=0.0, hi=0.1, strict_lo=True),

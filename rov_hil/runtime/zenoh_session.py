@@ -8,15 +8,20 @@ Defaults
 * Endpoints on loopback (``tcp/127.0.0.1:PORT``). With ``loopback_only`` (the default) any other
   listen or connect address is refused; multi-host deployments set it to false and go through a
   Zenoh router (``docs/deployment.md``).
-* Finding each other without multicast: one process *listens* on a known port (the hub), every other
-  process *connects* to it (:meth:`ZenohSettings.listener`, :meth:`ZenohSettings.connector`).
-  Connectors also listen on an ephemeral loopback port so that gossip scouting, which travels over the
-  already-open unicast sessions and never over multicast, can tell a third peer where to find them:
-  peers in ``peer_to_peer`` routing do not forward for each other, so three processes on one hub need
-  the direct links gossip sets up. ``gossip_scouting = false`` turns it off for two-process setups.
-* A connector may start before the hub: its connect endpoint is retried in the background
-  (``connect/exit_on_failure = false``, a short retry period), and :func:`wait_for_peers` waits, with
-  a bound, until the link is up.
+* Finding each other without multicast: one process *listens* on a known port (the hub, a peer),
+  every other process connects to it as a Zenoh *client* (:meth:`ZenohSettings.listener`,
+  :meth:`ZenohSettings.connector`). The hub routes between its clients, and a client listens on
+  nothing, so the hub is the vehicle's only door: with ``access`` it checks every session that
+  connects (user and password) and what each may put (:mod:`rov_hil.runtime.zenoh_access`).
+* A client may start before the hub: opening its session waits until the hub answers, at most
+  ``connect_timeout_s`` (60 s by default); a hub restarted later is reconnected in the background.
+  A hub peer's own connect endpoints (a router across hosts) are retried in the background
+  (``connect/exit_on_failure = false``), and :func:`wait_for_peers` waits, with a bound, until a
+  session is connected.
+* Authentication: a client's ``credentials`` name its credentials file (its Zenoh user and
+  password), the hub's ``access`` its users dictionary and access-control list; both are made by
+  ``rov-hil credentials``. The hub presents no credentials itself. A session opened without them
+  (tests inside one process) is unauthenticated.
 
 Sessions are context managers (``with open_session(settings) as session: ...``). Publishers owned by
 this package are :class:`ContractPublisher` objects: declared once, closed explicitly or by ``with``.
@@ -38,6 +43,7 @@ from rov_hil.config import Section
 from rov_hil.contract.keys import key_for
 from rov_hil.contract.messages import Payload
 from rov_hil.errors import ConfigError
+from rov_hil.runtime.zenoh_access import load_access, usrpwd_config
 
 MODES = ("peer", "client", "router")
 LOOPBACK_HOST = "127.0.0.1"
@@ -112,8 +118,9 @@ class ZenohSettings:
     connect : tuple of str, optional
         Endpoints to connect to; None keeps the base config's (none without one).
     gossip_scouting : bool, optional
-        Gossip over established unicast sessions so that peers of one hub link to each other.
-        None keeps the base config's or, without one, turns it on.
+        Gossip over established unicast sessions so that peers of one hub link to each other
+        (the stack's nodes are clients of their hub and need none). None keeps the base config's
+        or, without one, turns it off.
     loopback_only : bool
         Refuse endpoints that leave this host (the default; tests and single-host runs).
     config_file : str, optional
@@ -122,6 +129,14 @@ class ZenohSettings:
     connect_retry_ms : float, optional
         [ms] initial period of the background connect retry; None keeps the base config's or,
         without one, 50 ms.
+    connect_timeout_s : float, optional
+        [s] client: how long opening the session waits for the hub; None keeps the base config's
+        or, without one, 60 s.
+    credentials : str, optional
+        A client's credentials file (``user``, ``password``; :func:`~rov_hil.runtime.zenoh_access.load_credentials`).
+    access : str, optional
+        The hub's ``access.json`` (users dictionary and access-control list,
+        :func:`~rov_hil.runtime.zenoh_access.load_access`); not with ``credentials``.
 
     Without a base file the session also starts at once (``scouting/delay = 0``) and a peer keeps
     retrying its connect endpoints instead of failing (``connect/exit_on_failure = false``); with a
@@ -135,6 +150,9 @@ class ZenohSettings:
     loopback_only: bool = True
     config_file: str | None = None
     connect_retry_ms: float | None = None
+    connect_timeout_s: float | None = None
+    credentials: str | None = None
+    access: str | None = None
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -149,6 +167,18 @@ class ZenohSettings:
             self._check_endpoints(name, v)
         if self.connect_retry_ms is not None and not self.connect_retry_ms > 0:
             raise ConfigError(f"zenoh.connect_retry_ms {self.connect_retry_ms!r} must be > 0")
+        if self.connect_timeout_s is not None and not self.connect_timeout_s > 0:
+            raise ConfigError(f"zenoh.connect_timeout_s {self.connect_timeout_s!r} must be > 0")
+        if self.access is not None and self.mode == "client":
+            raise ConfigError("zenoh.access is the hub's: a client listens on nothing and checks no one")
+        if self.access is not None and self.credentials is not None:
+            raise ConfigError("zenoh.credentials beside zenoh.access: the hub checks the sessions that connect and "
+                              "presents no credentials itself (Zenoh would then ask them of a router it connects to)")
+
+    @property
+    def listens(self) -> bool:
+        """Whether the session accepts connections (a peer or router listens on loopback by default)."""
+        return self.mode != "client" and (self.listen is None or bool(self.listen))
 
     def _check_endpoints(self, name: str, endpoints) -> None:
         for e in endpoints:
@@ -161,21 +191,21 @@ class ZenohSettings:
     # --- constructors ----------------------------------------------------------------------
     @classmethod
     def listener(cls, port: int, **kw) -> "ZenohSettings":
-        """The hub of one host: listens on ``tcp/127.0.0.1:port``."""
+        """The hub of one host: a peer listening on ``tcp/127.0.0.1:port``."""
         return cls(listen=(loopback_endpoint(port),), connect=(), **kw)
 
     @classmethod
     def connector(cls, port: int, **kw) -> "ZenohSettings":
-        """A spoke: connects to the hub on ``tcp/127.0.0.1:port``, listens on an ephemeral loopback port."""
-        return cls(listen=(loopback_endpoint(0),), connect=(loopback_endpoint(port),), **kw)
+        """A spoke: a client of the hub on ``tcp/127.0.0.1:port`` (it listens on nothing)."""
+        return cls(mode="client", listen=(), connect=(loopback_endpoint(port),), **kw)
 
     @classmethod
     def from_section(cls, section: Section) -> "ZenohSettings":
         """Read a ``[zenoh]`` config table (every key optional).
 
         Keys: ``mode``, ``listen`` and ``connect`` (lists of endpoints), ``gossip_scouting``,
-        ``loopback_only``, ``config_file``, ``connect_retry_ms``. ``multicast_scouting`` may appear
-        only as ``false``.
+        ``loopback_only``, ``config_file``, ``connect_retry_ms``, ``connect_timeout_s``,
+        ``credentials`` and ``access`` (paths). ``multicast_scouting`` may appear only as ``false``.
         """
         if section.has("multicast_scouting") and section.raw("multicast_scouting") is not False:
             raise ConfigError(
@@ -183,7 +213,7 @@ class ZenohSettings:
                 "multicast scouting stays off"
             )
         known = {"mode", "listen", "connect", "gossip_scouting", "loopback_only", "config_file",
-                 "connect_retry_ms", "multicast_scouting"}
+                 "connect_retry_ms", "connect_timeout_s", "credentials", "access", "multicast_scouting"}
         unknown = sorted(set(section.data) - known)
         if unknown:
             raise ConfigError(f"{section.label}: unknown key(s) in [{section.path}]: {', '.join(unknown)}")
@@ -197,6 +227,7 @@ class ZenohSettings:
             return tuple(v)
 
         cfg_file = section.string("config_file") if section.has("config_file") else None
+        path = {k: section.string(k) if section.has(k) else None for k in ("credentials", "access")}
         try:
             return cls(
                 mode=section.string("mode", "peer"),
@@ -207,6 +238,9 @@ class ZenohSettings:
                 config_file=cfg_file,
                 connect_retry_ms=(section.number("connect_retry_ms", lo=0.0, strict_lo=True)
                                   if section.has("connect_retry_ms") else None),
+                connect_timeout_s=(section.number("connect_timeout_s", lo=0.0, strict_lo=True)
+                                   if section.has("connect_timeout_s") else None),
+                **path,
             )
         except ConfigError as exc:
             raise ConfigError(f"{section.label}: [{section.path}] {exc}") from exc
@@ -244,7 +278,7 @@ class ZenohSettings:
         own = self.config_file is None  # no base file: our defaults fill every gap
         _insert(cfg, "mode", self.mode)
         _insert(cfg, "scouting/multicast/enabled", False)
-        gossip = True if (own and self.gossip_scouting is None) else self.gossip_scouting
+        gossip = False if (own and self.gossip_scouting is None) else self.gossip_scouting
         if gossip is not None:
             _insert(cfg, "scouting/gossip/enabled", gossip)
         listen = self.listen
@@ -263,6 +297,14 @@ class ZenohSettings:
             _insert(cfg, "scouting/delay", 0)
             if self.mode == "peer":
                 _insert(cfg, "connect/exit_on_failure", False)
+        timeout_s = 60.0 if (own and self.connect_timeout_s is None) else self.connect_timeout_s
+        if timeout_s is not None and self.mode == "client":
+            _insert(cfg, "connect/timeout_ms", int(round(1000 * timeout_s)))
+        usrpwd = usrpwd_config(self.credentials, self.access)
+        if usrpwd:
+            _insert(cfg, "transport/auth/usrpwd", usrpwd)
+        if self.access is not None:
+            _insert(cfg, "access_control", load_access(self.access).access_control)
         for name, key in (("listen", "listen/endpoints"), ("connect", "connect/endpoints")):
             self._check_endpoints(name, _mode_value(json.loads(cfg.get_json(key)), self.mode) or [])
         return cfg
@@ -300,13 +342,14 @@ def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
 
 
 def wait_for_peers(session: zenoh.Session, count: int = 1, timeout: float = 5.0, poll: float = 0.01) -> bool:
-    """Wait until the session has at least ``count`` peers or routers connected.
+    """Wait until the session has at least ``count`` sessions connected (peers, routers or, at the
+    hub, clients).
 
     Startup only (it sleeps); bounded by ``timeout`` [s]. Returns whether the count was reached.
     """
     deadline = time.monotonic() + timeout
     while True:
-        n = len(list(session.info.peers_zid())) + len(list(session.info.routers_zid()))
+        n = len(session.info.transports())
         if n >= count:
             return True
         if time.monotonic() >= deadline:
@@ -319,7 +362,9 @@ class ContractPublisher:
 
     The publisher owns the payload's ``seq`` (one counter per publisher, wrapping at 2**32, as the
     contract says) unless the caller passes one (the counter then continues after it), and stamps
-    ``t_publish``; ``t_sample`` and the body are the caller's.
+    ``t_publish``; ``t_sample`` and the body are the caller's. Every sample carries Zenoh's source
+    info (this publisher's global id and the ``seq``), so receivers check the order per publisher
+    (:func:`rov_hil.runtime.mailbox.sample_source`).
 
     Parameters
     ----------
@@ -347,6 +392,7 @@ class ContractPublisher:
             self._pub = session.declare_publisher(key, congestion_control=cc, express=express)
         except Exception as exc:
             raise ZenohSessionError(f"cannot declare publisher on {key!r}: {exc}") from exc
+        self._source = self._pub.id  # zenoh.EntityGlobalId: this session's id and the publisher's
 
     def put(self, payload: Payload, *, t_publish: float, seq: int | None = None) -> Payload:
         """Stamp and publish one payload; returns the payload as sent."""
@@ -357,7 +403,7 @@ class ContractPublisher:
         seq = self._seq if seq is None else int(seq) & 0xFFFFFFFF
         self._seq = (seq + 1) & 0xFFFFFFFF  # an explicit seq moves the counter on, so it never goes back
         sent = dataclasses.replace(payload, seq=seq, t_publish=float(t_publish))
-        self._pub.put(sent.encode())
+        self._pub.put(sent.encode(), source_info=zenoh.SourceInfo(self._source, seq))
         return sent
 
     def put_raw(self, data: bytes) -> None:

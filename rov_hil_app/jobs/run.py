@@ -205,7 +205,7 @@ def serve_node_process(cfg, a, make_node, *, linger_s: float, info=lambda node: 
     vid, name = cfg.node.vehicle_id, cfg.node.name
     tb = TimeBase()
     t_wall0 = time.perf_counter()
-    with open_session(cfg.zenoh) as session:
+    with open_session(node_session(cfg)) as session:
         node = make_node(session, tb.now)
         serve_node(node, name, vid, start_on_stdin=a.start_on_stdin, start_timeout_s=cfg.start_timeout_s,
                    duration=duration, tb=tb, linger_s=linger_s, info=lambda: info(node))
@@ -214,6 +214,15 @@ def serve_node_process(cfg, a, make_node, *, linger_s: float, info=lambda node: 
                                   "epoch_ns": tb.epoch_ns, "wall_time_s": time.perf_counter() - t_wall0,
                                   "process": process_report.as_dict(), "report": report.as_dict()})
     return report
+
+
+def node_session(cfg):
+    """The Zenoh settings of a node process, checked: authenticated under the node's own name, and
+    the hub with its access list (:func:`rov_hil.runtime.zenoh_access.check_node_identity`)."""
+    from rov_hil.runtime.zenoh_access import check_node_identity  # noqa: PLC0415
+
+    check_node_identity(cfg.zenoh, cfg.node.name, cfg.label)
+    return cfg.zenoh
 
 
 def write_json(path: Path | None, obj: dict) -> None:
@@ -264,7 +273,7 @@ def cmd_run(a) -> int:
     tb = TimeBase()
     vid = cfg.node.vehicle_id
     t_wall0 = time.perf_counter()
-    with open_session(cfg.zenoh) as session:
+    with open_session(node_session(cfg)) as session:
         hw = load_backend("zenoh")(session, vid, sensor_max_age=cfg.sensor_max_age_s,
                            truth=cfg.estimator == "truth" or timeseries is not None or cfg.clock.trigger == "truth",
                            lockstep_period=dt if lockstep else None, now=None if lockstep else tb.now,
@@ -390,7 +399,7 @@ def cmd_firmware_sim(a) -> int:
     vid = cfg.node.vehicle_id
     rt_report = None
     t_wall0 = time.perf_counter()
-    with open_session(cfg.zenoh) as session, \
+    with open_session(node_session(cfg)) as session, \
             SimulatorLink(session, vid, lockstep=lockstep, now=None if lockstep else tb.now,
                           lockstep_timeout=cfg.clock.lockstep_timeout_s) as zenoh_link, \
             _device_link(cfg, zenoh_link, vehicle) as link:

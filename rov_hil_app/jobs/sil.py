@@ -310,6 +310,11 @@ class SilPaths:
         return self.out / "link_summary.json"
 
     @property
+    def credentials(self) -> Path:
+        """The run's throwaway Zenoh credentials (``rov_hil.runtime.zenoh_access``)."""
+        return self.out / "credentials"
+
+    @property
     def can_link(self) -> Path:
         return self.out / "sim-can0"
 
@@ -337,10 +342,30 @@ class SilLauncher:
         self.out = Path(self.out)
         self.paths = SilPaths(self.out)
 
+    def zenoh_tables(self, port: int) -> dict:
+        """``[zenoh]`` of each node of this run (control, firmware_sim, driver, link): the hub listens on
+        ``port`` with the run's access list, the others are its clients; each authenticates with its
+        own throwaway credentials from :attr:`SilPaths.credentials` (made by :meth:`start`).
+
+        The control node is the hub, as on the vehicle; the one-process vehicle's control node starts
+        only once the simulator's bus exists, so there the simulator is the hub.
+        """
+        from rov_hil.runtime.zenoh_session import loopback_endpoint  # noqa: PLC0415
+
+        creds = self.paths.credentials.resolve()
+        hub = "firmware_sim" if self.opts.bus and self.opts.one_process else "control"
+        ep = [loopback_endpoint(port)]
+        out = {}
+        for name in ("control", "firmware_sim", "driver", "link"):
+            t = ({"listen": ep, "connect": [], "access": str(creds / "access.json")} if name == hub
+                 else {"mode": "client", "connect": ep, "credentials": str(creds / f"{name}.toml")})
+            out[name] = {**t, "multicast_scouting": False}
+        return out
+
     def write_configs(self) -> None:
-        """The two node configs of this run (a free loopback port for the hub)."""
+        """The node configs of this run (a free loopback port for the hub)."""
         from rov_hil.config import load_vehicle  # noqa: PLC0415
-        from rov_hil.runtime.zenoh_session import free_loopback_port, loopback_endpoint  # noqa: PLC0415
+        from rov_hil.runtime.zenoh_session import free_loopback_port  # noqa: PLC0415
 
         o, p = self.opts, self.paths
         vehicle = o.vehicle if not Path(o.vehicle).suffix else str(Path(o.vehicle).resolve())
@@ -358,7 +383,8 @@ class SilLauncher:
             # end), the flight recorder below them (a log flush never delays a tick)
             process_rt = {"process_fifo_priority": min(99, o.fifo_priority + 5),
                           **({"recorder_fifo_priority": o.fifo_priority - 10} if o.fifo_priority > 10 else {})}
-        bus_tables, sim_bus = self._bus_tables(runtime, process_rt)
+        zenoh = self.zenoh_tables(port)
+        bus_tables, sim_bus = self._bus_tables(runtime, process_rt, zenoh["driver"])
         _write_toml(p.control_config, {
             "node": {**node, "name": "control"},
             "control": {"controller": o.controller, "adaptation_sign": o.adaptation_sign, "scenario": o.scenario,
@@ -370,13 +396,13 @@ class SilLauncher:
                          if o.resolved_trigger() else {}),
                       "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
                       "stop_when_gone": "" if o.realtime else "firmware_sim"},
-            "zenoh": {"listen": [loopback_endpoint(port)], "connect": [], "multicast_scouting": False},
+            "zenoh": zenoh["control"],
             "recorder": {"path": str(p.flight_log.resolve()), "flush_period_s": 0.5},
             "outputs": {"timeseries": str(p.timeseries.resolve()), "summary": str(p.control_summary.resolve())},
             "runtime": {**runtime, "process_cpus": control_cpus, **process_rt},
             **({"runtime.realtime": realtime} if realtime else {}),
             **bus_tables,
-            **self._link_table(runtime),
+            **self._link_table(runtime, zenoh["link"]),
         })
         sim_node = dict(node)
         if o.bus:  # the devices outlive the driver node, which outlives the control node (neutral last)
@@ -387,13 +413,13 @@ class SilLauncher:
                     "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout, **sim_bus},
             "clock": {"mode": mode, "spin_s": o.spin, "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
                       "stop_when_gone": "" if o.realtime else "control"},
-            "zenoh": {"connect": [loopback_endpoint(port)], "multicast_scouting": False},
+            "zenoh": zenoh["firmware_sim"],
             "outputs": {"trace": str(p.sim_trace.resolve()), "summary": str(p.sim_summary.resolve())},
             "runtime": {**runtime, "process_cpus": sim_cpus, **process_rt},
             **({"runtime.realtime": realtime} if realtime else {}),
         })
 
-    def _bus_tables(self, runtime: dict, process_rt: dict) -> tuple[dict, dict]:
+    def _bus_tables(self, runtime: dict, process_rt: dict, zenoh: dict) -> tuple[dict, dict]:
         """``[bus]`` and ``[driver]`` of the control node's file and the ``[sim]`` bus keys (``--bus``).
 
         The driver's bus file is the simulated bus's (``sim_slcan_pty`` / ``sim_mavlink_udp``) with
@@ -420,17 +446,17 @@ class SilLauncher:
         sim["faults"] = dict(o.faults)  # checked by the simulator's config loader
         _, driver_cpus = process_cpus(o.pin)  # beside the simulator: the control loop keeps its CPU to itself
         driver = {"name": "driver", "in_process": o.one_process, "command_timeout_s": o.driver_command_timeout,
-                  "runtime": {**runtime, "process_cpus": driver_cpus, **process_rt},
+                  "zenoh": zenoh, "runtime": {**runtime, "process_cpus": driver_cpus, **process_rt},
                   "outputs": {"summary": str(self.paths.driver_summary.resolve())}}
         return {"bus": bus, "driver": driver}, sim
 
-    def _link_table(self, runtime: dict) -> dict:
+    def _link_table(self, runtime: dict, zenoh: dict) -> dict:
         """``[link]`` of the control node's file with ``--gcs``: the operator-link node beside the simulator."""
         o = self.opts
         if not o.gcs:
             return {}
-        _, cpus = process_cpus(o.pin)  # [link.zenoh]: derived from the hub's listen endpoint (node_config)
-        return {"link": {"name": "link", "url": o.gcs,
+        _, cpus = process_cpus(o.pin)
+        return {"link": {"name": "link", "url": o.gcs, "zenoh": zenoh,
                          "runtime": {**runtime, "process_cpus": cpus},
                          "outputs": {"summary": str(self.paths.link_summary.resolve())}}}
 
@@ -447,6 +473,10 @@ class SilLauncher:
         for f in (self.paths.timeseries, self.paths.control_summary, self.paths.sim_summary, self.paths.sim_trace,
                   self.paths.driver_summary, self.paths.link_summary):
             f.unlink(missing_ok=True)  # never report a previous run's files
+        from rov_hil.runtime.zenoh_access import write_credentials  # noqa: PLC0415
+
+        # throwaway credentials of this run: fresh passwords, the loop test's access list (sim/* allowed)
+        write_credentials(self.paths.credentials, self.opts.vehicle_id, loop_test=True, force=True)
         self.write_configs()
         self.t_started = time.monotonic()
         extra = ["--start-on-stdin"] if self.opts.realtime else []

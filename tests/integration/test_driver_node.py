@@ -24,6 +24,7 @@ from rov_hil.runtime.liveliness import AliveToken
 from rov_hil.runtime.zenoh_session import ContractPublisher, ZenohSettings, free_loopback_port, open_session
 
 VID = "drvtest"
+HEADER_SIZE = 22  # version, type_id, seq, t_sample, t_publish (rov_hil.contract.messages)
 TIMEOUT = 0.1  # [s] the node's command timeout
 
 
@@ -209,3 +210,29 @@ def test_lockstep_the_bus_sync_becomes_sim_clock_after_the_tick_samples():
         assert np.all(devices.outputs(5 * period) == 0.0)
         rep = node.finish_report()
         assert rep.stop_reason == "control_gone" and rep.ticks == 4 and rep.neutral_events[-1][1] == "control_gone"
+
+
+def test_a_disarmed_command_is_neutral_whatever_its_thrust_fields_say(rig):
+    """``armed = 0`` ⇒ neutral, and an ``armed`` byte other than 0 or 1 is refused, never taken as armed.
+    (Measured before the hub checked who publishes: random right-size command bodies from a third
+    session made the simulated thrusters push up to 21 N on a disarmed vehicle.)"""
+    node, devices, hub, pub, got = rig
+    rng = np.random.default_rng(7)
+    end = time.monotonic() + 0.4
+    sent = 0
+    while time.monotonic() < end:
+        t = time.monotonic()
+        u = rng.uniform(-1.0, 1.0, 8)
+        pub.put(ThrusterCommand(t_sample=t, armed=0, normalized=u, force=40.0 * u), t_publish=t)
+        raw = bytearray(ThrusterCommand(seq=10_000 + sent, t_sample=t, t_publish=t, armed=1, normalized=u).encode())
+        raw[HEADER_SIZE] = int(rng.integers(2, 256))  # the armed byte: neither 0 nor 1
+        pub.put_raw(bytes(raw))
+        sent += 1
+        devices.step(t)
+        assert np.all(devices.outputs() == 0.0)
+        time.sleep(0.002)
+    time.sleep(0.05)
+    devices.step(time.monotonic())
+    assert np.all(devices.outputs() == 0.0)
+    r = node.finish_report()
+    assert r.commands_received >= sent // 2 and r.dropped_commands["command"]["malformed"] >= sent // 2

@@ -39,9 +39,10 @@ def box(**kw):
 
 
 class FakeSample:
-    def __init__(self, key, data):
+    def __init__(self, key, data, source_info=None):
         self.key_expr = key
         self.payload = FakeBytes(data)
+        self.source_info = source_info
 
 
 class FakeBytes:
@@ -166,6 +167,46 @@ def test_restarted_publisher_is_resynchronised():
     got = mb.take_inputs(0.03)
     assert [s.seq for s in got.imu] == [2, 3]
     assert got.dropped == {"out_of_order": 2}
+
+
+def test_sequence_numbers_are_scoped_to_the_publishing_session():
+    """The measured defect: one sample from another publisher with a seq far ahead made the mailbox drop
+    the genuine stream behind it as out of order (1436 commands) until its resync. Order is now
+    checked per source; a restarted publisher (a new session) is a new stream at once."""
+    mb = box(resync_after=3)
+    genuine, forged, restarted = ("zid-a", 1), ("zid-b", 1), ("zid-c", 1)
+    assert mb.offer("imu", imu(10, 0.010).encode(), genuine) is None
+    assert mb.offer("imu", imu(2**31 - 1 + 10, 1e6).encode(), forged) is None  # the jump: its own stream
+    assert mb.offer("imu", imu(2**31 - 1 + 10, 1e6).encode(), None) is None  # no source info: one more stream
+    for k in range(11, 2000):  # the genuine stream goes on: nothing dropped
+        assert mb.offer("imu", imu(k, k / 1000.0).encode(), genuine) is None
+    assert mb.offer("imu", imu(0, 0.0).encode(), restarted) is None  # a new session starts from 0 at once
+    assert mb.offer("imu", imu(1999, 1.999).encode(), genuine) == "duplicate"  # still checked per stream
+    assert mb.offer("imu", imu(1, 2.0).encode(), forged) == "out_of_order"
+    dropped = mb.dropped()["imu"]
+    assert not mb.resyncs and dropped.pop("overflow") > 0 and dropped == {"duplicate": 1, "out_of_order": 1}
+
+
+def test_the_sources_followed_per_key_are_bounded():
+    from rov_hil.runtime.mailbox import MAX_STREAMS
+
+    mb = box()
+    for i in range(3 * MAX_STREAMS):  # a flood of made-up sources
+        assert mb.offer("imu", imu(1000, 1.0).encode(), (f"zid-{i}", 0)) is None
+    assert len(mb._slots["imu"].streams) == MAX_STREAMS
+    # the oldest source was forgotten: its next sample starts a new stream instead of being judged
+    assert mb.offer("imu", imu(5, 0.5).encode(), ("zid-0", 0)) is None
+    assert mb.offer("imu", imu(5, 0.5).encode(), (f"zid-{3 * MAX_STREAMS - 1}", 0)) == "out_of_order"
+
+
+def test_the_zenoh_source_info_names_the_stream():
+    from types import SimpleNamespace
+
+    from rov_hil.runtime.mailbox import sample_source
+
+    info = SimpleNamespace(source_id=SimpleNamespace(zid="a1b2", eid=7), source_sn=3)
+    assert sample_source(FakeSample("k", b"", info)) == ("a1b2", 7)
+    assert sample_source(FakeSample("k", b"")) is None
 
 
 def test_callback_never_raises_and_keeps_its_own_bugs_for_the_loop():
