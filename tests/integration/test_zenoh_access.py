@@ -192,3 +192,22 @@ def test_a_node_process_joins_only_authenticated_under_its_own_name(hub, tmp_pat
         ZenohSettings.listener(port, credentials=str(files["control"]), access=str(files["access"]))
     with pytest.raises(ConfigError, match="client listens on nothing"):
         ZenohSettings.connector(port, access=str(files["access"]))
+
+
+def test_the_credentials_command_and_the_derived_client_settings(tmp_path, capsys):
+    from rov_hil.runtime.node_config import load_driver_config, load_link_config
+    from rov_hil_app.cli import main
+
+    d = tmp_path / "creds"
+    assert main(["credentials", "--out", str(d), "--vehicle-id", "rov7"]) == 0
+    assert "mode 0600" in capsys.readouterr().out
+    assert load_access(d / "access.json").vehicle_id == "rov7"
+    assert main(["credentials", "--out", str(d)]) == 2  # never replaced by accident
+    assert "--force" in capsys.readouterr().err
+    p = tmp_path / "vehicle.toml"
+    p.write_text(f'[zenoh]\nlisten = ["tcp/127.0.0.1:7555"]\naccess = "{d / "access.json"}"\n[control]\noperator = '
+                 '"default"\n[bus]\nconfig = "vehicle_socketcan"\n')
+    for cfg, name in ((load_driver_config(p), "driver"), (load_link_config(p), "link")):
+        assert cfg.zenoh.mode == "client" and cfg.zenoh.connect == ("tcp/127.0.0.1:7555",) and not cfg.zenoh.listens
+        assert cfg.zenoh.credentials == str(d / f"{name}.toml")
+        check_node_identity(cfg.zenoh, name, str(p))  # its own user, beside the hub's access file
