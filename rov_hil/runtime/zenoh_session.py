@@ -407,10 +407,10 @@ class ContractPublisher:
         return sent
 
     def put_raw(self, data: bytes) -> None:
-        """Publish bytes as they are (tests and fault injection of malformed payloads)."""
+        """Publish bytes as they are, from this publisher (tests and fault injection of malformed payloads)."""
         if self._pub is None:
             raise ZenohSessionError(f"{self.key}: publisher is closed")
-        self._pub.put(bytes(data))
+        self._pub.put(bytes(data), source_info=zenoh.SourceInfo(self._source, self._seq))
 
     @property
     def matched(self) -> bool:

@@ -71,8 +71,9 @@ class JunkLink:
         for raw in (b"junk", bytes([7]) + good[1:], bytes(nan), ArmJoints(t_sample=t).encode()):
             self.imu.put_raw(raw)  # malformed, version, non_finite, wrong_type
         self.imu.put(ImuSample(t_sample=t - 1.0), t_publish=t)  # in order, but 1 s old at the tick: stale
-        self.truth.put_raw(sent.encode())  # duplicate
-        self.truth.put_raw(type(sent)(**{**sent.__dict__, "seq": (sent.seq - 1) & 0xFFFFFFFF}).encode())  # out of order
+        genuine = self.link.outbox.publisher(SimTruth)  # order is checked per publisher: the same one's
+        genuine.put_raw(sent.encode())  # duplicate
+        genuine.put_raw(type(sent)(**{**sent.__dict__, "seq": (sent.seq - 1) & 0xFFFFFFFF}).encode())  # out of order
         self.truth.put_raw(b"\x01\x29")  # malformed
         self.cmd.put_raw(b"\x01\x0a\x00")  # malformed, on the simulator's command key
         return 0
