@@ -99,12 +99,15 @@ def test_sil_realtime_acceptance_60s(tmp_path):
 
 
 def test_vehicle_config_runs_alone_on_the_wall_clock_and_stays_disarmed(tmp_path):
-    """``rov-hil run`` with the packaged vehicle-style config (router file, real-time table and log path
-    replaced for the test): 1 s alone on the wall clock, no sensors, no operator — it ticks every
+    """``rov-hil run`` with the packaged vehicle-style config (router file, credentials, real-time table and
+    log path replaced for the test): 1 s alone on the wall clock, no sensors, no operator — it ticks every
     deadline, never arms, reports the estimate unhealthy and closes its flight log."""
     from rov_hil.config import config_root
 
+    from rov_hil.runtime.zenoh_access import write_credentials
+
     text = config_root().joinpath("runtime", "vehicle_rov1.toml").read_text()
+    access = write_credentials(tmp_path / "credentials", "rov1")["access"]  # as `rov-hil credentials` makes them
     lines = []
     for line in text.splitlines():
         if line.startswith("[runtime.realtime]"):
@@ -113,6 +116,8 @@ def test_vehicle_config_runs_alone_on_the_wall_clock_and_stays_disarmed(tmp_path
             line = 'listen = ["tcp/127.0.0.1:0"]'
         elif line.startswith("loopback_only"):
             line = "loopback_only = true"
+        elif line.startswith("access = "):
+            line = f'access = "{access}"'
         elif line.startswith("path = "):
             line = f'path = "{tmp_path / "flight.mcap"}"'
         elif line.startswith("duration_s"):
