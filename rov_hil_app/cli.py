@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "driver": "rov_hil_app.jobs.driver:add_parser",
     "link": "rov_hil_app.jobs.link:add_parser",
     "faults": "rov_hil_app.jobs.faults:add_parser",
+    "credentials": "rov_hil_app.jobs.credentials:add_parser",
 }
 
 
