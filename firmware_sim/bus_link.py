@@ -76,11 +76,12 @@ class _DevicesLink:
     commands = None
 
     def __init__(self, zenoh_link, devices, n: int = 8, *, lockstep: bool = False, lockstep_timeout: float = 5.0,
-                 faults: BusFaults = BusFaults()):
+                 faults: BusFaults = BusFaults(), schedule=None):
         self.zenoh = zenoh_link
         self.devices = devices
         self.n = n
         self.faults = faults
+        self.schedule = schedule  # the run's firmware_sim.faults.FaultSchedule: its device faults act here
         self.powered_off: list[tuple[float, int]] = []  # (t, index) as applied
         self.fuzz_injected = 0
         self._power_off = sorted(faults.power_off)
@@ -100,6 +101,9 @@ class _DevicesLink:
 
     def _fuzz(self, t: float, samples) -> None:
         """Inject fuzz frames (CAN only)."""
+
+    def _device_faults(self, t: float) -> None:
+        """Apply the schedule's device faults at ``t`` (CAN only)."""
 
     def ready(self) -> bool:  # pragma: no cover - overridden
         """Whether the driver has the bus open (the devices can reach it)."""
@@ -122,6 +126,8 @@ class _DevicesLink:
             _, index = self._power_off.pop(0)
             self._power(index)
             self.powered_off.append((t, index))
+        if self.schedule is not None and self.schedule.on("can"):
+            self._device_faults(t)
         for leak in inputs.leak:  # on Zenoh, before the truth that closes the tick
             self.zenoh.publish(leak)
         samples = [*inputs.arm, *inputs.depth, *inputs.imu]  # the IMU last, as the Zenoh link orders them
@@ -256,6 +262,10 @@ class CanDevicesLink(_DevicesLink):
 
     def _power(self, index: int) -> None:
         self.devices.escs[index].powered = False
+
+    def _device_faults(self, t: float) -> None:
+        for index, silent in self.schedule.silent_escs(t).items():
+            self.devices.escs[index].silent = silent
 
     def _fuzz(self, t: float, samples) -> None:
         f = self.faults

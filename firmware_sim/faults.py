@@ -30,7 +30,7 @@ class FaultKind:
     """One kind of fault: where it acts, its target, its magnitude and the safe reaction to it."""
 
     name: str
-    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport", "vehicle" (the hull's leak probes)
+    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport", "vehicle" (leak probes), "can" (devices)
     effect: str  # what the simulator does
     magnitude: float  # the default magnitude
     unit: str
@@ -53,15 +53,24 @@ _SENSOR_SIZES = {  # magnitude of bias / glitch / noise per sensor, and its unit
     "depth": ({"bias": 0.10, "glitch": 1.0, "noise": 0.05}, "m", 0, 0),
 }
 _SENSOR_REACTIONS = {
-    "dropout": "the estimate coasts on the prediction (degraded) while the sensor is stale, goes bad past its "
-               "bad timeout (thrust to neutral); the sensor's samples are taken again when it returns",
-    "freeze": "an IMU that repeats its sample bit for bit is recognised (a noisy sensor never does) and goes "
-              "stale: as a dropout; frozen arm or depth values look like a vehicle at rest: the innovation gate "
-              "rejects what disagrees with the IMU, the estimate stays within its bounds",
-    "bias": "not observable as a fault: the estimate follows the biased sensor as far as the others allow; "
-            "the vehicle holds station within the bias",
+    "dropout": "the sensor goes stale: the estimate coasts on the prediction (degraded), and goes bad past the "
+               "sensor's bad timeout (thrust neutral; a depth sensor is not required by default); thrust blends "
+               "back in when the sensor returns",
+    "freeze": "frozen values look like a vehicle at rest: the innovation gate rejects what disagrees with the "
+              "IMU, the filter re-initialises its pose after persistent rejection (thrust blends over the jump)",
+    "bias": "not observable as a fault: the estimate follows the biased sensor as far as the gate lets it, "
+            "re-initialising after persistent rejection; the vehicle holds station within the bias",
     "glitch": "the innovation gate rejects the sample; no thrust step",
-    "noise": "the filter weights the noisy sensor by its model; the estimate stays within its bounds",
+    "noise": "the gate rejects the worst samples; the estimate and the thrust stay within their bounds",
+}
+_IMU_REACTIONS = {  # the IMU drives the prediction: it is never gated
+    "freeze": "an IMU that repeats its sample bit for bit is a hung device (a noisy sensor never repeats): "
+              "its samples are refused (counted as frozen), so it goes stale as in a dropout",
+    "bias": "the bias enters the prediction; the arm's updates correct the pose (gate rejections, "
+            "re-initialisations); the vehicle holds station",
+    "glitch": "one prediction step off; the arm's next updates correct it; no thrust step",
+    "noise": "the noise enters the prediction and the body rates the controller sees; the thrust stays "
+             "within its bounds at this magnitude (0.05 rad/s gave rises of 13 N a tick)",
 }
 
 
@@ -74,8 +83,9 @@ def _build_kinds() -> dict[str, FaultKind]:
                                    "not reported by an ESC: the adaptive term takes up the missing thrust",
                                    targets=8),
         "thruster_reversed": FaultKind("thruster_reversed", "thrusters", "thrust × −1 (propeller mounted backwards)",
-                                       -1.0, "-", "not reported by an ESC: the controller fights a reversed thruster; "
-                                       "the vehicle must stay bounded", targets=8),
+                                       -1.0, "-", "NOT HANDLED: not reported by an ESC, not detected; the loop with a "
+                                       "reversed thruster is unstable and the vehicle runs away (a thruster test "
+                                       "before the dive is the defence)", targets=8),
         "thruster_stuck": FaultKind("thruster_stuck", "thrusters", "the command of the onset is held", 0.0, "-",
                                     "not reported by an ESC: the other thrusters compensate", targets=8),
     }
@@ -83,7 +93,8 @@ def _build_kinds() -> dict[str, FaultKind]:
         for effect, (what, mag, u) in _SENSOR_EFFECTS.items():
             name = f"{sensor}_{effect}"
             kinds[name] = FaultKind(name, sensor, what, sizes.get(effect, mag) if mag is None else mag,
-                                    unit if u is None else u, _SENSOR_REACTIONS[effect],
+                                    unit if u is None else u,
+                                    (_IMU_REACTIONS if sensor == "imu" else {}).get(effect, _SENSOR_REACTIONS[effect]),
                                     targets=targets if effect in ("bias", "glitch") else 0,
                                     default_target=default_target, single_sample=effect == "glitch")
     kinds["zenoh_loss"] = FaultKind("zenoh_loss", "transport", "each sensor sample lost with this probability", 0.3,
@@ -92,6 +103,9 @@ def _build_kinds() -> dict[str, FaultKind]:
     kinds["zenoh_delay"] = FaultKind("zenoh_delay", "transport", "sensor samples delayed by this much", 0.05, "s",
                                      "late samples are fused at their sample time within the fusion delay, "
                                      "older ones are dropped as stale; the estimate coasts")
+    kinds["esc_silent"] = FaultKind("esc_silent", "can", "a DroneCAN ESC sends nothing (it still drives)", 0.0, "-",
+                                    "the driver node reports the ESC failed after its status timeout; the "
+                                    "allocator drops that thruster and commands it zero", targets=8)
     kinds["leak"] = FaultKind("leak", "vehicle", "a probe of the leak detector reports water", 1.0, "-",
                               "FS_LEAK: warn, or (default) SURFACE, armed, ascending; latched, arming refused "
                               "while it holds", targets=8)
@@ -194,6 +208,16 @@ def parse_fault(text: str) -> Fault:
                  None if m.group("target") is None else int(m.group("target")))
 
 
+def check_faults_for(faults, bus: str | None):
+    """``faults``, if the run can inject them: device faults need the simulated bus they live on."""
+    faults = tuple(f if isinstance(f, Fault) else faults_from_tables([f], "fault")[0] for f in faults)
+    for f in faults:
+        if f.spec.acts_on == "can" and bus != "can":
+            raise ConfigError(f"fault {f.label()}: a DroneCAN device's fault needs the simulated CAN bus "
+                              "(rov-hil sil --bus can)")
+    return faults
+
+
 def faults_from_tables(entries, label: str) -> tuple[Fault, ...]:
     """The ``[[sim.fault]]`` tables of a config, checked (unknown keys refused)."""
     from rov_hil.config import Section  # noqa: PLC0415
@@ -288,6 +312,13 @@ class FaultSchedule:
             if f.kind == "thruster_dead" and f.active(t):
                 mask |= 1 << f.index
         return mask
+
+    def silent_escs(self, t: float) -> dict[int, bool]:
+        """ESCs a fault concerns, and whether each is silent at ``t`` (the simulated CAN bus asks)."""
+        out: dict[int, bool] = {}
+        for f in self._by_layer.get("can", ()):
+            out[f.index] = out.get(f.index, False) or f.active(t)
+        return out
 
     def wet_probes(self, t: float) -> dict[int, bool]:
         """Leak probes a fault concerns, and whether each is wet at ``t``."""

@@ -199,7 +199,7 @@ NODE_PUBLISHES: dict[str, tuple[type[Payload], ...]] = {
 #: (``sim/*``) is published by the simulator or, on a simulated bus, by the driver node.
 LOOP_TEST_PUBLISHES: dict[str, tuple[type[Payload], ...]] = {
     "driver": (SimClock,),
-    "firmware_sim": (ArmJoints, ImuSample, DepthSample, ThrusterStatus, SimTruth, SimClock),
+    "firmware_sim": (ArmJoints, ImuSample, DepthSample, LeakStatus, ThrusterStatus, SimTruth, SimClock),
 }
 #: Node name → the queryables it declares (the control node's parameter table) and the keys it queries.
 NODE_QUERYABLES: dict[str, tuple[Callable[[str], str], ...]] = {"control": (control_parameters,)}

@@ -43,7 +43,7 @@ class CampaignSettings:
     def fault(self, kind: str) -> Fault:
         """The campaign's fault of ``kind``."""
         k = KINDS[kind]
-        if k.acts_on == "thrusters":
+        if k.acts_on in ("thrusters", "can"):
             return Fault(kind, self.onset_s, target=self.thruster)
         return Fault(kind, self.onset_s, math.inf if k.single_sample else self.fault_duration_s)
 
@@ -53,6 +53,9 @@ class CampaignSettings:
 #: are outside it: the leak failsafe is tested in the closed loop with a ground station's inputs
 #: (``tests/integration/test_leak_failsafe.py``).
 CAMPAIGN_KINDS = tuple(sorted(k for k, v in KINDS.items() if v.acts_on != "vehicle"))
+
+#: Kinds the stack does not handle (docs/faults.md): their rows fail, and that is what they show.
+UNHANDLED = ("thruster_reversed",)
 
 COLUMNS = ("fault", "detected_after_s", "reaction", "peak_deviation_m", "final_error_m", "peak_yaw_error_deg",
            "largest_rise_n", "spikes", "armed_at_end", "data_lost", "passed")
@@ -93,6 +96,12 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     ref_est = (reference or {}).get("estimator", {})
     rejected = sum(v.get("rejected", 0) for v in est.values()) - sum(v.get("rejected", 0) for v in ref_est.values())
     reactions = []
+    stale = 0
+    for r in health:
+        if r["_log_time"] * 1e-9 >= onset:
+            stale |= int(r["sensor_flags"])
+    if stale:
+        reactions.append("stale: " + ", ".join(n for i, n in enumerate(("arm", "imu", "depth")) if stale >> i & 1))
     c, rc = summary["counters"], (reference or {}).get("counters", {})
     if masks:
         reactions.append(f"thruster status {masks[0][1]:08b}, reallocated ×{c['reallocations'] - rc.get('reallocations', 0)}")
@@ -145,8 +154,9 @@ def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progres
     t0 = time.monotonic()
     for i, fault in enumerate(todo):
         name = "reference" if fault is None else fault.kind
+        on_can = fault is not None and fault.spec.acts_on == "can"  # a device's fault: the devices on their bus
         opts = SilOptions(scenario="station-keeping", duration=settings.duration_s, seed=settings.seed,
-                          faults=() if fault is None else (fault,))
+                          faults=() if fault is None else (fault,), bus="can" if on_can else None)
         run_dir = out / name
         summary = run_sil(opts, run_dir)
         write_summary(summary, run_dir, plots=False)

@@ -392,9 +392,9 @@ def cmd_firmware_sim(a) -> int:
     if cfg.runtime.gil_switch_interval_s > 0:
         sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
     n_ticks = _ticks(duration, rate)
-    from firmware_sim.faults import faults_from_tables  # noqa: PLC0415
+    from firmware_sim.faults import check_faults_for, faults_from_tables  # noqa: PLC0415
 
-    faults = faults_from_tables(list(cfg.fault), cfg.label)
+    faults = check_faults_for(faults_from_tables(list(cfg.fault), cfg.label), cfg.bus)
     sim = load_backend("inprocess")(vehicle, conditions=cfg.conditions, seed=cfg.seed, eta0=np.zeros(6),
                                     disturbance=cfg.disturbance, sensors="default" if cfg.sensors else None,
                                     faults=faults)
@@ -406,7 +406,7 @@ def cmd_firmware_sim(a) -> int:
     with open_session(node_session(cfg)) as session, \
             SimulatorLink(session, vid, lockstep=lockstep, now=None if lockstep else tb.now,
                           lockstep_timeout=cfg.clock.lockstep_timeout_s) as zenoh_link, \
-            _device_link(cfg, zenoh_link, vehicle) as link:
+            _device_link(cfg, zenoh_link, vehicle, sim.faults) as link:
         node = node_cls(sim, link, vehicle_id=vid, period=dt, esc_timeout=cfg.esc_timeout_s, name=cfg.node.name,
                         session=session, stop_when_gone=cfg.clock.stop_when_gone,
                         max_catchup=cfg.max_catchup_periods,
@@ -453,14 +453,14 @@ def cmd_firmware_sim(a) -> int:
     return 0
 
 
-def _device_link(cfg, zenoh_link, vehicle):
+def _device_link(cfg, zenoh_link, vehicle, schedule=None):
     """The simulator's link: its Zenoh link, or the device firmware on the simulated bus (``[sim] bus``)."""
     if not cfg.bus:
         return contextlib.nullcontext(zenoh_link)
     from firmware_sim.bus_link import BusFaults  # noqa: PLC0415
 
     kw = {"lockstep": cfg.clock.lockstep, "lockstep_timeout": cfg.clock.lockstep_timeout_s,
-          "faults": BusFaults(**cfg.faults)}
+          "faults": BusFaults(**cfg.faults), "schedule": schedule}
     if cfg.bus == "can":
         from firmware_sim.bus.can_vehicle import SimulatedCanVehicle  # noqa: PLC0415
         from firmware_sim.bus_link import CanDevicesLink  # noqa: PLC0415

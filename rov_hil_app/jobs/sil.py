@@ -790,6 +790,9 @@ def cmd_sil(a) -> int:
                           "bus inside the tick, so a sample cannot release it (use --trigger none)")
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
+    from firmware_sim.faults import check_faults_for  # noqa: PLC0415
+
+    check_faults_for(o.faults, o.bus)
     try:
         with _TerminateAsInterrupt():
             summary = run_sil(o, a.out)

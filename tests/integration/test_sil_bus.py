@@ -139,7 +139,7 @@ def test_failed_esc_is_detected_and_the_vehicle_keeps_station_on_seven(tmp_path)
 
 def _fuzz_run(out, duration: float, frames: int, per_tick: int, seed: int):
     faults = {"fuzz_frames": frames, "fuzz_per_tick": per_tick, "fuzz_seed": seed, "fuzz_start_s": 1.0}
-    return run(circle(duration, "can", faults=faults), out)
+    return run(circle(duration, "can", bus_faults=faults), out)
 
 
 def _check_fuzzed_run(fuzzed, clean_ts, frames: int):

@@ -136,7 +136,9 @@ def _until(mp, text, timeout=40.0):
 
 
 @needs_mavproxy
-@pytest.mark.parametrize("bus", BUSES)
+# CAN in the slow set: the CAN vehicle processes fly from MAVProxy in the 60 s test below, and
+# are armed, driven and killed on the bus by the tests of test_vehicle_intruder.py and above
+@pytest.mark.parametrize("bus", [pytest.param("can", marks=pytest.mark.slow), "mavlink"])
 def test_mavproxy_flies_the_vehicle_processes(sil_run, tmp_path, bus):
     """arm, MANUAL, rc 5 1700 → forward > 0.3 m; POSHOLD holds within 5 cm; disarm → zero thrust.
 

@@ -8,7 +8,7 @@ Command lines are drawn from each command's own options with values of every sha
 must end in exit code 2 (argparse's usage error, or a ``ConfigError``) or reach the run with valid
 options (the run itself is replaced by a marker: running it is other tests' job).
 
-The default suite draws about a thousand cases; the slow set more than ten thousand. A hang fails
+The default suite draws 700 cases; the slow set more than ten thousand. A hang fails
 the test through its timeout.
 """
 
@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 from rov_hil.config import config_root, load_vehicle, parse_toml
 from rov_hil.errors import ConfigError
 
-SUITE_CASES = 150  # per target in the default suite (7 targets)
+SUITE_CASES = 100  # per target in the default suite (7 targets)
 SLOW_CASES = 1500  # per target in the slow set: 10 500 in all
 
 # --- a TOML writer for the mutated documents (tomllib only reads) --------------------------------

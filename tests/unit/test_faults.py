@@ -13,7 +13,7 @@ from rov_hil.errors import ConfigError
 def test_there_are_at_least_twenty_kinds_each_with_its_reaction():
     assert len(KINDS) >= 20
     for k in KINDS.values():
-        assert k.reaction and k.effect and k.acts_on in ("thrusters", "arm", "imu", "depth", "transport", "vehicle")
+        assert k.reaction and k.effect and k.acts_on in ("thrusters", "arm", "imu", "depth", "transport", "vehicle", "can")
 
 
 @pytest.mark.parametrize("text,fault", [
@@ -137,3 +137,14 @@ def test_a_leak_fault_wets_the_detector_of_the_simulated_vehicle(vehicle):
         wet += [(p.t_sample, p.wet_mask) for p in sim.read(t + 0.005, 0.005).leak]
     assert wet and all(m == (0b100 if ts >= 0.5 else 0) for ts, m in wet)
     assert any(ts >= 0.5 for ts, _ in wet) and any(ts < 0.5 for ts, _ in wet)
+
+
+def test_a_device_fault_needs_its_bus():
+    from firmware_sim.faults import check_faults_for
+
+    f = parse_fault("esc_silent:2@3")
+    assert check_faults_for((f,), "can") == (f,)
+    for bus in (None, "", "mavlink"):
+        with pytest.raises(ConfigError, match="needs the simulated CAN bus"):
+            check_faults_for((f,), bus)
+    assert check_faults_for(({"kind": "imu_bias", "onset_s": 1.0},), None) == (Fault("imu_bias", 1.0),)
