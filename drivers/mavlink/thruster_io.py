@@ -42,6 +42,7 @@ from __future__ import annotations
 import math
 import socket
 import struct
+import time
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -57,6 +58,7 @@ from rov_hil.runtime.lifecycle import ACTIVE, INACTIVE, Lifecycle
 N_THRUSTERS = ThrusterStatus.FIELDS[1][2]  # 8
 UINT16_MAX = 65535
 MODES = ("actuator_control", "rc_override")
+_HELLO_S = 0.1  # [s] heartbeat period on wall time until the board has been heard (see _heartbeat)
 
 _BAD_DATA_REASONS = (
     ("invalid MAVLink CRC", "crc"),
@@ -350,6 +352,7 @@ class MavlinkThrusterIO(Lifecycle):
         self._syncs = 0  # SYSTEM_TIME messages taken
         self._t_seen = 0.0
         self._t_heartbeat = -math.inf
+        self._t_hello = -math.inf  # [s] monotonic time of the last heartbeat sent before the board was heard
         self._t_status = -math.inf
         self._last_mask = -1
         self._pending: list[Payload] = []
@@ -505,9 +508,15 @@ class MavlinkThrusterIO(Lifecycle):
         self.last_command = np.asarray(values, dtype=float).copy()
 
     def _heartbeat(self, t: float) -> None:
-        if t - self._t_heartbeat < self.config.heartbeat_period_s - 1e-9:
+        due = t - self._t_heartbeat >= self.config.heartbeat_period_s - 1e-9
+        # until the board has been heard, also every _HELLO_S of wall time: the first heartbeat can
+        # be lost when the board was not listening yet, and on simulated time (lockstep) t does not
+        # move until the board speaks, so the t-based period alone would never send another
+        hello = self.packets_rx == 0 and time.monotonic() - self._t_hello >= _HELLO_S
+        if not (due or hello):
             return
         self._t_heartbeat = t
+        self._t_hello = time.monotonic()
         state = mavlink.MAV_STATE_ACTIVE if self.state == ACTIVE else mavlink.MAV_STATE_STANDBY
         self._tx.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, state)
 
