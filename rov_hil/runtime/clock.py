@@ -148,7 +148,9 @@ class WallClock:
             self._sleep_until(deadline)
             now = self._now_ns()
         j = max(target, (now - self._t0) // self.period_ns)
-        skipped = j - target
+        # deadlines before the first tick are not skipped ones: the run starts at its first tick
+        # (a late start on a busy host must not count them against ticks + skipped = deadlines)
+        skipped = j - target if self._ran else 0
         if self._ran:
             self.overruns += skipped + (1 if spilled else 0)
             self.skipped += skipped

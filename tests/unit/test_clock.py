@@ -87,6 +87,24 @@ def test_long_overrun_skips_deadlines_without_a_catch_up_burst():
     assert s.miss_ratio == pytest.approx(3 / 5)
 
 
+def test_a_late_first_tick_starts_the_run_it_skips_nothing():
+    """A busy host may run the first tick deadlines after the clock started: the run starts there,
+    so ticks + skipped = deadlines holds from the first tick on."""
+    ft = FakeTime()
+    clk = fake_clock(ft)
+    clk.start()
+    ft.work(19.3 * T_NS)  # the loop thread gets its CPU 19 deadlines late
+    a = clk.wait()
+    assert a.index >= 19 and a.skipped == 0 and a.overruns == 0
+    ft.work(2.5 * T_NS)
+    b = clk.wait()
+    stats = LoopStats(T_NS / 1e9)
+    for k in (a, b):
+        stats.record(k, 0.0)
+    s = stats.summary()
+    assert s.ticks + s.skipped == s.deadlines == b.index - a.index + 1 and s.skipped == b.skipped == 1
+
+
 def test_stall_while_sleeping_skips_deadlines():
     ft = FakeTime()
     clk = fake_clock(ft)
