@@ -208,9 +208,14 @@ def parse_fault(text: str) -> Fault:
                  None if m.group("target") is None else int(m.group("target")))
 
 
+def as_faults(faults) -> tuple[Fault, ...]:
+    """Faults given as :class:`Fault` objects or their ``[[sim.fault]]`` tables, as objects."""
+    return tuple(f if isinstance(f, Fault) else faults_from_tables([f], "fault")[0] for f in faults)
+
+
 def check_faults_for(faults, bus: str | None):
     """``faults``, if the run can inject them: device faults need the simulated bus they live on."""
-    faults = tuple(f if isinstance(f, Fault) else faults_from_tables([f], "fault")[0] for f in faults)
+    faults = as_faults(faults)
     for f in faults:
         if f.spec.acts_on == "can" and bus != "can":
             raise ConfigError(f"fault {f.label()}: a DroneCAN device's fault needs the simulated CAN bus "

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_sim.faults import Fault, FaultSchedule, faults_from_tables
+from firmware_sim.faults import FaultSchedule, as_faults
 from firmware_sim.plant import TruthPlant
 from firmware_sim.sensors import LeakDetectorSim
 from firmware_sim.thrusters import ThrusterBank
@@ -152,8 +152,7 @@ def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper",
     ``faults`` are :class:`firmware_sim.faults.Fault` objects (or their ``[[sim.fault]]`` tables), one
     schedule seeded by ``seed`` for the thrusters, the sensors and the sample transport.
     """
-    schedule = FaultSchedule(tuple(f if isinstance(f, Fault) else faults_from_tables([f], "fault")[0] for f in faults),
-                             seed=seed)
+    schedule = FaultSchedule(as_faults(faults), seed=seed)
     cond = conditions if isinstance(conditions, SimConditions) else SimConditions.load(conditions)
     if not disturbance:
         cond = cond.without_disturbance()

@@ -91,8 +91,9 @@ class ControlCore:
         self._any_healthy = True  # the newest thruster status reports at least one healthy thruster
         self._held_neutral = False  # the last tick was armed with the thrusters held neutral by the core
         self._ramp_t0: float | None = None  # thrust blends from _ramp_from to the controller's from this time
-        self._ramp_from = np.zeros(self._n)
-        self._last_u = np.zeros(self._n)  # [N] the force commanded last tick
+        self._zeros = np.zeros(self._n)  # never written: the neutral force, without an allocation per tick
+        self._ramp_from = self._zeros
+        self._last_u = self._zeros  # [N] the force commanded last tick
         self._resets = 0  # the estimator's re-initialisations seen so far
         self.last = None  # the last tick's details for recorders: dict
 
@@ -206,7 +207,7 @@ class ControlCore:
         jumped, self._resets = resets != self._resets, resets
         if active and (self._held_neutral or jumped) and self.vehicle.resume_ramp_s > 0:
             self._ramp_t0 = t
-            self._ramp_from = np.zeros(self._n) if self._held_neutral else self._last_u
+            self._ramp_from = self._zeros if self._held_neutral else self._last_u
         self._held_neutral = self.armed and not active
         if active and self._ramp_t0 is not None:
             k = (t - self._ramp_t0) / self.vehicle.resume_ramp_s
@@ -214,7 +215,7 @@ class ControlCore:
                 self._ramp_t0 = None
             else:
                 u = self._ramp_from + max(k, 0.0) * (u - self._ramp_from)
-        self._last_u = u if active else np.zeros(self._n)
+        self._last_u = u if active else self._zeros
         return u
 
     def _decide(self, t: float, est: EstimateState, inputs: Inputs):

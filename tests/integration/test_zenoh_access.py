@@ -12,6 +12,8 @@ import time
 import numpy as np
 import pytest
 
+from polling import wait_until
+
 from rov_hil.contract import keys
 from rov_hil.contract.messages import PAYLOAD_TYPES, OperatorRequest, ThrusterCommand
 from rov_hil.errors import ConfigError
@@ -33,15 +35,6 @@ from rov_hil.runtime.zenoh_session import (
 )
 
 V = "rov1"
-
-
-def wait_until(pred, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not pred():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 @pytest.fixture

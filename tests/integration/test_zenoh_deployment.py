@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from polling import wait_until
 import zenoh
 
 from rov_hil.runtime.zenoh_access import write_credentials
@@ -48,15 +50,6 @@ def load(name: str, overrides: dict) -> zenoh.Config:
     for key, value in overrides.items():
         cfg.insert_json5(key, json.dumps(value))
     return cfg
-
-
-def wait_until(pred, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not pred():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def test_router_acl_and_mtls_between_vehicle_and_topside(tmp_path):

@@ -17,6 +17,8 @@ import time
 import numpy as np
 import pytest
 
+import polling
+
 from rov_hil.contract import keys
 from rov_hil.contract.messages import ArmJoints, ImuSample, SimTruth, ThrusterCommand
 from rov_hil.runtime.liveliness import AliveToken, LivelinessWatcher
@@ -50,12 +52,7 @@ def stop(child):
 
 
 def wait_until(pred, timeout=3.0):
-    deadline = time.monotonic() + timeout
-    while not pred():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
-    return True
+    return polling.wait_until(pred, timeout, poll=0.005)
 
 
 def cmd(t, force0=0.0, armed=1):
