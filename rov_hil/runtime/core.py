@@ -91,6 +91,7 @@ class ControlCore:
         self._any_healthy = True  # the newest thruster status reports at least one healthy thruster
         self._held_neutral = False  # the last tick was armed with the thrusters held neutral by the core
         self._ramp_t0: float | None = None  # thrust blends from _ramp_from to the controller's from this time
+        self._ramp_s = vehicle.resume_ramp_s  # [s] over this long
         self._zeros = np.zeros(self._n)  # never written: the neutral force, without an allocation per tick
         self._ramp_from = self._zeros
         self._last_u = self._zeros  # [N] the force commanded last tick
@@ -178,7 +179,7 @@ class ControlCore:
                 self.counters.controller_faults += 1
                 events.append(f"controller fault ({exc}): thrusters neutral")
                 u = np.zeros(n)
-        u = self._ramp(t, u, active)
+        u = self._ramp(t, u, active, decision is not None and decision.mode_changed)
         normalized = self.thrust_map.force_to_normalized(u) if active else np.zeros(n)
         self._seq += 1
         cmd = ThrusterCommand(seq=self._seq, t_sample=t, t_publish=t, armed=int(active), normalized=normalized, force=u)
@@ -193,30 +194,40 @@ class ControlCore:
                           decision=decision, request_results=() if decision is None else decision.request_results,
                           saturated=self._saturated and active)
 
-    def _ramp(self, t: float, u: np.ndarray, active: bool) -> np.ndarray:
-        """Blend the thrust in over ``resume_ramp_s`` where the controller's would jump.
+    def _ramp(self, t: float, u: np.ndarray, active: bool, mode_changed: bool = False) -> np.ndarray:
+        """Blend the thrust in where the controller's would jump.
 
-        Two events make it jump: the core held the thrusters neutral while armed (a bad estimate:
+        Three events make it jump: the core held the thrusters neutral while armed (a bad estimate:
         the vehicle drifted, and the first good tick would command the whole correction at once),
-        and the estimator re-initialised its pose (the estimate jumped to where a persistently
-        rejected sensor says the vehicle is). From the event on, the command goes linearly from the
-        force before it (zero after a neutral stretch) to the controller's, so no thruster gets a
-        step the ESCs and the frame would feel.
+        the estimator re-initialised its pose (the estimate jumped to where a persistently rejected
+        sensor says the vehicle is), and the mode machine changed the mode or armed (a new reference
+        and a reset controller: a failsafe's SURFACE, a pilot's MANUAL). From the event on, the
+        command goes linearly from the force before it (zero after a neutral stretch or when
+        arming) to the controller's, over ``resume_ramp_s`` for the first two and the mode
+        machine's ``blend_time_s`` for a mode change, so no thruster gets a step the ESCs and the
+        frame would feel. Disarming is never blended: disarmed is zero thrust at once.
         """
         resets = int(getattr(self.estimator, "reacquisitions", 0))
         jumped, self._resets = resets != self._resets, resets
-        if active and (self._held_neutral or jumped) and self.vehicle.resume_ramp_s > 0:
-            self._ramp_t0 = t
-            self._ramp_from = self._zeros if self._held_neutral else self._last_u
+        if active:
+            if (self._held_neutral or jumped) and self.vehicle.resume_ramp_s > 0:
+                self._start_ramp(t, self.vehicle.resume_ramp_s)
+            if mode_changed and self.modes.settings.blend_time_s > 0:
+                self._start_ramp(t, self.modes.settings.blend_time_s)
         self._held_neutral = self.armed and not active
         if active and self._ramp_t0 is not None:
-            k = (t - self._ramp_t0) / self.vehicle.resume_ramp_s
+            k = (t - self._ramp_t0) / self._ramp_s
             if k >= 1.0:
                 self._ramp_t0 = None
             else:
                 u = self._ramp_from + max(k, 0.0) * (u - self._ramp_from)
         self._last_u = u if active else self._zeros
         return u
+
+    def _start_ramp(self, t: float, length_s: float) -> None:
+        """Blend from the force commanded last tick (zero after a neutral stretch) over ``length_s``."""
+        self._ramp_t0, self._ramp_s = t, length_s
+        self._ramp_from = self._zeros if self._held_neutral else self._last_u
 
     def _decide(self, t: float, est: EstimateState, inputs: Inputs):
         """Run the mode machine; returns the decision and the reference to track (or None)."""

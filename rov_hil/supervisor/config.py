@@ -96,7 +96,7 @@ class ModeSettings:
     capture_on_release: bool = True  # stick back to centre → setpoint captured at the estimate
     stick_override: bool = True  # stick input in AUTO/GUIDED hands over to POSHOLD
     stick_override_threshold: float = 0.3  # [-] |stick| (after deadband) that counts as override
-    blend_time_s: float = 0.5  # [s] advisory output blend after a mode change / arming
+    blend_time_s: float = 0.5  # [s] the thrust blends over this after a mode change or arming
     require_centred_sticks: bool = True  # refuse arming with a stick off centre
     arming_modes: frozenset = frozenset({Mode.MANUAL, Mode.STABILIZE, Mode.ALT_HOLD, Mode.POSHOLD,
                                          Mode.GUIDED, Mode.AUTO})

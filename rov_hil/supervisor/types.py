@@ -171,8 +171,9 @@ class ModeDecision:
     mode_changed : bool
         The mode changed or the vehicle armed this tick: re-initialise controller state bumplessly.
     blend : float
-        [-] 0..1 advisory cross-fade weight of the new output after ``mode_changed`` (reaches 1
-        after ``blend_time_s``); τ = blend·τ_new + (1 − blend)·τ_at_change.
+        [-] 0..1 cross-fade weight of the new output after ``mode_changed`` (reaches 1 after
+        ``blend_time_s``); u = blend·u_new + (1 − blend)·u_at_change, as the control core
+        applies it to the thrust.
     failsafe_bits : int
         Active :class:`Failsafe` bits (``ControlStatus.failsafe``).
     events : tuple of str

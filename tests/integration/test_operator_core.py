@@ -118,3 +118,38 @@ def test_gcs_silence_triggers_the_failsafe_action(vehicle):
             assert out.status.mode == int(Mode.POSHOLD)  # the default FS_GCS action
     assert fired_at is not None
     assert fired_at - t_last <= 5.0 + r.dt + 1e-9
+
+
+def _forces_through_a_mode_change(vehicle, blend_time_s=None):
+    """Half forward stick in MANUAL for 1 s, then POSHOLD: each tick's commanded forces [N] from the
+    arming on, and the index of the tick of the change."""
+    import dataclasses
+
+    r = Rig(vehicle, seed=5)
+    if blend_time_s is not None:
+        r.core.modes.settings = dataclasses.replace(r.core.modes.settings, blend_time_s=blend_time_s)
+    r.tick([mode(Mode.MANUAL)], sticks=[0, 0, 0, 0])
+    forces = [r.tick([ARM], sticks=[0, 0, 0, 0]).command.force.copy()]
+    for _ in range(200):
+        forces.append(r.tick(sticks=[0.5, 0, 0, 0]).command.force.copy())
+    change = len(forces)
+    forces.append(r.tick([mode(Mode.POSHOLD)], sticks=[0, 0, 0, 0]).command.force.copy())
+    for _ in range(200):
+        forces.append(r.tick(sticks=[0, 0, 0, 0]).command.force.copy())
+    return np.array(forces), change
+
+
+def test_a_mode_change_blends_the_thrust_instead_of_stepping_it(vehicle):
+    """From MANUAL's open-loop push to POSHOLD's brake the force would jump in one tick; the core
+    blends it over the mode machine's blend_time_s, from the force before the change, and the
+    arming starts from zero the same way."""
+    jump, change = _forces_through_a_mode_change(vehicle, blend_time_s=0.0)
+    step_jump = np.abs(np.diff(jump, axis=0))[change - 1].max()
+    assert step_jump > 5.0  # [N] without the blend: the change lands on one tick
+    forces, change = _forces_through_a_mode_change(vehicle)
+    steps = np.abs(np.diff(forces, axis=0)).max(axis=1)
+    n = round(Rig(vehicle).core.modes.settings.blend_time_s * vehicle.control_rate_hz)
+    # the change's tick moves 1/n of the way (plus the controller's own change of one tick)
+    assert steps[change - 1] <= 2.0 * step_jump / n
+    assert np.all(forces[0] == 0.0)  # the arming tick: the blend starts from zero
+    assert steps[: n].max() <= 2.0 * np.abs(forces[n]).max() / n  # and rises over the blend
