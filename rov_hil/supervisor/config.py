@@ -84,6 +84,9 @@ class ModeSettings:
     brake_xy_m_s2: float = 2.0  # [m/s²] setpoint deceleration with the stick centred, horizontal
     brake_z_m_s2: float = 2.0  # [m/s²] vertical
     brake_yaw_rad_s2: float = 4.0  # [rad/s²] heading
+    jerk_xy_m_s3: float = 40.0  # [m/s³] setpoint jerk limit, horizontal (inf: acceleration steps)
+    jerk_z_m_s3: float = 40.0  # [m/s³] vertical
+    jerk_yaw_rad_s3: float = 80.0  # [rad/s³] heading
     level_rate_rad_s: float = 0.3  # [rad/s] roll/pitch setpoint rate toward level on mode entry
     level_accel_rad_s2: float = 1.0  # [rad/s²]
     leash_xy_m: float = 0.3  # [m] max setpoint lead over the estimate while a stick moves it
@@ -118,6 +121,10 @@ class ModeSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"modes.{name} must be a finite number > 0, got {v!r}")
+        for name in ("jerk_xy_m_s3", "jerk_z_m_s3", "jerk_yaw_rad_s3"):
+            v = getattr(self, name)
+            if not v > 0:  # inf allowed: no jerk limit
+                raise ConfigError(f"modes.{name} must be a number > 0 (inf: no limit), got {v!r}")
         for name in ("pilot_gain", "guided_extrapolate_s", "blend_time_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -149,6 +156,11 @@ class ModeSettings:
     def brake(self) -> np.ndarray:
         return np.array([self.brake_xy_m_s2, self.brake_xy_m_s2, self.brake_z_m_s2,
                          self.level_accel_rad_s2, self.level_accel_rad_s2, self.brake_yaw_rad_s2])
+
+    @cached_property
+    def jerk(self) -> np.ndarray:
+        return np.array([self.jerk_xy_m_s3, self.jerk_xy_m_s3, self.jerk_z_m_s3, math.inf, math.inf,
+                         self.jerk_yaw_rad_s3])
 
     @cached_property
     def leash(self) -> np.ndarray:
@@ -209,8 +221,8 @@ def _sysids(sec: Section, key: str, default) -> frozenset:
 _MODE_KEYS = frozenset({
     "initial_mode", "max_force_N", "max_moment_Nm", "arming_modes", "manual_modes", "pilot_gain", "stick_deadband",
     "speed_xy_m_s", "speed_z_m_s", "yaw_rate_rad_s", "accel_xy_m_s2", "accel_z_m_s2", "accel_yaw_rad_s2",
-    "brake_xy_m_s2", "brake_z_m_s2", "brake_yaw_rad_s2", "level_rate_rad_s", "level_accel_rad_s2", "leash_xy_m",
-    "leash_z_m", "leash_yaw_rad", "approach_gain_1_s",
+    "brake_xy_m_s2", "brake_z_m_s2", "brake_yaw_rad_s2", "jerk_xy_m_s3", "jerk_z_m_s3", "jerk_yaw_rad_s3",
+    "level_rate_rad_s", "level_accel_rad_s2", "leash_xy_m", "leash_z_m", "leash_yaw_rad", "approach_gain_1_s",
     "guided_extrapolate_s", "surface_z_m", "surface_rate_m_s", "stick_override_threshold", "blend_time_s",
     "dt_max_s", "capture_on_release", "stick_override", "require_centred_sticks"})
 _FAILSAFE_KEYS = {"gcs": {"timeout_s", "action"}, "pilot_input": {"timeout_s", "action"},
@@ -242,6 +254,7 @@ def mode_settings_from(root: Section) -> tuple[ModeSettings, FailsafeSettings]:
     )
     for attr in ("pilot_gain", "stick_deadband", "speed_xy_m_s", "speed_z_m_s", "yaw_rate_rad_s", "accel_xy_m_s2",
                  "accel_z_m_s2", "accel_yaw_rad_s2", "brake_xy_m_s2", "brake_z_m_s2", "brake_yaw_rad_s2",
+                 "jerk_xy_m_s3", "jerk_z_m_s3", "jerk_yaw_rad_s3",
                  "level_rate_rad_s", "level_accel_rad_s2", "leash_xy_m",
                  "leash_z_m", "leash_yaw_rad", "approach_gain_1_s", "guided_extrapolate_s", "surface_z_m",
                  "surface_rate_m_s", "stick_override_threshold", "blend_time_s", "dt_max_s"):

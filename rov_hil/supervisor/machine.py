@@ -31,6 +31,7 @@ class Working:
         self.s = {f: getattr(state, f) for f in ModeState.__dataclass_fields__}
         self.s["sp_p"] = np.array(state.sp_p, dtype=float)
         self.s["sp_v"] = np.array(state.sp_v, dtype=float)
+        self.s["sp_a"] = np.array(state.sp_a, dtype=float)
         self.s["onset"] = list(state.onset)
         self.events: list[str] = []
         self.mode_changed = False
@@ -179,25 +180,26 @@ def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: T
     # 6. setpoint shaping
     held_prev = np.array(HELD_AXES[state.mode]) if (state.armed and state.sp_initialised) else np.zeros(6, bool)
     held = np.array(HELD_AXES[w.mode]) if w.armed else np.zeros(6, bool)
-    p, v = w.sp_p, w.sp_v
+    p, v, a = w.sp_p, w.sp_v, w.sp_a
     v_max = settings.v_max
     track = ~held | ~held_prev  # newly held axes start from the estimate
     if w.armed and w.mode == Mode.AUTO:
         track = np.ones(6, bool)
     p = np.where(track, eta, p)
     v = np.where(track, clip(eta_dot, -v_max, v_max), v)
+    a = np.where(track, 0.0, a)
     reference = None
     source = "none"
     if w.armed and w.mode != Mode.AUTO and held.any():
-        p, v, acc, groups = shape_setpoint(settings, w, p, v, eta, eta_dot, dt, t)
+        p, v, a, groups = shape_setpoint(settings, w, p, v, a, eta, eta_dot, dt, t)
         p = wrap_pose(p)
         ref_eta = np.where(held, p, eta)
-        reference = ReferenceSample(ref_eta, np.where(held, v, 0.0), np.where(held, acc, 0.0))
+        reference = ReferenceSample(ref_eta, np.where(held, v, 0.0), np.where(held, a, 0.0))
         source = "setpoint" if w.mode == Mode.GUIDED else "hold"
         w.set(group_active=groups)
     elif w.armed and w.mode == Mode.AUTO:
         source = "trajectory"
-    w.set(sp_p=p, sp_v=v, sp_initialised=True, last_t=t, last_health=health)
+    w.set(sp_p=p, sp_v=v, sp_a=a, sp_initialised=True, last_t=t, last_health=health)
 
     if w.mode == Mode.SURFACE and w.armed and not w.surfaced and abs(p[2] - settings.surface_z_m) < 1e-3:
         w.set(surfaced=True)
@@ -219,7 +221,8 @@ def step(settings: ModeSettings, fs: FailsafeSettings, state: ModeState, tick: T
         t=t, armed=w.armed, mode=w.mode, control=control, wrench_body_open_loop=wrench,
         held=held.copy(), reference=reference, reference_source=source, mode_t0=w.mode_t0,
         mode_entry_eta=np.array(w.mode_entry_eta, dtype=float), mode_changed=w.mode_changed,
-        blend=blend, failsafe_bits=int(bits), events=tuple(w.events), request_results=tuple(results),
+        blend=blend, blend_start=settings.blend_time_s > 0 and w.blend_t0 == t, failsafe_bits=int(bits),
+        events=tuple(w.events), request_results=tuple(results),
     )
     return w.freeze(), decision
 

@@ -1,4 +1,4 @@
-"""Setpoint shaping: sticks → setpoint velocity → rate- and acceleration-limited setpoint on the held axes.
+"""Setpoint shaping: sticks → setpoint velocity → rate-, acceleration- and jerk-limited setpoint on the held axes.
 
 Pure functions of numpy vectors; :func:`shape_setpoint` moves the setpoint of one tick of the
 active mode (the module docstring of :mod:`rov_hil.supervisor` tells the rules).
@@ -45,14 +45,36 @@ def pose_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 
-def rate_limited_step(p: np.ndarray, v: np.ndarray, v_cmd: np.ndarray, a_max: np.ndarray, dt: float):
-    """One step of a velocity command through an acceleration limit.
+def rate_limited_step(p: np.ndarray, v: np.ndarray, a: np.ndarray, v_cmd: np.ndarray, a_max: np.ndarray,
+                      j_max: np.ndarray, dt: float):
+    """One step of a velocity command through an acceleration and a jerk limit.
 
-    v⁺ = v + clip(v_cmd − v, −a dt, a dt);  p⁺ = p + ½(v + v⁺) dt  (trapezoidal, exact for const a).
+    With e = v_cmd − v and J = j_max·dt the largest change of acceleration in one tick, the
+    acceleration aimed at is the largest from which steps of J still take it to zero as v reaches
+    v_cmd (ramping a⁺ down to 0 adds dt·a⁺(a⁺/J + 1)/2 to v), within the acceleration limit and
+    one tick's reach:
+
+        a* = sign(e)·min(a_max, (J/2)(√(1 + 8|e|/(J dt)) − 1), |e|/dt);   a⁺ = a + clip(a* − a, −J, J)
+        v⁺ = v + a⁺ dt;   p⁺ = p + ½(v + v⁺) dt
+
+    (√(2 j_max |e|) for |e| ≫ J dt, the continuous law). The feed-forward η̈_d = a⁺ then changes
+    by at most J a tick, so a braking setpoint ramps its deceleration in and out instead of
+    stepping the thrust by M·a_max. With j_max = ∞ it is the acceleration-limited step
+    v⁺ = v + clip(e, −a_max dt, a_max dt). A step that would carry v past v_cmd lands on it.
     """
-    dv = clip(v_cmd - v, -a_max * dt, a_max * dt)
-    v_new = v + dv
-    return p + 0.5 * (v + v_new) * dt, v_new
+    e = v_cmd - v
+    mag = np.abs(e)
+    reach = np.minimum(a_max, mag / dt)
+    jd = j_max * dt
+    finite = np.isfinite(jd)
+    jf = np.where(finite, jd, 1.0)
+    stop = 0.5 * jf * (np.sqrt(1.0 + 8.0 * mag / (jf * dt)) - 1.0)
+    reach = np.where(finite, np.minimum(reach, stop), reach)
+    a_new = a + clip(np.sign(e) * reach - a, -jd, jd)
+    # the last step of a ramp-down lands on v_cmd instead of crossing it (a rounding of the plan)
+    a_new = np.where((e - a_new * dt) * e < 0.0, e / dt, a_new)
+    v_new = v + a_new * dt
+    return p + 0.5 * (v + v_new) * dt, v_new, a_new
 
 
 def approach_velocity(err: np.ndarray, target_v: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
@@ -80,12 +102,13 @@ def open_loop_wrench(settings: ModeSettings, mode: Mode, axes: np.ndarray) -> np
 
 
 
-def shape_setpoint(settings: ModeSettings, w: Working, p: np.ndarray, v: np.ndarray, eta: np.ndarray,
-           eta_dot: np.ndarray, dt: float, t: float):
-    """Move the setpoint (p, v) of the held axes for one tick of the active mode.
+def shape_setpoint(settings: ModeSettings, w: Working, p: np.ndarray, v: np.ndarray, a: np.ndarray,
+                   eta: np.ndarray, eta_dot: np.ndarray, dt: float, t: float):
+    """Move the setpoint (p, v, a) of the held axes for one tick of the active mode.
 
-    Returns the new p, v, the acceleration applied (|a| within the limits, also at a release
-    capture, so η̈_d has no spike) and which stick groups are active.
+    Returns the new p, v, the acceleration applied (|a| within the limits and changing by at most
+    the jerk limit a tick, also at a release capture, so η̈_d has no spike) and which stick
+    groups are active. A release capture restarts the mode machine's thrust blend.
     """
     p, v = p.copy(), v.copy()
     mode = w.mode
@@ -132,18 +155,21 @@ def shape_setpoint(settings: ModeSettings, w: Working, p: np.ndarray, v: np.ndar
                 tv = np.zeros(6)
             err = pose_diff(target, p)
             v_cmd = approach_velocity(err, tv, v_max, a_max, k)
-    a = a_max.copy()
+    lim = a_max.copy()
     prev = w.group_active
     sticks = mode in (Mode.STABILIZE, Mode.ALT_HOLD, Mode.POSHOLD)
     for g, idx in enumerate(STICK_GROUPS):
         if sticks and not active[g]:
-            a[idx] = settings.brake[idx]  # centred stick: come to rest at the brake deceleration
+            lim[idx] = settings.brake[idx]  # centred stick: come to rest at the brake deceleration
         if sticks and prev[g] and not active[g] and settings.capture_on_release:
             # released: the setpoint is where the vehicle is, moving as it moves, then brakes
             p[idx] = eta[idx]
             v[idx] = clip(eta_dot[idx], -v_max[idx], v_max[idx])
-    p_new, v_new = rate_limited_step(p, v, v_cmd, a, dt)
-    acc = (v_new - v) / dt if dt > 0 else np.zeros(6)  # the applied, limited acceleration (η̈_d)
+            w.set(blend_t0=t)  # the controller's error vanishes at once: the thrust blends over it
+    if dt > 0:
+        p_new, v_new, acc = rate_limited_step(p, v, a, v_cmd, lim, settings.jerk, dt)
+    else:
+        p_new, v_new, acc = p, v, a
     for g, idx in enumerate(STICK_GROUPS):
         if active[g]:  # leash while a stick moves the setpoint
             d = pose_diff(p_new, eta)[idx]

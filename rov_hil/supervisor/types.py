@@ -174,6 +174,9 @@ class ModeDecision:
         [-] 0..1 cross-fade weight of the new output after ``mode_changed`` (reaches 1 after
         ``blend_time_s``); u = blend·u_new + (1 − blend)·u_at_change, as the control core
         applies it to the thrust.
+    blend_start : bool
+        The blend starts this tick (``blend`` is 0): a mode change, an arming, or a stick released
+        with the setpoint captured at the estimate (the controller's error vanishes at once).
     failsafe_bits : int
         Active :class:`Failsafe` bits (``ControlStatus.failsafe``).
     events : tuple of str
@@ -195,6 +198,7 @@ class ModeDecision:
     mode_entry_eta: np.ndarray
     mode_changed: bool
     blend: float
+    blend_start: bool
     failsafe_bits: int
     events: tuple[str, ...]
     request_results: tuple[tuple[int, int, str | None], ...] = ()
@@ -214,6 +218,7 @@ class ModeState:
     axes: np.ndarray = field(default_factory=lambda: np.zeros(4))  # shaped sticks x, y, z, r
     sp_p: np.ndarray = field(default_factory=lambda: np.zeros(6))
     sp_v: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    sp_a: np.ndarray = field(default_factory=lambda: np.zeros(6))  # the setpoint's acceleration (jerk-limited)
     sp_initialised: bool = False
     group_active: tuple[bool, bool, bool] = (False, False, False)  # horizontal, vertical, yaw sticks
     guided: Setpoint | None = None

@@ -269,7 +269,9 @@ def test_poshold_release_setpoint_stays_no_bounce_back():
     release_eta, release_v = rig.eta.copy(), rig.eta_dot[0]
     after = rig.run(6.0, inputs=[sticks()])
     xs = np.array([q.reference.eta[0] for q in after])
-    stop = release_v**2 / (2 * s.brake_xy_m_s2)
+    a, j = s.brake_xy_m_s2, s.jerk_xy_m_s3
+    assert release_v >= a**2 / j  # long enough to reach the brake deceleration
+    stop = release_v * (release_v / a + a / j) / 2  # the deceleration ramps in and out over a/j
     assert xs[0] >= release_eta[0] - 1e-12  # captured at the vehicle, not at the leading setpoint
     assert np.all(np.diff(xs) >= -1e-12)  # never moves back toward the start
     assert xs[-1] - release_eta[0] == pytest.approx(stop, abs=1e-3)
@@ -278,6 +280,7 @@ def test_poshold_release_setpoint_stays_no_bounce_back():
     assert abs(rig.eta[0] - release_eta[0]) < 0.05  # and the follower is within 5 cm of the release point
     acc = np.array([q.reference.eta_ddot[0] for q in moving + after])
     assert np.max(np.abs(acc)) <= s.brake_xy_m_s2 + 1e-9  # no feed-forward spike at the capture
+    assert np.max(np.abs(np.diff(acc))) <= 2 * j * DT  # nor a step: a/j per tick ramps it (a step was 10 j·DT)
 
 
 def test_poshold_without_capture_would_bounce_the_lead():
@@ -317,7 +320,10 @@ def test_switch_into_hold_starts_at_the_estimate_with_its_rate():
     assert d.mode_changed and d.blend == 0.0 and d.mode == Mode.POSHOLD
     # the setpoint starts at the estimate with the estimate's rate, then brakes (sticks centred)
     s = rig.m.settings
-    v1 = np.array([0.2 - s.brake_xy_m_s2 * DT, -0.1 + s.brake_z_m_s2 * DT, 0.1 - s.brake_yaw_rad_s2 * DT])
+    # the acceleration starts at zero and changes by one jerk step (or the whole brake if that is less)
+    dv = np.minimum([s.brake_xy_m_s2, s.brake_z_m_s2, s.brake_yaw_rad_s2],
+                    np.array([s.jerk_xy_m_s3, s.jerk_z_m_s3, s.jerk_yaw_rad_s3]) * DT) * DT
+    v1 = np.array([0.2, -0.1, 0.1]) - np.sign([0.2, -0.1, 0.1]) * dv
     np.testing.assert_allclose(d.reference.eta_dot[[0, 2, 5]], v1, atol=1e-12)
     v0 = np.array([0.2, -0.1, 0.1])
     np.testing.assert_allclose(d.reference.eta[[0, 2, 5]], rig.eta[[0, 2, 5]] + 0.5 * (v0 + v1) * DT, atol=1e-12)
@@ -718,3 +724,35 @@ def test_bad_config_is_refused_naming_the_field(tmp_path, text, match):
 def test_settings_replace_keeps_validation():
     with pytest.raises(ConfigError, match="stick_deadband"):
         replace(ModeSettings(), stick_deadband=1.5)
+
+
+# --- the setpoint's jerk limit ---------------------------------------------------------------
+def test_rate_limited_step_without_a_jerk_limit_is_the_acceleration_limited_step():
+    from rov_hil.supervisor import rate_limited_step
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        p, v, a, vc = (rng.normal(size=6) for _ in range(4))
+        a_max = rng.uniform(0.1, 3.0, 6)
+        p1, v1, a1 = rate_limited_step(p, v, a, vc, a_max, np.full(6, np.inf), DT)
+        np.testing.assert_allclose(v1, v + np.clip(vc - v, -a_max * DT, a_max * DT), atol=1e-15)
+        np.testing.assert_allclose(p1, p + 0.5 * (v + v1) * DT, atol=1e-15)
+        np.testing.assert_allclose(a1, (v1 - v) / DT, atol=1e-12)
+
+
+@pytest.mark.parametrize("v_cmd", [0.3, -0.05, 0.001])
+def test_jerk_limited_step_reaches_the_velocity_without_overshoot_or_steps(v_cmd):
+    from rov_hil.supervisor import rate_limited_step
+
+    a_max, j = np.array([2.0]), np.array([40.0])
+    p, v, a = np.zeros(1), np.zeros(1), np.zeros(1)
+    vs, accs = [], [0.0]
+    for _ in range(int(1.0 / DT)):
+        p, v, a = rate_limited_step(p, v, a, np.array([v_cmd]), a_max, j, DT)
+        vs.append(v[0])
+        accs.append(a[0])
+    vs, accs = np.array(vs), np.array(accs)
+    assert vs[-1] == pytest.approx(v_cmd, abs=1e-12) and accs[-1] == pytest.approx(0.0, abs=1e-9)
+    assert np.all(np.abs(vs) <= abs(v_cmd) + 1e-12) and np.all(vs * np.sign(v_cmd) >= -1e-12)  # no overshoot
+    assert np.all(np.abs(accs) <= a_max[0] + 1e-12)
+    assert np.max(np.abs(np.diff(accs))) <= 1.25 * j[0] * DT  # one jerk step a tick (the landing a little more)
