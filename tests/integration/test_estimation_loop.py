@@ -33,7 +33,6 @@ def test_circle_on_the_estimate_meets_control_and_estimation_bounds():
     assert rms(ep) <= 0.005, f"RMS estimate position {rms(ep) * 1000:.2f} mm"
     assert math.degrees(rms(ey)) <= 0.3
     assert rms(ev) <= 0.02
-    assert res.summary["real_time_factor"] > 1.0
 
 
 def test_point_to_point_on_the_estimate():

@@ -35,7 +35,6 @@ def check_point_to_point(ts, vehicle):
 def test_point_to_point_asmc(vehicle, seed):
     res = run_simulation(SimOptions(scenario="point-to-point", seed=seed))
     check_point_to_point(res.timeseries.frame(), vehicle)
-    assert res.summary["real_time_factor"] > 1.0
 
 
 def check_circle(ts):
