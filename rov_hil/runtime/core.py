@@ -179,7 +179,7 @@ class ControlCore:
                 self.counters.controller_faults += 1
                 events.append(f"controller fault ({exc}): thrusters neutral")
                 u = np.zeros(n)
-        u = self._ramp(t, u, active, decision is not None and decision.blend_start)
+        u = self._ramp(t, dt, u, active, decision is not None and decision.blend_start)
         normalized = self.thrust_map.force_to_normalized(u) if active else np.zeros(n)
         self._seq += 1
         cmd = ThrusterCommand(seq=self._seq, t_sample=t, t_publish=t, armed=int(active), normalized=normalized, force=u)
@@ -194,7 +194,7 @@ class ControlCore:
                           decision=decision, request_results=() if decision is None else decision.request_results,
                           saturated=self._saturated and active)
 
-    def _ramp(self, t: float, u: np.ndarray, active: bool, blend_start: bool = False) -> np.ndarray:
+    def _ramp(self, t: float, dt: float, u: np.ndarray, active: bool, blend_start: bool = False) -> np.ndarray:
         """Blend the thrust in where the controller's would jump.
 
         Three events make it jump: the core held the thrusters neutral while armed (a bad estimate:
@@ -203,10 +203,10 @@ class ControlCore:
         rejected sensor says the vehicle is), and the mode machine started its blend (a mode
         change or an arming: a new reference and a reset controller, a failsafe's SURFACE, a
         pilot's MANUAL; a released stick: the setpoint captured where the vehicle is). From the
-        event on, the command goes linearly from the force before it (zero after a neutral stretch
-        or when arming) to the controller's, over ``resume_ramp_s`` for the first two and the mode
-        machine's ``blend_time_s`` for its blend, so no thruster gets a step the ESCs and the
-        frame would feel. Disarming is never blended: disarmed is zero thrust at once.
+        event's tick on, the command goes linearly, in steps of dt, from the force before it (zero
+        after a neutral stretch or when arming) to the controller's, over ``resume_ramp_s`` for the
+        first two and the mode machine's ``blend_time_s`` for its blend, so no thruster gets a step
+        the ESCs and the frame would feel. Disarming is never blended: disarmed is zero thrust at once.
         """
         resets = int(getattr(self.estimator, "reacquisitions", 0))
         jumped, self._resets = resets != self._resets, resets
@@ -217,7 +217,7 @@ class ControlCore:
                 self._start_ramp(t, self.modes.settings.blend_time_s)
         self._held_neutral = self.armed and not active
         if active and self._ramp_t0 is not None:
-            k = (t - self._ramp_t0) / self._ramp_s
+            k = (t - self._ramp_t0 + dt) / self._ramp_s  # the event's tick is the first step
             if k >= 1.0:
                 self._ramp_t0 = None
             else:

@@ -151,5 +151,5 @@ def test_a_mode_change_blends_the_thrust_instead_of_stepping_it(vehicle):
     n = round(Rig(vehicle).core.modes.settings.blend_time_s * vehicle.control_rate_hz)
     # the change's tick moves 1/n of the way (plus the controller's own change of one tick)
     assert steps[change - 1] <= 2.0 * step_jump / n
-    assert np.all(forces[0] == 0.0)  # the arming tick: the blend starts from zero
+    assert np.abs(forces[0]).max() <= 2.0 * np.abs(forces[n]).max() / n  # the arming tick: 1/n from zero
     assert steps[: n].max() <= 2.0 * np.abs(forces[n]).max() / n  # and rises over the blend

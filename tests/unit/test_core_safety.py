@@ -122,10 +122,10 @@ def test_thrust_ramps_back_in_after_a_bad_estimate(vehicle):
     assert step[0] > 15.0  # without the ramp: the whole correction on the first tick
     core, forces, t = _resume(vehicle)
     n = round(vehicle.resume_ramp_s / 0.005)
-    assert forces[0] == 0.0 and np.all(np.diff(forces[: n + 1]) > 0)  # rising, from zero
+    assert 0.0 < forces[0] <= 0.015 * forces[-1] and np.all(np.diff(forces[:n]) > 0)  # rising, from zero
     assert np.max(np.diff(forces)) <= 0.015 * forces[-1]  # ≤ 1.5 % of the demand a tick
     # then the controller's own thrust: it changes at its own (adaptive) pace, no longer ramped
-    assert np.diff(forces[n + 1:]).max() < 0.5 * np.diff(forces[: n + 1]).mean()
+    assert np.diff(forces[n:]).max() < 0.5 * np.diff(forces[:n]).mean()
     core.disarm()
     core.arm()  # arming from disarmed is not a resume: no ramp
     assert np.abs(core.update(t, 0.005, Inputs(truth=truth(t))).command.force).max() > 0.9 * forces[-1]
