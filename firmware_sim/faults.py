@@ -30,7 +30,8 @@ class FaultKind:
     """One kind of fault: where it acts, its target, its magnitude and the safe reaction to it."""
 
     name: str
-    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport", "vehicle" (leak probes), "can" (devices)
+    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport", "vehicle" (leak probes), "can" (devices),
+    #               "operator" (the loop test's scripted operator), "node" (a process of the loop test)
     effect: str  # what the simulator does
     magnitude: float  # the default magnitude
     unit: str
@@ -38,6 +39,7 @@ class FaultKind:
     targets: int = 0  # how many targets (thrusters, joints, gyro axes); 0 = none
     default_target: int = 0
     single_sample: bool = False  # a glitch: one sample, the duration does not apply
+    target_names: tuple = ()  # targets named instead of numbered (``node_kill:driver``); index = position
 
 
 _SENSOR_EFFECTS = {
@@ -109,13 +111,26 @@ def _build_kinds() -> dict[str, FaultKind]:
     kinds["leak"] = FaultKind("leak", "vehicle", "a probe of the leak detector reports water", 1.0, "-",
                               "FS_LEAK: warn, or (default) SURFACE, armed, ascending; latched, arming refused "
                               "while it holds", targets=8)
+    kinds["gcs_loss"] = FaultKind("gcs_loss", "operator", "the scripted operator's GCS heartbeats and sticks stop",
+                                  0.0, "-", "FS_GCS: once no heartbeat for FS_GCS_TIMEOUT (5 s), its action "
+                                  "(default POSHOLD: the vehicle holds station, armed); cleared by the next "
+                                  "heartbeat. The pilot-input failsafe (3 s, neutral sticks) fires first")
+    kinds["pilot_input_loss"] = FaultKind("pilot_input_loss", "operator", "the scripted operator's sticks stop, "
+                                          "its heartbeats go on", 0.0, "-", "FS_PILOT: once no stick input for "
+                                          "FS_PILOT_TIMEOUT (3 s), its action (default: neutral sticks, the "
+                                          "mode is kept); cleared by the next stick input")
+    kinds["node_kill"] = FaultKind("node_kill", "node", "SIGKILL of a node of the loop test at the onset "
+                                   "(real time only)", 0.0, "-", "driver (--bus can): its liveliness token "
+                                   "goes, every thruster is reported failed, the core commands neutral; "
+                                   "the ESCs stop at their command timeout. link (--gcs): FS_GCS after "
+                                   "FS_GCS_TIMEOUT", targets=2, target_names=("driver", "link"))
     return kinds
 
 
 #: Every kind the simulator can inject, by name.
 KINDS: dict[str, FaultKind] = _build_kinds()
 
-_SPEC = re.compile(r"(?P<kind>[a-z_]+)(?::(?P<target>\d+))?@(?P<onset>[^+*]+)(?:\+(?P<duration>[^*]+))?"
+_SPEC = re.compile(r"(?P<kind>[a-z_]+)(?::(?P<target>\d+|[a-z_]+))?@(?P<onset>[^+*]+)(?:\+(?P<duration>[^*]+))?"
                    r"(?:\*(?P<magnitude>.+))?")
 
 
@@ -171,7 +186,9 @@ class Fault:
 
     def label(self) -> str:
         """The fault in the command-line form."""
-        out = self.kind + (f":{self.index}" if self.spec.targets else "") + f"@{self.onset_s:g}"
+        names = self.spec.target_names
+        out = self.kind + (f":{names[self.index] if names else self.index}" if self.spec.targets else "")
+        out += f"@{self.onset_s:g}"
         if math.isfinite(self.duration_s) and not self.spec.single_sample:
             out += f"+{self.duration_s:g}"
         return out + f"*{self.size:g}"
@@ -184,7 +201,7 @@ class Fault:
         if self.magnitude is not None:
             out["magnitude"] = self.magnitude
         if self.target is not None:
-            out["target"] = self.target
+            out["target"] = self.spec.target_names[self.target] if self.spec.target_names else self.target
         return out
 
 
@@ -205,7 +222,21 @@ def parse_fault(text: str) -> Fault:
 
     duration = num("duration")
     return Fault(m.group("kind"), num("onset"), math.inf if duration is None else duration, num("magnitude"),
-                 None if m.group("target") is None else int(m.group("target")))
+                 target_index(m.group("kind"), m.group("target")))
+
+
+def target_index(kind: str, target) -> int | None:
+    """A fault's target as its index: a number, or one of the kind's ``target_names`` (``driver``)."""
+    if target is None or isinstance(target, int):
+        return target
+    if str(target).isdigit():
+        return int(target)
+    if kind not in KINDS:
+        raise ConfigError(f"fault kind {kind!r} is not one of {', '.join(sorted(KINDS))}")
+    names = KINDS[kind].target_names
+    if target not in names:
+        raise ConfigError(f"fault {kind}: target {target!r} is not one of {', '.join(names) or 'its numbered targets'}")
+    return names.index(target)
 
 
 def as_faults(faults) -> tuple[Fault, ...]:
@@ -223,6 +254,24 @@ def check_faults_for(faults, bus: str | None):
     return faults
 
 
+def needs_operator_script(faults) -> bool:
+    """Whether the faults act on the loop test's scripted operator (its failsafes need one)."""
+    return any(f.spec.acts_on == "operator" for f in as_faults(faults))
+
+
+def check_node_kill(fault: Fault, *, realtime: bool, bus: str | None, one_process: bool, gcs: bool) -> None:
+    """A node kill needs that node in the run, and real time: the kill comes at a wall-clock onset
+    (a lockstep run's time would stop with a dead driver, which carries its ticks)."""
+    node = fault.spec.target_names[fault.index]
+    if not realtime:
+        raise ConfigError(f"fault {fault.label()}: a node kill needs --realtime (it is timed on the wall clock)")
+    if node == "driver" and (not bus or one_process):
+        raise ConfigError(f"fault {fault.label()}: the driver node runs only with --bus can|mavlink "
+                          "(without --one-process)")
+    if node == "link" and not gcs:
+        raise ConfigError(f"fault {fault.label()}: the link node runs only with --gcs URL")
+
+
 def faults_from_tables(entries, label: str) -> tuple[Fault, ...]:
     """The ``[[sim.fault]]`` tables of a config, checked (unknown keys refused)."""
     from rov_hil.config import Section  # noqa: PLC0415
@@ -236,7 +285,8 @@ def faults_from_tables(entries, label: str) -> tuple[Fault, ...]:
         fault = Fault(kind, s.number("onset_s", lo=0.0),
                       s.number("duration_s", lo=0.0, strict_lo=True) if s.has("duration_s") else math.inf,
                       s.number("magnitude") if s.has("magnitude") else None,
-                      s.integer("target", lo=0) if s.has("target") else None)
+                      (target_index(kind, s.raw("target")) if isinstance(s.raw("target"), str)
+                       else s.integer("target", lo=0)) if s.has("target") else None)
         s.check_keys()
         out.append(fault)
     return tuple(out)
@@ -394,3 +444,14 @@ class FaultSchedule:
         due = [p for tp, p in self._delayed if tp <= t + 1e-12]
         self._delayed = [(tp, p) for tp, p in self._delayed if tp > t + 1e-12]
         return due + out
+
+    # --- the scripted operator (loop tests) ----------------------------------------------------
+    def operator_silent(self, t: float) -> tuple[bool, bool]:
+        """Whether the scripted operator's (heartbeats, sticks) are cut at ``t``: a lost GCS link cuts
+        both, a lost pilot input only the sticks (:mod:`firmware_sim.operator_script`)."""
+        heartbeat = sticks = False
+        for f in self._by_layer.get("operator", ()):
+            if f.active(t):
+                sticks = True
+                heartbeat = heartbeat or f.kind == "gcs_loss"
+        return heartbeat, sticks

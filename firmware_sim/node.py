@@ -151,6 +151,7 @@ class SimulatorReport:
     catchup_steps: int = 0  # real time: plant periods integrated after a late tick
     time_jumps: int = 0  # real time: late ticks beyond max_catchup (plant time then lags)
     trace_rows_lost: int = 0
+    operator_sent: dict = field(default_factory=dict)  # the scripted operator's payloads, by type (loop tests)
     devices: dict = field(default_factory=dict)  # a bus link's device counters (firmware_sim.bus_link)
 
 
@@ -182,12 +183,15 @@ class SimulatorNode(Lifecycle):
         Rows of the per-tick trace to keep (0 = no trace).
     start_timeout, lockstep_timeout : float
         [s] lockstep: bound of the wait for the control node at start and for each command.
+    operator : OperatorScript, optional
+        Loop tests: the scripted operator (:mod:`firmware_sim.operator_script`), whose payloads go
+        out on Zenoh each tick before the simulator's (so before the lockstep tick).
     """
 
     def __init__(self, sim, link, *, vehicle_id: str, period: float, esc_timeout: float = 0.1,
                  name: str = "firmware_sim", session=None, stop_when_gone: str = "",
                  wall: Callable[[], float] = time.perf_counter, max_catchup: int = 20, trace_rows: int = 0,
-                 start_timeout: float = 60.0, lockstep_timeout: float = 5.0):
+                 start_timeout: float = 60.0, lockstep_timeout: float = 5.0, operator=None):
         if not period > 0:
             raise ValueError(f"simulator period {period!r} must be > 0 s")
         self.sim = sim
@@ -201,6 +205,7 @@ class SimulatorNode(Lifecycle):
         self.max_catchup = int(max_catchup)
         self.start_timeout = float(start_timeout)
         self.lockstep_timeout = float(lockstep_timeout)
+        self.operator = operator
         n = sim.thrusters.n
         self.esc = EscWatchdog(esc_timeout, n)
         self.trace = _Trace(trace_rows, n)
@@ -269,6 +274,7 @@ class SimulatorNode(Lifecycle):
             w0 = self.wall()
             inputs = self.sim.read(tick.t, dt)
             w_pub = self.wall()
+            self._publish_operator(tick.t)
             self.link.publish_inputs(inputs)
             leader.publish_tick(tick.index, tick.t)
             cmd = self._wait_command(leader, tick.index)
@@ -284,6 +290,14 @@ class SimulatorNode(Lifecycle):
         self.report.run_wall_s = self.wall() - w_start
         self.report.stop_reason = reason
         return self.finish_report()
+
+    def _publish_operator(self, t: float) -> None:
+        """The scripted operator's payloads of tick ``t``, on Zenoh (a bus link's too), before the
+        tick's samples: the tick's last sample (the truth, or the IMU) finds them in the mailbox."""
+        if self.operator is not None:
+            zenoh_link = getattr(self.link, "zenoh", self.link)
+            for p in self.operator.payloads(t):
+                zenoh_link.publish(p)
 
     def _wait_command(self, leader, index: int) -> ThrusterCommand | None:
         bound = self.start_timeout if index == 0 else self.lockstep_timeout
@@ -319,6 +333,7 @@ class SimulatorNode(Lifecycle):
             if plant_index is not None:
                 plant_index = self._catch_up(plant_index, tick)
             inputs = self.sim.read(tick.t, dt)
+            self._publish_operator(tick.t)
             self.link.publish_inputs(inputs)
             for c in self.link.take_commands():
                 self.esc.receive(c, tick.t)
@@ -363,6 +378,7 @@ class SimulatorNode(Lifecycle):
                             "max_s": float(a.max())}
         r.esc_stops = list(self.esc.stops)
         r.trace_rows_lost = self.trace.lost
+        r.operator_sent = dict(self.operator.sent) if self.operator is not None else {}
         devices = getattr(self.link, "report", None)
         r.devices = devices() if devices is not None else {}
         return r

@@ -196,10 +196,14 @@ NODE_PUBLISHES: dict[str, tuple[type[Payload], ...]] = {
     "link": (OperatorInput, OperatorRequest, Setpoint, GcsHeartbeat, ParamSet),
 }
 #: What loop tests add: the simulated vehicle stands where the hardware is, and the lockstep clock
-#: (``sim/*``) is published by the simulator or, on a simulated bus, by the driver node.
+#: (``sim/*``) is published by the simulator or, on a simulated bus, by the driver node. The
+#: simulator also plays the scripted operator of the lockstep loop test (a GCS heartbeat, centred
+#: sticks, arm and POSHOLD: :mod:`firmware_sim.operator_script`) on the link's keys; on a vehicle
+#: only the link node may put those.
 LOOP_TEST_PUBLISHES: dict[str, tuple[type[Payload], ...]] = {
     "driver": (SimClock,),
-    "firmware_sim": (ArmJoints, ImuSample, DepthSample, LeakStatus, ThrusterStatus, SimTruth, SimClock),
+    "firmware_sim": (ArmJoints, ImuSample, DepthSample, LeakStatus, ThrusterStatus, SimTruth, SimClock,
+                     OperatorRequest, OperatorInput, GcsHeartbeat),
 }
 #: Node name → the queryables it declares (the control node's parameter table) and the keys it queries.
 NODE_QUERYABLES: dict[str, tuple[Callable[[str], str], ...]] = {"control": (control_parameters,)}

@@ -27,7 +27,8 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     simulated CAN bus, ``""`` = none). ``[sim.faults]`` (with a bus): ``power_off`` (``[[index,
     t_s], ...]``: that ESC, or the I/O board, loses power at simulated time ``t_s``),
     ``fuzz_frames``, ``fuzz_per_tick``, ``fuzz_start_s``, ``fuzz_seed`` (CAN: random and mutated
-    frames injected beside the devices').
+    frames injected beside the devices'). ``operator_script`` (loop tests, default ``false``: the
+    simulator plays a connected ground station on the operator keys, :mod:`firmware_sim.operator_script`).
 ``[clock]``
     ``mode`` (``lockstep`` or ``wall``), ``phase_s`` (wall: tick this long after the period grid),
     ``trigger`` (control node, wall: start each tick when its sample on this channel has arrived,
@@ -289,6 +290,7 @@ class SimulatorNodeConfig:
     summary_path: Path | None = None
     faults: dict = field(default_factory=dict)  # [sim.faults]: firmware_sim.bus_link.BusFaults fields
     fault: tuple = ()  # [[sim.fault]] tables: firmware_sim.faults.Fault, checked by faults_from_tables
+    operator_script: bool = False  # loop tests: the simulator plays a connected GCS (firmware_sim.operator_script)
 
 
 def _faults(s: Section, bus: str) -> dict:
@@ -521,7 +523,7 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
                               "deadlines and publishes the samples)")
     s = root.section("sim", required=False)
     s.check_keys({"conditions", "seed", "disturbance", "sensors", "rate_hz", "esc_timeout_s", "max_catchup_periods",
-              "bus", "bus_link", "bus_port", "can_log", "faults", "fault"})
+              "bus", "bus_link", "bus_port", "can_log", "faults", "fault", "operator_script"})
     bus = _choice(s, "bus", "", ("", "can", "mavlink"))
     if bus == "can" and _path(s, "bus_link") is None:
         raise ConfigError(f"{root.label}: sim.bus = 'can' needs sim.bus_link, the path the slcan pty is linked at")
@@ -552,4 +554,5 @@ def load_simulator_config(path: str | Path) -> SimulatorNodeConfig:
         summary_path=_path(out, "summary"),
         faults=_faults(s, bus),
         fault=_fault_tables(s),
+        operator_script=s.boolean("operator_script", False),
     )

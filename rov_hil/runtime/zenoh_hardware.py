@@ -53,8 +53,11 @@ from rov_hil.contract.messages import (
     ControlStatus,
     DepthSample,
     Estimate,
+    GcsHeartbeat,
     ImuSample,
     LeakStatus,
+    OperatorInput,
+    OperatorRequest,
     ParamValue,
     Payload,
     RequestResult,
@@ -271,18 +274,23 @@ class SimulatorLink:
         ``now() -> float`` [s] for ``t_publish``; default: each payload's ``t_sample``.
     lockstep_timeout : float
         [s] bound of the leader's waits.
+    operator : bool
+        Also publish the scripted operator's keys (loop tests: the loop test's access list allows it).
     """
 
     PUBLISHED = (ArmJoints, ImuSample, DepthSample, LeakStatus, ThrusterStatus, SimTruth, SimClock)
+    #: with ``operator``: the scripted operator's payloads (:mod:`firmware_sim.operator_script`)
+    OPERATOR = (OperatorRequest, OperatorInput, GcsHeartbeat)
 
     def __init__(self, session: zenoh.Session, vehicle: str, *, lockstep: bool = False,
-                 now: Callable[[], float] | None = None, lockstep_timeout: float = 5.0):
+                 now: Callable[[], float] | None = None, lockstep_timeout: float = 5.0, operator: bool = False):
         self.vehicle = vehicle
         self._now = now
         self.commands = Mailbox(simulator_channels(vehicle))
         self.commands.subscribe(session)
         try:
-            self.outbox = Outbox(session, vehicle, self.PUBLISHED, block=lockstep)
+            self.outbox = Outbox(session, vehicle, self.PUBLISHED + (self.OPERATOR if operator else ()),
+                                 block=lockstep)
         except BaseException:
             self.commands.close()
             raise

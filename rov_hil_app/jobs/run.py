@@ -405,13 +405,14 @@ def cmd_firmware_sim(a) -> int:
     t_wall0 = time.perf_counter()
     with open_session(node_session(cfg)) as session, \
             SimulatorLink(session, vid, lockstep=lockstep, now=None if lockstep else tb.now,
-                          lockstep_timeout=cfg.clock.lockstep_timeout_s) as zenoh_link, \
+                          lockstep_timeout=cfg.clock.lockstep_timeout_s, operator=cfg.operator_script) as zenoh_link, \
             _device_link(cfg, zenoh_link, vehicle, sim.faults) as link:
         node = node_cls(sim, link, vehicle_id=vid, period=dt, esc_timeout=cfg.esc_timeout_s, name=cfg.node.name,
                         session=session, stop_when_gone=cfg.clock.stop_when_gone,
                         max_catchup=cfg.max_catchup_periods,
                         trace_rows=(n_ticks or 0) if cfg.trace_path is not None else 0,
-                        start_timeout=cfg.clock.start_timeout_s, lockstep_timeout=cfg.clock.lockstep_timeout_s)
+                        start_timeout=cfg.clock.start_timeout_s, lockstep_timeout=cfg.clock.lockstep_timeout_s,
+                        operator=_operator_script(cfg, sim.faults))
         try:
             with StopOnSignal(node) as stop:
                 node.configure()
@@ -451,6 +452,15 @@ def cmd_firmware_sim(a) -> int:
           f"stopped: {report.stop_reason}; commands {report.commands_received}, ESC stops "
           f"{len(report.esc_stops)}", flush=True)
     return 0
+
+
+def _operator_script(cfg, schedule):
+    """The scripted operator of a loop test (``[sim] operator_script``), cut by the schedule's faults."""
+    if not cfg.operator_script:
+        return None
+    from firmware_sim.operator_script import OperatorScript  # noqa: PLC0415
+
+    return OperatorScript(faults=schedule)
 
 
 def _device_link(cfg, zenoh_link, vehicle, schedule=None):

@@ -125,11 +125,37 @@ class SilOptions:
     one_process: bool = False  # with bus, real time: no driver node, the control node drives the bus itself
     bus_faults: dict = field(default_factory=dict)  # with bus: the simulator's [sim.faults] (rov_hil.runtime.node_config)
     faults: tuple = ()  # firmware_sim.faults.Fault objects (or their tables): the simulator's [[sim.fault]]
+    operator_script: bool = False  # the simulator plays a connected GCS (firmware_sim.operator_script); also
+    #                                turned on by a fault acting on it (gcs_loss, pilot_input_loss)
 
     def resolved_duration(self) -> float:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
 
         return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
+
+    def uses_operator_script(self) -> bool:
+        """Whether the simulator plays the scripted operator: asked for, or needed by a fault."""
+        from firmware_sim.faults import needs_operator_script  # noqa: PLC0415
+
+        return self.operator_script or needs_operator_script(self.faults)
+
+    def node_kills(self) -> list:
+        """The run's node-kill faults, by onset (``SilLauncher.kill_on_schedule``)."""
+        from firmware_sim.faults import as_faults  # noqa: PLC0415
+
+        return sorted((f for f in as_faults(self.faults) if f.kind == "node_kill"), key=lambda f: f.onset_s)
+
+    def check(self) -> None:
+        """Refuse combinations that cannot run (:class:`ConfigError`, one line)."""
+        from firmware_sim.faults import check_faults_for, check_node_kill  # noqa: PLC0415
+
+        check_faults_for(self.faults, self.bus)
+        if self.uses_operator_script() and self.gcs:
+            raise ConfigError("the scripted operator (--operator-script, or a fault acting on it) and --gcs "
+                              "cannot both be the operator: use one")
+        for f in self.node_kills():
+            check_node_kill(f, realtime=self.realtime, bus=self.bus, one_process=self.one_process,
+                            gcs=bool(self.gcs))
 
     def resolved_trigger(self) -> str:
         """The control node's trigger channel in real time ("" = ticks at its deadlines)."""
@@ -365,6 +391,7 @@ class SilLauncher:
     epoch_ns: int | None = None
     returncodes: dict = field(default_factory=dict)
     t_started: float = 0.0
+    killed: dict = field(default_factory=dict)  # node → run time of its scheduled kill (node_kill faults)
 
     def __post_init__(self):
         self.out = Path(self.out)
@@ -417,8 +444,9 @@ class SilLauncher:
             "node": {**node, "name": "control"},
             "control": {"controller": o.controller, "adaptation_sign": o.adaptation_sign, "scenario": o.scenario,
                         "estimator": o.estimator, "rate_hz": rate,
-                        # with a ground station in the loop only the operator arms
-                        **({"operator": o.operator, "arm_on_start": False} if o.gcs else {"arm_on_start": True})},
+                        # with a ground station (or the scripted one) in the loop only the operator arms
+                        **({"operator": o.operator, "arm_on_start": False} if o.gcs or o.uses_operator_script()
+                           else {"arm_on_start": True})},
             "clock": {"mode": mode, "phase_s": o.resolved_phase(), "spin_s": o.spin,
                       **({"trigger": o.resolved_trigger(), "trigger_timeout_s": o.resolved_trigger_timeout(rate)}
                          if o.resolved_trigger() else {}),
@@ -439,7 +467,8 @@ class SilLauncher:
             "node": {**sim_node, "name": "firmware_sim"},
             "sim": {"conditions": conditions, "seed": o.seed, "disturbance": o.disturbance,
                     "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout, **sim_bus,
-                    **({"fault": [f if isinstance(f, dict) else f.as_table() for f in o.faults]} if o.faults else {})},
+                    **({"fault": [f if isinstance(f, dict) else f.as_table() for f in o.faults]} if o.faults else {}),
+                    **({"operator_script": True} if o.uses_operator_script() else {})},
             "clock": {"mode": mode, "spin_s": o.spin, "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
                       "stop_when_gone": "" if o.realtime else "control"},
             "zenoh": zenoh["firmware_sim"],
@@ -564,6 +593,18 @@ class SilLauncher:
         os.kill(self.children[name].pid, sig)
         return self.run_time() if self.epoch_ns is not None else math.nan
 
+    def kill_on_schedule(self) -> dict:
+        """The ``node_kill`` faults of the run: each target killed (SIGKILL, by pid) at its onset on the
+        run's wall-clock time base (real time only: :meth:`SilOptions.check`); returns and keeps
+        (:attr:`killed`) node → the run time the signal went at."""
+        for f in self.opts.node_kills():
+            name = f.spec.target_names[f.index]
+            if name in self.killed or self.children[name].proc.poll() is not None:
+                continue
+            self.sleep_until(f.onset_s)
+            self.killed[name] = self.kill(name)
+        return dict(self.killed)
+
     def wait(self) -> dict:
         """Wait (bounded) for both to exit; returns their exit codes (None = still running)."""
         deadline = self.t_started + self.bound()
@@ -599,11 +640,12 @@ def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
     t0 = time.perf_counter()
     with SilLauncher(opts, Path(out_dir)) as run:
         run.start()
+        run.kill_on_schedule()
         codes = run.wait()
         if any(c is None for c in codes.values()):
             late = [n for n, c in codes.items() if c is None]
             raise SilError(f"{', '.join(late)} did not finish within {run.bound():.0f} s; stopped by pid")
-    bad = {n: c for n, c in run.returncodes.items() if c != 0}
+    bad = {n: c for n, c in run.returncodes.items() if c != 0 and n not in run.killed}
     if bad:
         logs = ", ".join(str(run.paths.log(n)) for n in bad)
         raise SilError(f"child process(es) failed {bad}; see {logs}")
@@ -673,14 +715,18 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         summary["bus"] = opts.bus
         summary["transport"] += (f"; {opts.bus} bus driven by the control node itself (one-process vehicle)"
                                  if opts.one_process else f"; {opts.bus} bus between the driver node and the simulated devices")
-    if opts.bus and not opts.one_process:
+    if run.killed:
+        summary["node_kills"] = dict(run.killed)  # node → run time [s] of its SIGKILL
+    if opts.uses_operator_script():
+        summary["operator_script"] = sr.get("operator_sent") or {}
+    if opts.bus and not opts.one_process and "driver" not in run.killed:
         drv = json.loads(p.driver_summary.read_text())
         summary["driver"] = drv["report"]
         summary["simulator"]["devices"] = sr.get("devices") or {}
         summary["thrusters_lost_reads"] = cr.get("thrusters_lost_reads", 0)
         summary["realtime_settings"]["driver"] = None
         summary["process_settings"]["driver"] = drv.get("process") or None
-    if opts.gcs:
+    if opts.gcs and "link" not in run.killed:
         link = json.loads(p.link_summary.read_text())
         summary["link"] = link["report"]
         summary["process_settings"]["link"] = link.get("process") or None
@@ -780,7 +826,7 @@ def cmd_sil(a) -> int:
                    spin=a.spin, gil_switch_interval=a.gil_switch_interval,
                    fifo_priority=a.fifo_priority or None, timeout=a.timeout, gcs=a.gcs, operator=a.operator,
                    pin=not a.no_pin, bus=a.bus, bus_config=a.bus_config, can_log=a.can_log,
-                   one_process=a.one_process, faults=tuple(a.fault))
+                   one_process=a.one_process, faults=tuple(a.fault), operator_script=a.operator_script)
     if o.one_process and not o.bus:
         raise ConfigError("--one-process needs --bus can|mavlink: it puts that bus's driver into the control node")
     if o.one_process and not o.realtime:
@@ -790,9 +836,7 @@ def cmd_sil(a) -> int:
                           "bus inside the tick, so a sample cannot release it (use --trigger none)")
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
-    from firmware_sim.faults import check_faults_for  # noqa: PLC0415
-
-    check_faults_for(o.faults, o.bus)
+    o.check()
     try:
         with _TerminateAsInterrupt():
             summary = run_sil(o, a.out)
@@ -849,7 +893,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--gcs", default=None,
                    help="real time: accept a ground station on this pymavlink connection string "
                         "(e.g. udpin:127.0.0.1:14550); the vehicle then arms only on the operator's request")
-    p.add_argument("--operator", default="default", help="operator config (config/operator/<name>.toml) with --gcs")
+    p.add_argument("--operator", default="default",
+                   help="operator config (config/operator/<name>.toml) with --gcs or --operator-script")
+    p.add_argument("--operator-script", action="store_true",
+                   help="loop test: the simulated vehicle plays a connected ground station (GCS heartbeat 1 Hz, "
+                        "centred sticks 10 Hz, arm then POSHOLD at t = 0.1 s), so the control node runs its mode "
+                        "machine and failsafes; on by itself with a fault acting on it (gcs_loss, "
+                        "pilot_input_loss)")
     p.add_argument("--one-process", action="store_true",
                    help="real time with --bus: no driver node; the control node drives the bus itself "
                         "([driver] in_process = true, the one-process vehicle)")
