@@ -39,20 +39,35 @@ class CampaignSettings:
     spike_n: float = 10.0  # [N] a rise of a thruster's commanded thrust within one tick above this is a spike
     deviation_m: float = 0.25  # [m] largest distance from the station after the onset, while the core controls
     recovered_m: float = 0.05  # [m] largest distance from the station in the last second of the run
+    operator_fault_duration_s: float = 7.0  # [s] of a GCS or pilot-input loss: past FS_GCS_TIMEOUT (5 s), so
+    #                                          the failsafe fires and clears within the run
+    killed_node: str = "driver"  # the node a node_kill row kills (in a real-time run on the simulated CAN bus)
 
     def fault(self, kind: str) -> Fault:
         """The campaign's fault of ``kind``."""
         k = KINDS[kind]
         if k.acts_on in ("thrusters", "can"):
             return Fault(kind, self.onset_s, target=self.thruster)
+        if k.acts_on == "operator":
+            return Fault(kind, self.onset_s, self.operator_fault_duration_s)
+        if k.acts_on == "node":
+            return Fault(kind, self.onset_s, target=k.target_names.index(self.killed_node))
         return Fault(kind, self.onset_s, math.inf if k.single_sample else self.fault_duration_s)
 
+    def run_options(self, fault: Fault | None) -> dict:
+        """The ``SilOptions`` of the fault's run beyond the scenario: a device's fault and a driver kill
+        on the simulated CAN bus; a node kill in real time (it is timed on the wall clock); a failsafe
+        of the mode machine (operator kinds, the leak) with the scripted operator."""
+        acts_on = "" if fault is None else fault.spec.acts_on
+        killed = fault.spec.target_names[fault.index] if acts_on == "node" else ""
+        return {"bus": "can" if acts_on == "can" or killed == "driver" else None, "realtime": acts_on == "node",
+                "operator_script": acts_on in ("operator", "vehicle")}
 
-#: The kinds the campaign runs by default. The lockstep loop test keeps station on the scenario
-#: without the operator's mode machine, so the failsafes of the mode machine (the leak's among them)
-#: are outside it: the leak failsafe is tested in the closed loop with a ground station's inputs
-#: (``tests/integration/test_leak_failsafe.py``).
-CAMPAIGN_KINDS = tuple(sorted(k for k, v in KINDS.items() if v.acts_on != "vehicle"))
+
+#: The kinds the campaign runs by default: every kind. The rows of the mode machine's failsafes (the
+#: operator kinds, the leak) fly with the scripted operator (``rov-hil sil --operator-script``: the
+#: vehicle armed in POSHOLD from 0.1 s); the node kill runs in real time.
+CAMPAIGN_KINDS = tuple(sorted(KINDS))
 
 #: Kinds the stack does not handle (docs/faults.md): their rows fail, and that is what they show.
 UNHANDLED = ("thruster_reversed",)
@@ -128,7 +143,7 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     # on getting back to the station, not on the drift
     within = peak <= settings.deviation_m or bad > 0
     passed = spikes == 0 and data_lost == 0 and within and final <= settings.recovered_m and armed_end
-    return {
+    row = {
         "fault": "none" if fault is None else fault.label(),
         "detected_after_s": round(min(times) - onset, 3) if times else None,
         "reaction": "—" if fault is None else "; ".join(reactions) or "none seen",
@@ -141,6 +156,149 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
         "data_lost": data_lost,
         "passed": bool(passed),
     }
+    if fault is not None and fault.kind in OUTCOMES:
+        row = judge_outcome(fault, OUTCOMES[fault.kind], row, ts, log, summary, settings, rise,
+                            holds=within and final <= settings.recovered_m, out_dir=out_dir)
+    return row
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The safe reaction a kind's row is judged against, where it is not "keep the station, armed"
+    (docs/faults.md): a failsafe of the mode machine that must fire in its window and leave the
+    vehicle in its mode, or a node kill that must end in neutral thrust."""
+
+    failsafe: str = ""  # a key of rov_hil.supervisor.types.FAILSAFE_BIT that must rise ("" = none)
+    holds_station: bool = True  # the station bounds still apply (a hold mode), else not (SURFACE, drift)
+    clears: bool = False  # the failsafe clears once the fault ends
+    neutral: bool = False  # node kill: neutral commands from the kill on, the simulated ESCs stopped
+
+
+#: Kinds whose safe reaction is a failsafe or neutral thrust; the others must keep the station.
+OUTCOMES = {
+    "gcs_loss": Outcome("gcs", clears=True),
+    "pilot_input_loss": Outcome("pilot_input", clears=True),
+    "leak": Outcome("leak", holds_station=False),
+    "node_kill": Outcome(holds_station=False, neutral=True),
+}
+NEUTRAL_TICKS = 3  # [ticks] after a driver kill the commands are neutral from this many control ticks on
+
+
+def failsafe_window(kind: str, operator: str = "default", vehicle: str = "bluerov2_heavy"):
+    """(earliest, latest) [s] after the onset the kind's failsafe may fire, and the mode it leaves.
+
+    GCS and pilot-input loss: the failsafe's timeout counts from the last heartbeat / stick input
+    before the onset, at most one period of the scripted operator earlier, and fires on the first
+    tick past it (+ one tick). The leak: the detector's next reading, within one of its periods.
+    The mode: the action's (``ACTION_MODE``), or the scripted operator's POSHOLD for a warning or
+    neutral sticks.
+    """
+    from firmware_sim.operator_script import OperatorScriptSettings  # noqa: PLC0415
+    from rov_hil.config import load_vehicle  # noqa: PLC0415
+    from rov_hil.estimation.specs import SensorSpecs  # noqa: PLC0415
+    from rov_hil.supervisor import Mode, load_operator_config  # noqa: PLC0415
+    from rov_hil.supervisor.types import ACTION_MODE  # noqa: PLC0415
+
+    fs = load_operator_config(operator).failsafe
+    script = OperatorScriptSettings()
+    v = load_vehicle(vehicle)
+    dt = 1.0 / v.control_rate_hz
+    if kind == "gcs_loss":
+        rule, lo, hi = fs.gcs, fs.gcs.timeout_s - script.heartbeat_period_s, fs.gcs.timeout_s + dt
+    elif kind == "pilot_input_loss":
+        rule, lo, hi = fs.pilot_input, fs.pilot_input.timeout_s - script.input_period_s, fs.pilot_input.timeout_s + dt
+    else:
+        rule, lo, hi = fs.leak, 0.0, 1.0 / SensorSpecs.from_config(v).leak.rate_hz + dt
+    return lo, hi, ACTION_MODE.get(rule.action, Mode(script.mode))
+
+
+def judge_outcome(fault: Fault, expect: Outcome, row: dict, ts: dict, log, summary: dict,
+                  settings: CampaignSettings, rise: np.ndarray, *, holds: bool, out_dir: Path) -> dict:
+    """The row of a kind with an :data:`OUTCOMES` entry: detection, reaction and verdict from the
+    flight log (``/control/health`` failsafe bits and events, ``/control/status`` mode and
+    ``/actuator/thrusters/cmd``), the spikes and data loss as for every row."""
+    from rov_hil.supervisor.types import FAILSAFE_BIT  # noqa: PLC0415
+
+    onset = fault.onset_s
+    ok = row["spikes"] == 0 and row["data_lost"] == 0 and (holds or not expect.holds_station)
+    reactions = []
+    if expect.failsafe:
+        lo, hi, mode = failsafe_window(fault.kind)
+        health, status = log.topic("/control/health"), log.topic("/control/status")
+        th = np.array([r["_log_time"] for r in health], dtype=float) * 1e-9
+        bits = np.array([int(r["failsafe"]) for r in health])
+        modes = np.array([int(r["mode"]) for r in status])
+        armed = np.array([int(r["armed"]) for r in status])
+        on = (bits & FAILSAFE_BIT[expect.failsafe]) != 0
+        hit = np.flatnonzero(on & (th >= onset))
+        for r in health:
+            if r["_log_time"] * 1e-9 >= onset:
+                reactions += [f"{e} at +{r['_log_time'] * 1e-9 - onset:.3f} s" for e in r["events"]
+                              if e.startswith(("failsafe", "mode"))]
+        if hit.size:
+            k = int(hit[0])
+            after = th >= th[k]
+            active = after & on
+            row["detected_after_s"] = round(float(th[k] - onset), 3)
+            i = int(np.searchsorted(ts["t"], th[k] - 1e-9))
+            step = float(rise[i]) if i < len(rise) else math.nan
+            reactions.append(f"{mode.name} from +{th[k] - onset:.3f} s, force step at the entry {step:.2f} N")
+            ok = ok and lo < th[k] - onset <= hi + 1e-9 and bool(np.all(modes[active] == int(mode)))
+            ok = ok and bool(armed[-1] == 1)
+            if expect.clears:
+                ok = ok and not on[-1] and math.isfinite(fault.end_s)
+            if fault.kind == "leak":  # SURFACE ascends (or holds at the surface): never deeper than at the entry
+                z = ts["z"][ts["t"] >= th[k]]
+                ok = ok and bool(np.nanmax(z) - z[0] <= settings.recovered_m)
+                reactions.append(f"z {z[0]:.3f} → {z[-1]:.3f} m")
+        else:
+            reactions.append(f"failsafe {expect.failsafe} never fired")
+            ok = False
+    if expect.neutral:
+        ok = ok and _judged_neutral(fault, summary, log, out_dir, reactions, row)
+    row["reaction"] = "; ".join(reactions) or row["reaction"]
+    row["passed"] = bool(ok)
+    return row
+
+
+def _judged_neutral(fault: Fault, summary: dict, log, out_dir: Path, reactions: list, row: dict) -> bool:
+    """A killed node: commands neutral from :data:`NEUTRAL_TICKS` control ticks after the kill to the
+    end, and the simulated ESCs off once their newest command is older than their timeout (+ 2 ticks).
+
+    Timed on the wall clock (a real-time run): the kill's time and the ticks around it differ from
+    run to run, so the row is not reproducible to the tick.
+    """
+    from rov_hil.runtime.timeseries import read_csv  # noqa: PLC0415
+
+    name = fault.spec.target_names[fault.index]
+    t_kill = summary.get("node_kills", {}).get(name)
+    if t_kill is None:
+        reactions.append(f"{name} was not killed")
+        return False
+    t = log.column("/actuator/thrusters/cmd", "t_sample")
+    armed = log.column("/actuator/thrusters/cmd", "armed")
+    normalized = log.column("/actuator/thrusters/cmd", "normalized")
+    after = np.flatnonzero(t > t_kill)
+    off = (armed == 0) & ~np.any(normalized != 0, axis=1)
+    first = after[off[after]][0] if off[after].any() else None
+    neutral = after.size > NEUTRAL_TICKS and bool(off[after[NEUTRAL_TICKS:]].all())
+    tr = read_csv(out_dir / "firmware_sim_trace.csv")
+    dt = 1.0 / summary["rate_hz"]
+    timeout = summary["simulator"]["esc_timeout_s"]
+    t_last = float(np.nanmax(tr["t"] - tr["cmd_age"]))  # when the ESCs took their newest command
+    gap = tr["t"] - t_last
+    esc_on = tr["esc_on"] == 1.0
+    escs_off = bool(not esc_on[gap > timeout + 2 * dt].any())
+    stopped = [t1 for _, t1 in summary["simulator"]["esc_stops"] if t1 >= t_kill]
+    if first is not None:
+        row["detected_after_s"] = round(float(t[first] - t_kill), 3)
+        reactions.append(f"{name} killed at {t_kill:.3f} s (wall clock); neutral commands from "
+                         f"+{t[first] - t_kill:.3f} s ({'to the end' if neutral else 'NOT to the end'})")
+    else:
+        reactions.append(f"{name} killed at {t_kill:.3f} s; never neutral")
+    reactions.append(f"ESCs stopped at +{stopped[0] - t_kill:.3f} s (timeout {timeout:g} s)" if stopped
+                     else "ESCs never stopped")
+    return neutral and escs_off and bool(stopped)
 
 
 def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progress=print) -> list[dict]:
@@ -154,9 +312,8 @@ def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progres
     t0 = time.monotonic()
     for i, fault in enumerate(todo):
         name = "reference" if fault is None else fault.kind
-        on_can = fault is not None and fault.spec.acts_on == "can"  # a device's fault: the devices on their bus
         opts = SilOptions(scenario="station-keeping", duration=settings.duration_s, seed=settings.seed,
-                          faults=() if fault is None else (fault,), bus="can" if on_can else None)
+                          faults=() if fault is None else (fault,), **settings.run_options(fault))
         run_dir = out / name
         summary = run_sil(opts, run_dir)
         write_summary(summary, run_dir, plots=False)

@@ -3,10 +3,11 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from rov_hil_app.cli import main
-from rov_hil_app.jobs.faults import CAMPAIGN_KINDS, UNHANDLED, CampaignSettings, run_campaign
+from rov_hil_app.jobs.faults import CAMPAIGN_KINDS, UNHANDLED, CampaignSettings, failsafe_window, run_campaign
 
 
 def test_a_short_campaign_writes_the_table_and_a_row_reproduces_alone(tmp_path, capsys):
@@ -33,6 +34,44 @@ def test_a_short_campaign_writes_the_table_and_a_row_reproduces_alone(tmp_path, 
     assert alone["metrics"] == camp_run["metrics"]
 
 
+def test_a_pilot_input_loss_row_in_process(vehicle):
+    """The operator row's chain without process start-up (a cheap stand-in for the campaign's
+    ``rov-hil sil`` run): the simulator node plays the scripted operator over Zenoh, the fault cuts
+    its sticks, and the control node's real mode machine (default operator config) raises FS_PILOT
+    on the tick the campaign's window allows, keeps POSHOLD and the arming, and clears it when the
+    sticks come back. Lockstep: the tick is exact."""
+    from firmware_sim.faults import Fault, FaultSchedule
+    from firmware_sim.operator_script import OperatorScript
+    from rov_hil.control.factory import make_controller
+    from rov_hil.control.reference import make_reference
+    from rov_hil.estimation.truth import TruthEstimator
+    from rov_hil.runtime.core import ControlCore
+    from rov_hil.supervisor import Failsafe, Mode, ModeMachine, load_operator_config
+    from rov_hil_app.jobs.faults import failsafe_window
+    from test_sil_node import DT, run_pair
+
+    fault = Fault("pilot_input_loss", 0.2, 3.0)
+    ticks = int(round(3.3 / DT))
+    core = ControlCore(vehicle, make_controller("asmc", vehicle), make_reference("station-keeping", start=np.zeros(6)),
+                       TruthEstimator(stale_s=2.5 * DT), modes=ModeMachine.from_config(load_operator_config("default")))
+    report, sim_report, _, statuses = run_pair(vehicle, core, lambda link, session: link, arm=False, ticks=ticks,
+                                               operator=OperatorScript(faults=FaultSchedule((fault,))))
+    assert report.ticks == ticks and report.dropped_inputs == {}
+    assert sim_report.operator_sent == {"OperatorRequest": 2, "OperatorInput": 3, "GcsHeartbeat": 4}
+    t = np.array([s.t_sample for s in statuses])
+    pilot = np.array([bool(s.failsafe & Failsafe.PILOT_INPUT) for s in statuses])
+    armed = np.array([s.armed for s in statuses])
+    modes = np.array([s.mode for s in statuses])
+    assert not armed[t < 0.1].any() and armed[t >= 0.1].all()  # armed by the script's request, never by itself
+    assert (modes[t >= 0.1] == Mode.POSHOLD).all()  # the failsafe's action (neutral sticks) keeps the mode
+    k = int(np.argmax(pilot))
+    lo, hi, mode = failsafe_window("pilot_input_loss")
+    assert mode == Mode.POSHOLD and lo < t[k] - fault.onset_s <= hi + 1e-9, t[k]
+    assert t[k] == pytest.approx(3.105)  # the last sticks at 0.1 s, then 3 s of silence and one tick
+    assert pilot[t >= t[k]][t[t >= t[k]] < fault.end_s].all() and not pilot[t >= fault.end_s].any()
+    assert not (np.array([s.failsafe for s in statuses]) & ~int(Failsafe.PILOT_INPUT)).any()  # the GCS is heard
+
+
 def test_an_unknown_kind_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["faults", "--kinds", "thruster_dead,gremlins", "--out", str(tmp_path / "c")]) == 2
     assert "gremlins" in capsys.readouterr().err and not (tmp_path / "c").exists()
@@ -42,10 +81,20 @@ def test_an_unknown_kind_is_one_line_and_exit_2(tmp_path, capsys):
 @pytest.mark.timeout(3600)
 def test_the_whole_campaign(tmp_path):
     """Every kind in the loop test: each row has no thrust spike, loses nothing from the log and
-    passes its bounds, except the kinds the stack does not handle (docs/faults.md has the measured
-    table); those must still fail, or the list is out of date."""
+    passes its bounds (for the failsafe and node-kill kinds: their reaction), except the kinds the
+    stack does not handle (docs/faults.md has the measured table); those must still fail, or the
+    list is out of date."""
     rows = run_campaign(CAMPAIGN_KINDS, CampaignSettings(), tmp_path)
-    assert len(rows) == len(CAMPAIGN_KINDS) + 1 >= 21
+    assert len(rows) == len(CAMPAIGN_KINDS) + 1 >= 25
     for r in rows:
         assert r["data_lost"] == 0, r
         assert r["passed"] != r["fault"].startswith(UNHANDLED), r
+    # the mode machine's failsafes are rows too, each judged on its own reaction, in its window
+    by_kind = {r["fault"].split("@")[0].split(":")[0]: r for r in rows}
+    for kind, mode in (("gcs_loss", "POSHOLD"), ("pilot_input_loss", "POSHOLD"), ("leak", "SURFACE")):
+        lo, hi, expected = failsafe_window(kind)
+        r = by_kind[kind]
+        assert expected.name == mode and lo < r["detected_after_s"] <= hi + 1e-9, r
+        assert f"{mode} from +" in r["reaction"] and r["armed_at_end"], r
+    assert by_kind["leak"]["detected_after_s"] <= 0.2 + 1e-9  # within one detector period
+    assert "neutral commands from" in by_kind["node_kill"]["reaction"] and by_kind["node_kill"]["passed"]

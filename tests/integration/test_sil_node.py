@@ -86,24 +86,24 @@ class JunkLink:
             p.close()
 
 
-def run_pair(vehicle, core, wrap_link, *, arm=True, rows=None, sim=None):
-    """Control node (in a thread) and simulated vehicle (here) in lockstep on one session, N ticks.
+def run_pair(vehicle, core, wrap_link, *, arm=True, rows=None, sim=None, ticks=N, operator=None):
+    """Control node (in a thread) and simulated vehicle (here) in lockstep on one session, ``ticks`` ticks.
 
     ``wrap_link(link, session)`` may wrap the simulator's link; ``sim`` is the in-process simulator
-    (default: seed 5 at the origin). Returns the two reports and the estimates and statuses the
-    control node published.
+    (default: seed 5 at the origin); ``operator`` the simulator's scripted operator. Returns the two
+    reports and the estimates and statuses the control node published.
     """
     errors = []
     with open_session(ZenohSettings(gossip_scouting=False)) as session:
         hw = ZenohHardware(session, V, truth=True, lockstep_period=DT, lockstep_timeout=10.0)
-        telemetry = Mailbox([Channel("estimate", keys.state_estimate(V), Estimate, depth=N + 8),
-                             Channel("status", keys.control_status(V), ControlStatus, depth=N + 8)]).subscribe(session)
+        telemetry = Mailbox([Channel("estimate", keys.state_estimate(V), Estimate, depth=ticks + 8),
+                             Channel("status", keys.control_status(V), ControlStatus, depth=ticks + 8)]).subscribe(session)
         node = ControlNode(core, hw, period=DT, vehicle_id=V, session=session, timeseries=rows,
-                           arm_on_activate=arm, max_ticks=N, start_timeout=20.0)
-        link = SimulatorLink(session, V, lockstep=True, lockstep_timeout=10.0)
+                           arm_on_activate=arm, max_ticks=ticks, start_timeout=20.0)
+        link = SimulatorLink(session, V, lockstep=True, lockstep_timeout=10.0, operator=operator is not None)
         wrapped = wrap_link(link, session)
         sim = SimulatorNode(create(vehicle, seed=5, eta0=np.zeros(6)) if sim is None else sim, wrapped,
-                            vehicle_id=V, period=DT, start_timeout=20.0, lockstep_timeout=10.0)
+                            vehicle_id=V, period=DT, start_timeout=20.0, lockstep_timeout=10.0, operator=operator)
 
         def control():
             try:
@@ -117,7 +117,7 @@ def run_pair(vehicle, core, wrap_link, *, arm=True, rows=None, sim=None):
             node.activate()
             thread.start()
             with sim:
-                sim_report = sim.run_lockstep(N)
+                sim_report = sim.run_lockstep(ticks)
         finally:
             node.request_stop()  # returns at once if it has already run its N ticks
             if thread.ident is not None:

@@ -127,6 +127,8 @@ def test_each_node_puts_only_its_own_keys_and_its_own_liveliness_token(hub, node
 
 
 def test_thruster_commands_only_from_the_control_node_and_operator_requests_only_from_the_link(hub):
+    """In a loop test the simulator's scripted operator may request too; on a vehicle it may not
+    (next test)."""
     files, port, _, heard = hub
     expected = []
     for node in LOOP_TEST_NODES:
@@ -136,11 +138,37 @@ def test_thruster_commands_only_from_the_control_node_and_operator_requests_only
             heard_by_hub(s)
             s.put(keys.thrusters_cmd(V), ThrusterCommand(armed=1, normalized=np.ones(8)).encode())
             s.put(keys.operator_request(V), OperatorRequest(kind=OperatorRequest.ARM).encode())
-            if node == "link":
+            if node in ("link", "firmware_sim"):
                 expected.append(keys.operator_request(V))
-                assert wait_until(lambda: heard)
+                assert wait_until(lambda: len(heard) == len(expected))
             time.sleep(0.2)
     assert [k for k, _ in heard] == expected
+
+
+def test_a_vehicle_hub_refuses_the_scripted_operator(tmp_path):
+    """The vehicle's list (no loop test) knows no simulator, and the node the simulator stands in
+    for there, the driver, may not put the operator keys: only the link node arms a vehicle."""
+    files = write_credentials(tmp_path / "vehicle", V)
+    loop = write_credentials(tmp_path / "loop", V, loop_test=True)
+    port = free_loopback_port()
+    heard = []
+    operator_keys = [keys.operator_request(V), keys.operator_input(V), keys.operator_heartbeat(V)]
+    with open_session(ZenohSettings.listener(port, access=str(files["access"]))) as hub_session:
+        hub_session.declare_subscriber(keys.vehicle_all(V), lambda s: heard.append(str(s.key_expr)))
+        with pytest.raises(ZenohSessionError, match="Unable to connect"):
+            open_session(ZenohSettings.connector(port, connect_timeout_s=1.0, credentials=str(loop["firmware_sim"])))
+        with open_session(ZenohSettings.connector(port, credentials=str(files["driver"]))) as s:
+            heard_by_hub(s)
+            for key in operator_keys:
+                s.put(key, OperatorRequest(kind=OperatorRequest.ARM).encode())
+            s.put(keys.sensor_imu(V), b"x")  # its own key gets through: the puts above were heard and refused
+            assert wait_until(lambda: heard)
+            time.sleep(0.2)
+        with open_session(ZenohSettings.connector(port, credentials=str(files["link"]))) as s:
+            heard_by_hub(s)
+            s.put(keys.operator_request(V), OperatorRequest(kind=OperatorRequest.ARM).encode())
+            assert wait_until(lambda: len(heard) == 2)
+    assert heard == [keys.sensor_imu(V), keys.operator_request(V)]
 
 
 def test_a_forged_publisher_cannot_block_the_genuine_stream_by_a_sequence_jump(hub):

@@ -13,7 +13,8 @@ from rov_hil.errors import ConfigError
 def test_there_are_at_least_twenty_kinds_each_with_its_reaction():
     assert len(KINDS) >= 20
     for k in KINDS.values():
-        assert k.reaction and k.effect and k.acts_on in ("thrusters", "arm", "imu", "depth", "transport", "vehicle", "can")
+        assert k.reaction and k.effect and k.acts_on in ("thrusters", "arm", "imu", "depth", "transport", "vehicle", "can",
+                                                              "operator", "node")
 
 
 @pytest.mark.parametrize("text,fault", [
@@ -148,3 +149,47 @@ def test_a_device_fault_needs_its_bus():
         with pytest.raises(ConfigError, match="needs the simulated CAN bus"):
             check_faults_for((f,), bus)
     assert check_faults_for(({"kind": "imu_bias", "onset_s": 1.0},), None) == (Fault("imu_bias", 1.0),)
+
+
+@pytest.mark.parametrize("text,fault,label", [
+    ("gcs_loss@8+7", Fault("gcs_loss", 8.0, 7.0), "gcs_loss@8+7*0"),
+    ("pilot_input_loss@2", Fault("pilot_input_loss", 2.0), "pilot_input_loss@2*0"),
+    ("node_kill:driver@8", Fault("node_kill", 8.0, target=0), "node_kill:driver@8*0"),
+    ("node_kill:1@3", Fault("node_kill", 3.0, target=1), "node_kill:link@3*0"),
+])
+def test_the_operator_and_node_kinds_parse_and_print_back(text, fault, label):
+    assert parse_fault(text) == fault and fault.label() == label
+    assert parse_fault(label).label() == label
+    assert faults_from_tables([fault.as_table()], "x.toml") == (fault,)
+    assert KINDS[fault.kind].acts_on in ("operator", "node")
+
+
+@pytest.mark.parametrize("text,message", [
+    ("node_kill:control@8", "target 'control' is not one of driver, link"),
+    ("node_kill:2@8", "target 2 outside 0..1"), ("gcs_loss:driver@1", "not one of its numbered targets"),
+    ("gremlin:driver@1", "not one of"),
+])
+def test_a_bad_node_or_operator_fault_is_a_config_error(text, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_fault(text)
+
+
+def test_a_lost_gcs_cuts_heartbeats_and_sticks_a_lost_pilot_only_the_sticks():
+    s = FaultSchedule((Fault("gcs_loss", 1.0, 1.0), Fault("pilot_input_loss", 3.0, 1.0)))
+    assert s.on("operator") and not s.on("vehicle")
+    assert [s.operator_silent(t) for t in (0.99, 1.0, 1.99, 2.0, 3.5, 4.0)] == [
+        (False, False), (True, True), (True, True), (False, False), (False, True), (False, False)]
+
+
+def test_a_node_kill_needs_real_time_and_its_node():
+    from firmware_sim.faults import check_node_kill
+
+    drv, link = parse_fault("node_kill:driver@8"), parse_fault("node_kill:link@8")
+    check_node_kill(drv, realtime=True, bus="can", one_process=False, gcs=False)
+    check_node_kill(link, realtime=True, bus=None, one_process=False, gcs=True)
+    for f, kw, message in ((drv, {"realtime": False, "bus": "can"}, "needs --realtime"),
+                           (drv, {"realtime": True, "bus": None}, "only with --bus"),
+                           (drv, {"realtime": True, "bus": "can", "one_process": True}, "only with --bus"),
+                           (link, {"realtime": True, "bus": None}, "only with --gcs")):
+        with pytest.raises(ConfigError, match=message):
+            check_node_kill(f, **{"one_process": False, "gcs": False, **kw})
