@@ -244,13 +244,16 @@ def as_faults(faults) -> tuple[Fault, ...]:
     return tuple(f if isinstance(f, Fault) else faults_from_tables([f], "fault")[0] for f in faults)
 
 
-def check_faults_for(faults, bus: str | None):
-    """``faults``, if the run can inject them: device faults need the simulated bus they live on."""
+def check_faults_for(faults, bus: str | None, loop_test: bool = True):
+    """``faults``, if the run can inject them: device faults need the simulated bus they live on, the
+    scripted operator's and node kills a loop test (``loop_test``: not ``rov-hil sim``)."""
     faults = as_faults(faults)
     for f in faults:
         if f.spec.acts_on == "can" and bus != "can":
             raise ConfigError(f"fault {f.label()}: a DroneCAN device's fault needs the simulated CAN bus "
                               "(rov-hil sil --bus can)")
+        if f.spec.acts_on in ("operator", "node") and not loop_test:
+            raise ConfigError(f"fault {f.label()}: acts on the loop test's {f.spec.acts_on} (use rov-hil sil)")
     return faults
 
 

@@ -9,7 +9,10 @@ the bounds of :class:`CampaignSettings`. The table goes to ``DIR/faults.md`` and
 ``docs/faults.md`` holds the measured one and the reaction each kind is meant to get.
 
 Lockstep makes every row reproducible: ``rov-hil sil --scenario station-keeping --fault SPEC`` with
-the row's fault and seed gives the same numbers.
+the row's fault and seed gives the same numbers. The mode machine's failsafes (GCS and pilot-input
+loss, the leak) fly with the scripted operator (``--operator-script``) and are judged on their own
+reaction (:data:`OUTCOMES`). The node kill is the exception: it runs in real time (the kill comes
+at a wall-clock onset), so its row differs from run to run by the host's timing.
 """
 
 from __future__ import annotations
@@ -86,7 +89,12 @@ def _rise(u: np.ndarray) -> np.ndarray:
 
 def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: CampaignSettings,
            reference: dict | None = None) -> dict:
-    """One row of the table from a finished run's outputs (its folder and ``summary.json``)."""
+    """One row of the table from a finished run's outputs (its folder and ``summary.json``).
+
+    A kind of :data:`OUTCOMES` is judged on its reaction (:func:`judge_outcome`). A node kill's row
+    comes from a real-time run: the kill's time, and the ticks around it, are the wall clock's, so
+    it is not reproducible to the tick as the lockstep rows are.
+    """
     from rov_hil.runtime.recorder import read_log  # noqa: PLC0415
     from rov_hil.runtime.timeseries import read_csv  # noqa: PLC0415
     from rov_hil_app.report.metrics import position_error, yaw_error  # noqa: PLC0415

@@ -457,6 +457,10 @@ def cmd_firmware_sim(a) -> int:
 def _operator_script(cfg, schedule):
     """The scripted operator of a loop test (``[sim] operator_script``), cut by the schedule's faults."""
     if not cfg.operator_script:
+        from firmware_sim.faults import needs_operator_script  # noqa: PLC0415
+
+        if needs_operator_script(schedule.faults):
+            raise ConfigError(f"{cfg.label}: an operator fault ([[sim.fault]]) needs sim.operator_script = true")
         return None
     from firmware_sim.operator_script import OperatorScript  # noqa: PLC0415
 

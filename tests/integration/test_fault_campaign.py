@@ -98,3 +98,16 @@ def test_the_whole_campaign(tmp_path):
         assert f"{mode} from +" in r["reaction"] and r["armed_at_end"], r
     assert by_kind["leak"]["detected_after_s"] <= 0.2 + 1e-9  # within one detector period
     assert "neutral commands from" in by_kind["node_kill"]["reaction"] and by_kind["node_kill"]["passed"]
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["sim", "--fault", "gcs_loss@1"], "acts on the loop test's operator"),
+    (["sil", "--fault", "node_kill:driver@1"], "needs --realtime"),
+    (["sil", "--realtime", "--fault", "node_kill:driver@1"], "only with --bus"),
+    (["sil", "--realtime", "--gcs", "udpin:127.0.0.1:14550", "--fault", "pilot_input_loss@1"], "cannot both be"),
+])
+def test_an_operator_or_node_fault_where_it_cannot_act_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
+    out = tmp_path / "run"
+    assert main([*argv, "--scenario", "station-keeping", "--duration", "2", "--no-plots", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and not (out / "firmware_sim.toml").exists()
