@@ -596,13 +596,16 @@ class SilLauncher:
     def kill_on_schedule(self) -> dict:
         """The ``node_kill`` faults of the run: each target killed (SIGKILL, by pid) at its onset on the
         run's wall-clock time base (real time only: :meth:`SilOptions.check`); returns and keeps
-        (:attr:`killed`) node → the run time the signal went at."""
+        (:attr:`killed`) node → the run time just before the signal went (the node lived until then:
+        times measured from it are upper bounds, whatever the host delays this process by)."""
         for f in self.opts.node_kills():
             name = f.spec.target_names[f.index]
             if name in self.killed or self.children[name].proc.poll() is not None:
                 continue
             self.sleep_until(f.onset_s)
-            self.killed[name] = self.kill(name)
+            t_before = self.run_time()
+            self.kill(name)
+            self.killed[name] = t_before
         return dict(self.killed)
 
     def wait(self) -> dict:

@@ -68,6 +68,9 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     With ``flight_log`` the control node's flight recorder writes every tick there (MCAP), as on
     the vehicle; its queue holds the whole run, so nothing is dropped however fast the loop runs.
     """
+    from firmware_sim.faults import check_faults_for  # noqa: PLC0415
+
+    faults = check_faults_for(opts.faults, None, loop_test=False)  # before any work: a refusal is at once
     vehicle = load_vehicle(opts.vehicle)
     rate = opts.rate_hz or vehicle.control_rate_hz
     duration = opts.resolved_duration()
@@ -76,10 +79,8 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     if sensors is None and opts.estimator != "truth":
         sensors = "default"  # the simulator's own sensor models
     create = load_backend("inprocess")
-    from firmware_sim.faults import check_faults_for  # noqa: PLC0415
-
     hw = create(vehicle, conditions=opts.conditions, seed=opts.seed, eta0=eta0, disturbance=opts.disturbance,
-                sensors=sensors, faults=check_faults_for(opts.faults, None, loop_test=False))
+                sensors=sensors, faults=faults)
     n = int(round(duration * rate)) + 1
     rec = TimeseriesRecorder(n, vehicle.thrusters.count)
     rec.set_adaptive(getattr(core.controller, "adaptive", False))
