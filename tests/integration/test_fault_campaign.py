@@ -85,7 +85,7 @@ def test_the_whole_campaign(tmp_path):
     stack does not handle (docs/faults.md has the measured table); those must still fail, or the
     list is out of date."""
     rows = run_campaign(CAMPAIGN_KINDS, CampaignSettings(), tmp_path)
-    assert len(rows) == len(CAMPAIGN_KINDS) + 1 >= 25
+    assert len(rows) == len(CAMPAIGN_KINDS) + 1 >= 27
     for r in rows:
         assert r["data_lost"] == 0, r
         assert r["passed"] != r["fault"].startswith(UNHANDLED), r
