@@ -257,9 +257,11 @@ def check_faults_for(faults, bus: str | None, loop_test: bool = True):
     return faults
 
 
-def needs_operator_script(faults) -> bool:
-    """Whether the faults act on the loop test's scripted operator (its failsafes need one)."""
-    return any(f.spec.acts_on == "operator" for f in as_faults(faults))
+def needs_operator_script(faults, operator_link: bool = False) -> bool:
+    """Whether the faults need the loop test's scripted operator: those acting on it always, a leak
+    (whose failsafe is the mode machine's) unless an operator link (``--gcs``) is in the run."""
+    return any(f.spec.acts_on == "operator" or (f.spec.acts_on == "vehicle" and not operator_link)
+               for f in as_faults(faults))
 
 
 def check_node_kill(fault: Fault, *, realtime: bool, bus: str | None, one_process: bool, gcs: bool) -> None:

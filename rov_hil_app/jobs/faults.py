@@ -233,8 +233,8 @@ def judge_outcome(fault: Fault, expect: Outcome, row: dict, ts: dict, log, summa
     if expect.failsafe:
         lo, hi, mode = failsafe_window(fault.kind)
         health, status = log.topic("/control/health"), log.topic("/control/status")
-        th = np.array([r["_log_time"] for r in health], dtype=float) * 1e-9
-        bits = np.array([int(r["failsafe"]) for r in health])
+        th = np.array([r["_log_time"] for r in status], dtype=float) * 1e-9
+        bits = np.array([int(r["failsafe"]) for r in status])
         modes = np.array([int(r["mode"]) for r in status])
         armed = np.array([int(r["armed"]) for r in status])
         on = (bits & FAILSAFE_BIT[expect.failsafe]) != 0

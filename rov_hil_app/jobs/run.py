@@ -459,7 +459,7 @@ def _operator_script(cfg, schedule):
     if not cfg.operator_script:
         from firmware_sim.faults import needs_operator_script  # noqa: PLC0415
 
-        if needs_operator_script(schedule.faults):
+        if needs_operator_script(schedule.faults, operator_link=True):  # the kinds acting on it
             raise ConfigError(f"{cfg.label}: an operator fault ([[sim.fault]]) needs sim.operator_script = true")
         return None
     from firmware_sim.operator_script import OperatorScript  # noqa: PLC0415

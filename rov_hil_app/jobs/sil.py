@@ -126,7 +126,7 @@ class SilOptions:
     bus_faults: dict = field(default_factory=dict)  # with bus: the simulator's [sim.faults] (rov_hil.runtime.node_config)
     faults: tuple = ()  # firmware_sim.faults.Fault objects (or their tables): the simulator's [[sim.fault]]
     operator_script: bool = False  # the simulator plays a connected GCS (firmware_sim.operator_script); also
-    #                                turned on by a fault acting on it (gcs_loss, pilot_input_loss)
+    #                                turned on by a fault needing it (gcs_loss, pilot_input_loss; leak without gcs)
 
     def resolved_duration(self) -> float:
         from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
@@ -134,10 +134,11 @@ class SilOptions:
         return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
 
     def uses_operator_script(self) -> bool:
-        """Whether the simulator plays the scripted operator: asked for, or needed by a fault."""
+        """Whether the simulator plays the scripted operator: asked for, or needed by a fault (one acting
+        on it; a leak without a ground station)."""
         from firmware_sim.faults import needs_operator_script  # noqa: PLC0415
 
-        return self.operator_script or needs_operator_script(self.faults)
+        return self.operator_script or needs_operator_script(self.faults, operator_link=bool(self.gcs))
 
     def node_kills(self) -> list:
         """The run's node-kill faults, by onset (``SilLauncher.kill_on_schedule``)."""
@@ -640,6 +641,7 @@ def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
     SilError
         If a child fails or does not finish within the bound (its stderr log is named).
     """
+    opts.check()
     t0 = time.perf_counter()
     with SilLauncher(opts, Path(out_dir)) as run:
         run.start()
@@ -901,8 +903,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--operator-script", action="store_true",
                    help="loop test: the simulated vehicle plays a connected ground station (GCS heartbeat 1 Hz, "
                         "centred sticks 10 Hz, arm then POSHOLD at t = 0.1 s), so the control node runs its mode "
-                        "machine and failsafes; on by itself with a fault acting on it (gcs_loss, "
-                        "pilot_input_loss)")
+                        "machine and failsafes; on by itself with a fault needing it (gcs_loss, "
+                        "pilot_input_loss, and leak without --gcs)")
     p.add_argument("--one-process", action="store_true",
                    help="real time with --bus: no driver node; the control node drives the bus itself "
                         "([driver] in_process = true, the one-process vehicle)")

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from rov_hil_app.cli import main
-from rov_hil_app.jobs.faults import CAMPAIGN_KINDS, UNHANDLED, CampaignSettings, failsafe_window, run_campaign
+from rov_hil_app.jobs.faults import (CAMPAIGN_KINDS, UNHANDLED, CampaignSettings, assess, failsafe_window,
+                                     run_campaign)
 
 
 def test_a_short_campaign_writes_the_table_and_a_row_reproduces_alone(tmp_path, capsys):
@@ -32,6 +33,15 @@ def test_a_short_campaign_writes_the_table_and_a_row_reproduces_alone(tmp_path, 
     alone = json.loads((tmp_path / "alone" / "summary.json").read_text())
     camp_run = json.loads((tmp_path / "c" / "thruster_dead" / "summary.json").read_text())
     assert alone["metrics"] == camp_run["metrics"]
+    # a failsafe row's verdict is its reaction: judged on a run where nothing fired, it fails
+    ref_dir = tmp_path / "c" / "reference"
+    ref = {**json.loads((ref_dir / "summary.json").read_text()),
+           "estimator": json.loads((ref_dir / "control_summary.json").read_text())["report"].get("estimator", {})}
+    settings = CampaignSettings(duration_s=8.0, onset_s=4.0)
+    for kind, why in (("gcs_loss", "failsafe gcs never fired"), ("leak", "failsafe leak never fired"),
+                      ("node_kill", "driver was not killed")):
+        row = assess(settings.fault(kind), ref_dir, ref, settings, ref)
+        assert not row["passed"] and why in row["reaction"], row
 
 
 def test_a_pilot_input_loss_row_in_process(vehicle):
