@@ -265,6 +265,7 @@ class VehicleConfig:
     control_rate_hz: float
     raw: dict  # the parsed TOML, for sections owned by other modules (gains, arm, sensors)
     resume_ramp_s: float = 0.5  # [s] thrust blends in over this after a neutral stretch while armed or an estimate reset
+    thrust_slew_n_s: float = 1000.0  # [N/s] largest change of a thruster's commanded force while armed
 
     def section(self, dotted: str, required: bool = True) -> Section:
         """A validated view of one table, e.g. ``config.section("control.asmc")``."""
@@ -404,5 +405,6 @@ def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> VehicleConfig:
     control = root.section("control")
     rate = _limited(control, "rate_hz", "rate_hz", 200.0)
     ramp = control.number("resume_ramp_s", 0.5, lo=0.0, hi=10.0)
-    control.check_keys({"rate_hz", "resume_ramp_s", "asmc", "smc", "pid"})
-    return VehicleConfig(name, label, params, thr, weights, groups, rate, data, ramp)
+    slew = control.number("thrust_slew_n_s", 1000.0, lo=1.0, hi=1e6)
+    control.check_keys({"rate_hz", "resume_ramp_s", "thrust_slew_n_s", "asmc", "smc", "pid"})
+    return VehicleConfig(name, label, params, thr, weights, groups, rate, data, ramp, slew)

@@ -50,6 +50,7 @@ class CoreCounters:
     degraded_ticks: int = 0  # estimate degraded (coasting): control went on
     no_thruster_ticks: int = 0  # armed, every thruster reported failed: outputs neutral
     reallocations: int = 0
+    slew_limited_ticks: int = 0  # armed, some thruster's force change was cut to thrust_slew_n_s
     dropped_inputs: dict = field(default_factory=dict)
 
 
@@ -179,7 +180,9 @@ class ControlCore:
                 self.counters.controller_faults += 1
                 events.append(f"controller fault ({exc}): thrusters neutral")
                 u = np.zeros(n)
+                active = False  # neutral at once (never slewed), and blended back in after it
         u = self._ramp(t, dt, u, active, decision is not None and decision.blend_start)
+        u = self._slew(dt, u, active)
         normalized = self.thrust_map.force_to_normalized(u) if active else np.zeros(n)
         self._seq += 1
         cmd = ThrusterCommand(seq=self._seq, t_sample=t, t_publish=t, armed=int(active), normalized=normalized, force=u)
@@ -222,6 +225,23 @@ class ControlCore:
                 self._ramp_t0 = None
             else:
                 u = self._ramp_from + max(k, 0.0) * (u - self._ramp_from)
+        return u
+
+    def _slew(self, dt: float, u: np.ndarray, active: bool) -> np.ndarray:
+        """Limit each thruster's force change to ``thrust_slew_n_s``·dt a tick while armed.
+
+        The blend covers the events the core knows of; this covers the rest: the first tick after
+        the host stalled the loop, an estimate that jumped after lost samples. Where it cuts, the
+        tick counts as saturated, so the controller's adaptation does not wind up on thrust it did
+        not get. Neutral (disarmed, a bad estimate) is never slewed: zero thrust at once.
+        """
+        if active:
+            step = self.vehicle.thrust_slew_n_s * dt
+            du = u - self._last_u
+            if np.any(np.abs(du) > step):
+                u = self._last_u + np.minimum(np.maximum(du, -step), step)
+                self.counters.slew_limited_ticks += 1
+                self._saturated = True
         self._last_u = u if active else self._zeros
         return u
 

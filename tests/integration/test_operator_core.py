@@ -143,7 +143,10 @@ def test_a_mode_change_blends_the_thrust_instead_of_stepping_it(vehicle):
     """From MANUAL's open-loop push to POSHOLD's brake the force would jump in one tick; the core
     blends it over the mode machine's blend_time_s, from the force before the change, and the
     arming starts from zero the same way."""
-    jump, change = _forces_through_a_mode_change(vehicle, blend_time_s=0.0)
+    import dataclasses
+
+    unlimited = dataclasses.replace(vehicle, thrust_slew_n_s=1e6)  # the slew limit would also cut the step
+    jump, change = _forces_through_a_mode_change(unlimited, blend_time_s=0.0)
     step_jump = np.abs(np.diff(jump, axis=0))[change - 1].max()
     assert step_jump > 5.0  # [N] without the blend: the change lands on one tick
     forces, change = _forces_through_a_mode_change(vehicle)

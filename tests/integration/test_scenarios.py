@@ -96,6 +96,9 @@ def lyapunov_run(vehicle, sign):
     from rov_hil.estimation.truth import TruthEstimator
     from rov_hil.runtime.core import ControlCore
 
+    import dataclasses
+
+    vehicle = dataclasses.replace(vehicle, thrust_slew_n_s=1e6)  # ideal thrusters: eq. 22 knows no slew limit
     ctrl = make_controller("asmc", vehicle, adaptation_sign=sign)
     hw = load_backend("inprocess")(vehicle, conditions="ideal", seed=0, eta0=np.array([0.1, -0.05, 0.08, 0, 0, 0.1]))
     core = ControlCore(vehicle, ctrl, StationKeeping(np.zeros(6)), TruthEstimator())

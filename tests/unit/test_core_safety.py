@@ -118,8 +118,8 @@ def test_thrust_ramps_back_in_after_a_bad_estimate(vehicle):
     command the whole correction at once, the thrust rises linearly over resume_ramp_s."""
     import dataclasses
 
-    _, step, _ = _resume(dataclasses.replace(vehicle, resume_ramp_s=0.0))
-    assert step[0] > 15.0  # without the ramp: the whole correction on the first tick
+    _, step, _ = _resume(dataclasses.replace(vehicle, resume_ramp_s=0.0, thrust_slew_n_s=1e6))
+    assert step[0] > 15.0  # without the ramp (nor the slew limit): the whole correction on the first tick
     core, forces, t = _resume(vehicle)
     n = round(vehicle.resume_ramp_s / 0.005)
     assert 0.0 < forces[0] <= 0.015 * forces[-1] and np.all(np.diff(forces[:n]) > 0)  # rising, from zero
@@ -129,3 +129,18 @@ def test_thrust_ramps_back_in_after_a_bad_estimate(vehicle):
     core.disarm()
     core.arm()  # arming from disarmed is not a resume: no ramp
     assert np.abs(core.update(t, 0.005, Inputs(truth=truth(t))).command.force).max() > 0.9 * forces[-1]
+
+
+def test_thrust_slew_limit_bounds_every_change_while_armed_and_never_delays_neutral(vehicle):
+    """Without the ramp, the slew limit alone bounds the first good tick's rise to thrust_slew_n_s·dt
+    and counts the ticks it cut; disarming still gives zero thrust on the next tick."""
+    import dataclasses
+
+    v = dataclasses.replace(vehicle, resume_ramp_s=0.0)
+    core, forces, t = _resume(v)
+    step = v.thrust_slew_n_s * 0.005
+    assert forces[0] == pytest.approx(step) and np.max(np.abs(np.diff(forces))) <= step + 1e-9
+    assert core.counters.slew_limited_ticks >= 3  # the > 15 N correction took several ticks
+    assert np.abs(forces[-1]) > 3 * step  # and the whole of it arrived
+    core.disarm()
+    assert np.all(core.update(t, 0.005, Inputs(truth=truth(t))).command.force == 0.0)
