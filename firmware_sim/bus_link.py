@@ -29,7 +29,10 @@ the tick's ``sim/truth`` too, so the sensors the simulator put on Zenoh (MAVLink
 
 **Faults** (:class:`BusFaults`): devices powered off at a simulated time (an ESC, or the board's
 outputs), and on CAN random / mutated frames injected beside the devices' own
-(:func:`firmware_sim.bus.fuzz.fuzz_frames`).
+(:func:`firmware_sim.bus.fuzz.fuzz_frames`). The run's schedule (:mod:`firmware_sim.faults`) acts
+on CAN: a silent ESC, and frames lost on the bus (frame loss, bus-off) in both directions. In
+lockstep a lost command still answers its tick (:class:`SimulatedCanVehicle` counts the RawCommand
+the host sent), and the time master's sync is never lost, so a lost frame cannot stall the lockstep.
 """
 
 from __future__ import annotations
@@ -254,6 +257,8 @@ class CanDevicesLink(_DevicesLink):
         from drivers.can import codec  # noqa: PLC0415
 
         self._rng = random.Random(self.faults.fuzz_seed)
+        if self.schedule is not None and self.schedule.on_bus():  # frame loss, bus-off: both directions
+            devices.frames_lost = self.schedule.can_frames_lost
         self._device_nodes = {d.node_id for d in devices.nodes} | {devices.time_master.node_id}
         self._known_dtids = sorted(codec.MESSAGES)
 
@@ -295,7 +300,8 @@ class CanDevicesLink(_DevicesLink):
 
     def report(self) -> dict:
         d = self.devices
-        return {**super().report(), "frames_to_host": d.frames_to_host, "frames_from_host": d.frames_from_host}
+        return {**super().report(), "frames_to_host": d.frames_to_host, "frames_from_host": d.frames_from_host,
+                "commands_lost": d.commands_lost}
 
     def _drops(self) -> dict:
         d = self.devices

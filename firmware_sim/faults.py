@@ -4,8 +4,11 @@ A :class:`Fault` names a kind of :data:`KINDS`, its onset and duration on simula
 magnitude (the kind's default when not given) and, for thrusters and arm joints, which one. A run's
 faults form a :class:`FaultSchedule`; the parts of the simulator a fault acts on ask it, tick by
 tick, what is active: the thrusters (:meth:`FaultSchedule.thruster_outputs`), the sensors
-(:meth:`FaultSchedule.sensor_sample`) and the sample transport to the vehicle computer
-(:meth:`FaultSchedule.transport`). Nothing is a magic value in the data, and a run without faults
+(:meth:`FaultSchedule.sensor_sample`), the sample transport to the vehicle computer
+(:meth:`FaultSchedule.transport`) and the frames on the simulated CAN bus
+(:meth:`FaultSchedule.can_frames_lost`). A load on the vehicle computer (``cpu_overload``) is not the
+simulator's to apply: the loop test's launcher runs it beside the control node
+(:mod:`rov_hil_app.jobs.cpu_load`). Nothing is a magic value in the data, and a run without faults
 draws no random number the faults own, so it stays bit-identical to one without a schedule.
 
 Faults are written ``KIND[:TARGET]@ONSET[+DURATION][*MAGNITUDE]`` on the command line
@@ -30,7 +33,8 @@ class FaultKind:
     """One kind of fault: where it acts, its target, its magnitude and the safe reaction to it."""
 
     name: str
-    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport", "vehicle" (leak probes), "can" (devices)
+    acts_on: str  # "thrusters", "arm", "imu", "depth", "transport", "vehicle" (leak probes), "can" (the bus
+    #               and its devices), "computer" (the vehicle computer: the launcher applies it)
     effect: str  # what the simulator does
     magnitude: float  # the default magnitude
     unit: str
@@ -109,11 +113,34 @@ def _build_kinds() -> dict[str, FaultKind]:
     kinds["leak"] = FaultKind("leak", "vehicle", "a probe of the leak detector reports water", 1.0, "-",
                               "FS_LEAK: warn, or (default) SURFACE, armed, ascending; latched, arming refused "
                               "while it holds", targets=8)
+    kinds["can_frame_loss"] = FaultKind(
+        "can_frame_loss", "can", "each CAN frame lost with this probability, both directions", 0.2, "-",
+        "a transfer with a lost frame does not decode (counted by the receivers): sensor samples go missing "
+        "(the estimate coasts), ESC statuses too (an ESC whose status is older than its 0.2 s timeout is "
+        "reported failed and reallocated until its next one), commands too (the ESCs drive the last one "
+        "until their own command timeout)")
+    kinds["can_bus_off"] = FaultKind(
+        "can_bus_off", "can", "the bus carries no frame at all (bus-off controller, unplugged cable), then "
+        "recovers", 0.0, "-",
+        "the ESCs' command timeout stops every thruster; the driver node reports every ESC failed, the "
+        "sensors go stale and the estimate bad: the core holds neutral; when the bus returns the thrust "
+        "blends back in over resume_ramp_s and the vehicle returns to station")
+    kinds["cpu_overload"] = FaultKind(
+        "cpu_overload", "computer", "busy processes on the vehicle computer, this many per CPU (real time "
+        "only: in lockstep a load only slows the wall clock)", 1.0, "-",
+        "the loop threads run SCHED_FIFO above the load: late ticks are counted as deadline misses, a late "
+        "loop skips to the latest deadline (never a burst of catch-up ticks); the OVERRUN failsafe of the "
+        "mode machine acts on a streak of late ticks")
     return kinds
 
 
 #: Every kind the simulator can inject, by name.
 KINDS: dict[str, FaultKind] = _build_kinds()
+
+#: Kinds that act on the simulated CAN bus itself, not on one of its devices.
+BUS_KINDS = ("can_frame_loss", "can_bus_off")
+#: cpu_overload: at most this many busy processes per CPU (a bound, so a typo cannot fork hundreds).
+MAX_LOAD_PER_CPU = 4.0
 
 _SPEC = re.compile(r"(?P<kind>[a-z_]+)(?::(?P<target>\d+))?@(?P<onset>[^+*]+)(?:\+(?P<duration>[^*]+))?"
                    r"(?:\*(?P<magnitude>.+))?")
@@ -145,6 +172,11 @@ class Fault:
             raise ConfigError(f"fault zenoh_delay: magnitude {self.size} s must be in 0..10 s")
         if self.kind == "thruster_weak" and not 0.0 <= self.size <= 1.0:
             raise ConfigError(f"fault thruster_weak: magnitude {self.size} is a fraction of the thrust, 0..1")
+        if self.kind == "can_frame_loss" and not 0.0 <= self.size <= 1.0:
+            raise ConfigError(f"fault can_frame_loss: magnitude {self.size} is a probability, 0..1")
+        if self.kind == "cpu_overload" and not 0.0 < self.size <= MAX_LOAD_PER_CPU:
+            raise ConfigError(f"fault cpu_overload: magnitude {self.size} is busy processes per CPU, "
+                              f"above 0 and at most {MAX_LOAD_PER_CPU:g}")
         if self.target is not None and not 0 <= self.target < max(k.targets, 1):
             raise ConfigError(f"fault {self.kind}: target {self.target} outside 0..{max(k.targets, 1) - 1}")
 
@@ -213,13 +245,18 @@ def as_faults(faults) -> tuple[Fault, ...]:
     return tuple(f if isinstance(f, Fault) else faults_from_tables([f], "fault")[0] for f in faults)
 
 
-def check_faults_for(faults, bus: str | None):
-    """``faults``, if the run can inject them: device faults need the simulated bus they live on."""
+def check_faults_for(faults, bus: str | None, realtime: bool | None = None):
+    """``faults``, if the run can inject them: device and bus faults need the simulated bus they live
+    on; a load on the vehicle computer needs a run on wall clocks (``realtime``; None: the caller does
+    not run the vehicle computer, the launcher checks it)."""
     faults = as_faults(faults)
     for f in faults:
         if f.spec.acts_on == "can" and bus != "can":
-            raise ConfigError(f"fault {f.label()}: a DroneCAN device's fault needs the simulated CAN bus "
-                              "(rov-hil sil --bus can)")
+            raise ConfigError(f"fault {f.label()}: a fault of the DroneCAN bus or its devices needs the simulated "
+                              "CAN bus (rov-hil sil --bus can)")
+        if f.spec.acts_on == "computer" and realtime is False:
+            raise ConfigError(f"fault {f.label()}: a load on the vehicle computer needs rov-hil sil --realtime "
+                              "(in lockstep, or in one process, it would only slow the wall clock)")
     return faults
 
 
@@ -322,8 +359,31 @@ class FaultSchedule:
         """ESCs a fault concerns, and whether each is silent at ``t`` (the simulated CAN bus asks)."""
         out: dict[int, bool] = {}
         for f in self._by_layer.get("can", ()):
-            out[f.index] = out.get(f.index, False) or f.active(t)
+            if f.kind == "esc_silent":
+                out[f.index] = out.get(f.index, False) or f.active(t)
         return out
+
+    def on_bus(self) -> bool:
+        """Whether any fault acts on the simulated CAN bus itself (frame loss, bus-off)."""
+        return any(f.kind in BUS_KINDS for f in self._by_layer.get("can", ()))
+
+    def can_frames_lost(self, t: float, n: int) -> np.ndarray | None:
+        """Which of ``n`` frames put on the simulated CAN bus at ``t`` never arrive (None: all arrive).
+
+        A bus-off eats every frame; frame loss each one with its probability, drawn from the
+        schedule's own generator only while such a fault is active (so a run without one draws
+        nothing). The caller applies it to either direction.
+        """
+        active = [f for f in self._by_layer.get("can", ()) if f.kind in BUS_KINDS and f.active(t)]
+        if not active or n <= 0:
+            return None
+        if any(f.kind == "can_bus_off" for f in active):
+            self._count("can_bus_off", n)
+            return np.ones(n, dtype=bool)
+        p = max(f.size for f in active)  # overlapping losses: the worst of them, as zenoh_loss
+        lost = self._random().random(n) < p
+        self._count("can_frame_loss", int(lost.sum()))
+        return lost
 
     def wet_probes(self, t: float) -> dict[int, bool]:
         """Leak probes a fault concerns, and whether each is wet at ``t``."""

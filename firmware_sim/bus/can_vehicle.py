@@ -21,7 +21,13 @@ controller's answer to tick k before integrating (a pty hands bytes over asynchr
 ``step`` again until it returns 1, bounded by a wall-clock timeout; the virtual bus delivers at once). ``outputs`` is what the ESCs drive: each ESC's
 ``cmd[esc_index] / 8191`` while its last command is younger than its timeout, else 0 (as real ESC
 firmware stops). Faults go through the devices (``sim.escs[i].powered``, ``.silent``, ``.health``,
-``sim.arm.fault_mask``) and :meth:`SimulatedCanVehicle.inject` (raw frames onto the bus).
+``sim.arm.fault_mask``) and :meth:`SimulatedCanVehicle.inject` (raw frames onto the bus); faults of the
+bus itself (frame loss, bus-off) through ``sim.frames_lost``: a function ``(t, n) -> mask or None``
+naming which of ``n`` frames put on the bus at ``t`` never arrive, applied to both directions. The
+time master's sync is exempt: it is the simulator's clock, not a vehicle's frame, and on a vehicle
+time runs on while its bus is down. A lost frame from the host still counts as a RawCommand the host
+sent (``step``'s return) when it ends one: in lockstep the simulator then knows the answer to its
+tick was sent and eaten, and moves on with what the ESCs drive (their own command timeout).
 
 With ``can_log`` every frame on the simulated bus, both directions, is written in candump format
 (``--can-log``), time-stamped with the simulator's time and marked from the vehicle computer's side:
@@ -31,7 +37,7 @@ With ``can_log`` every frame on the simulated bus, both directions, is written i
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +59,7 @@ ESC_NODE_BASE = 20  # ESC i has node id 20 + i
 ARM_NODE_ID = 30
 IMU_NODE_ID = 31
 PRESSURE_NODE_ID = 32
+_TAIL_END = 0x40  # end-of-transfer bit of a DroneCAN frame's tail byte
 TIME_MASTER_NODE_ID = 125  # the simulator's clock on the bus (lockstep runs)
 #: the driver's sensor node ids for these devices: ``CanBusConfig(..., **SENSOR_NODE_IDS)``, and the
 #: ``[bus.can.arm|imu|depth] node_id`` of ``config/buses/sim_*.toml``
@@ -101,6 +108,9 @@ class SimulatedCanVehicle:
         self.commands_received = 0
         self.frames_from_host = 0
         self.frames_to_host = 0
+        self.frames_lost: Callable[[float, int], np.ndarray | None] | None = None  # a bus fault (module docstring)
+        self.commands_lost = 0  # RawCommand transfers the host sent that a bus fault damaged
+        self._command_damaged = False  # a frame of the RawCommand transfer under way was lost
         self._t = 0.0
 
     @classmethod
@@ -125,11 +135,15 @@ class SimulatedCanVehicle:
         Returns
         -------
         int
-            RawCommand transfers received in this step.
+            RawCommand transfers the host sent in this step: received, or (with a bus fault) lost.
         """
         self._t = t
-        before = self.commands_received
-        for f in self.adapter.receive():
+        before = self.commands_received + self.commands_lost
+        frames = self.adapter.receive()
+        if self.frames_lost is not None and frames:  # a transfer may end after its fault did: always watched
+            lost = self.frames_lost(t, len(frames))
+            frames = self._eat(frames, np.zeros(len(frames), dtype=bool) if lost is None else lost)
+        for f in frames:
             self.frames_from_host += 1
             if self.logger is not None and not f.remote:
                 self.logger.log(t, f.can_id, f.data, rx=False)  # sent by the host
@@ -148,7 +162,24 @@ class SimulatedCanVehicle:
         for node in self.nodes:
             out += node.poll(t)
         self._send(t, out)
-        return self.commands_received - before
+        return self.commands_received + self.commands_lost - before
+
+    def _eat(self, frames: list, lost: np.ndarray) -> list:
+        """The host's frames a bus fault lets through; counts the rest, and each RawCommand they
+        damaged (one whose last frame was seen, itself lost or after a lost one, does not decode)."""
+        kept = []
+        for f, gone in zip(frames, lost):
+            command = f.extended and not f.remote and not f.can_id & 0x80 and len(f.data) > 0 \
+                and canid.parse(f.can_id).data_type_id == RawCommand.DTID
+            self._command_damaged = self._command_damaged or (gone and command)
+            if command and f.data[-1] & _TAIL_END:
+                self.commands_lost += self._command_damaged
+                self._command_damaged = False
+            if gone:
+                self.drops.drop("bus_fault.from_host")
+            else:
+                kept.append(f)
+        return kept
 
     def outputs(self, t: float | None = None) -> np.ndarray:
         """Normalized output −1..1 each ESC drives at ``t`` (default: the last step's time)."""
@@ -177,7 +208,7 @@ class SimulatedCanVehicle:
         """Send ``GlobalTimeSync`` with time ``t`` [s] from the time master: in lockstep it closes the
         frames of the tick at ``t`` (:mod:`drivers.node`)."""
         msg = GlobalTimeSync(previous_transmission_timestamp_usec=int(round(t * 1e6)))
-        self._send(t, self.time_master.emit(msg, canid.PRIORITY_HIGHEST))
+        self._send(t, self.time_master.emit(msg, canid.PRIORITY_HIGHEST), clock=True)  # never lost (module docstring)
 
     def inject(self, t: float, frames: Iterable[Frame]) -> None:
         """Put raw frames ``(can_id, data)`` on the bus toward the host (fault injection, fuzzing)."""
@@ -195,9 +226,15 @@ class SimulatedCanVehicle:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def _send(self, t: float, frames: list[Frame]) -> None:
+    def _send(self, t: float, frames: list[Frame], clock: bool = False) -> None:
         if not frames:
             return
+        lost = self.frames_lost(t, len(frames)) if self.frames_lost is not None and not clock else None
+        if lost is not None:
+            self.drops.drop("bus_fault.to_host", int(lost.sum()))
+            frames = [f for f, gone in zip(frames, lost) if not gone]
+            if not frames:
+                return
         if self.logger is not None:
             for can_id, data in frames:
                 self.logger.log(t, can_id, data, rx=True)  # received by the host

@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+from firmware_sim.faults import parse_fault
 from rov_hil.allocation.thruster_map import int14_to_normalized
 from rov_hil.config import load_vehicle
 from rov_hil.runtime.timeseries import read_csv
@@ -189,3 +190,27 @@ def test_int14_map_is_the_one_the_escs_drive():
     # the log check relies on the documented map; its inverse is what a simulated ESC outputs
     assert int14_to_normalized(np.array([8191, -8191, 0]))[0] == 1.0
     assert math.isclose(int14_to_normalized(np.array([4096]))[0], 4096 / 8191)
+
+
+def test_bus_off_in_lockstep_ends_armed_back_on_station_without_a_spike(tmp_path):
+    """The bus carries nothing for 0.5 s: the lockstep never waits for a frame the bus ate (every tick
+    runs), the ESCs stop at their command timeout, every ESC is reported failed and the estimate goes
+    bad (neutral); when the bus returns the thrust blends back in and the vehicle returns to station."""
+    onset, off, esc_timeout = 0.5, 0.5, SilOptions.esc_timeout
+    s, ts = run(SilOptions(scenario="station-keeping", duration=2.5, seed=0, bus="can",
+                           faults=(parse_fault(f"can_bus_off@{onset}+{off}"),)),
+                tmp_path)
+    assert s["ticks"] == 501 and s["driver"]["tick_gaps"] == 0  # no tick lost, none waited for
+    assert s["simulator"]["devices"]["commands_lost"] == round(off / DT)  # every command of the window
+    masks = s["thruster_health"]
+    assert [m for _, m in masks] == [FULL, 0, FULL], masks
+    assert onset < masks[1][0] <= onset + 0.2 + 1 / 25 + DT and onset + off <= masks[2][0] <= onset + off + 2 / 25
+    assert s["counters"]["unhealthy_ticks"] > 0  # the estimate went bad: neutral
+    t, u_true = ts["t"], np.column_stack([ts[f"u{i + 1}"] for i in range(8)])
+    stopped = (t >= onset + esc_timeout + 0.15) & (t < onset + off)
+    assert np.abs(u_true[stopped]).max() <= 0.2  # the ESCs' command timeout, then the thrusters' lag
+    u = np.column_stack([ts[f"u_cmd{i + 1}"] for i in range(8)])
+    rise = np.max(np.abs(u[1:]) - np.abs(u[:-1]), axis=1)[t[1:] >= onset]
+    assert rise.max() <= 10.0, rise.max()  # the campaign's spike: blended back in
+    e = position_error(ts)
+    assert ts["armed"][-1] == 1 and e[-1] <= 0.05 and e[-1] < e[t >= onset].max(), (e[-1], e[t >= onset].max())

@@ -1,6 +1,7 @@
 """The simulator's fault API: faults as data, applied where they act, nothing else changed."""
 
 import math
+import os
 from types import SimpleNamespace
 
 import numpy as np
@@ -13,7 +14,8 @@ from rov_hil.errors import ConfigError
 def test_there_are_at_least_twenty_kinds_each_with_its_reaction():
     assert len(KINDS) >= 20
     for k in KINDS.values():
-        assert k.reaction and k.effect and k.acts_on in ("thrusters", "arm", "imu", "depth", "transport", "vehicle", "can")
+        assert k.reaction and k.effect and k.acts_on in ("thrusters", "arm", "imu", "depth", "transport", "vehicle",
+                                                         "can", "computer")
 
 
 @pytest.mark.parametrize("text,fault", [
@@ -21,6 +23,9 @@ def test_there_are_at_least_twenty_kinds_each_with_its_reaction():
     ("imu_bias@8+5*0.02", Fault("imu_bias", 8.0, 5.0, 0.02)),
     ("arm_glitch:2@1.5*0.3", Fault("arm_glitch", 1.5, magnitude=0.3, target=2)),
     ("zenoh_loss@0+10*0.5", Fault("zenoh_loss", 0.0, 10.0, 0.5)),
+    ("can_frame_loss@8+4*0.05", Fault("can_frame_loss", 8.0, 4.0, 0.05)),
+    ("can_bus_off@8+2", Fault("can_bus_off", 8.0, 2.0)),
+    ("cpu_overload@8+4*0.5", Fault("cpu_overload", 8.0, 4.0, 0.5)),
 ])
 def test_the_command_line_form_parses_and_prints_back(text, fault):
     assert parse_fault(text) == fault
@@ -32,6 +37,8 @@ def test_the_command_line_form_parses_and_prints_back(text, fault):
     ("imu_bias@-1", "onset"), ("imu_bias@1+0", "duration"), ("imu_bias@1*nan", "finite"),
     ("thruster_dead:8@1", "target 8 outside 0..7"), ("zenoh_loss@1*1.5", "probability"),
     ("thruster_weak:1@1*2", "fraction"), ("depth_bias:1@1", "target 1 outside 0..0"),
+    ("can_frame_loss@1*1.2", "probability"), ("can_bus_off:3@1", "target 3 outside 0..0"),
+    ("cpu_overload@1*0", "per CPU"), ("cpu_overload@1*50", "at most 4"),
 ])
 def test_a_bad_fault_is_a_config_error(text, message):
     with pytest.raises(ConfigError, match=message):
@@ -148,3 +155,124 @@ def test_a_device_fault_needs_its_bus():
         with pytest.raises(ConfigError, match="needs the simulated CAN bus"):
             check_faults_for((f,), bus)
     assert check_faults_for(({"kind": "imu_bias", "onset_s": 1.0},), None) == (Fault("imu_bias", 1.0),)
+
+
+def test_the_new_kinds_default_to_their_documented_magnitudes():
+    assert parse_fault("can_frame_loss@1").size == 0.2
+    assert parse_fault("cpu_overload@1").size == 1.0
+    assert KINDS["can_bus_off"].acts_on == KINDS["can_frame_loss"].acts_on == "can"
+
+
+def test_a_bus_fault_needs_the_can_bus_and_a_load_needs_wall_clocks():
+    from firmware_sim.faults import check_faults_for
+
+    off, load = parse_fault("can_bus_off@3+1"), parse_fault("cpu_overload@3+1")
+    assert check_faults_for((off,), "can") == (off,)
+    with pytest.raises(ConfigError, match="needs the simulated CAN bus"):
+        check_faults_for((off,), "mavlink")
+    with pytest.raises(ConfigError, match="needs rov-hil sil --realtime"):
+        check_faults_for((load,), None, realtime=False)
+    assert check_faults_for((load,), None, realtime=True) == (load,)
+    assert check_faults_for((load,), None) == (load,)  # the simulator's own check: not its to apply
+
+
+def test_can_frame_loss_loses_its_fraction_seeded_in_its_window_only():
+    def losses(seed):
+        s = FaultSchedule((Fault("can_frame_loss", 1.0, 1.0, 0.2),), seed=seed)
+        before, after = s.can_frames_lost(0.999, 10), s.can_frames_lost(2.0, 10)
+        lost = np.concatenate([s.can_frames_lost(1.0 + i * 0.005, 20) for i in range(200)])  # 4000 frames
+        return before, after, lost, s.applied
+
+    before, after, lost, applied = losses(7)
+    assert before is None and after is None
+    assert lost.size == 4000 and 0.18 <= lost.mean() <= 0.22, lost.mean()
+    assert applied == {"can_frame_loss": int(lost.sum())}
+    assert np.array_equal(lost, losses(7)[2]) and not np.array_equal(lost, losses(8)[2])
+
+
+def test_a_device_fault_alone_leaves_the_bus_alone():
+    s = FaultSchedule((Fault("esc_silent", 1.0, target=3), Fault("can_bus_off", 1.0, 1.0)))
+    assert s.silent_escs(1.5) == {3: True}  # the bus-off is no ESC's silence
+    assert not FaultSchedule((Fault("esc_silent", 1.0, target=3),)).on_bus() and s.on_bus()
+
+
+class _Adapter:
+    """A host adapter that hands the devices the given frames and keeps what they send."""
+
+    channel = "test"
+
+    def __init__(self):
+        self.inbox, self.sent = [], []
+
+    def receive(self):
+        out, self.inbox = self.inbox, []
+        return out
+
+    def send(self, frames):
+        self.sent += list(frames)
+
+    def close(self):
+        pass
+
+
+def test_bus_off_drops_every_frame_in_its_window_and_none_outside():
+    """Both directions: the ESCs get no command (they stop at their command timeout) and the host
+    no status or sensor frame; the time master's sync (the simulator's clock) always passes, and a
+    command the bus ate still counts as sent, so a lockstep simulator never waits for it."""
+    from drivers.can.codec import RawCommand
+    from firmware_sim.bus.can_vehicle import SimulatedCanVehicle
+    from firmware_sim.devices.dronecan_node import make_codec
+    from firmware_sim.bus.slcan_adapter import HostFrame
+
+    schedule = FaultSchedule((Fault("can_bus_off", 1.0, 1.0),))
+    adapter = _Adapter()
+    dev = SimulatedCanVehicle(adapter, esc_command_timeout_s=0.2)
+    dev.frames_lost = schedule.can_frames_lost
+    host = make_codec("fast")
+    per_window = {"before": [0, 0, 0], "off": [0, 0, 0], "after": [0, 0, 0]}  # sent, answered, sync frames
+    outputs = {}
+    frames_per_command = 0
+    for k in range(600):  # 3 s at 200 Hz
+        t = k * 0.005
+        window = "before" if t < 1.0 else "off" if t < 2.0 else "after"
+        adapter.inbox = [HostFrame(i, d) for i, d in host.frames(RawCommand(cmd=(4000,) * 8), k & 31, 10, 16)]
+        frames_per_command = len(adapter.inbox)
+        n_before = len(adapter.sent)
+        answered = dev.step(t)
+        dev.publish_time_sync(t)
+        got = adapter.sent[n_before:]
+        sync = [f for f in got if f[0] & 0x7F == 125]
+        per_window[window][0] += len(got) - len(sync)
+        per_window[window][1] += answered
+        per_window[window][2] += len(sync)
+        outputs[round(t, 3)] = dev.outputs(t)[0]
+    assert per_window["off"][0] == 0 and per_window["before"][0] > 0 and per_window["after"][0] > 0
+    assert [w[1] for w in per_window.values()] == [200, 200, 200]  # every command answers its tick
+    assert [w[2] for w in per_window.values()] == [200, 200, 200]  # the clock is never lost
+    assert dev.commands_received == 400 and dev.commands_lost == 200
+    assert outputs[1.15] > 0.4 and outputs[1.25] == 0.0 and outputs[1.995] == 0.0  # the ESC timeout, 0.2 s
+    assert outputs[2.0] > 0.4  # the first command after the bus returned
+    assert frames_per_command > 1 and dev.drops["bus_fault.from_host"] == 200 * frames_per_command
+    assert schedule.applied["can_bus_off"] == dev.drops["bus_fault.from_host"] + dev.drops["bus_fault.to_host"]
+
+
+def test_a_cpu_overload_starts_bounded_workers_that_end_by_themselves():
+    import time
+
+    from rov_hil_app.jobs.cpu_load import CpuLoad, worker_count
+
+    assert worker_count(1.0, 2) == 2 and worker_count(0.5, 2) == 1 and worker_count(0.1, 2) == 1
+    load = CpuLoad()
+    epoch = time.monotonic_ns()
+    try:
+        load.start((Fault("cpu_overload", 0.2, 0.3, 0.5), Fault("imu_bias", 0.0)), epoch, duration_s=10.0)
+        assert len(load.pids) == worker_count(0.5, len(os.sched_getaffinity(0)))
+        deadline = time.monotonic() + 10.0
+        while any(p.poll() is None for p in load.procs) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        ended = time.monotonic_ns()
+        assert [p.returncode for p in load.procs] == [0] * len(load.procs)  # each exited by itself
+        assert ended - epoch >= 0.5e9  # not before the end of its window
+    finally:
+        load.reap()
+    assert load.report()["windows"] == [[0.2, 0.5, len(load.procs)]]
