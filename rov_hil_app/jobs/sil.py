@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rov_hil.errors import ConfigError
+from rov_hil_app.jobs.cpu_load import CpuLoad
 from rov_hil_app.jobs.driver import LINGER_S as DRIVER_LINGER_S
 from rov_hil_app.report.text import acceptance_lines, ms
 
@@ -365,6 +366,7 @@ class SilLauncher:
     epoch_ns: int | None = None
     returncodes: dict = field(default_factory=dict)
     t_started: float = 0.0
+    load: CpuLoad = field(default_factory=CpuLoad)  # the busy workers of a cpu_overload fault (real time)
 
     def __post_init__(self):
         self.out = Path(self.out)
@@ -498,7 +500,11 @@ class SilLauncher:
         return START_TIMEOUT + (d + 30.0 if self.opts.realtime else max(60.0, 5.0 * d))
 
     def start(self) -> None:
-        """Write the configs and start both processes (real time: up to the common start)."""
+        """Write the configs and start both processes (real time: up to the common start, and the
+        busy workers of a ``cpu_overload`` fault, :mod:`rov_hil_app.jobs.cpu_load`)."""
+        from firmware_sim.faults import check_faults_for  # noqa: PLC0415
+
+        faults = check_faults_for(self.opts.faults, self.opts.bus, realtime=self.opts.realtime)
         self.out.mkdir(parents=True, exist_ok=True)
         for f in (self.paths.timeseries, self.paths.control_summary, self.paths.sim_summary, self.paths.sim_trace,
                   self.paths.driver_summary, self.paths.link_summary):
@@ -535,6 +541,7 @@ class SilLauncher:
             self.epoch_ns = time.monotonic_ns() + 200_000_000  # t = 0 a little ahead: both read it first
             for c in self.children.values():
                 c.send(f"start {self.epoch_ns}")
+            self.load.start(faults, self.epoch_ns, self.opts.resolved_duration())
 
     def _wait_for_bus(self, deadline: float) -> None:
         """Until the simulated CAN bus's pty link exists (UDP needs no wait), bounded; the simulator must live.
@@ -579,6 +586,7 @@ class SilLauncher:
         for name, c in self.children.items():
             c.reap()
             self.returncodes[name] = c.proc.returncode
+        self.load.reap()
 
     def __enter__(self) -> "SilLauncher":
         return self
@@ -680,6 +688,8 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         summary["thrusters_lost_reads"] = cr.get("thrusters_lost_reads", 0)
         summary["realtime_settings"]["driver"] = None
         summary["process_settings"]["driver"] = drv.get("process") or None
+    if run.load.procs:
+        summary["cpu_load"] = run.load.report()
     if opts.gcs:
         link = json.loads(p.link_summary.read_text())
         summary["link"] = link["report"]
@@ -792,7 +802,7 @@ def cmd_sil(a) -> int:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
     from firmware_sim.faults import check_faults_for  # noqa: PLC0415
 
-    check_faults_for(o.faults, o.bus)
+    check_faults_for(o.faults, o.bus, realtime=o.realtime)
     try:
         with _TerminateAsInterrupt():
             summary = run_sil(o, a.out)

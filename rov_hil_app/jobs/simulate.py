@@ -79,7 +79,7 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     from firmware_sim.faults import check_faults_for  # noqa: PLC0415
 
     hw = create(vehicle, conditions=opts.conditions, seed=opts.seed, eta0=eta0, disturbance=opts.disturbance,
-                sensors=sensors, faults=check_faults_for(opts.faults, None))
+                sensors=sensors, faults=check_faults_for(opts.faults, None, realtime=False))
     n = int(round(duration * rate)) + 1
     rec = TimeseriesRecorder(n, vehicle.thrusters.count)
     rec.set_adaptive(getattr(core.controller, "adaptive", False))
