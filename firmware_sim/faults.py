@@ -118,7 +118,7 @@ def _build_kinds() -> dict[str, FaultKind]:
         "a transfer with a lost frame does not decode (counted by the receivers): sensor samples go missing "
         "(the estimate coasts), ESC statuses too (an ESC whose status is older than its 0.2 s timeout is "
         "reported failed and reallocated until its next one), commands too (the ESCs drive the last one "
-        "until their own command timeout)")
+        "until their own command timeout). At 0.2 NOT HANDLED without thrust spikes (docs/faults.md)")
     kinds["can_bus_off"] = FaultKind(
         "can_bus_off", "can", "the bus carries no frame at all (bus-off controller, unplugged cable), then "
         "recovers", 0.0, "-",
@@ -128,9 +128,10 @@ def _build_kinds() -> dict[str, FaultKind]:
     kinds["cpu_overload"] = FaultKind(
         "cpu_overload", "computer", "busy processes on the vehicle computer, this many per CPU (real time "
         "only: in lockstep a load only slows the wall clock)", 1.0, "-",
-        "the loop threads run SCHED_FIFO above the load: late ticks are counted as deadline misses, a late "
-        "loop skips to the latest deadline (never a burst of catch-up ticks); the OVERRUN failsafe of the "
-        "mode machine acts on a streak of late ticks")
+        "the loop threads run SCHED_FIFO above the load where the system permits: a late tick is counted as "
+        "a deadline miss and the loop skips to the latest deadline (never a burst of catch-up ticks); samples "
+        "that aged in the mailbox are dropped as stale; the OVERRUN failsafe of the mode machine acts on a "
+        "streak of late ticks (the loop test runs no mode machine)")
     return kinds
 
 

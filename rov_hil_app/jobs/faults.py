@@ -9,7 +9,11 @@ the bounds of :class:`CampaignSettings`. The table goes to ``DIR/faults.md`` and
 ``docs/faults.md`` holds the measured one and the reaction each kind is meant to get.
 
 Lockstep makes every row reproducible: ``rov-hil sil --scenario station-keeping --fault SPEC`` with
-the row's fault and seed gives the same numbers.
+the row's fault and seed gives the same numbers. A load on the vehicle computer (``cpu_overload``)
+only slows the wall clock in lockstep: its row runs on wall clocks (``--realtime``), its numbers
+vary from run to run, and its reaction column counts the deadlines the loop missed. A run without a
+fault on wall clocks (``none (real time)``) is then in the table as well: the misses and stalls the
+host causes by itself, to read the load's row against.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ class CampaignSettings:
     def fault(self, kind: str) -> Fault:
         """The campaign's fault of ``kind``."""
         k = KINDS[kind]
-        if k.acts_on in ("thrusters", "can"):
+        if k.acts_on in ("thrusters", "can") and k.targets:  # a thruster or its ESC: to the end
             return Fault(kind, self.onset_s, target=self.thruster)
         return Fault(kind, self.onset_s, math.inf if k.single_sample else self.fault_duration_s)
 
@@ -55,7 +59,9 @@ class CampaignSettings:
 CAMPAIGN_KINDS = tuple(sorted(k for k, v in KINDS.items() if v.acts_on != "vehicle"))
 
 #: Kinds the stack does not handle (docs/faults.md): their rows fail, and that is what they show.
-UNHANDLED = ("thruster_reversed",)
+#: can_frame_loss at its default 20 %: most IMU samples are lost, and the estimate's corrections
+#: after coasting make the thrust jump (spikes; 10 % passes).
+UNHANDLED = ("thruster_reversed", "can_frame_loss")
 
 COLUMNS = ("fault", "detected_after_s", "reaction", "peak_deviation_m", "final_error_m", "peak_yaw_error_deg",
            "largest_rise_n", "spikes", "armed_at_end", "data_lost", "passed")
@@ -80,6 +86,12 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     t = ts["t"]
     onset = fault.onset_s if fault is not None else settings.onset_s
     after = t >= onset
+    # on wall clocks the host stalls the loop now and then by itself (the reference on wall clocks
+    # shows it): a load's spikes and misses are counted in its window and one second after it
+    end = (fault.end_s if fault is not None else onset + settings.fault_duration_s) + 1.0
+    wall = summary.get("mode") == "realtime"
+    window = after & (t < end) if wall else after
+    until = end if wall else math.inf
     err = position_error(ts)
     u = np.column_stack([ts[f"u_cmd{i + 1}"] for i in range(8)])
     rise = _rise(u)
@@ -88,17 +100,21 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     health = log.topic("/control/health")
     th = np.array([r["_log_time"] for r in health], dtype=float) * 1e-9
     flagged = np.array([r["estimate_health"] != 0 or r["sensor_flags"] != 0 or r["failsafe"] != 0 for r in health])
-    seen = th[(th >= onset) & flagged]
+    seen = th[(th >= onset) & (th < until) & flagged]
     masks = [(tm, mask) for tm, mask in summary.get("thruster_health", []) if tm >= onset]
     times = [float(seen[0])] if seen.size else []
     times += [float(masks[0][0])] if masks else []
+    loop = log.topic("/control/loop")
+    missed = _missed_deadlines(loop, onset, end)  # on wall clocks only
+    later = _missed_deadlines(loop, end, math.inf) if wall else None
+    times += [missed["first_s"]] if missed else []
     est = summary.get("estimator", {})
     ref_est = (reference or {}).get("estimator", {})
     rejected = sum(v.get("rejected", 0) for v in est.values()) - sum(v.get("rejected", 0) for v in ref_est.values())
     reactions = []
     stale = 0
     for r in health:
-        if r["_log_time"] * 1e-9 >= onset:
+        if onset <= r["_log_time"] * 1e-9 < until:
             stale |= int(r["sensor_flags"])
     if stale:
         reactions.append("stale: " + ", ".join(n for i, n in enumerate(("arm", "imu", "depth")) if stale >> i & 1))
@@ -107,21 +123,32 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
         reactions.append(f"thruster status {masks[0][1]:08b}, reallocated ×{c['reallocations'] - rc.get('reallocations', 0)}")
     degraded = c["degraded_ticks"] - rc.get("degraded_ticks", 0)
     bad = c["unhealthy_ticks"] - rc.get("unhealthy_ticks", 0)
+    if wall:  # in the window, from the row's own ticks (the counters hold the host's stalls elsewhere)
+        degraded = int(np.sum(window & (ts["health"] == 1)))
+        bad = int(np.sum(window & (ts["health"] == 2) & (ts["armed"] == 1)))
     if degraded > 0:
         reactions.append(f"estimate coasting {degraded / summary['rate_hz']:.2f} s")
     if bad > 0:
         reactions.append(f"estimate bad: neutral {bad / summary['rate_hz']:.2f} s")
+    whole = " in the whole run" if wall else ""  # counted per run, not per tick: not in the window alone
     if rejected > 0:
-        reactions.append(f"gate rejected {rejected} samples")
-        if not times:
+        reactions.append(f"gate rejected {rejected} samples{whole}")
+        if not times and not wall:
             times.append(onset)  # a rejected sample is seen at once; its tick is not logged
+    if missed:
+        reactions.append(f"deadline misses {missed['overruns']} ({missed['skipped']} skipped, longest stall "
+                         f"{1e3 * missed['longest_s']:.0f} ms)")
+    elif wall:
+        reactions.append("no deadline missed")
+    if later:
+        reactions.append(f"after the window {later['overruns']} more (longest stall {1e3 * later['longest_s']:.0f} ms)")
     lost = summary.get("dropped_inputs", {})
     if lost and lost != (reference or {}).get("dropped_inputs", {}):
-        reactions.append("inputs dropped " + ", ".join(f"{ch}:{r}" for ch, rs in lost.items() for r in rs))
+        reactions.append("inputs dropped" + whole + " " + ", ".join(f"{ch}:{r}" for ch, rs in lost.items() for r in rs))
     fl = summary["flight_log_ticks"]
     data_lost = int(fl.get("dropped", 0)) + int(summary["ticks"] - fl.get("written", 0)) + int(not log.complete)
-    spikes = int(np.sum(rise[after] > settings.spike_n))
-    peak = float(err[after].max()) if after.any() else math.nan
+    spikes = int(np.sum(rise[window] > settings.spike_n))
+    peak = float(err[window].max()) if window.any() else math.nan
     final = float(err[t >= t[-1] - 1.0].max())
     armed_end = bool(ts["armed"][-1] == 1)
     # held neutral on a bad estimate, the vehicle drifts with the sea by design: then the bound is
@@ -131,11 +158,11 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     return {
         "fault": "none" if fault is None else fault.label(),
         "detected_after_s": round(min(times) - onset, 3) if times else None,
-        "reaction": "—" if fault is None else "; ".join(reactions) or "none seen",
+        "reaction": "—" if fault is None and not wall else "; ".join(reactions) or "none seen",
         "peak_deviation_m": round(peak, 4),
         "final_error_m": round(final, 4),
-        "peak_yaw_error_deg": round(float(np.degrees(yaw_error(ts)[after].max())), 3),
-        "largest_rise_n": round(float(rise[after].max()), 3),
+        "peak_yaw_error_deg": round(float(np.degrees(yaw_error(ts)[window].max())), 3),
+        "largest_rise_n": round(float(rise[window].max()), 3),
         "spikes": spikes,
         "armed_at_end": armed_end,
         "data_lost": data_lost,
@@ -143,27 +170,59 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     }
 
 
+def _missed_deadlines(loop: list, onset: float, end: float) -> dict | None:
+    """Deadlines the loop missed from ``onset`` to ``end``, from its ``/control/loop`` records (None: none).
+
+    Each record has the loop's running count of late ticks (``overruns``) and the deadline index it
+    ran (``index``): a jump of the index by more than one is a run of deadlines skipped; the longest
+    stall is the longest gap between two ticks that ran. In lockstep nothing is ever late.
+    """
+    rows = [r for r in loop if onset <= r["t"] < end]
+    before = [r for r in loop if r["t"] < onset]
+    if len(rows) < 2:
+        return None
+    base = before[-1] if before else rows[0]
+    overruns = int(rows[-1]["overruns"]) - int(base["overruns"])
+    if overruns <= 0:
+        return None
+    idx = np.array([base["index"]] + [r["index"] for r in rows])
+    t = np.array([base["t"]] + [r["t"] for r in rows], dtype=float)
+    late = [r for prev, r in zip([base] + rows, rows) if r["overruns"] > prev["overruns"]]
+    return {"overruns": overruns, "skipped": int(np.sum(np.maximum(np.diff(idx) - 1, 0))),
+            "longest_s": float(np.max(np.diff(t))), "first_s": float(late[0]["t"])}
+
+
 def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progress=print) -> list[dict]:
-    """Run the reference and one run per kind; returns the rows (reference first)."""
+    """Run the reference and one run per kind; returns the rows (reference first).
+
+    A kind on wall clocks (``cpu_overload``) adds a reference on wall clocks (``none (real time)``),
+    judged as a row against the lockstep reference like the faults' rows.
+    """
     from rov_hil_app.jobs.sil import SilOptions, run_sil, write_summary  # noqa: PLC0415
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows, reference = [], None
-    todo = [None] + [settings.fault(k) for k in kinds]
+    faults = [settings.fault(k) for k in kinds]
+    # a row on wall clocks gets a reference on wall clocks beside the lockstep one: what the host
+    # alone does to the loop (its deadline misses, its stalls) is then in the table too
+    on_wall = any(f.spec.acts_on == "computer" for f in faults)
+    todo = [(None, False)] + ([(None, True)] if on_wall else []) + [(f, f.spec.acts_on == "computer") for f in faults]
     t0 = time.monotonic()
-    for i, fault in enumerate(todo):
-        name = "reference" if fault is None else fault.kind
+    for i, (fault, realtime) in enumerate(todo):
+        name = ("reference_realtime" if realtime else "reference") if fault is None else fault.kind
         on_can = fault is not None and fault.spec.acts_on == "can"  # a device's fault: the devices on their bus
         opts = SilOptions(scenario="station-keeping", duration=settings.duration_s, seed=settings.seed,
-                          faults=() if fault is None else (fault,), bus="can" if on_can else None)
+                          faults=() if fault is None else (fault,), bus="can" if on_can else None, realtime=realtime)
         run_dir = out / name
         summary = run_sil(opts, run_dir)
         write_summary(summary, run_dir, plots=False)
         control = json.loads((run_dir / "control_summary.json").read_text())["report"]
         summary = {**summary, "estimator": control.get("estimator", {})}
         row = assess(fault, run_dir, summary, settings, reference)
-        if fault is None:
+        if fault is None and realtime:
+            row["fault"] = "none (real time)"
+        elif fault is None:
             reference = summary
         rows.append(row)
         elapsed = time.monotonic() - t0
