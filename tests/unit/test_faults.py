@@ -276,3 +276,13 @@ def test_a_cpu_overload_starts_bounded_workers_that_end_by_themselves():
     finally:
         load.reap()
     assert load.report()["windows"] == [[0.2, 0.5, len(load.procs)]]
+
+
+def test_a_load_without_wall_clocks_is_one_line_and_exit_2(tmp_path, capsys):
+    from rov_hil_app.cli import main
+
+    for fault, out in (("cpu_overload@1+1", "a"), ("can_bus_off@1+1", "c")):
+        assert main(["sil", "--scenario", "station-keeping", "--fault", fault, "--out", str(tmp_path / out)]) == 2
+    err = capsys.readouterr().err
+    assert "needs rov-hil sil --realtime" in err and "needs the simulated CAN bus" in err
+    assert not any((tmp_path / d).exists() for d in "ac")  # refused before anything started
