@@ -70,7 +70,7 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     """
     from firmware_sim.faults import check_faults_for  # noqa: PLC0415
 
-    faults = check_faults_for(opts.faults, None, loop_test=False)  # before any work: a refusal is at once
+    faults = check_faults_for(opts.faults, None, loop_test=False, realtime=False)  # before any work: refused at once
     vehicle = load_vehicle(opts.vehicle)
     rate = opts.rate_hz or vehicle.control_rate_hz
     duration = opts.resolved_duration()
