@@ -2,6 +2,7 @@
 
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -93,11 +94,19 @@ def test_the_whole_campaign(tmp_path):
     """Every kind in the loop test: each row has no thrust spike, loses nothing from the log and
     passes its bounds (for the failsafe and node-kill kinds: their reaction), except the kinds the
     stack does not handle (docs/faults.md has the measured table); those must still fail, or the
-    list is out of date."""
+    list is out of date. The load's row and the reference on wall clocks beside it are not held to
+    the verdict: on a shared host the host's own stalls decide it (docs/faults.md); they must still
+    lose nothing and end armed. The node kill runs on wall clocks too, but its verdict is its
+    reaction (neutral commands, the ESCs stopped), which the host's stalls do not decide: it must pass."""
+    assert {"can_frame_loss", "can_bus_off", "cpu_overload", "gcs_loss", "pilot_input_loss", "node_kill",
+            "leak"} <= set(CAMPAIGN_KINDS)
     rows = run_campaign(CAMPAIGN_KINDS, CampaignSettings(), tmp_path)
-    assert len(rows) == len(CAMPAIGN_KINDS) + 1 >= 27
+    assert len(rows) == len(CAMPAIGN_KINDS) + 2 >= 31  # with the reference on wall clocks
     for r in rows:
         assert r["data_lost"] == 0, r
+        if r["fault"].startswith(("cpu_overload", "none (real time)")):
+            assert r["armed_at_end"], r
+            continue
         assert r["passed"] != r["fault"].startswith(UNHANDLED), r
     # the mode machine's failsafes are rows too, each judged on its own reaction, in its window
     by_kind = {r["fault"].split("@")[0].split(":")[0]: r for r in rows}
@@ -108,10 +117,13 @@ def test_the_whole_campaign(tmp_path):
         assert f"{mode} from +" in r["reaction"] and r["armed_at_end"], r
     assert by_kind["leak"]["detected_after_s"] <= 0.2 + 1e-9  # within one detector period
     assert "neutral commands from" in by_kind["node_kill"]["reaction"] and by_kind["node_kill"]["passed"]
+    off = by_kind["can_bus_off"]  # every ESC reported failed, the estimate bad: neutral, then back
+    assert "thruster status 00000000" in off["reaction"] and "estimate bad: neutral" in off["reaction"], off
 
 
 @pytest.mark.parametrize("argv,message", [
     (["sim", "--fault", "gcs_loss@1"], "acts on the loop test's operator"),
+    (["sim", "--fault", "cpu_overload@1+1"], "needs rov-hil sil --realtime"),
     (["sil", "--fault", "node_kill:driver@1"], "needs --realtime"),
     (["sil", "--realtime", "--fault", "node_kill:driver@1"], "only with --bus"),
     (["sil", "--realtime", "--gcs", "udpin:127.0.0.1:14550", "--fault", "pilot_input_loss@1"], "cannot both be"),
@@ -121,3 +133,21 @@ def test_an_operator_or_node_fault_where_it_cannot_act_is_one_line_and_exit_2(tm
     assert main([*argv, "--scenario", "station-keeping", "--duration", "2", "--no-plots", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1 and not (out / "firmware_sim.toml").exists()
+
+
+def test_each_row_runs_where_its_fault_acts_and_a_row_on_wall_clocks_brings_the_real_time_reference():
+    """The bus faults on the simulated CAN bus for the transport faults' 4 s, a silent ESC to the end;
+    the failsafe kinds with the scripted operator in lockstep; the driver kill (on the CAN bus) and
+    the load on wall clocks: either brings the reference on wall clocks, which runs as the lockstep one
+    does but in real time."""
+    s = CampaignSettings()
+    opts = {k: s.run_options(s.fault(k)) for k in CAMPAIGN_KINDS}
+    assert [k for k, o in opts.items() if o["realtime"]] == ["cpu_overload", "node_kill"]
+    assert {k for k, o in opts.items() if o["bus"] == "can"} == {"can_bus_off", "can_frame_loss", "esc_silent",
+                                                                  "node_kill"}
+    assert {k for k, o in opts.items() if o["operator_script"]} == {"gcs_loss", "leak", "pilot_input_loss"}
+    assert s.fault("can_bus_off").end_s == s.onset_s + s.fault_duration_s and math.isinf(s.fault("esc_silent").end_s)
+    assert s.fault("cpu_overload").end_s == s.onset_s + s.fault_duration_s
+    assert s.fault("node_kill").label() == f"node_kill:driver@{s.onset_s:g}*0"
+    assert s.run_options(None) == {"bus": None, "realtime": False, "operator_script": False}
+    assert s.run_options(None, realtime=True) == {"bus": None, "realtime": True, "operator_script": False}
