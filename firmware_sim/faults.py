@@ -133,7 +133,8 @@ def _build_kinds() -> dict[str, FaultKind]:
         "a transfer with a lost frame does not decode (counted by the receivers): sensor samples go missing "
         "(the estimate coasts), ESC statuses too (an ESC whose status is older than its 0.2 s timeout is "
         "reported failed and reallocated until its next one), commands too (the ESCs drive the last one "
-        "until their own command timeout). At 0.2 NOT HANDLED without thrust spikes (docs/faults.md)")
+        "until their own command timeout). The estimate's corrections after the gaps would step the thrust (25.7 N "
+        "in one tick at 0.2): the core's thrust slew limit bounds them to 5 N a tick")
     kinds["can_bus_off"] = FaultKind(
         "can_bus_off", "can", "the bus carries no frame at all (bus-off controller, unplugged cable), then "
         "recovers", 0.0, "-",

@@ -85,7 +85,7 @@ CAMPAIGN_KINDS = tuple(sorted(KINDS))
 #: Kinds the stack does not handle (docs/faults.md): their rows fail, and that is what they show.
 #: can_frame_loss at its default 20 %: most IMU samples are lost, and the estimate's corrections
 #: after coasting make the thrust jump (spikes; 10 % passes).
-UNHANDLED = ("thruster_reversed", "can_frame_loss")
+UNHANDLED = ("thruster_reversed",)
 
 COLUMNS = ("fault", "detected_after_s", "reaction", "peak_deviation_m", "final_error_m", "peak_yaw_error_deg",
            "largest_rise_n", "spikes", "armed_at_end", "data_lost", "passed")
@@ -163,6 +163,9 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     if bad > 0:
         reactions.append(f"estimate bad: neutral {bad / summary['rate_hz']:.2f} s")
     whole = " in the whole run" if wall else ""  # counted per run, not per tick: not in the window alone
+    slewed = c.get("slew_limited_ticks", 0) - rc.get("slew_limited_ticks", 0)
+    if slewed > 0:
+        reactions.append(f"thrust slew-limited on {slewed} ticks{whole}")
     if rejected > 0:
         reactions.append(f"gate rejected {rejected} samples{whole}")
         if not times and not wall:
