@@ -17,6 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from rov_hil import __version__
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
@@ -86,6 +87,7 @@ def cmd_compare(a) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rov-hil", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("sim", help="run a scenario in-process (the main job)")
     _add_sim_args(p)
