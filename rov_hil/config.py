@@ -404,5 +404,5 @@ def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> VehicleConfig:
     control = root.section("control")
     rate = _limited(control, "rate_hz", "rate_hz", 200.0)
     ramp = control.number("resume_ramp_s", 0.5, lo=0.0, hi=10.0)
-    control.check_keys({"rate_hz", "resume_ramp_s", "asmc", "smc", "pid"})
+    control.check_keys({"rate_hz", "resume_ramp_s", "asmc", "smc", "pid", "isolation"})
     return VehicleConfig(name, label, params, thr, weights, groups, rate, data, ramp)

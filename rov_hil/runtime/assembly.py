@@ -89,6 +89,7 @@ def check_vehicle(vehicle) -> None:
     ConfigError
         Naming the file, the dotted field and the offending value (or the unknown key).
     """
+    from rov_hil.allocation.isolation import IsolationSettings  # noqa: PLC0415
     from rov_hil.arm import ArmGeometry  # noqa: PLC0415
     from rov_hil.control.gains import ASMCGains, PIDGains, SMCGains  # noqa: PLC0415
     from rov_hil.estimation.specs import SensorSpecs  # noqa: PLC0415
@@ -98,6 +99,7 @@ def check_vehicle(vehicle) -> None:
     for key, gains in (("asmc", ASMCGains), ("smc", SMCGains), ("pid", PIDGains)):
         if control.has(key):
             gains.from_section(control.section(key))
+    IsolationSettings.from_section(control.section("isolation", required=False))
     SensorSpecs.from_config(vehicle)
     EstimatorTuning.from_config(vehicle)
     ArmGeometry.from_config(vehicle)

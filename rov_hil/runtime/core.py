@@ -11,7 +11,9 @@ lives here, in one place:
   published health (:mod:`rov_hil.estimation.health`);
 * a non-finite or failed controller output → outputs neutral, counted (no thrust spike);
 * a thruster reported unhealthy → its column leaves the allocation and the rest re-solve; every
-  thruster reported failed (their driver is gone) → outputs neutral, counted.
+  thruster reported failed (their driver is gone) → outputs neutral, counted;
+* a thruster found pushing backwards by the residual check (:mod:`rov_hil.allocation.isolation`,
+  ``[control.isolation]``) → failed as if its ESC had reported it, counted with its time.
 
 With a mode machine (:class:`rov_hil.supervisor.ModeMachine`, operator link in the loop) arming,
 the mode and the reference come from its :class:`~rov_hil.supervisor.ModeDecision` each tick:
@@ -29,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rov_hil.allocation.allocator import Allocator
+from rov_hil.allocation.isolation import IsolationSettings, ThrusterIsolation
 from rov_hil.allocation.effectiveness import effectiveness_matrix
 from rov_hil.config import VehicleConfig
 from rov_hil.contract.messages import ControlStatus, Estimate, ThrusterCommand
@@ -38,6 +41,7 @@ from rov_hil.kinematics import jacobian
 from rov_hil.errors import ConfigError
 from rov_hil.estimation.health import HEALTH_OK, usable
 from rov_hil.estimation.state import EstimateState
+from rov_hil.model import VehicleModel
 from rov_hil.runtime.inputs import Inputs, TickOutput
 
 
@@ -51,6 +55,7 @@ class CoreCounters:
     no_thruster_ticks: int = 0  # armed, every thruster reported failed: outputs neutral
     reallocations: int = 0
     dropped_inputs: dict = field(default_factory=dict)
+    isolations: list = field(default_factory=list)  # [(t, thruster, δ̂)] thrusters found reversed and dropped
 
 
 class ControlCore:
@@ -89,6 +94,10 @@ class ControlCore:
         self._seq = 0
         self._n = th.count
         self._any_healthy = True  # the newest thruster status reports at least one healthy thruster
+        self._reported_mask = (1 << self._n) - 1  # the newest thruster status's healthy_mask
+        iso = IsolationSettings.from_section(vehicle.section("control.isolation", required=False))
+        self.isolation = ThrusterIsolation(iso, VehicleModel(vehicle.params), self.B, th.time_constant) \
+            if iso.enabled else None
         self._held_neutral = False  # the last tick was armed with the thrusters held neutral by the core
         self._ramp_t0: float | None = None  # thrust blends from _ramp_from to the controller's from this time
         self._zeros = np.zeros(self._n)  # never written: the neutral force, without an allocation per tick
@@ -103,11 +112,21 @@ class ControlCore:
     def disarm(self) -> None:
         self.armed = False
 
+    @property
+    def healthy_mask(self) -> int:
+        """Bit i set: thruster i in use (reported healthy and not isolated)."""
+        return self._reported_mask & ~(self.isolation.failed_mask if self.isolation is not None else 0)
+
     def _update_health(self, inputs: Inputs, events: list) -> None:
         st = inputs.thruster_status
         if st is None:
             return
-        mask = np.array([(st.healthy_mask >> i) & 1 for i in range(self._n)], dtype=bool)
+        self._reported_mask = int(st.healthy_mask)
+        self._apply_health(events)
+
+    def _apply_health(self, events: list) -> None:
+        bits = self.healthy_mask
+        mask = np.array([(bits >> i) & 1 for i in range(self._n)], dtype=bool)
         self._any_healthy = bool(mask.any())
         if not self._any_healthy:
             return  # nothing to allocate to: update() commands neutral while it lasts
@@ -179,6 +198,8 @@ class ControlCore:
                 events.append(f"controller fault ({exc}): thrusters neutral")
                 u = np.zeros(n)
         u = self._ramp(t, u, active)
+        if self.isolation is not None:
+            self._isolate(t, dt, est, u, active, events)
         normalized = self.thrust_map.force_to_normalized(u) if active else np.zeros(n)
         self._seq += 1
         cmd = ThrusterCommand(seq=self._seq, t_sample=t, t_publish=t, armed=int(active), normalized=normalized, force=u)
@@ -201,7 +222,8 @@ class ControlCore:
         and the estimator re-initialised its pose (the estimate jumped to where a persistently
         rejected sensor says the vehicle is). From the event on, the command goes linearly from the
         force before it (zero after a neutral stretch) to the controller's, so no thruster gets a
-        step the ESCs and the frame would feel.
+        step the ESCs and the frame would feel. A thruster the residual check isolates starts the same
+        blend (:meth:`_isolate`), from the force before without that thruster.
         """
         resets = int(getattr(self.estimator, "reacquisitions", 0))
         jumped, self._resets = resets != self._resets, resets
@@ -218,6 +240,25 @@ class ControlCore:
         self._last_u = u if active else self._zeros
         return u
 
+    def _isolate(self, t: float, dt: float, est: EstimateState, u: np.ndarray, active: bool, events: list) -> None:
+        """Tick the reversed-thruster check on the thrust commanded this tick; a thruster it finds
+        leaves the allocation from the next tick on, as a failure its ESC reported would."""
+        iso = self.isolation
+        if not active or not usable(est.health):
+            if iso.state.started:
+                iso.reset()  # neutral or no estimate: what came before says nothing of what follows
+            return
+        k = iso.update(dt, est.eta, est.nu, u, self.allocator.healthy)
+        if k is None:
+            return
+        gain = float(iso.state.gains[k])
+        self.counters.isolations.append((float(t), k, round(gain, 3)))
+        events.append(f"thruster {k} pushes backwards (gain error {gain:.2f}): isolated")
+        iso.reset()
+        self._apply_health(events)
+        if self.vehicle.resume_ramp_s > 0:  # the others take its share: blend as after an estimate reset
+            self._ramp_t0, self._ramp_from = t, np.where(self.allocator.healthy, self._last_u, 0.0)
+
     def _decide(self, t: float, est: EstimateState, inputs: Inputs):
         """Run the mode machine; returns the decision and the reference to track (or None)."""
         try:
@@ -225,6 +266,8 @@ class ControlCore:
         except ArithmeticError:
             eta_dot = None
         mask = inputs.thruster_status.healthy_mask if inputs.thruster_status is not None else (1 << self._n) - 1
+        if self.isolation is not None:
+            mask &= ~self.isolation.failed_mask
         d = self.modes.update(TickInputs(
             t=t, eta=est.eta, estimate_health=est.health, eta_dot=eta_dot,
             operator_inputs=inputs.operator_input, requests=inputs.operator_requests, setpoint=inputs.setpoint,
