@@ -83,9 +83,9 @@ def _build_kinds() -> dict[str, FaultKind]:
                                    "not reported by an ESC: the adaptive term takes up the missing thrust",
                                    targets=8),
         "thruster_reversed": FaultKind("thruster_reversed", "thrusters", "thrust × −1 (propeller mounted backwards)",
-                                       -1.0, "-", "NOT HANDLED: not reported by an ESC, not detected; the loop with a "
-                                       "reversed thruster is unstable and the vehicle runs away (a thruster test "
-                                       "before the dive is the defence)", targets=8),
+                                       -1.0, "-", "not reported by an ESC: the residual check of the rigid-body model "
+                                       "finds its thrust gain error near −2 and fails it as a dead ESC's report "
+                                       "would; the allocator drops it and the others blend in", targets=8),
         "thruster_stuck": FaultKind("thruster_stuck", "thrusters", "the command of the onset is held", 0.0, "-",
                                     "not reported by an ESC: the other thrusters compensate", targets=8),
     }

@@ -182,11 +182,17 @@ class ThrusterIsolation:
         self._z = np.zeros_like(self.state.sums)  # one tick's terms of eq. R2, written in place
         self._z[0] = 1.0
         self.isolated: tuple[int, ...] = ()  # thrusters found reversed, in the order found
+        self.lowest = (0.0, -1)  # the lowest δ̂ of a thruster in use so far, and its thruster (the margin)
 
     @property
     def failed_mask(self) -> int:
         """Bit i set: thruster i found reversed."""
         return sum(1 << i for i in self.isolated)
+
+    def report(self) -> dict:
+        """For a run's summary: the thrusters isolated, the lowest δ̂ seen in use, the threshold."""
+        return {"isolated": list(self.isolated), "lowest_gain": round(self.lowest[0], 4),
+                "lowest_thruster": self.lowest[1], "reversed_below": self.settings.reversed_below}
 
     def reset(self) -> None:
         """Forget the evidence (after a change of the thrusters in use, or a stretch without feedback)."""
@@ -233,8 +239,13 @@ class ThrusterIsolation:
         period, st.since_solve_s = st.since_solve_s, 0.0
         s, ubar, rbar, P, q = st.unpack(n)
         st.gains = solve_gains(self._G, s, ubar, rbar, P, q, self._BtW, cfg.prior)
-        below = (st.gains < cfg.reversed_below) & np.asarray(healthy, dtype=bool)
-        below[list(self.isolated)] = False  # found already (the allocator may have refused to drop it)
+        in_use = np.asarray(healthy, dtype=bool).copy()
+        in_use[list(self.isolated)] = False  # found already (the allocator may have refused to drop it)
+        if in_use.any():
+            j = int(np.flatnonzero(in_use)[np.argmin(st.gains[in_use])])
+            if st.gains[j] < self.lowest[0]:
+                self.lowest = (float(st.gains[j]), j)
+        below = (st.gains < cfg.reversed_below) & in_use
         st.below_s = np.where(below, st.below_s + period, 0.0)
         ready = np.flatnonzero(st.below_s >= cfg.confirm_s - 1e-12)
         if ready.size == 0:

@@ -92,6 +92,7 @@ class NodeReport:
     parameter_refused: int = 0
     events_not_published: int = 0  # events beyond the per-tick bound
     estimator: dict = field(default_factory=dict)  # per sensor: samples accepted, rejected (gate), late, invalid
+    isolation: dict = field(default_factory=dict)  # the reversed-thruster check: isolated, lowest gain error
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -444,6 +445,8 @@ class ControlNode(Lifecycle):
         r.parameter_sets, r.parameter_refused = self.parameters.sets, self.parameters.refused
         r.counters = dataclasses.asdict(self.core.counters)
         r.estimator = dict(getattr(self.core.estimator, "counters", {}))
+        iso = getattr(self.core, "isolation", None)
+        r.isolation = iso.report() if iso is not None else {}
         if self.recorder is not None:
             failed = self._recorder_error
             r.recorder = {"path": str(self.recorder.path), "written": self.recorder.written,

@@ -55,7 +55,7 @@ class CampaignSettings:
 CAMPAIGN_KINDS = tuple(sorted(k for k, v in KINDS.items() if v.acts_on != "vehicle"))
 
 #: Kinds the stack does not handle (docs/faults.md): their rows fail, and that is what they show.
-UNHANDLED = ("thruster_reversed",)
+UNHANDLED: tuple[str, ...] = ()
 
 COLUMNS = ("fault", "detected_after_s", "reaction", "peak_deviation_m", "final_error_m", "peak_yaw_error_deg",
            "largest_rise_n", "spikes", "armed_at_end", "data_lost", "passed")
@@ -90,8 +90,11 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     flagged = np.array([r["estimate_health"] != 0 or r["sensor_flags"] != 0 or r["failsafe"] != 0 for r in health])
     seen = th[(th >= onset) & flagged]
     masks = [(tm, mask) for tm, mask in summary.get("thruster_health", []) if tm >= onset]
+    c, rc = summary["counters"], (reference or {}).get("counters", {})
+    isolated = [(tm, k, gain) for tm, k, gain in c.get("isolations", []) if tm >= onset]
     times = [float(seen[0])] if seen.size else []
     times += [float(masks[0][0])] if masks else []
+    times += [float(isolated[0][0])] if isolated else []
     est = summary.get("estimator", {})
     ref_est = (reference or {}).get("estimator", {})
     rejected = sum(v.get("rejected", 0) for v in est.values()) - sum(v.get("rejected", 0) for v in ref_est.values())
@@ -102,9 +105,11 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
             stale |= int(r["sensor_flags"])
     if stale:
         reactions.append("stale: " + ", ".join(n for i, n in enumerate(("arm", "imu", "depth")) if stale >> i & 1))
-    c, rc = summary["counters"], (reference or {}).get("counters", {})
     if masks:
         reactions.append(f"thruster status {masks[0][1]:08b}, reallocated ×{c['reallocations'] - rc.get('reallocations', 0)}")
+    if isolated:
+        reactions.append("isolated " + ", ".join(f"thruster {k} (gain error {gain:.2f})" for _, k, gain in isolated)
+                         + f", reallocated ×{c['reallocations'] - rc.get('reallocations', 0)}")
     degraded = c["degraded_ticks"] - rc.get("degraded_ticks", 0)
     bad = c["unhealthy_ticks"] - rc.get("unhealthy_ticks", 0)
     if degraded > 0:

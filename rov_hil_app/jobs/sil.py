@@ -645,6 +645,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         "wall_time_total_s": wall_total,
         "metrics": summarize(ts, 1.0 / rate),
         "counters": cr["counters"],
+        "isolation": cr.get("isolation") or None,
         "loop": loop,
         "tick_busy": cr["tick_busy"],
         "latency": {

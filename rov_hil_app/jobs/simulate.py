@@ -134,6 +134,7 @@ def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: floa
         "real_time_factor": simulated / wall if wall > 0 else math.inf,
         "metrics": summarize(ts, 1.0 / rate),
         "counters": asdict(core.counters),
+        "isolation": core.isolation.report() if core.isolation is not None else None,
         **extra,
     }
     summary["acceptance"] = acceptance(opts.scenario, ts, summary["metrics"])
