@@ -1,8 +1,8 @@
 """Thruster fault isolation from the rigid-body residual: which thruster pushes the wrong way.
 
 A thruster whose ESC reports nothing wrong can still deliver (1 + δ_i) times its commanded thrust:
-δ = 0 healthy, −1 dead, −2 reversed (a propeller mounted backwards). Writing the model
-(Fossen 2021 eq. 7.1, paper eq. 1) with the thrust the vehicle really gets,
+δ = 0 healthy, −1 dead, −2 reversed (a propeller mounted backwards). Writing the model of
+:mod:`rov_hil.model` (paper eq. 1) with the thrust the vehicle really gets,
 
     M ν̇ + C(ν)ν + D(ν)ν + g(η) = B u + Σ_i δ_i B_i u_i − d,
 
@@ -11,8 +11,8 @@ the *residual* of the commanded thrust is linear in δ and in a slowly varying d
     r = M ν̇ − (B u − C(ν)ν − D(ν)ν − g(η)) = Σ_i δ_i B_i u_i + w.                     (R1)
 
 ν̇ is never differentiated: both sides go through the same first-order filter F(s) = 1/(T_f s + 1),
-for which F[ν̇] = (ν − F[ν]) / T_f (the filtered-regressor form of parameter estimation, Ioannou &
-Sun 1996 §4.3), and u first through the thrusters' own lag. Over a window with exponential
+for which F[ν̇] = (ν − F[ν]) / T_f (the filtered linear parametric model of on-line parameter
+estimation, Ioannou & Sun 1996, *Robust Adaptive Control*, ch. 4), and u first through the thrusters' own lag. Over a window with exponential
 forgetting λ = exp(−dt / ``window_s``), least squares of the filtered (R1) in δ and a constant w,
 weighted by W (:func:`residual_weights`), has normal equations built from Φ_i = B_i u_f,i alone. As
 Bᵀ W B =: G is constant, they need only these running sums (Σ means Σ_k λ^(K−k) dt):
