@@ -25,7 +25,8 @@ and w eliminated in closed form (it centres the regressors on their window means
 
 an n×n system. μ (``prior``) is a ridge toward δ = 0, so a quiet vehicle, which tells nothing
 about its thrusters, reads healthy. A thruster is *reversed* when δ̂_i stays below
-``reversed_below`` (−1.5: half way between dead and reversed) for ``confirm_s``;
+``reversed_below`` (−1.5: half way between dead and reversed) for ``confirm_s``, decided from one
+memory (``window_s``) after a (re)start on, when the filters and the estimate have settled;
 :class:`ThrusterIsolation` then reports it and the core fails it, exactly as a failure its ESC
 reported (the allocator drops it). A per-tick cost: the filters on floats, one n×n outer product
 and one n×n solve.
@@ -141,6 +142,7 @@ class IsolationState:
     gains: np.ndarray  # the newest δ̂
     started: bool = False
     since_solve_s: float = 0.0  # [s] since eq. R3 was last solved
+    age_s: float = 0.0  # [s] since the (re)start
 
     @classmethod
     def zero(cls, n: int) -> "IsolationState":
@@ -234,8 +236,9 @@ class ThrusterIsolation:
         st.sums *= math.exp(-dt / cfg.window_s)  # eq. R2: each sum ← λ sum + dt (new term)
         st.sums += dt * z
         st.since_solve_s += dt
-        if st.since_solve_s < cfg.solve_s - 1e-9:
-            return None
+        st.age_s += dt
+        if st.since_solve_s < cfg.solve_s - 1e-9 or st.age_s < cfg.window_s:
+            return None  # nothing decided within one memory of a (re)start: the filters' transient
         period, st.since_solve_s = st.since_solve_s, 0.0
         s, ubar, rbar, P, q = st.unpack(n)
         st.gains = solve_gains(self._G, s, ubar, rbar, P, q, self._BtW, cfg.prior)
