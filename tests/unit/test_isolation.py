@@ -1,10 +1,10 @@
 """The reversed-thruster check (rov_hil.allocation.isolation) on synthetic data with a known answer.
 
-A vehicle is driven by a sum of sines and a velocity feedback, allocated over its thrusters; its true model is the
-nominal one off by up to 20 % (mass, added mass, damping), it has a constant and a harmonic
-disturbance, and the check sees its body velocity with noise. One thruster's thrust is multiplied by
-1 + δ; the check must find δ ≈ −2 (reversed) and flag it, δ ≈ −1 (dead) without flagging it, and no
-thruster of a healthy vehicle.
+A vehicle is driven by a sum of sines and a velocity feedback, allocated over its thrusters; its
+true model is the nominal one off by up to 20 % (mass, added mass, damping), it has a constant and a
+harmonic disturbance, and the check sees its body velocity with noise. One thruster's thrust is multiplied by
+1 + δ; the check must flag a reversed one (δ = −2) and only it, read a dead one (δ = −1) as the most
+negative without flagging it, and flag no thruster of a healthy vehicle.
 """
 
 import numpy as np
