@@ -237,7 +237,7 @@ class ThrusterLayout:
     positions: np.ndarray  # (n, 3) [m] body frame
     axes: np.ndarray  # (n, 3) [-] unit axis of positive thrust
     thrust_map: ThrusterMap
-    time_constant: float  # [s] first-order lag (simulator)
+    time_constant: float  # [s] first-order lag (the reversed-thruster check models it)
 
     @property
     def count(self) -> int:
