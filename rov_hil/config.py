@@ -237,7 +237,7 @@ class ThrusterLayout:
     positions: np.ndarray  # (n, 3) [m] body frame
     axes: np.ndarray  # (n, 3) [-] unit axis of positive thrust
     thrust_map: ThrusterMap
-    time_constant: float  # [s] first-order lag (simulator)
+    time_constant: float  # [s] first-order lag (the reversed-thruster check models it)
 
     @property
     def count(self) -> int:
@@ -406,5 +406,5 @@ def load_vehicle(name_or_path: str | Path = DEFAULT_VEHICLE) -> VehicleConfig:
     rate = _limited(control, "rate_hz", "rate_hz", 200.0)
     ramp = control.number("resume_ramp_s", 0.5, lo=0.0, hi=10.0)
     slew = control.number("thrust_slew_n_s", 1000.0, lo=1.0, hi=1e6)
-    control.check_keys({"rate_hz", "resume_ramp_s", "thrust_slew_n_s", "asmc", "smc", "pid"})
+    control.check_keys({"rate_hz", "resume_ramp_s", "thrust_slew_n_s", "asmc", "smc", "pid", "isolation"})
     return VehicleConfig(name, label, params, thr, weights, groups, rate, data, ramp, slew)
