@@ -144,16 +144,23 @@ class InProcessVehicle:
 
 
 def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper", seed: int = 0, eta0=None,
-           disturbance: bool = True, sensors=None, faults=()) -> InProcessVehicle:
+           disturbance: bool = True, sensors=None, faults=(), perturbation=None) -> InProcessVehicle:
     """Factory used by the backend registry (``rov_hil_app.hardware``).
 
     ``sensors="default"`` builds the vehicle's simulated arm encoders, IMU and depth sensor
     (:class:`firmware_sim.sensors.SensorSuite`, seeded by ``seed``); ``None`` delivers truth only.
     ``faults`` are :class:`firmware_sim.faults.Fault` objects (or their ``[[sim.fault]]`` tables), one
     schedule seeded by ``seed`` for the thrusters, the sensors and the sample transport.
+    ``perturbation`` (:class:`firmware_sim.variation.Perturbation`, a sweep's draw for this seed)
+    widens or narrows the conditions, scales the default sensors' noise and bias levels and adds its
+    thruster failures; its start offset is the caller's to add to ``eta0`` (the core starts there too).
     """
-    schedule = FaultSchedule(as_faults(faults), seed=seed)
+    faults = as_faults(faults)
     cond = conditions if isinstance(conditions, SimConditions) else SimConditions.load(conditions)
+    if perturbation is not None:
+        cond = perturbation.conditions(cond)
+        faults = (*faults, *perturbation.faults)
+    schedule = FaultSchedule(faults, seed=seed)
     if not disturbance:
         cond = cond.without_disturbance()
     if isinstance(sensors, str):
@@ -161,5 +168,8 @@ def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper",
             raise ValueError(f"sensors must be None, 'default' or a sensor suite, got {sensors!r}")
         from firmware_sim.sensors import SensorSuite  # noqa: PLC0415
 
-        sensors = SensorSuite(vehicle, seed=seed, faults=schedule)
+        specs = SensorSpecs.from_config(vehicle)
+        if perturbation is not None:
+            specs = perturbation.sensor_specs(specs)
+        sensors = SensorSuite(vehicle, seed=seed, specs=specs, faults=schedule)
     return InProcessVehicle(vehicle, cond, seed=seed, eta0=eta0, sensors=sensors, faults=schedule)

@@ -103,8 +103,11 @@ def check_vehicle(vehicle) -> None:
     ArmGeometry.from_config(vehicle)
 
 
-def build_core(spec: CoreSpec, vehicle, eta0=None):
+def build_core(spec: CoreSpec, vehicle, eta0=None, reference_start=None):
     """The :class:`~rov_hil.runtime.core.ControlCore` of ``spec`` for ``vehicle``, starting at ``eta0``.
+
+    The estimator starts at ``eta0`` (where the vehicle is); the scenario's reference starts at
+    ``reference_start`` (default ``eta0``): a sweep starts the vehicle off its reference's start.
 
     Raises
     ------
@@ -122,7 +125,7 @@ def build_core(spec: CoreSpec, vehicle, eta0=None):
     check_vehicle(vehicle)
     eta0 = np.zeros(6) if eta0 is None else np.asarray(eta0, dtype=float)
     controller = make_controller(spec.controller, vehicle, adaptation_sign=_SIGNS[spec.adaptation_sign])
-    reference = make_reference(spec.scenario, start=eta0)
+    reference = make_reference(spec.scenario, start=eta0 if reference_start is None else reference_start)
     modes = trajectory = None
     if spec.operator:
         from rov_hil.supervisor import ModeMachine, load_operator_config  # noqa: PLC0415
