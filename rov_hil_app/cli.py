@@ -4,6 +4,8 @@ Subcommands
 -----------
 sim       the paper's scenarios in one process (the main job; defaults = the paper's conditions)
 compare   ASMC, SMC and PID on the same scenario and seed, as a table
+sweep     Monte Carlo: many seeds of one scenario and its controllers, on local worker processes or
+          on an existing Dask distributed cluster
 
 Further subcommands (vehicle runtime, simulator node, loop tests) register in :data:`COMMANDS` as
 ``"module:function"`` strings and are imported only when used.
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import sys
 import tempfile
 from pathlib import Path
@@ -20,7 +23,7 @@ from pathlib import Path
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
-from rov_hil_app.options import MAX_DURATION_S, MAX_RATE_HZ, fault, number
+from rov_hil_app.options import MAX_DURATION_S, MAX_RATE_HZ, fault, number, variation, vary, vary_spec
 
 #: name → "module:add_parser" for subcommands living outside this module
 COMMANDS: dict[str, str] = {
@@ -34,14 +37,16 @@ COMMANDS: dict[str, str] = {
 }
 
 
-def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
+def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True, seed: bool = True,
+                  variations: bool = False) -> None:
     p.add_argument("--scenario", choices=SCENARIOS, default="point-to-point")
     if controller:
         p.add_argument("--controller", choices=CONTROLLERS, default="asmc")
     p.add_argument("--vehicle", default="bluerov2_heavy", help="packaged vehicle name or a TOML path")
     p.add_argument("--duration", type=number(0.0, MAX_DURATION_S), default=None,
                    help=f"[s] 0..{MAX_DURATION_S:g}; default: 40 point-to-point, 60 circle/station")
-    p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0, help="random seed, 0..2^32-1")
+    if seed:
+        p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0, help="random seed, 0..2^32-1")
     p.add_argument("--adaptation-sign", choices=("corrected", "paper"), default="corrected",
                    help="eq. 21 as corrected or as printed in the paper")
     p.add_argument("--estimator", default="ekf", choices=("ekf", "ukf", "truth"),
@@ -53,15 +58,51 @@ def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True) -> None:
     p.add_argument("--fault", type=fault, action="append", default=[], metavar="KIND[:TARGET]@ONSET[+DURATION][*MAG]",
                    help="inject a fault in the simulated vehicle (repeatable; docs/faults.md lists the kinds), "
                         "e.g. thruster_dead:3@8, imu_bias@8+5*0.02")
+    if variations:
+        p.add_argument("--vary", type=vary, action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE...]",
+                       help="widen or narrow what the seed perturbs, add start-pose spreads and thruster failures "
+                            "(repeatable; docs/sweep.md lists the keys), e.g. inertia=0.3,start_m=0.1,thrusters_dead=1")
 
 
-def _options(a):
+def _options(a, base_variation=None):
     from rov_hil_app.jobs.simulate import SimOptions  # noqa: PLC0415
 
-    return SimOptions(scenario=a.scenario, controller=getattr(a, "controller", "asmc"), vehicle=a.vehicle,
-                      duration=a.duration, seed=a.seed, adaptation_sign=a.adaptation_sign, estimator=a.estimator,
-                      conditions=a.conditions, disturbance=not a.no_disturbance, rate_hz=a.rate,
-                      faults=tuple(a.fault))
+    controller = getattr(a, "controller", "asmc")
+    return SimOptions(scenario=a.scenario, controller=controller if isinstance(controller, str) else controller[0],
+                      vehicle=a.vehicle, duration=a.duration, seed=getattr(a, "seed", 0),
+                      adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
+                      disturbance=not a.no_disturbance, rate_hz=a.rate, faults=tuple(a.fault),
+                      vary=variation(getattr(a, "vary", []), base_variation))
+
+
+def sim_command(opts) -> str:
+    """The ``rov-hil sim`` command line that runs ``opts`` (a :class:`SimOptions`) again: the inverse
+    of :func:`_options` (add ``--out DIR`` to keep its outputs)."""
+    from rov_hil_app.jobs.simulate import SimOptions  # noqa: PLC0415
+
+    d = SimOptions()
+    args = ["rov-hil", "sim", "--scenario", opts.scenario, "--controller", opts.controller, "--seed", str(opts.seed)]
+    if opts.vehicle != d.vehicle:
+        args += ["--vehicle", str(opts.vehicle)]
+    if opts.duration is not None:
+        args += ["--duration", repr(float(opts.duration))]
+    if opts.adaptation_sign != d.adaptation_sign:
+        args += ["--adaptation-sign", opts.adaptation_sign]
+    if opts.estimator != d.estimator:
+        args += ["--estimator", opts.estimator]
+    if opts.conditions != d.conditions:
+        args += ["--conditions", str(opts.conditions)]
+    if not opts.disturbance:
+        args.append("--no-disturbance")
+    if opts.rate_hz is not None:
+        args += ["--rate", repr(float(opts.rate_hz))]
+    from firmware_sim.faults import as_faults  # noqa: PLC0415
+
+    for f in as_faults(opts.faults):
+        args += ["--fault", f.label()]
+    if spec := vary_spec(opts.vary):
+        args += ["--vary", spec]
+    return shlex.join(args)
 
 
 def cmd_sim(a) -> int:
@@ -84,20 +125,60 @@ def cmd_compare(a) -> int:
     return 0
 
 
+def cmd_sweep(a) -> int:
+    from rov_hil_app.jobs import sweep  # noqa: PLC0415
+
+    settings = sweep.SweepSettings(base=_options(a, sweep.SWEEP_VARIATION), controllers=tuple(a.controller),
+                                   seed0=a.seed0, runs=a.runs, scheduler=a.scheduler, workers=a.workers,
+                                   connect_timeout_s=a.connect_timeout)
+    result = sweep.run_sweep(settings, a.out, plots=not a.no_plots)
+    print(sweep.format_summary(result.summary))
+    print(f"wrote {a.out}/ (runs.csv, summary.json{'' if a.no_plots else ', figures'})")
+    return 0
+
+
+def controllers(text: str) -> tuple[str, ...]:
+    """An :mod:`argparse` type: a comma-separated list of controller names, each known, none twice."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in CONTROLLERS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(f"{text!r}: name controllers from {', '.join(CONTROLLERS)}, comma-separated")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"{text!r}: a controller is named twice")
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rov-hil", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("sim", help="run a scenario in-process (the main job)")
-    _add_sim_args(p)
+    _add_sim_args(p, variations=True)
     p.add_argument("--out", default=None, help="output folder (default: a fresh temporary folder)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--flight-log", action="store_true",
                    help="also write the control node's flight log, flight.mcap (every tick, as on the vehicle)")
     p.set_defaults(func=cmd_sim)
     p = sub.add_parser("compare", help="ASMC vs SMC vs PID on one scenario and seed")
-    _add_sim_args(p, controller=False)
+    _add_sim_args(p, controller=False, variations=True)
     p.add_argument("--out", default=None, help="also write each run's outputs under this folder")
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser("sweep", help="Monte Carlo robustness runs: seeds × controllers, on local workers or Dask")
+    _add_sim_args(p, controller=False, seed=False, variations=True)
+    p.add_argument("--controller", type=controllers, default=("asmc",), metavar="C[,C...]",
+                   help=f"controllers to run on every seed, comma-separated from {','.join(CONTROLLERS)} (default asmc)")
+    p.add_argument("--runs", type=number(1, 1_000_000, integer=True), required=True, help="seeds per controller, ≥ 1")
+    p.add_argument("--seed0", type=number(0, 2**32 - 1, integer=True), default=0,
+                   help="first seed (the runs are seeds seed0 .. seed0 + runs − 1)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run on this existing Dask distributed scheduler (needs the 'sweep' extra); "
+                        "default: local worker processes")
+    p.add_argument("--workers", type=number(1, 4096, integer=True), default=None,
+                   help="local worker processes (default: one per core)")
+    p.add_argument("--connect-timeout", type=number(0.1, 600.0), default=10.0,
+                   help="[s] how long to try reaching the Dask scheduler (default 10)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=cmd_sweep)
     for name, target in COMMANDS.items():
         module, _, attr = target.partition(":")
         getattr(importlib.import_module(module), attr)(sub)

@@ -15,9 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.variation import Variation, draw
 from rov_hil.config import DEFAULT_VEHICLE, load_vehicle
 from rov_hil.control.reference import DEFAULT_DURATION
 from rov_hil_app.report.metrics import summarize
+from rov_hil_app.options import vary_spec
 from rov_hil_app.report.text import acceptance_lines, json_default
 from rov_hil_app.hardware import load_backend
 from rov_hil.runtime.assembly import CoreSpec, build_core
@@ -41,6 +43,7 @@ class SimOptions:
     disturbance: bool = True
     rate_hz: float | None = None  # None = the vehicle's control.rate_hz
     faults: tuple = ()  # firmware_sim.faults.Fault objects (or [[sim.fault]] tables): the simulator's faults
+    vary: Variation = Variation()  # spreads beyond the conditions file (a sweep's; none by default)
 
     def resolved_duration(self) -> float:
         return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
@@ -71,15 +74,17 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     vehicle = load_vehicle(opts.vehicle)
     rate = opts.rate_hz or vehicle.control_rate_hz
     duration = opts.resolved_duration()
-    eta0 = np.zeros(6)
-    core = build_core(core_spec(opts), vehicle, eta0)
+    perturbation = draw(opts.vary, opts.seed, vehicle.thrusters.count)
+    start = np.zeros(6)  # the scenario's start pose (the paper's: the origin)
+    eta0 = start + perturbation.start  # where the vehicle is: the estimator starts there, the reference at start
+    core = build_core(core_spec(opts), vehicle, eta0, reference_start=start)
     if sensors is None and opts.estimator != "truth":
         sensors = "default"  # the simulator's own sensor models
     create = load_backend("inprocess")
     from firmware_sim.faults import check_faults_for  # noqa: PLC0415
 
     hw = create(vehicle, conditions=opts.conditions, seed=opts.seed, eta0=eta0, disturbance=opts.disturbance,
-                sensors=sensors, faults=check_faults_for(opts.faults, None))
+                sensors=sensors, faults=check_faults_for(opts.faults, None), perturbation=perturbation)
     n = int(round(duration * rate)) + 1
     rec = TimeseriesRecorder(n, vehicle.thrusters.count)
     rec.set_adaptive(getattr(core.controller, "adaptive", False))
@@ -95,7 +100,8 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     report = run_in_process(core, hw, rate, duration, timeseries=rec,
                             recorder=recorder)
     wall = time.perf_counter() - t0
-    summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop_summary(report))
+    summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop_summary(report),
+                          perturbation=perturbation.summary())
     return SimResult(opts, rec, summary, core, hw, wall)
 
 
@@ -127,6 +133,7 @@ def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: floa
         "estimator": opts.estimator,
         "conditions": opts.conditions,
         "disturbance": opts.disturbance,
+        "vary": vary_spec(opts.vary),
         "rate_hz": rate,
         "duration_s": duration,
         "ticks": rec.n,
@@ -198,7 +205,8 @@ def human_summary(result: SimResult) -> str:
     m = s["metrics"]
     lines = [
         f"{s['scenario']} with {s['controller']} on {s['vehicle']} (seed {s['seed']}, {s['duration_s']:.0f} s at "
-        f"{s['rate_hz']:.0f} Hz, estimator {s['estimator']}, conditions {s['conditions']})",
+        f"{s['rate_hz']:.0f} Hz, estimator {s['estimator']}, conditions {s['conditions']}"
+        + (f", vary {s['vary']}" if s.get("vary") else "") + ")",
         f"  reached 5 cm / 1° at t = {m['time_to_reach_s']:.2f} s; peak error after 10 s "
         f"{100 * m['peak_position_error_after_10s_m']:.2f} cm, {m['peak_yaw_error_after_10s_deg']:.3f}°",
         f"  RMS position last 10 s {1000 * m['rms_position_last_10s_m']:.2f} mm; peak thrust {m['peak_thrust_N']:.1f} N; "
