@@ -95,3 +95,68 @@ def write_figures(ts: dict, out_dir: str | Path, title: str) -> list[str]:
         ax.legend()
         save(fig, "rho.png")
     return files
+
+
+#: how the sweep figure labels and scales a runs.csv column: (axis label, factor)
+_SWEEP_AXES = {
+    "peak_error_m": ("peak position error t ≥ 10 s [mm]", 1000.0),
+    "rms_error_m": ("RMS position error [mm]", 1000.0),
+    "peak_yaw_error_deg": ("peak yaw error t ≥ 10 s [°]", 1.0),
+    "control_effort_N_s": ("control effort ∫Σ|u| [N·s]", 1.0),
+    "chattering_N": ("chattering TV(u) [N]", 1.0),
+    "time_saturated_s": ("time saturated [s]", 1.0),
+    "rho0_max": ("largest ρ̂0", 1.0),
+}
+
+
+def write_sweep_figures(rows: list[dict], traces: dict, out_dir: str | Path, controllers, columns, worst: int,
+                        title: str) -> list[str]:
+    """A sweep's figures: the distribution of each column per controller (box and every run as a
+    dot), and the position error vs time of each controller's ``worst`` runs (largest peak error)."""
+    plt = _plt()
+    out = Path(out_dir)
+    ok = [r for r in rows if not r.get("error")]
+    cols = [c for c in columns if c in _SWEEP_AXES]
+    ncol = 2
+    nrow = (len(cols) + ncol - 1) // ncol
+    fig, axs = plt.subplots(nrow, ncol, figsize=(9, 2.6 * nrow))
+    axs = np.atleast_1d(axs).ravel()
+    rng = np.random.default_rng(0)  # the dots' horizontal jitter only
+    for ax, c in zip(axs, cols):
+        label, k = _SWEEP_AXES[c]
+        data = [np.array([r[c] * k for r in ok if r["controller"] == name and np.isfinite(r.get(c, np.nan))])
+                for name in controllers]
+        ax.boxplot([d if d.size else [np.nan] for d in data], showfliers=False)
+        ax.set_xticks(range(1, len(controllers) + 1), controllers)
+        for i, d in enumerate(data):
+            ax.plot(i + 1 + rng.uniform(-0.12, 0.12, d.size), d, ".", ms=4, alpha=0.7)
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(True, axis="y")
+    for ax in axs[len(cols):]:
+        ax.set_visible(False)
+    fig.suptitle(f"{title}: distributions per controller")
+    fig.tight_layout()
+    fig.savefig(out / "sweep_distributions.png", dpi=110)
+    plt.close(fig)
+
+    fig, axs = plt.subplots(len(controllers), 1, figsize=(8, 2.8 * len(controllers)), sharex=True, squeeze=False)
+    for ax, name in zip(axs[:, 0], controllers):
+        mine = sorted((r for r in ok if r["controller"] == name and np.isfinite(r["peak_error_m"])),
+                      key=lambda r: r["peak_error_m"], reverse=True)[:worst]
+        for r in mine:
+            tr = traces.get((name, r["seed"]))
+            if tr is not None:
+                ax.plot(tr["t"], 1000.0 * np.asarray(tr["error_m"]), lw=0.9, label=f"seed {r['seed']}")
+        ax.axhline(50.0, color="k", ls="--", lw=0.8)
+        ax.axvline(10.0, color="k", ls=":", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_ylabel(f"{name}: ‖p − p_d‖ [mm]", fontsize=8)
+        ax.grid(True, which="both", alpha=0.4)
+        if mine:
+            ax.legend(fontsize=7)
+    axs[-1, 0].set_xlabel("t [s]  (dashed: the 5 cm bound, which holds from t = 10 s)")
+    fig.suptitle(f"{title}: worst runs by peak error")
+    fig.tight_layout()
+    fig.savefig(out / "sweep_worst_runs.png", dpi=110)
+    plt.close(fig)
+    return ["sweep_distributions.png", "sweep_worst_runs.png"]
