@@ -170,22 +170,28 @@ def run_local(tasks: list[SimOptions], workers: int | None = None):
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-def run_dask(tasks: list[SimOptions], address: str, connect_timeout_s: float = 10.0):
-    """Yield (options, row, trace) as runs finish on the existing Dask cluster at ``address``.
+def connect(address: str, connect_timeout_s: float = 10.0):
+    """A Dask client of the existing cluster at ``address`` (``tcp://host:port``).
 
     Raises
     ------
     ConfigError
-        Dask distributed is not installed, or the scheduler cannot be reached.
+        Dask distributed is not installed, or no scheduler answers there in time.
     """
     try:
-        from distributed import Client, as_completed  # noqa: PLC0415
+        from distributed import Client  # noqa: PLC0415
     except ImportError:
         raise ConfigError("--scheduler needs Dask distributed: pip install 'rov_hil[sweep]'") from None
     try:
-        client = Client(address, timeout=connect_timeout_s, set_as_default=False)
+        return Client(address, timeout=connect_timeout_s, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
         raise ConfigError(f"--scheduler {address}: cannot reach a Dask scheduler there ({exc})") from None
+
+
+def run_dask(tasks: list[SimOptions], client):
+    """Yield (options, row, trace) as runs finish on the cluster of ``client`` (closed at the end)."""
+    from distributed import as_completed  # noqa: PLC0415
+
     with client:
         futures = client.map(run_one, tasks, pure=False)
         by_key = {f.key: t for f, t in zip(futures, tasks)}
@@ -214,13 +220,13 @@ def run_sweep(settings: SweepSettings, out_dir: str | Path, plots: bool = True, 
     from rov_hil_app.cli import sim_command  # noqa: PLC0415 — the command line is the CLI's to spell
 
     tasks = settings.tasks()
+    client = connect(settings.scheduler, settings.connect_timeout_s) if settings.scheduler else None
+    stream = run_dask(tasks, client) if client is not None else run_local(tasks, settings.workers)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     where = settings.scheduler or f"{min(settings.workers or os.cpu_count() or 1, len(tasks))} local workers"
     progress(f"sweep: {settings.base.scenario}, {', '.join(settings.controllers)} × {settings.runs} seeds "
              f"({len(tasks)} runs) on {where}")
-    stream = (run_dask(tasks, settings.scheduler, settings.connect_timeout_s) if settings.scheduler
-              else run_local(tasks, settings.workers))
     rows, traces = [], {}
     t0 = time.monotonic()
     try:
