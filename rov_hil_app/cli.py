@@ -131,7 +131,11 @@ def cmd_sweep(a) -> int:
     settings = sweep.SweepSettings(base=_options(a, sweep.SWEEP_VARIATION), controllers=tuple(a.controller),
                                    seed0=a.seed0, runs=a.runs, scheduler=a.scheduler, workers=a.workers,
                                    connect_timeout_s=a.connect_timeout)
-    result = sweep.run_sweep(settings, a.out, plots=not a.no_plots)
+    try:
+        result = sweep.run_sweep(settings, a.out, plots=not a.no_plots)
+    except KeyboardInterrupt:
+        print(f"rov-hil sweep: interrupted; {a.out}/runs.csv has the runs that finished", file=sys.stderr)
+        return 130
     print(sweep.format_summary(result.summary))
     print(f"wrote {a.out}/ (runs.csv, summary.json{'' if a.no_plots else ', figures'})")
     return 0

@@ -112,7 +112,8 @@ _SWEEP_AXES = {
 def write_sweep_figures(rows: list[dict], traces: dict, out_dir: str | Path, controllers, columns, worst: int,
                         title: str) -> list[str]:
     """A sweep's figures: the distribution of each column per controller (box and every run as a
-    dot), and the position error vs time of each controller's ``worst`` runs (largest peak error)."""
+    dot), and the position error vs time of each controller's ``worst`` runs (largest peak error after
+    10 s, or largest error of a run too short for that)."""
     plt = _plt()
     out = Path(out_dir)
     ok = [r for r in rows if not r.get("error")]
@@ -141,8 +142,12 @@ def write_sweep_figures(rows: list[dict], traces: dict, out_dir: str | Path, con
 
     fig, axs = plt.subplots(len(controllers), 1, figsize=(8, 2.8 * len(controllers)), sharex=True, squeeze=False)
     for ax, name in zip(axs[:, 0], controllers):
-        mine = sorted((r for r in ok if r["controller"] == name and np.isfinite(r["peak_error_m"])),
-                      key=lambda r: r["peak_error_m"], reverse=True)[:worst]
+        def badness(r, name=name):
+            """The peak error after 10 s; a run too short for it: its largest error."""
+            tr = traces.get((name, r["seed"]))
+            return r["peak_error_m"] if np.isfinite(r["peak_error_m"]) else max(tr["error_m"]) if tr else -np.inf
+
+        mine = sorted((r for r in ok if r["controller"] == name), key=badness, reverse=True)[:worst]
         for r in mine:
             tr = traces.get((name, r["seed"]))
             if tr is not None:
