@@ -138,7 +138,8 @@ def cmd_sweep(a) -> int:
         return 130
     print(sweep.format_summary(result.summary))
     print(f"wrote {a.out}/ (runs.csv, summary.json{'' if a.no_plots else ', figures'})")
-    return 0
+    # a run that misses a bound is a result; a run that could not be run is not
+    return 1 if any(r["error"] for r in result.rows) else 0
 
 
 def controllers(text: str) -> tuple[str, ...]:
