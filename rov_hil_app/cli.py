@@ -23,7 +23,8 @@ from pathlib import Path
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
-from rov_hil_app.options import MAX_DURATION_S, MAX_RATE_HZ, fault, number, variation, vary, vary_spec
+from rov_hil_app.options import (MAX_DURATION_S, MAX_RATE_HZ, controller_list, fault, number, variation, vary,
+                                 vary_spec)
 
 #: name → "module:add_parser" for subcommands living outside this module
 COMMANDS: dict[str, str] = {
@@ -142,17 +143,6 @@ def cmd_sweep(a) -> int:
     return 1 if any(r["error"] for r in result.rows) else 0
 
 
-def controllers(text: str) -> tuple[str, ...]:
-    """An :mod:`argparse` type: a comma-separated list of controller names, each known, none twice."""
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    bad = [n for n in names if n not in CONTROLLERS]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(f"{text!r}: name controllers from {', '.join(CONTROLLERS)}, comma-separated")
-    if len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"{text!r}: a controller is named twice")
-    return names
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rov-hil", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -169,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("sweep", help="Monte Carlo robustness runs: seeds × controllers, on local workers or Dask")
     _add_sim_args(p, controller=False, seed=False, variations=True)
-    p.add_argument("--controller", type=controllers, default=("asmc",), metavar="C[,C...]",
+    p.add_argument("--controller", type=controller_list, default=("asmc",), metavar="C[,C...]",
                    help=f"controllers to run on every seed, comma-separated from {','.join(CONTROLLERS)} (default asmc)")
     p.add_argument("--runs", type=number(1, 1_000_000, integer=True), required=True, help="seeds per controller, ≥ 1")
     p.add_argument("--seed0", type=number(0, 2**32 - 1, integer=True), default=0,

@@ -42,6 +42,18 @@ def fault(text: str):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def controller_list(text: str) -> tuple[str, ...]:
+    """An :mod:`argparse` type: comma-separated controller names, each known, none twice."""
+    from rov_hil.control.factory import CONTROLLERS  # noqa: PLC0415
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names or any(n not in CONTROLLERS for n in names):
+        raise argparse.ArgumentTypeError(f"{text!r}: name controllers from {', '.join(CONTROLLERS)}, comma-separated")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"{text!r}: a controller is named twice")
+    return names
+
+
 def span(lo: float, hi: float):
     """An :mod:`argparse`-style parser of ``LO:HI``: two numbers within [lo, hi], LO ≤ HI."""
     one = number(lo, hi)
