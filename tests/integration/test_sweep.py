@@ -142,17 +142,17 @@ def test_sim_and_a_local_sweep_do_not_import_dask():
 
 # --- the same runs on a Dask cluster --------------------------------------------------------------
 def _stop(procs) -> None:
-    """Terminate by pid (a nanny stops its worker), kill what is left, reap everything."""
+    """Terminate by pid, the worker before the scheduler (a nanny stops its worker), kill what is
+    left, reap everything."""
     children = []
     for p in procs:
         try:
             children += psutil.Process(p.pid).children(recursive=True)
         except psutil.NoSuchProcess:
             pass
-    for p in reversed(procs):
+    for p in reversed(procs):  # the worker first, while its scheduler still answers its goodbye
         if p.poll() is None:
             p.terminate()
-    for p in procs:
         try:
             p.wait(BOUND_S)
         except subprocess.TimeoutExpired:
