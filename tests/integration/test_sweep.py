@@ -229,6 +229,7 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_2(tmp_path, capsys):
 
 
 @pytest.mark.slow  # 60 runs of a minute's circle each: several minutes on two cores
+@pytest.mark.timeout(3600)
 def test_acceptance_sweep_every_asmc_run_passes_and_rows_rerun_alone(tmp_path, capsys):
     """``rov-hil sweep --scenario circle --controller asmc,smc,pid --runs 20``: every ASMC run passes,
     and rows re-run with ``rov-hil sim`` (the worst ASMC run, and one of each other controller) give
