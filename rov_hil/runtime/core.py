@@ -251,23 +251,23 @@ class ControlCore:
         return u
 
     def _slew(self, dt: float, u: np.ndarray, active: bool) -> np.ndarray:
-        """Limit each thruster's force change to ``thrust_slew_n_s``·dt a tick while armed.
+        """Limit the rise of each thruster's |force| to ``thrust_slew_n_s``·dt a tick while armed.
 
         The blend covers the events the core knows of; this covers the rest: the first tick after
-        the host stalled the loop, an estimate that jumped after lost samples. Where it cuts, the
-        tick counts as saturated, so the controller's adaptation does not wind up on thrust it did
-        not get. Neutral (disarmed, a bad estimate) is never slewed: zero thrust at once, and so is
-        a failed or isolated thruster's (a reversed one must stop pushing now).
+        the host stalled the loop, an estimate that jumped after lost samples. Only rises are
+        limited (a force that changes sign starts again from zero); a fall toward zero is never
+        delayed, so neutral (a failsafe's centred sticks, a failed or isolated thruster, disarmed)
+        is zero thrust at once. Where it cuts, the tick counts as saturated, so the controller's
+        adaptation does not wind up on thrust it did not get.
         """
         if active:
             step = self.vehicle.thrust_slew_n_s * dt
-            du = u - self._last_u
-            if np.any(np.abs(du) > step):
-                healthy = self.allocator.healthy
-                if np.any((np.abs(du) > step) & healthy):
-                    u = np.where(healthy, self._last_u + np.minimum(np.maximum(du, -step), step), u)
-                    self.counters.slew_limited_ticks += 1
-                    self._saturated = True
+            lim = np.where(u * self._last_u > 0.0, np.abs(self._last_u) + step, step)
+            mag = np.abs(u)
+            if np.any(mag > lim):
+                u = np.sign(u) * np.minimum(mag, lim)
+                self.counters.slew_limited_ticks += 1
+                self._saturated = True
         self._last_u = u if active else self._zeros
         return u
 
