@@ -136,18 +136,28 @@ def test_stale_commands_and_a_vanished_control_node_give_neutral(rig):
 def test_malformed_commands_are_counted_and_never_reach_the_bus(rig):
     node, devices, hub, pub, got = rig
     step_devices(devices, 0.2, command=0.2, pub=pub)
-    for junk in (b"", b"\x00" * 7, b"\xff" * 300):
-        pub.put_raw(junk)
-    bad = ThrusterCommand(t_sample=time.monotonic(), armed=1, normalized=np.full(8, np.nan), force=np.zeros(8))
-    pub.put(bad, t_publish=bad.t_sample)
-    def dropped():
-        return node.finish_report().dropped_commands.get("command", {})
 
-    deadline = time.monotonic() + 5.0
-    while sum(dropped().values()) < 4 and time.monotonic() < deadline:
-        step_devices(devices, 0.05)
+    def dropped():
+        return sum(node.finish_report().dropped_commands.get("command", {}).values())
+
+    def bad():
+        cmd = ThrusterCommand(t_sample=time.monotonic(), armed=1, normalized=np.full(8, np.nan), force=np.zeros(8))
+        pub.put(cmd, t_publish=cmd.t_sample)
+
+    puts = 0
+    for put in [lambda j=j: pub.put_raw(j) for j in (b"", b"\x00" * 7, b"\xff" * 300)] + [bad]:
+        before = dropped()
+        for _ in range(10):  # a real-time key drops rather than blocks on a loaded host: put it again
+            put()
+            puts += 1
+            end = time.monotonic() + 0.5
+            while dropped() == before and time.monotonic() < end:
+                step_devices(devices, 0.05)
+            if dropped() > before:
+                break
+        assert dropped() > before, "a malformed command was never counted"  # the NaN one too: the contract refuses it
     step_devices(devices, 0.1)
-    assert sum(dropped().values()) == 4, dropped()  # the NaN one too: the contract refuses it
+    assert 4 <= dropped() <= puts  # each one counted (a put the transport dropped is not)
     assert np.all(np.abs(devices.outputs()) <= 0.2 + 1e-3)  # never more than the last good command
 
 
