@@ -41,9 +41,11 @@ COMMANDS: dict[str, str] = {
 
 def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True, seed: bool = True,
                   variations: bool = False) -> None:
-    p.add_argument("--scenario", choices=SCENARIOS, default="point-to-point")
+    p.add_argument("--scenario", choices=SCENARIOS, default="point-to-point",
+                   help="the paper's experiment to run (default point-to-point; docs/control.md)")
     if controller:
-        p.add_argument("--controller", choices=CONTROLLERS, default="asmc")
+        p.add_argument("--controller", choices=CONTROLLERS, default="asmc",
+                       help="asmc: the adaptive sliding-mode controller of the paper (default); smc, pid: baselines")
     p.add_argument("--vehicle", default="bluerov2_heavy", help="packaged vehicle name or a TOML path")
     p.add_argument("--duration", type=number(0.0, MAX_DURATION_S), default=None,
                    help=f"[s] 0..{MAX_DURATION_S:g}; default: 40 point-to-point, 60 circle/station")
@@ -151,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sim", help="run a scenario in-process (the main job)")
     _add_sim_args(p, variations=True)
     p.add_argument("--out", default=None, help="output folder (default: a fresh temporary folder)")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no figures (faster)")
     p.add_argument("--flight-log", action="store_true",
                    help="also write the control node's flight log, flight.mcap (every tick, as on the vehicle)")
     p.set_defaults(func=cmd_sim)
@@ -174,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect-timeout", type=number(0.1, 600.0), default=10.0,
                    help="[s] how long to try reaching the Dask scheduler (default 10)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no figures (faster)")
     p.set_defaults(func=cmd_sweep)
     for name, target in COMMANDS.items():
         module, _, attr = target.partition(":")

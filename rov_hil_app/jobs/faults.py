@@ -463,6 +463,7 @@ def add_parser(subparsers) -> None:
                    help="[s] station keeping per run (default 20)")
     p.add_argument("--onset", type=number(0.0, MAX_DURATION_S), default=CampaignSettings.onset_s,
                    help="[s] when each fault starts (default 8)")
-    p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0)
+    p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0,
+                   help="random seed of every run, 0..2^32-1 (default 0)")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_faults)

@@ -880,7 +880,7 @@ def add_parser(subparsers) -> None:
     _add_sim_args(p)
     p.add_argument("--realtime", action="store_true", help="wall clocks instead of lockstep")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no figures (faster)")
     p.add_argument("--vehicle-id", default="rov1", help="key segment rov/<id>/...")
     p.add_argument("--esc-timeout", type=number(1e-3, 60.0), default=0.25,
                    help="[s] simulated ESC command timeout (default 0.25 s: above a busy host's 100 ms stalls)")

@@ -74,3 +74,16 @@ def test_a_taken_ground_station_port_is_one_line_and_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert len(err) == 1 and "Address already in use" in err[0] and "Traceback" not in err[0]
+
+
+def test_every_option_of_every_command_has_help_text():
+    import argparse
+
+    from rov_hil_app.cli import build_parser
+
+    ap = build_parser()
+    (sub,) = [a for a in ap._actions if isinstance(a, argparse._SubParsersAction)]
+    missing = [(name, a.option_strings[0]) for name, p in sub.choices.items() for a in p._actions
+               if a.option_strings and not isinstance(a, argparse._HelpAction) and not a.help]
+    assert not missing, missing
+    assert all(c.help for c in sub._choices_actions)  # and every command a line of its own
