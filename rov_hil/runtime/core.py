@@ -302,9 +302,7 @@ class ControlCore:
             eta_dot = jacobian(est.eta) @ est.nu
         except ArithmeticError:
             eta_dot = None
-        mask = inputs.thruster_status.healthy_mask if inputs.thruster_status is not None else (1 << self._n) - 1
-        if self.isolation is not None:
-            mask &= ~self.isolation.failed_mask
+        mask = self.healthy_mask  # the newest status, less what the residual check isolated
         d = self.modes.update(TickInputs(
             t=t, eta=est.eta, estimate_health=est.health, eta_dot=eta_dot,
             operator_inputs=inputs.operator_input, requests=inputs.operator_requests, setpoint=inputs.setpoint,

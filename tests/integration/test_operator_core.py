@@ -156,3 +156,19 @@ def test_a_mode_change_blends_the_thrust_instead_of_stepping_it(vehicle):
     assert steps[change - 1] <= 2.0 * step_jump / n
     assert np.abs(forces[0]).max() <= 2.0 * np.abs(forces[n]).max() / n  # the arming tick: 1/n from zero
     assert steps[: n].max() <= 2.0 * np.abs(forces[n]).max() / n  # and rises over the blend
+
+
+def test_a_poshold_move_and_release_steps_no_thruster(vehicle):
+    """Full right stick for 3 s in POSHOLD, then centred: the setpoint's jerk limit and the blend over
+    the release capture keep every thruster's force change small (the acceleration feed-forward
+    stepping M·a_brake and the vanishing error gave 14.7 N and 20.8 N in one tick before)."""
+    r = Rig(vehicle, seed=2)
+    r.tick([mode(Mode.POSHOLD)], sticks=[0, 0, 0, 0])
+    r.tick([ARM], sticks=[0, 0, 0, 0])
+    r.tick(sticks=[0, 0, 0, 0], n=200)
+    forces = [r.out.command.force.copy()]
+    for k in range(1600):
+        forces.append(r.tick(sticks=[0, 1.0, 0, 0] if k < 600 else [0, 0, 0, 0]).command.force.copy())
+    steps = np.abs(np.diff(np.array(forces), axis=0)).max(axis=1)
+    assert steps.max() <= 4.0, f"largest one-tick step {steps.max():.2f} N"  # [N] of a thruster's ~50 N
+    assert r.out.status.mode == int(Mode.POSHOLD) and r.out.command.armed == 1
