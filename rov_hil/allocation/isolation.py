@@ -177,8 +177,7 @@ class ThrusterIsolation:
         W = residual_weights(self.B)
         self._BtW = self.B.T * W  # (n, 6): Bᵀ W
         self._G = self._BtW @ self.B  # (n, n): Bᵀ W B
-        self._B_rows = self.B.tolist()
-        self._M_rows = model.M.tolist()
+        self._M = np.asarray(model.M, dtype=float)
         self.lag_s = float(lag_s)
         self.state = IsolationState.zero(self.n)
         self._z = np.zeros_like(self.state.sums)  # one tick's terms of eq. R2, written in place
@@ -203,7 +202,7 @@ class ThrusterIsolation:
     def _known(self, eta, nu, u) -> list:
         """B u − C(ν)ν − D(ν)ν − g(η) on floats."""
         n = model_forces(self.nom, eta, nu)
-        return [sum(b * x for b, x in zip(row, u)) - ni for row, ni in zip(self._B_rows, n)]
+        return [bu - ni for bu, ni in zip((self.B @ np.asarray(u)).tolist(), n)]
 
     def update(self, dt: float, eta, nu, u, healthy) -> int | None:
         """One tick: ``u`` [N] the thrust commanded this tick, ``healthy`` the thrusters in use.
@@ -226,7 +225,7 @@ class ThrusterIsolation:
         st.nu_f = [x + a * (c - x) for x, c in zip(st.nu_f, nu)]
         st.h_f = [x + a * (c - x) for x, c in zip(st.h_f, self._known(eta, nu, st.u_lag))]
         dn = [(c - x) / cfg.filter_s for x, c in zip(st.nu_f, nu)]  # F[ν̇] = (ν − F[ν]) / T_f
-        r_f = np.array([sum(m * d for m, d in zip(row, dn)) - h for row, h in zip(self._M_rows, st.h_f)])
+        r_f = self._M @ np.asarray(dn) - np.asarray(st.h_f)
         uf = np.array(st.u_f)
         n, z = self.n, self._z
         z[1:1 + n] = uf

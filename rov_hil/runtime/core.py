@@ -121,8 +121,8 @@ class ControlCore:
 
     def _update_health(self, inputs: Inputs, events: list) -> None:
         st = inputs.thruster_status
-        if st is None:
-            return
+        if st is None or int(st.healthy_mask) == self._reported_mask:
+            return  # nothing new: the allocation already follows this mask
         self._reported_mask = int(st.healthy_mask)
         self._apply_health(events)
 
