@@ -141,3 +141,21 @@ def vary_spec(v) -> str:
             str(value) if isinstance(value, int) else repr(float(value)))
         items.append(f"{f.name}={text}")
     return ",".join(items)
+
+
+def live_address(text: str) -> str:
+    """An :mod:`argparse` type: ``--foxglove [HOST:]PORT`` (checked; kept as given for the children)."""
+    from rov_hil.runtime.live_view import parse_address  # noqa: PLC0415
+
+    try:
+        parse_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def add_live_argument(parser) -> None:
+    """``--foxglove [HOST:]PORT``: the live view of a run with a loop (:mod:`rov_hil.runtime.live_view`)."""
+    parser.add_argument("--foxglove", type=live_address, default=None, metavar="[HOST:]PORT",
+                        help="serve a Foxglove live view (WebSocket) of the control node on this address, "
+                             "127.0.0.1 unless a host is given (needs foxglove-sdk: the 'live' extra)")

@@ -449,14 +449,16 @@ class ControlNode(Lifecycle):
         r.isolation = iso.report() if iso is not None else {}
         if self.recorder is not None:
             failed = self._recorder_error
-            r.recorder = {"path": str(self.recorder.path), "written": self.recorder.written,
+            r.recorder = {"path": None if self.recorder.path is None else str(self.recorder.path),
+                          "written": self.recorder.written,
                           "dropped": self.recorder.dropped, "flushes": self.recorder.flushes,
                           "flush_period_s": self.recorder.flush_period,
                           "error": None if failed is None else failed[1],
                           "failed_at_s": None if failed is None or math.isnan(failed[0]) else failed[0],
                           "ticks_not_recorded": self._recorder_lost,
                           "realtime": None if self.recorder.realtime_report is None
-                          else self.recorder.realtime_report.as_dict()}
+                          else self.recorder.realtime_report.as_dict(),
+                          "live": self.recorder.live_report()}
         if self._realtime_report is not None:
             r.realtime = self._realtime_report.as_dict()
         trigger_report = getattr(self.clock, "report", None)

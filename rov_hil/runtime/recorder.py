@@ -25,8 +25,19 @@ a kill opens with the ``mcap`` package's default reader without a recovery step 
 The writer thread never swallows an error: it stops, and the next ``record_*`` or ``close`` raises
 :class:`RecorderError` from it.
 
-Topics (log time = tick time in ns on the loop's time base)
------------------------------------------------------------
+Times
+-----
+Every message's MCAP log time is the wall clock, in ns since the Unix epoch, read when the loop
+handed the tick over (:class:`WallClock`: the monotonic clock, aligned once with the system clock,
+so it never steps backwards), which lines the log up with a tlog, a candump log or a camera. The
+loop's own time of the tick (simulated in lockstep, ``CLOCK_MONOTONIC`` since the run's epoch on
+the wall clock) is the field ``t_tick`` [s] of every message of the project's channels
+(:func:`read_log` adds it as ``_tick_time`` [ns]); their MCAP publish time stays the payload's
+``t_publish`` on that same loop time base. A lockstep run faster than real time therefore spans
+less wall time than simulated time, and Foxglove plays it back at the speed it ran.
+
+Topics: the project's channels
+------------------------------
 ``/state/estimate``          :class:`~rov_hil.contract.messages.Estimate` (pose, velocity, σ, health)
 ``/control/status``          :class:`~rov_hil.contract.messages.ControlStatus` (wrench τ, unallocated,
                              ρ̂, ‖s‖, mode, armed, failsafe, core-side timing)
@@ -36,6 +47,27 @@ Topics (log time = tick time in ns on the loop's time base)
                              compute, overruns, trigger wait) as measured by the loop
 ``/control/health``          estimate health, sensor flags, failsafe bits, drops by reason, events
 ``/sim/truth``               :class:`~rov_hil.contract.messages.SimTruth`, simulation runs only
+
+Topics: Foxglove's well-known schemas (:mod:`rov_hil.runtime.foxglove_messages`)
+----------------------------------------------------------------------------------
+``/tf/world``       ``foxglove.FrameTransform`` world → ned (z up → NED), at the first tick and
+                    once a second (a live client that joins later gets it too)
+``/tf/estimate``    ``foxglove.FrameTransform`` ned → base_link, the estimate η̂, every tick
+``/tf/truth``       ``foxglove.FrameTransform`` ned → base_link_truth, simulation runs, every tick
+``/tf/reference``   ``foxglove.FrameTransform`` ned → base_link_reference, η_d, every tick with one
+``/log``            ``foxglove.Log`` the loop's events (mode changes, failsafes, refusals: what the
+                    operator gets as STATUSTEXT), level INFO, prefixed with their tick time, and
+                    one message at the first tick
+
+A pose with a non-finite value writes no transform. In Foxglove, the 3D panel (display frame
+``world``) shows the three body frames moving; the Log panel lists ``/log``; the Plot panel plots
+any field of the project's channels against the wall-clock time.
+
+Live view
+---------
+With ``live=`` (:class:`rov_hil.runtime.live_view.LiveView`) the writer thread also publishes every
+message on a Foxglove WebSocket server, after writing it; ``path=None`` writes no file (the live
+view only). The loop's side is unchanged: one non-blocking put per tick.
 """
 
 from __future__ import annotations
@@ -49,7 +81,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from mcap.exceptions import EndOfFile, McapError
@@ -65,6 +97,7 @@ from rov_hil.contract.messages import (
     SimTruth,
     ThrusterCommand,
 )
+from rov_hil.runtime import foxglove_messages as fox
 from rov_hil.runtime.inputs import TickOutput
 from rov_hil.runtime.loop_stats import LoopSample
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
@@ -122,9 +155,13 @@ def _field_names(cls: type) -> tuple[str, ...]:
     return names
 
 
+_T_TICK = {"type": "number", "description": "[s] the loop's time of the tick (the log time is the wall clock)"}
+
+
 def payload_schema(cls: type[Payload]) -> dict:
     """JSON Schema of a contract payload, with each field's unit and purpose as its description."""
     props: dict[str, dict] = {
+        "t_tick": _T_TICK,
         "seq": {"type": "integer", "description": "[-] sequence number per publisher"},
         "t_sample": {"type": "number", "description": "[s] time of the data sample"},
         "t_publish": {"type": "number", "description": "[s] time of publication"},
@@ -145,6 +182,7 @@ REFERENCE_SCHEMA = {
     "description": "Reference η_d, η̇_d, η̈_d (earth frame)",
     "type": "object",
     "properties": {
+        "t_tick": _T_TICK,
         "eta": {**_VEC, "description": "[m, rad] desired pose"},
         "eta_dot": {**_VEC, "description": "[m/s, rad/s] desired pose rate"},
         "eta_ddot": {**_VEC, "description": "[m/s^2, rad/s^2] desired pose acceleration"},
@@ -155,6 +193,7 @@ LOOP_SCHEMA = {
     "description": "Loop timing of one tick, as measured by the loop",
     "type": "object",
     "properties": {
+        "t_tick": _T_TICK,
         "index": {"type": "integer", "description": "[-] tick index"},
         "t": {"type": "number", "description": "[s] tick time (deadline)"},
         "period": {"type": ["number", "null"], "description": "[s] measured start-to-start period"},
@@ -170,6 +209,7 @@ HEALTH_SCHEMA = {
     "description": "Estimate health, failsafes, dropped inputs and events of one tick",
     "type": "object",
     "properties": {
+        "t_tick": _T_TICK,
         "estimate_health": {"type": "integer", "description": "[-] 0 ok, 1 degraded (coasting), 2 bad"},
         "sensor_flags": {"type": "integer", "description": "[-] why: bit0 arm, bit1 imu, bit2 depth stale"},
         "sensor_age": {"type": "array", "items": {"type": "number"},
@@ -193,6 +233,31 @@ TOPICS: dict[str, dict] = {
 }
 
 
+#: topic → its Foxglove well-known JSON Schema (the schema name is the title)
+FOXGLOVE_TOPICS: dict[str, dict] = {
+    "/tf/world": fox.FRAME_TRANSFORM_SCHEMA,
+    "/tf/estimate": fox.FRAME_TRANSFORM_SCHEMA,
+    "/tf/truth": fox.FRAME_TRANSFORM_SCHEMA,
+    "/tf/reference": fox.FRAME_TRANSFORM_SCHEMA,
+    "/log": fox.LOG_SCHEMA,
+}
+WORLD_PERIOD_NS = 1_000_000_000  # [ns] /tf/world is repeated this often (wall clock)
+
+
+class WallClock:
+    """[ns] since the Unix epoch, from the monotonic clock aligned once with the system clock.
+
+    It never steps backwards (an NTP correction during a run does not reorder the log) and costs
+    the loop one ``monotonic_ns`` call.
+    """
+
+    def __init__(self):
+        self._offset = time.time_ns() - time.monotonic_ns()
+
+    def __call__(self) -> int:
+        return time.monotonic_ns() + self._offset
+
+
 def _ns(t: float) -> int:
     """[ns] a log time from seconds; negative times are clamped to 0 (MCAP times are unsigned)."""
     return max(0, int(round(t * 1e9)))
@@ -201,6 +266,7 @@ def _ns(t: float) -> int:
 @dataclass(frozen=True)
 class _Tick:
     t: float
+    wall: int  # [ns] log time
     output: TickOutput
     loop: LoopSample | None
     truth: SimTruth | None
@@ -213,8 +279,8 @@ class FlightRecorder:
 
     Parameters
     ----------
-    path : str or Path
-        The ``.mcap`` file (created or truncated).
+    path : str or Path or None
+        The ``.mcap`` file (created or truncated); None writes no file (a live view only).
     flush_period : float
         [s] at most this long between chunk flushes, 0 < flush_period ≤ 1.
     queue_size : int
@@ -228,29 +294,52 @@ class FlightRecorder:
     fifo_priority : int, optional
         SCHED_FIFO priority the writer thread gives itself, where permitted (below the loop's, so a
         chunk flush never delays a tick; what was refused is in :attr:`realtime_report`).
+    name : str
+        The node's name in the ``foxglove.Log`` messages.
+    wall_clock : callable, optional
+        [ns] since the Unix epoch, read by :meth:`record_tick` for the log time (default
+        :class:`WallClock`; tests pass their own).
+    live : LiveView, optional
+        A Foxglove WebSocket server the writer thread publishes every message on as well
+        (:mod:`rov_hil.runtime.live_view`); closed with the recorder.
     """
 
-    def __init__(self, path: str | Path, *, flush_period: float = 0.5, queue_size: int = 4096,
+    def __init__(self, path: str | Path | None, *, flush_period: float = 0.5, queue_size: int = 4096,
                  compression: str = "zstd", fsync: bool = False, metadata: dict | None = None,
-                 fifo_priority: int | None = None):
+                 fifo_priority: int | None = None, name: str = "control",
+                 wall_clock: Callable[[], int] | None = None, live=None):
         if not 0 < flush_period <= 1.0:
             raise ValueError(f"flush_period {flush_period!r} must be in (0, 1] s")
         if compression not in _COMPRESSION:
             raise ValueError(f"compression {compression!r} must be one of {', '.join(_COMPRESSION)}")
-        self.path = Path(path)
+        self.path = None if path is None else Path(path)
         self.flush_period = float(flush_period)
+        self.name = str(name)
+        self.live = live
+        self._wall = wall_clock or WallClock()
         self._queue: queue.Queue = queue.Queue(maxsize=int(queue_size))
-        self._file = ValidTailFile(self.path, fsync=fsync)  # owned by the writer thread, closed in close()
-        self._writer = Writer(self._file, compression=_COMPRESSION[compression])
-        self._writer.start(profile=PROFILE, library=LIBRARY)
         meta = {"contract_version": str(CONTRACT_VERSION), **{str(k): str(v) for k, v in (metadata or {}).items()}}
-        self._writer.add_metadata("rov_hil", meta)
+        self._meta = meta
         self._channels: dict[str, int] = {}
-        for topic, schema in TOPICS.items():
-            sid = self._writer.register_schema(name=schema["title"], encoding="jsonschema",
-                                               data=json.dumps(schema).encode())
-            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-        self._writer.flush()  # header, schemas and channels are on disk before the first tick
+        self._file = self._writer = None
+        if self.path is not None:
+            self._file = ValidTailFile(self.path, fsync=fsync)  # owned by the writer thread, closed in close()
+            self._writer = Writer(self._file, compression=_COMPRESSION[compression])
+            self._writer.start(profile=PROFILE, library=LIBRARY)
+            self._writer.add_metadata("rov_hil", meta)
+            schema_ids: dict[str, int] = {}
+            for topic, schema in {**TOPICS, **FOXGLOVE_TOPICS}.items():
+                if schema["title"] not in schema_ids:
+                    schema_ids[schema["title"]] = self._writer.register_schema(
+                        name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
+                self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json",
+                                                                      schema_id=schema_ids[schema["title"]])
+            self._writer.flush()  # header, schemas and channels are on disk before the first tick
+        if live is not None:
+            for topic, schema in {**TOPICS, **FOXGLOVE_TOPICS}.items():
+                live.advertise(topic, schema)
+        self._world_due = 0  # [ns] wall time at which /tf/world is written next
+        self._first = True
         self._seq = 0
         self.dropped = 0  # ticks not recorded because the queue was full
         self.written = 0  # ticks written by the thread
@@ -276,7 +365,8 @@ class FlightRecorder:
         Parameters
         ----------
         t : float
-            [s] the tick's time (MCAP log time).
+            [s] the tick's time on the loop's time base (``t_tick``; the log time is the wall clock,
+            read now).
         output : TickOutput
             What the core returned (its payloads are immutable and recorded as they are).
         loop : LoopSample, optional
@@ -293,7 +383,8 @@ class FlightRecorder:
         """
         self._check()
         try:
-            self._queue.put_nowait(_Tick(t, output, loop, truth, None if dropped is None else dict(dropped)))
+            self._queue.put_nowait(_Tick(t, self._wall(), output, loop, truth,
+                                         None if dropped is None else dict(dropped)))
             return True
         except queue.Full:
             self.dropped += 1
@@ -362,37 +453,58 @@ class FlightRecorder:
                 if item is not _STOP:
                     self._write_tick(item)
                     self.written += 1
-            self._writer.finish()
-            self._file.finish()
+            if self._writer is not None:
+                self._writer.finish()
+                self._file.finish()
         except BaseException as exc:  # noqa: BLE001 - kept and raised by the loop's next call
             self._error = exc
         finally:
-            self._file.close()
+            if self._file is not None:
+                self._file.close()
+            if self.live is not None:
+                self.live.close()
 
     def _flush(self) -> None:
-        self._writer.flush()  # ends the chunk and flushes the file: data, then a valid tail (valid_mcap)
+        if self._writer is not None:
+            self._writer.flush()  # ends the chunk and flushes the file: data, then a valid tail (valid_mcap)
         self.flushes += 1
 
+    def live_report(self) -> dict | None:
+        """What the live view published (:meth:`LiveView.report`), or None without one."""
+        return None if self.live is None else self.live.report()
+
     def _add(self, topic: str, log_time: int, publish_time: int, obj: dict) -> None:
-        self._writer.add_message(self._channels[topic], log_time=log_time, publish_time=publish_time,
-                                 data=json.dumps(obj, allow_nan=False, separators=(",", ":")).encode(),
-                                 sequence=self._seq)
+        data = json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
+        if self._writer is not None:
+            self._writer.add_message(self._channels[topic], log_time=log_time, publish_time=publish_time,
+                                     data=data, sequence=self._seq)
+        if self.live is not None:
+            self.live.publish(topic, log_time, data)
         self._seq = (self._seq + 1) & 0xFFFFFFFF
 
-    def _add_payload(self, topic: str, log_time: int, p: Payload) -> None:
-        self._add(topic, log_time, _ns(p.t_publish), _clean(p))
+    def _add_payload(self, topic: str, log_time: int, t: float, p: Payload) -> None:
+        self._add(topic, log_time, _ns(p.t_publish), {"t_tick": t, **_clean(p)})
+
+    def _add_transform(self, topic: str, log_time: int, child: str, eta) -> None:
+        msg = fox.pose_transform(log_time, child, eta)
+        if msg is not None:
+            self._add(topic, log_time, log_time, msg)
+
+    def _add_log(self, log_time: int, level: int, text: str) -> None:
+        self._add("/log", log_time, log_time, fox.log_message(log_time, level, text, self.name))
 
     def _write_tick(self, item: _Tick) -> None:
-        lt = _ns(item.t)
+        lt, t = item.wall, float(item.t)
         out = item.output
-        self._add_payload("/state/estimate", lt, out.estimate)
-        self._add_payload("/control/status", lt, out.status)
-        self._add_payload("/actuator/thrusters/cmd", lt, out.command)
+        self._add_payload("/state/estimate", lt, t, out.estimate)
+        self._add_payload("/control/status", lt, t, out.status)
+        self._add_payload("/actuator/thrusters/cmd", lt, t, out.command)
         if out.reference is not None:
-            self._add("/control/reference", lt, lt, _clean(out.reference))
+            self._add("/control/reference", lt, _ns(t), {"t_tick": t, **_clean(out.reference)})
         if item.loop is not None:
-            self._add("/control/loop", lt, lt, _clean(item.loop))
+            self._add("/control/loop", lt, _ns(t), {"t_tick": t, **_clean(item.loop)})
         health = {
+            "t_tick": t,
             "estimate_health": int(out.estimate.health),
             "sensor_flags": int(out.estimate.sensor_flags),
             "sensor_age": out.estimate.sensor_age,
@@ -401,9 +513,25 @@ class FlightRecorder:
             "dropped": item.dropped or {},
             "events": [str(e) for e in out.events],
         }
-        self._add("/control/health", lt, lt, _clean(health))
+        self._add("/control/health", lt, _ns(t), _clean(health))
         if item.truth is not None:
-            self._add_payload("/sim/truth", lt, item.truth)
+            self._add_payload("/sim/truth", lt, t, item.truth)
+        # Foxglove's well-known schemas: the frame tree and the events
+        if lt >= self._world_due:
+            self._add("/tf/world", lt, lt, fox.world_transform(lt))
+            self._world_due = lt + WORLD_PERIOD_NS
+        self._add_transform("/tf/estimate", lt, fox.FRAME_ESTIMATE, out.estimate.eta)
+        if item.truth is not None:
+            self._add_transform("/tf/truth", lt, fox.FRAME_TRUTH, item.truth.eta)
+        eta_d = getattr(out.reference, "eta", None)
+        if eta_d is not None:
+            self._add_transform("/tf/reference", lt, fox.FRAME_REFERENCE, eta_d)
+        if self._first:
+            self._first = False
+            about = ", ".join(f"{k} {self._meta[k]}" for k in ("vehicle", "clock", "scenario") if k in self._meta)
+            self._add_log(lt, fox.LOG_INFO, f"t={t:.3f} s: first tick" + (f" ({about})" if about else ""))
+        for e in out.events:
+            self._add_log(lt, fox.LOG_INFO, f"t={t:.3f} s: {e}")
 
 
 # --- reading back ---------------------------------------------------------------------------
@@ -414,7 +542,10 @@ class FlightLog:
     Attributes
     ----------
     rows : dict
-        topic → list of decoded JSON messages (dicts); each row also has ``_log_time`` [ns].
+        topic → list of decoded JSON messages (dicts); each row also has ``_log_time`` [ns] (its
+        MCAP log time: the wall clock) and, on the project's channels, ``_tick_time`` [ns] (the
+        loop's time of its tick, from ``t_tick``; a log written before ``t_tick`` existed had its
+        log time on the loop's time base, which is then taken).
     schemas : dict
         topic → the channel's JSON Schema.
     metadata : dict
@@ -468,6 +599,10 @@ def read_log(path: str | Path) -> FlightLog:
                         raise McapError(f"{path}: message on unknown channel {rec.channel_id}")
                     row = json.loads(rec.data)
                     row["_log_time"] = rec.log_time
+                    if "t_tick" in row:
+                        row["_tick_time"] = _ns(row["t_tick"])
+                    elif ch.topic in TOPICS:
+                        row["_tick_time"] = rec.log_time
                     log.rows.setdefault(ch.topic, []).append(row)
                 elif isinstance(rec, Footer):
                     log.complete = rec.summary_start > 0

@@ -128,7 +128,7 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     # detection: the first tick from the onset on at which the control node saw something wrong
     log = read_log(out_dir / "flight.mcap")
     health = log.topic("/control/health")
-    th = np.array([r["_log_time"] for r in health], dtype=float) * 1e-9
+    th = np.array([r["_tick_time"] for r in health], dtype=float) * 1e-9
     flagged = np.array([r["estimate_health"] != 0 or r["sensor_flags"] != 0 or r["failsafe"] != 0 for r in health])
     seen = th[(th >= onset) & (th < until) & flagged]
     masks = [(tm, mask) for tm, mask in summary.get("thruster_health", []) if tm >= onset]
@@ -147,7 +147,7 @@ def assess(fault: Fault | None, out_dir: Path, summary: dict, settings: Campaign
     reactions = []
     stale = 0
     for r in health:
-        if onset <= r["_log_time"] * 1e-9 < until:
+        if onset <= r["_tick_time"] * 1e-9 < until:
             stale |= int(r["sensor_flags"])
     if stale:
         reactions.append("stale: " + ", ".join(n for i, n in enumerate(("arm", "imu", "depth")) if stale >> i & 1))
@@ -275,15 +275,15 @@ def judge_outcome(fault: Fault, expect: Outcome, row: dict, ts: dict, log, summa
     if expect.failsafe:
         lo, hi, mode = failsafe_window(fault.kind)
         health, status = log.topic("/control/health"), log.topic("/control/status")
-        th = np.array([r["_log_time"] for r in status], dtype=float) * 1e-9
+        th = np.array([r["_tick_time"] for r in status], dtype=float) * 1e-9
         bits = np.array([int(r["failsafe"]) for r in status])
         modes = np.array([int(r["mode"]) for r in status])
         armed = np.array([int(r["armed"]) for r in status])
         on = (bits & FAILSAFE_BIT[expect.failsafe]) != 0
         hit = np.flatnonzero(on & (th >= onset))
         for r in health:
-            if r["_log_time"] * 1e-9 >= onset:
-                reactions += [f"{e} at +{r['_log_time'] * 1e-9 - onset:.3f} s" for e in r["events"]
+            if r["_tick_time"] * 1e-9 >= onset:
+                reactions += [f"{e} at +{r['_tick_time'] * 1e-9 - onset:.3f} s" for e in r["events"]
                               if e.startswith(("failsafe", "mode"))]
         if hit.size:
             k = int(hit[0])

@@ -1,8 +1,9 @@
 """``rov-hil run`` and ``rov-hil firmware-sim``: one node process each, built from a node config file.
 
-``rov-hil run --config FILE``
+``rov-hil run --config FILE [--foxglove [HOST:]PORT]``
     The vehicle-computer runtime: the control node (:class:`rov_hil.runtime.node.ControlNode`) on a
-    Zenoh session, with the MCAP flight recorder, in lockstep with a simulator or on the wall clock.
+    Zenoh session, with the MCAP flight recorder, in lockstep with a simulator or on the wall clock;
+    with ``--foxglove`` the recorder's messages are also served live (:mod:`rov_hil.runtime.live_view`).
 ``rov-hil firmware-sim --config FILE``
     The simulated vehicle (:class:`firmware_sim.node.SimulatorNode`) behind the same keys. This
     process owns the Zenoh session and builds the simulator's link
@@ -279,14 +280,22 @@ def cmd_run(a) -> int:
                            lockstep_period=dt if lockstep else None, now=None if lockstep else tb.now,
                            lockstep_timeout=cfg.clock.lockstep_timeout_s, remote_only=True,
                            thruster_node=cfg.thruster_node, bus=_bus_hardware(cfg))
+        live = start_live_view(a.foxglove, f"rov_hil {vid}/{cfg.node.name}")
         recorder = None
-        if cfg.recorder_path is not None:
-            cfg.recorder_path.parent.mkdir(parents=True, exist_ok=True)
-            recorder = FlightRecorder(cfg.recorder_path, flush_period=cfg.flush_period_s, fsync=cfg.fsync,
-                                      fifo_priority=cfg.runtime.recorder_fifo_priority,
-                                      metadata={"vehicle_id": vid, "vehicle": vehicle.name, "rate_hz": rate,
-                                                "controller": cfg.controller, "scenario": cfg.scenario,
-                                                "estimator": cfg.estimator, "clock": cfg.clock.mode})
+        if cfg.recorder_path is not None or live is not None:
+            if cfg.recorder_path is not None:
+                cfg.recorder_path.parent.mkdir(parents=True, exist_ok=True)
+            try:  # the recorder's writer thread owns the live view from here on (closes it at its end)
+                recorder = FlightRecorder(cfg.recorder_path, flush_period=cfg.flush_period_s, fsync=cfg.fsync,
+                                          fifo_priority=cfg.runtime.recorder_fifo_priority, name=cfg.node.name,
+                                          live=live,
+                                          metadata={"vehicle_id": vid, "vehicle": vehicle.name, "rate_hz": rate,
+                                                    "controller": cfg.controller, "scenario": cfg.scenario,
+                                                    "estimator": cfg.estimator, "clock": cfg.clock.mode})
+            except BaseException:
+                if live is not None:
+                    live.close()
+                raise
         node = ControlNode(core, hw, period=dt, vehicle_id=vid, name=cfg.node.name, session=session,
                            recorder=recorder, recorder_on_error=cfg.recorder_on_error, timeseries=timeseries,
                            stamp=None if lockstep else tb.now,
@@ -304,7 +313,8 @@ def cmd_run(a) -> int:
                 if a.start_on_stdin:
                     if not wait_for_peers(session, 1, cfg.clock.start_timeout_s):
                         raise TimeoutError(f"no Zenoh peer within {cfg.clock.start_timeout_s} s")
-                    announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name))
+                    announce(cfg.node.name, vehicle_id=vid, key=keys.alive(vid, cfg.node.name),
+                             **({"foxglove": live.url} if live is not None else {}))
                     tb.epoch_ns = wait_for_start(cfg.clock.start_timeout_s, cancelled=lambda: stop.signalled)
                 if lockstep:
                     node.run(hw.clock)
@@ -341,6 +351,24 @@ def cmd_run(a) -> int:
               f"recorded): {failed}", file=sys.stderr, flush=True)
         return EXIT_RECORDER_FAILED
     return 0
+
+
+def start_live_view(address: str | None, name: str):
+    """The Foxglove live view on ``address`` (``[HOST:]PORT``), or None without one.
+
+    Its URL goes to stderr (the node's log) and into the ``ready`` line. Raises
+    :class:`~rov_hil.runtime.live_view.LiveViewError` (an ``OSError``: exit code 2) if foxglove-sdk
+    is missing or the address cannot be bound.
+    """
+    if not address:
+        return None
+    from rov_hil.runtime.live_view import LiveView, parse_address  # noqa: PLC0415
+
+    host, port = parse_address(address)
+    live = LiveView(host, port, name=name)
+    print(f"{name}: Foxglove live view on {live.url} (Foxglove: Open connection, Foxglove WebSocket)",
+          file=sys.stderr, flush=True)
+    return live
 
 
 def _bus_hardware(cfg):
@@ -513,8 +541,11 @@ def add_node_arguments(p) -> None:
 
 def add_run_parser(subparsers) -> None:
     """``rov-hil run --config FILE``."""
+    from rov_hil_app.options import add_live_argument  # noqa: PLC0415
+
     p = subparsers.add_parser("run", help="the vehicle-computer runtime: control node from a config file")
     add_node_arguments(p)
+    add_live_argument(p)
     p.set_defaults(func=cmd_run)
 
 

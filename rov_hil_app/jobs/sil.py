@@ -24,8 +24,11 @@ scouting off, and waits for both, bounded. The processes talk only over Zenoh.
 Outputs, as ``rov-hil sim`` writes them: ``timeseries.csv`` (written by the control node; the true
 state comes from ``sim/truth``), ``summary.json`` (metrics and acceptance from the same functions,
 plus the loop statistics, latencies, drop counts and the flight log path) and the figures; also
-``flight.mcap`` (the control node's flight log), the nodes' own summaries, the simulator's per-tick
-trace and each process's stderr log.
+``flight.mcap`` (the control node's flight log, with or without ``--bus``: log times on the wall
+clock, Foxglove's frame tree and log beside the project's channels, :mod:`rov_hil.runtime.recorder`),
+the nodes' own summaries, the simulator's per-tick trace and each process's stderr log. With
+``--foxglove [HOST:]PORT`` the control node also serves its messages live to Foxglove
+(:mod:`rov_hil.runtime.live_view`), best with ``--realtime``.
 
 Children are started with ``subprocess`` (with one BLAS thread each, :data:`CHILD_ENV`); every wait
 is bounded and every child still running at the end (or on any error) is stopped by its pid —
@@ -126,6 +129,7 @@ class SilOptions:
     one_process: bool = False  # with bus, real time: no driver node, the control node drives the bus itself
     bus_faults: dict = field(default_factory=dict)  # with bus: the simulator's [sim.faults] (rov_hil.runtime.node_config)
     faults: tuple = ()  # firmware_sim.faults.Fault objects (or their tables): the simulator's [[sim.fault]]
+    foxglove: str | None = None  # [HOST:]PORT of the control node's Foxglove live view (rov_hil.runtime.live_view)
     operator_script: bool = False  # the simulator plays a connected GCS (firmware_sim.operator_script); also
     #                                turned on by a fault needing it (gcs_loss, pilot_input_loss; leak without gcs)
 
@@ -548,6 +552,8 @@ class SilLauncher:
         extra = ["--start-on-stdin"] if self.opts.realtime else []
         base = [self.python, "-m", "rov_hil_app"]
         control = base + ["run", "--config", str(self.paths.control_config)] + extra
+        if self.opts.foxglove:
+            control += ["--foxglove", self.opts.foxglove]
         one_process = bool(self.opts.bus) and self.opts.one_process
         if not one_process:
             self.children["control"] = Child("control", control, self.paths.log("control"))
@@ -709,6 +715,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
         },
         "flight_log": str(p.flight_log),
         "flight_log_ticks": {k: cr["recorder"].get(k) for k in ("written", "dropped", "flushes")},
+        "live_view": cr["recorder"].get("live"),
         "dropped_inputs": cr["dropped_inputs"],
         "health_transitions": cr["health_transitions"],
         "thruster_health": cr["thruster_health"],
@@ -842,7 +849,8 @@ def cmd_sil(a) -> int:
                    spin=a.spin, gil_switch_interval=a.gil_switch_interval,
                    fifo_priority=a.fifo_priority or None, timeout=a.timeout, gcs=a.gcs, operator=a.operator,
                    pin=not a.no_pin, bus=a.bus, bus_config=a.bus_config, can_log=a.can_log,
-                   one_process=a.one_process, faults=tuple(a.fault), operator_script=a.operator_script)
+                   one_process=a.one_process, faults=tuple(a.fault), operator_script=a.operator_script,
+                   foxglove=a.foxglove)
     if o.one_process and not o.bus:
         raise ConfigError("--one-process needs --bus can|mavlink: it puts that bus's driver into the control node")
     if o.one_process and not o.realtime:
@@ -853,6 +861,12 @@ def cmd_sil(a) -> int:
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
     o.check()
+    if o.foxglove:
+        from rov_hil.runtime.live_view import parse_address  # noqa: PLC0415
+
+        host, port = parse_address(o.foxglove)
+        print(f"rov-hil sil: the control node serves a Foxglove live view on ws://{host}:{port} while it runs",
+              flush=True)
     try:
         with _TerminateAsInterrupt():
             summary = run_sil(o, a.out)
@@ -920,6 +934,8 @@ def add_parser(subparsers) -> None:
                    help="real time with --bus: no driver node; the control node drives the bus itself "
                         "([driver] in_process = true, the one-process vehicle)")
     from rov_hil_app.jobs.sil_bus import add_bus_arguments  # noqa: PLC0415
+    from rov_hil_app.options import add_live_argument  # noqa: PLC0415
 
+    add_live_argument(p)  # --foxglove [HOST:]PORT: passed on to the control node
     add_bus_arguments(p)  # --bus {can,mavlink} (default: Zenoh), --bus-config, --can-log
     p.set_defaults(func=cmd_sil)

@@ -6,6 +6,7 @@ processes on 127.0.0.1 with multicast scouting off; the true-state columns of th
 """
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import pytest
 from rov_hil_app.cli import main
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import POSE, VEL, read_csv
+from flight_checks import foxglove_view
 
 TRUE_STATE = POSE + [f"{c}_true" for c in VEL] + [f"u{i}" for i in range(1, 9)]
 
@@ -46,6 +48,7 @@ def assert_same_run(sim_out, sil_out, duration):
 
 def test_sil_lockstep_circle_equals_sim(tmp_path, capsys):
     duration = 10.0
+    started_ns = time.time_ns()
     sim_out, sil_out = run_both(tmp_path, duration, seed=3)
     s = assert_same_run(sim_out, sil_out, duration)
     printed = capsys.readouterr().out
@@ -58,6 +61,11 @@ def test_sil_lockstep_circle_equals_sim(tmp_path, capsys):
     assert [r["ticks"] for r in log.topic("/control/loop")] == list(range(1, s["ticks"] + 1))
     assert len(log.topic("/state/estimate")) == len(log.topic("/actuator/thrusters/cmd")) == s["ticks"]
     assert log.metadata["rov_hil"]["clock"] == "lockstep"
+    # log times on the wall clock, the lockstep time in the messages: t_tick is the timeseries' t
+    view = foxglove_view(sil_out / "flight.mcap", started_ns)
+    assert np.array_equal(log.column("/control/loop", "t_tick"), read_csv(sil_out / "timeseries.csv")["t"])
+    assert len(view["log_times"]["/tf/truth"]) == len(view["log_times"]["/tf/reference"]) == s["ticks"]
+    assert log.topic("/log")[0]["message"].startswith("t=0.000 s: first tick")
 
 
 @pytest.mark.slow

@@ -12,6 +12,8 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -21,6 +23,8 @@ from rov_hil_app.jobs.simulate import acceptance_exit_code
 from rov_hil_app.report.metrics import position_error
 from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import POSE, read_csv
+from rov_hil.runtime.zenoh_session import free_loopback_port
+from flight_checks import foxglove_view
 
 LOOP_KEYS = ("ticks", "deadlines", "overruns", "skipped", "miss_ratio", "deadline_miss_pct", "lateness_p50_s",
              "lateness_p99_s", "compute_p50_s", "compute_p99_s", "period_p50_s")
@@ -38,7 +42,23 @@ def run(tmp_path, duration, *extra):
 
 def test_sil_realtime_short_run(tmp_path):
     duration = 5.0
-    out, s = run(tmp_path, duration, "--no-plots")
+    started_ns = time.time_ns()
+    # a Foxglove client of the control node's live view, connecting while the run starts
+    port = free_loopback_port()
+    live: dict = {}
+
+    def client():
+        try:
+            from foxglove_client import receive_with_retry
+
+            live.update(receive_with_retry(f"ws://127.0.0.1:{port}", "/tf/estimate", n=5, timeout=40.0))
+        except Exception as exc:  # noqa: BLE001 - reported by the assertion below
+            live["error"] = repr(exc)
+
+    th = threading.Thread(target=client, daemon=True)
+    th.start()
+    out, s = run(tmp_path, duration, "--no-plots", "--foxglove", f"127.0.0.1:{port}")
+    th.join(10.0)
     assert s["mode"] == "realtime"
     loop = s["loop"]
     for k in LOOP_KEYS:
@@ -88,6 +108,15 @@ def test_sil_realtime_short_run(tmp_path):
     log = read_log(out / "flight.mcap")
     age = log.column("/actuator/thrusters/cmd", "t_publish") - log.column("/actuator/thrusters/cmd", "t_sample")
     assert np.all(age > 0.0) and np.median(age) < 0.005
+    # on the wall clock: Foxglove's channels, log times the wall clock's; the loop's time is t_tick
+    foxglove_view(out / "flight.mcap", started_ns)
+    assert np.array_equal(log.column("/control/loop", "t_tick"), log.column("/control/loop", "t"))
+    # the live view served the pose to a real client while the loop ran, and never failed a message
+    assert "error" not in live, live.get("error")
+    assert live["channels"]["/tf/estimate"]["schemaName"] == "foxglove.FrameTransform"
+    assert "/control/status" in live["channels"] and len(live["messages"]) == 5
+    assert all(tf["child_frame_id"] == "base_link" and started_ns <= t for t, tf in live["messages"])
+    assert s["live_view"]["published"] > 0 and s["live_view"]["errors"] == 0
 
 
 @pytest.mark.slow

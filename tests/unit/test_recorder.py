@@ -1,6 +1,8 @@
 """Flight recorder: MCAP round trip, files cut short, kill -9 of a writing process, thread errors."""
 
+import itertools
 import json
+import math
 import os
 import signal
 import subprocess
@@ -34,10 +36,19 @@ def tick_output(k, t):
     )
 
 
+EPOCH_NS = 1_765_000_000_123_456_789  # a wall-clock time in December 2025
+
+
+def stepping_wall_clock(step_ns=5_000_000):
+    """A wall clock for tests: EPOCH_NS, then ``step_ns`` more at each reading."""
+    return itertools.count(EPOCH_NS, step_ns).__next__
+
+
 def test_round_trip_is_exact_and_indexed(tmp_path):
     path = tmp_path / "flight.mcap"
     n = 300
-    with FlightRecorder(path, metadata={"vehicle": "bluerov2_heavy", "rate_hz": 200}) as rec:
+    with FlightRecorder(path, metadata={"vehicle": "bluerov2_heavy", "rate_hz": 200},
+                        wall_clock=stepping_wall_clock()) as rec:
         for k in range(n):
             t = k / 200.0
             loop = LoopSample(k, t, float("nan") if k == 0 else 0.005, 1e-5 * k, 2e-4, 0, k + 1)
@@ -46,27 +57,54 @@ def test_round_trip_is_exact_and_indexed(tmp_path):
     assert rec.written == n and rec.dropped == 0
     log = read_log(path)
     assert log.complete
-    assert {topic: len(rows) for topic, rows in log.rows.items()} == {topic: n for topic in TOPICS}
+    # one message per tick on every channel; /tf/world at the first tick and once a (wall) second;
+    # /log: the first tick and the event "armed"
+    counts = {topic: n for topic in TOPICS} | {"/tf/estimate": n, "/tf/truth": n, "/tf/reference": n,
+                                               "/tf/world": 2, "/log": 2}
+    assert {topic: len(rows) for topic, rows in log.rows.items()} == counts
     assert log.metadata["rov_hil"] == {"contract_version": str(CONTRACT_VERSION), "vehicle": "bluerov2_heavy", "rate_hz": "200"}
     est = log.column("/state/estimate", "eta")
     expected = np.array([tick_output(k, 0.0).estimate.eta for k in range(n)])
     assert np.array_equal(est, expected)  # JSON floats round-trip bit for bit
     rho = log.column("/control/status", "rho")
     assert rho[123, 0] == 0.5 + 0.123
-    assert [r["_log_time"] for r in log.topic("/control/loop")][:3] == [0, 5_000_000, 10_000_000]
+    # log time: the wall clock; the tick time is the field t_tick of every message of our channels
+    loop_rows = log.topic("/control/loop")
+    assert [r["_log_time"] for r in loop_rows][:3] == [EPOCH_NS, EPOCH_NS + 5_000_000, EPOCH_NS + 10_000_000]
+    assert [r["_tick_time"] for r in loop_rows][:3] == [0, 5_000_000, 10_000_000]
+    for topic in TOPICS:
+        assert [r["t_tick"] for r in log.topic(topic)] == [k / 200.0 for k in range(n)], topic
+        assert "t_tick" in log.schemas[topic]["properties"], topic
     assert log.topic("/control/loop")[0]["period"] is None  # NaN is not JSON: written as null
     assert log.topic("/control/health")[7]["dropped"] == {"stale": 1}
     assert log.topic("/control/health")[0]["events"] == ["armed"]
     assert "[m, rad]" in log.schemas["/state/estimate"]["properties"]["eta"]["description"]
-    # what Foxglove relies on: JSON schema channels and a chunk index in the summary
+    # Foxglove's frame tree: ned → base_link is the estimate, stamped with the log time
+    tf = log.topic("/tf/estimate")[10]
+    s = 0.001 * 10
+    assert tf["timestamp"] == {"sec": (EPOCH_NS + 10 * 5_000_000) // 10**9, "nsec": (EPOCH_NS + 10 * 5_000_000) % 10**9}
+    assert (tf["parent_frame_id"], tf["child_frame_id"]) == ("ned", "base_link")
+    assert tf["translation"] == {"x": s, "y": 2 * s, "z": 1.0}
+    assert tf["rotation"] == pytest.approx({"x": 0.0, "y": 0.0, "z": 0.5, "w": math.sqrt(3) / 2}, abs=1e-15)
+    assert log.topic("/tf/world")[0]["child_frame_id"] == "ned"
+    assert log.topic("/tf/truth")[0]["child_frame_id"] == "base_link_truth"
+    assert log.topic("/tf/reference")[0]["translation"] == {"x": 0.0, "y": 0.0, "z": 0.0}
+    events = log.topic("/log")
+    assert [(e["level"], e["message"], e["name"]) for e in events] == [
+        (2, "t=0.000 s: first tick (vehicle bluerov2_heavy)", "control"), (2, "t=0.000 s: armed", "control")]
+    # what Foxglove relies on: JSON schema channels, its schema names, a chunk index in the summary
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        assert summary.chunk_indexes and summary.statistics.message_count == n * len(TOPICS)
+        assert summary.chunk_indexes and summary.statistics.message_count == sum(counts.values())
         encodings = {(summary.schemas[c.schema_id].encoding, c.message_encoding) for c in summary.channels.values()}
         assert encodings == {("jsonschema", "json")}
+        names = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert names["/tf/estimate"] == names["/tf/world"] == "foxglove.FrameTransform"
+        assert names["/log"] == "foxglove.Log"
         first = next(iter(reader.iter_messages(topics=["/control/status"])))
         assert json.loads(first[2].data)["ticks"] == 1
+        assert first[2].log_time == EPOCH_NS and first[2].publish_time == 0  # publish time: t_publish
 
 
 def test_file_cut_anywhere_reads_its_complete_chunks(tmp_path, rng):

@@ -1,0 +1,72 @@
+"""Live view: a real WebSocket client gets the channels and the streamed pose; bad addresses are refused."""
+
+import time
+
+import pytest
+
+from rov_hil.runtime.live_view import LiveView, LiveViewError, parse_address
+from rov_hil.runtime.recorder import FOXGLOVE_TOPICS, TOPICS, FlightRecorder
+
+pytest.importorskip("foxglove")
+pytest.importorskip("websockets")
+
+from foxglove_client import receive  # noqa: E402
+from test_recorder import tick_output  # noqa: E402
+
+
+def test_address_parsing():
+    assert parse_address("8765") == ("127.0.0.1", 8765)
+    assert parse_address("0.0.0.0:9000") == ("0.0.0.0", 9000)
+    assert parse_address("[::1]:0") == ("::1", 0)
+    for bad in ("", "x", "127.0.0.1:", "70000", ":-1"):
+        with pytest.raises(ValueError, match="--foxglove"):
+            parse_address(bad)
+
+
+def test_client_gets_the_channels_and_the_pose_while_the_recorder_runs(tmp_path):
+    live = LiveView("127.0.0.1", 0)  # a free port
+    assert live.port > 0 and live.url == f"ws://127.0.0.1:{live.port}"
+    rec = FlightRecorder(None, live=live, flush_period=0.1)  # no file: the live view only
+    import threading
+
+    stop = threading.Event()
+
+    def loop():  # 200 Hz ticks until the client has what it wants (bounded: 20 s)
+        for k in range(4000):
+            if stop.is_set():
+                break
+            rec.record_tick(k * 0.005, tick_output(k, k * 0.005))
+            time.sleep(0.005)
+
+    th = threading.Thread(target=loop)
+    th.start()
+    try:
+        got = receive(live.url, "/tf/estimate", n=3, timeout=15.0)
+    finally:
+        stop.set()
+        th.join(30)
+        rec.close()
+    assert got["subprotocol"] in ("foxglove.websocket.v1", "foxglove.sdk.v1")
+    assert got["server_info"]["name"] == "rov_hil"
+    channels = got["channels"]
+    assert set(channels) == set(TOPICS) | set(FOXGLOVE_TOPICS)
+    assert channels["/tf/estimate"]["schemaName"] == "foxglove.FrameTransform"
+    assert channels["/log"]["schemaName"] == "foxglove.Log"
+    assert channels["/control/status"]["schemaName"] == "ControlStatus"
+    assert {channels[t]["encoding"] for t in channels} == {"json"}
+    now = time.time_ns()
+    for log_time, tf in got["messages"]:
+        assert tf["child_frame_id"] == "base_link" and tf["parent_frame_id"] == "ned"
+        assert 0 < now - log_time < 60e9  # the wall clock
+        assert tf["timestamp"]["sec"] == log_time // 10**9
+    assert rec.dropped == 0 and live.published >= 3 and live.errors == 0
+    assert rec.live_report()["published"] == live.published
+
+
+def test_port_in_use_is_a_clear_error():
+    first = LiveView("127.0.0.1", 0)
+    try:
+        with pytest.raises(LiveViewError, match="cannot listen"):
+            LiveView("127.0.0.1", first.port)
+    finally:
+        first.close()
