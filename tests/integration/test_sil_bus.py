@@ -9,11 +9,13 @@ apply from t = 10 s and 15 s), the ``slow`` variants the full 60 s and the 100 0
 """
 
 import math
+import time
 
 import numpy as np
 import pytest
 
 from firmware_sim.faults import parse_fault
+from flight_checks import foxglove_view
 from rov_hil.allocation.thruster_map import int14_to_normalized
 from rov_hil.config import load_vehicle
 from rov_hil.runtime.timeseries import read_csv
@@ -112,10 +114,14 @@ def test_can_log_matches_the_commanded_thrust_tick_by_tick(can_circle):
 
 
 def test_mavlink_circle_meets_the_core_bounds(tmp_path):
+    started_ns = time.time_ns()
     s, ts = run(circle(CIRCLE_S, "mavlink"), tmp_path)
     assert s["ticks"] == round(CIRCLE_S / DT) + 1
     check_core_bounds(ts)
     check_lockstep(s)
+    # the flight log of a bus loop test: every tick, Foxglove's channels, wall-clock log times
+    view = foxglove_view(tmp_path / "flight.mcap", started_ns)
+    assert len(view["log_times"]["/tf/estimate"]) == s["ticks"] == s["flight_log_ticks"]["written"]
 
 
 def test_failed_esc_is_detected_and_the_vehicle_keeps_station_on_seven(tmp_path):

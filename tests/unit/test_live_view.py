@@ -1,17 +1,20 @@
 """Live view: a real WebSocket client gets the channels and the streamed pose; bad addresses are refused."""
 
+import sys
+import threading
 import time
+from importlib.util import find_spec
 
 import pytest
 
+from foxglove_client import receive
 from rov_hil.runtime.live_view import LiveView, LiveViewError, parse_address
 from rov_hil.runtime.recorder import FOXGLOVE_TOPICS, TOPICS, FlightRecorder
+from rov_hil_app.cli import main
+from test_recorder import tick_output
 
-pytest.importorskip("foxglove")
-pytest.importorskip("websockets")
-
-from foxglove_client import receive  # noqa: E402
-from test_recorder import tick_output  # noqa: E402
+needs_sdk = pytest.mark.skipif(find_spec("foxglove") is None or find_spec("websockets") is None,
+                               reason="the live view's tests need foxglove-sdk and websockets (the test extra)")
 
 
 def test_address_parsing():
@@ -23,12 +26,20 @@ def test_address_parsing():
             parse_address(bad)
 
 
+def test_bad_address_is_a_usage_error_and_a_missing_sdk_a_clear_one(monkeypatch, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--config", "config/runtime/sil_zenoh.toml", "--foxglove", "localhost:http"])
+    assert exc.value.code == 2 and "--foxglove" in capsys.readouterr().err
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # as if not installed
+    with pytest.raises(LiveViewError, match=r"needs the foxglove-sdk package: pip install 'rov_hil\[live\]'"):
+        LiveView("127.0.0.1", 0)
+
+
+@needs_sdk
 def test_client_gets_the_channels_and_the_pose_while_the_recorder_runs(tmp_path):
     live = LiveView("127.0.0.1", 0)  # a free port
     assert live.port > 0 and live.url == f"ws://127.0.0.1:{live.port}"
     rec = FlightRecorder(None, live=live, flush_period=0.1)  # no file: the live view only
-    import threading
-
     stop = threading.Event()
 
     def loop():  # 200 Hz ticks until the client has what it wants (bounded: 20 s)
@@ -63,6 +74,7 @@ def test_client_gets_the_channels_and_the_pose_while_the_recorder_runs(tmp_path)
     assert rec.live_report()["published"] == live.published
 
 
+@needs_sdk
 def test_port_in_use_is_a_clear_error():
     first = LiveView("127.0.0.1", 0)
     try:
