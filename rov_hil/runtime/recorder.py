@@ -494,7 +494,7 @@ class FlightRecorder:
         self._add("/log", log_time, log_time, fox.log_message(log_time, level, text, self.name))
 
     def _write_tick(self, item: _Tick) -> None:
-        lt, t = item.wall, float(item.t)
+        lt, t = item.wall, _clean(float(item.t))
         out = item.output
         self._add_payload("/state/estimate", lt, t, out.estimate)
         self._add_payload("/control/status", lt, t, out.status)
@@ -529,9 +529,9 @@ class FlightRecorder:
         if self._first:
             self._first = False
             about = ", ".join(f"{k} {self._meta[k]}" for k in ("vehicle", "clock", "scenario") if k in self._meta)
-            self._add_log(lt, fox.LOG_INFO, f"t={t:.3f} s: first tick" + (f" ({about})" if about else ""))
+            self._add_log(lt, fox.LOG_INFO, f"t={item.t:.3f} s: first tick" + (f" ({about})" if about else ""))
         for e in out.events:
-            self._add_log(lt, fox.LOG_INFO, f"t={t:.3f} s: {e}")
+            self._add_log(lt, fox.LOG_INFO, f"t={item.t:.3f} s: {e}")
 
 
 # --- reading back ---------------------------------------------------------------------------
@@ -600,7 +600,7 @@ def read_log(path: str | Path) -> FlightLog:
                     row = json.loads(rec.data)
                     row["_log_time"] = rec.log_time
                     if "t_tick" in row:
-                        row["_tick_time"] = _ns(row["t_tick"])
+                        row["_tick_time"] = None if row["t_tick"] is None else _ns(row["t_tick"])
                     elif ch.topic in TOPICS:
                         row["_tick_time"] = rec.log_time
                     log.rows.setdefault(ch.topic, []).append(row)

@@ -229,3 +229,20 @@ def test_writer_thread_takes_its_own_fifo_priority(tmp_path):
     assert rep.applied == ("SCHED_FIFO 30",) or rep.refused[0].startswith("SCHED_FIFO 30: ")
     with FlightRecorder(tmp_path / "g.mcap") as plain:
         assert plain.realtime_report is None  # nothing asked, nothing done
+
+
+def test_a_log_from_before_t_tick_reads_its_tick_time_from_the_log_time(tmp_path):
+    """Logs written while the log time was the tick time keep working with readers of ``_tick_time``."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema(name="LoopSample", encoding="jsonschema", data=json.dumps(TOPICS["/control/loop"]).encode())
+        ch = w.register_channel(topic="/control/loop", message_encoding="json", schema_id=sid)
+        for k in range(3):
+            w.add_message(ch, log_time=k * 5_000_000, publish_time=k * 5_000_000, data=b'{"ticks":%d}' % (k + 1))
+        w.finish()
+    assert [(r["_tick_time"], r["_log_time"]) for r in read_log(path).topic("/control/loop")] == [
+        (0, 0), (5_000_000, 5_000_000), (10_000_000, 10_000_000)]
