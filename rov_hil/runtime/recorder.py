@@ -56,8 +56,9 @@ Topics: Foxglove's well-known schemas (:mod:`rov_hil.runtime.foxglove_messages`)
 ``/tf/truth``       ``foxglove.FrameTransform`` ned → base_link_truth, simulation runs, every tick
 ``/tf/reference``   ``foxglove.FrameTransform`` ned → base_link_reference, η_d, every tick with one
 ``/log``            ``foxglove.Log`` the loop's events (mode changes, failsafes, refusals: what the
-                    operator gets as STATUSTEXT), level INFO, prefixed with their tick time, and
-                    one message at the first tick
+                    operator gets as STATUSTEXT), prefixed with their tick time: WARNING on a tick
+                    with a failsafe active or the thrusters neutral while armed, else INFO; and one
+                    INFO message at the first tick
 
 A pose with a non-finite value writes no transform. In Foxglove, the 3D panel (display frame
 ``world``) shows the three body frames moving; the Log panel lists ``/log``; the Plot panel plots
@@ -530,8 +531,11 @@ class FlightRecorder:
             self._first = False
             about = ", ".join(f"{k} {self._meta[k]}" for k in ("vehicle", "clock", "scenario") if k in self._meta)
             self._add_log(lt, fox.LOG_INFO, f"t={item.t:.3f} s: first tick" + (f" ({about})" if about else ""))
-        for e in out.events:
-            self._add_log(lt, fox.LOG_INFO, f"t={item.t:.3f} s: {e}")
+        if out.events:  # WARNING while a failsafe is active or the thrusters are held neutral while armed
+            level = fox.LOG_WARNING if out.status.failsafe or (out.status.armed and not out.command.armed) \
+                else fox.LOG_INFO
+            for e in out.events:
+                self._add_log(lt, level, f"t={item.t:.3f} s: {e}")
 
 
 # --- reading back ---------------------------------------------------------------------------

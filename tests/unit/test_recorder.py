@@ -1,5 +1,6 @@
 """Flight recorder: MCAP round trip, files cut short, kill -9 of a writing process, thread errors."""
 
+import dataclasses
 import itertools
 import json
 import math
@@ -246,3 +247,18 @@ def test_a_log_from_before_t_tick_reads_its_tick_time_from_the_log_time(tmp_path
         w.finish()
     assert [(r["_tick_time"], r["_log_time"]) for r in read_log(path).topic("/control/loop")] == [
         (0, 0), (5_000_000, 5_000_000), (10_000_000, 10_000_000)]
+
+
+def test_events_of_a_tick_in_failsafe_or_held_neutral_are_warnings(tmp_path):
+    path = tmp_path / "f.mcap"
+    calm = tick_output(0, 0.0)  # "armed", nothing wrong
+    failsafe = dataclasses.replace(tick_output(1, 0.005), events=["failsafe gcs: surface"])
+    failsafe.status = dataclasses.replace(failsafe.status, failsafe=1)
+    neutral = dataclasses.replace(tick_output(2, 0.01), events=["estimate bad: thrusters neutral"])
+    neutral.command = dataclasses.replace(neutral.command, armed=0)
+    with FlightRecorder(path) as rec:
+        for k, out in enumerate((calm, failsafe, neutral)):
+            rec.record_tick(k * 0.005, out)
+    assert [(r["level"], r["message"]) for r in read_log(path).topic("/log")] == [
+        (2, "t=0.000 s: first tick"), (2, "t=0.000 s: armed"), (3, "t=0.005 s: failsafe gcs: surface"),
+        (3, "t=0.010 s: estimate bad: thrusters neutral")]
