@@ -12,9 +12,15 @@ writing it (:class:`~rov_hil.runtime.recorder.FlightRecorder`, ``live=``), so a 
 what it cost before, the queue between them is the recorder's bounded one (a full queue drops the
 tick, counted in ``FlightRecorder.dropped``), and a slow client loses the oldest messages of its
 own send buffer in the server (``backlog`` messages per client) rather than slowing anyone down.
+The server's threads run with normal scheduling whatever the process's real-time settings
+(:mod:`rov_hil.runtime.realtime` gives every thread of a node SCHED_FIFO above its loop, and new
+threads inherit it): a viewer is best effort and must never preempt the loop.
 """
 
 from __future__ import annotations
+
+import os
+import threading
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -56,6 +62,30 @@ def _foxglove():
     return foxglove
 
 
+def _in_normal_thread(fn):
+    """``fn()`` in a new thread that first drops to SCHED_OTHER, so that the threads ``fn`` starts
+    (the server's) inherit normal scheduling; its result, or its exception raised here."""
+    box: dict = {}
+
+    def run():
+        try:
+            if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_OTHER"):
+                try:  # lowering one's own priority is always permitted
+                    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
+            box["value"] = fn()
+        except BaseException as exc:  # noqa: BLE001 - raised in the caller's thread
+            box["error"] = exc
+
+    th = threading.Thread(target=run, name="live-view-start")
+    th.start()
+    th.join()
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
 class LiveView:
     """A Foxglove WebSocket server with one JSON channel per topic.
 
@@ -80,8 +110,8 @@ class LiveView:
         self._fg = fg
         self._context = fg.Context()  # our channels only, not the SDK's global ones
         try:
-            self._server = fg.start_server(name=name, host=host, port=int(port), context=self._context,
-                                           message_backlog_size=int(backlog))
+            self._server = _in_normal_thread(lambda: fg.start_server(
+                name=name, host=host, port=int(port), context=self._context, message_backlog_size=int(backlog)))
         except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types
             raise LiveViewError(f"the live view cannot listen on {host}:{port}: {exc}") from exc
         self.host = host

@@ -1,6 +1,9 @@
 """Live view: a real WebSocket client gets the channels and the streamed pose; bad addresses are refused."""
 
+import json
+import subprocess
 import sys
+import textwrap
 import threading
 import time
 from importlib.util import find_spec
@@ -82,3 +85,31 @@ def test_port_in_use_is_a_clear_error():
             LiveView("127.0.0.1", first.port)
     finally:
         first.close()
+
+
+SCHEDULING = textwrap.dedent("""
+    import json
+    import os
+    from rov_hil.runtime.live_view import LiveView
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(55))  # as a node's process level
+    except PermissionError:
+        raise SystemExit(3)
+    before = set(os.listdir("/proc/self/task"))
+    live = LiveView("127.0.0.1", 0)
+    new = set(os.listdir("/proc/self/task")) - before
+    print(json.dumps({"new": [os.sched_getscheduler(int(t)) for t in new], "other": os.SCHED_OTHER}))
+    live.close()
+""")
+
+
+@needs_sdk
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread scheduling of Linux")
+def test_server_threads_have_normal_scheduling_in_a_real_time_process():
+    """A node's threads inherit SCHED_FIFO above its loop; the live view's server threads must not."""
+    run = subprocess.run([sys.executable, "-c", SCHEDULING], capture_output=True, text=True, timeout=60)
+    if run.returncode == 3:
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert run.returncode == 0, run.stderr
+    got = json.loads(run.stdout)
+    assert got["new"] and set(got["new"]) == {got["other"]}, got
