@@ -665,6 +665,11 @@ def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
             late = [n for n, c in codes.items() if c is None]
             raise SilError(f"{', '.join(late)} did not finish within {run.bound():.0f} s; stopped by pid")
     bad = {n: c for n, c in run.returncodes.items() if c != 0 and n not in run.killed}
+    refused = [n for n in STOP_ORDER if bad.get(n) == 2]  # a child's one-line refusal of its input
+    if refused:
+        name = refused[0]
+        last = run.paths.log(name).read_text(errors="replace").strip().splitlines()[-1:]
+        raise SilError(f"{name}: {''.join(last)} (see {run.paths.log(name)})", code=2)
     if bad:
         logs = ", ".join(str(run.paths.log(n)) for n in bad)
         raise SilError(f"child process(es) failed {bad}; see {logs}")
@@ -802,6 +807,9 @@ def human_summary(s: dict) -> str:
                      f"p99 {ms(rtt['p99_s'])} ms")
     lines.append(f"  real-time factor {s['real_time_factor']:.2f}× (loop), {s['wall_time_total_s']:.1f} s wall "
                  f"in all; flight log {s['flight_log']}")
+    live = s.get("live_view")
+    if live:
+        lines.append(f"  live view {live['url']}: {live['published']} messages published, {live['errors']} refused")
     lines += realtime_lines(s)
     lines += acceptance_lines(s["acceptance"])
     return "\n".join(lines)
@@ -865,8 +873,8 @@ def cmd_sil(a) -> int:
         from rov_hil.runtime.live_view import parse_address  # noqa: PLC0415
 
         host, port = parse_address(o.foxglove)
-        print(f"rov-hil sil: the control node serves a Foxglove live view on ws://{host}:{port} while it runs",
-              flush=True)
+        where = f"ws://{host}:{port}" if port else f"a free port of {host} (its URL goes to control.log)"
+        print(f"rov-hil sil: the control node serves a Foxglove live view on {where} while it runs", flush=True)
     try:
         with _TerminateAsInterrupt():
             summary = run_sil(o, a.out)

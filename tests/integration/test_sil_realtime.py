@@ -119,6 +119,20 @@ def test_sil_realtime_short_run(tmp_path):
     assert s["live_view"]["published"] > 0 and s["live_view"]["errors"] == 0
 
 
+def test_live_view_on_a_port_in_use_is_one_line_and_exit_2(tmp_path, capsys):
+    pytest.importorskip("foxglove")
+    from rov_hil.runtime.live_view import LiveView
+
+    taken = LiveView("127.0.0.1", 0)
+    try:
+        code = main(["sil", "--scenario", "circle", "--realtime", "--duration", "2", "--no-plots",
+                     "--foxglove", str(taken.port), "--out", str(tmp_path / "rt")])
+    finally:
+        taken.close()
+    assert code == 2
+    assert f"control: rov-hil: the live view cannot listen on 127.0.0.1:{taken.port}" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_sil_realtime_acceptance_60s(tmp_path):
     """The timing acceptance run: 60 s at 200 Hz, misses ≤ 0.1 %, p99 lateness ≤ 0.5 ms, circle within bounds."""
