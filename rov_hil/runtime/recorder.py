@@ -28,7 +28,7 @@ The writer thread never swallows an error: it stops, and the next ``record_*`` o
 Times
 -----
 Every message's MCAP log time is the wall clock, in ns since the Unix epoch, read when the loop
-handed the tick over (:class:`WallClock`: the monotonic clock, aligned once with the system clock,
+handed the tick over (:class:`UnixClock`: the monotonic clock, aligned once with the system clock,
 so it never steps backwards), which lines the log up with a tlog, a candump log or a camera. The
 loop's own time of the tick (simulated in lockstep, ``CLOCK_MONOTONIC`` since the run's epoch on
 the wall clock) is the field ``t_tick`` [s] of every message of the project's channels
@@ -245,7 +245,7 @@ FOXGLOVE_TOPICS: dict[str, dict] = {
 WORLD_PERIOD_NS = 1_000_000_000  # [ns] /tf/world is repeated this often (wall clock)
 
 
-class WallClock:
+class UnixClock:
     """[ns] since the Unix epoch, from the monotonic clock aligned once with the system clock.
 
     It never steps backwards (an NTP correction during a run does not reorder the log) and costs
@@ -299,7 +299,7 @@ class FlightRecorder:
         The node's name in the ``foxglove.Log`` messages.
     wall_clock : callable, optional
         [ns] since the Unix epoch, read by :meth:`record_tick` for the log time (default
-        :class:`WallClock`; tests pass their own).
+        :class:`UnixClock`; tests pass their own).
     live : LiveView, optional
         A Foxglove WebSocket server the writer thread publishes every message on as well
         (:mod:`rov_hil.runtime.live_view`); closed with the recorder.
@@ -317,7 +317,7 @@ class FlightRecorder:
         self.flush_period = float(flush_period)
         self.name = str(name)
         self.live = live
-        self._wall = wall_clock or WallClock()
+        self._wall = wall_clock or UnixClock()
         self._queue: queue.Queue = queue.Queue(maxsize=int(queue_size))
         meta = {"contract_version": str(CONTRACT_VERSION), **{str(k): str(v) for k, v in (metadata or {}).items()}}
         self._meta = meta
