@@ -65,7 +65,7 @@ import time
 from collections import Counter, deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, NamedTuple, Protocol, Sequence
+from typing import Callable, Hashable, NamedTuple, Protocol, Sequence
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -98,7 +98,7 @@ class LinkSettings:
     url: str = "udpin:127.0.0.1:14550"
     sysid: int = 1
     compid: int = 1
-    gcs_sysids: frozenset = frozenset({255})
+    gcs_sysids: frozenset = frozenset({255, 245})  # QGroundControl / MAVProxy, MAVSDK
     signing_key: bytes | None = None
     signing_link_id: int = 0
     heartbeat_rate_hz: float = 1.0
@@ -701,16 +701,19 @@ class OperatorLink:
             self.send_statustext(text, mavlink.MAV_SEVERITY_WARNING)
         return True
 
-    def _refuse_sender(self, t: float, addr, reply: Callable[[], None] | None = None, text: str | None = None) -> bool:
+    def _refuse_sender(self, t: float, addr, reply: Callable[[], None] | None = None, text: str | None = None,
+                       what: Hashable = None) -> bool:
         """A refusal to the address a packet came from, which is no trusted peer and may be forged.
 
-        Sent at once to that address only, at most once per second per address and within the
-        same limiter as every other refusal, so it can be no amplifier; it says only what the
-        sender already knows (its packet was not obeyed) and why, never the key or our timestamp
-        in words (the signature carries it, as on every signed packet).
+        Sent at once to that address only, at most once per second per (address, ``what``) and
+        within the same limiter as every other refusal, so it can be no amplifier; it says only
+        what the sender already knows (its packet was not obeyed) and why, never the key or our
+        timestamp in words (the signature carries it, as on every signed packet). ``what`` keeps
+        the answer to one command from being held back by the answer to another (or to a
+        heartbeat) within the same second.
         """
         self.stats["refused"] += 1
-        if not self.refusals.allow(t, sender=("addr", addr)):
+        if not self.refusals.allow(t, sender=("addr", addr, what)):
             self.stats["refusal_suppressed"] += 1
             return False
         errors0 = self._writer.errors
@@ -727,18 +730,26 @@ class OperatorLink:
         return True
 
     def _refuse_not_allowed(self, t, msg, src, addr) -> None:
-        """A command, mode change or parameter set addressed to this vehicle from a system id not on
-        the allow-list: COMMAND_ACK DENIED (for commands) and a STATUSTEXT, to its address only."""
+        """Anything from a system id not on the allow-list: to its address only, a COMMAND_ACK DENIED
+        for a command or mode change addressed to this vehicle (or to all), and a STATUSTEXT
+        *Refused: sysid N is not an allowed GCS* for any packet (at most one a second per address),
+        so a ground station with another id learns why it is not obeyed instead of timing out."""
         kind = msg.get_type()
-        if kind not in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET") or \
-                msg.target_system != self.settings.sysid:
-            return  # streams (heartbeat, sticks) and broadcasts are not answered
+        target = getattr(msg, "target_system", getattr(msg, "target", 0))
+        if target not in (0, self.settings.sysid):
+            return  # meant for another vehicle: not ours to answer
+        command = None
+        if kind == "SET_MODE":
+            command = mavlink.MAVLINK_MSG_ID_SET_MODE
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            command = int(msg.command)
+        text = f"Refused: sysid {src} is not an allowed GCS"
+        if command is None:
+            self._refuse_sender(t, addr, text=text, what="text")
+            return
         comp = msg.get_srcComponent()
-        command = mavlink.MAVLINK_MSG_ID_SET_MODE if kind == "SET_MODE" else getattr(msg, "command", None)
-        reply = None
-        if command is not None:
-            reply = lambda: self._ack(int(command), mavlink.MAV_RESULT_DENIED, src, comp)  # noqa: E731
-        self._refuse_sender(t, addr, reply, f"Refused: sysid {src} is not an allowed GCS")
+        self._refuse_sender(t, addr, lambda: self._ack(command, mavlink.MAV_RESULT_DENIED, src, comp), text,
+                            what=("command", command))
 
     # --- operator input ----------------------------------------------------------------------
     def _next_seq(self) -> int:

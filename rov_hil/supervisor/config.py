@@ -104,7 +104,7 @@ class ModeSettings:
     arming_modes: frozenset = frozenset({Mode.MANUAL, Mode.STABILIZE, Mode.ALT_HOLD, Mode.POSHOLD,
                                          Mode.GUIDED, Mode.AUTO})
     manual_modes: frozenset = frozenset({Mode.MANUAL, Mode.STABILIZE, Mode.ALT_HOLD, Mode.POSHOLD})
-    allowed_sources: frozenset = frozenset({1, 255})  # MAVLink system ids that may arm / change mode
+    allowed_sources: frozenset = frozenset({1, 245, 255})  # MAVLink system ids that may arm / change mode
     dt_max_s: float = 0.1  # [s] a longer gap between ticks is integrated as this (no jumps)
 
     def __post_init__(self):
@@ -243,7 +243,7 @@ def mode_settings_from(root: Section) -> tuple[ModeSettings, FailsafeSettings]:
         root.section("failsafe", required=False).section(name, required=False).check_keys(keys)
     op = root.section("operator", required=False)
     vehicle_sysid = int(op.number("sysid", 1, lo=1, hi=255))
-    gcs = _sysids(op, "gcs_sysids", [255])
+    gcs = _sysids(op, "gcs_sysids", [255, 245])
     kw = dict(
         initial_mode=_mode(m, "initial_mode", d.initial_mode),
         max_force_n=m.array("max_force_N", (3,), default=d.max_force_n.tolist(), lo=0.0),

@@ -702,7 +702,7 @@ def test_default_config_loads_with_ardusub_timeouts():
     cfg = load_operator_config("default")
     assert cfg.failsafe.gcs.timeout_s == 5.0 and cfg.failsafe.pilot_input.timeout_s == 3.0
     assert cfg.failsafe.leak.action == Action.SURFACE
-    assert cfg.modes.initial_mode == Mode.MANUAL and cfg.modes.allowed_sources == frozenset({1, 255})
+    assert cfg.modes.initial_mode == Mode.MANUAL and cfg.modes.allowed_sources == frozenset({1, 245, 255})
 
 
 @pytest.mark.parametrize("text, match", [

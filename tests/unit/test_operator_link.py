@@ -440,12 +440,36 @@ def test_other_sysid_neither_commands_nor_counts_as_heartbeat(link, gcs, machine
     # silence counts from the later of the last allow-listed heartbeat (0 s) and arming (0.2 s)
     assert fired is not None and 5.2 < fired <= 5.2 + 0.1 + 1e-9
     assert d.mode == Mode.POSHOLD
-    # its arm was refused to its own address (once), and it is sent no telemetry
+    # its arm was refused to its own address (once, with the reason), the rest of what it sent is
+    # answered with the reason at most once a second of link time (its sticks at t = 0.1, then its
+    # heartbeats at 1.1, ..., 5.1 before the failsafe at 5.3), and it is sent no telemetry
     got = rogue.receive(0.1)
-    assert [m.get_type() for m in got] == ["COMMAND_ACK", "STATUSTEXT"], got
+    assert [m.get_type() for m in got] == ["COMMAND_ACK"] + ["STATUSTEXT"] * 7, [m.get_type() for m in got]
     assert (got[0].command, got[0].result) == (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_DENIED)
-    assert got[1].text == "Refused: sysid 42 is not an allowed GCS"
+    assert {m.text for m in got[1:]} == {"Refused: sysid 42 is not an allowed GCS"}
     rogue.close()
+
+
+def test_mavsdk_default_sysid_commands_and_a_foreign_id_is_told_why(link, machine):
+    """MAVSDK's default system id 245 is on the default allow-list beside 255; a ground station with
+    any other id gets a visible refusal for what it asks (here its parameter list), never silence."""
+    mavsdk = Gcs(link.local_address, sysid=245)
+    hello(mavsdk, link, machine)
+    arm_cmd(mavsdk)
+    settle()
+    _, d = cycle(link, machine, 0.1)
+    assert d.armed
+    assert mavlink.MAV_RESULT_ACCEPTED in acks(mavsdk.receive(until=lambda m: of(m, "COMMAND_ACK")),
+                                               mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+    other = Gcs(link.local_address, sysid=200)
+    other.tx.param_request_list_send(1, 1)
+    settle()
+    cycle(link, machine, 0.2)
+    got = other.receive(0.2)
+    assert [m.get_type() for m in got] == ["STATUSTEXT"] and got[0].text == "Refused: sysid 200 is not an allowed GCS"
+    assert link.drops["not_allowed_sysid"] == 1
+    for g in (mavsdk, other):
+        g.close()
 
 
 @pytest.fixture
@@ -747,7 +771,7 @@ def test_malformed_input_is_counted_and_never_crashes(link, gcs, machine):
 # --- configuration and transports -----------------------------------------------------------
 def test_link_settings_from_config(tmp_path):
     s = load_link_settings("default")
-    assert s.url == "udpin:127.0.0.1:14550" and s.signing_key is None and s.gcs_sysids == frozenset({255})
+    assert s.url == "udpin:127.0.0.1:14550" and s.signing_key is None and s.gcs_sysids == frozenset({255, 245})
     kf = tmp_path / "signing.key"
     kf.write_text("correct horse battery staple\n")
     cfg = tmp_path / "op.toml"
