@@ -71,7 +71,9 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.failures import DropCounter
+from drivers.mavlink import telemetry_streams as tx
 from drivers.mavlink.operator_policy import ParameterPolicy, RefusalLimiter, check_read_only_names
+from drivers.mavlink.telemetry_streams import Origin, StreamSchedule, default_periods, message_id
 from rov_hil.config import Section, find_config, parse_toml
 from rov_hil.contract.messages import (ControlStatus, Estimate, OperatorInput, OperatorRequest, ParamSet, ParamValue,
                                        Setpoint, ThrusterCommand)
@@ -112,6 +114,9 @@ class LinkSettings:
     read_only_parameters: tuple = ()  # names, or prefixes ending in "*"
     refusal_rate_hz: float = 10.0
     refusal_burst: int = 20
+    origin: Origin = Origin()  # HOME_POSITION / GPS_GLOBAL_ORIGIN: the geodetic point of NED (0, 0, 0)
+    water_density_kg_m3: float = 1025.0  # SCALED_PRESSURE from the depth
+    uid: int = 0  # AUTOPILOT_VERSION.uid; 0: derived from sysid and compid
 
     def __post_init__(self):
         if not 1 <= self.sysid <= 255 or not 0 <= self.compid <= 255:
@@ -139,7 +144,18 @@ class LinkSettings:
         for name in ("param_burst", "max_datagrams_per_poll", "statustext_queue", "refusal_burst"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"operator.{name} must be ≥ 1, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.water_density_kg_m3) and 900.0 <= self.water_density_kg_m3 <= 1100.0):
+            raise ConfigError(f"operator.water_density_kg_m3 must be in [900, 1100], got {self.water_density_kg_m3!r}")
+        if not 0 <= self.uid < 2 ** 64:
+            raise ConfigError(f"operator.uid must be in 0..2^64-1, got {self.uid!r}")
         parse_url(self.url)
+
+    @property
+    def vehicle_uid(self) -> int:
+        """AUTOPILOT_VERSION.uid: ``uid``, or (0) a stable one from the vehicle's system and component ids."""
+        if self.uid:
+            return self.uid
+        return int.from_bytes(hashlib.sha256(f"rov_hil:{self.sysid}:{self.compid}".encode()).digest()[:8], "big") or 1
 
     @property
     def parameter_policy(self) -> ParameterPolicy:
@@ -152,7 +168,8 @@ class LinkSettings:
 _OPERATOR_KEYS = frozenset({
     "url", "sysid", "compid", "gcs_sysids", "signing_passphrase_file", "signing_link_id", "heartbeat_rate_hz",
     "telemetry_rate_hz", "sys_status_rate_hz", "param_burst", "max_datagrams_per_poll", "statustext_queue",
-    "ack_timeout_s", "failsafe_parameters_read_only", "read_only_parameters", "refusal_rate_hz", "refusal_burst"})
+    "ack_timeout_s", "failsafe_parameters_read_only", "read_only_parameters", "refusal_rate_hz", "refusal_burst",
+    "origin_lat_deg", "origin_lon_deg", "origin_alt_m", "water_density_kg_m3", "uid"})
 
 
 def key_from_passphrase(passphrase: str) -> bytes:
@@ -212,6 +229,10 @@ def load_link_settings(name_or_path: str | Path = "default", url: str | None = N
             read_only_parameters=op.raw("read_only_parameters", list(d.read_only_parameters)),
             refusal_rate_hz=num("refusal_rate_hz", d.refusal_rate_hz),
             refusal_burst=num("refusal_burst", d.refusal_burst, True),
+            origin=Origin(num("origin_lat_deg", d.origin.lat_deg), num("origin_lon_deg", d.origin.lon_deg),
+                          num("origin_alt_m", d.origin.alt_m)),
+            water_density_kg_m3=num("water_density_kg_m3", d.water_density_kg_m3),
+            uid=num("uid", d.uid, True),
         )
     except ConfigError as exc:
         raise ConfigError(f"{label}: {exc}") from None
@@ -455,12 +476,16 @@ class OperatorLink:
         :attr:`PollResult.param_sets`, answers come back through :meth:`parameter_answers`, and
         :meth:`set_parameters` replaces the table when the owner's arrives.
     wall_clock : callable() -> float
-        [s] Unix time, used only for MAVLink 2 signing timestamps (a protocol requirement).
+        [s] Unix time, used only for MAVLink 2 signing timestamps and SYSTEM_TIME (protocol requirements).
+    software_version : str
+        The vehicle software's version ("0.1.0"), reported in AUTOPILOT_VERSION (empty: 0, unknown).
     """
 
     def __init__(self, settings: LinkSettings | None = None, parameters: Sequence[ParameterLike] = (),
-                 wall_clock: Callable[[], float] = time.time, remote_parameters: bool = False):
+                 wall_clock: Callable[[], float] = time.time, remote_parameters: bool = False,
+                 software_version: str = ""):
         self.settings = settings or LinkSettings()
+        self.software_version = str(software_version)
         self._pending: dict[tuple[int, int], tuple] = {}  # (source, seq) -> (command, sysid, compid, what, t)
         self._wall = wall_clock
         self.remote_parameters = bool(remote_parameters)
@@ -498,7 +523,10 @@ class OperatorLink:
         self.gcs_heartbeat_source = 0  # system id of the newest allow-listed GCS heartbeat
         self._rc: dict[int, list[int]] = {}
         self._t0: float | None = None
-        self._next = {"hb": -math.inf, "tel": -math.inf, "sys": -math.inf}
+        #: one stream per telemetry message (rates changed by MAV_CMD_SET_MESSAGE_INTERVAL)
+        self.streams = StreamSchedule(default_periods(s))
+        self._tx = self._senders()
+        self._hb_expect = None  # (t, kind, mode) of an accepted request whose HEARTBEAT goes out as it shows
         self._text: deque = deque()
         self._estimate: Estimate | None = None
         self._status: ControlStatus | None = None
@@ -792,7 +820,7 @@ class OperatorLink:
             return
         req = OperatorRequest(seq=self._next_seq(), t_sample=t, t_publish=t, kind=kind, mode=mode, source=src)
         requests.append(req)
-        self._pending[(src, req.seq)] = (ack_command, src, comp, what, t)
+        self._pending[(src, req.seq)] = (ack_command, src, comp, what, t, kind, mode)
 
     def acknowledge(self, t: float, results) -> None:
         """Answer the requests of a poll with the mode logic's verdicts.
@@ -809,15 +837,16 @@ class OperatorLink:
             entry = self._pending.pop((int(source), int(seq)), None)
             if entry is None:
                 continue
-            command, src, comp, what, _ = entry
+            command, src, comp, what, _, kind, mode = entry
             if reason is None:
                 self._ack(command, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+                self._hb_expect = (t, kind, mode)  # a HEARTBEAT as soon as the status shows it
             else:  # the reason reaches the GCS as a STATUSTEXT through ModeDecision.events
                 self._deny(t, command, mavlink.MAV_RESULT_DENIED, src, comp)
         self._expire(t)
 
     def _expire(self, t: float) -> None:
-        for key, (command, src, comp, what, t_req) in list(self._pending.items()):
+        for key, (command, src, comp, what, t_req, *_) in list(self._pending.items()):
             if t - t_req > self.settings.ack_timeout_s:
                 del self._pending[key]
                 self.stats["ack_timeout"] += 1
@@ -865,22 +894,32 @@ class OperatorLink:
                 self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Mode change", f"bad mode {p[1]}")
                 return
             self._mode_request(t, int(p[1]), src, comp, requests, cmd)
-        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or (
-                cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and p[0] == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION):
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
-            self._autopilot_version()
-        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and p[0] == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self._send_now("AUTOPILOT_VERSION", t)
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            name = self._tx_names.get(p[0]) if math.isfinite(p[0]) else None
+            if name is None:
+                self.stats["unsupported_message"] += 1
+                self._deny(t, cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)
+            elif not self._can_send(name):
+                self._deny(t, cmd, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, src, comp)  # no data for it yet
+            else:
+                self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+                self._send_now(name, t)
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            why = self.streams.set_interval(p[0], p[1])
+            if why is not None:
+                self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Message interval", why)
+            else:
+                self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+        elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
-            self._heartbeat()
+            if math.isfinite(p[0]):
+                self.mav.message_interval_send(int(p[0]) & 0xFFFF, self.streams.interval_us(p[0]))
         else:
             self.stats["unsupported_command"] += 1
             self._deny(t, cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)  # the result says it all
-
-    def _autopilot_version(self) -> None:
-        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
-        self.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
 
     # --- setpoint ----------------------------------------------------------------------------
     def _setpoint(self, t, msg) -> Setpoint | None:
@@ -1082,59 +1121,128 @@ class OperatorLink:
         if self.transport is None:
             return
         errors0 = self._writer.errors
-        s = self.settings
-        if self._due("hb", t, 1.0 / s.heartbeat_rate_hz):
-            if s.signing_key is not None:  # keep the signing clock at least at wall time
-                self.mav.signing.timestamp = max(self.mav.signing.timestamp, self._signing_now())
-            self._heartbeat()
-        if self._due("tel", t, 1.0 / s.telemetry_rate_hz):
-            self._fast_telemetry(t)
-        if self._due("sys", t, 1.0 / s.sys_status_rate_hz):
-            self._sys_status()
+        self._heartbeat_on_change(t)
+        for name in self._streamed:
+            if self._can_send(name) and self.streams.due(name, t):
+                self._tx[name](t)
         self._flush_text()
         self._stream_params()
         if self._writer.errors > errors0:
             self.drops.drop("send_error", self._writer.errors - errors0)
 
-    def _due(self, key: str, t: float, period: float) -> bool:
-        """Fixed-rate schedule without drift; after a gap it restarts (never a catch-up burst)."""
-        if t < self._next[key]:
-            return False
-        n = self._next[key] + period
-        self._next[key] = n if n > t else t + period
-        return True
+    def _heartbeat_on_change(self, t: float) -> None:
+        """An accepted arming, disarming or mode change: HEARTBEAT now if the status shows it (it may
+        arrive a tick after the verdict), else at its next time; given up after ``ack_timeout_s``."""
+        if self._hb_expect is None:
+            return
+        t_acc, kind, mode = self._hb_expect
+        st = self._status
+        shown = st is not None and (
+            (kind == OperatorRequest.ARM and st.armed) or (kind == OperatorRequest.DISARM and not st.armed)
+            or (kind == OperatorRequest.SET_MODE and st.mode == mode))
+        if shown:
+            self.streams.send_next_now("HEARTBEAT")
+        if shown or t - t_acc > self.settings.ack_timeout_s:
+            self._hb_expect = None
 
-    def _fast_telemetry(self, t: float) -> None:
-        ms = self._boot_ms(t)
-        e, st, cmd = self._estimate, self._status, self._command
-        if e is not None:
-            phi, theta, psi = (float(a) for a in e.eta[3:6])
-            u, v, w, p, q, r = (float(a) for a in e.nu)
-            self.mav.attitude_send(ms, phi, theta, psi, p, q, r)
-            vn = _rotation_zyx(phi, theta, psi) @ np.array([u, v, w])
-            self.mav.local_position_ned_send(ms, *(float(a) for a in e.eta[0:3]), *(float(a) for a in vn))
-            heading = int(round(math.degrees(psi))) % 360
-            throttle = 0
-            if cmd is not None and cmd.armed:
-                throttle = int(round(min(float(np.mean(np.abs(cmd.normalized))), 1.0) * 100))
-            self.mav.vfr_hud_send(float(np.hypot(u, v)), float(np.hypot(vn[0], vn[1])), heading, throttle,
-                                  -float(e.eta[2]), -float(vn[2]))
-        if cmd is not None:
-            n = np.clip(np.asarray(cmd.normalized, dtype=float), -1.0, 1.0)
-            pwm = [int(round(_PWM_NEUTRAL + _PWM_SPAN * x)) if cmd.armed else _PWM_NEUTRAL for x in n[:8]]
-            pwm += [0] * (16 - len(pwm))
-            self.mav.servo_output_raw_send(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm)
-        if st is not None:
-            for name, value in (("rho0", st.rho[0]), ("rho1", st.rho[1]), ("rho2", st.rho[2]),
-                                ("s_norm", st.s_norm)):
-                self.mav.named_value_float_send(ms, name.encode("ascii"), float(value))
+    # --- one sender per message ---------------------------------------------------------------
+    def _senders(self) -> dict:
+        """Message name → send it now (``f(t)``); :meth:`_can_send` says whether there is data for it."""
+        return {"HEARTBEAT": self._tx_heartbeat, "ATTITUDE": self._tx_attitude,
+                "ATTITUDE_QUATERNION": lambda t: tx.send_attitude_quaternion(self.mav, self._boot_ms(t), self._estimate),
+                "LOCAL_POSITION_NED": self._tx_local_position,
+                "GLOBAL_POSITION_INT": lambda t: tx.send_global_position(
+                    self.mav, self._boot_ms(t), self._estimate, self.settings.origin, self._velocity_ned()),
+                "VFR_HUD": self._tx_vfr_hud, "SERVO_OUTPUT_RAW": self._tx_servo, "NAMED_VALUE_FLOAT": self._tx_named,
+                "SCALED_PRESSURE": lambda t: tx.send_scaled_pressure(self.mav, self._boot_ms(t), self._estimate,
+                                                                     self.settings.water_density_kg_m3),
+                "SYS_STATUS": lambda t: self._sys_status(),
+                "BATTERY_STATUS": lambda t: tx.send_battery_unknown(self.mav),
+                "EXTENDED_SYS_STATE": lambda t: tx.send_extended_sys_state(
+                    self.mav, bool(self._status is not None and self._status.armed)),
+                "SYSTEM_TIME": lambda t: self.mav.system_time_send(int(self._wall() * 1e6), self._boot_ms(t)),
+                "HOME_POSITION": lambda t: tx.send_home(self.mav, self.settings.origin, int(t * 1e6)),
+                "GPS_GLOBAL_ORIGIN": lambda t: tx.send_origin(self.mav, self.settings.origin, int(t * 1e6)),
+                "AUTOPILOT_VERSION": lambda t: tx.send_autopilot_version(self.mav, self.software_version,
+                                                                         self.settings.vehicle_uid)}
+
+    @property
+    def _streamed(self) -> list[str]:
+        return [n for n in self._tx if message_id(n) in self.streams]
+
+    @property
+    def _tx_names(self) -> dict[float, str]:
+        return {float(message_id(n)): n for n in self._tx}
+
+    _NEEDS = {"ATTITUDE": "_estimate", "ATTITUDE_QUATERNION": "_estimate", "LOCAL_POSITION_NED": "_estimate",
+              "GLOBAL_POSITION_INT": "_estimate", "VFR_HUD": "_estimate", "SCALED_PRESSURE": "_estimate",
+              "SERVO_OUTPUT_RAW": "_command", "NAMED_VALUE_FLOAT": "_status"}
+
+    def _can_send(self, name: str) -> bool:
+        need = self._NEEDS.get(name)
+        return need is None or getattr(self, need) is not None
+
+    def _send_now(self, name: str, t: float) -> None:
+        """A requested message (MAV_CMD_REQUEST_MESSAGE), outside its stream's schedule."""
+        self._clock(t)
+        self._tx[name](t)
+
+    def _tx_heartbeat(self, t: float) -> None:
+        if self.settings.signing_key is not None:  # keep the signing clock at least at wall time
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, self._signing_now())
+        self._heartbeat()
+
+    def _velocity_ned(self) -> np.ndarray:
+        e = self._estimate
+        return _rotation_zyx(*(float(a) for a in e.eta[3:6])) @ np.asarray(e.nu[0:3], dtype=float)
+
+    def _tx_attitude(self, t: float) -> None:
+        e = self._estimate
+        self.mav.attitude_send(self._boot_ms(t), *(float(a) for a in e.eta[3:6]), *(float(a) for a in e.nu[3:6]))
+
+    def _tx_local_position(self, t: float) -> None:
+        e = self._estimate
+        self.mav.local_position_ned_send(self._boot_ms(t), *(float(a) for a in e.eta[0:3]),
+                                         *(float(a) for a in self._velocity_ned()))
+
+    def _tx_vfr_hud(self, t: float) -> None:
+        e, cmd = self._estimate, self._command
+        u, v = float(e.nu[0]), float(e.nu[1])
+        vn = self._velocity_ned()
+        heading = int(round(math.degrees(float(e.eta[5])))) % 360
+        throttle = 0
+        if cmd is not None and cmd.armed:
+            throttle = int(round(min(float(np.mean(np.abs(cmd.normalized))), 1.0) * 100))
+        self.mav.vfr_hud_send(float(np.hypot(u, v)), float(np.hypot(vn[0], vn[1])), heading, throttle,
+                              -float(e.eta[2]), -float(vn[2]))
+
+    def _tx_servo(self, t: float) -> None:
+        cmd = self._command
+        n = np.clip(np.asarray(cmd.normalized, dtype=float), -1.0, 1.0)
+        pwm = [int(round(_PWM_NEUTRAL + _PWM_SPAN * x)) if cmd.armed else _PWM_NEUTRAL for x in n[:8]]
+        pwm += [0] * (16 - len(pwm))
+        self.mav.servo_output_raw_send(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm)
+
+    def _tx_named(self, t: float) -> None:
+        st, ms = self._status, self._boot_ms(t)
+        for name, value in (("rho0", st.rho[0]), ("rho1", st.rho[1]), ("rho2", st.rho[2]), ("s_norm", st.s_norm)):
+            self.mav.named_value_float_send(ms, name.encode("ascii"), float(value))
+
+    def _arming_checks_pass(self) -> bool:
+        """The link's view of whether an ARM would be accepted now (MAV_SYS_STATUS_PREARM_CHECK):
+        a healthy estimate, no failsafe active and a mode that arms. The mode machine decides; a
+        stick off centre can still refuse."""
+        e, st = self._estimate, self._status
+        return (e is not None and e.health == 0 and st is not None and st.failsafe == 0
+                and st.mode != ARDUSUB_MODES["SURFACE"])
 
     def _sys_status(self) -> None:
         e, st = self._estimate, self._status
         gyro, accel, pressure = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO, mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
                                  mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
         ahrs, motors = mavlink.MAV_SYS_STATUS_AHRS, mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-        present = gyro | accel | pressure | ahrs | motors
+        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        present = gyro | accel | pressure | ahrs | motors | prearm
         # no fence: its health bit set as ArduPilot does (MAVProxy reports a breach otherwise)
         health = present | mavlink.MAV_SYS_STATUS_GEOFENCE
         if e is not None:
@@ -1146,13 +1254,16 @@ class OperatorLink:
                 health &= ~ahrs
         else:
             health &= ~ahrs
+        if not self._arming_checks_pass():
+            health &= ~prearm
         load = 0
         if st is not None and st.period > 0:
             load = int(min(st.compute / st.period, 1.0) * 1000)
         dropped = sum(self.drops[k] for k in ("malformed", "truncated", "unsigned", "bad_signature", "replayed",
                                               "timestamp_behind"))
         total = max(self.stats["packets"] + self.drops["truncated"], 1)
-        self.mav.sys_status_send(present, present, health, load, 65535, -1, -1,
+        # battery not measured: voltage UINT16_MAX, current -1, remaining -1 (the spec's "unknown")
+        self.mav.sys_status_send(present, present, health, load, tx.UINT16_MAX, -1, -1,
                                  min(int(10000 * dropped / total), 10000), min(dropped, 65535), 0, 0, 0, 0)
 
 

@@ -19,6 +19,7 @@ def cmd_link(a) -> int:
     """The operator-link node process."""
     from drivers.mavlink.link_node import LinkNode  # noqa: PLC0415
     from drivers.mavlink.operator_link import OperatorLink, load_link_settings  # noqa: PLC0415
+    from rov_hil import __version__  # noqa: PLC0415
     from rov_hil.runtime.node_config import load_link_config  # noqa: PLC0415
 
     cfg = load_link_config(a.config)
@@ -26,7 +27,7 @@ def cmd_link(a) -> int:
     vid, name = cfg.node.vehicle_id, cfg.node.name
 
     def make(session, now):
-        return LinkNode(OperatorLink(settings, remote_parameters=True), session, vid, name=name,
+        return LinkNode(OperatorLink(settings, remote_parameters=True, software_version=__version__), session, vid, name=name,
                         control_node=cfg.control_node, poll_period=cfg.poll_period_s, now=now)
 
     report = serve_node_process(cfg, a, make, linger_s=LINGER_S,

@@ -25,6 +25,7 @@ from typing import Callable
 
 import numpy as np
 
+from rov_hil import __version__
 from rov_hil.config import VehicleConfig
 from rov_hil.errors import ConfigError
 
@@ -82,7 +83,7 @@ def make_operator_session(core, gcs_url: str | None = None, operator_config: str
     from drivers.mavlink import operator_session as session_mod  # noqa: PLC0415
     settings = link_mod.load_link_settings(operator_config, url=gcs_url)
     kw = {} if wall_clock is None else {"wall_clock": wall_clock}
-    link = link_mod.OperatorLink(settings, parameters=operator_parameters(core), **kw)
+    link = link_mod.OperatorLink(settings, parameters=operator_parameters(core), software_version=__version__, **kw)
     return session_mod.OperatorSession(core, link).open()
 
 
