@@ -61,6 +61,7 @@ import hmac
 import ipaddress
 import math
 import socket
+import struct
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -90,6 +91,7 @@ _REPLAY_SPAN = 100_000  # [10 µs] a timestamp at most 1 s behind its stream's l
 _MAX_PENDING = 16  # requests awaiting the control loop's verdict; more are TEMPORARILY_REJECTED
 _PWM_NEUTRAL, _PWM_SPAN = 1500, 400  # [µs]
 _MAX_PEERS = 4
+_LINK_PARAMETERS = frozenset({"SYSID_THISMAV", "SYSID_MYGCS"})  # the link's own table entries, read-only
 
 
 # --- settings -------------------------------------------------------------------------------
@@ -695,8 +697,8 @@ class OperatorLink:
                         setpoints.append(sp)
             elif kind == "PARAM_REQUEST_LIST":
                 if self._for_us(msg.target_system, msg.target_component):
-                    self._param_queue = deque(range(len(self._params)))
-                    self._list_wanted = self.remote_parameters and not self._params
+                    self._list_wanted = not self._have_table
+                    self._param_queue = deque(() if self._list_wanted else range(len(self._params)))
             elif kind == "PARAM_REQUEST_READ":
                 if self._for_us(msg.target_system, msg.target_component):
                     self._param_read(msg)
@@ -965,13 +967,25 @@ class OperatorLink:
             A name that is not unique ASCII of 1..16 characters, or a value outside its range.
         """
         if self.remote_parameters:  # a copy the link may update; the owner applies
-            parameters = [TunableParameter(p.name, f32(p.value), p.min, p.max) for p in parameters]
-        self._params = check_table(parameters)
+            parameters = [TunableParameter(p.name, f32(p.value), p.min, p.max, integer=bool(getattr(p, "integer", 0)))
+                          for p in parameters]
+        parameters = list(parameters)
+        self._have_table = bool(parameters) or not self.remote_parameters
+        self._params = check_table(parameters + self._link_parameters())
         self._param_index = {p.name: i for i, p in enumerate(self._params)}
         self._param_queue.clear()
-        if self._list_wanted and self._params:  # a list request came before the owner's table
+        if self._list_wanted and self._have_table:  # a list request came before the owner's table
             self._list_wanted = False
             self._param_queue.extend(range(len(self._params)))
+
+    def _link_parameters(self) -> list[TunableParameter]:
+        """The link's own entries, ArduSub's names, read-only (set in ``[operator]``): SYSID_THISMAV,
+        and SYSID_MYGCS = 255 when it is allow-listed (QGroundControl, MAVProxy), else the lowest id."""
+        s = self.settings
+        mygcs = 255 if 255 in s.gcs_sysids else min(s.gcs_sysids)
+        return [TunableParameter("SYSID_THISMAV", float(s.sysid), 1.0, 255.0, description="[-] sysid", integer=True),
+                TunableParameter("SYSID_MYGCS", float(mygcs), 1.0, 255.0, description="[-] gcs_sysids",
+                                 integer=True)]
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -980,8 +994,9 @@ class OperatorLink:
 
     def _param_value(self, i: int) -> None:
         p = self._params[i]
-        self.mav.param_value_send(p.name.encode("ascii"), f32(p.value), mavlink.MAV_PARAM_TYPE_REAL32,
-                                  len(self._params), i)
+        # an integer as its value cast to float (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST, as ArduPilot)
+        kind = mavlink.MAV_PARAM_TYPE_INT32 if p.integer else mavlink.MAV_PARAM_TYPE_REAL32
+        self.mav.param_value_send(p.name.encode("ascii"), f32(p.value), kind, len(self._params), i)
 
     def _stream_params(self) -> None:
         for _ in range(min(self.settings.param_burst, len(self._param_queue))):
@@ -1003,8 +1018,8 @@ class OperatorLink:
             self.stats["ignored"] += 1
             self._refuse(t, text=f"PARAM_SET {name}: unknown parameter")
             return
-        v = float(msg.param_value)
-        why = self.policy.refusal(name)
+        v = float(msg.param_value)  # any type: its value cast to float (C_CAST encoding)
+        why = "read-only, set in the operator config" if name in _LINK_PARAMETERS else self.policy.refusal(name)
         if why is not None:  # neither applied nor sent to the table's owner; the value in force goes back
             self.stats["param_read_only"] += 1
             self.stats["param_refused"] += 1
@@ -1124,7 +1139,7 @@ class OperatorLink:
         self._heartbeat_on_change(t)
         for name in self._streamed:
             if self._can_send(name) and self.streams.due(name, t):
-                self._tx[name](t)
+                self._send_now(name, t)
         self._flush_text()
         self._stream_params()
         if self._writer.errors > errors0:
@@ -1161,8 +1176,8 @@ class OperatorLink:
                 "EXTENDED_SYS_STATE": lambda t: tx.send_extended_sys_state(
                     self.mav, bool(self._status is not None and self._status.armed)),
                 "SYSTEM_TIME": lambda t: self.mav.system_time_send(int(self._wall() * 1e6), self._boot_ms(t)),
-                "HOME_POSITION": lambda t: tx.send_home(self.mav, self.settings.origin, int(t * 1e6)),
-                "GPS_GLOBAL_ORIGIN": lambda t: tx.send_origin(self.mav, self.settings.origin, int(t * 1e6)),
+                "HOME_POSITION": lambda t: tx.send_home(self.mav, self.settings.origin, self._boot_ms(t) * 1000),
+                "GPS_GLOBAL_ORIGIN": lambda t: tx.send_origin(self.mav, self.settings.origin, self._boot_ms(t) * 1000),
                 "AUTOPILOT_VERSION": lambda t: tx.send_autopilot_version(self.mav, self.software_version,
                                                                          self.settings.vehicle_uid)}
 
@@ -1185,7 +1200,10 @@ class OperatorLink:
     def _send_now(self, name: str, t: float) -> None:
         """A requested message (MAV_CMD_REQUEST_MESSAGE), outside its stream's schedule."""
         self._clock(t)
-        self._tx[name](t)
+        try:
+            self._tx[name](t)
+        except (struct.error, OverflowError, ValueError):  # a finite value beyond the field (a diverged estimate)
+            self.drops.drop("unsendable")
 
     def _tx_heartbeat(self, t: float) -> None:
         if self.settings.signing_key is not None:  # keep the signing clock at least at wall time

@@ -25,7 +25,7 @@ import numpy as np
 
 from rov_hil.errors import ContractError
 
-CONTRACT_VERSION = 2
+CONTRACT_VERSION = 3
 _HEADER = "<BBIdd"
 _HEADER_SIZE = struct.calcsize(_HEADER)
 
@@ -397,6 +397,7 @@ class ParamValue(Payload):
         ("max", "d", 1, "[-] highest value accepted"),
         ("accepted", "B", 1, "[-] answer to a set: 1 applied, 0 refused (value unchanged)"),
         ("reason", "s", 48, "[-] why a set was refused (empty otherwise)"),
+        ("integer", "B", 1, "[-] 1: whole numbers only (a code, a count), MAVLink MAV_PARAM_TYPE_INT32"),
     )
     name: str = ""
     value: float = 0.0
@@ -404,6 +405,7 @@ class ParamValue(Payload):
     max: float = 0.0
     accepted: int = 1
     reason: str = ""
+    integer: int = 0
 
 
 @dataclass(frozen=True)

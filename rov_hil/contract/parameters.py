@@ -1,10 +1,12 @@
 """Tunable parameters: one entry, the rule of a set, and the table as it travels on the contract.
 
 The control node owns the table (controller gains, failsafe and stick settings); the operator link
-serves it to ground stations with MAVLink's parameter protocol, whose values are REAL32. One rule
-decides a set wherever the table lives (:func:`set_parameter`): the value must be finite and within
-the entry's range as float32 compares it, and the entry's ``apply`` may refuse it by raising. An
-accepted value is kept as float32, the value a ground station reads back.
+serves it to ground stations with MAVLink's parameter protocol. An entry is a real number (sent as
+REAL32) or an integer (a code or a count, ``integer=True``: sent as INT32, as ArduPilot types its
+enum parameters). One rule decides a set wherever the table lives (:func:`set_parameter`): the
+value must be finite, whole for an integer entry, and within the entry's range as float32 compares
+it, and the entry's ``apply`` may refuse it by raising. An accepted value is kept as float32, the
+value a ground station reads back.
 
 On Zenoh the table is the concatenation of :class:`~rov_hil.contract.messages.ParamValue`
 payloads (:func:`encode_table`, :func:`decode_table`), the answer of the control node's
@@ -29,7 +31,7 @@ FAILSAFE_PREFIX = "FS_"
 
 @dataclass
 class TunableParameter:
-    """One entry of the parameter table (name, value, range, apply)."""
+    """One entry of the parameter table (name, value, range, apply; ``integer``: whole numbers only)."""
 
     name: str
     value: float
@@ -37,6 +39,7 @@ class TunableParameter:
     max: float
     apply: Callable[[float], None] | None = None
     description: str = ""
+    integer: bool = False
 
 
 def f32(x: float) -> float:
@@ -75,6 +78,8 @@ def set_parameter(p: TunableParameter, value: float) -> str | None:
     v = float(value)
     if not math.isfinite(v):
         return "not a finite number"
+    if p.integer and v != int(v):
+        return f"must be a whole number, got {v:g}"
     if v < f32(p.min) or v > f32(p.max):
         return f"outside [{p.min:g}, {p.max:g}]"
     if p.apply is not None:
@@ -106,7 +111,7 @@ class ParameterTable:
 
     def entry(self, p: TunableParameter, t: float = 0.0, accepted: bool = True, reason: str = "") -> ParamValue:
         return ParamValue(t_sample=t, name=p.name, value=float(p.value), min=float(p.min), max=float(p.max),
-                          accepted=int(accepted), reason=reason)
+                          accepted=int(accepted), reason=reason, integer=int(bool(p.integer)))
 
     def set(self, request: ParamSet, t: float) -> ParamValue:
         """Apply one request at ``t`` [s]; the answer carries the value in force and any refusal."""

@@ -23,7 +23,7 @@ from rov_hil_app.jobs.sil import SilOptions
 from test_gcs_closed_loop import PASSPHRASE, POSHOLD, signing_config
 
 SURFACE = 9  # ArduSub custom_mode
-FS_SURFACE = 4  # FS_GCS_ACTION code: enter SURFACE
+FS_SURFACE = 4  # FS_GCS_ENABLE code: enter SURFACE
 FS_TIMEOUT = 2.0  # [s] set over the link
 
 
@@ -46,7 +46,7 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
         count = values[0].param_count
         assert gcs.wait(lambda g: len({m.param_index for m in g.received("PARAM_VALUE")}) == count, 5.0)
         names = {m.param_id for m in gcs.received("PARAM_VALUE")}
-        assert {"ASMC_KPD_X", "FS_GCS_ACTION", "FS_GCS_TIMEOUT"} <= names
+        assert {"ASMC_KPD_X", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT"} <= names
         old_kpd = _param_values(gcs, "ASMC_KPD_X")[-1].param_value
 
         real32 = mavutil.mavlink.MAV_PARAM_TYPE_REAL32
@@ -55,7 +55,7 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
         assert gcs.wait(lambda g: len(_param_values(g, "ASMC_KPD_X")) > n0, 3.0)
         assert _param_values(gcs, "ASMC_KPD_X")[-1].param_value == pytest.approx(old_kpd)  # old value back
         assert gcs.wait(lambda g: any("refused" in m.text for m in g.received("STATUSTEXT")), 3.0)
-        for name, value in ((b"FS_GCS_TIMEOUT", FS_TIMEOUT), (b"FS_GCS_ACTION", float(FS_SURFACE))):
+        for name, value in ((b"FS_GCS_TIMEOUT", FS_TIMEOUT), (b"FS_GCS_ENABLE", float(FS_SURFACE))):
             n0 = len(_param_values(gcs, name.decode()))
             gcs.do(lambda mav, name=name, value=value: mav.param_set_send(1, 1, name, value, real32))
             assert gcs.wait(lambda g, name=name: len(_param_values(g, name.decode())) > n0, 3.0)

@@ -688,7 +688,7 @@ def test_parameters_change_the_machine_live_and_validate():
     assert table["FS_GCS_TIMEOUT"].value == 5.0 and table["FS_PILOT_TIMEOUT"].value == 3.0
     table["FS_GCS_TIMEOUT"].apply(2.5)
     assert m.failsafe.gcs.timeout_s == 2.5
-    table["FS_GCS_ACTION"].apply(float(Action.DISARM))
+    table["FS_GCS_ENABLE"].apply(float(Action.DISARM))
     assert m.failsafe.gcs.action == Action.DISARM
     with pytest.raises(ValueError, match="estimator.action 'poshold'"):
         table["FS_EKF_ACTION"].apply(float(Action.POSHOLD))

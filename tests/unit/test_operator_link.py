@@ -262,9 +262,10 @@ def test_parameter_protocol_list_read_set_and_refuse(machine):
         settle()
         for k in range(10):  # streamed param_burst at a time
             link.poll(0.01 * k)
-        values = of(g.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= len(table)), "PARAM_VALUE")
-        assert sorted(v.param_index for v in values) == list(range(len(table)))
-        assert all(v.param_count == len(table) for v in values)
+        served = len(table) + 2  # and the link's own SYSID_THISMAV, SYSID_MYGCS
+        values = of(g.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= served), "PARAM_VALUE")
+        assert sorted(v.param_index for v in values) == list(range(served))
+        assert all(v.param_count == served for v in values)
         assert {v.param_id: v.param_value for v in values}["FS_GCS_TIMEOUT"] == 5.0
         g.tx.param_request_read_send(1, 1, b"ASMC_KPD_X", -1)
         g.tx.param_set_send(1, 1, b"ASMC_KPD_X", 55.5, mavlink.MAV_PARAM_TYPE_REAL32)
@@ -287,6 +288,60 @@ def test_parameter_protocol_list_read_set_and_refuse(machine):
         g.close()
 
 
+def test_codes_are_integer_parameters_with_ardusub_names(machine):
+    """Failsafe codes and counts go out as MAV_PARAM_TYPE_INT32 (their value cast, as ArduPilot), the
+    rest as REAL32; an integer-typed PARAM_SET is taken, a fraction for a code refused; the link's own
+    SYSID_THISMAV and SYSID_MYGCS are read-only. The same types reach a remote table's link."""
+    from rov_hil.contract.parameters import ParameterTable
+
+    int32, real32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
+    settings = LinkSettings(url=f"udpin:{HOST}:0", failsafe_parameters_read_only=False, param_burst=50)
+    for remote in (False, True):
+        m = ModeMachine(ModeSettings())
+        if remote:
+            owner = ParameterTable(mode_parameters(m))
+            link = OperatorLink(settings, remote_parameters=True).open()
+            link.set_parameters(owner.describe())
+        else:
+            link = OperatorLink(settings, parameters=mode_parameters(m)).open()
+        try:
+            g = Gcs(link.local_address)
+            g.tx.param_request_list_send(1, 1)
+            settle()
+            link.poll(0.1)
+            values = {v.param_id: v for v in of(g.receive(until=lambda x: len(of(x, "PARAM_VALUE")) >= 20),
+                                                "PARAM_VALUE")}
+            for name in ("FS_GCS_ENABLE", "FS_PILOT_INPUT", "FS_EKF_ACTION", "FS_LEAK_ENABLE", "FS_OVR_STREAK",
+                         "SYSID_THISMAV", "SYSID_MYGCS"):
+                assert values[name].param_type == int32, name
+            for name in ("FS_GCS_TIMEOUT", "FS_PILOT_TIMEOUT", "PILOT_GAIN"):
+                assert values[name].param_type == real32, name
+            assert (values["SYSID_THISMAV"].param_value, values["SYSID_MYGCS"].param_value) == (1.0, 255.0)
+            assert values["FS_GCS_ENABLE"].param_value == float(Action.POSHOLD)
+            g.tx.param_set_send(1, 1, b"FS_GCS_ENABLE", 4.0, int32)  # surface
+            g.tx.param_set_send(1, 1, b"FS_PILOT_INPUT", 2.5, real32)  # not a code
+            g.tx.param_set_send(1, 1, b"SYSID_THISMAV", 7.0, int32)
+            settle()
+            res = link.poll(0.2)
+            if remote:
+                assert [p.name for p in res.param_sets] == ["FS_GCS_ENABLE", "FS_PILOT_INPUT"]
+                link.parameter_answers(0.2, [owner.set(p, 0.2) for p in res.param_sets])
+            link.send_telemetry(0.2)
+            msgs = g.receive(until=lambda x: len(of(x, "PARAM_VALUE")) >= 3 and len(
+                [t for t in statustexts(x) if "whole number, got 2.5" in t or "read-only" in t]) >= 2)
+            pv = sorted((v.param_id, v.param_value, v.param_type) for v in of(msgs, "PARAM_VALUE"))
+            # (a remote table's refusal comes back after the link's own, so the order is not compared)
+            assert pv == [("FS_GCS_ENABLE", 4.0, int32), ("FS_PILOT_INPUT", float(Action.NEUTRAL), int32),
+                          ("SYSID_THISMAV", 1.0, int32)], pv
+            assert m.failsafe.gcs.action == Action.SURFACE and m.failsafe.pilot_input.action == Action.NEUTRAL
+            texts = statustexts(msgs)
+            assert any("FS_PILOT_INPUT" in t and "whole number, got 2.5" in t for t in texts), texts
+            assert any("SYSID_THISMAV" in t and "read-only" in t for t in texts), texts
+            g.close()
+        finally:
+            link.close()
+
+
 def test_remote_parameters_go_to_the_owner_and_come_back_as_its_answers(machine):
     """The link node's table is the control node's: PARAM_SET leaves as ParamSet, PARAM_VALUE follows the answer."""
     from rov_hil.contract.parameters import ParameterTable
@@ -298,11 +353,11 @@ def test_remote_parameters_go_to_the_owner_and_come_back_as_its_answers(machine)
         link.set_parameters(owner.describe())
         g = Gcs(link.local_address)
         g.tx.param_set_send(1, 1, b"FS_GCS_TIMEOUT", 2.0, mavlink.MAV_PARAM_TYPE_REAL32)
-        g.tx.param_set_send(1, 1, b"FS_GCS_ACTION", 99.0, mavlink.MAV_PARAM_TYPE_REAL32)  # out of range
+        g.tx.param_set_send(1, 1, b"FS_GCS_ENABLE", 99.0, mavlink.MAV_PARAM_TYPE_REAL32)  # out of range
         g.tx.param_set_send(1, 1, b"PILOT_GAIN", 0.5, mavlink.MAV_PARAM_TYPE_REAL32)  # never answered
         settle()
         sets = link.poll(1.0).param_sets
-        assert [(p.name, p.value) for p in sets] == [("FS_GCS_TIMEOUT", 2.0), ("FS_GCS_ACTION", 99.0),
+        assert [(p.name, p.value) for p in sets] == [("FS_GCS_TIMEOUT", 2.0), ("FS_GCS_ENABLE", 99.0),
                                                      ("PILOT_GAIN", 0.5)]
         assert of(g.receive(0.1), "PARAM_VALUE") == []  # nothing until the owner answered
         answers = [owner.set(p, 1.0) for p in sets[:2]]
@@ -311,8 +366,8 @@ def test_remote_parameters_go_to_the_owner_and_come_back_as_its_answers(machine)
         link.send_telemetry(1.1)
         msgs = g.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= 2 and statustexts(m))
         assert [(m.param_id, m.param_value) for m in of(msgs, "PARAM_VALUE")] == [
-            ("FS_GCS_TIMEOUT", 2.0), ("FS_GCS_ACTION", float(machine.failsafe.gcs.action))]
-        assert any("FS_GCS_ACTION" in t and "refused" in t for t in statustexts(msgs))
+            ("FS_GCS_TIMEOUT", 2.0), ("FS_GCS_ENABLE", float(machine.failsafe.gcs.action))]
+        assert any("FS_GCS_ENABLE" in t and "refused" in t for t in statustexts(msgs))
         link.parameter_answers(1.7, [])  # PILOT_GAIN: no answer within ack_timeout_s
         link.send_telemetry(1.7)
         msgs = g.receive(until=lambda m: of(m, "PARAM_VALUE") and statustexts(m))
@@ -552,18 +607,18 @@ def param_values(msgs):
 
 
 def test_failsafes_cannot_be_switched_off_without_signing(link, gcs, machine):
-    """Signing off (the default): FS_GCS_ACTION = 0 comes back unchanged with the reason, not applied."""
-    for name, value in (("FS_GCS_ACTION", 0.0), ("FS_GCS_TIMEOUT", 120.0), ("PILOT_GAIN", 0.5)):
+    """Signing off (the default): FS_GCS_ENABLE = 0 comes back unchanged with the reason, not applied."""
+    for name, value in (("FS_GCS_ENABLE", 0.0), ("FS_GCS_TIMEOUT", 120.0), ("PILOT_GAIN", 0.5)):
         param_set(gcs, name, value)  # the first packet of this GCS: its answers must reach it
     settle()
     link.poll(1.0)
     link.send_telemetry(1.0)
     msgs = gcs.receive(until=lambda m: len(of(m, "PARAM_VALUE")) >= 3 and len(statustexts(m)) >= 2)
-    assert param_values(msgs) == [("FS_GCS_ACTION", float(Action.POSHOLD)), ("FS_GCS_TIMEOUT", 5.0),
+    assert param_values(msgs) == [("FS_GCS_ENABLE", float(Action.POSHOLD)), ("FS_GCS_TIMEOUT", 5.0),
                                   ("PILOT_GAIN", 0.5)]
     assert machine.failsafe.gcs.action == Action.POSHOLD and machine.failsafe.gcs.timeout_s == 5.0
     assert machine.settings.pilot_gain == 0.5  # not a failsafe parameter: set
-    assert statustexts(msgs) == ["PARAM_SET FS_GCS_ACTION: read-only, signing off",
+    assert statustexts(msgs) == ["PARAM_SET FS_GCS_ENABLE: read-only, signing off",
                                  "PARAM_SET FS_GCS_TIMEOUT: read-only, signing off"]
     assert link.stats["param_read_only"] == 2 and link.stats["param_refused"] == 2
 
@@ -589,10 +644,10 @@ def test_with_signing_failsafes_are_writable_unless_configured_read_only():
     signed = LinkSettings(url=f"udpin:{HOST}:0", signing_key=KEY)
     with OperatorLink(signed, parameters=mode_parameters(machine)) as link:
         g = Gcs(link.local_address, key=KEY)
-        param_set(g, "FS_GCS_ACTION", 0.0)  # "auto": an authenticated operator may
+        param_set(g, "FS_GCS_ENABLE", 0.0)  # "auto": an authenticated operator may
         settle()
         link.poll(1.0)
-        assert param_values(g.receive(until=lambda m: of(m, "PARAM_VALUE"))) == [("FS_GCS_ACTION", 0.0)]
+        assert param_values(g.receive(until=lambda m: of(m, "PARAM_VALUE"))) == [("FS_GCS_ENABLE", 0.0)]
         assert machine.failsafe.gcs.action == Action.NONE
         g.close()
     machine = ModeMachine(ModeSettings())
@@ -600,13 +655,13 @@ def test_with_signing_failsafes_are_writable_unless_configured_read_only():
                             read_only_parameters=("PILOT_*", "SURFACE_RATE"))
     with OperatorLink(settings, parameters=mode_parameters(machine)) as link:
         g = Gcs(link.local_address, key=KEY)
-        for name in ("FS_GCS_ACTION", "PILOT_SPEED_XY", "SURFACE_RATE"):
+        for name in ("FS_GCS_ENABLE", "PILOT_SPEED_XY", "SURFACE_RATE"):
             param_set(g, name, 0.5)
         settle()
         link.poll(1.0)
         link.send_telemetry(1.0)
         msgs = g.receive(until=lambda m: len(statustexts(m)) >= 3)
-        assert param_values(msgs) == [("FS_GCS_ACTION", float(Action.POSHOLD)), ("PILOT_SPEED_XY", pytest.approx(0.3)),
+        assert param_values(msgs) == [("FS_GCS_ENABLE", float(Action.POSHOLD)), ("PILOT_SPEED_XY", pytest.approx(0.3)),
                                       ("SURFACE_RATE", pytest.approx(0.2))]
         assert all(t.endswith(": read-only by config") for t in statustexts(msgs))
         g.close()
@@ -615,7 +670,7 @@ def test_with_signing_failsafes_are_writable_unless_configured_read_only():
 def test_parameter_policy_names_prefixes_and_the_failsafe_switch():
     p = ParameterPolicy(("ASMC_*", "PILOT_GAIN"), failsafe_read_only=False)
     assert p.refusal("ASMC_KPD_X") == p.refusal("PILOT_GAIN") == "read-only by config"
-    assert p.refusal("FS_GCS_ACTION") is None and p.refusal("PILOT_GAIN2") is None
+    assert p.refusal("FS_GCS_ENABLE") is None and p.refusal("PILOT_GAIN2") is None
     assert ParameterPolicy(("*",), False).refusal("ANY") == "read-only by config"
     assert ParameterPolicy().refusal("FS_OVR_STREAK") == "read-only, signing off"
     assert LinkSettings().parameter_policy.failsafe_read_only  # "auto", signing off
@@ -699,7 +754,7 @@ def test_refusals_share_one_bounded_rate_whatever_floods_in(machine):
         packets = []
         for _ in range(100):
             packets += [tx.command_long_encode(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, *[0] * 7),  # unsupported
-                        tx.param_set_encode(1, 1, b"FS_GCS_ACTION", 0.0, mavlink.MAV_PARAM_TYPE_REAL32),  # read-only
+                        tx.param_set_encode(1, 1, b"FS_GCS_ENABLE", 0.0, mavlink.MAV_PARAM_TYPE_REAL32),  # read-only
                         tx.set_mode_encode(1, 0, 19)]  # not a custom mode
         g.raw(b"".join(p.pack(tx) for p in packets))
         settle()
@@ -795,7 +850,7 @@ def test_link_settings_from_config(tmp_path):
     ('[operator]\ngcs_sysids = [1]\n', "own sysid"),
     ('[operator]\nheartbeat_hz = 1\n', "unknown key"),
     ('[operator]\nfailsafe_parameters_read_only = "yes"\n', "failsafe_parameters_read_only"),
-    ('[operator]\nread_only_parameters = "FS_GCS_ACTION"\n', "list of parameter names"),
+    ('[operator]\nread_only_parameters = "FS_GCS_ENABLE"\n', "list of parameter names"),
     ('[operator]\nread_only_parameters = ["A*B"]\n', "prefix ending in"),
     ('[operator]\nrefusal_burst = 0\n', "refusal_burst"),
 ])
@@ -965,11 +1020,11 @@ def test_mavproxy_interactive_arm_mode_by_name_rc_and_disarm(link, machine, tmp_
         assert out.count("COMPONENT_ARM_DISARM: ACCEPTED") == 2 and out.count("DO_SET_MODE: ACCEPTED") == 2, out
         assert "mode MANUAL -> POSHOLD" in out and "fence breach" not in out
         # no signing on this link: switching the GCS failsafe off is refused, and MAVProxy shows why
-        mp.send("param fetch FS_GCS_ACTION")  # MAVProxy sets only parameters it has seen
-        v.run_until(lambda d: b"FS_GCS_ACTION" in mp.out, 5.0, mp)
-        mp.send("param set FS_GCS_ACTION 0")
+        mp.send("param fetch FS_GCS_ENABLE")  # MAVProxy sets only parameters it has seen
+        v.run_until(lambda d: b"FS_GCS_ENABLE" in mp.out, 5.0, mp)
+        mp.send("param set FS_GCS_ENABLE 0")
         v.run_until(lambda d: b"read-only, signing off" in mp.out, 5.0, mp)
-        assert b"PARAM_SET FS_GCS_ACTION: read-only, signing off" in mp.out, mp.out.decode(errors="replace")[-2000:]
+        assert b"PARAM_SET FS_GCS_ENABLE: read-only, signing off" in mp.out, mp.out.decode(errors="replace")[-2000:]
         assert machine.failsafe.gcs.action == Action.POSHOLD
     finally:
         mp.stop()

@@ -73,4 +73,4 @@ def test_the_failsafe_parameters_are_exactly_those_that_change_the_failsafes():
         if machine.failsafe is not before:
             failsafe.append(p.name)
         assert is_failsafe_parameter(p.name) == (machine.failsafe is not before), p.name
-    assert len(failsafe) == 11 and {"FS_GCS_ACTION", "FS_LEAK_ENABLE"} <= set(failsafe) and not is_failsafe_parameter("PILOT_GAIN")
+    assert len(failsafe) == 11 and {"FS_GCS_ENABLE", "FS_LEAK_ENABLE"} <= set(failsafe) and not is_failsafe_parameter("PILOT_GAIN")

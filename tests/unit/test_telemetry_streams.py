@@ -185,3 +185,15 @@ def test_heartbeat_follows_an_accepted_arming_at_once(link, gcs, machine):
     assert acks(got, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
     hb = of(got, "HEARTBEAT")
     assert len(hb) == 1 and hb[0].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # at 0.3 s, not at 1 s
+
+
+def test_any_loop_time_and_a_diverged_estimate_never_raise(link, gcs, machine):
+    """A time base below zero (a run clock that starts before its epoch) and a finite estimate beyond
+    every field's range: what fits is sent, what does not is counted."""
+    hello(gcs, link, machine, t=-5.0)
+    gcs.receive(0.1)
+    far = Estimate(eta=np.array([1e12, -1e12, 1e40, 0.0, 0.0, 0.0]))
+    link.send_telemetry(-4.0, far, ControlStatus(), ThrusterCommand())
+    msgs = gcs.receive(0.3)
+    assert of(msgs, "HOME_POSITION") and of(msgs, "SYS_STATUS")
+    assert link.drops["unsendable"] >= 1
