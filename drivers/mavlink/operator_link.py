@@ -29,16 +29,22 @@ Vehicle side, as ArduSub presents itself:
   waiting is ``MAV_RESULT_TEMPORARILY_REJECTED``. Malformed requests are denied at once; every other
   command is answered ``MAV_RESULT_UNSUPPORTED``.
 - ``SET_POSITION_TARGET_LOCAL_NED`` (MAV_FRAME_LOCAL_NED) → ``Setpoint``.
-- Parameter protocol (PARAM_REQUEST_LIST / _READ / PARAM_SET → PARAM_VALUE, all REAL32) over a
-  table the control side provides; out-of-range or rejected values keep the old value, which is
+- Parameter protocol (PARAM_REQUEST_LIST / _READ / PARAM_SET → PARAM_VALUE; codes and counts
+  INT32 with the value cast, as ArduPilot, the rest REAL32) over a table the control side provides,
+  plus the link's own read-only SYSID_THISMAV and SYSID_MYGCS; out-of-range or rejected values keep the old value, which is
   sent back, and a STATUSTEXT says why (:func:`rov_hil.contract.parameters.set_parameter`); so do
   names read-only by the operator policy (the failsafe ``FS_*`` ones while signing is off,
   :class:`~drivers.mavlink.operator_policy.ParameterPolicy`), which never reach the table. With
   ``remote_parameters`` the table lives in another process: a PARAM_SET leaves with the poll as a
   ``ParamSet`` and PARAM_VALUE goes out when :meth:`OperatorLink.parameter_answers` hands back the
   owner's ``ParamValue`` (or, after ``ack_timeout_s``, with the old value and a STATUSTEXT).
-- Telemetry: ATTITUDE, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, SERVO_OUTPUT_RAW,
-  NAMED_VALUE_FLOAT (rho0, rho1, rho2, s_norm), STATUSTEXT for events.
+- Telemetry: one stream per message (:mod:`drivers.mavlink.telemetry_streams`: ATTITUDE(_QUATERNION),
+  LOCAL_POSITION_NED, GLOBAL_POSITION_INT, HOME_POSITION, GPS_GLOBAL_ORIGIN, VFR_HUD,
+  SCALED_PRESSURE, SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, SYSTEM_TIME, SERVO_OUTPUT_RAW,
+  NAMED_VALUE_FLOAT rho0..2 and s_norm), rates set by MAV_CMD_SET_MESSAGE_INTERVAL, one message
+  by MAV_CMD_REQUEST_MESSAGE, AUTOPILOT_VERSION on request, STATUSTEXT for events, and a HEARTBEAT
+  as soon as the status shows an accepted arming, disarming or mode change.
+- ``tlog_path``: the traffic both ways in a ``.tlog`` (:mod:`drivers.mavlink.tlog`).
 
 Security: with a signing key every packet must carry a valid MAVLink 2 signature (unsigned, badly
 signed and replayed packets are dropped and counted; outgoing packets are signed). Only packets
@@ -75,6 +81,7 @@ from drivers.failures import DropCounter
 from drivers.mavlink import telemetry_streams as tx
 from drivers.mavlink.operator_policy import ParameterPolicy, RefusalLimiter, check_read_only_names
 from drivers.mavlink.telemetry_streams import Origin, StreamSchedule, default_periods, message_id
+from drivers.mavlink.tlog import Tlog
 from rov_hil.config import Section, find_config, parse_toml
 from rov_hil.contract.messages import (ControlStatus, Estimate, OperatorInput, OperatorRequest, ParamSet, ParamValue,
                                        Setpoint, ThrusterCommand)
@@ -388,10 +395,13 @@ class _Writer:
         self.transport = None
         self.errors = 0
         self.to = None
+        self.tlog = None  # drivers.mavlink.tlog.Tlog: every packet sent is logged
 
     def write(self, buf):
         if self.transport is None:
             return
+        if self.tlog is not None:
+            self.tlog.write(buf, sent=True)
         if self.to is not None:
             self.errors += self.transport.write_to(bytes(buf), self.to)
         else:
@@ -481,13 +491,17 @@ class OperatorLink:
         [s] Unix time, used only for MAVLink 2 signing timestamps and SYSTEM_TIME (protocol requirements).
     software_version : str
         The vehicle software's version ("0.1.0"), reported in AUTOPILOT_VERSION (empty: 0, unknown).
+    tlog_path : str or Path, optional
+        Log the link's traffic both ways there while it is open (:class:`~drivers.mavlink.tlog.Tlog`).
     """
 
     def __init__(self, settings: LinkSettings | None = None, parameters: Sequence[ParameterLike] = (),
                  wall_clock: Callable[[], float] = time.time, remote_parameters: bool = False,
-                 software_version: str = ""):
+                 software_version: str = "", tlog_path: str | Path | None = None):
         self.settings = settings or LinkSettings()
         self.software_version = str(software_version)
+        self.tlog_path = Path(tlog_path) if tlog_path else None
+        self.tlog: Tlog | None = None
         self._pending: dict[tuple[int, int], tuple] = {}  # (source, seq) -> (command, sysid, compid, what, t)
         self._wall = wall_clock
         self.remote_parameters = bool(remote_parameters)
@@ -546,6 +560,12 @@ class OperatorLink:
             else:
                 self.transport = _Stream(kind, host, port, self.settings.sysid, self.settings.compid)
             self._writer.transport = self.transport
+            if self.tlog_path is not None:
+                try:
+                    self.tlog = self._writer.tlog = Tlog(self.tlog_path, self._wall)
+                except BaseException:
+                    self.close()
+                    raise
         return self
 
     def close(self) -> None:
@@ -553,6 +573,9 @@ class OperatorLink:
             self.transport.close()
             self.transport = None
             self._writer.transport = None
+        if self.tlog is not None:
+            self.tlog.close()
+            self._writer.tlog = None
 
     def __enter__(self) -> "OperatorLink":
         return self.open()
@@ -637,6 +660,8 @@ class OperatorLink:
                 self.drops.drop("unknown_msgid")
             else:
                 out.append(m)
+                if self.tlog is not None:
+                    self.tlog.write(m.get_msgbuf(), sent=False)
         bad = self.mav.bad_signatures - sig_before[0]
         replay = self.mav.replays - sig_before[1]
         behind = self.mav.stale - sig_before[2]
@@ -1209,6 +1234,8 @@ class OperatorLink:
         if self.settings.signing_key is not None:  # keep the signing clock at least at wall time
             self.mav.signing.timestamp = max(self.mav.signing.timestamp, self._signing_now())
         self._heartbeat()
+        if self.tlog is not None:
+            self.tlog.flush()  # once a second: a log read while the link runs is at most that old
 
     def _velocity_ned(self) -> np.ndarray:
         e = self._estimate

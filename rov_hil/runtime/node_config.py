@@ -64,7 +64,8 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     ``name`` (its liveliness token, default ``link``), ``url`` (the ground-station connection string;
     ``""`` = ``[operator] url`` of the operator config that ``control.operator`` names, which the
     link needs), ``poll_period_s`` (longest sleep between two reads of the link), ``start_timeout_s``;
-    sub-tables ``[link.zenoh]``, ``[link.runtime]`` and ``[link.outputs]`` as the driver's.
+    sub-tables ``[link.zenoh]``, ``[link.runtime]`` and ``[link.outputs]`` as the driver's, whose
+    ``tlog`` names the ``.tlog`` of the link's traffic (default: none).
 ``[outputs]``
     ``timeseries`` (control node: ``timeseries.csv`` of the run, needs ``sim/truth``), ``trace``
     (simulated vehicle: per-tick ESC output and thrust, CSV), ``summary`` (the node's report, JSON);
@@ -264,6 +265,7 @@ class LinkNodeConfig:
     poll_period_s: float = 0.01  # [s]
     start_timeout_s: float = 60.0  # [s]
     summary_path: Path | None = None
+    tlog_path: Path | None = None  # the operator link's traffic (None: not logged)
 
 
 @dataclass(frozen=True)
@@ -492,7 +494,7 @@ def load_link_config(path: str | Path) -> LinkNodeConfig:
                           "mode machine answers its requests")
     node = NodeSection.from_section(root.section("node", required=False), "control")
     out = d.section("outputs", required=False)
-    out.check_keys({"summary"})
+    out.check_keys({"summary", "tlog"})
     return LinkNodeConfig(
         label=root.label,
         node=NodeSection(node.vehicle_id, node.vehicle, name, node.duration_s),
@@ -504,6 +506,7 @@ def load_link_config(path: str | Path) -> LinkNodeConfig:
         poll_period_s=d.number("poll_period_s", 0.01, lo=0.0, hi=0.1, strict_lo=True),
         start_timeout_s=d.number("start_timeout_s", 60.0, lo=0.0, strict_lo=True),
         summary_path=_path(out, "summary"),
+        tlog_path=_path(out, "tlog"),
     )
 
 

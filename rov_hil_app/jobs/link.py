@@ -6,6 +6,7 @@ or ``link.url`` override the URL) (:func:`rov_hil.runtime.node_config.load_link_
 itself is :class:`drivers.mavlink.link_node.LinkNode`; it connects to the control node's Zenoh
 endpoint, so it may start before or after it. ``--start-on-stdin`` as the driver's. SIGINT and
 SIGTERM stop it; the control node's GCS failsafe then acts once the heartbeats stop coming.
+``--tlog FILE`` (or ``link.outputs.tlog``) logs the link's traffic both ways as a ``.tlog``.
 """
 
 from __future__ import annotations
@@ -25,9 +26,11 @@ def cmd_link(a) -> int:
     cfg = load_link_config(a.config)
     settings = load_link_settings(cfg.operator, url=a.gcs or cfg.url or None)
     vid, name = cfg.node.vehicle_id, cfg.node.name
+    tlog = a.tlog or cfg.tlog_path
 
     def make(session, now):
-        return LinkNode(OperatorLink(settings, remote_parameters=True, software_version=__version__), session, vid, name=name,
+        link = OperatorLink(settings, remote_parameters=True, software_version=__version__, tlog_path=tlog)
+        return LinkNode(link, session, vid, name=name,
                         control_node=cfg.control_node, poll_period=cfg.poll_period_s, now=now)
 
     report = serve_node_process(cfg, a, make, linger_s=LINGER_S,
@@ -46,4 +49,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--gcs", default=None,
                    help="ground-station connection string, overriding link.url and [operator] url "
                         "(e.g. udpin:127.0.0.1:14550)")
+    p.add_argument("--tlog", default=None,
+                   help="write the link's MAVLink traffic, both ways, to this .tlog file (overrides "
+                        "link.outputs.tlog; pymavlink, mavlogdump.py and MAVExplorer read it)")
     p.set_defaults(func=cmd_link)

@@ -366,6 +366,11 @@ class SilPaths:
         return self.out / "link_summary.json"
 
     @property
+    def link_tlog(self) -> Path:
+        """The operator link's MAVLink traffic, both ways (``.tlog``, as MAVProxy writes)."""
+        return self.out / "link.tlog"
+
+    @property
     def credentials(self) -> Path:
         """The run's throwaway Zenoh credentials (``rov_hil.runtime.zenoh_access``)."""
         return self.out / "credentials"
@@ -520,7 +525,8 @@ class SilLauncher:
         _, cpus = process_cpus(o.pin)
         return {"link": {"name": "link", "url": o.gcs, "zenoh": zenoh,
                          "runtime": {**runtime, "process_cpus": cpus},
-                         "outputs": {"summary": str(self.paths.link_summary.resolve())}}}
+                         "outputs": {"summary": str(self.paths.link_summary.resolve()),
+                                     "tlog": str(self.paths.link_tlog.resolve())}}}
 
     def bound(self) -> float:
         """[s] how long the run may take from start, at most."""
@@ -537,7 +543,7 @@ class SilLauncher:
         faults = check_faults_for(self.opts.faults, self.opts.bus, realtime=self.opts.realtime)
         self.out.mkdir(parents=True, exist_ok=True)
         for f in (self.paths.timeseries, self.paths.control_summary, self.paths.sim_summary, self.paths.sim_trace,
-                  self.paths.driver_summary, self.paths.link_summary):
+                  self.paths.driver_summary, self.paths.link_summary, self.paths.link_tlog):
             f.unlink(missing_ok=True)  # never report a previous run's files
         from rov_hil.runtime.zenoh_access import write_credentials  # noqa: PLC0415
 

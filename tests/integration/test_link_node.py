@@ -27,6 +27,17 @@ FS_SURFACE = 4  # FS_GCS_ENABLE code: enter SURFACE
 FS_TIMEOUT = 2.0  # [s] set over the link
 
 
+def _read_tlog(mavutil, path):
+    """Every message of a .tlog, read as MAVExplorer and mavlogdump.py read one."""
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while (m := log.recv_match()) is not None:
+        if m.get_type() != "BAD_DATA":
+            out.append(m)
+    log.close()
+    return out
+
+
 def _param_values(gcs, name):
     return [m for m in gcs.received("PARAM_VALUE") if m.param_id == name]
 
@@ -71,6 +82,19 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
         gcs.close()
         run.reap()
     assert codes == {"link": -signal.SIGKILL, "control": 0, "firmware_sim": 0}
+
+    # the link node's tlog of its traffic both ways, as pymavlink reads a MAVProxy log (flushed with
+    # each 1 Hz heartbeat: the kill -9 loses the last second, the arming 2 s before it is in)
+    tlog = _read_tlog(mavutil, run.paths.link_tlog)
+    vehicle_hb = [m for m in tlog if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
+    gcs_hb = [m for m in tlog if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 255]
+    arms = [m for m in tlog if m.get_type() == "COMMAND_LONG" and m.command == 400 and m.param1 == 1]
+    acks = [m for m in tlog if m.get_type() == "COMMAND_ACK" and m.command == 400 and m.result == 0]
+    assert len(vehicle_hb) >= 2 and len(gcs_hb) >= 2 and len(arms) == 1 and len(acks) == 1, (
+        len(vehicle_hb), len(gcs_hb), len(arms), len(acks))
+    stamps = [m._timestamp for m in tlog]
+    assert stamps == sorted(stamps) and arms[0]._timestamp <= acks[0]._timestamp
+    assert any(m.get_type() == "PARAM_VALUE" and m.param_id == "FS_GCS_TIMEOUT" for m in tlog)
 
     ctl = json.loads(run.paths.control_summary.read_text())["report"]
     assert ctl["parameter_sets"] == 3 and ctl["parameter_refused"] == 1

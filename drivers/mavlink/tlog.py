@@ -1,0 +1,82 @@
+"""A telemetry log (``.tlog``) of the operator link's traffic, both ways, as MAVProxy writes one.
+
+The format pymavlink reads (``mavutil.mavlink_connection("x.tlog")``, ``mavlogdump.py``,
+MAVExplorer) and QGroundControl and MAVProxy write: each MAVLink packet, whole and as it went on
+the wire (signature included), preceded by its time as an 8-byte big-endian count of microseconds
+since the Unix epoch. The link logs every packet it sends and every packet it received that
+decoded (also those it then refused: a foreign system id, not for this vehicle); garbage and
+packets that failed the signature check are counted by the link, not logged.
+
+A write that fails (disk full, file gone) closes the log and is counted; the link goes on.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+from typing import Callable
+
+_STAMP = struct.Struct(">Q")
+
+
+class Tlog:
+    """An open ``.tlog`` file (a new file: an existing one is replaced).
+
+    Parameters
+    ----------
+    path : str or Path
+        Its parent folder is created.
+    wall_clock : callable() -> float
+        [s] Unix time, the stamp of each packet (the tlog format's).
+
+    Attributes
+    ----------
+    received, sent : int
+        Packets logged each way.
+    errors : int
+        Failed writes (the first one closes the log).
+    """
+
+    def __init__(self, path: str | Path, wall_clock: Callable[[], float]):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "wb")  # noqa: SIM115 — closed by close(), the link's lifecycle
+        self._wall = wall_clock
+        self.received = 0
+        self.sent = 0
+        self.errors = 0
+
+    @property
+    def closed(self) -> bool:
+        return self._f is None
+
+    def write(self, packet: bytes, sent: bool) -> None:
+        """Log one whole packet (``sent``: from the vehicle, else to it)."""
+        if self._f is None:
+            return
+        try:
+            self._f.write(_STAMP.pack(max(int(self._wall() * 1e6), 0)) + bytes(packet))
+        except (OSError, ValueError):
+            self.errors += 1
+            self.close()
+            return
+        if sent:
+            self.sent += 1
+        else:
+            self.received += 1
+
+    def flush(self) -> None:
+        if self._f is not None:
+            try:
+                self._f.flush()
+            except OSError:
+                self.errors += 1
+                self.close()
+
+    def close(self) -> None:
+        f, self._f = self._f, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError:
+                self.errors += 1

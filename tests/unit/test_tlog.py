@@ -1,0 +1,89 @@
+"""The operator link's .tlog: both directions, in the format pymavlink reads, never a crash."""
+
+from __future__ import annotations
+
+import struct
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from drivers.mavlink.operator_link import LinkSettings, OperatorLink
+from drivers.mavlink.tlog import Tlog
+from rov_hil.supervisor import ModeMachine, ModeSettings, mode_parameters
+from test_operator_link import HOST, Gcs, arm_cmd, cycle, hello, settle
+
+WALL = 1_800_000_000.25  # [s] Unix time the link stamps with
+
+
+def _read(mavutil, path):
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while (m := log.recv_match()) is not None:
+        if m.get_type() != "BAD_DATA":
+            out.append(m)
+    log.close()
+    return out
+
+
+def test_tlog_holds_both_directions_as_pymavlink_reads_it(tmp_path, mavutil):
+    machine = ModeMachine(ModeSettings(stick_deadband=0.0))
+    path = tmp_path / "logs" / "link.tlog"
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=mode_parameters(machine),
+                      wall_clock=lambda: WALL, tlog_path=path) as link:
+        gcs = Gcs(link.local_address)
+        hello(gcs, link, machine)
+        gcs.raw(b"\xfd\x09garbage")  # not a packet: counted by the link, not logged
+        arm_cmd(gcs)
+        settle()
+        _, d = cycle(link, machine, 0.1)
+        assert d.armed
+        gcs.receive(0.1)
+        gcs.close()
+        counts = (link.tlog.received, link.tlog.sent)
+    assert link.tlog.closed
+    raw = path.read_bytes()
+    assert struct.unpack(">Q", raw[:8])[0] == int(WALL * 1e6)  # 8-byte big-endian µs before each packet
+    msgs = _read(mavutil, path)
+    assert len(msgs) == sum(counts)
+    kinds = [(m.get_type(), m.get_srcSystem()) for m in msgs]
+    assert ("HEARTBEAT", 255) in kinds and ("HEARTBEAT", 1) in kinds
+    arm = [m for m in msgs if m.get_type() == "COMMAND_LONG"]
+    assert len(arm) == 1 and arm[0].command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and arm[0].param1 == 1
+    ack = [m for m in msgs if m.get_type() == "COMMAND_ACK"]
+    assert [(a.command, a.result) for a in ack] == [(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_ACCEPTED)]
+    assert all(abs(m._timestamp - WALL) < 1e-6 for m in msgs)
+    assert counts[0] == 2 and counts[1] >= 4  # in: heartbeat, arm; out: at least heartbeats, ack, telemetry
+
+
+class _Broken:
+    def write(self, data):
+        raise OSError(28, "No space left on device")
+
+    def flush(self):
+        raise OSError(28, "No space left on device")
+
+    def close(self):
+        pass
+
+
+def test_a_failing_tlog_is_counted_and_the_link_goes_on(tmp_path):
+    machine = ModeMachine(ModeSettings(stick_deadband=0.0))
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=mode_parameters(machine),
+                      tlog_path=tmp_path / "link.tlog") as link:
+        link.tlog._f = _Broken()  # the disk fills up
+        gcs = Gcs(link.local_address)
+        hello(gcs, link, machine)
+        arm_cmd(gcs)
+        settle()
+        _, d = cycle(link, machine, 0.1)
+        assert d.armed and link.tlog.errors == 1 and link.tlog.closed
+        assert [m.get_type() for m in gcs.receive(0.2) if m.get_type() == "COMMAND_ACK"] == ["COMMAND_ACK"]
+        gcs.close()
+
+
+def test_tlog_replaces_an_old_file(tmp_path):
+    path = tmp_path / "x.tlog"
+    path.write_bytes(b"old run")
+    log = Tlog(path, lambda: 1.0)
+    log.write(b"\xfe\x00", sent=True)
+    log.close()
+    assert path.read_bytes() == struct.pack(">Q", 1_000_000) + b"\xfe\x00"
