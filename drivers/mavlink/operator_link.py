@@ -730,6 +730,9 @@ class OperatorLink:
             elif kind == "PARAM_SET":
                 if self._for_us(msg.target_system, msg.target_component):
                     self._param_set(t, msg)
+            elif kind in ("MISSION_REQUEST_LIST", "MISSION_COUNT", "MISSION_CLEAR_ALL"):
+                if self._for_us(msg.target_system, msg.target_component):
+                    self._mission(t, msg, src)
             elif kind == "SETUP_SIGNING":
                 if self._for_us(msg.target_system, msg.target_component):
                     self.stats["unsupported_command"] += 1
@@ -947,6 +950,20 @@ class OperatorLink:
         else:
             self.stats["unsupported_command"] += 1
             self._deny(t, cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)  # the result says it all
+
+    # --- missions: none on board ----------------------------------------------------------------
+    def _mission(self, t: float, msg, src: int) -> None:
+        """The mission protocol's answers for a vehicle that holds no mission (AUTO flies the core's
+        trajectories): a download is an empty list, a clear is done, an upload is refused."""
+        comp, kind, mtype = msg.get_srcComponent(), msg.get_type(), int(getattr(msg, "mission_type", 0))
+        if kind == "MISSION_REQUEST_LIST":
+            self.mav.mission_count_send(src, comp, 0, mtype)
+        elif kind == "MISSION_CLEAR_ALL":
+            self.mav.mission_ack_send(src, comp, mavlink.MAV_MISSION_ACCEPTED, mtype)
+        else:  # MISSION_COUNT: an upload
+            self.stats["unsupported_command"] += 1
+            self._refuse(t, lambda: self.mav.mission_ack_send(src, comp, mavlink.MAV_MISSION_UNSUPPORTED, mtype),
+                         "Mission upload refused: AUTO flies the scenario trajectory")
 
     # --- setpoint ----------------------------------------------------------------------------
     def _setpoint(self, t, msg) -> Setpoint | None:

@@ -197,3 +197,34 @@ def test_any_loop_time_and_a_diverged_estimate_never_raise(link, gcs, machine):
     msgs = gcs.receive(0.3)
     assert of(msgs, "HOME_POSITION") and of(msgs, "SYS_STATUS")
     assert link.drops["unsendable"] >= 1
+
+
+def test_qgroundcontrol_connect_sequence_is_answered(link, gcs, machine):
+    """What QGroundControl's initial connection asks an ArduPilot vehicle, in its order: AUTOPILOT_VERSION
+    by MAV_CMD_REQUEST_MESSAGE, the standard modes and component information (not here: answered
+    UNSUPPORTED, which ends those steps), the whole parameter list (every entry typed, one count), then
+    the mission, fence and rally lists (empty). An upload is refused visibly."""
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    available_modes, component_metadata = 435, 397  # not in this dialect
+    for msg_id in (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, available_modes, component_metadata):
+        command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id)
+    gcs.tx.param_request_list_send(1, 1)
+    for mtype in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
+        gcs.tx.mission_request_list_send(1, 1, mtype)
+    gcs.tx.mission_count_send(1, 1, 3, mavlink.MAV_MISSION_TYPE_MISSION)  # an upload
+    settle()
+    for k in range(5):  # the list streams param_burst at a time
+        link.poll(0.1 + 0.01 * k)
+    link.send_telemetry(0.2)
+    got = gcs.receive(0.3, until=lambda m: len(of(m, "PARAM_VALUE")) >= len(link.parameters) and of(m, "MISSION_ACK"))
+    assert acks(got, mavlink.MAV_CMD_REQUEST_MESSAGE) == [mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_UNSUPPORTED,
+                                                          mavlink.MAV_RESULT_UNSUPPORTED]
+    assert len(of(got, "AUTOPILOT_VERSION")) == 1
+    values = of(got, "PARAM_VALUE")
+    assert sorted(v.param_index for v in values) == list(range(len(link.parameters)))
+    assert {v.param_count for v in values} == {len(link.parameters)}
+    assert {v.param_type for v in values} == {mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32}
+    counts = of(got, "MISSION_COUNT")
+    assert [(c.count, c.mission_type) for c in counts] == [(0, 0), (0, 1), (0, 2)]
+    assert [a.type for a in of(got, "MISSION_ACK")] == [mavlink.MAV_MISSION_UNSUPPORTED]
