@@ -96,7 +96,7 @@ _SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink 2 signing epoch
 _SIGNING_WINDOW = 6_000_000  # [10 µs] a new signing stream may lag our timestamp by 60 s
 _REPLAY_SPAN = 100_000  # [10 µs] a timestamp at most 1 s behind its stream's last is a replay, further: behind
 _MAX_PENDING = 16  # requests awaiting the control loop's verdict; more are TEMPORARILY_REJECTED
-_PWM_NEUTRAL, _PWM_SPAN = 1500, 400  # [µs]
+_PWM_NEUTRAL, _PWM_SPAN = tx.PWM_NEUTRAL, tx.PWM_SPAN  # [µs] RC_CHANNELS_OVERRIDE, as SERVO_OUTPUT_RAW
 _MAX_PEERS = 4
 _LINK_PARAMETERS = frozenset({"SYSID_THISMAV", "SYSID_MYGCS"})  # the link's own table entries, read-only
 
@@ -542,6 +542,8 @@ class OperatorLink:
         #: one stream per telemetry message (rates changed by MAV_CMD_SET_MESSAGE_INTERVAL)
         self.streams = StreamSchedule(default_periods(s))
         self._tx = self._senders()
+        self._streamed = [n for n in self._tx if message_id(n) in self.streams]  # in sending order
+        self._tx_names = {float(message_id(n)): n for n in self._tx}  # REQUEST_MESSAGE's param1 → name
         self._hb_expect = None  # (t, kind, mode) of an accepted request whose HEARTBEAT goes out as it shows
         self._text: deque = deque()
         self._estimate: Estimate | None = None
@@ -1205,12 +1207,16 @@ class OperatorLink:
     # --- one sender per message ---------------------------------------------------------------
     def _senders(self) -> dict:
         """Message name → send it now (``f(t)``); :meth:`_can_send` says whether there is data for it."""
-        return {"HEARTBEAT": self._tx_heartbeat, "ATTITUDE": self._tx_attitude,
+        return {"HEARTBEAT": self._tx_heartbeat,
+                "ATTITUDE": lambda t: tx.send_attitude(self.mav, self._boot_ms(t), self._estimate),
                 "ATTITUDE_QUATERNION": lambda t: tx.send_attitude_quaternion(self.mav, self._boot_ms(t), self._estimate),
-                "LOCAL_POSITION_NED": self._tx_local_position,
+                "LOCAL_POSITION_NED": lambda t: tx.send_local_position(self.mav, self._boot_ms(t), self._estimate,
+                                                                       self._velocity_ned()),
                 "GLOBAL_POSITION_INT": lambda t: tx.send_global_position(
                     self.mav, self._boot_ms(t), self._estimate, self.settings.origin, self._velocity_ned()),
-                "VFR_HUD": self._tx_vfr_hud, "SERVO_OUTPUT_RAW": self._tx_servo, "NAMED_VALUE_FLOAT": self._tx_named,
+                "VFR_HUD": lambda t: tx.send_vfr_hud(self.mav, self._estimate, self._velocity_ned(), self._command),
+                "SERVO_OUTPUT_RAW": lambda t: tx.send_servo_output(self.mav, t, self._command),
+                "NAMED_VALUE_FLOAT": lambda t: tx.send_named_values(self.mav, self._boot_ms(t), self._status),
                 "SCALED_PRESSURE": lambda t: tx.send_scaled_pressure(self.mav, self._boot_ms(t), self._estimate,
                                                                      self.settings.water_density_kg_m3),
                 "SYS_STATUS": lambda t: self._sys_status(),
@@ -1222,14 +1228,6 @@ class OperatorLink:
                 "GPS_GLOBAL_ORIGIN": lambda t: tx.send_origin(self.mav, self.settings.origin, self._boot_ms(t) * 1000),
                 "AUTOPILOT_VERSION": lambda t: tx.send_autopilot_version(self.mav, self.software_version,
                                                                          self.settings.vehicle_uid)}
-
-    @property
-    def _streamed(self) -> list[str]:
-        return [n for n in self._tx if message_id(n) in self.streams]
-
-    @property
-    def _tx_names(self) -> dict[float, str]:
-        return {float(message_id(n)): n for n in self._tx}
 
     _NEEDS = {"ATTITUDE": "_estimate", "ATTITUDE_QUATERNION": "_estimate", "LOCAL_POSITION_NED": "_estimate",
               "GLOBAL_POSITION_INT": "_estimate", "VFR_HUD": "_estimate", "SCALED_PRESSURE": "_estimate",
@@ -1255,84 +1253,10 @@ class OperatorLink:
             self.tlog.flush()  # once a second: a log read while the link runs is at most that old
 
     def _velocity_ned(self) -> np.ndarray:
-        e = self._estimate
-        return _rotation_zyx(*(float(a) for a in e.eta[3:6])) @ np.asarray(e.nu[0:3], dtype=float)
-
-    def _tx_attitude(self, t: float) -> None:
-        e = self._estimate
-        self.mav.attitude_send(self._boot_ms(t), *(float(a) for a in e.eta[3:6]), *(float(a) for a in e.nu[3:6]))
-
-    def _tx_local_position(self, t: float) -> None:
-        e = self._estimate
-        self.mav.local_position_ned_send(self._boot_ms(t), *(float(a) for a in e.eta[0:3]),
-                                         *(float(a) for a in self._velocity_ned()))
-
-    def _tx_vfr_hud(self, t: float) -> None:
-        e, cmd = self._estimate, self._command
-        u, v = float(e.nu[0]), float(e.nu[1])
-        vn = self._velocity_ned()
-        heading = int(round(math.degrees(float(e.eta[5])))) % 360
-        throttle = 0
-        if cmd is not None and cmd.armed:
-            throttle = int(round(min(float(np.mean(np.abs(cmd.normalized))), 1.0) * 100))
-        self.mav.vfr_hud_send(float(np.hypot(u, v)), float(np.hypot(vn[0], vn[1])), heading, throttle,
-                              -float(e.eta[2]), -float(vn[2]))
-
-    def _tx_servo(self, t: float) -> None:
-        cmd = self._command
-        n = np.clip(np.asarray(cmd.normalized, dtype=float), -1.0, 1.0)
-        pwm = [int(round(_PWM_NEUTRAL + _PWM_SPAN * x)) if cmd.armed else _PWM_NEUTRAL for x in n[:8]]
-        pwm += [0] * (16 - len(pwm))
-        self.mav.servo_output_raw_send(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm)
-
-    def _tx_named(self, t: float) -> None:
-        st, ms = self._status, self._boot_ms(t)
-        for name, value in (("rho0", st.rho[0]), ("rho1", st.rho[1]), ("rho2", st.rho[2]), ("s_norm", st.s_norm)):
-            self.mav.named_value_float_send(ms, name.encode("ascii"), float(value))
-
-    def _arming_checks_pass(self) -> bool:
-        """The link's view of whether an ARM would be accepted now (MAV_SYS_STATUS_PREARM_CHECK):
-        a healthy estimate, no failsafe active and a mode that arms. The mode machine decides; a
-        stick off centre can still refuse."""
-        e, st = self._estimate, self._status
-        return (e is not None and e.health == 0 and st is not None and st.failsafe == 0
-                and st.mode != ARDUSUB_MODES["SURFACE"])
+        return tx.velocity_ned(self._estimate)
 
     def _sys_status(self) -> None:
-        e, st = self._estimate, self._status
-        gyro, accel, pressure = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO, mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
-                                 mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
-        ahrs, motors = mavlink.MAV_SYS_STATUS_AHRS, mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        present = gyro | accel | pressure | ahrs | motors | prearm
-        # no fence: its health bit set as ArduPilot does (MAVProxy reports a breach otherwise)
-        health = present | mavlink.MAV_SYS_STATUS_GEOFENCE
-        if e is not None:
-            if e.sensor_flags & 0b010:
-                health &= ~(gyro | accel)
-            if e.sensor_flags & 0b100:
-                health &= ~pressure
-            if e.health != 0:
-                health &= ~ahrs
-        else:
-            health &= ~ahrs
-        if not self._arming_checks_pass():
-            health &= ~prearm
-        load = 0
-        if st is not None and st.period > 0:
-            load = int(min(st.compute / st.period, 1.0) * 1000)
         dropped = sum(self.drops[k] for k in ("malformed", "truncated", "unsigned", "bad_signature", "replayed",
                                               "timestamp_behind"))
-        total = max(self.stats["packets"] + self.drops["truncated"], 1)
-        # battery not measured: voltage UINT16_MAX, current -1, remaining -1 (the spec's "unknown")
-        self.mav.sys_status_send(present, present, health, load, tx.UINT16_MAX, -1, -1,
-                                 min(int(10000 * dropped / total), 10000), min(dropped, 65535), 0, 0, 0, 0)
-
-
-def _rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R^n_b (Fossen 2021 eq. 2.18) for the earth-frame velocity in LOCAL_POSITION_NED."""
-    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array([[cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
-                     [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
-                     [-st, ct * sf, ct * cf]])
+        tx.send_sys_status(self.mav, self._estimate, self._status, dropped,
+                           self.stats["packets"] + self.drops["truncated"])

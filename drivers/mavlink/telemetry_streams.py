@@ -10,6 +10,8 @@ MAVLink common message set:
 - LOCAL_POSITION_NED, and GLOBAL_POSITION_INT from a configured :class:`Origin` (flat earth
   about the origin, which is also HOME_POSITION and GPS_GLOBAL_ORIGIN),
 - SCALED_PRESSURE from the depth (p = p_atm + ρ g z, the surface at NED z = 0),
+- SYS_STATUS with the sensors' health from the estimate and MAV_SYS_STATUS_PREARM_CHECK healthy
+  when an ARM would be accepted as far as the link can tell (:func:`prearm_ok`),
 - BATTERY_STATUS and SYS_STATUS's battery fields as "unknown" (no battery is measured: cell
   voltages UINT16_MAX, current −1, remaining −1),
 - AUTOPILOT_VERSION with the project's version as MAVLink's ``flight_sw_version`` word.
@@ -31,6 +33,8 @@ P_ATM_HPA = 1013.25  # [hPa] standard atmosphere at the surface
 G = 9.80665  # [m/s²]
 UINT16_MAX = 65535
 INT16_MAX = 32767
+SURFACE = 9  # ArduSub custom_mode
+PWM_NEUTRAL, PWM_SPAN = 1500, 400  # [µs] SERVO_OUTPUT_RAW of a normalized command u: 1500 + 400 u
 
 #: MAVLink messages the link streams, by the ``[operator]`` rate that sets their default period
 STREAM_GROUPS = {
@@ -149,6 +153,27 @@ class Origin:
         return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((self.alt_m - down) * 1000.0))
 
 
+def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R^n_b (Fossen 2021 eq. 2.18): body to NED, for the earth-frame velocity."""
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array([[cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
+                     [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
+                     [-st, ct * sf, ct * cf]])
+
+
+def velocity_ned(e) -> np.ndarray:
+    """[m/s] the estimate's linear velocity in NED: R^n_b(Θ) ν₁."""
+    return rotation_zyx(*(float(a) for a in e.eta[3:6])) @ np.asarray(e.nu[0:3], dtype=float)
+
+
+def prearm_ok(e, st) -> bool:
+    """The link's view of whether an ARM would be accepted now (MAV_SYS_STATUS_PREARM_CHECK): a
+    healthy estimate, no failsafe active and not in SURFACE. The mode machine decides; a stick off
+    centre can still refuse."""
+    return e is not None and e.health == 0 and st is not None and st.failsafe == 0 and st.mode != SURFACE
+
+
 def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
     """(w, x, y, z) of the ZYX Euler angles [rad] (Fossen 2021 eq. 2.38)."""
     cf, sf = math.cos(phi / 2), math.sin(phi / 2)
@@ -174,6 +199,69 @@ def flight_sw_version(version: str) -> int:
 
 
 # --- senders (one message each) -------------------------------------------------------------
+def send_attitude(mav, ms: int, e) -> None:
+    mav.attitude_send(ms, *(float(a) for a in e.eta[3:6]), *(float(a) for a in e.nu[3:6]))
+
+
+def send_local_position(mav, ms: int, e, vn: np.ndarray) -> None:
+    mav.local_position_ned_send(ms, *(float(a) for a in e.eta[0:3]), *(float(a) for a in vn))
+
+
+def send_vfr_hud(mav, e, vn: np.ndarray, cmd) -> None:
+    """Speeds, heading [deg], throttle = mean |u| [%] while armed, alt = −z, climb = −ż."""
+    u, v = float(e.nu[0]), float(e.nu[1])
+    heading = int(round(math.degrees(float(e.eta[5])))) % 360
+    throttle = 0
+    if cmd is not None and cmd.armed:
+        throttle = int(round(min(float(np.mean(np.abs(cmd.normalized))), 1.0) * 100))
+    mav.vfr_hud_send(float(np.hypot(u, v)), float(np.hypot(vn[0], vn[1])), heading, throttle,
+                     -float(e.eta[2]), -float(vn[2]))
+
+
+def send_servo_output(mav, t: float, cmd) -> None:
+    """The eight thruster commands as PWM, neutral while disarmed whatever the array holds."""
+    n = np.clip(np.asarray(cmd.normalized, dtype=float), -1.0, 1.0)
+    pwm = [int(round(PWM_NEUTRAL + PWM_SPAN * x)) if cmd.armed else PWM_NEUTRAL for x in n[:8]]
+    pwm += [0] * (16 - len(pwm))
+    mav.servo_output_raw_send(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm)
+
+
+def send_named_values(mav, ms: int, st) -> None:
+    """ρ̂0..2 and ‖s‖ of the controller (NAMED_VALUE_FLOAT rho0, rho1, rho2, s_norm)."""
+    for name, value in (("rho0", st.rho[0]), ("rho1", st.rho[1]), ("rho2", st.rho[2]), ("s_norm", st.s_norm)):
+        mav.named_value_float_send(ms, name.encode("ascii"), float(value))
+
+
+def send_sys_status(mav, e, st, dropped: int, packets: int) -> None:
+    """Sensor health from the estimate's flags, the pre-arm check, load = compute/period [‰], the
+    link's drop rate (``dropped`` of ``packets``) and the battery as "unknown"."""
+    gyro, accel, pressure = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO, mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+                             mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+    ahrs, motors = mavlink.MAV_SYS_STATUS_AHRS, mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    present = gyro | accel | pressure | ahrs | motors | prearm
+    # no fence: its health bit set as ArduPilot does (MAVProxy reports a breach otherwise)
+    health = present | mavlink.MAV_SYS_STATUS_GEOFENCE
+    if e is not None:
+        if e.sensor_flags & 0b010:
+            health &= ~(gyro | accel)
+        if e.sensor_flags & 0b100:
+            health &= ~pressure
+        if e.health != 0:
+            health &= ~ahrs
+    else:
+        health &= ~ahrs
+    if not prearm_ok(e, st):
+        health &= ~prearm
+    load = 0
+    if st is not None and st.period > 0:
+        load = int(min(st.compute / st.period, 1.0) * 1000)
+    packets = max(packets, 1)
+    # battery not measured: voltage UINT16_MAX, current -1, remaining -1 (the spec's "unknown")
+    mav.sys_status_send(present, present, health, load, UINT16_MAX, -1, -1,
+                        min(int(10000 * dropped / packets), 10000), min(dropped, 65535), 0, 0, 0, 0)
+
+
 def send_attitude_quaternion(mav, ms: int, e) -> None:
     phi, theta, psi = (float(a) for a in e.eta[3:6])
     p, q, r = (float(a) for a in e.nu[3:6])

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from drivers.mavlink.operator_link import LinkSettings, OperatorLink, _rotation_zyx
+from drivers.mavlink.operator_link import LinkSettings, OperatorLink
 from drivers.mavlink.telemetry_streams import (EARTH_RADIUS_M, Origin, StreamSchedule, flight_sw_version,
-                                               pressure_hpa, quaternion_zyx)
+                                               pressure_hpa, quaternion_zyx, rotation_zyx)
 from rov_hil import __version__
 from rov_hil.contract.messages import ControlStatus, Estimate, ThrusterCommand
 from rov_hil.errors import ConfigError
@@ -68,7 +68,7 @@ def test_quaternion_matches_the_rotation_matrix():
         rq = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-        np.testing.assert_allclose(rq, _rotation_zyx(phi, theta, psi), atol=1e-12)
+        np.testing.assert_allclose(rq, rotation_zyx(phi, theta, psi), atol=1e-12)
 
 
 def test_origin_offsets_and_pressure_are_the_closed_forms():
