@@ -7,8 +7,8 @@ The action codes are :class:`~rov_hil.supervisor.types.Action`'s, whose 0-4 are 
 FS_GCS_ENABLE values (0 disabled, 1 warn, 2 disarm, 3 depth hold, 4 surface) and whose 5-7 extend
 them. Names of the project's own where ArduSub has no such setting: ``FS_EKF_TIMEOUT``,
 ``FS_ESC_ACTION`` / ``FS_ESC_TIMEOUT`` (thruster fault), ``FS_OVR_ACTION`` / ``FS_OVR_STREAK``
-(control-loop overrun) and the stick and setpoint limits (``PILOT_SPEED_XY``, ...). Codes and
-counts are integer parameters. An accepted value replaces the machine's frozen settings at once.
+(control-loop overrun) and the stick and setpoint limits (``PILOT_SPEED_XY``, ...; SI units)
+but for ArduSub's ``PILOT_ACCEL_Z``, in its cm/s². Codes and counts are integer parameters. An accepted value replaces the machine's frozen settings at once.
 """
 
 from __future__ import annotations
@@ -49,11 +49,13 @@ def mode_parameters(machine: ModeMachine) -> list[TunableParameter]:
                                ("PILOT_SPEED_Z", "speed_z_m_s", 0.01, 2.0),
                                ("PILOT_YAW_RATE", "yaw_rate_rad_s", 0.01, 3.0),
                                ("PILOT_ACCEL_XY", "accel_xy_m_s2", 0.01, 5.0),
-                               ("PILOT_ACCEL_Z", "accel_z_m_s2", 0.01, 5.0),
                                ("PILOT_GAIN", "pilot_gain", 0.0, 1.0),
                                ("SURFACE_RATE", "surface_rate_m_s", 0.01, 1.0)):
         out.append(TunableParameter(name, float(getattr(machine.settings, attr)), lo, hi,
                                     _mode_setter(machine, attr), attr))
+    # ArduSub's PILOT_ACCEL_Z, in its unit: cm/s²
+    out.append(TunableParameter("PILOT_ACCEL_Z", 100.0 * machine.settings.accel_z_m_s2, 1.0, 500.0,
+                                _mode_setter(machine, "accel_z_m_s2", 0.01), "[cm/s²] accel_z_m_s2"))
     return out
 
 
@@ -77,7 +79,7 @@ def _leak_setter(machine: ModeMachine):
     return apply
 
 
-def _mode_setter(machine: ModeMachine, attr: str):
+def _mode_setter(machine: ModeMachine, attr: str, scale: float = 1.0):
     def apply(value: float) -> None:
-        machine.settings = replace(machine.settings, **{attr: float(value)})
+        machine.settings = replace(machine.settings, **{attr: float(value) * scale})
     return apply

@@ -696,6 +696,12 @@ def test_parameters_change_the_machine_live_and_validate():
         table["FS_OVR_STREAK"].apply(2.5)
     table["PILOT_SPEED_XY"].apply(0.1)
     assert m.settings.speed_xy_m_s == 0.1
+    assert table["PILOT_ACCEL_Z"].value == 100.0 * ModeSettings().accel_z_m_s2  # ArduSub's cm/s²
+    table["PILOT_ACCEL_Z"].apply(250.0)
+    assert m.settings.accel_z_m_s2 == pytest.approx(2.5, rel=1e-15)
+    assert all(p.integer == p.name.startswith(("FS_GCS_ENABLE", "FS_PILOT_INPUT", "FS_EKF_ACTION", "FS_ESC_ACTION",
+                                               "FS_OVR_ACTION", "FS_OVR_STREAK", "FS_LEAK_ENABLE"))
+               for p in mode_parameters(m))
 
 
 def test_default_config_loads_with_ardusub_timeouts():
