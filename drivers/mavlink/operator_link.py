@@ -791,9 +791,11 @@ class OperatorLink:
 
     def _refuse_not_allowed(self, t, msg, src, addr) -> None:
         """Anything from a system id not on the allow-list: to its address only, a COMMAND_ACK DENIED
-        for a command or mode change addressed to this vehicle (or to all), and a STATUSTEXT
-        *Refused: sysid N is not an allowed GCS* for any packet (at most one a second per address),
-        so a ground station with another id learns why it is not obeyed instead of timing out."""
+        for a command or mode change addressed to this vehicle (or to all), and for any packet a
+        HEARTBEAT with a STATUSTEXT *Refused: sysid N is not an allowed GCS* (at most once a second
+        per address), so a ground station with another id finds the vehicle (MAVSDK and
+        QGroundControl show nothing of a system before its heartbeat) and learns why it is not
+        obeyed instead of timing out. It is sent no other telemetry."""
         kind = msg.get_type()
         target = getattr(msg, "target_system", getattr(msg, "target", 0))
         if target not in (0, self.settings.sysid):
@@ -805,7 +807,7 @@ class OperatorLink:
             command = int(msg.command)
         text = f"Refused: sysid {src} is not an allowed GCS"
         if command is None:
-            self._refuse_sender(t, addr, text=text, what="text")
+            self._refuse_sender(t, addr, self._heartbeat, text, what="text")
             return
         comp = msg.get_srcComponent()
         self._refuse_sender(t, addr, lambda: self._ack(command, mavlink.MAV_RESULT_DENIED, src, comp), text,

@@ -21,7 +21,7 @@ from rov_hil_app.jobs.operator import RealtimeGcsRun
 from test_gcs_closed_loop import ARMED, ETA, MANUAL, MODE, check_disarm_on_next_tick, latest, operator_config
 
 mavsdk = pytest.importorskip("mavsdk.asyncio", reason="MAVSDK (pip install 'rov_hil[test]') is not installed")
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.action import ActionAsync, ActionError  # noqa: E402
 from mavsdk.asyncio.plugins.manual_control import ManualControlAsync  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
@@ -139,3 +139,35 @@ def test_mavsdk_defaults_connect_list_set_arm_fly_manual_and_disarm(vehicle, veh
     assert run.session.link.drops["not_allowed_sysid"] == 0 and stats["accepted"] > 0
     print(f"MAVSDK ({link_url}): {report['params'][0]} int + {report['params'][1]} float parameters, "
           f"forward {report['dx']:.3f} m in 2 s, {stats['accepted']} packets accepted")
+
+
+async def _refused(run, url, report):
+    cfg = mavsdk.Configuration.create_manual(200, 190, True)  # an id the link does not obey
+    sdk = mavsdk.Mavsdk(cfg)
+    try:
+        await sdk.add_any_connection(url)
+        system = await sdk.first_autopilot(timeout_s=10.0)
+        assert system is not None, "the refusal's heartbeat should let MAVSDK find the vehicle"
+        with pytest.raises(ActionError) as err:
+            await ActionAsync(system).arm()
+        report["result"] = err.value.result
+    finally:
+        sdk.destroy()
+
+
+def test_mavsdk_with_a_foreign_sysid_is_refused_visibly(vehicle):
+    """A MAVSDK whose system id is not allowed, sending to the listening link: it still finds the vehicle
+    (the refusal carries a heartbeat), its arm is answered DENIED at once rather than timing out, and
+    nothing arms."""
+    port = free_udp_port()
+    report = {}
+    with RealtimeGcsRun(vehicle, f"udpin:{HOST}:{port}", seed=3) as run:
+        run.start(duration=30.0)
+        try:
+            asyncio.run(asyncio.wait_for(_refused(run, f"udpout://{HOST}:{port}", report), BOUND_S))
+            res = run.result()
+        finally:
+            run.stop()
+    assert report["result"].name == "COMMAND_DENIED"
+    assert not res.armed.any() and (res.force == 0).all()
+    assert run.session.link.drops["not_allowed_sysid"] > 0 and run.session.link.stats["accepted"] == 0

@@ -496,12 +496,14 @@ def test_other_sysid_neither_commands_nor_counts_as_heartbeat(link, gcs, machine
     assert fired is not None and 5.2 < fired <= 5.2 + 0.1 + 1e-9
     assert d.mode == Mode.POSHOLD
     # its arm was refused to its own address (once, with the reason), the rest of what it sent is
-    # answered with the reason at most once a second of link time (its sticks at t = 0.1, then its
-    # heartbeats at 1.1, ..., 5.1 before the failsafe at 5.3), and it is sent no telemetry
+    # answered with a heartbeat and the reason at most once a second of link time (its sticks at
+    # t = 0.1, then its heartbeats at 1.1, ..., 5.1 before the failsafe at 5.3), and it is sent no
+    # other telemetry
     got = rogue.receive(0.1)
-    assert [m.get_type() for m in got] == ["COMMAND_ACK"] + ["STATUSTEXT"] * 7, [m.get_type() for m in got]
+    assert [m.get_type() for m in got] == ["COMMAND_ACK", "STATUSTEXT"] + ["HEARTBEAT", "STATUSTEXT"] * 6, [
+        m.get_type() for m in got]
     assert (got[0].command, got[0].result) == (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_DENIED)
-    assert {m.text for m in got[1:]} == {"Refused: sysid 42 is not an allowed GCS"}
+    assert {m.text for m in got if m.get_type() == "STATUSTEXT"} == {"Refused: sysid 42 is not an allowed GCS"}
     rogue.close()
 
 
@@ -521,7 +523,8 @@ def test_mavsdk_default_sysid_commands_and_a_foreign_id_is_told_why(link, machin
     settle()
     cycle(link, machine, 0.2)
     got = other.receive(0.2)
-    assert [m.get_type() for m in got] == ["STATUSTEXT"] and got[0].text == "Refused: sysid 200 is not an allowed GCS"
+    assert [m.get_type() for m in got] == ["HEARTBEAT", "STATUSTEXT"]  # the heartbeat: a GCS shows nothing before it
+    assert got[1].text == "Refused: sysid 200 is not an allowed GCS"
     assert link.drops["not_allowed_sysid"] == 1
     for g in (mavsdk, other):
         g.close()
