@@ -55,9 +55,11 @@ Malformed input is counted in :attr:`OperatorLink.drops` by reason, never raised
 
 Refusals are visible and bounded: every refusal (COMMAND_ACK that is not ACCEPTED, PARAM_VALUE of a
 refused set, the STATUSTEXT with its reason) passes one :class:`~drivers.mavlink.operator_policy.RefusalLimiter`.
-A command from a system id not on the allow-list, and a signed packet whose timestamp is behind
-(a ground station whose clock is late), are answered to the sender's address only, at most once
-per second per address; unsigned or badly signed packets get nothing.
+A packet from a system id not on the allow-list (COMMAND_ACK DENIED for a command; a HEARTBEAT and
+STATUSTEXT saying why for anything), and a signed packet whose timestamp is behind (a ground
+station whose clock is late), are answered to the sender's address only, at most once per second
+per address (and command); unsigned or badly signed packets get nothing. The allow-list defaults
+to 255 (QGroundControl, MAVProxy) and 245 (MAVSDK); signing is what protects the vehicle.
 """
 
 from __future__ import annotations
