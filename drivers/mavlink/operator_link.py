@@ -29,16 +29,22 @@ Vehicle side, as ArduSub presents itself:
   waiting is ``MAV_RESULT_TEMPORARILY_REJECTED``. Malformed requests are denied at once; every other
   command is answered ``MAV_RESULT_UNSUPPORTED``.
 - ``SET_POSITION_TARGET_LOCAL_NED`` (MAV_FRAME_LOCAL_NED) → ``Setpoint``.
-- Parameter protocol (PARAM_REQUEST_LIST / _READ / PARAM_SET → PARAM_VALUE, all REAL32) over a
-  table the control side provides; out-of-range or rejected values keep the old value, which is
+- Parameter protocol (PARAM_REQUEST_LIST / _READ / PARAM_SET → PARAM_VALUE; codes and counts
+  INT32 with the value cast, as ArduPilot, the rest REAL32) over a table the control side provides,
+  plus the link's own read-only SYSID_THISMAV and SYSID_MYGCS; out-of-range or rejected values keep the old value, which is
   sent back, and a STATUSTEXT says why (:func:`rov_hil.contract.parameters.set_parameter`); so do
   names read-only by the operator policy (the failsafe ``FS_*`` ones while signing is off,
   :class:`~drivers.mavlink.operator_policy.ParameterPolicy`), which never reach the table. With
   ``remote_parameters`` the table lives in another process: a PARAM_SET leaves with the poll as a
   ``ParamSet`` and PARAM_VALUE goes out when :meth:`OperatorLink.parameter_answers` hands back the
   owner's ``ParamValue`` (or, after ``ack_timeout_s``, with the old value and a STATUSTEXT).
-- Telemetry: ATTITUDE, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, SERVO_OUTPUT_RAW,
-  NAMED_VALUE_FLOAT (rho0, rho1, rho2, s_norm), STATUSTEXT for events.
+- Telemetry: one stream per message (:mod:`drivers.mavlink.telemetry_streams`: ATTITUDE(_QUATERNION),
+  LOCAL_POSITION_NED, GLOBAL_POSITION_INT, HOME_POSITION, GPS_GLOBAL_ORIGIN, VFR_HUD,
+  SCALED_PRESSURE, SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, SYSTEM_TIME, SERVO_OUTPUT_RAW,
+  NAMED_VALUE_FLOAT rho0..2 and s_norm), rates set by MAV_CMD_SET_MESSAGE_INTERVAL, one message
+  by MAV_CMD_REQUEST_MESSAGE, AUTOPILOT_VERSION on request, STATUSTEXT for events, and a HEARTBEAT
+  as soon as the status shows an accepted arming, disarming or mode change.
+- ``tlog_path``: the traffic both ways in a ``.tlog`` (:mod:`drivers.mavlink.tlog`).
 
 Security: with a signing key every packet must carry a valid MAVLink 2 signature (unsigned, badly
 signed and replayed packets are dropped and counted; outgoing packets are signed). Only packets
@@ -49,9 +55,11 @@ Malformed input is counted in :attr:`OperatorLink.drops` by reason, never raised
 
 Refusals are visible and bounded: every refusal (COMMAND_ACK that is not ACCEPTED, PARAM_VALUE of a
 refused set, the STATUSTEXT with its reason) passes one :class:`~drivers.mavlink.operator_policy.RefusalLimiter`.
-A command from a system id not on the allow-list, and a signed packet whose timestamp is behind
-(a ground station whose clock is late), are answered to the sender's address only, at most once
-per second per address; unsigned or badly signed packets get nothing.
+A packet from a system id not on the allow-list (COMMAND_ACK DENIED for a command; a HEARTBEAT and
+STATUSTEXT saying why for anything), and a signed packet whose timestamp is behind (a ground
+station whose clock is late), are answered to the sender's address only, at most once per second
+per address (and command); unsigned or badly signed packets get nothing. The allow-list defaults
+to 255 (QGroundControl, MAVProxy) and 245 (MAVSDK); signing is what protects the vehicle.
 """
 
 from __future__ import annotations
@@ -61,17 +69,21 @@ import hmac
 import ipaddress
 import math
 import socket
+import struct
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, NamedTuple, Protocol, Sequence
+from typing import Callable, Hashable, NamedTuple, Protocol, Sequence
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.failures import DropCounter
+from drivers.mavlink import telemetry_streams as tx
 from drivers.mavlink.operator_policy import ParameterPolicy, RefusalLimiter, check_read_only_names
+from drivers.mavlink.telemetry_streams import Origin, StreamSchedule, default_periods, message_id
+from drivers.mavlink.tlog import Tlog
 from rov_hil.config import Section, find_config, parse_toml
 from rov_hil.contract.messages import (ControlStatus, Estimate, OperatorInput, OperatorRequest, ParamSet, ParamValue,
                                        Setpoint, ThrusterCommand)
@@ -86,8 +98,9 @@ _SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink 2 signing epoch
 _SIGNING_WINDOW = 6_000_000  # [10 µs] a new signing stream may lag our timestamp by 60 s
 _REPLAY_SPAN = 100_000  # [10 µs] a timestamp at most 1 s behind its stream's last is a replay, further: behind
 _MAX_PENDING = 16  # requests awaiting the control loop's verdict; more are TEMPORARILY_REJECTED
-_PWM_NEUTRAL, _PWM_SPAN = 1500, 400  # [µs]
+_PWM_NEUTRAL, _PWM_SPAN = tx.PWM_NEUTRAL, tx.PWM_SPAN  # [µs] RC_CHANNELS_OVERRIDE, as SERVO_OUTPUT_RAW
 _MAX_PEERS = 4
+_LINK_PARAMETERS = frozenset({"SYSID_THISMAV", "SYSID_MYGCS"})  # the link's own table entries, read-only
 
 
 # --- settings -------------------------------------------------------------------------------
@@ -98,7 +111,7 @@ class LinkSettings:
     url: str = "udpin:127.0.0.1:14550"
     sysid: int = 1
     compid: int = 1
-    gcs_sysids: frozenset = frozenset({255})
+    gcs_sysids: frozenset = frozenset({255, 245})  # QGroundControl / MAVProxy, MAVSDK
     signing_key: bytes | None = None
     signing_link_id: int = 0
     heartbeat_rate_hz: float = 1.0
@@ -112,6 +125,9 @@ class LinkSettings:
     read_only_parameters: tuple = ()  # names, or prefixes ending in "*"
     refusal_rate_hz: float = 10.0
     refusal_burst: int = 20
+    origin: Origin = Origin()  # HOME_POSITION / GPS_GLOBAL_ORIGIN: the geodetic point of NED (0, 0, 0)
+    water_density_kg_m3: float = 1025.0  # SCALED_PRESSURE from the depth
+    uid: int = 0  # AUTOPILOT_VERSION.uid; 0: derived from sysid and compid
 
     def __post_init__(self):
         if not 1 <= self.sysid <= 255 or not 0 <= self.compid <= 255:
@@ -139,7 +155,18 @@ class LinkSettings:
         for name in ("param_burst", "max_datagrams_per_poll", "statustext_queue", "refusal_burst"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"operator.{name} must be ≥ 1, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.water_density_kg_m3) and 900.0 <= self.water_density_kg_m3 <= 1100.0):
+            raise ConfigError(f"operator.water_density_kg_m3 must be in [900, 1100], got {self.water_density_kg_m3!r}")
+        if not 0 <= self.uid < 2 ** 64:
+            raise ConfigError(f"operator.uid must be in 0..2^64-1, got {self.uid!r}")
         parse_url(self.url)
+
+    @property
+    def vehicle_uid(self) -> int:
+        """AUTOPILOT_VERSION.uid: ``uid``, or (0) a stable one from the vehicle's system and component ids."""
+        if self.uid:
+            return self.uid
+        return int.from_bytes(hashlib.sha256(f"rov_hil:{self.sysid}:{self.compid}".encode()).digest()[:8], "big") or 1
 
     @property
     def parameter_policy(self) -> ParameterPolicy:
@@ -152,7 +179,8 @@ class LinkSettings:
 _OPERATOR_KEYS = frozenset({
     "url", "sysid", "compid", "gcs_sysids", "signing_passphrase_file", "signing_link_id", "heartbeat_rate_hz",
     "telemetry_rate_hz", "sys_status_rate_hz", "param_burst", "max_datagrams_per_poll", "statustext_queue",
-    "ack_timeout_s", "failsafe_parameters_read_only", "read_only_parameters", "refusal_rate_hz", "refusal_burst"})
+    "ack_timeout_s", "failsafe_parameters_read_only", "read_only_parameters", "refusal_rate_hz", "refusal_burst",
+    "origin_lat_deg", "origin_lon_deg", "origin_alt_m", "water_density_kg_m3", "uid"})
 
 
 def key_from_passphrase(passphrase: str) -> bytes:
@@ -212,6 +240,10 @@ def load_link_settings(name_or_path: str | Path = "default", url: str | None = N
             read_only_parameters=op.raw("read_only_parameters", list(d.read_only_parameters)),
             refusal_rate_hz=num("refusal_rate_hz", d.refusal_rate_hz),
             refusal_burst=num("refusal_burst", d.refusal_burst, True),
+            origin=Origin(num("origin_lat_deg", d.origin.lat_deg), num("origin_lon_deg", d.origin.lon_deg),
+                          num("origin_alt_m", d.origin.alt_m)),
+            water_density_kg_m3=num("water_density_kg_m3", d.water_density_kg_m3),
+            uid=num("uid", d.uid, True),
         )
     except ConfigError as exc:
         raise ConfigError(f"{label}: {exc}") from None
@@ -365,10 +397,13 @@ class _Writer:
         self.transport = None
         self.errors = 0
         self.to = None
+        self.tlog = None  # drivers.mavlink.tlog.Tlog: every packet sent is logged
 
     def write(self, buf):
         if self.transport is None:
             return
+        if self.tlog is not None:
+            self.tlog.write(buf, sent=True)
         if self.to is not None:
             self.errors += self.transport.write_to(bytes(buf), self.to)
         else:
@@ -455,12 +490,20 @@ class OperatorLink:
         :attr:`PollResult.param_sets`, answers come back through :meth:`parameter_answers`, and
         :meth:`set_parameters` replaces the table when the owner's arrives.
     wall_clock : callable() -> float
-        [s] Unix time, used only for MAVLink 2 signing timestamps (a protocol requirement).
+        [s] Unix time, used only for MAVLink 2 signing timestamps and SYSTEM_TIME (protocol requirements).
+    software_version : str
+        The vehicle software's version ("0.1.0"), reported in AUTOPILOT_VERSION (empty: 0, unknown).
+    tlog_path : str or Path, optional
+        Log the link's traffic both ways there while it is open (:class:`~drivers.mavlink.tlog.Tlog`).
     """
 
     def __init__(self, settings: LinkSettings | None = None, parameters: Sequence[ParameterLike] = (),
-                 wall_clock: Callable[[], float] = time.time, remote_parameters: bool = False):
+                 wall_clock: Callable[[], float] = time.time, remote_parameters: bool = False,
+                 software_version: str = "", tlog_path: str | Path | None = None):
         self.settings = settings or LinkSettings()
+        self.software_version = str(software_version)
+        self.tlog_path = Path(tlog_path) if tlog_path else None
+        self.tlog: Tlog | None = None
         self._pending: dict[tuple[int, int], tuple] = {}  # (source, seq) -> (command, sysid, compid, what, t)
         self._wall = wall_clock
         self.remote_parameters = bool(remote_parameters)
@@ -498,7 +541,12 @@ class OperatorLink:
         self.gcs_heartbeat_source = 0  # system id of the newest allow-listed GCS heartbeat
         self._rc: dict[int, list[int]] = {}
         self._t0: float | None = None
-        self._next = {"hb": -math.inf, "tel": -math.inf, "sys": -math.inf}
+        #: one stream per telemetry message (rates changed by MAV_CMD_SET_MESSAGE_INTERVAL)
+        self.streams = StreamSchedule(default_periods(s))
+        self._tx = self._senders()
+        self._streamed = [n for n in self._tx if message_id(n) in self.streams]  # in sending order
+        self._tx_names = {float(message_id(n)): n for n in self._tx}  # REQUEST_MESSAGE's param1 → name
+        self._hb_expect = None  # (t, kind, mode) of an accepted request whose HEARTBEAT goes out as it shows
         self._text: deque = deque()
         self._estimate: Estimate | None = None
         self._status: ControlStatus | None = None
@@ -516,6 +564,12 @@ class OperatorLink:
             else:
                 self.transport = _Stream(kind, host, port, self.settings.sysid, self.settings.compid)
             self._writer.transport = self.transport
+            if self.tlog_path is not None:
+                try:
+                    self.tlog = self._writer.tlog = Tlog(self.tlog_path, self._wall)
+                except BaseException:
+                    self.close()
+                    raise
         return self
 
     def close(self) -> None:
@@ -523,6 +577,9 @@ class OperatorLink:
             self.transport.close()
             self.transport = None
             self._writer.transport = None
+        if self.tlog is not None:
+            self.tlog.close()
+            self._writer.tlog = None
 
     def __enter__(self) -> "OperatorLink":
         return self.open()
@@ -607,6 +664,8 @@ class OperatorLink:
                 self.drops.drop("unknown_msgid")
             else:
                 out.append(m)
+                if self.tlog is not None:
+                    self.tlog.write(m.get_msgbuf(), sent=False)
         bad = self.mav.bad_signatures - sig_before[0]
         replay = self.mav.replays - sig_before[1]
         behind = self.mav.stale - sig_before[2]
@@ -667,14 +726,17 @@ class OperatorLink:
                         setpoints.append(sp)
             elif kind == "PARAM_REQUEST_LIST":
                 if self._for_us(msg.target_system, msg.target_component):
-                    self._param_queue = deque(range(len(self._params)))
-                    self._list_wanted = self.remote_parameters and not self._params
+                    self._list_wanted = not self._have_table
+                    self._param_queue = deque(() if self._list_wanted else range(len(self._params)))
             elif kind == "PARAM_REQUEST_READ":
                 if self._for_us(msg.target_system, msg.target_component):
                     self._param_read(msg)
             elif kind == "PARAM_SET":
                 if self._for_us(msg.target_system, msg.target_component):
                     self._param_set(t, msg)
+            elif kind in ("MISSION_REQUEST_LIST", "MISSION_COUNT", "MISSION_CLEAR_ALL"):
+                if self._for_us(msg.target_system, msg.target_component):
+                    self._mission(t, msg, src)
             elif kind == "SETUP_SIGNING":
                 if self._for_us(msg.target_system, msg.target_component):
                     self.stats["unsupported_command"] += 1
@@ -701,16 +763,19 @@ class OperatorLink:
             self.send_statustext(text, mavlink.MAV_SEVERITY_WARNING)
         return True
 
-    def _refuse_sender(self, t: float, addr, reply: Callable[[], None] | None = None, text: str | None = None) -> bool:
+    def _refuse_sender(self, t: float, addr, reply: Callable[[], None] | None = None, text: str | None = None,
+                       what: Hashable = None) -> bool:
         """A refusal to the address a packet came from, which is no trusted peer and may be forged.
 
-        Sent at once to that address only, at most once per second per address and within the
-        same limiter as every other refusal, so it can be no amplifier; it says only what the
-        sender already knows (its packet was not obeyed) and why, never the key or our timestamp
-        in words (the signature carries it, as on every signed packet).
+        Sent at once to that address only, at most once per second per (address, ``what``) and
+        within the same limiter as every other refusal, so it can be no amplifier; it says only
+        what the sender already knows (its packet was not obeyed) and why, never the key or our
+        timestamp in words (the signature carries it, as on every signed packet). ``what`` keeps
+        the answer to one command from being held back by the answer to another (or to a
+        heartbeat) within the same second.
         """
         self.stats["refused"] += 1
-        if not self.refusals.allow(t, sender=("addr", addr)):
+        if not self.refusals.allow(t, sender=("addr", addr, what)):
             self.stats["refusal_suppressed"] += 1
             return False
         errors0 = self._writer.errors
@@ -727,18 +792,28 @@ class OperatorLink:
         return True
 
     def _refuse_not_allowed(self, t, msg, src, addr) -> None:
-        """A command, mode change or parameter set addressed to this vehicle from a system id not on
-        the allow-list: COMMAND_ACK DENIED (for commands) and a STATUSTEXT, to its address only."""
+        """Anything from a system id not on the allow-list: to its address only, a COMMAND_ACK DENIED
+        for a command or mode change addressed to this vehicle (or to all), and for any packet a
+        HEARTBEAT with a STATUSTEXT *Refused: sysid N is not an allowed GCS* (at most once a second
+        per address), so a ground station with another id finds the vehicle (MAVSDK and
+        QGroundControl show nothing of a system before its heartbeat) and learns why it is not
+        obeyed instead of timing out. It is sent no other telemetry."""
         kind = msg.get_type()
-        if kind not in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET") or \
-                msg.target_system != self.settings.sysid:
-            return  # streams (heartbeat, sticks) and broadcasts are not answered
+        target = getattr(msg, "target_system", getattr(msg, "target", 0))
+        if target not in (0, self.settings.sysid):
+            return  # meant for another vehicle: not ours to answer
+        command = None
+        if kind == "SET_MODE":
+            command = mavlink.MAVLINK_MSG_ID_SET_MODE
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            command = int(msg.command)
+        text = f"Refused: sysid {src} is not an allowed GCS"
+        if command is None:
+            self._refuse_sender(t, addr, self._heartbeat, text, what="text")
+            return
         comp = msg.get_srcComponent()
-        command = mavlink.MAVLINK_MSG_ID_SET_MODE if kind == "SET_MODE" else getattr(msg, "command", None)
-        reply = None
-        if command is not None:
-            reply = lambda: self._ack(int(command), mavlink.MAV_RESULT_DENIED, src, comp)  # noqa: E731
-        self._refuse_sender(t, addr, reply, f"Refused: sysid {src} is not an allowed GCS")
+        self._refuse_sender(t, addr, lambda: self._ack(command, mavlink.MAV_RESULT_DENIED, src, comp), text,
+                            what=("command", command))
 
     # --- operator input ----------------------------------------------------------------------
     def _next_seq(self) -> int:
@@ -781,7 +856,7 @@ class OperatorLink:
             return
         req = OperatorRequest(seq=self._next_seq(), t_sample=t, t_publish=t, kind=kind, mode=mode, source=src)
         requests.append(req)
-        self._pending[(src, req.seq)] = (ack_command, src, comp, what, t)
+        self._pending[(src, req.seq)] = (ack_command, src, comp, what, t, kind, mode)
 
     def acknowledge(self, t: float, results) -> None:
         """Answer the requests of a poll with the mode logic's verdicts.
@@ -798,15 +873,16 @@ class OperatorLink:
             entry = self._pending.pop((int(source), int(seq)), None)
             if entry is None:
                 continue
-            command, src, comp, what, _ = entry
+            command, src, comp, what, _, kind, mode = entry
             if reason is None:
                 self._ack(command, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+                self._hb_expect = (t, kind, mode)  # a HEARTBEAT as soon as the status shows it
             else:  # the reason reaches the GCS as a STATUSTEXT through ModeDecision.events
                 self._deny(t, command, mavlink.MAV_RESULT_DENIED, src, comp)
         self._expire(t)
 
     def _expire(self, t: float) -> None:
-        for key, (command, src, comp, what, t_req) in list(self._pending.items()):
+        for key, (command, src, comp, what, t_req, *_) in list(self._pending.items()):
             if t - t_req > self.settings.ack_timeout_s:
                 del self._pending[key]
                 self.stats["ack_timeout"] += 1
@@ -854,22 +930,46 @@ class OperatorLink:
                 self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Mode change", f"bad mode {p[1]}")
                 return
             self._mode_request(t, int(p[1]), src, comp, requests, cmd)
-        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or (
-                cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and p[0] == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION):
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
-            self._autopilot_version()
-        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and p[0] == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self._send_now("AUTOPILOT_VERSION", t)
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            name = self._tx_names.get(p[0]) if math.isfinite(p[0]) else None
+            if name is None:
+                self.stats["unsupported_message"] += 1
+                self._deny(t, cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)
+            elif not self._can_send(name):
+                self._deny(t, cmd, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, src, comp)  # no data for it yet
+            else:
+                self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+                self._send_now(name, t)
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            why = self.streams.set_interval(p[0], p[1])
+            if why is not None:
+                self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Message interval", why)
+            else:
+                self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+        elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
-            self._heartbeat()
+            if math.isfinite(p[0]):
+                self.mav.message_interval_send(int(p[0]) & 0xFFFF, self.streams.interval_us(p[0]))
         else:
             self.stats["unsupported_command"] += 1
             self._deny(t, cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)  # the result says it all
 
-    def _autopilot_version(self) -> None:
-        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
-        self.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+    # --- missions: none on board ----------------------------------------------------------------
+    def _mission(self, t: float, msg, src: int) -> None:
+        """The mission protocol's answers for a vehicle that holds no mission (AUTO flies the core's
+        trajectories): a download is an empty list, a clear is done, an upload is refused."""
+        comp, kind, mtype = msg.get_srcComponent(), msg.get_type(), int(getattr(msg, "mission_type", 0))
+        if kind == "MISSION_REQUEST_LIST":
+            self.mav.mission_count_send(src, comp, 0, mtype)
+        elif kind == "MISSION_CLEAR_ALL":
+            self.mav.mission_ack_send(src, comp, mavlink.MAV_MISSION_ACCEPTED, mtype)
+        else:  # MISSION_COUNT: an upload
+            self.stats["unsupported_command"] += 1
+            self._refuse(t, lambda: self.mav.mission_ack_send(src, comp, mavlink.MAV_MISSION_UNSUPPORTED, mtype),
+                         "Mission upload refused: AUTO flies the scenario trajectory")
 
     # --- setpoint ----------------------------------------------------------------------------
     def _setpoint(self, t, msg) -> Setpoint | None:
@@ -915,13 +1015,25 @@ class OperatorLink:
             A name that is not unique ASCII of 1..16 characters, or a value outside its range.
         """
         if self.remote_parameters:  # a copy the link may update; the owner applies
-            parameters = [TunableParameter(p.name, f32(p.value), p.min, p.max) for p in parameters]
-        self._params = check_table(parameters)
+            parameters = [TunableParameter(p.name, f32(p.value), p.min, p.max, integer=bool(getattr(p, "integer", 0)))
+                          for p in parameters]
+        parameters = list(parameters)
+        self._have_table = bool(parameters) or not self.remote_parameters
+        self._params = check_table(parameters + self._link_parameters())
         self._param_index = {p.name: i for i, p in enumerate(self._params)}
         self._param_queue.clear()
-        if self._list_wanted and self._params:  # a list request came before the owner's table
+        if self._list_wanted and self._have_table:  # a list request came before the owner's table
             self._list_wanted = False
             self._param_queue.extend(range(len(self._params)))
+
+    def _link_parameters(self) -> list[TunableParameter]:
+        """The link's own entries, ArduSub's names, read-only (set in ``[operator]``): SYSID_THISMAV,
+        and SYSID_MYGCS = 255 when it is allow-listed (QGroundControl, MAVProxy), else the lowest id."""
+        s = self.settings
+        mygcs = 255 if 255 in s.gcs_sysids else min(s.gcs_sysids)
+        return [TunableParameter("SYSID_THISMAV", float(s.sysid), 1.0, 255.0, description="[-] sysid", integer=True),
+                TunableParameter("SYSID_MYGCS", float(mygcs), 1.0, 255.0, description="[-] gcs_sysids",
+                                 integer=True)]
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -930,8 +1042,9 @@ class OperatorLink:
 
     def _param_value(self, i: int) -> None:
         p = self._params[i]
-        self.mav.param_value_send(p.name.encode("ascii"), f32(p.value), mavlink.MAV_PARAM_TYPE_REAL32,
-                                  len(self._params), i)
+        # an integer as its value cast to float (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST, as ArduPilot)
+        kind = mavlink.MAV_PARAM_TYPE_INT32 if p.integer else mavlink.MAV_PARAM_TYPE_REAL32
+        self.mav.param_value_send(p.name.encode("ascii"), f32(p.value), kind, len(self._params), i)
 
     def _stream_params(self) -> None:
         for _ in range(min(self.settings.param_burst, len(self._param_queue))):
@@ -953,8 +1066,8 @@ class OperatorLink:
             self.stats["ignored"] += 1
             self._refuse(t, text=f"PARAM_SET {name}: unknown parameter")
             return
-        v = float(msg.param_value)
-        why = self.policy.refusal(name)
+        v = float(msg.param_value)  # any type: its value cast to float (C_CAST encoding)
+        why = "read-only, set in the operator config" if name in _LINK_PARAMETERS else self.policy.refusal(name)
         if why is not None:  # neither applied nor sent to the table's owner; the value in force goes back
             self.stats["param_read_only"] += 1
             self.stats["param_refused"] += 1
@@ -1071,84 +1184,83 @@ class OperatorLink:
         if self.transport is None:
             return
         errors0 = self._writer.errors
-        s = self.settings
-        if self._due("hb", t, 1.0 / s.heartbeat_rate_hz):
-            if s.signing_key is not None:  # keep the signing clock at least at wall time
-                self.mav.signing.timestamp = max(self.mav.signing.timestamp, self._signing_now())
-            self._heartbeat()
-        if self._due("tel", t, 1.0 / s.telemetry_rate_hz):
-            self._fast_telemetry(t)
-        if self._due("sys", t, 1.0 / s.sys_status_rate_hz):
-            self._sys_status()
+        self._heartbeat_on_change(t)
+        for name in self._streamed:
+            if self._can_send(name) and self.streams.due(name, t):
+                self._send_now(name, t)
         self._flush_text()
         self._stream_params()
         if self._writer.errors > errors0:
             self.drops.drop("send_error", self._writer.errors - errors0)
 
-    def _due(self, key: str, t: float, period: float) -> bool:
-        """Fixed-rate schedule without drift; after a gap it restarts (never a catch-up burst)."""
-        if t < self._next[key]:
-            return False
-        n = self._next[key] + period
-        self._next[key] = n if n > t else t + period
-        return True
+    def _heartbeat_on_change(self, t: float) -> None:
+        """An accepted arming, disarming or mode change: HEARTBEAT now if the status shows it (it may
+        arrive a tick after the verdict), else at its next time; given up after ``ack_timeout_s``."""
+        if self._hb_expect is None:
+            return
+        t_acc, kind, mode = self._hb_expect
+        st = self._status
+        shown = st is not None and (
+            (kind == OperatorRequest.ARM and st.armed) or (kind == OperatorRequest.DISARM and not st.armed)
+            or (kind == OperatorRequest.SET_MODE and st.mode == mode))
+        if shown:
+            self.streams.send_next_now("HEARTBEAT")
+        if shown or t - t_acc > self.settings.ack_timeout_s:
+            self._hb_expect = None
 
-    def _fast_telemetry(self, t: float) -> None:
-        ms = self._boot_ms(t)
-        e, st, cmd = self._estimate, self._status, self._command
-        if e is not None:
-            phi, theta, psi = (float(a) for a in e.eta[3:6])
-            u, v, w, p, q, r = (float(a) for a in e.nu)
-            self.mav.attitude_send(ms, phi, theta, psi, p, q, r)
-            vn = _rotation_zyx(phi, theta, psi) @ np.array([u, v, w])
-            self.mav.local_position_ned_send(ms, *(float(a) for a in e.eta[0:3]), *(float(a) for a in vn))
-            heading = int(round(math.degrees(psi))) % 360
-            throttle = 0
-            if cmd is not None and cmd.armed:
-                throttle = int(round(min(float(np.mean(np.abs(cmd.normalized))), 1.0) * 100))
-            self.mav.vfr_hud_send(float(np.hypot(u, v)), float(np.hypot(vn[0], vn[1])), heading, throttle,
-                                  -float(e.eta[2]), -float(vn[2]))
-        if cmd is not None:
-            n = np.clip(np.asarray(cmd.normalized, dtype=float), -1.0, 1.0)
-            pwm = [int(round(_PWM_NEUTRAL + _PWM_SPAN * x)) if cmd.armed else _PWM_NEUTRAL for x in n[:8]]
-            pwm += [0] * (16 - len(pwm))
-            self.mav.servo_output_raw_send(int(t * 1e6) & 0xFFFFFFFF, 0, *pwm)
-        if st is not None:
-            for name, value in (("rho0", st.rho[0]), ("rho1", st.rho[1]), ("rho2", st.rho[2]),
-                                ("s_norm", st.s_norm)):
-                self.mav.named_value_float_send(ms, name.encode("ascii"), float(value))
+    # --- one sender per message ---------------------------------------------------------------
+    def _senders(self) -> dict:
+        """Message name → send it now (``f(t)``); :meth:`_can_send` says whether there is data for it."""
+        return {"HEARTBEAT": self._tx_heartbeat,
+                "ATTITUDE": lambda t: tx.send_attitude(self.mav, self._boot_ms(t), self._estimate),
+                "ATTITUDE_QUATERNION": lambda t: tx.send_attitude_quaternion(self.mav, self._boot_ms(t), self._estimate),
+                "LOCAL_POSITION_NED": lambda t: tx.send_local_position(self.mav, self._boot_ms(t), self._estimate,
+                                                                       self._velocity_ned()),
+                "GLOBAL_POSITION_INT": lambda t: tx.send_global_position(
+                    self.mav, self._boot_ms(t), self._estimate, self.settings.origin, self._velocity_ned()),
+                "VFR_HUD": lambda t: tx.send_vfr_hud(self.mav, self._estimate, self._velocity_ned(), self._command),
+                "SERVO_OUTPUT_RAW": lambda t: tx.send_servo_output(self.mav, t, self._command),
+                "NAMED_VALUE_FLOAT": lambda t: tx.send_named_values(self.mav, self._boot_ms(t), self._status),
+                "SCALED_PRESSURE": lambda t: tx.send_scaled_pressure(self.mav, self._boot_ms(t), self._estimate,
+                                                                     self.settings.water_density_kg_m3),
+                "SYS_STATUS": lambda t: self._sys_status(),
+                "BATTERY_STATUS": lambda t: tx.send_battery_unknown(self.mav),
+                "EXTENDED_SYS_STATE": lambda t: tx.send_extended_sys_state(
+                    self.mav, bool(self._status is not None and self._status.armed)),
+                "SYSTEM_TIME": lambda t: self.mav.system_time_send(int(self._wall() * 1e6), self._boot_ms(t)),
+                "HOME_POSITION": lambda t: tx.send_home(self.mav, self.settings.origin, self._boot_ms(t) * 1000),
+                "GPS_GLOBAL_ORIGIN": lambda t: tx.send_origin(self.mav, self.settings.origin, self._boot_ms(t) * 1000),
+                "AUTOPILOT_VERSION": lambda t: tx.send_autopilot_version(self.mav, self.software_version,
+                                                                         self.settings.vehicle_uid)}
+
+    _NEEDS = {"ATTITUDE": "_estimate", "ATTITUDE_QUATERNION": "_estimate", "LOCAL_POSITION_NED": "_estimate",
+              "GLOBAL_POSITION_INT": "_estimate", "VFR_HUD": "_estimate", "SCALED_PRESSURE": "_estimate",
+              "SERVO_OUTPUT_RAW": "_command", "NAMED_VALUE_FLOAT": "_status"}
+
+    def _can_send(self, name: str) -> bool:
+        need = self._NEEDS.get(name)
+        return need is None or getattr(self, need) is not None
+
+    def _send_now(self, name: str, t: float) -> None:
+        """A requested message (MAV_CMD_REQUEST_MESSAGE), outside its stream's schedule."""
+        self._clock(t)
+        try:
+            self._tx[name](t)
+        except (struct.error, OverflowError, ValueError):  # a finite value beyond the field (a diverged estimate)
+            self.drops.drop("unsendable")
+
+    def _tx_heartbeat(self, t: float) -> None:
+        if self.settings.signing_key is not None:  # keep the signing clock at least at wall time
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, self._signing_now())
+        self._heartbeat()
+        if self.tlog is not None:
+            self.tlog.flush()  # once a second: a log read while the link runs is at most that old
+
+    def _velocity_ned(self) -> np.ndarray:
+        return tx.velocity_ned(self._estimate)
 
     def _sys_status(self) -> None:
-        e, st = self._estimate, self._status
-        gyro, accel, pressure = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO, mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
-                                 mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
-        ahrs, motors = mavlink.MAV_SYS_STATUS_AHRS, mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-        present = gyro | accel | pressure | ahrs | motors
-        # no fence: its health bit set as ArduPilot does (MAVProxy reports a breach otherwise)
-        health = present | mavlink.MAV_SYS_STATUS_GEOFENCE
-        if e is not None:
-            if e.sensor_flags & 0b010:
-                health &= ~(gyro | accel)
-            if e.sensor_flags & 0b100:
-                health &= ~pressure
-            if e.health != 0:
-                health &= ~ahrs
-        else:
-            health &= ~ahrs
-        load = 0
-        if st is not None and st.period > 0:
-            load = int(min(st.compute / st.period, 1.0) * 1000)
         dropped = sum(self.drops[k] for k in ("malformed", "truncated", "unsigned", "bad_signature", "replayed",
                                               "timestamp_behind"))
-        total = max(self.stats["packets"] + self.drops["truncated"], 1)
-        self.mav.sys_status_send(present, present, health, load, 65535, -1, -1,
-                                 min(int(10000 * dropped / total), 10000), min(dropped, 65535), 0, 0, 0, 0)
-
-
-def _rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R^n_b (Fossen 2021 eq. 2.18) for the earth-frame velocity in LOCAL_POSITION_NED."""
-    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array([[cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
-                     [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
-                     [-st, ct * sf, ct * cf]])
+        tx.send_sys_status(self.mav, self._estimate, self._status, dropped,
+                           self.stats["packets"] + self.drops["truncated"])

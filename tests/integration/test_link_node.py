@@ -23,8 +23,19 @@ from rov_hil_app.jobs.sil import SilOptions
 from test_gcs_closed_loop import PASSPHRASE, POSHOLD, signing_config
 
 SURFACE = 9  # ArduSub custom_mode
-FS_SURFACE = 4  # FS_GCS_ACTION code: enter SURFACE
+FS_SURFACE = 4  # FS_GCS_ENABLE code: enter SURFACE
 FS_TIMEOUT = 2.0  # [s] set over the link
+
+
+def _read_tlog(mavutil, path):
+    """Every message of a .tlog, read as MAVExplorer and mavlogdump.py read one."""
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while (m := log.recv_match()) is not None:
+        if m.get_type() != "BAD_DATA":
+            out.append(m)
+    log.close()
+    return out
 
 
 def _param_values(gcs, name):
@@ -46,7 +57,7 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
         count = values[0].param_count
         assert gcs.wait(lambda g: len({m.param_index for m in g.received("PARAM_VALUE")}) == count, 5.0)
         names = {m.param_id for m in gcs.received("PARAM_VALUE")}
-        assert {"ASMC_KPD_X", "FS_GCS_ACTION", "FS_GCS_TIMEOUT"} <= names
+        assert {"ASMC_KPD_X", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT"} <= names
         old_kpd = _param_values(gcs, "ASMC_KPD_X")[-1].param_value
 
         real32 = mavutil.mavlink.MAV_PARAM_TYPE_REAL32
@@ -55,7 +66,7 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
         assert gcs.wait(lambda g: len(_param_values(g, "ASMC_KPD_X")) > n0, 3.0)
         assert _param_values(gcs, "ASMC_KPD_X")[-1].param_value == pytest.approx(old_kpd)  # old value back
         assert gcs.wait(lambda g: any("refused" in m.text for m in g.received("STATUSTEXT")), 3.0)
-        for name, value in ((b"FS_GCS_TIMEOUT", FS_TIMEOUT), (b"FS_GCS_ACTION", float(FS_SURFACE))):
+        for name, value in ((b"FS_GCS_TIMEOUT", FS_TIMEOUT), (b"FS_GCS_ENABLE", float(FS_SURFACE))):
             n0 = len(_param_values(gcs, name.decode()))
             gcs.do(lambda mav, name=name, value=value: mav.param_set_send(1, 1, name, value, real32))
             assert gcs.wait(lambda g, name=name: len(_param_values(g, name.decode())) > n0, 3.0)
@@ -71,6 +82,19 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
         gcs.close()
         run.reap()
     assert codes == {"link": -signal.SIGKILL, "control": 0, "firmware_sim": 0}
+
+    # the link node's tlog of its traffic both ways, as pymavlink reads a MAVProxy log (flushed with
+    # each 1 Hz heartbeat: the kill -9 loses the last second, the arming 2 s before it is in)
+    tlog = _read_tlog(mavutil, run.paths.link_tlog)
+    vehicle_hb = [m for m in tlog if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
+    gcs_hb = [m for m in tlog if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 255]
+    arms = [m for m in tlog if m.get_type() == "COMMAND_LONG" and m.command == 400 and m.param1 == 1]
+    acks = [m for m in tlog if m.get_type() == "COMMAND_ACK" and m.command == 400 and m.result == 0]
+    assert len(vehicle_hb) >= 2 and len(gcs_hb) >= 2 and len(arms) == 1 and len(acks) == 1, (
+        len(vehicle_hb), len(gcs_hb), len(arms), len(acks))
+    stamps = [m._timestamp for m in tlog]
+    assert stamps == sorted(stamps) and arms[0]._timestamp <= acks[0]._timestamp
+    assert any(m.get_type() == "PARAM_VALUE" and m.param_id == "FS_GCS_TIMEOUT" for m in tlog)
 
     ctl = json.loads(run.paths.control_summary.read_text())["report"]
     assert ctl["parameter_sets"] == 3 and ctl["parameter_refused"] == 1

@@ -688,7 +688,7 @@ def test_parameters_change_the_machine_live_and_validate():
     assert table["FS_GCS_TIMEOUT"].value == 5.0 and table["FS_PILOT_TIMEOUT"].value == 3.0
     table["FS_GCS_TIMEOUT"].apply(2.5)
     assert m.failsafe.gcs.timeout_s == 2.5
-    table["FS_GCS_ACTION"].apply(float(Action.DISARM))
+    table["FS_GCS_ENABLE"].apply(float(Action.DISARM))
     assert m.failsafe.gcs.action == Action.DISARM
     with pytest.raises(ValueError, match="estimator.action 'poshold'"):
         table["FS_EKF_ACTION"].apply(float(Action.POSHOLD))
@@ -696,13 +696,19 @@ def test_parameters_change_the_machine_live_and_validate():
         table["FS_OVR_STREAK"].apply(2.5)
     table["PILOT_SPEED_XY"].apply(0.1)
     assert m.settings.speed_xy_m_s == 0.1
+    assert table["PILOT_ACCEL_Z"].value == 100.0 * ModeSettings().accel_z_m_s2  # ArduSub's cm/s²
+    table["PILOT_ACCEL_Z"].apply(250.0)
+    assert m.settings.accel_z_m_s2 == pytest.approx(2.5, rel=1e-15)
+    assert all(p.integer == p.name.startswith(("FS_GCS_ENABLE", "FS_PILOT_INPUT", "FS_EKF_ACTION", "FS_ESC_ACTION",
+                                               "FS_OVR_ACTION", "FS_OVR_STREAK", "FS_LEAK_ENABLE"))
+               for p in mode_parameters(m))
 
 
 def test_default_config_loads_with_ardusub_timeouts():
     cfg = load_operator_config("default")
     assert cfg.failsafe.gcs.timeout_s == 5.0 and cfg.failsafe.pilot_input.timeout_s == 3.0
     assert cfg.failsafe.leak.action == Action.SURFACE
-    assert cfg.modes.initial_mode == Mode.MANUAL and cfg.modes.allowed_sources == frozenset({1, 255})
+    assert cfg.modes.initial_mode == Mode.MANUAL and cfg.modes.allowed_sources == frozenset({1, 245, 255})
 
 
 @pytest.mark.parametrize("text, match", [
