@@ -186,12 +186,15 @@ class SimulatorNode(Lifecycle):
     operator : OperatorScript, optional
         Loop tests: the scripted operator (:mod:`firmware_sim.operator_script`), whose payloads go
         out on Zenoh each tick before the simulator's (so before the lockstep tick).
+    on_tick : callable, optional
+        ``on_tick(index, t)`` at the end of each tick (a launcher's progress line).
     """
 
     def __init__(self, sim, link, *, vehicle_id: str, period: float, esc_timeout: float = 0.1,
                  name: str = "firmware_sim", session=None, stop_when_gone: str = "",
                  wall: Callable[[], float] = time.perf_counter, max_catchup: int = 20, trace_rows: int = 0,
-                 start_timeout: float = 60.0, lockstep_timeout: float = 5.0, operator=None):
+                 start_timeout: float = 60.0, lockstep_timeout: float = 5.0, operator=None,
+                 on_tick: Callable[[int, float], None] | None = None):
         if not period > 0:
             raise ValueError(f"simulator period {period!r} must be > 0 s")
         self.sim = sim
@@ -206,6 +209,7 @@ class SimulatorNode(Lifecycle):
         self.start_timeout = float(start_timeout)
         self.lockstep_timeout = float(lockstep_timeout)
         self.operator = operator
+        self.on_tick = on_tick
         n = sim.thrusters.n
         self.esc = EscWatchdog(esc_timeout, n)
         self.trace = _Trace(trace_rows, n)
@@ -287,6 +291,8 @@ class SimulatorNode(Lifecycle):
             self.sim.write(tick.t, dt, cmd)
             self.stats.record(tick, (w_pub - w0) + (self.wall() - w_rx))  # own work, not the wait
             self.trace.add(tick.t, self.esc, cmd, inputs.truth.thrust)
+            if self.on_tick is not None:
+                self.on_tick(tick.index, tick.t)
         self.report.run_wall_s = self.wall() - w_start
         self.report.stop_reason = reason
         return self.finish_report()
@@ -342,6 +348,8 @@ class SimulatorNode(Lifecycle):
             plant_index = tick.index + 1
             self.stats.record(tick, self.wall() - w0)
             self.trace.add(tick.t, self.esc, cmd, inputs.truth.thrust)
+            if self.on_tick is not None:
+                self.on_tick(tick.index, tick.t)
             if tick.index >= n_ticks - 1:
                 break
         self.report.run_wall_s = 0.0 if w_start is None else self.wall() - w_start

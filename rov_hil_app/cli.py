@@ -24,6 +24,8 @@ from rov_hil import __version__
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
+from rov_hil_app.progress import Progress
+from rov_hil_app import logs, progress as status_line
 from rov_hil_app.options import (MAX_DURATION_S, MAX_RATE_HZ, controller_list, fault, number, variation, vary,
                                  vary_spec)
 
@@ -113,7 +115,10 @@ def cmd_sim(a) -> int:
     from rov_hil_app.jobs import simulate  # noqa: PLC0415
 
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix=f"rov-hil-{a.scenario}-"))
-    res = simulate.run_simulation(_options(a), flight_log=out / "flight.mcap" if a.flight_log else None)
+    opts = _options(a)
+    with Progress(f"sim {opts.scenario} · {opts.controller}", opts.resolved_duration()) as progress:
+        res = simulate.run_simulation(opts, flight_log=out / "flight.mcap" if a.flight_log else None,
+                                      progress=progress)
     simulate.write_outputs(res, out, plots=not a.no_plots)
     print(simulate.human_summary(res))
     print(f"wrote {out}/ (timeseries.csv, summary.json{', flight.mcap' if a.flight_log else ''}"
@@ -124,7 +129,9 @@ def cmd_sim(a) -> int:
 def cmd_compare(a) -> int:
     from rov_hil_app.jobs.compare import format_table, run_comparison  # noqa: PLC0415
 
-    rows = run_comparison(_options(a), out_dir=a.out)
+    opts = _options(a)
+    with Progress(f"compare {opts.scenario}", opts.resolved_duration() * len(CONTROLLERS)) as progress:
+        rows = run_comparison(opts, out_dir=a.out, progress=progress)
     print(format_table(rows, a.scenario, a.seed))
     return 0
 
@@ -149,6 +156,12 @@ def cmd_sweep(a) -> int:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rov-hil", description=__doc__.split("\n\n")[0])
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    ap.add_argument("-v", "--verbose", action="count", default=0,
+                    help="log more: -v information (each run of a sweep, each node's start), -vv debugging")
+    ap.add_argument("-q", "--quiet", action="count", default=0, help="log less: errors only")
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                    help="the status line of a long run (simulated time, real-time factor, ETA) on stderr; "
+                         "default: only when stderr is a terminal")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("sim", help="run a scenario in-process (the main job)")
     _add_sim_args(p, variations=True)
@@ -187,7 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     a = ap.parse_args(argv)
+    status_line.DEFAULT_ENABLED = a.progress
     try:
+        logs.configure(a.verbose, a.quiet, getattr(a, "log_file", None))
         return int(a.func(a) or 0)
     except ConfigError as exc:
         print(f"rov-hil: configuration error: {exc}", file=sys.stderr)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil_app.jobs.simulate import SimOptions, run_simulation, write_outputs
+from rov_hil_app.progress import Progress
 
 COLUMNS = [
     ("time_to_reach_s", "reach 5cm/1° [s]", "{:.2f}"),
@@ -26,11 +27,18 @@ COLUMNS = [
 ]
 
 
-def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controllers=CONTROLLERS) -> list[dict]:
-    """Run each controller with otherwise identical options; returns one summary per controller."""
+def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controllers=CONTROLLERS,
+                   progress: Progress | None = None) -> list[dict]:
+    """Run each controller with otherwise identical options; returns one summary per controller.
+
+    ``progress`` (total: every controller's duration) follows the runs one after the other.
+    """
     rows = []
-    for name in controllers:
-        res = run_simulation(replace(base, controller=name))
+    for i, name in enumerate(controllers):
+        if progress is not None:
+            progress.note = name
+        res = run_simulation(replace(base, controller=name), progress=progress,
+                             progress_offset_s=i * base.resolved_duration())
         if out_dir is not None:
             write_outputs(res, Path(out_dir) / name, plots=False)
         rows.append(res.summary)

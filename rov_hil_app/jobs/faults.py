@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -33,6 +33,9 @@ import numpy as np
 
 from firmware_sim.faults import KINDS, Fault
 from rov_hil.errors import ConfigError
+from rov_hil_app.progress import Progress
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -373,8 +376,11 @@ def _missed_deadlines(loop: list, onset: float, end: float) -> dict | None:
             "longest_s": float(np.max(np.diff(t))), "first_s": float(late[0]["t"])}
 
 
-def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progress=print) -> list[dict]:
+def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path,
+                 progress: Progress | None = None) -> list[dict]:
     """Run the reference and one run per kind; returns the rows (reference first).
+
+    Each finished row is logged (INFO) and moves ``progress`` (default: the status line on stderr) on.
 
     A kind on wall clocks (``cpu_overload``, ``node_kill``) adds a reference on wall clocks
     (``none (real time)``), judged as a row against the lockstep reference like the faults' rows.
@@ -391,7 +397,8 @@ def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progres
     on_wall = any(options["realtime"] for _, options in todo)
     todo = [(None, settings.run_options(None))] + ([(None, settings.run_options(None, realtime=True))]
                                                    if on_wall else []) + todo
-    t0 = time.monotonic()
+    if progress is None:
+        progress = Progress("faults", settings.duration_s * len(todo))
     for i, (fault, options) in enumerate(todo):
         name = ("reference_realtime" if options["realtime"] else "reference") if fault is None else fault.kind
         opts = SilOptions(scenario="station-keeping", duration=settings.duration_s, seed=settings.seed,
@@ -407,10 +414,10 @@ def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progres
         elif fault is None:
             reference = summary
         rows.append(row)
-        elapsed = time.monotonic() - t0
-        eta = elapsed / (i + 1) * (len(todo) - i - 1)
-        progress(f"[{i + 1}/{len(todo)}] {row['fault']}: {'pass' if row['passed'] else 'FAIL'} "
-                 f"(peak {100 * row['peak_deviation_m']:.1f} cm, {row['reaction']}); ETA {eta:.0f} s")
+        log.info("[%d/%d] %s: %s (peak %.1f cm, %s)", i + 1, len(todo), row["fault"],
+                 "pass" if row["passed"] else "FAIL", 100 * row["peak_deviation_m"], row["reaction"])
+        progress.update((i + 1) * settings.duration_s, note=f"{i + 1}/{len(todo)} runs", force=True)
+    progress.close()
     write_table(rows, out, settings)
     return rows
 

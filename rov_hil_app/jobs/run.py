@@ -43,6 +43,7 @@ from rov_hil_app.options import MAX_DURATION_S, number
 from rov_hil_app.report.text import json_default, ms
 
 READY = "ready"
+PROGRESS = "progress"  # the simulator's progress line for a launcher: "progress <t>"
 START = "start"
 
 
@@ -412,7 +413,8 @@ def cmd_firmware_sim(a) -> int:
                         max_catchup=cfg.max_catchup_periods,
                         trace_rows=(n_ticks or 0) if cfg.trace_path is not None else 0,
                         start_timeout=cfg.clock.start_timeout_s, lockstep_timeout=cfg.clock.lockstep_timeout_s,
-                        operator=_operator_script(cfg, sim.faults))
+                        operator=_operator_script(cfg, sim.faults),
+                        on_tick=progress_lines(rate) if a.progress_lines else None)
         try:
             with StopOnSignal(node) as stop:
                 node.configure()
@@ -491,6 +493,23 @@ def _device_link(cfg, zenoh_link, vehicle, schedule=None):
     return MavlinkBoardLink(zenoh_link, board, vehicle.thrusters.count, **kw)
 
 
+def progress_lines(rate_hz: float, interval_s: float = 0.25):
+    """The simulator's ``on_tick`` for a launcher: a ``progress <t>`` line on stdout at most every
+    ``interval_s`` of wall time, the wall clock read once per :data:`~rov_hil_app.progress.TICK_STRIDE`
+    ticks (what :class:`~rov_hil_app.progress.Progress` shows of a loop test)."""
+    from rov_hil_app.progress import TICK_STRIDE  # noqa: PLC0415
+
+    stride = TICK_STRIDE - 1
+    next_at = [0.0]
+
+    def on_tick(index: int, t: float) -> None:
+        if index & stride == 0 and (now := time.monotonic()) >= next_at[0]:
+            next_at[0] = now + interval_s
+            print(f"{PROGRESS} {t!r}", flush=True)
+
+    return on_tick
+
+
 def _write_trace(path: Path, frame: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     cols = list(frame)
@@ -509,6 +528,8 @@ def add_node_arguments(p) -> None:
                    help=f"[s] 0..{MAX_DURATION_S:g}, overrides node.duration_s (0 = until stopped)")
     p.add_argument("--start-on-stdin", action="store_true",
                    help="print 'ready {...}' when listening, then wait for 'start <epoch_ns>' on stdin (launchers)")
+    p.add_argument("--log-file", default=None, metavar="PATH",
+                   help="also write the process's log records to this file, with timestamps (appended)")
 
 
 def add_run_parser(subparsers) -> None:
@@ -522,4 +543,6 @@ def add_firmware_sim_parser(subparsers) -> None:
     """``rov-hil firmware-sim --config FILE``."""
     p = subparsers.add_parser("firmware-sim", help="the simulated vehicle node from a config file")
     add_node_arguments(p)
+    p.add_argument("--progress-lines", action="store_true",
+                   help=f"print '{PROGRESS} <t>' on stdout a few times a second (the loop test's status line)")
     p.set_defaults(func=cmd_firmware_sim)

@@ -49,6 +49,7 @@ from rov_hil.errors import ConfigError
 from rov_hil_app.jobs.cpu_load import CpuLoad
 from rov_hil_app.jobs.driver import LINGER_S as DRIVER_LINGER_S
 from rov_hil_app.report.text import acceptance_lines, ms
+from rov_hil_app.progress import Progress
 
 START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
 #: [s] real time without a trigger: the control node ticks this long after the simulator, so that the
@@ -395,6 +396,7 @@ class SilLauncher:
     t_started: float = 0.0
     killed: dict = field(default_factory=dict)  # node → run time of its scheduled kill (node_kill faults)
     load: CpuLoad = field(default_factory=CpuLoad)  # the busy workers of a cpu_overload fault (real time)
+    progress: Progress | None = None  # the status line, fed by the simulator's progress lines while waiting
 
     def __post_init__(self):
         self.out = Path(self.out)
@@ -554,8 +556,9 @@ class SilLauncher:
         if self.opts.gcs:
             self.children["link"] = Child("link", base + ["link", "--config", str(self.paths.control_config)] + extra,
                                           self.paths.log("link"))
+        lines = ["--progress-lines"] if self.progress is not None and self.progress.enabled else []
         self.children["firmware_sim"] = Child(
-            "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra,
+            "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra + lines,
             self.paths.log("firmware_sim"))
         if self.opts.bus:  # once the simulator's bus exists: the driver (or the control node) opens it
             self._wait_for_bus(time.monotonic() + START_TIMEOUT)
@@ -617,11 +620,31 @@ class SilLauncher:
         return dict(self.killed)
 
     def wait(self) -> dict:
-        """Wait (bounded) for both to exit; returns their exit codes (None = still running)."""
+        """Wait (bounded) for both to exit; returns their exit codes (None = still running).
+
+        With a status line, the simulator's ``progress <t>`` lines move it while the simulator runs.
+        """
         deadline = self.t_started + self.bound()
+        if self.progress is not None and self.progress.enabled:
+            self._follow_progress(self.children["firmware_sim"], deadline)
         for name, c in self.children.items():
             self.returncodes[name] = c.wait(deadline)
         return dict(self.returncodes)
+
+    def _follow_progress(self, sim: "Child", deadline: float) -> None:
+        """Read the simulator's stdout until it closes (the simulator ended) or ``deadline``."""
+        from rov_hil_app.jobs.run import PROGRESS  # noqa: PLC0415
+
+        assert self.progress is not None
+        seen = len(sim.lines)
+        while time.monotonic() < deadline and sim._read_some(min(0.25, deadline - time.monotonic())):
+            for line in sim.lines[seen:]:
+                if line.startswith(PROGRESS + " "):
+                    try:
+                        self.progress.update(float(line.split()[1]))
+                    except ValueError:
+                        pass  # not a number: not a progress line
+            seen = len(sim.lines)
 
     def reap(self) -> None:
         """Stop (by pid) whatever still runs and reap everything: the control node first (it sends
@@ -641,8 +664,10 @@ class SilLauncher:
 
 
 # --- the run --------------------------------------------------------------------------------
-def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
+def run_sil(opts: SilOptions, out_dir: str | Path, progress: Progress | None = None) -> dict:
     """Run one loop test and return its ``summary.json`` content (without the figures).
+
+    ``progress`` (when enabled) follows the simulated time the simulator reports.
 
     Raises
     ------
@@ -651,7 +676,7 @@ def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
     """
     opts.check()
     t0 = time.perf_counter()
-    with SilLauncher(opts, Path(out_dir)) as run:
+    with SilLauncher(opts, Path(out_dir), progress=progress) as run:
         run.start()
         run.kill_on_schedule()
         codes = run.wait()
@@ -854,8 +879,8 @@ def cmd_sil(a) -> int:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
     o.check()
     try:
-        with _TerminateAsInterrupt():
-            summary = run_sil(o, a.out)
+        with _TerminateAsInterrupt(), Progress(f"sil {o.scenario} · {o.controller}", o.resolved_duration()) as line:
+            summary = run_sil(o, a.out, progress=line)
     except KeyboardInterrupt:
         print("rov-hil sil: stopped; every node it started was stopped by its pid", file=sys.stderr)
         return 130

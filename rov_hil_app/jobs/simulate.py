@@ -22,6 +22,7 @@ from rov_hil_app.report.metrics import summarize
 from rov_hil_app.options import vary_spec
 from rov_hil_app.report.text import acceptance_lines, json_default
 from rov_hil_app.hardware import load_backend
+from rov_hil_app.progress import Progress
 from rov_hil.runtime.assembly import CoreSpec, build_core
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.node import run_in_process
@@ -65,11 +66,14 @@ def core_spec(opts: SimOptions) -> CoreSpec:
                     estimator=opts.estimator)
 
 
-def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None = None) -> SimResult:
+def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None = None,
+                   progress: Progress | None = None, progress_offset_s: float = 0.0) -> SimResult:
     """Run one scenario in-process and return its time series and summary.
 
     With ``flight_log`` the control node's flight recorder writes every tick there (MCAP), as on
     the vehicle; its queue holds the whole run, so nothing is dropped however fast the loop runs.
+    A ``progress`` reporter (when enabled) is told the simulated time, this run starting at
+    ``progress_offset_s`` of its job; a disabled one adds no hook to the loop at all.
     """
     from firmware_sim.faults import check_faults_for  # noqa: PLC0415
 
@@ -98,8 +102,10 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
             "vehicle": vehicle.name, "rate_hz": rate, "controller": opts.controller, "scenario": opts.scenario,
             "estimator": opts.estimator, "clock": "lockstep (in-process)", "seed": opts.seed})
     t0 = time.perf_counter()
-    report = run_in_process(core, hw, rate, duration, timeseries=rec,
-                            recorder=recorder)
+    hook = progress.tick_hook(rate, progress_offset_s) if progress is not None and progress.enabled else None
+    report = run_in_process(core, hw, rate, duration, timeseries=rec, recorder=recorder, on_tick=hook)
+    if progress is not None:
+        progress.update(progress_offset_s + (rec.n - 1) / rate)
     wall = time.perf_counter() - t0
     summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop_summary(report),
                           perturbation=perturbation.summary())

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import os
 import socket
@@ -29,7 +30,10 @@ from firmware_sim.variation import Variation
 from rov_hil.errors import ConfigError
 from rov_hil_app.jobs.simulate import SimOptions, acceptance_exit_code, run_simulation
 from rov_hil_app.report.metrics import position_error
+from rov_hil_app.progress import Progress
 from rov_hil_app.report.text import json_default
+
+log = logging.getLogger(__name__)
 
 #: What a sweep's seed perturbs beyond the conditions file unless ``--vary`` says otherwise: the
 #: start pose, and the sensors' noise and bias levels ±20 % (docs/sweep.md has the whole model).
@@ -207,15 +211,14 @@ def run_dask(tasks: list[SimOptions], client):
             client.cancel(futures)
 
 
-def _clock(s: float) -> str:
-    return "--" if not math.isfinite(s) else f"{int(s) // 60}m{int(s) % 60:02d}s"
-
-
-def run_sweep(settings: SweepSettings, out_dir: str | Path, plots: bool = True, progress=print) -> SweepResult:
+def run_sweep(settings: SweepSettings, out_dir: str | Path, plots: bool = True,
+              progress: Progress | None = None) -> SweepResult:
     """Run every (seed, controller) of ``settings``, write runs.csv, summary.json and the figures.
 
     The rows are written in seed, then controller order whatever order the runs finished in; an
-    interrupted sweep still writes the rows it has.
+    interrupted sweep still writes the rows it has. Each finished run is logged (INFO; a run that
+    could not be run: WARNING) and moves ``progress`` (default: the status line on stderr) on by
+    its simulated duration.
     """
     from rov_hil_app.cli import sim_command  # noqa: PLC0415 — the command line is the CLI's to spell
 
@@ -225,8 +228,11 @@ def run_sweep(settings: SweepSettings, out_dir: str | Path, plots: bool = True, 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     where = settings.scheduler or f"{min(settings.workers or os.cpu_count() or 1, len(tasks))} local workers"
-    progress(f"sweep: {settings.base.scenario}, {', '.join(settings.controllers)} × {settings.runs} seeds "
-             f"({len(tasks)} runs) on {where}")
+    log.info("sweep: %s, %s × %d seeds (%d runs) on %s", settings.base.scenario, ", ".join(settings.controllers),
+             settings.runs, len(tasks), where)
+    duration = settings.base.resolved_duration()
+    if progress is None:
+        progress = Progress(f"sweep {settings.base.scenario}", duration * len(tasks))
     rows, traces = [], {}
     t0 = time.monotonic()
     try:
@@ -234,14 +240,15 @@ def run_sweep(settings: SweepSettings, out_dir: str | Path, plots: bool = True, 
             row["command"] = sim_command(opts)
             rows.append(row)
             traces[(opts.controller, opts.seed)] = trace
-            done, elapsed = len(rows), time.monotonic() - t0
-            eta = elapsed / done * (len(tasks) - done)
+            done = len(rows)
             verdict = ("pass" if row["passed"] else "FAIL") if not row["error"] else f"ERROR {row['error']}"
             numbers = "" if row["error"] else (f" (peak {1000 * row['peak_error_m']:.1f} mm, "
                                                f"RMS {1000 * row['rms_error_m']:.2f} mm)")
-            progress(f"[{done}/{len(tasks)}] {opts.controller} seed {opts.seed}: {verdict}{numbers}; "
-                     f"elapsed {_clock(elapsed)}, ETA {_clock(eta)}")
+            log.log(logging.WARNING if row["error"] else logging.INFO, "[%d/%d] %s seed %d: %s%s", done, len(tasks),
+                    opts.controller, opts.seed, verdict, numbers)
+            progress.update(done * duration, note=f"{done}/{len(tasks)} runs", force=True)
     finally:
+        progress.close()
         order = {c: i for i, c in enumerate(settings.controllers)}
         rows.sort(key=lambda r: (r["seed"], order[r["controller"]]))
         write_rows(rows, out / "runs.csv")

@@ -17,12 +17,13 @@ from rov_hil.runtime.timeseries import POSE, VEL, read_csv
 TRUE_STATE = POSE + [f"{c}_true" for c in VEL] + [f"u{i}" for i in range(1, 9)]
 
 
-def run_both(tmp_path, duration, seed, extra=()):
+def run_both(tmp_path, duration, seed, extra=(), progress=False):
     sim_out, sil_out = tmp_path / "sim", tmp_path / "sil"
     common = ["--scenario", "circle", "--duration", str(duration), "--seed", str(seed), *extra]
-    assert main(["sim", *common, "--no-plots", "--out", str(sim_out)]) == 0
+    status = ["--progress"] if progress else []  # the status line's hooks in both loops: the same run
+    assert main([*status, "sim", *common, "--no-plots", "--out", str(sim_out)]) == 0
     plots = ["--no-plots"] if duration > 20 else []
-    assert main(["sil", *common, "--out", str(sil_out), *plots]) == 0  # the default estimator: ekf
+    assert main([*status, "sil", *common, "--out", str(sil_out), *plots]) == 0  # the default estimator: ekf
     return sim_out, sil_out
 
 
@@ -46,10 +47,15 @@ def assert_same_run(sim_out, sil_out, duration):
 
 def test_sil_lockstep_circle_equals_sim(tmp_path, capsys):
     duration = 10.0
-    sim_out, sil_out = run_both(tmp_path, duration, seed=3)
+    sim_out, sil_out = run_both(tmp_path, duration, seed=3, progress=True)
     s = assert_same_run(sim_out, sil_out, duration)
-    printed = capsys.readouterr().out
-    assert "sil lockstep: circle with asmc" in printed
+    captured = capsys.readouterr()
+    assert "sil lockstep: circle with asmc" in captured.out
+    # both status lines ran, the loop test's fed by the simulator's progress lines
+    assert "sim circle · asmc: 10.0/10.0 s simulated" in captured.err
+    sil_status = [x for x in captured.err.splitlines() if x.startswith("sil circle · asmc: ")]
+    done = [float(x.split(": ")[1].split("/")[0]) for x in sil_status]
+    assert len(done) >= 2 and done == sorted(done) and 0.0 < done[-1] <= duration
     for f in ("fig3_position.png", "fig6_plane.png", "thrust.png", "rho.png"):
         assert (sil_out / f).stat().st_size > 5000
     # the flight log of the control node holds every tick, closed with its footer

@@ -4,7 +4,9 @@ The cluster is what a user would have: ``dask scheduler`` and ``dask worker`` as
 own (started by pid, stopped and reaped at the end), on 127.0.0.1 only, no dashboards.
 """
 
+import io
 import json
+import logging
 import os
 import shlex
 import socket
@@ -20,6 +22,7 @@ from polling import wait_until
 from rov_hil_app.cli import _options, build_parser, main, sim_command
 from rov_hil_app.jobs.simulate import SimOptions
 from rov_hil_app.jobs.sweep import PLACEMENT, SWEEP_VARIATION, SweepSettings, read_rows, run_row, run_sweep
+from rov_hil_app.progress import Progress
 
 #: the row's columns a re-run must give bit for bit (what it measured, not where it ran)
 MEASURED = ("passed", "peak_error_m", "rms_error_m", "peak_yaw_error_deg", "control_effort_N_s", "chattering_N",
@@ -28,6 +31,30 @@ MEASURED = ("passed", "peak_error_m", "rms_error_m", "peak_yaw_error_deg", "cont
 
 #: [s] a cluster process that does not start or stop within this fails the test
 BOUND_S = 60.0
+
+
+class Recorded(logging.Handler):
+    """The sweep's log lines and its status line, kept for a test."""
+
+    def __init__(self, total_s: float):
+        super().__init__(logging.INFO)
+        self.lines: list[str] = []
+        self.status = io.StringIO()
+        self.progress = Progress("sweep", total_s, stream=self.status, enabled=True, interval_s=0.0)
+        self.logger = logging.getLogger("rov_hil_app.jobs.sweep")
+
+    def emit(self, record):
+        self.lines.append(record.getMessage())
+
+    def __enter__(self):
+        self._level = self.logger.level
+        self.logger.setLevel(logging.INFO)
+        self.logger.addHandler(self)
+        return self
+
+    def __exit__(self, *exc):
+        self.logger.removeHandler(self)
+        self.logger.setLevel(self._level)
 
 
 def rerun(command: str, out) -> dict:
@@ -50,14 +77,17 @@ def local_sweep(tmp_path_factory):
     base = SimOptions(scenario="circle", duration=1.5,
                       vary=replace(SWEEP_VARIATION, thrusters_dead=1, dead_onset_s=(0.5, 1.0)))
     settings = SweepSettings(base=base, controllers=("asmc", "smc"), seed0=4, runs=1, workers=1)
-    lines = []
-    result = run_sweep(settings, out, progress=lines.append)
-    return settings, out, result, lines
+    with Recorded(2 * 1.5) as rec:
+        result = run_sweep(settings, out, progress=rec.progress)
+    return settings, out, result, rec
 
 
 def test_a_sweep_row_is_rerun_alone_by_sim_with_the_same_numbers(local_sweep, tmp_path):
-    settings, out, result, lines = local_sweep
-    assert "1 local workers" in lines[0] and len(lines) == 3 and all("ETA" in x for x in lines[1:])
+    settings, out, result, rec = local_sweep
+    assert "1 local workers" in rec.lines[0] and len(rec.lines) == 3 and "seed 4: " in rec.lines[1]
+    status = rec.status.getvalue().splitlines()  # one line per finished run, and the last state once more
+    assert [x.split(":")[1].split(" s simulated")[0].strip() for x in status] == ["1.5/3.0", "3.0/3.0", "3.0/3.0"]
+    assert all("ETA" in x and "2/2 runs" in status[-1] for x in status)
     rows = read_rows(out / "runs.csv")
     assert [(r["seed"], r["controller"], r["error"]) for r in rows] == [("4", "asmc", ""), ("4", "smc", "")]
     row = rows[0]
@@ -95,7 +125,7 @@ def test_a_failed_run_is_its_row_not_the_end_of_the_sweep(tmp_path):
     # a vehicle file that does not exist fails every run inside its worker
     base = SimOptions(scenario="circle", duration=0.2, vehicle=str(tmp_path / "no-such-vehicle.toml"))
     result = run_sweep(SweepSettings(base=base, controllers=("asmc", "pid"), runs=1, workers=1), tmp_path / "s",
-                       plots=False, progress=lambda s: None)
+                       plots=False)
     rows = read_rows(tmp_path / "s" / "runs.csv")
     assert [(r["controller"], r["passed"]) for r in rows] == [("asmc", "False"), ("pid", "False")]
     assert all("no-such-vehicle" in r["error"] for r in rows)
@@ -200,9 +230,9 @@ def cluster(tmp_path_factory):
 def test_the_same_sweep_on_a_dask_cluster_gives_the_same_rows_and_ran_on_its_worker(local_sweep, cluster, tmp_path):
     settings, out, local, _ = local_sweep
     address, nanny, worker_pids = cluster
-    lines = []
-    remote = run_sweep(replace(settings, scheduler=address), tmp_path / "dask", plots=False, progress=lines.append)
-    assert address in lines[0] and len(lines) == 3
+    with Recorded(2 * 1.5) as rec:
+        remote = run_sweep(replace(settings, scheduler=address), tmp_path / "dask", plots=False, progress=rec.progress)
+    assert address in rec.lines[0] and len(rec.lines) == 3
     a, b = read_rows(out / "runs.csv"), read_rows(tmp_path / "dask" / "runs.csv")
     assert len(b) == 2 and all(r["error"] == "" for r in b)
 
