@@ -7,8 +7,11 @@ frames and packets, I/O errors, commands that cannot be sent — ends up in a dr
 
 from __future__ import annotations
 
+import logging
 from collections import Counter
 from collections.abc import Mapping
+
+log = logging.getLogger(__name__)
 
 
 class BusUnavailable(ConnectionError):
@@ -19,7 +22,9 @@ class DropCounter(Counter):
     """Dropped inputs by reason (``"crc"``, ``"toggle"``, ``"unknown_dtid"``, ...)."""
 
     def drop(self, reason: str, n: int = 1) -> None:
-        """Count ``n`` inputs dropped for ``reason``."""
+        """Count ``n`` inputs dropped for ``reason`` (the first of each reason is logged, INFO)."""
+        if reason not in self:
+            log.info("dropped input: %s (the first; later ones are counted)", reason)
         self[reason] += n
 
     @property

@@ -39,6 +39,13 @@ def level(verbose: int = 0, quiet: int = 0) -> int:
     return LEVELS[max(0, min(len(LEVELS) - 1, DEFAULT + verbose - quiet))]
 
 
+def flags(lvl: int | None = None) -> list[str]:
+    """The ``-v`` / ``-q`` flags that give a child process ``lvl`` (default: this process's level)."""
+    lvl = logging.getLogger().getEffectiveLevel() if lvl is None else lvl
+    i = LEVELS.index(lvl) if lvl in LEVELS else DEFAULT
+    return [] if i == DEFAULT else ["-" + ("v" * (i - DEFAULT) if i > DEFAULT else "q" * (DEFAULT - i))]
+
+
 def configure(verbose: int = 0, quiet: int = 0, log_file: str | Path | None = None) -> int:
     """Set the root logger's level and handlers (replacing the ones this function added before).
 
@@ -59,8 +66,11 @@ def configure(verbose: int = 0, quiet: int = 0, log_file: str | Path | None = No
     handlers[0].setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
     if log_file is not None:
         path = Path(log_file)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fh = logging.FileHandler(path, encoding="utf-8")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fh = logging.FileHandler(path, encoding="utf-8")
+        except OSError as exc:
+            raise OSError(f"--log-file {path}: {exc.strerror or exc}") from None
         fh.setFormatter(logging.Formatter(FILE_FORMAT, FILE_DATEFMT))
         handlers.append(fh)
     for h in handlers:

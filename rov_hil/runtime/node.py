@@ -44,6 +44,7 @@ publishes ``operator/input``, ``operator/request``, ``setpoint``, ``operator/hea
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import threading
 import time
@@ -61,6 +62,8 @@ from rov_hil.runtime.lockstep import LockstepFollower, LockstepTimeout
 from rov_hil.runtime.loop_stats import LatencyStats, LoopStats
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
 from rov_hil.runtime.recorder import RecorderError
+
+log = logging.getLogger(__name__)
 
 _WAIT_SLICE = 0.05  # [s] lockstep waits are cut into slices to check stop requests and liveliness
 _MAX_TRANSITIONS = 256
@@ -314,7 +317,9 @@ class ControlNode(Lifecycle):
                 reason = "ticks"
                 break
         self.report.stop_reason = reason
-        return self.finish_report()
+        report = self.finish_report()
+        log.info("control node %s/%s: %d ticks, stopped: %s", self.vehicle_id, self.name, report.ticks, reason)
+        return report
 
     def step(self, tick: Tick) -> TickOutput:
         """One tick: read → update → write, then timing, telemetry, recording."""
@@ -407,7 +412,9 @@ class ControlNode(Lifecycle):
     def _track_health(self, t: float, out: TickOutput) -> None:
         h = int(out.estimate.health)
         if h != self._last_health:
-            if len(self.report.health_transitions) < _MAX_TRANSITIONS:
+            if len(self.report.health_transitions) < _MAX_TRANSITIONS:  # logged as kept: bounded
+                log.log(logging.WARNING if h == 2 else logging.INFO, "t = %.3f s: estimate health %d (was %s)",
+                        t, h, self._last_health)
                 self.report.health_transitions.append((float(t), h))
             self._last_health = h
         if self.core.armed and not out.command.armed:

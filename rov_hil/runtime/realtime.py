@@ -28,11 +28,14 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import errno
+import logging
 import os
 from dataclasses import dataclass
 
 from rov_hil.config import Section
 from rov_hil.errors import ConfigError
+
+log = logging.getLogger(__name__)
 
 _MCL_CURRENT = 1
 
@@ -174,4 +177,8 @@ def apply_realtime(settings: RealtimeSettings, *, api: _OsApi | None = None) -> 
             applied.append(what)
         except OSError as exc:
             refused.append(f"{what}: {_reason(exc)}")
+    for what in refused:
+        log.warning("real-time setting not granted: %s", what)
+    if applied:
+        log.info("real-time settings granted: %s", ", ".join(applied))
     return RealtimeReport(tuple(applied), tuple(refused))

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import queue
 import struct
@@ -69,6 +70,8 @@ from rov_hil.runtime.inputs import TickOutput
 from rov_hil.runtime.loop_stats import LoopSample
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
 from rov_hil.runtime.valid_mcap import ValidTailFile
+
+log = logging.getLogger(__name__)
 
 PROFILE = ""  # no ROS profile: JSON messages with JSON Schema
 LIBRARY = "rov_hil flight recorder"
@@ -365,6 +368,7 @@ class FlightRecorder:
             self._writer.finish()
             self._file.finish()
         except BaseException as exc:  # noqa: BLE001 - kept and raised by the loop's next call
+            log.error("flight recorder %s stopped: %r", self.path, exc)
             self._error = exc
         finally:
             self._file.close()

@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import select
 import signal
@@ -41,6 +42,8 @@ from rov_hil.runtime.realtime import apply_process
 from rov_hil_app.hardware import load_backend
 from rov_hil_app.options import MAX_DURATION_S, number
 from rov_hil_app.report.text import json_default, ms
+
+log = logging.getLogger(__name__)
 
 READY = "ready"
 PROGRESS = "progress"  # the simulator's progress line for a launcher: "progress <t>"
@@ -337,9 +340,9 @@ def cmd_run(a) -> int:
           f"{ms(loop.get('lateness_p99_s'))} ms, compute p99 {ms(loop.get('compute_p99_s'))} ms", flush=True)
     failed = (report.recorder or {}).get("error")
     if failed:  # [recorder] on_error = "continue": the loop ran on; say so, and end non-zero
-        print(f"control node {vid}/{cfg.node.name}: the flight log {cfg.recorder_path} failed "
-              f"(t = {report.recorder.get('failed_at_s')} s, {report.recorder.get('ticks_not_recorded')} ticks not "
-              f"recorded): {failed}", file=sys.stderr, flush=True)
+        log.error("control node %s/%s: the flight log %s failed (t = %s s, %s ticks not recorded): %s", vid,
+                  cfg.node.name, cfg.recorder_path, report.recorder.get("failed_at_s"),
+                  report.recorder.get("ticks_not_recorded"), failed)
         return EXIT_RECORDER_FAILED
     return 0
 

@@ -548,7 +548,9 @@ class SilLauncher:
         self.write_configs()
         self.t_started = time.monotonic()
         extra = ["--start-on-stdin"] if self.opts.realtime else []
-        base = [self.python, "-m", "rov_hil_app"]
+        from rov_hil_app.logs import flags  # noqa: PLC0415
+
+        base = [self.python, "-m", "rov_hil_app", *flags()]  # each node logs at this command's level
         control = base + ["run", "--config", str(self.paths.control_config)] + extra
         one_process = bool(self.opts.bus) and self.opts.one_process
         if not one_process:

@@ -9,6 +9,7 @@ the same numbers and the latencies.
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -126,7 +127,8 @@ def test_vehicle_config_runs_alone_on_the_wall_clock_and_stays_disarmed(tmp_path
     lines += ["[outputs]", f'summary = "{tmp_path / "summary.json"}"']
     cfg = tmp_path / "vehicle.toml"
     cfg.write_text("\n".join(lines) + "\n")
-    child = subprocess.Popen([sys.executable, "-m", "rov_hil_app", "run", "--config", str(cfg)],
+    child = subprocess.Popen([sys.executable, "-m", "rov_hil_app", "-v", "run", "--config", str(cfg),
+                              "--log-file", str(tmp_path / "logs" / "control.log")],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     try:
@@ -143,3 +145,8 @@ def test_vehicle_config_runs_alone_on_the_wall_clock_and_stays_disarmed(tmp_path
     assert log.complete and len(log.topic("/actuator/thrusters/cmd")) == r["ticks"]
     assert not log.column("/actuator/thrusters/cmd", "armed").any()
     assert (log.column("/control/status", "mode") == 19).all()  # booted in MANUAL, disarmed
+    # -v: the library's records at INFO on stderr and, with timestamps, in the --log-file
+    logged = (tmp_path / "logs" / "control.log").read_text().splitlines()
+    stop = [x for x in logged if "rov_hil.runtime.node: control node rov1/" in x and "stopped: ticks" in x]
+    assert len(stop) == 1 and re.match(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3} INFO ", stop[0])
+    assert "INFO rov_hil.runtime.node: control node rov1/" in err
