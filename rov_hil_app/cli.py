@@ -119,10 +119,10 @@ def cmd_sim(a) -> int:
     with Progress(f"sim {opts.scenario} · {opts.controller}", opts.resolved_duration()) as progress:
         res = simulate.run_simulation(opts, flight_log=out / "flight.mcap" if a.flight_log else None,
                                       progress=progress)
-    simulate.write_outputs(res, out, plots=not a.no_plots)
+    files = simulate.write_outputs(res, out, plots=not a.no_plots)
     print(simulate.human_summary(res))
-    print(f"wrote {out}/ (timeseries.csv, summary.json{', flight.mcap' if a.flight_log else ''}"
-          f"{'' if a.no_plots else ', figures'})")
+    print(f"wrote {out}/ ({', '.join(files + (['flight.mcap'] if a.flight_log else []))})"
+          + (f"; figures {res.summary['figures']}" if "figures" in res.summary else ""))
     return simulate.acceptance_exit_code(res.summary["acceptance"])
 
 
@@ -131,8 +131,10 @@ def cmd_compare(a) -> int:
 
     opts = _options(a)
     with Progress(f"compare {opts.scenario}", opts.resolved_duration() * len(CONTROLLERS)) as progress:
-        rows = run_comparison(opts, out_dir=a.out, progress=progress)
+        rows = run_comparison(opts, out_dir=a.out, progress=progress, plots=not a.no_plots)
     print(format_table(rows, a.scenario, a.seed))
+    if a.out:
+        print(f"wrote {a.out}/ (one folder per controller{'' if a.no_plots else ', compare.png'})")
     return 0
 
 
@@ -172,7 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
     p = sub.add_parser("compare", help="ASMC vs SMC vs PID on one scenario and seed")
     _add_sim_args(p, controller=False, variations=True)
-    p.add_argument("--out", default=None, help="also write each run's outputs under this folder")
+    p.add_argument("--out", default=None,
+                   help="also write each run's outputs under this folder, and compare.png: every controller's "
+                        "error and thrust vs time on common axes")
+    p.add_argument("--no-plots", action="store_true", help="write no figure (faster)")
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("sweep", help="Monte Carlo robustness runs: seeds × controllers, on local workers or Dask")
     _add_sim_args(p, controller=False, seed=False, variations=True)

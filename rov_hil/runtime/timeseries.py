@@ -3,7 +3,8 @@
 Columns (header row first): ``t``; the true state ``x … psi`` [m, rad] (empty without truth); the
 reference ``x_d … psi_d``; ``u1 … u8`` the thrust each thruster actually produced [N]; ``rho0 …
 rho2`` (empty for non-adaptive controllers); then the estimate, commanded thrust, body wrench,
-‖s‖ and the allocator's saturation flag.
+‖s‖ and the allocator's saturation flag. Units and meanings: :func:`schema`, written beside the
+CSV as ``timeseries.schema.json``.
 """
 
 from __future__ import annotations
@@ -31,6 +32,43 @@ def columns(n_thrusters: int = 8) -> list[str]:
         + [f"u_cmd{i + 1}" for i in range(n_thrusters)]
         + ["tau_X", "tau_Y", "tau_Z", "tau_K", "tau_M", "tau_N", "s_norm", "saturated", "armed", "health"]
     )
+
+
+def schema(n_thrusters: int = 8) -> list[dict]:
+    """Unit and meaning of every column of :func:`columns`, in order (the sidecar
+    ``timeseries.schema.json`` that :meth:`TimeseriesRecorder.write_csv` writes next to the CSV)."""
+    lin, rot = ("m", "rad"), ("m/s", "rad/s")
+    pose = [(c, lin[i // 3]) for i, c in enumerate(POSE)]
+    vel = [(c, rot[i // 3]) for i, c in enumerate(VEL)]
+    out = [("t", "s", "simulated time")]
+    out += [(c, u, f"true {c} (earth frame NED, z down; Euler angles)") for c, u in pose]
+    out += [(f"{c}_d", u, f"reference {c}") for c, u in pose]
+    out += [(f"u{i + 1}", "N", f"thrust thruster {i + 1} produced") for i in range(n_thrusters)]
+    out += [("rho0", "N", "ASMC bound estimate ρ̂0 (eq. 9: ‖δ‖ ≤ ρ0 + ρ1‖e‖ + ρ2‖ė‖); empty: not adaptive"),
+            ("rho1", "N/m", "ASMC bound estimate ρ̂1, per metre of ‖e‖"),
+            ("rho2", "N·s/m", "ASMC bound estimate ρ̂2, per metre per second of ‖ė‖")]
+    out += [(f"{c}_hat", u, f"estimated {c}") for c, u in pose]
+    out += [(f"{c}_hat", u, f"estimated body velocity {c}") for c, u in vel]
+    out += [(f"{c}_true", u, f"true body velocity {c}") for c, u in vel]
+    out += [(f"u_cmd{i + 1}", "N", f"thrust commanded to thruster {i + 1}") for i in range(n_thrusters)]
+    out += [(f"tau_{c}", "N" if i < 3 else "N·m", f"controller's body wrench {c}") for i, c in enumerate("XYZKMN")]
+    out += [("s_norm", "m/s, rad/s", "‖s‖ of the sliding variable s = ė + Λe (translational and rotational parts)"),
+            ("saturated", "1", "1 when the allocator saturated a thruster"),
+            ("armed", "1", "1 when the command was armed"),
+            ("health", "1", "estimate health: 0 ok, 1 degraded (coasting), 2 bad")]
+    return [{"column": c, "unit": u, "description": d} for c, u, d in out]
+
+
+def write_schema(csv_path: str | Path, entries: list[dict], about: str) -> Path:
+    """Write ``<name>.schema.json`` next to ``csv_path``: what the file is and, per column, its unit
+    and meaning (``entries``: ``{"column", "unit", "description"}``). Returns the sidecar's path."""
+    import json  # noqa: PLC0415
+
+    p = Path(csv_path)
+    side = p.with_name(p.stem + ".schema.json")
+    side.write_text(json.dumps({"file": p.name, "description": about, "columns": entries}, indent=2,
+                               ensure_ascii=False) + "\n")
+    return side
 
 
 class TimeseriesRecorder:
@@ -80,11 +118,13 @@ class TimeseriesRecorder:
         return {c: self.data[: self.n, i] for i, c in enumerate(self.cols)}
 
     def write_csv(self, path: str | Path) -> None:
+        """The rows as CSV (an empty cell: no value), and the columns' units beside it (:func:`schema`)."""
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(self.cols)
             for row in self.data[: self.n]:
                 w.writerow(["" if math.isnan(v) else repr(float(v)) for v in row])
+        write_schema(path, schema(self._nt), "one row per control tick of a run")
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:

@@ -7,6 +7,7 @@ be read off honestly for this vehicle and these conditions.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -14,6 +15,8 @@ from pathlib import Path
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil_app.jobs.simulate import SimOptions, run_simulation, write_outputs
 from rov_hil_app.progress import Progress
+
+log = logging.getLogger(__name__)
 
 COLUMNS = [
     ("time_to_reach_s", "reach 5cm/1° [s]", "{:.2f}"),
@@ -28,12 +31,14 @@ COLUMNS = [
 
 
 def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controllers=CONTROLLERS,
-                   progress: Progress | None = None) -> list[dict]:
+                   progress: Progress | None = None, plots: bool = True) -> list[dict]:
     """Run each controller with otherwise identical options; returns one summary per controller.
 
-    ``progress`` (total: every controller's duration) follows the runs one after the other.
+    With ``out_dir`` each run's outputs go to ``out_dir/<controller>/`` and, with ``plots``, the
+    overlay of every controller's error and thrust to ``out_dir/compare.png``. ``progress`` (total:
+    every controller's duration) follows the runs one after the other.
     """
-    rows = []
+    rows, series = [], {}
     for i, name in enumerate(controllers):
         if progress is not None:
             progress.note = name
@@ -41,7 +46,16 @@ def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controll
                              progress_offset_s=i * base.resolved_duration())
         if out_dir is not None:
             write_outputs(res, Path(out_dir) / name, plots=False)
+            series[name] = res.timeseries.frame()
         rows.append(res.summary)
+    if out_dir is not None and plots and rows:
+        from rov_hil_app.report import plots as figures  # noqa: PLC0415 — matplotlib only when plotting
+
+        try:
+            figures.write_comparison_figure(series, out_dir, f"{base.scenario} · seed {base.seed}",
+                                            rows[0]["acceptance"])
+        except figures.PlotsUnavailable as exc:
+            log.warning("%s; the other outputs are written", exc)
     return rows
 
 

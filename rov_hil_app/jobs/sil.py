@@ -789,13 +789,14 @@ def write_summary(summary: dict, out_dir: str | Path, plots: bool = True) -> lis
     """Write ``summary.json`` and (optionally) the figures from the run's ``timeseries.csv``."""
     from rov_hil.runtime.timeseries import read_csv  # noqa: PLC0415
 
-    out = Path(out_dir)
-    files = ["timeseries.csv", "summary.json", "flight.mcap"]
-    if plots:
-        from rov_hil_app.report.plots import write_figures  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import figures  # noqa: PLC0415
 
+    out = Path(out_dir)
+    files = ["timeseries.csv", "timeseries.schema.json", "summary.json", "flight.mcap"]
+    if plots:
         title = f"{summary['scenario']} · {summary['controller']} · seed {summary['seed']} · sil {summary['mode']}"
-        files += write_figures(read_csv(out / "timeseries.csv"), out, title)
+        files += figures(lambda write_figures: write_figures(read_csv(out / "timeseries.csv"), out, title,
+                                                             summary["acceptance"]), summary)
     summary["files"] = files
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return files

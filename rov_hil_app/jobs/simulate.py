@@ -8,6 +8,7 @@ the simulated vehicle from the hardware-backend registry; runs lockstep; writes 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -27,6 +28,8 @@ from rov_hil.runtime.assembly import CoreSpec, build_core
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.node import run_in_process
 from rov_hil.runtime.timeseries import TimeseriesRecorder
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -192,19 +195,37 @@ def acceptance_exit_code(checks: dict) -> int:
 
 
 def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) -> list[str]:
-    """Write timeseries.csv, summary.json and the figures into ``out_dir``."""
+    """Write timeseries.csv (with its units, timeseries.schema.json), summary.json and the figures
+    into ``out_dir``; returns the files written.
+
+    Without matplotlib (the ``plots`` extra) the figures are skipped with a warning that says how
+    to get them, and everything else is written.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     result.timeseries.write_csv(out / "timeseries.csv")
-    files = ["timeseries.csv", "summary.json"]
+    files = ["timeseries.csv", "timeseries.schema.json", "summary.json"]
     if plots:
-        from rov_hil_app.report.plots import write_figures  # noqa: PLC0415 — matplotlib only when plotting
-
         o = result.options
-        files += write_figures(result.timeseries.frame(), out, f"{o.scenario} · {o.controller} · seed {o.seed}")
+        files += figures(lambda write_figures: write_figures(
+            result.timeseries.frame(), out, f"{o.scenario} · {o.controller} · seed {o.seed}",
+            result.summary["acceptance"]), result.summary)
     result.summary["files"] = files
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2, default=json_default) + "\n")
     return files
+
+
+def figures(write, summary: dict) -> list[str]:
+    """``write(write_figures)``'s files; without matplotlib none, a warning, and ``summary["figures"]``
+    saying why (one way for every command that writes a run's figures)."""
+    from rov_hil_app.report import plots  # noqa: PLC0415 — matplotlib itself only inside its functions
+
+    try:
+        return write(plots.write_figures)
+    except plots.PlotsUnavailable as exc:
+        log.warning("%s; the other outputs are written", exc)
+        summary["figures"] = f"not written: {exc}"
+        return []
 
 
 def human_summary(result: SimResult) -> str:

@@ -263,13 +263,38 @@ def run_sweep(settings: SweepSettings, out_dir: str | Path, plots: bool = True,
     return SweepResult(rows, summary)
 
 
+#: unit and meaning of each runs.csv column (``runs.schema.json``); ``pass_<check>`` columns: :func:`write_rows`
+SCHEMA = {
+    "seed": ("1", "the run's seed"), "controller": ("", "asmc, smc or pid"),
+    "passed": ("", "every acceptance bound the run reached held (True/False)"),
+    "peak_error_m": ("m", "peak position error ‖p − p_d‖ after t = 10 s"),
+    "rms_error_m": ("m", "RMS position error of the scenario's window (after 15 s on the circle, else the last 10 s)"),
+    "peak_yaw_error_deg": ("deg", "peak yaw error after t = 10 s"),
+    "control_effort_N_s": ("N·s", "∫ Σ|u| dt over the run"), "chattering_N": ("N", "total variation of u"),
+    "time_saturated_s": ("s", "time with a saturated thruster"), "peak_thrust_N": ("N", "largest |u| of a thruster"),
+    "time_to_reach_s": ("s", "first time from which the vehicle stays within 5 cm and 1°"),
+    **{f"rho{i}_{k}": (u, f"ρ̂{i} {'at the end' if k == 'final' else 'largest'}")
+       for i, u in enumerate(("N", "N/m", "N·s/m")) for k in ("final", "max")},
+    "error": ("", "why the run could not be run (empty: it ran)"), "worker": ("", "host:pid that ran it"),
+    "wall_time_s": ("s", "wall time of the run"), "command": ("", "the rov-hil sim command line that re-runs it"),
+}
+
+
 def write_rows(rows: list[dict], path: Path) -> None:
-    """runs.csv: one row per run; numbers as Python writes them (round trip exact), a missing one empty."""
+    """runs.csv: one row per run; numbers as Python writes them (round trip exact), a missing one empty.
+    Beside it ``runs.schema.json`` gives each column's unit and meaning."""
+    from rov_hil.runtime.timeseries import write_schema  # noqa: PLC0415
+
     checks = sorted({k for r in rows for k in r if k.startswith("pass_")})
+    fields = [*COLUMNS, *checks, *TAIL]
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=[*COLUMNS, *checks, *TAIL], restval="")
+        w = csv.DictWriter(f, fieldnames=fields, restval="")
         w.writeheader()
         w.writerows(rows)
+    entries = [{"column": c, "unit": SCHEMA[c][0], "description": SCHEMA[c][1]} if c in SCHEMA else
+               {"column": c, "unit": "", "description": f"the bound {c[5:]} held (True/False; empty: not judged)"}
+               for c in fields]
+    write_schema(path, entries, "one row per (seed, controller) run of a sweep")
 
 
 def read_rows(path: str | Path) -> list[dict]:

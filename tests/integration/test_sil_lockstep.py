@@ -56,7 +56,7 @@ def test_sil_lockstep_circle_equals_sim(tmp_path, capsys):
     sil_status = [x for x in captured.err.splitlines() if x.startswith("sil circle · asmc: ")]
     done = [float(x.split(": ")[1].split("/")[0]) for x in sil_status]
     assert len(done) >= 2 and done == sorted(done) and 0.0 < done[-1] <= duration
-    for f in ("fig3_position.png", "fig6_plane.png", "thrust.png", "rho.png"):
+    for f in ("fig3_position.png", "fig6_plane.png", "error.png", "thrust.png", "rho.png"):
         assert (sil_out / f).stat().st_size > 5000
     # the flight log of the control node holds every tick, closed with its footer
     log = read_log(sil_out / "flight.mcap")

@@ -90,6 +90,8 @@ def test_a_sweep_row_is_rerun_alone_by_sim_with_the_same_numbers(local_sweep, tm
     assert all("ETA" in x and "2/2 runs" in status[-1] for x in status)
     rows = read_rows(out / "runs.csv")
     assert [(r["seed"], r["controller"], r["error"]) for r in rows] == [("4", "asmc", ""), ("4", "smc", "")]
+    units = json.loads((out / "runs.schema.json").read_text(encoding="utf-8"))["columns"]
+    assert [c["column"] for c in units] == list(rows[0]) and all(c["description"] for c in units)
     row = rows[0]
     assert float(row["rho0_max"]) > 0 and float(row["control_effort_N_s"]) > 0
     assert row["worker"] and not row["worker"].endswith(f":{os.getpid()}")  # it ran in another process
