@@ -134,7 +134,10 @@ def cmd_compare(a) -> int:
         rows = run_comparison(opts, out_dir=a.out, progress=progress, plots=not a.no_plots)
     print(format_table(rows, a.scenario, a.seed))
     if a.out:
-        print(f"wrote {a.out}/ (one folder per controller{'' if a.no_plots else ', compare.png'})")
+        from rov_hil_app.report.plots import INSTALL_HINT, available  # noqa: PLC0415
+
+        drawn = "" if a.no_plots else ", compare.png" if available() else f"; no figure: {INSTALL_HINT}"
+        print(f"wrote {a.out}/ (one folder per controller{drawn})")
     return 0
 
 
@@ -150,7 +153,8 @@ def cmd_sweep(a) -> int:
         print(f"rov-hil sweep: interrupted; {a.out}/runs.csv has the runs that finished", file=sys.stderr)
         return 130
     print(sweep.format_summary(result.summary))
-    print(f"wrote {a.out}/ (runs.csv, summary.json{'' if a.no_plots else ', figures'})")
+    print(f"wrote {a.out}/ ({', '.join(result.summary['files'])})"
+          + (f"; figures {result.summary['figures']}" if "figures" in result.summary else ""))
     # a run that misses a bound is a result; a run that could not be run is not
     return 1 if any(r["error"] for r in result.rows) else 0
 

@@ -7,16 +7,13 @@ be read off honestly for this vehicle and these conditions.
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import replace
 from pathlib import Path
 
 from rov_hil.control.factory import CONTROLLERS
-from rov_hil_app.jobs.simulate import SimOptions, run_simulation, write_outputs
+from rov_hil_app.jobs.simulate import SimOptions, figures, run_simulation, write_outputs
 from rov_hil_app.progress import Progress
-
-log = logging.getLogger(__name__)
 
 COLUMNS = [
     ("time_to_reach_s", "reach 5cm/1° [s]", "{:.2f}"),
@@ -49,13 +46,8 @@ def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controll
             series[name] = res.timeseries.frame()
         rows.append(res.summary)
     if out_dir is not None and plots and rows:
-        from rov_hil_app.report import plots as figures  # noqa: PLC0415 — matplotlib only when plotting
-
-        try:
-            figures.write_comparison_figure(series, out_dir, f"{base.scenario} · seed {base.seed}",
-                                            rows[0]["acceptance"])
-        except figures.PlotsUnavailable as exc:
-            log.warning("%s; the other outputs are written", exc)
+        figures({}, "write_comparison_figure", series, out_dir, f"{base.scenario} · seed {base.seed}",
+                rows[0]["acceptance"])
     return rows
 
 

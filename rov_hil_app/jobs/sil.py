@@ -795,8 +795,7 @@ def write_summary(summary: dict, out_dir: str | Path, plots: bool = True) -> lis
     files = ["timeseries.csv", "timeseries.schema.json", "summary.json", "flight.mcap"]
     if plots:
         title = f"{summary['scenario']} · {summary['controller']} · seed {summary['seed']} · sil {summary['mode']}"
-        files += figures(lambda write_figures: write_figures(read_csv(out / "timeseries.csv"), out, title,
-                                                             summary["acceptance"]), summary)
+        files += figures(summary, "write_figures", read_csv(out / "timeseries.csv"), out, title, summary["acceptance"])
     summary["files"] = files
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return files

@@ -207,25 +207,25 @@ def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) ->
     files = ["timeseries.csv", "timeseries.schema.json", "summary.json"]
     if plots:
         o = result.options
-        files += figures(lambda write_figures: write_figures(
-            result.timeseries.frame(), out, f"{o.scenario} · {o.controller} · seed {o.seed}",
-            result.summary["acceptance"]), result.summary)
+        files += figures(result.summary, "write_figures", result.timeseries.frame(), out,
+                         f"{o.scenario} · {o.controller} · seed {o.seed}", result.summary["acceptance"])
     result.summary["files"] = files
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2, default=json_default) + "\n")
     return files
 
 
-def figures(write, summary: dict) -> list[str]:
-    """``write(write_figures)``'s files; without matplotlib none, a warning, and ``summary["figures"]``
-    saying why (one way for every command that writes a run's figures)."""
+def figures(summary: dict, name: str, *args) -> list[str]:
+    """The files :mod:`rov_hil_app.report.plots`' function ``name`` writes of ``args``; without
+    matplotlib none, a warning, and ``summary["figures"]`` saying why (every command's figures)."""
     from rov_hil_app.report import plots  # noqa: PLC0415 — matplotlib itself only inside its functions
 
     try:
-        return write(plots.write_figures)
+        files = getattr(plots, name)(*args)
     except plots.PlotsUnavailable as exc:
         log.warning("%s; the other outputs are written", exc)
         summary["figures"] = f"not written: {exc}"
         return []
+    return [files] if isinstance(files, str) else list(files)
 
 
 def human_summary(result: SimResult) -> str:

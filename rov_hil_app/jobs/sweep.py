@@ -253,12 +253,13 @@ def run_sweep(settings: SweepSettings, out_dir: str | Path, plots: bool = True,
         rows.sort(key=lambda r: (r["seed"], order[r["controller"]]))
         write_rows(rows, out / "runs.csv")
     summary = sweep_summary(rows, settings, time.monotonic() - t0)
+    summary["files"] = ["runs.csv", "runs.schema.json", "summary.json"]
     if plots:
-        from rov_hil_app.report.plots import write_sweep_figures  # noqa: PLC0415 — matplotlib only when plotting
+        from rov_hil_app.jobs.simulate import figures  # noqa: PLC0415 — matplotlib only when plotting
 
-        summary["files"] = ["runs.csv", "summary.json"] + write_sweep_figures(
-            rows, traces, out, settings.controllers, DISTRIBUTED, settings.worst,
-            f"{settings.base.scenario} · {settings.runs} seeds from {settings.seed0}")
+        summary["files"] += figures(summary, "write_sweep_figures", rows, traces, out, settings.controllers,
+                                    DISTRIBUTED, settings.worst,
+                                    f"{settings.base.scenario} · {settings.runs} seeds from {settings.seed0}")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
     return SweepResult(rows, summary)
 
