@@ -28,7 +28,7 @@ class DropCounter(Counter):
         self[reason] += n
 
     @property
-    def total(self) -> int:
+    def total(self) -> int:  # type: ignore[override]  # a count (drops.total), not Counter's total() method
         """All drops of every reason."""
         return sum(self.values())
 

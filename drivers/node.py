@@ -176,6 +176,7 @@ class DriverNode(ServingNode):
 
     def _on_command(self, sample) -> None:
         """Zenoh callback: into the mailbox (checked, ordered), then wake the loop."""
+        assert self._commands is not None  # subscribed in on_configure, after the mailbox
         self._commands.on_sample(sample)
         try:
             os.write(self._wake_w, b"\0")
@@ -191,6 +192,7 @@ class DriverNode(ServingNode):
             Lockstep, and no control node subscribed within ``start_timeout``.
         """
         self.driver.activate()
+        assert self._outbox is not None  # configured
         if self.lockstep is not None and not self._outbox.publisher(SimClock).wait_matched(self.start_timeout):
             raise LockstepTimeout(f"no control node on sim/clock within {self.start_timeout} s")
 
@@ -233,6 +235,7 @@ class DriverNode(ServingNode):
         self._wait()
         t = self.now()
         self.report.syncs_ignored += len(self._publish_read(t, self.now))
+        assert self._commands is not None  # configured
         commands = self._commands.take_channel("command")
         self.report.loops += 1
         if commands:
@@ -257,6 +260,8 @@ class DriverNode(ServingNode):
         the tick's frames, the answer to the bus."""
         self._wait()
         clock = self.lockstep
+        assert clock is not None and self._outbox is not None and self._commands is not None  # configured
+        assert self._watcher is not None
         t = clock.time_of(self._tick)
         syncs = self._publish_read(t, lambda: t)  # the clock after them: the thruster status ends a read
         if syncs:  # the bus's time is whole µs (both drivers): a finite tick
@@ -287,6 +292,7 @@ class DriverNode(ServingNode):
     def _publish_read(self, t: float, stamp: Callable[[], float]) -> list[SimClock]:
         """Read the bus at ``t``, publish what it decoded (``t_publish = stamp()``); return its time syncs."""
         syncs = []
+        assert self._outbox is not None  # configured
         for p in self.driver.read(t):
             if isinstance(p, SimClock):
                 syncs.append(p)
@@ -297,6 +303,7 @@ class DriverNode(ServingNode):
 
     def _stale(self, t: float) -> str:
         """Why the node must write neutral itself at ``t`` ("" = the control node's command stands)."""
+        assert self._watcher is not None  # configured
         if self._watcher.gone(self.control_node):
             return "control_gone"
         if self._t_command is None:

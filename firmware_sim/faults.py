@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -98,7 +99,7 @@ def _build_kinds() -> dict[str, FaultKind]:
     for sensor, (sizes, unit, targets, default_target) in _SENSOR_SIZES.items():
         for effect, (what, mag, u) in _SENSOR_EFFECTS.items():
             name = f"{sensor}_{effect}"
-            kinds[name] = FaultKind(name, sensor, what, sizes.get(effect, mag) if mag is None else mag,
+            kinds[name] = FaultKind(name, sensor, what, cast(float, sizes.get(effect, mag) if mag is None else mag),
                                     unit if u is None else u,
                                     (_IMU_REACTIONS if sensor == "imu" else {}).get(effect, _SENSOR_REACTIONS[effect]),
                                     targets=targets if effect in ("bias", "glitch") else 0,

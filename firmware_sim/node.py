@@ -97,6 +97,7 @@ class EscWatchdog:
         """What the ESCs apply over the step starting at ``t`` [s]: the newest command or neutral."""
         if self.fresh(t):
             self._on = True
+            assert self.last is not None  # fresh: there is one
             return self.last
         if self._on:
             self._on = False

@@ -14,6 +14,7 @@ cross-checked against :class:`rov_hil.model.VehicleModel` in the tests.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -58,8 +59,8 @@ class TruthPlant:
             self.x[:6] = eta0
         if nu0 is not None:
             self.x[6:] = nu0
-        self._nu_dot = None
-        self._d_cache = (None, None)
+        self._nu_dot: np.ndarray | None = None
+        self._d_cache: tuple[float | None, Any] = (None, None)
         self._tau = [0.0] * 6
         self._Ms_l = self._Ms.tolist()
         is_diag = np.count_nonzero(self._Ms - np.diag(np.diag(self._Ms))) == 0
@@ -68,7 +69,7 @@ class TruthPlant:
         self._Minv_l = self._Minv.tolist()
         self._dl_l = self._dl.tolist()
         self._dq_l = self._dq.tolist()
-        self._consts = (self._diag, self._diag_inv, self._wb, self._mx, self._my, self._mz, self._dl_l, self._dq_l)
+        self._consts: tuple[Any, ...] = (self._diag, self._diag_inv, self._wb, self._mx, self._my, self._mz, self._dl_l, self._dq_l)
         d = self.disturbance
         self._dist = (d.constant.tolist(), d.amplitude.tolist(), d.frequency.tolist(), d.phase.tolist())
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -333,6 +333,8 @@ class SensorSuite:
     def _take(self, name: str, ts: float, truth: _Truth) -> None:
         # measure first, so the noise streams advance whether or not a fault suppresses the sample
         faults = self.faults if self.faults.on(name) else None
+        cls: type[ArmJoints | ImuSample | DepthSample]
+        body: dict[str, Any]
         if name == "arm":
             q = self.arm.angles(truth)
             if q is None:
@@ -351,6 +353,7 @@ class SensorSuite:
                 gyro, accel = m[:3], m[3:]
             cls, body = ImuSample, {"gyro": gyro, "accel": accel}
         else:
+            assert self.depth is not None  # sampled only when configured
             depth = self.depth.measure(truth)
             if faults is not None:
                 d = faults.sensor_sample(name, ts, np.array([depth]))

@@ -26,6 +26,7 @@ without limits, so the yaw of the vehicle can wrap around any number of times.
 from __future__ import annotations
 
 import math
+from typing import Any
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,7 +39,7 @@ N_JOINTS = 6
 
 #: Default geometry [m, rad]: base 1 m above the NED origin level, 4.5 m to the side of the
 #: scenarios' centre; 5 m upper arm (horizontal at q = 0), 5 m forearm (hanging down at q = 0).
-DEFAULT_ARM = {
+DEFAULT_ARM: dict[str, Any] = {
     "base_position_m": [-4.5, 0.0, -1.0],
     "base_euler_zyx_rad": [0.0, 0.0, 0.0],
     "joint_axes": [[0, 0, 1], [0, 1, 0], [0, 1, 0], [0, 1, 0], [1, 0, 0], [0, 0, 1]],
@@ -472,7 +473,8 @@ def _poe_chain(screws, q, lines: bool = True):
     """
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     t0 = t1 = t2 = 0.0
-    a_out, c_out = ([], []) if lines else (None, None)
+    a_out: list = []
+    c_out: list = []
     for (wx, wy, wz, px, py, pz, xx, yy, zz, xy, xz, yz, k10, k11, k12, k20, k21, k22), qi in zip(screws, q):
         if lines:
             a_out.append((r00 * wx + r01 * wy + r02 * wz, r10 * wx + r11 * wy + r12 * wz,
@@ -492,7 +494,8 @@ def _poe_chain(screws, q, lines: bool = True):
             r10 * e00 + r11 * e10 + r12 * e20, r10 * e01 + r11 * e11 + r12 * e21, r10 * e02 + r11 * e12 + r12 * e22,
             r20 * e00 + r21 * e10 + r22 * e20, r20 * e01 + r21 * e11 + r22 * e21, r20 * e02 + r21 * e12 + r22 * e22,
         )
-    return (r00, r01, r02, r10, r11, r12, r20, r21, r22), (t0, t1, t2), a_out, c_out
+    return (r00, r01, r02, r10, r11, r12, r20, r21, r22), (t0, t1, t2), (a_out if lines else None), \
+        (c_out if lines else None)
 
 
 def _space_jacobian(p, a, c) -> np.ndarray:

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from typing import Any
+from typing import Any, Callable
 
 import can
 import numpy as np
@@ -111,7 +111,7 @@ class DroneCanDriver(Lifecycle):
         self._t_status = -math.inf
         self._last_mask = -1
         self._cmd_id = canid.message_id(config.command_priority, RawCommand.DTID, config.node_id)
-        self._handlers = {
+        self._handlers: dict[int, tuple[type[Message], Callable[[float, int, Any], None]]] = {
             RawCommand.DTID: (RawCommand, self._on_foreign_command),
             EscStatus.DTID: (EscStatus, self._on_esc_status),
             NodeStatus.DTID: (NodeStatus, self._on_node_status),
@@ -189,6 +189,7 @@ class DroneCanDriver(Lifecycle):
             return []
         self._t_seen = t
         bus = self._bus
+        assert bus is not None  # configured (INACTIVE or ACTIVE)
         for n in range(self.config.max_frames_per_read):
             try:
                 msg = bus.recv(timeout=0)
@@ -359,6 +360,7 @@ class DroneCanDriver(Lifecycle):
 
     def _send_frames(self, t: float, can_id: int, frames: list[bytes]) -> bool:
         bus = self._bus
+        assert bus is not None  # configured
         for data in frames:
             try:
                 bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=True, timestamp=t),

@@ -30,9 +30,9 @@ import select
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable, cast
 
-from drivers.mavlink.operator_link import OperatorLink
+from drivers.mavlink.operator_link import OperatorLink, ParameterLike
 from rov_hil.contract import keys
 from rov_hil.contract.messages import (
     ControlEvent,
@@ -172,6 +172,7 @@ class LinkNode(ServingNode):
         self._take_tables()
         poll = self.link.poll(t)
         out = self._outbox
+        assert out is not None and self._mailbox is not None  # configured
         # requests before sticks: the mode machine decides a tick's requests before it applies its
         # sticks, and a request must not land a tick after the stick input that followed it (an
         # "arm; rc 5 1700" from MAVProxy would then be refused as "sticks not centred")
@@ -186,7 +187,7 @@ class LinkNode(ServingNode):
             self._put(out, GcsHeartbeat(t_sample=t, source=self.link.gcs_heartbeat_source), t)
         for p in poll.param_sets:
             self._put(out, p, t)
-        got = self._mailbox.take(None)
+        got: dict[str, Any] = self._mailbox.take(None)  # payloads by channel, no age check
         results = got["results"]  # acknowledged; also expires what the control node never answered
         self.link.acknowledge(t, [(r.source, r.request_seq, None if r.accepted else "refused") for r in results])
         self.report.acknowledged += len(results)
@@ -204,6 +205,7 @@ class LinkNode(ServingNode):
     # --- the control node's parameter table --------------------------------------------------
     def _fetch_table_when_control_appears(self, t: float) -> None:
         """Ask on each appearance of the control node, and again every few seconds until a table came."""
+        assert self._watcher is not None  # configured
         alive = self._watcher.is_alive(self.control_node)
         if alive and (not self._control_seen or (not self.report.parameter_tables and t - self._asked_t > _RETRY_S)):
             self._asked_t = t
@@ -225,7 +227,7 @@ class LinkNode(ServingNode):
             tables, self._tables = self._tables, []
         for data in tables:
             try:
-                self.link.set_parameters(decode_table(data))
+                self.link.set_parameters(cast(list[ParameterLike], decode_table(data)))  # ParamValue: duck-typed
             except (ContractError, ValueError):
                 self.report.parameter_table_errors += 1
                 continue

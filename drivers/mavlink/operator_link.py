@@ -56,6 +56,7 @@ per second per address; unsigned or badly signed packets get nothing.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import hmac
 import ipaddress
@@ -65,7 +66,7 @@ import time
 from collections import Counter, deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, NamedTuple, Protocol, Sequence
+from typing import Callable, NamedTuple, Protocol, Sequence, cast
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -146,7 +147,7 @@ class LinkSettings:
         """The PARAM_SET names refused over the link (``auto``: the failsafe ones while signing is off)."""
         ro = self.failsafe_parameters_read_only
         signing = self.signing_key is not None
-        return ParameterPolicy(self.read_only_parameters, (not signing) if ro == "auto" else ro, signing)
+        return ParameterPolicy(self.read_only_parameters, (not signing) if ro == "auto" else bool(ro), signing)
 
 
 _OPERATOR_KEYS = frozenset({
@@ -485,7 +486,7 @@ class OperatorLink:
             self.mav.signing.link_id = s.signing_link_id
             self.mav.signing.allow_unsigned_callback = None
             self.mav.signing.timestamp = self._signing_now()
-        self.transport = None
+        self.transport: _Datagrams | _Stream | None = None
         #: dropped input by reason (the drivers' one failure policy, :class:`drivers.failures.DropCounter`)
         self.drops = DropCounter()
         #: traffic that was not dropped: datagrams, packets, accepted, ignored (no handler),
@@ -641,6 +642,7 @@ class OperatorLink:
             self.drops.drop("not_allowed_sysid")
             self._refuse_not_allowed(t, msg, src, addr)
             return
+        assert self.transport is not None  # a packet came in: the link is open
         self.transport.trust(addr)
         self.stats["accepted"] += 1
         kind = msg.get_type()
@@ -916,7 +918,7 @@ class OperatorLink:
         """
         if self.remote_parameters:  # a copy the link may update; the owner applies
             parameters = [TunableParameter(p.name, f32(p.value), p.min, p.max) for p in parameters]
-        self._params = check_table(parameters)
+        self._params = check_table(cast(Sequence[TunableParameter], parameters))  # ParameterLike: duck-typed
         self._param_index = {p.name: i for i, p in enumerate(self._params)}
         self._param_queue.clear()
         if self._list_wanted and self._params:  # a list request came before the owner's table
@@ -999,7 +1001,7 @@ class OperatorLink:
                 del self._param_pending[name]
                 self.stats["param_timeout"] += 1
                 i = self._param_index.get(name)  # a newer table of the owner may lack it
-                self._refuse(t, None if i is None else (lambda i=i: self._param_value(i)),
+                self._refuse(t, None if i is None else functools.partial(self._param_value, i),
                              f"PARAM_SET {name}: no answer from the control node")
 
     # --- telemetry ---------------------------------------------------------------------------
@@ -1047,7 +1049,7 @@ class OperatorLink:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if not armed:
             state = mavlink.MAV_STATE_STANDBY
-        elif st.failsafe:
+        elif st is not None and st.failsafe:  # armed: there is a status
             state = mavlink.MAV_STATE_CRITICAL
         else:
             state = mavlink.MAV_STATE_ACTIVE

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from drivers.can import can_id as canid
 from drivers.can import codec, reference
 from drivers.can.bits import DecodeError
-from drivers.can.codec import NodeStatus
+from drivers.can.codec import Message, NodeStatus
 from drivers.can.transfer import Reassembler, segment
 from drivers.failures import DropCounter
 
@@ -143,7 +143,7 @@ class SimNode:
     _t_boot: float | None = field(default=None, repr=False)
     _t_heartbeat: float = field(default=-math.inf, repr=False)
 
-    def emit(self, msg: codec.Message, priority: int) -> list[Frame]:
+    def emit(self, msg: Message, priority: int) -> list[Frame]:
         """Frames of one transfer of ``msg`` from this node (none if off or silent)."""
         tid = self._tid.get(msg.DTID, 0)
         self._tid[msg.DTID] = (tid + 1) & 0x1F
@@ -167,5 +167,5 @@ class SimNode:
         """Frames due at ``t`` (the base node only heartbeats)."""
         return self.heartbeat(t)
 
-    def on_message(self, t: float, source: int, msg: codec.Message) -> None:
+    def on_message(self, t: float, source: int, msg: Message) -> None:
         """A decoded message from the bus (the base node ignores everything)."""

@@ -162,6 +162,7 @@ class Allocator:
             for j, col in zip(g, cols):  # u_k = B⁺ τ_k, column by column
                 tj = tau[j]
                 du = [c * tj for c in col] if du is None else [d + c * tj for d, c in zip(du, col)]
+            assert du is not None  # every group has a column
             a = self._max_scale(u, du, lo, hi)
             scales.append(a)
             u = [ui + a * di for ui, di in zip(u, du)]

@@ -15,7 +15,7 @@ produces it, so small demands are not lost in the dead band; zero force maps to 
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -67,6 +67,13 @@ class ThrusterMap:
     pwm: np.ndarray
     force: np.ndarray
     name: str = "thruster"
+    # the inverse map's monotone branches, derived in __post_init__
+    _fwd_f: np.ndarray = field(init=False, repr=False, compare=False)
+    _fwd_p: np.ndarray = field(init=False, repr=False, compare=False)
+    _rev_f: np.ndarray = field(init=False, repr=False, compare=False)
+    _rev_p: np.ndarray = field(init=False, repr=False, compare=False)
+    _inv_f: np.ndarray = field(init=False, repr=False, compare=False)
+    _inv_p: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.pwm.ndim != 1 or self.pwm.shape != self.force.shape or self.pwm.size < 4:

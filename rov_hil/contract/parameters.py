@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Sequence, cast
 
 import numpy as np
 
@@ -142,4 +142,4 @@ def decode_table(data: bytes | bytearray | memoryview) -> list[ParamValue]:
     n = ParamValue.size()
     if len(data) % n:
         raise ContractError(f"parameter table of {len(data)} bytes is not a whole number of {n}-byte entries")
-    return [decode(data[i:i + n], ParamValue) for i in range(0, len(data), n)]
+    return [cast(ParamValue, decode(data[i:i + n], ParamValue)) for i in range(0, len(data), n)]

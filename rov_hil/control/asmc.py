@@ -41,12 +41,13 @@ class ASMCState:
     rho: np.ndarray
 
 
-def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) -> tuple[float, float, float]:
+def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) -> tuple[float, ...]:
     """dρ̂/dt of eq. 21 (sign per ``gains.adaptation_sign``) with dead zone, leakage and anti-windup.
 
     Pure function on plain floats (:meth:`ASMC.update` calls it every tick); the caller integrates
     and projects.
     """
+    rate: tuple[float, ...]
     if s_norm < gains.dead_zone:
         rate = (0.0, 0.0, 0.0)
     else:
@@ -117,6 +118,7 @@ class ASMC:
         atan = math.atan
         # earth-frame feedback −K_pd s − (ρ̂·φ) W_r sat(s)   (eq. 19-20, sat of eq. 17)
         fb = [-kp * si - k * wi * _TWO_OVER_PI * atan(ci * si) for kp, si, wi, ci in zip(self._kpd, s, self._w, self._c)]
+        assert st.tau_cont_v is not None  # computed by st's update above
         tau_v = [a + b for a, b in zip(st.tau_cont_v, st.jt(fb))]  # τ_v = Jᵀ(τ_cont + fb)
         # dρ̂_i/dt = ±c_i⁻¹ ‖s‖ φ_i with dead zone, leakage, anti-windup; then projection
         rate = adaptation_rate(g, s_norm, (1.0, e_norm, ed_norm), rho, saturated)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -47,7 +47,7 @@ class ASMCGains:
     leakage: float = 0.0
     freeze_when_saturated: bool = True
     adaptation_sign: int = +1
-    axis_scale: np.ndarray = None
+    axis_scale: np.ndarray = field(default_factory=lambda: np.ones(6))  # W_r; None given: all ones too
 
     def __post_init__(self):
         if self.axis_scale is None:

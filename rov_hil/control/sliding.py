@@ -83,6 +83,6 @@ class ControlOutput:
     """
 
     tau_v: np.ndarray
-    tau: np.ndarray
+    tau: np.ndarray | None
     s: np.ndarray
     rho: np.ndarray | None = None

@@ -44,6 +44,7 @@ class SMC:
                           ref.eta_ddot.tolist(), self._lam)
         atan = math.atan
         fb = [-k * _TWO_OVER_PI * atan(c * si) for k, c, si in zip(self._k, self._c, st.s)]  # −K sat(s)
+        assert st.tau_cont_v is not None  # computed by st's update above
         tau_v = [a + b for a, b in zip(st.tau_cont_v, st.jt(fb))]
         return ControlOutput(tau_v=np.array(tau_v), tau=None, s=np.array(st.s), rho=None)
 

@@ -33,6 +33,7 @@ def _kalman(vehicle_config, core_kind: str):
     tuning = EstimatorTuning.from_config(vehicle_config)
     g = vehicle_config.params.g if vehicle_config is not None else 9.81
     noise = process_noise(specs)
+    core: EkfCore | UkfCore
     if core_kind == "ekf":
         core = EkfCore(noise, g)
     else:

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Sequence
+from typing import Any, cast
 from dataclasses import replace
 
 import numpy as np
@@ -168,7 +170,7 @@ class KalmanEstimator:
         latencies = {"arm": specs.arm.latency_s, "imu": specs.imu.latency_s}
         if specs.depth.enabled:
             latencies["depth"] = specs.depth.latency_s
-        worst = max(latencies, key=latencies.get)
+        worst = max(latencies, key=lambda k: latencies[k])
         if tuning.fusion_delay_s < latencies[worst]:
             raise ConfigError(
                 f"estimator.fusion_delay_s = {tuning.fusion_delay_s} s is shorter than "
@@ -199,7 +201,7 @@ class KalmanEstimator:
         self._coast_noise = replace(core.noise, accel=max(core.noise.accel, tu.coast_accel_sigma_m_s2),
                                     gyro=max(core.noise.gyro, tu.coast_gyro_sigma_rad_s))
         self._gyro_sigma = specs.imu.gyro_noise_density * math.sqrt(specs.imu.rate_hz)  # [rad/s] per sample
-        self._events: list[tuple[float, int, str, object]] = []  # (t_sample, order, kind, payload)
+        self._events: list[tuple[float, int, str, Any]] = []  # (t_sample, order, kind, payload)
         self._order = 0
         self.reacquisitions = 0
         self.last_nis: dict[str, float] = {}
@@ -235,8 +237,8 @@ class KalmanEstimator:
         self._last_state = None
 
     # --- the tick -------------------------------------------------------------------------
-    def step(self, t: float, arm: list[ArmJoints] = (), imu: list[ImuSample] = (),
-             depth: list[DepthSample] = (), truth: SimTruth | None = None) -> EstimateState:
+    def step(self, t: float, arm: Sequence[ArmJoints] = (), imu: Sequence[ImuSample] = (),
+             depth: Sequence[DepthSample] = (), truth: SimTruth | None = None) -> EstimateState:
         """Fuse everything that arrived since the last tick and return the estimate at time t.
 
         ``truth`` is accepted for interface compatibility with :class:`TruthEstimator` and ignored.
@@ -260,19 +262,20 @@ class KalmanEstimator:
                 continue
             self._imu.add(float(s.t_sample), value)
             hs["imu"].accept(float(s.t_sample))
-        for kind, batch in (("arm", arm), ("depth", depth)):
+        batches: tuple[tuple[str, Sequence[ArmJoints | DepthSample]], ...] = (("arm", arm), ("depth", depth))
+        for kind, batch in batches:
             if kind not in hs:
                 continue
-            for s in batch:
-                if self._t_f is not None and s.t_sample < self._t_f:
+            for p in batch:
+                if self._t_f is not None and p.t_sample < self._t_f:
                     hs[kind].late += 1
                     continue
-                values = s.joints.tolist() if kind == "arm" else [s.depth]
+                values = cast(ArmJoints, p).joints.tolist() if kind == "arm" else [cast(DepthSample, p).depth]
                 if not math.isfinite(sum(values)):  # one NaN/inf makes the sum non-finite
                     hs[kind].invalid += 1
                     continue
                 self._order += 1
-                bisect.insort(self._events, (float(s.t_sample), self._order, kind, s))
+                bisect.insort(self._events, (float(p.t_sample), self._order, kind, p))
 
         # + 1 ns: a sample exactly one fusion delay old is due now, whatever the rounding of t − delay
         horizon = t - self.tuning.fusion_delay_s + 1e-9
@@ -327,6 +330,7 @@ class KalmanEstimator:
         A piece past the newest IMU sample predicts on the held IMU signal with the coasting
         process noise (tuning ``coast_*``): the input is unknown there, and P must say so.
         """
+        assert self._t_f is not None  # started: the filter has a time
         dt_max = max(self.tuning.covariance_interval_s, (t_new - self._t_f) / self.MAX_PIECES)
         ts = self._imu.t
         while t_new - self._t_f > 1e-12:

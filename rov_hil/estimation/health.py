@@ -95,7 +95,7 @@ class HealthMonitor:
     position_sigma_bad_m: float
     t_start: float | None = None
     per_sensor: dict[str, int] = field(default_factory=dict)
-    ages: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [s] arm, IMU, depth at the last evaluation
+    ages: tuple[float, ...] = (0.0, 0.0, 0.0)  # [s] arm, IMU, depth at the last evaluation
 
     def evaluate(self, t: float, initialised: bool, finite: bool, position_sigma: float) -> tuple[int, int]:
         """Overall health code and sensor_flags at time t.

@@ -107,6 +107,7 @@ class ArmPoseModel:
             self.refreshes += 1
         else:
             eta = self.geometry.forward(q)
+        assert self._R is not None  # set with the reference joints above
         return Measurement(eta, self._R, "arm", t)
 
 

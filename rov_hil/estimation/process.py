@@ -288,7 +288,7 @@ def discrete_transition(x: np.ndarray, gyro, accel, dt: float, g: float,
 
 
 def transition_and_rate(x: np.ndarray, gyro, accel, dt: float, g: float,
-                        noise: ProcessNoise) -> tuple[np.ndarray, np.ndarray, list]:
+                        noise: ProcessNoise) -> tuple[np.ndarray, np.ndarray, list | None]:
     """:func:`discrete_transition` and ẋ at x (the first stage of :func:`integrate`), sharing the
     trigonometry of the linearisation point."""
     A_vals, T, v, xdot = _jacobian_values(x, gyro, g, accel)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from rov_hil.contract.messages import ArmJoints, DepthSample, Estimate, ImuSample, SimTruth
@@ -49,8 +51,8 @@ class TruthEstimator:
         self._last = None
         self._state = None
 
-    def step(self, t: float, arm: list[ArmJoints] = (), imu: list[ImuSample] = (),
-             depth: list[DepthSample] = (), truth: SimTruth | None = None) -> EstimateState:
+    def step(self, t: float, arm: Sequence[ArmJoints] = (), imu: Sequence[ImuSample] = (),
+             depth: Sequence[DepthSample] = (), truth: SimTruth | None = None) -> EstimateState:
         if truth is not None:
             self._last = truth
         last = self._last

@@ -140,6 +140,7 @@ class WallClock:
         """Sleep until the next deadline and return its tick (see the module docstring)."""
         if self._t0 is None:
             self.start()
+        assert self._t0 is not None  # started
         target = self._next
         deadline = self.deadline_ns(target)
         now = self._now_ns()

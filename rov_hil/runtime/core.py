@@ -27,6 +27,7 @@ Without a mode machine (``rov-hil sim``) the core is in AUTO and armed by :meth:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -82,7 +83,7 @@ class ControlCore:
         self.modes = modes
         # AUTO under a mode machine: start(eta0) -> reference with sample(t - t0)
         self.trajectory_factory = trajectory_factory
-        self._auto_ref = None
+        self._auto_ref: Any = None  # a reference: sample(t - t0)
         self._auto_t0 = 0.0
         th = vehicle.thrusters
         self.thrust_map = th.thrust_map
@@ -106,7 +107,7 @@ class ControlCore:
         self._ramp_from = self._zeros
         self._last_u = self._zeros  # [N] the force commanded last tick
         self._resets = 0  # the estimator's re-initialisations seen so far
-        self.last = None  # the last tick's details for recorders: dict
+        self.last: dict | None = None  # the last tick's details for recorders
 
     def arm(self) -> None:
         self.armed = True
@@ -280,6 +281,7 @@ class ControlCore:
         """Tick the reversed-thruster check on the thrust commanded this tick; a thruster it finds
         leaves the allocation from the next tick on, as a failure its ESC reported would."""
         iso = self.isolation
+        assert iso is not None  # called only with the check configured
         if not active or not usable(est.health):
             if iso.state.started:
                 iso.reset()  # neutral or no estimate: what came before says nothing of what follows

@@ -15,6 +15,7 @@ only from active and ``shutdown`` deactivates first, so "neutral last" holds how
 from __future__ import annotations
 
 import threading
+from typing import Any, Callable
 
 UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 
@@ -94,6 +95,15 @@ class ServingNode(Lifecycle):
     Subclasses provide ``step()`` (one bounded pass), ``now()`` (their time base), ``report``
     (with ``stop_reason``) and ``finish_report()``.
     """
+
+    report: Any  # a report dataclass with ``stop_reason``
+    now: Callable[[], float]  # [s] the node's time base
+
+    def step(self) -> None:
+        raise NotImplementedError
+
+    def finish_report(self) -> Any:
+        raise NotImplementedError
 
     def request_stop(self, reason: str = "stop_requested") -> None:
         """Ask :meth:`run` to return after the current pass (safe from signal handlers and threads);

@@ -27,7 +27,7 @@ class AliveToken:
 
     def __init__(self, session: zenoh.Session, vehicle: str, node: str):
         self.key = keys.alive(vehicle, node)
-        self._token = session.liveliness().declare_token(self.key)
+        self._token: zenoh.LivelinessToken | None = session.liveliness().declare_token(self.key)
 
     def close(self) -> None:
         """Undeclare the token (idempotent)."""
@@ -69,7 +69,8 @@ class LivelinessWatcher:
         self._changed = threading.Condition()
         self._seen: set[str] = set()  # nodes gone() has seen alive
         self._fault: Exception | None = None
-        self._sub = session.liveliness().declare_subscriber(keys.alive_all(vehicle), self._on_sample, history=True)
+        self._sub: zenoh.Subscriber | None = session.liveliness().declare_subscriber(
+            keys.alive_all(vehicle), self._on_sample, history=True)
 
     def _on_sample(self, sample) -> None:
         try:

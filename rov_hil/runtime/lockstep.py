@@ -43,6 +43,8 @@ from __future__ import annotations
 
 import time
 
+from typing import cast
+
 from rov_hil.contract.messages import SimClock, ThrusterCommand
 from rov_hil.runtime.clock import Tick
 from rov_hil.runtime.mailbox import Mailbox
@@ -104,7 +106,7 @@ class LockstepFollower:
             if not self._mailbox.wait(self._channel, bound):
                 after = "start" if self.current is None else f"tick {self.current.index}"
                 raise LockstepTimeout(f"no sim/clock tick within {bound} s after {after}")
-            self._queue.extend(self._mailbox.take_channel(self._channel))
+            self._queue.extend(cast(list[SimClock], self._mailbox.take_channel(self._channel)))
         msg = self._queue.pop(0)
         if self.current is not None and msg.tick != self.current.index + 1:
             self.gaps += 1
@@ -166,7 +168,8 @@ class LockstepLeader:
 
     def publish_tick(self, tick: int, t: float) -> SimClock:
         """Publish ``SimClock(tick)`` for simulated time ``t`` [s] (after the tick's sensors)."""
-        return self._pub.put(SimClock(t_sample=t, tick=int(tick)), t_publish=t, seq=int(tick) & _SEQ_MASK)
+        return cast(SimClock, self._pub.put(SimClock(t_sample=t, tick=int(tick)), t_publish=t,
+                                            seq=int(tick) & _SEQ_MASK))
 
     def wait_command(self, tick: int, timeout: float | None = None) -> ThrusterCommand:
         """Block until the command answering ``tick`` arrives; older answers are dropped and counted.
@@ -191,4 +194,4 @@ class LockstepLeader:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not self._commands.wait(self._channel, remaining):
                 raise LockstepTimeout(f"no thruster command for tick {tick} within {bound} s")
-            self._early.extend(self._commands.take_channel(self._channel))
+            self._early.extend(cast(list[ThrusterCommand], self._commands.take_channel(self._channel)))

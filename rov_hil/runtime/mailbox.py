@@ -237,11 +237,12 @@ class Mailbox:
         slot = self._slots[name]
         payload, reason = check_payload(data, slot.channel.payload)
         with self._lock:
-            if reason is None:
+            if reason is None and payload is not None:
                 reason = self._order(slot, payload, source)
             if reason is not None:
                 self._count(name, reason)
                 return reason
+            assert payload is not None  # no drop reason: decoded
             if slot.channel.depth > 1 and len(slot.ring) == slot.channel.depth:
                 self._count(name, "overflow")
             slot.ring.append(payload)
@@ -326,8 +327,9 @@ class Mailbox:
             self._raise_fault()
             return self._take_locked(self._slots[name], t)
 
-    def take(self, t: float, names: Iterable[str] | None = None) -> dict[str, list[Payload]]:
-        """Everything waiting on the named channels (all by default), with age checks at ``t`` [s]."""
+    def take(self, t: float | None, names: Iterable[str] | None = None) -> dict[str, list[Payload]]:
+        """Everything waiting on the named channels (all by default), with age checks at ``t`` [s]
+        (None: none)."""
         with self._lock:
             self._raise_fault()
             return {n: self._take_locked(self._slots[n], t) for n in (self._slots if names is None else names)}

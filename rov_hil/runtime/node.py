@@ -49,10 +49,10 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 from rov_hil.contract import keys
-from rov_hil.contract.messages import ControlEvent, RequestResult
+from rov_hil.contract.messages import ControlEvent, Payload, RequestResult, SimTruth
 from rov_hil.contract.parameters import ParameterTable, encode_table
 from rov_hil.runtime.clock import LockstepClock, Tick
 from rov_hil.runtime.inputs import Inputs, TickOutput
@@ -168,7 +168,7 @@ class ControlNode(Lifecycle):
         self.parameters = parameters if parameters is not None else ParameterTable(())
         self._queryable = None
         self.hardware = hardware
-        self.clock = None
+        self.clock: Any = None  # the clock run() ticks on
         self.vehicle_id = vehicle_id
         self.name = name
         self.session = session
@@ -200,7 +200,7 @@ class ControlNode(Lifecycle):
         self._realtime_report: RealtimeReport | None = None
         self._overruns = 0  # the clock's overrun count at the previous tick
         self._streak = 0  # consecutive ticks that came late
-        self._truth = None  # newest sim/truth received (time-series rows of ticks without a new one)
+        self._truth: SimTruth | None = None  # newest sim/truth received (time-series rows of ticks without a new one)
         self._newest_publish: float | None = None  # [s] newest t_publish of any sensor or truth sample
 
     # --- lifecycle ---------------------------------------------------------------------------
@@ -373,7 +373,7 @@ class ControlNode(Lifecycle):
         """What the operator link answers with: request verdicts, events, parameter answers."""
         if not (out.request_results or out.events or answers):
             return answers
-        extra = [RequestResult(t_sample=t, source=int(src), request_seq=int(seq), accepted=int(reason is None))
+        extra: list[Payload] = [RequestResult(t_sample=t, source=int(src), request_seq=int(seq), accepted=int(reason is None))
                  for src, seq, reason in out.request_results]
         events = out.events[:_MAX_EVENTS_PER_TICK]
         self.report.events_not_published += len(out.events) - len(events)

@@ -244,7 +244,8 @@ class FlightRecorder:
         self.flush_period = float(flush_period)
         self._queue: queue.Queue = queue.Queue(maxsize=int(queue_size))
         self._file = ValidTailFile(self.path, fsync=fsync)  # owned by the writer thread, closed in close()
-        self._writer = Writer(self._file, compression=_COMPRESSION[compression])
+        # mcap's Writer is typed for IO objects; ValidTailFile has the write/tell/flush it uses
+        self._writer = Writer(self._file, compression=_COMPRESSION[compression])  # type: ignore[arg-type]
         self._writer.start(profile=PROFILE, library=LIBRARY)
         meta = {"contract_version": str(CONTRACT_VERSION), **{str(k): str(v) for k, v in (metadata or {}).items()}}
         self._writer.add_metadata("rov_hil", meta)

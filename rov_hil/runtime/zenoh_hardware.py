@@ -42,7 +42,7 @@ bit)::
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, Sequence, cast
 
 import zenoh
 
@@ -130,7 +130,7 @@ class ZenohHardware:
         if channels is None:
             channels = vehicle_channels(vehicle, sensor_max_age=sensor_max_age, truth=truth, clock=lockstep)
         self.mailbox = Mailbox(channels)
-        self.clock = (LockstepFollower(self.mailbox, lockstep_period, timeout=lockstep_timeout,
+        self.clock = (LockstepFollower(self.mailbox, float(lockstep_period or 0.0), timeout=lockstep_timeout,
                                        after="truth" if "truth" in self.mailbox.channels else None)
                       if lockstep else None)
         self._now = now
@@ -243,7 +243,7 @@ class ZenohHardware:
         if self.bus is not None:
             self.bus.write(t, dt, command)
         seq = self.clock.command_seq() if self.clock is not None else None
-        self.last_sent = self._outbox.put(command, t_publish=self._stamp(t), seq=seq)
+        self.last_sent = cast(ThrusterCommand, self._outbox.put(command, t_publish=self._stamp(t), seq=seq))
         self._last_t = max(self._last_t, command.t_sample)
         self.commands_sent += 1
 
@@ -321,7 +321,7 @@ class SimulatorLink:
 
     def take_commands(self) -> list[ThrusterCommand]:
         """Commands received since the previous call, oldest first (free-running mode)."""
-        return self.commands.take_channel("command")
+        return cast(list[ThrusterCommand], self.commands.take_channel("command"))
 
     def close(self) -> None:
         """Undeclare everything (idempotent)."""

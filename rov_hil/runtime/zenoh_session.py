@@ -387,7 +387,8 @@ class ContractPublisher:
         self._seq = 0
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         try:
-            self._pub = session.declare_publisher(key, congestion_control=cc, express=express)
+            self._pub: zenoh.Publisher | None = session.declare_publisher(key, congestion_control=cc,
+                                                                          express=express)
         except Exception as exc:
             raise ZenohSessionError(f"cannot declare publisher on {key!r}: {exc}") from exc
         self._source = self._pub.id  # zenoh.EntityGlobalId: this session's id and the publisher's
@@ -413,7 +414,10 @@ class ContractPublisher:
     @property
     def matched(self) -> bool:
         """Whether at least one subscriber currently matches this key."""
-        return bool(self._pub.matching_status.matching)
+        if self._pub is None:
+            return False
+        # eclipse-zenoh's stub types matching_status as bool; it is a MatchingStatus (.matching)
+        return bool(self._pub.matching_status.matching)  # type: ignore[attr-defined]
 
     def wait_matched(self, timeout: float, poll: float = 0.005) -> bool:
         """Wait (startup only, bounded) until a subscriber matches."""

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -244,7 +245,7 @@ def mode_settings_from(root: Section) -> tuple[ModeSettings, FailsafeSettings]:
     op = root.section("operator", required=False)
     vehicle_sysid = int(op.number("sysid", 1, lo=1, hi=255))
     gcs = _sysids(op, "gcs_sysids", [255])
-    kw = dict(
+    kw: dict[str, Any] = dict(
         initial_mode=_mode(m, "initial_mode", d.initial_mode),
         max_force_n=m.array("max_force_N", (3,), default=d.max_force_n.tolist(), lo=0.0),
         max_moment_nm=m.array("max_moment_Nm", (3,), default=d.max_moment_nm.tolist(), lo=0.0),
@@ -268,7 +269,7 @@ def mode_settings_from(root: Section) -> tuple[ModeSettings, FailsafeSettings]:
 
     dfs = FailsafeSettings()
     f = root.section("failsafe", required=False)
-    rules = {}
+    rules: dict[str, Any] = {}
     for name in ("gcs", "pilot_input", "estimator", "thruster"):
         sec = f.section(name, required=False)
         drule = getattr(dfs, name)

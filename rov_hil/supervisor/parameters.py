@@ -9,6 +9,7 @@ only, 2 enter surface mode. An accepted value replaces the machine's frozen sett
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 from rov_hil.contract.parameters import TunableParameter
 from rov_hil.supervisor.machine import ModeMachine
@@ -67,5 +68,6 @@ def _leak_setter(machine: ModeMachine):
 
 def _mode_setter(machine: ModeMachine, attr: str):
     def apply(value: float) -> None:
-        machine.settings = replace(machine.settings, **{attr: float(value)})
+        change: dict[str, Any] = {attr: float(value)}
+        machine.settings = replace(machine.settings, **change)
     return apply

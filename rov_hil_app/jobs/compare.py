@@ -15,7 +15,8 @@ from rov_hil.control.factory import CONTROLLERS
 from rov_hil_app.jobs.simulate import SimOptions, figures, run_simulation, write_outputs
 from rov_hil_app.progress import Progress
 
-COLUMNS = [
+#: (metric, heading, format[, factor]) of each column of the table
+COLUMNS: list[tuple] = [
     ("time_to_reach_s", "reach 5cm/1° [s]", "{:.2f}"),
     ("rms_position_after_reach_m", "RMS after reach [mm]", "{:.2f}", 1000.0),
     ("peak_position_error_after_10s_m", "peak err t≥10 s [mm]", "{:.1f}", 1000.0),

@@ -73,7 +73,7 @@ class CampaignSettings:
         the reference with ``realtime``; a failsafe of the mode machine (operator kinds, the leak)
         with the scripted operator."""
         acts_on = "" if fault is None else fault.spec.acts_on
-        killed = fault.spec.target_names[fault.index] if acts_on == "node" else ""
+        killed = fault.spec.target_names[fault.index] if fault is not None and acts_on == "node" else ""
         return {"bus": "can" if acts_on == "can" or killed == "driver" else None,
                 "realtime": realtime or acts_on in ("node", "computer"),
                 "operator_script": acts_on in ("operator", "vehicle")}
@@ -250,12 +250,14 @@ def failsafe_window(kind: str, operator: str = "default", vehicle: str = "bluero
     from rov_hil.config import load_vehicle  # noqa: PLC0415
     from rov_hil.estimation.specs import SensorSpecs  # noqa: PLC0415
     from rov_hil.supervisor import Mode, load_operator_config  # noqa: PLC0415
+    from rov_hil.supervisor.config import FailsafeRule, LeakRule  # noqa: PLC0415
     from rov_hil.supervisor.types import ACTION_MODE  # noqa: PLC0415
 
     fs = load_operator_config(operator).failsafe
     script = OperatorScriptSettings()
     v = load_vehicle(vehicle)
     dt = 1.0 / v.control_rate_hz
+    rule: FailsafeRule | LeakRule
     if kind == "gcs_loss":
         rule, lo, hi = fs.gcs, fs.gcs.timeout_s - script.heartbeat_period_s, fs.gcs.timeout_s + dt
     elif kind == "pilot_input_loss":
@@ -393,7 +395,7 @@ def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path,
     faults = [settings.fault(k) for k in kinds]
     # a row on wall clocks gets a reference on wall clocks beside the lockstep one: what the host
     # alone does to the loop (its deadline misses, its stalls) is then in the table too
-    todo = [(f, settings.run_options(f)) for f in faults]
+    todo: list[tuple[Fault | None, dict]] = [(f, settings.run_options(f)) for f in faults]
     on_wall = any(options["realtime"] for _, options in todo)
     todo = [(None, settings.run_options(None))] + ([(None, settings.run_options(None, realtime=True))]
                                                    if on_wall else []) + todo

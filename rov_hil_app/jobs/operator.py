@@ -21,7 +21,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -81,7 +81,7 @@ def make_operator_session(core, gcs_url: str | None = None, operator_config: str
     from drivers.mavlink import operator_link as link_mod  # noqa: PLC0415
     from drivers.mavlink import operator_session as session_mod  # noqa: PLC0415
     settings = link_mod.load_link_settings(operator_config, url=gcs_url)
-    kw = {} if wall_clock is None else {"wall_clock": wall_clock}
+    kw: dict[str, Any] = {} if wall_clock is None else {"wall_clock": wall_clock}
     link = link_mod.OperatorLink(settings, parameters=operator_parameters(core), **kw)
     return session_mod.OperatorSession(core, link).open()
 
@@ -223,8 +223,8 @@ class RealtimeGcsRun:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
-        self._clock = None
-        self._node = None
+        self._clock: Any = None  # the wall clock of the running loop
+        self._node: Any = None  # its ControlNode
         self.stop_reason = ""
 
     # --- lifecycle ---------------------------------------------------------------------------

@@ -313,9 +313,8 @@ def cmd_run(a) -> int:
                 if lockstep:
                     node.run(hw.clock)
                 else:
-                    clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
-                    if trigger is not None:
-                        clock = TriggeredClock(clock, hw.mailbox, trigger)
+                    wall_clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
+                    clock = wall_clock if trigger is None else TriggeredClock(wall_clock, hw.mailbox, trigger)
                     node.run(clock, start_at_ns=first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s,
                                                                    a.start_on_stdin))
         except StartCancelled:
@@ -324,7 +323,7 @@ def cmd_run(a) -> int:
             node.shutdown()
     report = node.finish_report()
     wall = time.perf_counter() - t_wall0
-    if timeseries is not None:
+    if timeseries is not None and cfg.timeseries_path is not None:  # a recorder only with a path
         cfg.timeseries_path.parent.mkdir(parents=True, exist_ok=True)
         timeseries.write_csv(cfg.timeseries_path)
     write_json(cfg.summary_path, {

@@ -44,6 +44,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from rov_hil.errors import ConfigError
 from rov_hil_app.jobs.cpu_load import CpuLoad
@@ -246,6 +247,7 @@ class Child:
         return self.proc.pid
 
     def _read_some(self, timeout: float) -> bool:
+        assert self.proc.stdout is not None  # started with stdout=PIPE
         fd = self.proc.stdout.fileno()
         ready, _, _ = select.select([fd], [], [], max(0.0, timeout))
         if not ready:
@@ -278,6 +280,7 @@ class Child:
                 raise SilError(f"{self.name} exited with code {code} before '{prefix}' (see {self._log.name})")
 
     def send(self, line: str) -> None:
+        assert self.proc.stdin is not None  # started with stdin=PIPE
         self.proc.stdin.write((line + "\n").encode())
         self.proc.stdin.flush()
 
@@ -304,6 +307,7 @@ class Child:
         if self.proc.poll() is None:
             os.kill(self.proc.pid, signal.SIGKILL)
         self.proc.wait(timeout=10)
+        assert self.proc.stdout is not None  # started with stdout=PIPE
         fd = self.proc.stdout.fileno()
         while True:  # the child has exited: read to end of file
             chunk = os.read(fd, 65536)
@@ -433,7 +437,7 @@ class SilLauncher:
         rate = o.rate_hz or load_vehicle(vehicle).control_rate_hz
         port = free_loopback_port()
         mode = "wall" if o.realtime else "lockstep"
-        node = {"vehicle_id": o.vehicle_id, "vehicle": vehicle, "duration_s": o.resolved_duration()}
+        node: dict[str, Any] = {"vehicle_id": o.vehicle_id, "vehicle": vehicle, "duration_s": o.resolved_duration()}
         runtime = {"gil_switch_interval_s": o.gil_switch_interval}
         control_cpus, sim_cpus = process_cpus(o.pin)
         realtime, process_rt = {}, {}
@@ -501,7 +505,7 @@ class SilLauncher:
         if o.bus == "can":
             _check_sensor_node_ids(bus, label)
             bus["can"]["channel"] = str(self.paths.can_link.resolve())
-            sim = {"bus": "can", "bus_link": str(self.paths.can_link.resolve()),
+            sim: dict[str, Any] = {"bus": "can", "bus_link": str(self.paths.can_link.resolve()),
                    **({"can_log": str(Path(o.can_log).resolve())} if o.can_log else {})}
         else:
             udp = free_loopback_port(udp=True)
