@@ -424,12 +424,30 @@ def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path,
     return rows
 
 
+#: unit and meaning of each faults.csv column (``faults.schema.json``)
+SCHEMA = {
+    "fault": ("", "the fault (KIND[:TARGET]@ONSET[+DURATION][*MAG]); none: the reference"),
+    "detected_after_s": ("s", "from the onset to the first reaction seen (empty: none)"),
+    "reaction": ("", "what the stack did (events, failsafes, health)"),
+    "peak_deviation_m": ("m", "largest distance from the station after the onset"),
+    "final_error_m": ("m", "distance from the station at the end"),
+    "peak_yaw_error_deg": ("deg", "largest yaw error after the onset"),
+    "largest_rise_n": ("N", "largest rise of a thruster's commanded |thrust| from one tick to the next"),
+    "spikes": ("1", "ticks with a rise above the spike bound"), "armed_at_end": ("", "armed at the end (True/False)"),
+    "data_lost": ("1", "flight-log records dropped or missing"), "passed": ("", "the verdict (True/False)"),
+}
+
+
 def write_table(rows: list[dict], out: Path, settings: CampaignSettings) -> None:
-    """``faults.csv``, ``faults.md`` and ``campaign.json`` in ``out``."""
+    """``faults.csv`` (its units in ``faults.schema.json``), ``faults.md`` and ``campaign.json`` in ``out``."""
+    from rov_hil.runtime.timeseries import write_schema  # noqa: PLC0415
+
     with open(out / "faults.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
         w.writeheader()
         w.writerows(rows)
+    write_schema(out / "faults.csv", [{"column": c, "unit": SCHEMA[c][0], "description": SCHEMA[c][1]}
+                                      for c in COLUMNS], "one row per fault of the campaign, the reference first")
     (out / "faults.md").write_text(format_table(rows) + "\n")
     (out / "campaign.json").write_text(json.dumps({"settings": asdict(settings), "rows": rows}, indent=2) + "\n")
 

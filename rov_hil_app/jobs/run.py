@@ -512,7 +512,26 @@ def progress_lines(rate_hz: float, interval_s: float = 0.25):
     return on_tick
 
 
+def _trace_schema(columns: list[str]) -> list[dict]:
+    """Unit and meaning of the simulator trace's columns (:func:`firmware_sim.node.trace_columns`)."""
+    head = {"t": ("s", "tick time"), "cmd_age": ("s", "age of the newest command at the tick (empty: none yet)"),
+            "cmd_t_publish": ("s", "the newest command's t_publish"),
+            "esc_on": ("1", "1 when the ESCs apply the command, 0 when they stopped (timeout or disarmed)")}
+    out = []
+    for c in columns:
+        if c in head:
+            unit, what = head[c]
+        elif c.startswith("out"):
+            unit, what = "1", f"normalized output applied to thruster {c[3:]} (−1..1)"
+        else:
+            unit, what = "N", f"thrust thruster {c[6:]} produced at the tick"
+        out.append({"column": c, "unit": unit, "description": what})
+    return out
+
+
 def _write_trace(path: Path, frame: dict) -> None:
+    from rov_hil.runtime.timeseries import write_schema  # noqa: PLC0415
+
     path.parent.mkdir(parents=True, exist_ok=True)
     cols = list(frame)
     data = np.column_stack([frame[c] for c in cols]) if cols else np.zeros((0, 0))
@@ -520,6 +539,7 @@ def _write_trace(path: Path, frame: dict) -> None:
         f.write(",".join(cols) + "\n")
         for row in data:
             f.write(",".join("" if math.isnan(v) else repr(float(v)) for v in row) + "\n")
+    write_schema(path, _trace_schema(cols), "one row per simulator tick of a loop test")
 
 
 # --- CLI registration -----------------------------------------------------------------------

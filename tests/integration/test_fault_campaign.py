@@ -20,6 +20,12 @@ def test_a_short_campaign_writes_the_table_and_a_row_reproduces_alone(tmp_path, 
     out = capsys.readouterr().out
     rows = list(csv.DictReader(open(tmp_path / "c" / "faults.csv")))
     assert [r["fault"] for r in rows] == ["none", "thruster_dead:1@4*0"]
+    units = json.loads((tmp_path / "c" / "faults.schema.json").read_text(encoding="utf-8"))["columns"]
+    assert [c["column"] for c in units] == list(rows[0]) and all(c["description"] for c in units)
+    trace = tmp_path / "c" / "reference" / "firmware_sim_trace.csv"
+    header = trace.read_text().splitlines()[0].split(",")
+    side = json.loads(trace.with_name("firmware_sim_trace.schema.json").read_text(encoding="utf-8"))
+    assert [c["column"] for c in side["columns"]] == header and side["columns"][-1]["unit"] == "N"
     assert code == (0 if all(r["passed"] == "True" for r in rows) else 1)
     dead = rows[1]
     assert "reallocated ×1" in dead["reaction"] and float(dead["detected_after_s"]) <= 0.01
