@@ -9,6 +9,10 @@ sweep     Monte Carlo: many seeds of one scenario and its controllers, on local 
 
 Further subcommands (vehicle runtime, simulator node, loop tests) register in :data:`COMMANDS` as
 ``"module:function"`` strings and are imported only when used.
+
+Global options (before the subcommand): ``-v`` / ``-q`` set the level the libraries log at
+(:mod:`rov_hil_app.logs`), ``--progress / --no-progress`` the status line of long runs
+(:mod:`rov_hil_app.progress`).
 """
 
 from __future__ import annotations
@@ -24,10 +28,10 @@ from rov_hil import __version__
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
-from rov_hil_app.progress import Progress
 from rov_hil_app import logs, progress as status_line
 from rov_hil_app.options import (MAX_DURATION_S, MAX_RATE_HZ, controller_list, fault, number, variation, vary,
                                  vary_spec)
+from rov_hil_app.progress import Progress
 
 #: name → "module:add_parser" for subcommands living outside this module
 COMMANDS: dict[str, str] = {
@@ -163,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rov-hil", description=__doc__.split("\n\n")[0])
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     ap.add_argument("-v", "--verbose", action="count", default=0,
-                    help="log more: -v information (each run of a sweep, each node's start), -vv debugging")
+                    help="log more: -v information (each finished run of a sweep, a node's stop and health "
+                         "changes, the real-time settings granted), -vv debugging")
     ap.add_argument("-q", "--quiet", action="count", default=0, help="log less: errors only")
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                     help="the status line of a long run (simulated time, real-time factor, ETA) on stderr; "
