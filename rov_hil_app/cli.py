@@ -9,6 +9,10 @@ sweep     Monte Carlo: many seeds of one scenario and its controllers, on local 
 
 Further subcommands (vehicle runtime, simulator node, loop tests) register in :data:`COMMANDS` as
 ``"module:function"`` strings and are imported only when used.
+
+Global options (before the subcommand): ``-v`` / ``-q`` set the level the libraries log at
+(:mod:`rov_hil_app.logs`), ``--progress / --no-progress`` the status line of long runs
+(:mod:`rov_hil_app.progress`).
 """
 
 from __future__ import annotations
@@ -24,8 +28,10 @@ from rov_hil import __version__
 from rov_hil.control.factory import CONTROLLERS
 from rov_hil.control.reference import SCENARIOS
 from rov_hil.errors import ConfigError
+from rov_hil_app import logs, progress as status_line
 from rov_hil_app.options import (MAX_DURATION_S, MAX_RATE_HZ, controller_list, fault, number, variation, vary,
                                  vary_spec)
+from rov_hil_app.progress import Progress
 
 #: name → "module:add_parser" for subcommands living outside this module
 COMMANDS: dict[str, str] = {
@@ -113,19 +119,29 @@ def cmd_sim(a) -> int:
     from rov_hil_app.jobs import simulate  # noqa: PLC0415
 
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix=f"rov-hil-{a.scenario}-"))
-    res = simulate.run_simulation(_options(a), flight_log=out / "flight.mcap" if a.flight_log else None)
-    simulate.write_outputs(res, out, plots=not a.no_plots)
+    opts = _options(a)
+    with Progress(f"sim {opts.scenario} · {opts.controller}", opts.resolved_duration()) as progress:
+        res = simulate.run_simulation(opts, flight_log=out / "flight.mcap" if a.flight_log else None,
+                                      progress=progress)
+    files = simulate.write_outputs(res, out, plots=not a.no_plots)
     print(simulate.human_summary(res))
-    print(f"wrote {out}/ (timeseries.csv, summary.json{', flight.mcap' if a.flight_log else ''}"
-          f"{'' if a.no_plots else ', figures'})")
+    print(f"wrote {out}/ ({', '.join(files + (['flight.mcap'] if a.flight_log else []))})"
+          + (f"; figures {res.summary['figures']}" if "figures" in res.summary else ""))
     return simulate.acceptance_exit_code(res.summary["acceptance"])
 
 
 def cmd_compare(a) -> int:
     from rov_hil_app.jobs.compare import format_table, run_comparison  # noqa: PLC0415
 
-    rows = run_comparison(_options(a), out_dir=a.out)
+    opts = _options(a)
+    with Progress(f"compare {opts.scenario}", opts.resolved_duration() * len(CONTROLLERS)) as progress:
+        rows = run_comparison(opts, out_dir=a.out, progress=progress, plots=not a.no_plots)
     print(format_table(rows, a.scenario, a.seed))
+    if a.out:
+        from rov_hil_app.report.plots import INSTALL_HINT, available  # noqa: PLC0415
+
+        drawn = "" if a.no_plots else ", compare.png" if available() else f"; no figure: {INSTALL_HINT}"
+        print(f"wrote {a.out}/ (one folder per controller{drawn})")
     return 0
 
 
@@ -141,7 +157,8 @@ def cmd_sweep(a) -> int:
         print(f"rov-hil sweep: interrupted; {a.out}/runs.csv has the runs that finished", file=sys.stderr)
         return 130
     print(sweep.format_summary(result.summary))
-    print(f"wrote {a.out}/ (runs.csv, summary.json{'' if a.no_plots else ', figures'})")
+    print(f"wrote {a.out}/ ({', '.join(result.summary['files'])})"
+          + (f"; figures {result.summary['figures']}" if "figures" in result.summary else ""))
     # a run that misses a bound is a result; a run that could not be run is not
     return 1 if any(r["error"] for r in result.rows) else 0
 
@@ -149,6 +166,13 @@ def cmd_sweep(a) -> int:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rov-hil", description=__doc__.split("\n\n")[0])
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    ap.add_argument("-v", "--verbose", action="count", default=0,
+                    help="log more: -v information (each finished run of a sweep, a node's stop and health "
+                         "changes, the real-time settings granted), -vv debugging")
+    ap.add_argument("-q", "--quiet", action="count", default=0, help="log less: errors only")
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                    help="the status line of a long run (simulated time, real-time factor, ETA) on stderr; "
+                         "default: only when stderr is a terminal")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("sim", help="run a scenario in-process (the main job)")
     _add_sim_args(p, variations=True)
@@ -159,7 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
     p = sub.add_parser("compare", help="ASMC vs SMC vs PID on one scenario and seed")
     _add_sim_args(p, controller=False, variations=True)
-    p.add_argument("--out", default=None, help="also write each run's outputs under this folder")
+    p.add_argument("--out", default=None,
+                   help="also write each run's outputs under this folder, and compare.png: every controller's "
+                        "error and thrust vs time on common axes")
+    p.add_argument("--no-plots", action="store_true", help="write no figure (faster)")
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("sweep", help="Monte Carlo robustness runs: seeds × controllers, on local workers or Dask")
     _add_sim_args(p, controller=False, seed=False, variations=True)
@@ -187,7 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     a = ap.parse_args(argv)
+    status_line.DEFAULT_ENABLED = a.progress
     try:
+        logs.configure(a.verbose, a.quiet, getattr(a, "log_file", None))
         return int(a.func(a) or 0)
     except ConfigError as exc:
         print(f"rov-hil: configuration error: {exc}", file=sys.stderr)

@@ -64,6 +64,7 @@ to 255 (QGroundControl, MAVProxy) and 245 (MAVSDK); signing is what protects the
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import hmac
 import ipaddress
@@ -74,7 +75,7 @@ import time
 from collections import Counter, deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Hashable, NamedTuple, Protocol, Sequence
+from typing import Callable, Hashable, NamedTuple, Protocol, Sequence, cast
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -173,7 +174,7 @@ class LinkSettings:
         """The PARAM_SET names refused over the link (``auto``: the failsafe ones while signing is off)."""
         ro = self.failsafe_parameters_read_only
         signing = self.signing_key is not None
-        return ParameterPolicy(self.read_only_parameters, (not signing) if ro == "auto" else ro, signing)
+        return ParameterPolicy(self.read_only_parameters, (not signing) if ro == "auto" else bool(ro), signing)
 
 
 _OPERATOR_KEYS = frozenset({
@@ -528,7 +529,7 @@ class OperatorLink:
             self.mav.signing.link_id = s.signing_link_id
             self.mav.signing.allow_unsigned_callback = None
             self.mav.signing.timestamp = self._signing_now()
-        self.transport = None
+        self.transport: _Datagrams | _Stream | None = None
         #: dropped input by reason (the drivers' one failure policy, :class:`drivers.failures.DropCounter`)
         self.drops = DropCounter()
         #: traffic that was not dropped: datagrams, packets, accepted, ignored (no handler),
@@ -546,7 +547,7 @@ class OperatorLink:
         self._tx = self._senders()
         self._streamed = [n for n in self._tx if message_id(n) in self.streams]  # in sending order
         self._tx_names = {float(message_id(n)): n for n in self._tx}  # REQUEST_MESSAGE's param1 → name
-        self._hb_expect = None  # (t, kind, mode) of an accepted request whose HEARTBEAT goes out as it shows
+        self._hb_expect: tuple[float, int, int] | None = None  # (t, kind, mode) of an accepted request whose HEARTBEAT goes out as it shows
         self._text: deque = deque()
         self._estimate: Estimate | None = None
         self._status: ControlStatus | None = None
@@ -700,6 +701,7 @@ class OperatorLink:
             self.drops.drop("not_allowed_sysid")
             self._refuse_not_allowed(t, msg, src, addr)
             return
+        assert self.transport is not None  # a packet came in: the link is open
         self.transport.trust(addr)
         self.stats["accepted"] += 1
         kind = msg.get_type()
@@ -1017,9 +1019,9 @@ class OperatorLink:
         if self.remote_parameters:  # a copy the link may update; the owner applies
             parameters = [TunableParameter(p.name, f32(p.value), p.min, p.max, integer=bool(getattr(p, "integer", 0)))
                           for p in parameters]
-        parameters = list(parameters)
-        self._have_table = bool(parameters) or not self.remote_parameters
-        self._params = check_table(parameters + self._link_parameters())
+        own = list(cast(Sequence[TunableParameter], parameters))  # ParameterLike: duck-typed
+        self._have_table = bool(own) or not self.remote_parameters
+        self._params = check_table(own + self._link_parameters())
         self._param_index = {p.name: i for i, p in enumerate(self._params)}
         self._param_queue.clear()
         if self._list_wanted and self._have_table:  # a list request came before the owner's table
@@ -1112,7 +1114,7 @@ class OperatorLink:
                 del self._param_pending[name]
                 self.stats["param_timeout"] += 1
                 i = self._param_index.get(name)  # a newer table of the owner may lack it
-                self._refuse(t, None if i is None else (lambda i=i: self._param_value(i)),
+                self._refuse(t, None if i is None else functools.partial(self._param_value, i),
                              f"PARAM_SET {name}: no answer from the control node")
 
     # --- telemetry ---------------------------------------------------------------------------
@@ -1160,7 +1162,7 @@ class OperatorLink:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if not armed:
             state = mavlink.MAV_STATE_STANDBY
-        elif st.failsafe:
+        elif st is not None and st.failsafe:  # armed: there is a status
             state = mavlink.MAV_STATE_CRITICAL
         else:
             state = mavlink.MAV_STATE_ACTIVE

@@ -87,7 +87,7 @@ class StreamSchedule:
         """Make ``name`` due at the next :meth:`due` (it restarts its schedule from there)."""
         self._streams[message_id(name)].next_t = -math.inf
 
-    def set_interval(self, msg_id: int, interval_us: float) -> str | None:
+    def set_interval(self, msg_id: float, interval_us: float) -> str | None:
         """MAV_CMD_SET_MESSAGE_INTERVAL: None when applied, else why not (the stream unchanged).
 
         ``interval_us`` −1 stops the stream, 0 restores its default, otherwise the period [µs]
@@ -107,7 +107,7 @@ class StreamSchedule:
                     f"[{MIN_INTERVAL_S * 1e6:.0f}, {MAX_INTERVAL_S * 1e6:.0f}] us")
         return None
 
-    def interval_us(self, msg_id: int) -> int:
+    def interval_us(self, msg_id: float) -> int:
         """MESSAGE_INTERVAL's answer: the period [µs], −1 stopped, 0 not streamed."""
         s = self._streams.get(int(msg_id))
         if s is None:

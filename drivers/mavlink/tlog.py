@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import struct
 from pathlib import Path
-from typing import Callable
+from typing import BinaryIO, Callable
 
 _STAMP = struct.Struct(">Q")
 
@@ -40,7 +40,7 @@ class Tlog:
     def __init__(self, path: str | Path, wall_clock: Callable[[], float]):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "wb")  # noqa: SIM115 — closed by close(), the link's lifecycle
+        self._f: BinaryIO | None = open(self.path, "wb")  # noqa: SIM115 — closed by close(), the link's lifecycle
         self._wall = wall_clock
         self.received = 0
         self.sent = 0

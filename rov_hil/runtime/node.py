@@ -44,14 +44,15 @@ publishes ``operator/input``, ``operator/request``, ``setpoint``, ``operator/hea
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 from rov_hil.contract import keys
-from rov_hil.contract.messages import ControlEvent, RequestResult
+from rov_hil.contract.messages import ControlEvent, Payload, RequestResult, SimTruth
 from rov_hil.contract.parameters import ParameterTable, encode_table
 from rov_hil.runtime.clock import LockstepClock, Tick
 from rov_hil.runtime.inputs import Inputs, TickOutput
@@ -61,6 +62,8 @@ from rov_hil.runtime.lockstep import LockstepFollower, LockstepTimeout
 from rov_hil.runtime.loop_stats import LatencyStats, LoopStats
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
 from rov_hil.runtime.recorder import RecorderError
+
+log = logging.getLogger(__name__)
 
 _WAIT_SLICE = 0.05  # [s] lockstep waits are cut into slices to check stop requests and liveliness
 _MAX_TRANSITIONS = 256
@@ -165,7 +168,7 @@ class ControlNode(Lifecycle):
         self.parameters = parameters if parameters is not None else ParameterTable(())
         self._queryable = None
         self.hardware = hardware
-        self.clock = None
+        self.clock: Any = None  # the clock run() ticks on
         self.vehicle_id = vehicle_id
         self.name = name
         self.session = session
@@ -197,7 +200,7 @@ class ControlNode(Lifecycle):
         self._realtime_report: RealtimeReport | None = None
         self._overruns = 0  # the clock's overrun count at the previous tick
         self._streak = 0  # consecutive ticks that came late
-        self._truth = None  # newest sim/truth received (time-series rows of ticks without a new one)
+        self._truth: SimTruth | None = None  # newest sim/truth received (time-series rows of ticks without a new one)
         self._newest_publish: float | None = None  # [s] newest t_publish of any sensor or truth sample
 
     # --- lifecycle ---------------------------------------------------------------------------
@@ -314,7 +317,9 @@ class ControlNode(Lifecycle):
                 reason = "ticks"
                 break
         self.report.stop_reason = reason
-        return self.finish_report()
+        report = self.finish_report()
+        log.info("control node %s/%s: %d ticks, stopped: %s", self.vehicle_id, self.name, report.ticks, reason)
+        return report
 
     def step(self, tick: Tick) -> TickOutput:
         """One tick: read → update → write, then timing, telemetry, recording."""
@@ -368,7 +373,7 @@ class ControlNode(Lifecycle):
         """What the operator link answers with: request verdicts, events, parameter answers."""
         if not (out.request_results or out.events or answers):
             return answers
-        extra = [RequestResult(t_sample=t, source=int(src), request_seq=int(seq), accepted=int(reason is None))
+        extra: list[Payload] = [RequestResult(t_sample=t, source=int(src), request_seq=int(seq), accepted=int(reason is None))
                  for src, seq, reason in out.request_results]
         events = out.events[:_MAX_EVENTS_PER_TICK]
         self.report.events_not_published += len(out.events) - len(events)
@@ -407,7 +412,9 @@ class ControlNode(Lifecycle):
     def _track_health(self, t: float, out: TickOutput) -> None:
         h = int(out.estimate.health)
         if h != self._last_health:
-            if len(self.report.health_transitions) < _MAX_TRANSITIONS:
+            if len(self.report.health_transitions) < _MAX_TRANSITIONS:  # logged as kept: bounded
+                log.log(logging.WARNING if h == 2 else logging.INFO, "t = %.3f s: estimate health %d (was %s)",
+                        t, h, self._last_health)
                 self.report.health_transitions.append((float(t), h))
             self._last_health = h
         if self.core.armed and not out.command.armed:

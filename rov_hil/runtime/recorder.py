@@ -75,6 +75,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import queue
 import struct
@@ -103,6 +104,8 @@ from rov_hil.runtime.inputs import TickOutput
 from rov_hil.runtime.loop_stats import LoopSample
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
 from rov_hil.runtime.valid_mcap import ValidTailFile
+
+log = logging.getLogger(__name__)
 
 PROFILE = ""  # no ROS profile: JSON messages with JSON Schema
 LIBRARY = "rov_hil flight recorder"
@@ -325,7 +328,8 @@ class FlightRecorder:
         self._file = self._writer = None
         if self.path is not None:
             self._file = ValidTailFile(self.path, fsync=fsync)  # owned by the writer thread, closed in close()
-            self._writer = Writer(self._file, compression=_COMPRESSION[compression])
+            # mcap's Writer is typed for IO objects; ValidTailFile has the write/tell/flush it uses
+            self._writer = Writer(self._file, compression=_COMPRESSION[compression])  # type: ignore[arg-type]
             self._writer.start(profile=PROFILE, library=LIBRARY)
             self._writer.add_metadata("rov_hil", meta)
             schema_ids: dict[str, int] = {}
@@ -454,10 +458,11 @@ class FlightRecorder:
                 if item is not _STOP:
                     self._write_tick(item)
                     self.written += 1
-            if self._writer is not None:
+            if self._writer is not None and self._file is not None:
                 self._writer.finish()
                 self._file.finish()
         except BaseException as exc:  # noqa: BLE001 - kept and raised by the loop's next call
+            log.error("flight recorder %s stopped: %r", self.path, exc)
             self._error = exc
         finally:
             if self._file is not None:

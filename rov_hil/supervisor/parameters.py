@@ -14,6 +14,7 @@ but for ArduSub's ``PILOT_ACCEL_Z``, in its cm/s². Codes and counts are integer
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 from rov_hil.contract.parameters import TunableParameter
 from rov_hil.supervisor.machine import ModeMachine
@@ -81,5 +82,6 @@ def _leak_setter(machine: ModeMachine):
 
 def _mode_setter(machine: ModeMachine, attr: str, scale: float = 1.0):
     def apply(value: float) -> None:
-        machine.settings = replace(machine.settings, **{attr: float(value) * scale})
+        change: dict[str, Any] = {attr: float(value) * scale}
+        machine.settings = replace(machine.settings, **change)
     return apply

@@ -12,9 +12,11 @@ from dataclasses import replace
 from pathlib import Path
 
 from rov_hil.control.factory import CONTROLLERS
-from rov_hil_app.jobs.simulate import SimOptions, run_simulation, write_outputs
+from rov_hil_app.jobs.simulate import SimOptions, figures, run_simulation, write_outputs
+from rov_hil_app.progress import Progress
 
-COLUMNS = [
+#: (metric, heading, format[, factor]) of each column of the table
+COLUMNS: list[tuple] = [
     ("time_to_reach_s", "reach 5cm/1° [s]", "{:.2f}"),
     ("rms_position_after_reach_m", "RMS after reach [mm]", "{:.2f}", 1000.0),
     ("peak_position_error_after_10s_m", "peak err t≥10 s [mm]", "{:.1f}", 1000.0),
@@ -26,14 +28,27 @@ COLUMNS = [
 ]
 
 
-def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controllers=CONTROLLERS) -> list[dict]:
-    """Run each controller with otherwise identical options; returns one summary per controller."""
-    rows = []
-    for name in controllers:
-        res = run_simulation(replace(base, controller=name))
+def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controllers=CONTROLLERS,
+                   progress: Progress | None = None, plots: bool = True) -> list[dict]:
+    """Run each controller with otherwise identical options; returns one summary per controller.
+
+    With ``out_dir`` each run's outputs go to ``out_dir/<controller>/`` and, with ``plots``, the
+    overlay of every controller's error and thrust to ``out_dir/compare.png``. ``progress`` (total:
+    every controller's duration) follows the runs one after the other.
+    """
+    rows, series = [], {}
+    for i, name in enumerate(controllers):
+        if progress is not None:
+            progress.note = name
+        res = run_simulation(replace(base, controller=name), progress=progress,
+                             progress_offset_s=i * base.resolved_duration())
         if out_dir is not None:
             write_outputs(res, Path(out_dir) / name, plots=False)
+            series[name] = res.timeseries.frame()
         rows.append(res.summary)
+    if out_dir is not None and plots and rows:
+        figures({}, "write_comparison_figure", series, out_dir, f"{base.scenario} · seed {base.seed}",
+                rows[0]["acceptance"])
     return rows
 
 

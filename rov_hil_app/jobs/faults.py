@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -33,6 +33,9 @@ import numpy as np
 
 from firmware_sim.faults import KINDS, Fault
 from rov_hil.errors import ConfigError
+from rov_hil_app.progress import Progress
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -70,7 +73,7 @@ class CampaignSettings:
         the reference with ``realtime``; a failsafe of the mode machine (operator kinds, the leak)
         with the scripted operator."""
         acts_on = "" if fault is None else fault.spec.acts_on
-        killed = fault.spec.target_names[fault.index] if acts_on == "node" else ""
+        killed = fault.spec.target_names[fault.index] if fault is not None and acts_on == "node" else ""
         return {"bus": "can" if acts_on == "can" or killed == "driver" else None,
                 "realtime": realtime or acts_on in ("node", "computer"),
                 "operator_script": acts_on in ("operator", "vehicle")}
@@ -247,12 +250,14 @@ def failsafe_window(kind: str, operator: str = "default", vehicle: str = "bluero
     from rov_hil.config import load_vehicle  # noqa: PLC0415
     from rov_hil.estimation.specs import SensorSpecs  # noqa: PLC0415
     from rov_hil.supervisor import Mode, load_operator_config  # noqa: PLC0415
+    from rov_hil.supervisor.config import FailsafeRule, LeakRule  # noqa: PLC0415
     from rov_hil.supervisor.types import ACTION_MODE  # noqa: PLC0415
 
     fs = load_operator_config(operator).failsafe
     script = OperatorScriptSettings()
     v = load_vehicle(vehicle)
     dt = 1.0 / v.control_rate_hz
+    rule: FailsafeRule | LeakRule
     if kind == "gcs_loss":
         rule, lo, hi = fs.gcs, fs.gcs.timeout_s - script.heartbeat_period_s, fs.gcs.timeout_s + dt
     elif kind == "pilot_input_loss":
@@ -373,8 +378,11 @@ def _missed_deadlines(loop: list, onset: float, end: float) -> dict | None:
             "longest_s": float(np.max(np.diff(t))), "first_s": float(late[0]["t"])}
 
 
-def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progress=print) -> list[dict]:
+def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path,
+                 progress: Progress | None = None) -> list[dict]:
     """Run the reference and one run per kind; returns the rows (reference first).
+
+    Each finished row is logged (INFO) and moves ``progress`` (default: the status line on stderr) on.
 
     A kind on wall clocks (``cpu_overload``, ``node_kill``) adds a reference on wall clocks
     (``none (real time)``), judged as a row against the lockstep reference like the faults' rows.
@@ -387,11 +395,12 @@ def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progres
     faults = [settings.fault(k) for k in kinds]
     # a row on wall clocks gets a reference on wall clocks beside the lockstep one: what the host
     # alone does to the loop (its deadline misses, its stalls) is then in the table too
-    todo = [(f, settings.run_options(f)) for f in faults]
+    todo: list[tuple[Fault | None, dict]] = [(f, settings.run_options(f)) for f in faults]
     on_wall = any(options["realtime"] for _, options in todo)
     todo = [(None, settings.run_options(None))] + ([(None, settings.run_options(None, realtime=True))]
                                                    if on_wall else []) + todo
-    t0 = time.monotonic()
+    if progress is None:
+        progress = Progress("faults", settings.duration_s * len(todo))
     for i, (fault, options) in enumerate(todo):
         name = ("reference_realtime" if options["realtime"] else "reference") if fault is None else fault.kind
         opts = SilOptions(scenario="station-keeping", duration=settings.duration_s, seed=settings.seed,
@@ -407,20 +416,38 @@ def run_campaign(kinds, settings: CampaignSettings, out_dir: str | Path, progres
         elif fault is None:
             reference = summary
         rows.append(row)
-        elapsed = time.monotonic() - t0
-        eta = elapsed / (i + 1) * (len(todo) - i - 1)
-        progress(f"[{i + 1}/{len(todo)}] {row['fault']}: {'pass' if row['passed'] else 'FAIL'} "
-                 f"(peak {100 * row['peak_deviation_m']:.1f} cm, {row['reaction']}); ETA {eta:.0f} s")
+        log.info("[%d/%d] %s: %s (peak %.1f cm, %s)", i + 1, len(todo), row["fault"],
+                 "pass" if row["passed"] else "FAIL", 100 * row["peak_deviation_m"], row["reaction"])
+        progress.update((i + 1) * settings.duration_s, note=f"{i + 1}/{len(todo)} runs", force=True)
+    progress.close()
     write_table(rows, out, settings)
     return rows
 
 
+#: unit and meaning of each faults.csv column (``faults.schema.json``)
+SCHEMA = {
+    "fault": ("", "the fault (KIND[:TARGET]@ONSET[+DURATION][*MAG]); none: the reference"),
+    "detected_after_s": ("s", "from the onset to the first reaction seen (empty: none)"),
+    "reaction": ("", "what the stack did (events, failsafes, health)"),
+    "peak_deviation_m": ("m", "largest distance from the station after the onset"),
+    "final_error_m": ("m", "distance from the station at the end"),
+    "peak_yaw_error_deg": ("deg", "largest yaw error after the onset"),
+    "largest_rise_n": ("N", "largest rise of a thruster's commanded |thrust| from one tick to the next"),
+    "spikes": ("1", "ticks with a rise above the spike bound"), "armed_at_end": ("", "armed at the end (True/False)"),
+    "data_lost": ("1", "flight-log records dropped or missing"), "passed": ("", "the verdict (True/False)"),
+}
+
+
 def write_table(rows: list[dict], out: Path, settings: CampaignSettings) -> None:
-    """``faults.csv``, ``faults.md`` and ``campaign.json`` in ``out``."""
+    """``faults.csv`` (its units in ``faults.schema.json``), ``faults.md`` and ``campaign.json`` in ``out``."""
+    from rov_hil.runtime.timeseries import write_schema  # noqa: PLC0415
+
     with open(out / "faults.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
         w.writeheader()
         w.writerows(rows)
+    write_schema(out / "faults.csv", [{"column": c, "unit": SCHEMA[c][0], "description": SCHEMA[c][1]}
+                                      for c in COLUMNS], "one row per fault of the campaign, the reference first")
     (out / "faults.md").write_text(format_table(rows) + "\n")
     (out / "campaign.json").write_text(json.dumps({"settings": asdict(settings), "rows": rows}, indent=2) + "\n")
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import select
 import signal
@@ -43,7 +44,10 @@ from rov_hil_app.hardware import load_backend
 from rov_hil_app.options import MAX_DURATION_S, number
 from rov_hil_app.report.text import json_default, ms
 
+log = logging.getLogger(__name__)
+
 READY = "ready"
+PROGRESS = "progress"  # the simulator's progress line for a launcher: "progress <t>"
 START = "start"
 
 
@@ -319,9 +323,8 @@ def cmd_run(a) -> int:
                 if lockstep:
                     node.run(hw.clock)
                 else:
-                    clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
-                    if trigger is not None:
-                        clock = TriggeredClock(clock, hw.mailbox, trigger)
+                    wall_clock = WallClock(dt, epoch_ns=tb.epoch_ns, spin=cfg.clock.spin_s)
+                    clock = wall_clock if trigger is None else TriggeredClock(wall_clock, hw.mailbox, trigger)
                     node.run(clock, start_at_ns=first_deadline_ns(tb.epoch_ns, dt, cfg.clock.phase_s,
                                                                    a.start_on_stdin))
         except StartCancelled:
@@ -330,7 +333,7 @@ def cmd_run(a) -> int:
             node.shutdown()
     report = node.finish_report()
     wall = time.perf_counter() - t_wall0
-    if timeseries is not None:
+    if timeseries is not None and cfg.timeseries_path is not None:  # a recorder only with a path
         cfg.timeseries_path.parent.mkdir(parents=True, exist_ok=True)
         timeseries.write_csv(cfg.timeseries_path)
     write_json(cfg.summary_path, {
@@ -346,9 +349,9 @@ def cmd_run(a) -> int:
           f"{ms(loop.get('lateness_p99_s'))} ms, compute p99 {ms(loop.get('compute_p99_s'))} ms", flush=True)
     failed = (report.recorder or {}).get("error")
     if failed:  # [recorder] on_error = "continue": the loop ran on; say so, and end non-zero
-        print(f"control node {vid}/{cfg.node.name}: the flight log {cfg.recorder_path} failed "
-              f"(t = {report.recorder.get('failed_at_s')} s, {report.recorder.get('ticks_not_recorded')} ticks not "
-              f"recorded): {failed}", file=sys.stderr, flush=True)
+        log.error("control node %s/%s: the flight log %s failed (t = %s s, %s ticks not recorded): %s", vid,
+                  cfg.node.name, cfg.recorder_path, report.recorder.get("failed_at_s"),
+                  report.recorder.get("ticks_not_recorded"), failed)
         return EXIT_RECORDER_FAILED
     return 0
 
@@ -440,7 +443,8 @@ def cmd_firmware_sim(a) -> int:
                         max_catchup=cfg.max_catchup_periods,
                         trace_rows=(n_ticks or 0) if cfg.trace_path is not None else 0,
                         start_timeout=cfg.clock.start_timeout_s, lockstep_timeout=cfg.clock.lockstep_timeout_s,
-                        operator=_operator_script(cfg, sim.faults))
+                        operator=_operator_script(cfg, sim.faults),
+                        on_tick=progress_lines(rate) if a.progress_lines else None)
         try:
             with StopOnSignal(node) as stop:
                 node.configure()
@@ -519,7 +523,43 @@ def _device_link(cfg, zenoh_link, vehicle, schedule=None):
     return MavlinkBoardLink(zenoh_link, board, vehicle.thrusters.count, **kw)
 
 
+def progress_lines(rate_hz: float, interval_s: float = 0.25):
+    """The simulator's ``on_tick`` for a launcher: a ``progress <t>`` line on stdout at most every
+    ``interval_s`` of wall time, the wall clock read once per :data:`~rov_hil_app.progress.TICK_STRIDE`
+    ticks (what :class:`~rov_hil_app.progress.Progress` shows of a loop test)."""
+    from rov_hil_app.progress import TICK_STRIDE  # noqa: PLC0415
+
+    stride = TICK_STRIDE - 1
+    next_at = [0.0]
+
+    def on_tick(index: int, t: float) -> None:
+        if index & stride == 0 and (now := time.monotonic()) >= next_at[0]:
+            next_at[0] = now + interval_s
+            print(f"{PROGRESS} {t!r}", flush=True)
+
+    return on_tick
+
+
+def _trace_schema(columns: list[str]) -> list[dict]:
+    """Unit and meaning of the simulator trace's columns (:func:`firmware_sim.node.trace_columns`)."""
+    head = {"t": ("s", "tick time"), "cmd_age": ("s", "age of the newest command at the tick (empty: none yet)"),
+            "cmd_t_publish": ("s", "the newest command's t_publish"),
+            "esc_on": ("1", "1 when the ESCs apply the command, 0 when they stopped (timeout or disarmed)")}
+    out = []
+    for c in columns:
+        if c in head:
+            unit, what = head[c]
+        elif c.startswith("out"):
+            unit, what = "1", f"normalized output applied to thruster {c[3:]} (−1..1)"
+        else:
+            unit, what = "N", f"thrust thruster {c[6:]} produced at the tick"
+        out.append({"column": c, "unit": unit, "description": what})
+    return out
+
+
 def _write_trace(path: Path, frame: dict) -> None:
+    from rov_hil.runtime.timeseries import write_schema  # noqa: PLC0415
+
     path.parent.mkdir(parents=True, exist_ok=True)
     cols = list(frame)
     data = np.column_stack([frame[c] for c in cols]) if cols else np.zeros((0, 0))
@@ -527,6 +567,7 @@ def _write_trace(path: Path, frame: dict) -> None:
         f.write(",".join(cols) + "\n")
         for row in data:
             f.write(",".join("" if math.isnan(v) else repr(float(v)) for v in row) + "\n")
+    write_schema(path, _trace_schema(cols), "one row per simulator tick of a loop test")
 
 
 # --- CLI registration -----------------------------------------------------------------------
@@ -537,6 +578,8 @@ def add_node_arguments(p) -> None:
                    help=f"[s] 0..{MAX_DURATION_S:g}, overrides node.duration_s (0 = until stopped)")
     p.add_argument("--start-on-stdin", action="store_true",
                    help="print 'ready {...}' when listening, then wait for 'start <epoch_ns>' on stdin (launchers)")
+    p.add_argument("--log-file", default=None, metavar="PATH",
+                   help="also write the process's log records to this file, with timestamps (appended)")
 
 
 def add_run_parser(subparsers) -> None:
@@ -553,4 +596,6 @@ def add_firmware_sim_parser(subparsers) -> None:
     """``rov-hil firmware-sim --config FILE``."""
     p = subparsers.add_parser("firmware-sim", help="the simulated vehicle node from a config file")
     add_node_arguments(p)
+    p.add_argument("--progress-lines", action="store_true",
+                   help=f"print '{PROGRESS} <t>' on stdout a few times a second (the loop test's status line)")
     p.set_defaults(func=cmd_firmware_sim)

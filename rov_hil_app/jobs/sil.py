@@ -47,11 +47,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from rov_hil.errors import ConfigError
 from rov_hil_app.jobs.cpu_load import CpuLoad
 from rov_hil_app.jobs.driver import LINGER_S as DRIVER_LINGER_S
 from rov_hil_app.report.text import acceptance_lines, ms
+from rov_hil_app.progress import Progress
 
 START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
 #: [s] real time without a trigger: the control node ticks this long after the simulator, so that the
@@ -249,6 +251,7 @@ class Child:
         return self.proc.pid
 
     def _read_some(self, timeout: float) -> bool:
+        assert self.proc.stdout is not None  # started with stdout=PIPE
         fd = self.proc.stdout.fileno()
         ready, _, _ = select.select([fd], [], [], max(0.0, timeout))
         if not ready:
@@ -281,6 +284,7 @@ class Child:
                 raise SilError(f"{self.name} exited with code {code} before '{prefix}' (see {self._log.name})")
 
     def send(self, line: str) -> None:
+        assert self.proc.stdin is not None  # started with stdin=PIPE
         self.proc.stdin.write((line + "\n").encode())
         self.proc.stdin.flush()
 
@@ -307,6 +311,7 @@ class Child:
         if self.proc.poll() is None:
             os.kill(self.proc.pid, signal.SIGKILL)
         self.proc.wait(timeout=10)
+        assert self.proc.stdout is not None  # started with stdout=PIPE
         fd = self.proc.stdout.fileno()
         while True:  # the child has exited: read to end of file
             chunk = os.read(fd, 65536)
@@ -404,6 +409,7 @@ class SilLauncher:
     t_started: float = 0.0
     killed: dict = field(default_factory=dict)  # node → run time of its scheduled kill (node_kill faults)
     load: CpuLoad = field(default_factory=CpuLoad)  # the busy workers of a cpu_overload fault (real time)
+    progress: Progress | None = None  # the status line, fed by the simulator's progress lines while waiting
 
     def __post_init__(self):
         self.out = Path(self.out)
@@ -440,7 +446,7 @@ class SilLauncher:
         rate = o.rate_hz or load_vehicle(vehicle).control_rate_hz
         port = free_loopback_port()
         mode = "wall" if o.realtime else "lockstep"
-        node = {"vehicle_id": o.vehicle_id, "vehicle": vehicle, "duration_s": o.resolved_duration()}
+        node: dict[str, Any] = {"vehicle_id": o.vehicle_id, "vehicle": vehicle, "duration_s": o.resolved_duration()}
         runtime = {"gil_switch_interval_s": o.gil_switch_interval}
         control_cpus, sim_cpus = process_cpus(o.pin)
         realtime, process_rt = {}, {}
@@ -508,7 +514,7 @@ class SilLauncher:
         if o.bus == "can":
             _check_sensor_node_ids(bus, label)
             bus["can"]["channel"] = str(self.paths.can_link.resolve())
-            sim = {"bus": "can", "bus_link": str(self.paths.can_link.resolve()),
+            sim: dict[str, Any] = {"bus": "can", "bus_link": str(self.paths.can_link.resolve()),
                    **({"can_log": str(Path(o.can_log).resolve())} if o.can_log else {})}
         else:
             udp = free_loopback_port(udp=True)
@@ -556,7 +562,9 @@ class SilLauncher:
         self.write_configs()
         self.t_started = time.monotonic()
         extra = ["--start-on-stdin"] if self.opts.realtime else []
-        base = [self.python, "-m", "rov_hil_app"]
+        from rov_hil_app.logs import flags  # noqa: PLC0415
+
+        base = [self.python, "-m", "rov_hil_app", *flags()]  # each node logs at this command's level
         control = base + ["run", "--config", str(self.paths.control_config)] + extra
         if self.opts.foxglove:
             control += ["--foxglove", self.opts.foxglove]
@@ -566,8 +574,9 @@ class SilLauncher:
         if self.opts.gcs:
             self.children["link"] = Child("link", base + ["link", "--config", str(self.paths.control_config)] + extra,
                                           self.paths.log("link"))
+        lines = ["--progress-lines"] if self.progress is not None and self.progress.enabled else []
         self.children["firmware_sim"] = Child(
-            "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra,
+            "firmware_sim", base + ["firmware-sim", "--config", str(self.paths.sim_config)] + extra + lines,
             self.paths.log("firmware_sim"))
         if self.opts.bus:  # once the simulator's bus exists: the driver (or the control node) opens it
             self._wait_for_bus(time.monotonic() + START_TIMEOUT)
@@ -629,11 +638,31 @@ class SilLauncher:
         return dict(self.killed)
 
     def wait(self) -> dict:
-        """Wait (bounded) for both to exit; returns their exit codes (None = still running)."""
+        """Wait (bounded) for both to exit; returns their exit codes (None = still running).
+
+        With a status line, the simulator's ``progress <t>`` lines move it while the simulator runs.
+        """
         deadline = self.t_started + self.bound()
+        if self.progress is not None and self.progress.enabled:
+            self._follow_progress(self.children["firmware_sim"], deadline)
         for name, c in self.children.items():
             self.returncodes[name] = c.wait(deadline)
         return dict(self.returncodes)
+
+    def _follow_progress(self, sim: "Child", deadline: float) -> None:
+        """Read the simulator's stdout until it closes (the simulator ended) or ``deadline``."""
+        from rov_hil_app.jobs.run import PROGRESS  # noqa: PLC0415
+
+        assert self.progress is not None
+        seen = len(sim.lines)
+        while time.monotonic() < deadline and sim._read_some(min(0.25, deadline - time.monotonic())):
+            for line in sim.lines[seen:]:
+                if line.startswith(PROGRESS + " "):
+                    try:
+                        self.progress.update(float(line.split()[1]))
+                    except ValueError:
+                        pass  # not a number: not a progress line
+            seen = len(sim.lines)
 
     def reap(self) -> None:
         """Stop (by pid) whatever still runs and reap everything: the control node first (it sends
@@ -653,8 +682,10 @@ class SilLauncher:
 
 
 # --- the run --------------------------------------------------------------------------------
-def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
+def run_sil(opts: SilOptions, out_dir: str | Path, progress: Progress | None = None) -> dict:
     """Run one loop test and return its ``summary.json`` content (without the figures).
+
+    ``progress`` (when enabled) follows the simulated time the simulator reports.
 
     Raises
     ------
@@ -663,7 +694,7 @@ def run_sil(opts: SilOptions, out_dir: str | Path) -> dict:
     """
     opts.check()
     t0 = time.perf_counter()
-    with SilLauncher(opts, Path(out_dir)) as run:
+    with SilLauncher(opts, Path(out_dir), progress=progress) as run:
         run.start()
         run.kill_on_schedule()
         codes = run.wait()
@@ -780,13 +811,13 @@ def write_summary(summary: dict, out_dir: str | Path, plots: bool = True) -> lis
     """Write ``summary.json`` and (optionally) the figures from the run's ``timeseries.csv``."""
     from rov_hil.runtime.timeseries import read_csv  # noqa: PLC0415
 
-    out = Path(out_dir)
-    files = ["timeseries.csv", "summary.json", "flight.mcap"]
-    if plots:
-        from rov_hil_app.report.plots import write_figures  # noqa: PLC0415
+    from rov_hil_app.jobs.simulate import figures  # noqa: PLC0415
 
+    out = Path(out_dir)
+    files = ["timeseries.csv", "timeseries.schema.json", "summary.json", "flight.mcap"]
+    if plots:
         title = f"{summary['scenario']} · {summary['controller']} · seed {summary['seed']} · sil {summary['mode']}"
-        files += write_figures(read_csv(out / "timeseries.csv"), out, title)
+        files += figures(summary, "write_figures", read_csv(out / "timeseries.csv"), out, title, summary["acceptance"])
     summary["files"] = files
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return files
@@ -882,8 +913,8 @@ def cmd_sil(a) -> int:
         where = f"ws://{host}:{port}" if port else f"a free port of {host} (its URL goes to control.log)"
         print(f"rov-hil sil: the control node serves a Foxglove live view on {where} while it runs", flush=True)
     try:
-        with _TerminateAsInterrupt():
-            summary = run_sil(o, a.out)
+        with _TerminateAsInterrupt(), Progress(f"sil {o.scenario} · {o.controller}", o.resolved_duration()) as line:
+            summary = run_sil(o, a.out, progress=line)
     except KeyboardInterrupt:
         print("rov-hil sil: stopped; every node it started was stopped by its pid", file=sys.stderr)
         return 130

@@ -8,6 +8,7 @@ the simulated vehicle from the hardware-backend registry; runs lockstep; writes 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -22,10 +23,13 @@ from rov_hil_app.report.metrics import summarize
 from rov_hil_app.options import vary_spec
 from rov_hil_app.report.text import acceptance_lines, json_default
 from rov_hil_app.hardware import load_backend
+from rov_hil_app.progress import Progress
 from rov_hil.runtime.assembly import CoreSpec, build_core
 from rov_hil.runtime.core import ControlCore
 from rov_hil.runtime.node import run_in_process
 from rov_hil.runtime.timeseries import TimeseriesRecorder
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -65,11 +69,14 @@ def core_spec(opts: SimOptions) -> CoreSpec:
                     estimator=opts.estimator)
 
 
-def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None = None) -> SimResult:
+def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None = None,
+                   progress: Progress | None = None, progress_offset_s: float = 0.0) -> SimResult:
     """Run one scenario in-process and return its time series and summary.
 
     With ``flight_log`` the control node's flight recorder writes every tick there (MCAP), as on
     the vehicle; its queue holds the whole run, so nothing is dropped however fast the loop runs.
+    A ``progress`` reporter (when enabled) is told the simulated time, this run starting at
+    ``progress_offset_s`` of its job; a disabled one adds no hook to the loop at all.
     """
     from firmware_sim.faults import check_faults_for  # noqa: PLC0415
 
@@ -98,8 +105,10 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
             "vehicle": vehicle.name, "rate_hz": rate, "controller": opts.controller, "scenario": opts.scenario,
             "estimator": opts.estimator, "clock": "lockstep (in-process)", "seed": opts.seed})
     t0 = time.perf_counter()
-    report = run_in_process(core, hw, rate, duration, timeseries=rec,
-                            recorder=recorder)
+    hook = progress.tick_hook(rate, progress_offset_s) if progress is not None and progress.enabled else None
+    report = run_in_process(core, hw, rate, duration, timeseries=rec, recorder=recorder, on_tick=hook)
+    if progress is not None:
+        progress.update(progress_offset_s + (rec.n - 1) / rate)
     wall = time.perf_counter() - t0
     summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop_summary(report),
                           perturbation=perturbation.summary())
@@ -186,19 +195,37 @@ def acceptance_exit_code(checks: dict) -> int:
 
 
 def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) -> list[str]:
-    """Write timeseries.csv, summary.json and the figures into ``out_dir``."""
+    """Write timeseries.csv (with its units, timeseries.schema.json), summary.json and the figures
+    into ``out_dir``; returns the files written.
+
+    Without matplotlib (the ``plots`` extra) the figures are skipped with a warning that says how
+    to get them, and everything else is written.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     result.timeseries.write_csv(out / "timeseries.csv")
-    files = ["timeseries.csv", "summary.json"]
+    files = ["timeseries.csv", "timeseries.schema.json", "summary.json"]
     if plots:
-        from rov_hil_app.report.plots import write_figures  # noqa: PLC0415 — matplotlib only when plotting
-
         o = result.options
-        files += write_figures(result.timeseries.frame(), out, f"{o.scenario} · {o.controller} · seed {o.seed}")
+        files += figures(result.summary, "write_figures", result.timeseries.frame(), out,
+                         f"{o.scenario} · {o.controller} · seed {o.seed}", result.summary["acceptance"])
     result.summary["files"] = files
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2, default=json_default) + "\n")
     return files
+
+
+def figures(summary: dict, name: str, *args) -> list[str]:
+    """The files :mod:`rov_hil_app.report.plots`' function ``name`` writes of ``args``; without
+    matplotlib none, a warning, and ``summary["figures"]`` saying why (every command's figures)."""
+    from rov_hil_app.report import plots  # noqa: PLC0415 — matplotlib itself only inside its functions
+
+    try:
+        files = getattr(plots, name)(*args)
+    except plots.PlotsUnavailable as exc:
+        log.warning("%s; the other outputs are written", exc)
+        summary["figures"] = f"not written: {exc}"
+        return []
+    return [files] if isinstance(files, str) else list(files)
 
 
 def human_summary(result: SimResult) -> str:
