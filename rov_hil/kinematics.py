@@ -48,6 +48,19 @@ def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     )
 
 
+def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z) of R^n_b (:func:`rotation_zyx`), Hamilton convention.
+
+    q = q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ) (Fossen 2021 eq. 2.38): it turns body vectors into NED ones, so
+    MAVLink's ATTITUDE_QUATERNION and Foxglove's ``ned → base_link`` are both this (in their orders).
+    """
+    cf, sf = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    ct, st = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cp, sp = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (cf * ct * cp + sf * st * sp, sf * ct * cp - cf * st * sp,
+            cf * st * cp + sf * ct * sp, cf * ct * sp - sf * st * cp)
+
+
 def _check_theta(cth: float) -> None:
     if abs(cth) < COS_THETA_MIN:
         raise SingularityError(

@@ -27,6 +27,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from rov_hil.errors import ConfigError
+from rov_hil.kinematics import quaternion_zyx, rotation_zyx
 
 EARTH_RADIUS_M = 6_378_137.0  # [m] WGS-84 equatorial radius (flat-earth offsets about the origin)
 P_ATM_HPA = 1013.25  # [hPa] standard atmosphere at the surface
@@ -153,15 +154,6 @@ class Origin:
         return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((self.alt_m - down) * 1000.0))
 
 
-def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R^n_b (Fossen 2021 eq. 2.18): body to NED, for the earth-frame velocity."""
-    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array([[cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
-                     [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
-                     [-st, ct * sf, ct * cf]])
-
-
 def velocity_ned(e) -> np.ndarray:
     """[m/s] the estimate's linear velocity in NED: R^n_b(Θ) ν₁."""
     return rotation_zyx(*(float(a) for a in e.eta[3:6])) @ np.asarray(e.nu[0:3], dtype=float)
@@ -172,15 +164,6 @@ def prearm_ok(e, st) -> bool:
     healthy estimate, no failsafe active and not in SURFACE. The mode machine decides; a stick off
     centre can still refuse."""
     return e is not None and e.health == 0 and st is not None and st.failsafe == 0 and st.mode != SURFACE
-
-
-def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of the ZYX Euler angles [rad] (Fossen 2021 eq. 2.38)."""
-    cf, sf = math.cos(phi / 2), math.sin(phi / 2)
-    ct, st = math.cos(theta / 2), math.sin(theta / 2)
-    cp, sp = math.cos(psi / 2), math.sin(psi / 2)
-    return (cf * ct * cp + sf * st * sp, sf * ct * cp - cf * st * sp,
-            cf * st * cp + sf * ct * sp, cf * ct * sp - sf * st * cp)
 
 
 def pressure_hpa(depth_m: float, water_density_kg_m3: float) -> float:

@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import math
 
+from rov_hil.kinematics import quaternion_zyx
+
 FRAME_WORLD = "world"
 FRAME_NED = "ned"
 FRAME_ESTIMATE = "base_link"
@@ -94,17 +96,6 @@ def timestamp(ns: int) -> dict:
     return {"sec": sec, "nsec": nsec}
 
 
-def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of R_b^n(φ, θ, ψ) = R_z(ψ) R_y(θ) R_x(φ) (Fossen 2021 eq. 2.18), w ≥ 0 when ψ = 0."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (sr * cp * cy - cr * sp * sy,  # q = q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ)
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy)
-
-
 def frame_transform(ns: int, parent: str, child: str, translation, rotation) -> dict:
     """A ``foxglove.FrameTransform`` message."""
     x, y, z = (float(v) for v in translation)
@@ -118,7 +109,8 @@ def pose_transform(ns: int, child: str, eta) -> dict | None:
     values = [float(v) for v in eta[:6]]
     if not all(math.isfinite(v) for v in values):
         return None
-    return frame_transform(ns, FRAME_NED, child, values[:3], quaternion_zyx(*values[3:]))
+    w, x, y, z = quaternion_zyx(*values[3:])
+    return frame_transform(ns, FRAME_NED, child, values[:3], (x, y, z, w))
 
 
 def world_transform(ns: int) -> dict:

@@ -18,9 +18,10 @@ def rotation_of(q) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
-def test_quaternion_is_the_rotation_body_to_ned(rng):
+def test_pose_rotation_is_body_to_ned_in_foxglove_order(rng):
     for phi, theta, psi in rng.uniform([-math.pi, -1.5, -math.pi], [math.pi, 1.5, math.pi], (200, 3)):
-        q = fox.quaternion_zyx(phi, theta, psi)
+        tf = fox.pose_transform(0, "base_link", [0.0, 0.0, 0.0, phi, theta, psi])
+        q = [tf["rotation"][c] for c in "xyzw"]
         assert math.isclose(math.fsum(c * c for c in q), 1.0, abs_tol=1e-14)
         assert np.allclose(rotation_of(q), rotation_zyx(phi, theta, psi), atol=1e-12, rtol=0)
 

@@ -5,7 +5,7 @@ import pytest
 
 from rov_hil.errors import SingularityError
 from rov_hil.kinematics import (
-    jacobian, jacobian_dot, jacobian_inv, pose_error, rotation_zyx, skew, t_theta, t_theta_inv, wrap_angle,
+    jacobian, jacobian_dot, jacobian_inv, pose_error, quaternion_zyx, rotation_zyx, skew, t_theta, t_theta_inv, wrap_angle,
 )
 
 
@@ -26,6 +26,17 @@ def test_rotation_matches_product_of_elementary_rotations(rng):
     def ry(a): return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
     def rz(a): return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
     np.testing.assert_allclose(rotation_zyx(phi, theta, psi), rz(psi) @ ry(theta) @ rx(phi), atol=1e-14)
+
+
+def test_quaternion_is_the_rotation_body_to_ned(rng):
+    for phi, theta, psi in rng.uniform([-math.pi, -1.5, -math.pi], [math.pi, 1.5, math.pi], (200, 3)):
+        w, x, y, z = quaternion_zyx(phi, theta, psi)
+        assert math.isclose(w * w + x * x + y * y + z * z, 1.0, abs_tol=1e-14)
+        # R(q) of a Hamilton unit quaternion (Fossen 2021 eq. 2.72) against R_zyx (eq. 2.18)
+        rq = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                       [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                       [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        np.testing.assert_allclose(rq, rotation_zyx(phi, theta, psi), atol=1e-12)
 
 
 def test_skew_is_cross_product(rng):

@@ -14,11 +14,11 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.mavlink.operator_link import LinkSettings, OperatorLink
-from drivers.mavlink.telemetry_streams import (EARTH_RADIUS_M, Origin, StreamSchedule, flight_sw_version,
-                                               pressure_hpa, quaternion_zyx, rotation_zyx)
+from drivers.mavlink.telemetry_streams import EARTH_RADIUS_M, Origin, StreamSchedule, flight_sw_version, pressure_hpa
 from rov_hil import __version__
 from rov_hil.contract.messages import ControlStatus, Estimate, ThrusterCommand
 from rov_hil.errors import ConfigError
+from rov_hil.kinematics import quaternion_zyx
 from rov_hil.supervisor import ModeMachine, ModeSettings, mode_parameters
 from test_operator_link import HOST, Gcs, acks, arm_cmd, cycle, hello, of, settle
 
@@ -60,17 +60,6 @@ def ticks(link, t0, seconds, estimate=None, rate=200.0):
 
 
 # --- pure pieces -----------------------------------------------------------------------------
-def test_quaternion_matches_the_rotation_matrix():
-    rng = np.random.default_rng(7)
-    for phi, theta, psi in rng.uniform(-1.2, 1.2, size=(20, 3)):
-        w, x, y, z = quaternion_zyx(phi, theta, psi)
-        # R(q) (Fossen 2021 eq. 2.72) against R_zyx (eq. 2.18)
-        rq = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                       [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                       [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-        np.testing.assert_allclose(rq, rotation_zyx(phi, theta, psi), atol=1e-12)
-
-
 def test_origin_offsets_and_pressure_are_the_closed_forms():
     lat, lon, alt = ORIGIN.geodetic(1000.0, -500.0, 12.0)
     assert lat == round((48.38 + math.degrees(1000.0 / EARTH_RADIUS_M)) * 1e7)
