@@ -1140,6 +1140,8 @@ class OperatorLink:
     def _statustext_now(self, text: str, severity: int) -> None:
         raw = text.encode("ascii", "replace")
         chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
+        if len(chunks) > 1 and len(chunks[-1]) == 50:  # a chunk with a NUL ends the text: an empty one
+            chunks.append(b"")
         if len(chunks) == 1:
             self.mav.statustext_send(severity, chunks[0], 0, 0)
             return

@@ -142,6 +142,18 @@ def acks(msgs, command):
     return [m.result for m in of(msgs, "COMMAND_ACK") if m.command == command]
 
 
+def test_a_chunked_statustext_ends_with_a_chunk_a_receiver_sees_end(link, gcs, machine):
+    """A chunk without a NUL says more follows: a text of exactly two chunks gets an empty third."""
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    text = "".join(chr(ord("a") + k % 26) for k in range(100))
+    link.send_statustext(text)
+    link.send_telemetry(0.05)
+    chunks = of(gcs.receive(0.2, until=lambda m: len(of(m, "STATUSTEXT")) >= 3), "STATUSTEXT")
+    assert [c.chunk_seq for c in chunks] == [0, 1, 2] and len({c.id for c in chunks}) == 1 and chunks[0].id != 0
+    assert [len(c.text) for c in chunks] == [50, 50, 0] and "".join(c.text for c in chunks) == text
+
+
 # --- heartbeat, inputs, requests ------------------------------------------------------------
 def test_heartbeat_looks_like_ardusub(link, gcs, machine):
     hello(gcs, link, machine)
