@@ -26,6 +26,11 @@ class Tlog:
     ----------
     path : str or Path
         Its parent folder is created.
+
+    Raises
+    ------
+    OSError
+        The file cannot be created ("cannot write the tlog PATH: why"), before any traffic.
     wall_clock : callable() -> float
         [s] Unix time, the stamp of each packet (the tlog format's).
 
@@ -39,8 +44,11 @@ class Tlog:
 
     def __init__(self, path: str | Path, wall_clock: Callable[[], float]):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "wb")  # noqa: SIM115 — closed by close(), the link's lifecycle
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = open(self.path, "wb")  # noqa: SIM115 — closed by close(), the link's lifecycle
+        except OSError as exc:  # the same error, saying which file it is about (the cause may name a parent)
+            raise OSError(exc.errno, f"cannot write the tlog {self.path}: {exc.strerror}") from exc
         self._wall = wall_clock
         self.received = 0
         self.sent = 0

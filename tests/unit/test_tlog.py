@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import struct
 
+import pytest
+
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.mavlink.operator_link import LinkSettings, OperatorLink
@@ -78,6 +80,15 @@ def test_a_failing_tlog_is_counted_and_the_link_goes_on(tmp_path):
         assert d.armed and link.tlog.errors == 1 and link.tlog.closed
         assert [m.get_type() for m in gcs.receive(0.2) if m.get_type() == "COMMAND_ACK"] == ["COMMAND_ACK"]
         gcs.close()
+
+
+def test_a_tlog_that_cannot_be_created_is_one_clear_error_and_no_link(tmp_path):
+    (tmp_path / "logs").write_text("a file where the folder should be")
+    path = tmp_path / "logs" / "link.tlog"
+    link = OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), tlog_path=path)
+    with pytest.raises(OSError, match=f"cannot write the tlog {path}: "):
+        link.open()
+    assert link.transport is None and link.tlog is None
 
 
 def test_tlog_replaces_an_old_file(tmp_path):
