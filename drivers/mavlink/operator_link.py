@@ -86,7 +86,7 @@ from drivers.mavlink.telemetry_streams import Origin, StreamSchedule, default_pe
 from drivers.mavlink.tlog import Tlog
 from rov_hil.config import Section, find_config, parse_toml
 from rov_hil.contract.messages import (ControlStatus, Estimate, OperatorInput, OperatorRequest, ParamSet, ParamValue,
-                                       Setpoint, ThrusterCommand)
+                                       Setpoint, ThrusterCommand, events_warn)
 from rov_hil.contract.parameters import TunableParameter, check_table, f32, set_parameter
 from rov_hil.errors import ConfigError
 
@@ -1172,7 +1172,9 @@ class OperatorLink:
                        command: ThrusterCommand | None = None, events: Sequence[str] = ()) -> None:
         """Send what is due at ``t``: HEARTBEAT, telemetry at its rates, queued STATUSTEXT, parameters.
 
-        Any argument may be None (the last one given is reused). ``events`` are sent as STATUSTEXT.
+        Any argument may be None (the last one given is reused). ``events`` are sent as STATUSTEXT,
+        MAV_SEVERITY_WARNING while a failsafe is active or the outputs are held neutral while armed
+        (:func:`~rov_hil.contract.messages.events_warn`), else NOTICE.
         """
         self._clock(t)
         if estimate is not None:
@@ -1181,8 +1183,9 @@ class OperatorLink:
             self._status = status
         if command is not None:
             self._command = command
-        for e in events:
-            self.send_statustext(e, mavlink.MAV_SEVERITY_NOTICE)
+        warn = self._status is not None and events_warn(self._status, self._command)
+        for e in events:  # a failsafe active or outputs held neutral while armed: a ground station's warning
+            self.send_statustext(e, mavlink.MAV_SEVERITY_WARNING if warn else mavlink.MAV_SEVERITY_NOTICE)
         if self.transport is None:
             return
         errors0 = self._writer.errors

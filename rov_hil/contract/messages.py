@@ -447,6 +447,13 @@ def payload_fields(cls: type[Payload]) -> list[str]:
     return [f.name for f in fields(cls) if f.name not in ("seq", "t_sample", "t_publish")]
 
 
+def events_warn(status: ControlStatus, command: ThrusterCommand | None) -> bool:
+    """Are the events of a tick with this status warnings? Yes while a failsafe is active or the
+    thrusters are held neutral while armed: the operator's STATUSTEXT severity and the flight
+    log's ``foxglove.Log`` level follow this one rule."""
+    return bool(status.failsafe) or bool(status.armed and command is not None and not command.armed)
+
+
 def neutral_command(t: float, n: int = 8) -> ThrusterCommand:
     """Disarmed, every output neutral, sampled at ``t`` [s]."""
     return ThrusterCommand(t_sample=t, armed=0, normalized=np.zeros(n), force=np.zeros(n))

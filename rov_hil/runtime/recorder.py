@@ -97,6 +97,7 @@ from rov_hil.contract.messages import (
     Payload,
     SimTruth,
     ThrusterCommand,
+    events_warn,
 )
 from rov_hil.runtime import foxglove_messages as fox
 from rov_hil.runtime.inputs import TickOutput
@@ -531,9 +532,8 @@ class FlightRecorder:
             self._first = False
             about = ", ".join(f"{k} {self._meta[k]}" for k in ("vehicle", "clock", "scenario") if k in self._meta)
             self._add_log(lt, fox.LOG_INFO, f"t={item.t:.3f} s: first tick" + (f" ({about})" if about else ""))
-        if out.events:  # WARNING while a failsafe is active or the thrusters are held neutral while armed
-            level = fox.LOG_WARNING if out.status.failsafe or (out.status.armed and not out.command.armed) \
-                else fox.LOG_INFO
+        if out.events:
+            level = fox.LOG_WARNING if events_warn(out.status, out.command) else fox.LOG_INFO
             for e in out.events:
                 self._add_log(lt, level, f"t={item.t:.3f} s: {e}")
 

@@ -154,6 +154,20 @@ def test_a_chunked_statustext_ends_with_a_chunk_a_receiver_sees_end(link, gcs, m
     assert [len(c.text) for c in chunks] == [50, 50, 0] and "".join(c.text for c in chunks) == text
 
 
+def test_events_during_a_failsafe_are_warnings_else_notices(link, gcs, machine):
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    link.send_telemetry(0.05, status=ControlStatus(), events=["mode MANUAL -> STABILIZE (request)"])
+    link.send_telemetry(0.1, status=ControlStatus(armed=1, failsafe=1), events=["failsafe gcs: surface"])
+    link.send_telemetry(0.15, status=ControlStatus(armed=1), command=ThrusterCommand(armed=0),
+                        events=["failsafe thruster: disarm"])
+    texts = of(gcs.receive(0.2, until=lambda m: len(of(m, "STATUSTEXT")) >= 3), "STATUSTEXT")
+    assert [(m.text, m.severity) for m in texts] == [
+        ("mode MANUAL -> STABILIZE (request)", mavlink.MAV_SEVERITY_NOTICE),
+        ("failsafe gcs: surface", mavlink.MAV_SEVERITY_WARNING),
+        ("failsafe thruster: disarm", mavlink.MAV_SEVERITY_WARNING)]
+
+
 # --- heartbeat, inputs, requests ------------------------------------------------------------
 def test_heartbeat_looks_like_ardusub(link, gcs, machine):
     hello(gcs, link, machine)
