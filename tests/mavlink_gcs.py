@@ -8,6 +8,17 @@ import time
 HOST = "127.0.0.1"
 
 
+def read_tlog(mavutil, path) -> list:
+    """Every message of a .tlog, read as MAVExplorer and mavlogdump.py read one."""
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while (m := log.recv_match()) is not None:
+        if m.get_type() != "BAD_DATA":
+            out.append(m)
+    log.close()
+    return out
+
+
 def free_udp_port(host: str = HOST) -> int:
     """A UDP port that is free on ``host`` now (for a ``udpin:`` link the test then points at)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

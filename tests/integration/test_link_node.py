@@ -16,7 +16,7 @@ import pytest
 
 from drivers.mavlink.operator_link import key_from_passphrase
 from flight_checks import steady
-from mavlink_gcs import HOST, Gcs, free_udp_port
+from mavlink_gcs import HOST, Gcs, free_udp_port, read_tlog
 from rov_hil.config import load_vehicle
 from rov_hil.runtime.recorder import read_log
 from rov_hil_app.jobs.sil import SilOptions
@@ -25,17 +25,6 @@ from test_gcs_closed_loop import PASSPHRASE, POSHOLD, signing_config
 SURFACE = 9  # ArduSub custom_mode
 FS_SURFACE = 4  # FS_GCS_ENABLE code: enter SURFACE
 FS_TIMEOUT = 2.0  # [s] set over the link
-
-
-def _read_tlog(mavutil, path):
-    """Every message of a .tlog, read as MAVExplorer and mavlogdump.py read one."""
-    log = mavutil.mavlink_connection(str(path))
-    out = []
-    while (m := log.recv_match()) is not None:
-        if m.get_type() != "BAD_DATA":
-            out.append(m)
-    log.close()
-    return out
 
 
 def _param_values(gcs, name):
@@ -85,7 +74,7 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
 
     # the link node's tlog of its traffic both ways, as pymavlink reads a MAVProxy log (flushed with
     # each 1 Hz heartbeat: the kill -9 loses the last second, the arming 2 s before it is in)
-    tlog = _read_tlog(mavutil, run.paths.link_tlog)
+    tlog = read_tlog(mavutil, run.paths.link_tlog)
     vehicle_hb = [m for m in tlog if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
     gcs_hb = [m for m in tlog if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 255]
     arms = [m for m in tlog if m.get_type() == "COMMAND_LONG" and m.command == 400 and m.param1 == 1]

@@ -10,20 +10,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.mavlink.operator_link import LinkSettings, OperatorLink
 from drivers.mavlink.tlog import Tlog
+from mavlink_gcs import read_tlog
 from rov_hil.supervisor import ModeMachine, ModeSettings, mode_parameters
 from test_operator_link import HOST, Gcs, arm_cmd, cycle, hello, settle
 
 WALL = 1_800_000_000.25  # [s] Unix time the link stamps with
-
-
-def _read(mavutil, path):
-    log = mavutil.mavlink_connection(str(path))
-    out = []
-    while (m := log.recv_match()) is not None:
-        if m.get_type() != "BAD_DATA":
-            out.append(m)
-    log.close()
-    return out
 
 
 def test_tlog_holds_both_directions_as_pymavlink_reads_it(tmp_path, mavutil):
@@ -44,7 +35,7 @@ def test_tlog_holds_both_directions_as_pymavlink_reads_it(tmp_path, mavutil):
     assert link.tlog.closed
     raw = path.read_bytes()
     assert struct.unpack(">Q", raw[:8])[0] == int(WALL * 1e6)  # 8-byte big-endian µs before each packet
-    msgs = _read(mavutil, path)
+    msgs = read_tlog(mavutil, path)
     assert len(msgs) == sum(counts)
     kinds = [(m.get_type(), m.get_srcSystem()) for m in msgs]
     assert ("HEARTBEAT", 255) in kinds and ("HEARTBEAT", 1) in kinds
