@@ -172,12 +172,19 @@ def pressure_hpa(depth_m: float, water_density_kg_m3: float) -> float:
 
 
 def flight_sw_version(version: str) -> int:
-    """MAVLink's ``flight_sw_version``: major, minor, patch, type bytes (type 255 official, 0 dev)."""
+    """MAVLink's ``flight_sw_version``: major, minor, patch, type bytes (FIRMWARE_VERSION_TYPE).
+
+    A release is OFFICIAL; a PEP 440 pre-release ``aN`` / ``bN`` / ``rcN`` is ALPHA / BETA / RC;
+    anything else after the numbers (``.devN``, a local ``+...``) is DEV.
+    """
     m = re.match(r"^(\d+)\.(\d+)(?:\.(\d+))?(.*)$", version)
     if m is None:
         return 0
     major, minor, patch = (min(int(g or 0), 255) for g in m.groups()[:3])
-    kind = mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL if not m.group(4) else mavlink.FIRMWARE_VERSION_TYPE_DEV
+    pre = re.fullmatch(r"(a|b|rc)\d*", m.group(4))
+    kind = (mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL if not m.group(4) else
+            {"a": mavlink.FIRMWARE_VERSION_TYPE_ALPHA, "b": mavlink.FIRMWARE_VERSION_TYPE_BETA,
+             "rc": mavlink.FIRMWARE_VERSION_TYPE_RC}[pre.group(1)] if pre else mavlink.FIRMWARE_VERSION_TYPE_DEV)
     return (major << 24) | (minor << 16) | (patch << 8) | kind
 
 

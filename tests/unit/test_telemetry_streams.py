@@ -75,6 +75,10 @@ def test_version_word():
     assert flight_sw_version("0.1.0") == (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
     assert flight_sw_version("1.2.3.dev4") == (1 << 24) | (2 << 16) | (3 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
     assert flight_sw_version("") == 0
+    kinds = {v: flight_sw_version(v) & 0xFF for v in ("1.2.3a1", "1.2.3b2", "1.2.3rc1", "1.2.3rc1.dev2", "1.2.3+local")}
+    assert kinds == {"1.2.3a1": mavlink.FIRMWARE_VERSION_TYPE_ALPHA, "1.2.3b2": mavlink.FIRMWARE_VERSION_TYPE_BETA,
+                     "1.2.3rc1": mavlink.FIRMWARE_VERSION_TYPE_RC, "1.2.3rc1.dev2": mavlink.FIRMWARE_VERSION_TYPE_DEV,
+                     "1.2.3+local": mavlink.FIRMWARE_VERSION_TYPE_DEV}
 
 
 def test_schedule_intervals():
