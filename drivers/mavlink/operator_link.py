@@ -950,9 +950,11 @@ class OperatorLink:
             else:
                 self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
         elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
-            if math.isfinite(p[0]):
-                self.mav.message_interval_send(int(p[0]) & 0xFFFF, self.streams.interval_us(p[0]))
+            if not (math.isfinite(p[0]) and p[0] == int(p[0]) and 0 <= p[0] <= 0xFFFF):  # MESSAGE_INTERVAL's uint16
+                self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Message interval", f"bad message id {p[0]:g}")
+            else:
+                self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+                self.mav.message_interval_send(int(p[0]), self.streams.interval_us(p[0]))
         else:
             self.stats["unsupported_command"] += 1
             self._deny(t, cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)  # the result says it all

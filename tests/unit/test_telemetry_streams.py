@@ -144,6 +144,13 @@ def test_set_message_interval_changes_the_rate(link, gcs, machine):
     got = gcs.receive(0.2)
     assert acks(got, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == [mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED]
     assert [m.interval_us for m in of(got, "MESSAGE_INTERVAL")] == [100_000]
+    for bad in (math.nan, 30.5, -1.0, 70_000.0):  # no such message id: refused, nothing else answered
+        command(gcs, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, bad)
+    settle()
+    link.poll(t)
+    got = gcs.receive(0.2, until=lambda m: len(of(m, "COMMAND_ACK")) >= 4)
+    assert acks(got, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL) == [mavlink.MAV_RESULT_DENIED] * 4
+    assert not of(got, "MESSAGE_INTERVAL")
     ticks(link, t, 1.0, Estimate())
     assert len(of(gcs.receive(0.3), "ATTITUDE")) == 10
 
