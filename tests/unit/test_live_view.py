@@ -113,3 +113,43 @@ def test_server_threads_have_normal_scheduling_in_a_real_time_process():
     assert run.returncode == 0, run.stderr
     got = json.loads(run.stdout)
     assert got["new"] and set(got["new"]) == {got["other"]}, got
+
+
+class _StuckView:
+    """A live view whose every publish waits until released (a server thread stuck on a client)."""
+
+    def __init__(self):
+        self.release = threading.Event()
+        self.published = 0
+
+    def advertise(self, topic, schema):
+        pass
+
+    def publish(self, topic, log_time, data):
+        self.release.wait()
+        self.published += 1
+
+    def report(self):
+        return {"published": self.published}
+
+    def close(self):
+        pass
+
+
+def test_a_stuck_live_view_costs_the_loop_dropped_ticks_never_a_wait():
+    """The loop's side is one non-blocking put: with the writer stuck in publish, every record_tick
+    returns, the ticks beyond the queue are dropped and counted."""
+    live = _StuckView()
+    rec = FlightRecorder(None, live=live, queue_size=4, flush_period=0.1)
+    results = []
+    th = threading.Thread(target=lambda: results.extend(rec.record_tick(k * 0.01, tick_output(k, k * 0.01))
+                                                        for k in range(50)))
+    th.start()
+    th.join(30)  # a guard against a hang, not a measure: the 50 calls return at once
+    stuck = th.is_alive()
+    live.release.set()
+    th.join()
+    rec.close()
+    assert not stuck and len(results) == 50
+    assert rec.dropped == results.count(False) >= 50 - 4 - 1  # the queue, and the tick the writer holds
+    assert live.published > 0
