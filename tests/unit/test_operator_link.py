@@ -533,6 +533,31 @@ def test_other_sysid_neither_commands_nor_counts_as_heartbeat(link, gcs, machine
     rogue.close()
 
 
+def test_a_foreign_sysid_changes_no_mode_stream_or_parameter(link, gcs, machine):
+    hello(gcs, link, machine)
+    rogue = Gcs(link.local_address, sysid=42)
+    rogue.tx.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2)
+    for cmd, *params in ((mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2),
+                         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT, -1),
+                         (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)):
+        p = list(params) + [0.0] * (7 - len(params))
+        rogue.tx.command_long_send(1, 1, cmd, 0, *p)
+    rogue.tx.param_set_send(1, 1, b"FS_GCS_ENABLE", 0.0, mavlink.MAV_PARAM_TYPE_INT32)
+    rogue.tx.rc_channels_override_send(1, 1, *([1900] * 8))
+    settle()
+    fs_before = link.parameters["FS_GCS_ENABLE"]
+    res, d = cycle(link, machine, 0.1)
+    assert res.requests == [] and res.inputs == [] and res.param_sets == [] and d.mode == Mode.MANUAL
+    assert link.parameters["FS_GCS_ENABLE"] == fs_before and link.drops["not_allowed_sysid"] == 6
+    assert link.streams.interval_us(mavlink.MAVLINK_MSG_ID_HEARTBEAT) > 0
+    got = rogue.receive(0.2)
+    assert not of(got, "AUTOPILOT_VERSION") and not of(got, "PARAM_VALUE")
+    assert {(m.command, m.result) for m in of(got, "COMMAND_ACK")} <= {
+        (c, mavlink.MAV_RESULT_DENIED) for c in (mavlink.MAVLINK_MSG_ID_SET_MODE, mavlink.MAV_CMD_DO_SET_MODE,
+                                                 mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE)}
+    rogue.close()
+
+
 def test_mavsdk_default_sysid_commands_and_a_foreign_id_is_told_why(link, machine):
     """MAVSDK's default system id 245 is on the default allow-list beside 255; a ground station with
     any other id gets a visible refusal for what it asks (here its parameter list), never silence."""
