@@ -80,7 +80,7 @@ class LinkReport:
     link_drops: dict = field(default_factory=dict)
     link_stats: dict = field(default_factory=dict)
     dropped_inputs: dict = field(default_factory=dict)
-    tlog: dict = field(default_factory=dict)  # path, packets received and sent, write errors (empty: none)
+    tlog: dict = field(default_factory=dict)  # path, packets received and sent, write errors and the first's reason (empty: none)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -241,5 +241,6 @@ class LinkNode(ServingNode):
         r.dropped_inputs = self._mailbox.dropped() if self._mailbox is not None else {}
         lg = self.link.tlog
         if lg is not None:
-            r.tlog = {"path": str(lg.path), "received": lg.received, "sent": lg.sent, "errors": lg.errors}
+            r.tlog = {"path": str(lg.path), "received": lg.received, "sent": lg.sent, "errors": lg.errors,
+                      "error": lg.error or None}
         return r

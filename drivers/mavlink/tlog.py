@@ -7,7 +7,8 @@ since the Unix epoch. The link logs every packet it sends and every packet it re
 decoded (also those it then refused: a foreign system id, not for this vehicle); garbage and
 packets that failed the signature check are counted by the link, not logged.
 
-A write that fails (disk full, file gone) closes the log and is counted; the link goes on.
+A write that fails (disk full, file gone) closes the log and is counted with its reason
+(:attr:`Tlog.error`, in the link node's report and its last line); the link goes on.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ class Tlog:
         Packets logged each way.
     errors : int
         Failed writes (the first one closes the log).
+    error : str
+        Why the first one failed ("" while none has).
     """
 
     def __init__(self, path: str | Path, wall_clock: Callable[[], float]):
@@ -53,6 +56,7 @@ class Tlog:
         self.received = 0
         self.sent = 0
         self.errors = 0
+        self.error = ""
 
     @property
     def closed(self) -> bool:
@@ -64,9 +68,8 @@ class Tlog:
             return
         try:
             self._f.write(_STAMP.pack(max(int(self._wall() * 1e6), 0)) + bytes(packet))
-        except (OSError, ValueError):
-            self.errors += 1
-            self.close()
+        except (OSError, ValueError) as exc:
+            self._failed(exc)
             return
         if sent:
             self.sent += 1
@@ -77,14 +80,19 @@ class Tlog:
         if self._f is not None:
             try:
                 self._f.flush()
-            except OSError:
-                self.errors += 1
-                self.close()
+            except OSError as exc:
+                self._failed(exc)
+
+    def _failed(self, exc: Exception) -> None:
+        self.errors += 1
+        self.error = self.error or f"{self.path}: {exc}"
+        self.close()
 
     def close(self) -> None:
         f, self._f = self._f, None
         if f is not None:
             try:
-                f.close()
-            except OSError:
+                f.close()  # writes what is buffered
+            except OSError as exc:
                 self.errors += 1
+                self.error = self.error or f"{self.path}: {exc}"

@@ -38,7 +38,8 @@ def cmd_link(a) -> int:
                                 summary=lambda: {"url": settings.url})
     print(f"link node {vid}/{name} ({settings.url}): stopped: {report.stop_reason}; "
           f"{report.link_stats.get('datagrams', 0)} datagrams, {sum(report.link_drops.values())} dropped; "
-          f"{report.acknowledged} verdicts relayed", flush=True)
+          f"{report.acknowledged} verdicts relayed"
+          + (f"; tlog stopped: {report.tlog['error']}" if report.tlog.get("error") else ""), flush=True)
     return 0
 
 

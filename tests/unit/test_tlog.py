@@ -69,6 +69,7 @@ def test_a_failing_tlog_is_counted_and_the_link_goes_on(tmp_path):
         settle()
         _, d = cycle(link, machine, 0.1)
         assert d.armed and link.tlog.errors == 1 and link.tlog.closed
+        assert link.tlog.error == f"{tmp_path / 'link.tlog'}: [Errno 28] No space left on device"
         assert [m.get_type() for m in gcs.receive(0.2) if m.get_type() == "COMMAND_ACK"] == ["COMMAND_ACK"]
         gcs.close()
 
