@@ -80,7 +80,7 @@ class LinkReport:
     link_drops: dict = field(default_factory=dict)
     link_stats: dict = field(default_factory=dict)
     dropped_inputs: dict = field(default_factory=dict)
-    tlog: dict = field(default_factory=dict)  # path, packets received and sent, write errors and the first's reason (empty: none)
+    tlog: dict = field(default_factory=dict)  # path, packets each way, write errors and why (empty: none)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -5,7 +5,8 @@ import pytest
 
 from rov_hil.errors import SingularityError
 from rov_hil.kinematics import (
-    jacobian, jacobian_dot, jacobian_inv, pose_error, quaternion_zyx, rotation_zyx, skew, t_theta, t_theta_inv, wrap_angle,
+    jacobian, jacobian_dot, jacobian_inv, pose_error, quaternion_zyx, rotation_zyx, skew, t_theta, t_theta_inv,
+    wrap_angle,
 )
 
 
