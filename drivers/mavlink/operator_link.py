@@ -87,7 +87,7 @@ from drivers.mavlink.telemetry_streams import Origin, StreamSchedule, default_pe
 from drivers.mavlink.tlog import Tlog
 from rov_hil.config import Section, find_config, parse_toml
 from rov_hil.contract.messages import (ControlStatus, Estimate, OperatorInput, OperatorRequest, ParamSet, ParamValue,
-                                       Setpoint, ThrusterCommand)
+                                       Setpoint, ThrusterCommand, events_warn)
 from rov_hil.contract.parameters import TunableParameter, check_table, f32, set_parameter
 from rov_hil.errors import ConfigError
 
@@ -952,9 +952,11 @@ class OperatorLink:
             else:
                 self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
         elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
-            if math.isfinite(p[0]):
-                self.mav.message_interval_send(int(p[0]) & 0xFFFF, self.streams.interval_us(p[0]))
+            if not (math.isfinite(p[0]) and p[0] == int(p[0]) and 0 <= p[0] <= 0xFFFF):  # MESSAGE_INTERVAL's uint16
+                self._deny(t, cmd, mavlink.MAV_RESULT_DENIED, src, comp, "Message interval", f"bad message id {p[0]:g}")
+            else:
+                self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, src, comp)
+                self.mav.message_interval_send(int(p[0]), self.streams.interval_us(p[0]))
         else:
             self.stats["unsupported_command"] += 1
             self._deny(t, cmd, mavlink.MAV_RESULT_UNSUPPORTED, src, comp)  # the result says it all
@@ -1142,6 +1144,8 @@ class OperatorLink:
     def _statustext_now(self, text: str, severity: int) -> None:
         raw = text.encode("ascii", "replace")
         chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
+        if len(chunks) > 1 and len(chunks[-1]) == 50:  # a chunk with a NUL ends the text: an empty one
+            chunks.append(b"")
         if len(chunks) == 1:
             self.mav.statustext_send(severity, chunks[0], 0, 0)
             return
@@ -1172,7 +1176,9 @@ class OperatorLink:
                        command: ThrusterCommand | None = None, events: Sequence[str] = ()) -> None:
         """Send what is due at ``t``: HEARTBEAT, telemetry at its rates, queued STATUSTEXT, parameters.
 
-        Any argument may be None (the last one given is reused). ``events`` are sent as STATUSTEXT.
+        Any argument may be None (the last one given is reused). ``events`` are sent as STATUSTEXT,
+        MAV_SEVERITY_WARNING while a failsafe is active or the outputs are held neutral while armed
+        (:func:`~rov_hil.contract.messages.events_warn`), else NOTICE.
         """
         self._clock(t)
         if estimate is not None:
@@ -1181,8 +1187,9 @@ class OperatorLink:
             self._status = status
         if command is not None:
             self._command = command
-        for e in events:
-            self.send_statustext(e, mavlink.MAV_SEVERITY_NOTICE)
+        warn = self._status is not None and events_warn(self._status, self._command)
+        for e in events:  # a failsafe active or outputs held neutral while armed: a ground station's warning
+            self.send_statustext(e, mavlink.MAV_SEVERITY_WARNING if warn else mavlink.MAV_SEVERITY_NOTICE)
         if self.transport is None:
             return
         errors0 = self._writer.errors

@@ -142,6 +142,32 @@ def acks(msgs, command):
     return [m.result for m in of(msgs, "COMMAND_ACK") if m.command == command]
 
 
+def test_a_chunked_statustext_ends_with_a_chunk_a_receiver_sees_end(link, gcs, machine):
+    """A chunk without a NUL says more follows: a text of exactly two chunks gets an empty third."""
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    text = "".join(chr(ord("a") + k % 26) for k in range(100))
+    link.send_statustext(text)
+    link.send_telemetry(0.05)
+    chunks = of(gcs.receive(0.2, until=lambda m: len(of(m, "STATUSTEXT")) >= 3), "STATUSTEXT")
+    assert [c.chunk_seq for c in chunks] == [0, 1, 2] and len({c.id for c in chunks}) == 1 and chunks[0].id != 0
+    assert [len(c.text) for c in chunks] == [50, 50, 0] and "".join(c.text for c in chunks) == text
+
+
+def test_events_during_a_failsafe_are_warnings_else_notices(link, gcs, machine):
+    hello(gcs, link, machine)
+    gcs.receive(0.1)
+    link.send_telemetry(0.05, status=ControlStatus(), events=["mode MANUAL -> STABILIZE (request)"])
+    link.send_telemetry(0.1, status=ControlStatus(armed=1, failsafe=1), events=["failsafe gcs: surface"])
+    link.send_telemetry(0.15, status=ControlStatus(armed=1), command=ThrusterCommand(armed=0),
+                        events=["failsafe thruster: disarm"])
+    texts = of(gcs.receive(0.2, until=lambda m: len(of(m, "STATUSTEXT")) >= 3), "STATUSTEXT")
+    assert [(m.text, m.severity) for m in texts] == [
+        ("mode MANUAL -> STABILIZE (request)", mavlink.MAV_SEVERITY_NOTICE),
+        ("failsafe gcs: surface", mavlink.MAV_SEVERITY_WARNING),
+        ("failsafe thruster: disarm", mavlink.MAV_SEVERITY_WARNING)]
+
+
 # --- heartbeat, inputs, requests ------------------------------------------------------------
 def test_heartbeat_looks_like_ardusub(link, gcs, machine):
     hello(gcs, link, machine)
@@ -504,6 +530,31 @@ def test_other_sysid_neither_commands_nor_counts_as_heartbeat(link, gcs, machine
         m.get_type() for m in got]
     assert (got[0].command, got[0].result) == (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_DENIED)
     assert {m.text for m in got if m.get_type() == "STATUSTEXT"} == {"Refused: sysid 42 is not an allowed GCS"}
+    rogue.close()
+
+
+def test_a_foreign_sysid_changes_no_mode_stream_or_parameter(link, gcs, machine):
+    hello(gcs, link, machine)
+    rogue = Gcs(link.local_address, sysid=42)
+    rogue.tx.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2)
+    for cmd, *params in ((mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2),
+                         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT, -1),
+                         (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)):
+        p = list(params) + [0.0] * (7 - len(params))
+        rogue.tx.command_long_send(1, 1, cmd, 0, *p)
+    rogue.tx.param_set_send(1, 1, b"FS_GCS_ENABLE", 0.0, mavlink.MAV_PARAM_TYPE_INT32)
+    rogue.tx.rc_channels_override_send(1, 1, *([1900] * 8))
+    settle()
+    fs_before = link.parameters["FS_GCS_ENABLE"]
+    res, d = cycle(link, machine, 0.1)
+    assert res.requests == [] and res.inputs == [] and res.param_sets == [] and d.mode == Mode.MANUAL
+    assert link.parameters["FS_GCS_ENABLE"] == fs_before and link.drops["not_allowed_sysid"] == 6
+    assert link.streams.interval_us(mavlink.MAVLINK_MSG_ID_HEARTBEAT) > 0
+    got = rogue.receive(0.2)
+    assert not of(got, "AUTOPILOT_VERSION") and not of(got, "PARAM_VALUE")
+    assert {(m.command, m.result) for m in of(got, "COMMAND_ACK")} <= {
+        (c, mavlink.MAV_RESULT_DENIED) for c in (mavlink.MAVLINK_MSG_ID_SET_MODE, mavlink.MAV_CMD_DO_SET_MODE,
+                                                 mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE)}
     rogue.close()
 
 

@@ -4,24 +4,17 @@ from __future__ import annotations
 
 import struct
 
+import pytest
+
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.mavlink.operator_link import LinkSettings, OperatorLink
 from drivers.mavlink.tlog import Tlog
+from mavlink_gcs import read_tlog
 from rov_hil.supervisor import ModeMachine, ModeSettings, mode_parameters
 from test_operator_link import HOST, Gcs, arm_cmd, cycle, hello, settle
 
 WALL = 1_800_000_000.25  # [s] Unix time the link stamps with
-
-
-def _read(mavutil, path):
-    log = mavutil.mavlink_connection(str(path))
-    out = []
-    while (m := log.recv_match()) is not None:
-        if m.get_type() != "BAD_DATA":
-            out.append(m)
-    log.close()
-    return out
 
 
 def test_tlog_holds_both_directions_as_pymavlink_reads_it(tmp_path, mavutil):
@@ -42,7 +35,7 @@ def test_tlog_holds_both_directions_as_pymavlink_reads_it(tmp_path, mavutil):
     assert link.tlog.closed
     raw = path.read_bytes()
     assert struct.unpack(">Q", raw[:8])[0] == int(WALL * 1e6)  # 8-byte big-endian µs before each packet
-    msgs = _read(mavutil, path)
+    msgs = read_tlog(mavutil, path)
     assert len(msgs) == sum(counts)
     kinds = [(m.get_type(), m.get_srcSystem()) for m in msgs]
     assert ("HEARTBEAT", 255) in kinds and ("HEARTBEAT", 1) in kinds
@@ -76,8 +69,18 @@ def test_a_failing_tlog_is_counted_and_the_link_goes_on(tmp_path):
         settle()
         _, d = cycle(link, machine, 0.1)
         assert d.armed and link.tlog.errors == 1 and link.tlog.closed
+        assert link.tlog.error == f"{tmp_path / 'link.tlog'}: [Errno 28] No space left on device"
         assert [m.get_type() for m in gcs.receive(0.2) if m.get_type() == "COMMAND_ACK"] == ["COMMAND_ACK"]
         gcs.close()
+
+
+def test_a_tlog_that_cannot_be_created_is_one_clear_error_and_no_link(tmp_path):
+    (tmp_path / "logs").write_text("a file where the folder should be")
+    path = tmp_path / "logs" / "link.tlog"
+    link = OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), tlog_path=path)
+    with pytest.raises(OSError, match=f"cannot write the tlog {path}: "):
+        link.open()
+    assert link.transport is None and link.tlog is None
 
 
 def test_tlog_replaces_an_old_file(tmp_path):
