@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from firmware_sim.disturbance import HarmonicDisturbance
+from rov_hil.jit import kernels
 from rov_hil.model import VehicleModel, VehicleParams
 
 _cos, _sin = math.cos, math.sin
@@ -71,6 +72,10 @@ class TruthPlant:
         self._consts = (self._diag, self._diag_inv, self._wb, self._mx, self._my, self._mz, self._dl_l, self._dq_l)
         d = self.disturbance
         self._dist = (d.constant.tolist(), d.amplitude.tolist(), d.frequency.tolist(), d.phase.tolist())
+        k = kernels("firmware_sim.plant_kernels")  # the compiled step, or None: the readable one below
+        self._kernel = None if k is None else (k.rk4_step, k.pack(
+            self._Ms, self._Minv, self._diag, self._diag_inv, self._dl, self._dq, self._wb, self._mx, self._my,
+            self._mz, *self._dist))
 
     @property
     def eta(self) -> np.ndarray:
@@ -154,7 +159,18 @@ class TruthPlant:
         return [xd, yd, zd, phid, thd, psid] + acc
 
     def step(self, h: float, tau_v) -> None:
-        """Advance the state by h seconds with the body wrench τ_v held constant (RK4)."""
+        """Advance the state by h seconds with the body wrench τ_v held constant (RK4).
+
+        With numba, :func:`firmware_sim.plant_kernels.rk4_step` (the same steps, compiled) runs
+        instead of the code below, and ν̇ at the end comes with it.
+        """
+        if self._kernel is not None:
+            rk4, c = self._kernel
+            self.x, self._nu_dot = rk4(c, np.asarray(self.x, dtype=float), float(self.t), float(h),
+                                       np.asarray(tau_v, dtype=float))
+            self.t = self.t + h
+            self._tau = tau_v
+            return
         tau = tau_v.tolist() if isinstance(tau_v, np.ndarray) else list(tau_v)
         x = self.x.tolist()
         t = self.t

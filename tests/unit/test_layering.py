@@ -22,7 +22,7 @@ ALLOWED_FROM_CORE = (
     "rov_hil.arm", "rov_hil.estimation.specs", "rov_hil.allocation.thruster_map", "rov_hil.allocation.effectiveness",
     "rov_hil.runtime.inputs", "rov_hil.runtime.zenoh_session", "rov_hil.runtime.mailbox",
     "rov_hil.runtime.clock", "rov_hil.runtime.lifecycle", "rov_hil.runtime.liveliness", "rov_hil.runtime.lockstep",
-    "rov_hil.runtime.loop_stats",
+    "rov_hil.runtime.loop_stats", "rov_hil.jit",
 )
 
 
