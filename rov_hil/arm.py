@@ -32,6 +32,7 @@ import numpy as np
 from scipy.linalg.lapack import dgetrf, dposv
 
 from rov_hil.errors import ConfigError, SingularityError
+from rov_hil.jit import kernels
 from rov_hil.kinematics import COS_THETA_MIN, rotation_zyx, wrap_angle
 
 N_JOINTS = 6
@@ -147,6 +148,7 @@ class ArmGeometry:
     home_position: np.ndarray = field(init=False, repr=False)
     _home_list: tuple = field(init=False, repr=False)
     _screws: tuple = field(init=False, repr=False)
+    _ik: tuple | None = field(init=False, repr=False)  # the compiled IK and its constants, or None
 
     def __post_init__(self):
         axes = np.asarray(self.axes, dtype=float)
@@ -174,6 +176,9 @@ class ArmGeometry:
                             ("_home_list", (tuple(map(tuple, home_R.tolist())), tuple(home_p.tolist()))),
                             ("_screws", _screw_constants(axes_n, points_n))):
             object.__setattr__(self, name, value)
+        k = kernels("rov_hil.arm_kernels")
+        object.__setattr__(self, "_ik", None if k is None else (
+            k.ik_solve, k.pack_screws(self._screws), k.pack_home(self._home_list)))
         _check_degenerate(self)
 
     # --- construction ---------------------------------------------------------------------
@@ -363,6 +368,8 @@ class ArmGeometry:
         e6 = np.asarray(eta, dtype=float)
         if e6.shape != (N_JOINTS,):
             raise ValueError(f"arm IK target: expected a pose of 6 values, got shape {e6.shape}")
+        if self._ik is not None:  # the same iterations compiled (rov_hil.arm_kernels.ik_solve)
+            return self._solve_compiled(e6, q0)
         px_t, py_t, pz_t, phi, theta, psi = e6.tolist()
         q = [0.0] * N_JOINTS if q0 is None else _joint_list(q0)  # rebound each step, never mutated
         # R* (Fossen 2021 eq. 2.18) and G = R* H_Rᵀ
@@ -420,6 +427,21 @@ class ArmGeometry:
             f"arm IK did not converge for eta = {np.round(e6, 6).tolist()} in {self.ik_max_iterations} iterations "
             f"(last error {e_norm:.3g}); the pose is outside the workspace or at a singular configuration"
         )
+
+    def _solve_compiled(self, e6: np.ndarray, q0) -> tuple[np.ndarray, int]:
+        """:meth:`solve_counted` through :func:`rov_hil.arm_kernels.ik_solve`; the same checks and errors."""
+        solve, screws, home = self._ik
+        start = np.zeros(N_JOINTS) if q0 is None else np.array(_joint_list(q0))
+        q, it, converged, Jt, e_pos, e_rot = solve(screws, home, e6, start, float(self.ik_tolerance),
+                                                   float(self.ik_max_step_rad), int(self.ik_max_iterations))
+        if not converged:
+            raise SingularityError(
+                f"arm IK did not converge for eta = {np.round(e6, 6).tolist()} in {self.ik_max_iterations} "
+                f"iterations (last error {math.hypot(e_pos, e_rot):.3g}); the pose is outside the workspace or "
+                "at a singular configuration"
+            )
+        self._check_singular(Jt, q.tolist())
+        return q, it
 
     def _check_singular(self, Jt: np.ndarray, q) -> None:
         """Raise SingularityError when σ_min(J) < ``singular_value_min`` (Jt = Jᵀ, same σ)."""

@@ -56,3 +56,45 @@ def test_plant_step_compiled_equals_readable(vehicle, rng, r_g):
         np.testing.assert_allclose(fast.x, slow.x, rtol=0, atol=1e-12)
         np.testing.assert_allclose(fast.nu_dot, slow.nu_dot, rtol=0, atol=1e-12)
     assert fast.t == slow.t
+
+
+def test_arm_ik_compiled_equals_readable(vehicle, rng):
+    from rov_hil.arm import ArmGeometry
+
+    fast = ArmGeometry.from_config(vehicle)
+    with readable():
+        slow = ArmGeometry.from_config(vehicle)
+    assert slow._ik is None
+    solved = 0
+    for _ in range(200):
+        q_true = rng.uniform(-1.2, 1.2, 6)
+        try:
+            eta = slow.forward(q_true)
+        except Exception:
+            continue
+        q0 = q_true + rng.normal(0, 0.05, 6)  # a warm start off by a few degrees
+        try:
+            q_s, n_s = slow.solve_counted(eta, q0)
+        except Exception as exc:  # outside the workspace: the same refusal
+            with pytest.raises(type(exc)):
+                fast.solve_counted(eta, q0)
+            continue
+        q_f, n_f = fast.solve_counted(eta, q0)
+        assert n_f == n_s
+        np.testing.assert_allclose(q_f, q_s, rtol=0, atol=1e-12)
+        solved += 1
+    assert solved > 150
+
+
+def test_arm_ik_rotation_log_near_pi_compiled_equals_readable(vehicle):
+    """The logarithm's branch near α = π (a start half a turn away in yaw)."""
+    from rov_hil.arm import ArmGeometry
+
+    fast = ArmGeometry.from_config(vehicle)
+    with readable():
+        slow = ArmGeometry.from_config(vehicle)
+    eta = np.array([0.5, 0.3, 0.2, 0.0, 0.0, np.pi - 1e-4])
+    q_s, n_s = slow.solve_counted(eta, np.zeros(6))
+    q_f, n_f = fast.solve_counted(eta, np.zeros(6))
+    assert n_f == n_s
+    np.testing.assert_allclose(q_f, q_s, rtol=0, atol=1e-12)
