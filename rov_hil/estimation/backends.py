@@ -39,8 +39,11 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg.lapack import dpotrf, dtrtri
 
+from rov_hil.errors import SingularityError
 from rov_hil.estimation.measurements import Measurement, pose_H, pose_hx, pose_residual, wrap
 from rov_hil.estimation.process import N_STATE, ProcessNoise, integrate, process_noise, transition_and_rate
+from rov_hil.jit import kernels
+from rov_hil.kinematics import COS_THETA_MIN
 
 
 class _StrapdownEKF(ExtendedKalmanFilter):
@@ -66,6 +69,9 @@ class EkfCore:
         self.g = g
         self.kf = _StrapdownEKF(g)
         self._B = np.empty((6, N_STATE + 1))  # [P_η· | y], right-hand sides of the pose update
+        # the compiled prediction and pose update (rov_hil.estimation.filter_kernels), or None
+        self._kernels = kernels("rov_hil.estimation.filter_kernels")
+        self._noise_arrays: dict = {}
 
     @property
     def x(self) -> np.ndarray:
@@ -81,9 +87,27 @@ class EkfCore:
 
     def predict(self, gyro, accel, dt: float, noise: ProcessNoise | None = None) -> None:
         """x = f(x, u), P = F P Fᵀ + Q over dt; ``noise`` replaces the IMU's densities (coasting)."""
+        if self._kernels is not None:
+            self._predict_compiled(gyro, accel, dt, noise or self.noise)
+            return
         # linearise at the start of the interval, then x = f(x, u), P = F P Fᵀ + Q (filterpy)
         self.kf.F, self.kf.Q, xdot = transition_and_rate(self.kf.x, gyro, accel, dt, self.g, noise or self.noise)
         self.kf.predict(u=(gyro, accel, dt, xdot))
+
+    def _predict_compiled(self, gyro, accel, dt: float, noise: ProcessNoise) -> None:
+        """:meth:`predict` by :func:`rov_hil.estimation.filter_kernels.ekf_predict` (F and Q stay inside)."""
+        q = self._noise_arrays.get(noise)
+        if q is None:
+            q = self._noise_arrays[noise] = np.array(
+                [noise.gyro, noise.accel, noise.gyro_bias_walk, noise.accel_bias_walk], dtype=float)
+        kf = self.kf
+        x, P, status, c = self._kernels.ekf_predict(kf.x, kf.P, np.asarray(gyro, dtype=float),
+                                                    np.asarray(accel, dtype=float), float(dt), float(self.g), q)
+        if status != 0:
+            raise SingularityError(
+                f"estimator state: Euler-angle singularity, |cos(theta)| = {abs(c):.3g} < {COS_THETA_MIN}")
+        kf.x, kf.P = x, P
+        kf.x_prior, kf.P_prior = x.copy(), P.copy()  # what filterpy's predict keeps
 
     def update_pose(self, meas: Measurement, gate: float) -> tuple[bool, float]:
         """Arm pose update, h(x) = [p, Θ], H = [I₆ 0], angles wrapped (module docstring)."""
@@ -92,6 +116,12 @@ class EkfCore:
         z, h = meas.z.tolist(), x[:6].tolist()
         # y = z − h(x), angles wrapped (pose_residual in scalar code)
         y = [z[0] - h[0], z[1] - h[1], z[2] - h[2], wrap(z[3] - h[3]), wrap(z[4] - h[4]), wrap(z[5] - h[5])]
+        if self._kernels is not None:  # rov_hil.estimation.filter_kernels.ekf_update_pose, compiled
+            x, P, status, d2 = self._kernels.ekf_update_pose(x, P, np.array(y), np.asarray(meas.R, dtype=float),
+                                                             float(gate))
+            if status == 0:
+                kf.x, kf.P = x, P
+            return status == 0, d2
         S = P[:6, :6] + meas.R  # S = H P Hᵀ + R
         L, info = dpotrf(S, lower=1)  # S = L Lᵀ (upper triangle zeroed)
         if info == 0:

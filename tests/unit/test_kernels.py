@@ -98,3 +98,66 @@ def test_arm_ik_rotation_log_near_pi_compiled_equals_readable(vehicle):
     q_f, n_f = fast.solve_counted(eta, np.zeros(6))
     assert n_f == n_s
     np.testing.assert_allclose(q_f, q_s, rtol=0, atol=1e-12)
+
+
+def _random_state(rng):
+    x = np.r_[rng.uniform(-3, 3, 3), rng.uniform(-0.5, 0.5, 2), rng.uniform(-7, 7), rng.normal(0, 0.5, 3),
+              rng.normal(0, 0.01, 3), rng.normal(0, 0.05, 3)]
+    A = rng.normal(0, 0.1, (15, 15))
+    return x, A @ A.T + 1e-4 * np.eye(15)
+
+
+def test_ekf_predict_and_pose_update_compiled_equal_readable(rng):
+    from rov_hil.estimation.backends import EkfCore
+    from rov_hil.estimation.measurements import Measurement
+    from rov_hil.estimation.process import ProcessNoise
+
+    noise = ProcessNoise(1.7e-4, 6e-4, 1e-5, 1e-4)
+    coast = ProcessNoise(1e-2, 0.5, 1e-5, 1e-4)
+    fast = EkfCore(noise, 9.81)
+    with readable():
+        slow = EkfCore(noise, 9.81)
+    assert slow._kernels is None
+    fused = rejected = 0
+    for _ in range(200):
+        x, P = _random_state(rng)
+        fast.set_state(x, P)
+        slow.set_state(x, P)
+        gyro, accel = rng.normal(0, 0.2, 3), rng.normal(0, 0.5, 3) + [0, 0, -9.81]
+        dt = rng.uniform(0.001, 0.01)
+        n = coast if rng.uniform() < 0.2 else None
+        fast.predict(gyro, accel, dt, n)
+        slow.predict(gyro, accel, dt, n)
+        np.testing.assert_allclose(fast.x, slow.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.P, slow.P, rtol=0, atol=1e-12)
+        B = rng.normal(0, 0.01, (6, 6))
+        z = fast.x[:6] + rng.normal(0, 0.3, 6)
+        meas = Measurement(z, B @ B.T + 1e-6 * np.eye(6), "arm", 0.0)
+        gate = 10.0 ** rng.uniform(-2, 1)
+        ok_f, d2_f = fast.update_pose(meas, gate)
+        ok_s, d2_s = slow.update_pose(meas, gate)
+        assert ok_f == ok_s
+        assert d2_f == pytest.approx(d2_s, rel=1e-12)
+        np.testing.assert_allclose(fast.x, slow.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.P, slow.P, rtol=0, atol=1e-12)
+        fused += ok_f
+        rejected += not ok_f
+    assert fused > 20 and rejected > 20  # both branches of the gate were taken
+
+
+def test_ekf_predict_refuses_the_singularity_alike():
+    from rov_hil.errors import SingularityError
+    from rov_hil.estimation.backends import EkfCore
+    from rov_hil.estimation.process import ProcessNoise
+
+    noise = ProcessNoise(1.7e-4, 6e-4, 1e-5, 1e-4)
+    fast = EkfCore(noise, 9.81)
+    with readable():
+        slow = EkfCore(noise, 9.81)
+    x = np.zeros(15)
+    x[4] = np.pi / 2
+    for core in (fast, slow):
+        core.set_state(x, np.eye(15))
+        with pytest.raises(SingularityError, match="Euler-angle singularity"):
+            core.predict(np.zeros(3), np.zeros(3), 0.005)
+        np.testing.assert_array_equal(core.x, x)
