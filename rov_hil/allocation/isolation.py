@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rov_hil.control.body_form import NominalTerms
+from rov_hil.jit import kernels
 
 
 @dataclass(frozen=True)
@@ -183,6 +184,11 @@ class ThrusterIsolation:
         self._z = np.zeros_like(self.state.sums)  # one tick's terms of eq. R2, written in place
         self._z[0] = 1.0
         self.isolated: tuple[int, ...] = ()  # thrusters found reversed, in the order found
+        # the compiled tick of eq. R1-R2 (rov_hil.allocation.isolation_kernels), or None
+        k = kernels("rov_hil.allocation.isolation_kernels")
+        self._kernel = None if k is None else (k.iso_tick, k.pack_nominal(self.nom), np.ascontiguousarray(self.B),
+                                               np.ascontiguousarray(self._M), np.ascontiguousarray(self._BtW))
+        self._filt = np.zeros(2 * self.n + 12)  # the compiled tick's filter states (isolation_kernels)
         self.lowest = (0.0, -1)  # the lowest δ̂ of a thruster in use so far, and its thruster (the margin)
 
     @property
@@ -204,11 +210,8 @@ class ThrusterIsolation:
         n = model_forces(self.nom, eta, nu)
         return [bu - ni for bu, ni in zip((self.B @ np.asarray(u)).tolist(), n)]
 
-    def update(self, dt: float, eta, nu, u, healthy) -> int | None:
-        """One tick: ``u`` [N] the thrust commanded this tick, ``healthy`` the thrusters in use.
-
-        Returns the thruster newly found reversed, or None.
-        """
+    def _tick(self, dt: float, eta, nu, u) -> None:
+        """The filters of eq. R1 and the sums of eq. R2 for one tick (floats and numpy)."""
         cfg, st = self.settings, self.state
         eta = eta.tolist() if isinstance(eta, np.ndarray) else list(eta)
         nu = nu.tolist() if isinstance(nu, np.ndarray) else list(nu)
@@ -234,12 +237,36 @@ class ThrusterIsolation:
         z[7 + 2 * n:] = np.outer(uf, uf).ravel()
         st.sums *= math.exp(-dt / cfg.window_s)  # eq. R2: each sum ← λ sum + dt (new term)
         st.sums += dt * z
+
+    def _tick_compiled(self, dt: float, eta, nu, u) -> None:
+        """:meth:`_tick` by :func:`rov_hil.allocation.isolation_kernels.iso_tick` (the same steps, compiled).
+
+        The filter states live packed in ``self._filt`` here (the state's lists are the readable
+        route's); the sums are the state's, as there."""
+        cfg, st = self.settings, self.state
+        tick, c, B, M, BtW = self._kernel
+        a_lag = 1.0 if self.lag_s <= 0.0 else 1.0 - math.exp(-dt / self.lag_s)
+        a = 1.0 - math.exp(-dt / cfg.filter_s)
+        tick(c, B, M, BtW, st.sums, self._filt, st.started, np.asarray(eta, dtype=float), np.asarray(nu, dtype=float),
+             np.asarray(u, dtype=float), float(dt), a_lag, a, float(cfg.filter_s), math.exp(-dt / cfg.window_s))
+        st.started = True
+
+    def update(self, dt: float, eta, nu, u, healthy) -> int | None:
+        """One tick: ``u`` [N] the thrust commanded this tick, ``healthy`` the thrusters in use.
+
+        Returns the thruster newly found reversed, or None.
+        """
+        cfg, st = self.settings, self.state
+        if self._kernel is not None:
+            self._tick_compiled(dt, eta, nu, u)
+        else:
+            self._tick(dt, eta, nu, u)
         st.since_solve_s += dt
         st.age_s += dt
         if st.since_solve_s < cfg.solve_s - 1e-9 or st.age_s < cfg.window_s:
             return None  # nothing decided within one memory of a (re)start: the filters' transient
         period, st.since_solve_s = st.since_solve_s, 0.0
-        s, ubar, rbar, P, q = st.unpack(n)
+        s, ubar, rbar, P, q = st.unpack(self.n)
         st.gains = solve_gains(self._G, s, ubar, rbar, P, q, self._BtW, cfg.prior)
         in_use = np.asarray(healthy, dtype=bool).copy()
         in_use[list(self.isolated)] = False  # found already (the allocator may have refused to drop it)

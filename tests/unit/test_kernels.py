@@ -161,3 +161,34 @@ def test_ekf_predict_refuses_the_singularity_alike():
         with pytest.raises(SingularityError, match="Euler-angle singularity"):
             core.predict(np.zeros(3), np.zeros(3), 0.005)
         np.testing.assert_array_equal(core.x, x)
+
+
+def test_isolation_tick_compiled_equals_readable(vehicle, rng):
+    from rov_hil.allocation.effectiveness import effectiveness_matrix
+    from rov_hil.allocation.isolation import IsolationSettings, ThrusterIsolation
+    from rov_hil.model import VehicleModel
+
+    th = vehicle.thrusters
+    B = effectiveness_matrix(th.positions, th.axes)
+    model = VehicleModel(vehicle.params)
+    settings = IsolationSettings(window_s=0.2, confirm_s=0.02)
+    fast = ThrusterIsolation(settings, model, B, th.time_constant)
+    with readable():
+        slow = ThrusterIsolation(settings, model, B, th.time_constant)
+    assert slow._kernel is None
+    healthy = np.ones(th.count, dtype=bool)
+    eta, nu = rng.normal(0, 0.3, 6), rng.normal(0, 0.2, 6)
+    for k in range(400):
+        if k == 150:
+            fast.reset()  # a restart in the middle: the filters start again from the vehicle
+            slow.reset()
+        eta = eta + rng.normal(0, 0.01, 6)
+        nu = nu + rng.normal(0, 0.02, 6)
+        u = rng.normal(0, 15, th.count)
+        u[2] *= -1.0 if k > 250 else 1.0  # a sign flip later on gives the check something to find
+        kf = fast.update(0.005, eta, nu, u, healthy)
+        ks = slow.update(0.005, eta, nu, u, healthy)
+        assert kf == ks
+        np.testing.assert_allclose(fast.state.sums, slow.state.sums, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fast.state.gains, slow.state.gains, rtol=0, atol=1e-12)
+    assert np.any(fast.state.gains != 0.0)  # the solve ran
