@@ -9,7 +9,6 @@ rho2`` (empty for non-adaptive controllers); then the estimate, commanded thrust
 from __future__ import annotations
 
 import csv
-import math
 from pathlib import Path
 
 import numpy as np
@@ -80,11 +79,20 @@ class TimeseriesRecorder:
         return {c: self.data[: self.n, i] for i, c in enumerate(self.cols)}
 
     def write_csv(self, path: str | Path) -> None:
+        """Header, then one line per row: each value as ``repr`` of its float, NaN as an empty field.
+
+        The rows are formatted in blocks of Python floats and handed to the CSV writer together
+        (``tolist`` once per block instead of a numpy scalar per value); the bytes are those of a
+        row-by-row ``writerow``.
+        """
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(self.cols)
-            for row in self.data[: self.n]:
-                w.writerow(["" if math.isnan(v) else repr(float(v)) for v in row])
+            for start in range(0, self.n, self._CSV_BLOCK):
+                block = self.data[start:min(start + self._CSV_BLOCK, self.n)].tolist()
+                w.writerows(["" if v != v else repr(v) for v in row] for row in block)  # v != v: NaN
+
+    _CSV_BLOCK = 1024  # rows formatted per batch
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
