@@ -34,6 +34,8 @@ class ThrusterBank:
         self.fault_factor = np.ones(n)  # the thrust factors of the run's faults (firmware_sim.faults)
         self.force = np.zeros(n)  # [N] thrust currently produced
         self.command = np.zeros(n)  # [-] normalized command being applied
+        self._static_key: tuple | None = None  # what the kept static force was computed from
+        self._static = np.zeros(n)
 
     def set_command(self, normalized) -> None:
         """Apply a normalized command (−1..1); non-finite entries are treated as neutral."""
@@ -41,8 +43,16 @@ class ThrusterBank:
         self.command = np.where(np.isfinite(c), np.clip(c, -1.0, 1.0), 0.0)
 
     def static_force(self) -> np.ndarray:
-        """Steady-state thrust for the current command [N]."""
-        return self.map.normalized_to_force(self.command) * self.efficiency * self.fault_factor
+        """Steady-state thrust for the current command [N].
+
+        Kept while the command, the efficiencies and the fault factors are unchanged (compared by
+        value: the plant's substeps of one command share it), so the map runs once per command.
+        """
+        key = (self.command.tobytes(), self.efficiency.tobytes(), self.fault_factor.tobytes())
+        if key != self._static_key:
+            self._static = self.map.normalized_to_force(self.command) * self.efficiency * self.fault_factor
+            self._static_key = key
+        return self._static.copy()
 
     def advance(self, h: float) -> np.ndarray:
         """Advance the lag by h seconds; returns the thrust at the end of the step [N]."""

@@ -1,0 +1,199 @@
+"""The compiled hot paths against the readable versions, side by side in one run.
+
+Run:  python bench/bench_speed.py [--repeat 3] [--baseline DIR] [--quick]
+
+1. **Kernels**: each compiled kernel of :mod:`rov_hil.jit` against its readable twin on the same
+   inputs (states from a real circle run), in alternating blocks: p50 / p99 of the thread's CPU
+   time per call and the ratio of the medians (readable / compiled).
+2. **Real-time factor** of the in-process 60 s circle with the EKF (``rov-hil sim``'s loop),
+   alternating runs with the compiled kernels off (the readable code) and on; with ``--baseline DIR``
+   (a source tree of an earlier commit, e.g. ``git archive <commit> | tar -x -C DIR``) also
+   ``rov-hil sim`` of that tree as a child process, alternated with this tree's.
+3. **Sweep cost**: the wall time of whole 60 s ASMC circles (assembly, loop, summary) on a few
+   seeds, and what 1 000 of them take on two worker processes at that rate.
+
+Medians and ratios are what to compare on a shared machine (the tails include other work).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rov_hil import jit
+from rov_hil_app.jobs.simulate import SimOptions, run_simulation
+
+TARGET_RTF = 50.0
+TARGET_SWEEP_S = 600.0  # 1 000 runs on two cores
+
+
+def pct(x, q):
+    return float(np.percentile(np.asarray(x), q))
+
+
+def cpu_us(fn, n: int) -> list[float]:
+    out = []
+    for _ in range(n):
+        c0 = time.thread_time_ns()
+        fn()
+        out.append((time.thread_time_ns() - c0) / 1000.0)
+    return out
+
+
+def side_by_side(name: str, slow, fast, n: int, blocks: int = 6) -> None:
+    """Alternate blocks of n calls of each; print p50/p99 and the ratio of the medians."""
+    s, f = [], []
+    for _ in range(blocks):
+        s += cpu_us(slow, n)
+        f += cpu_us(fast, n)
+    ms, mf = pct(s, 50), pct(f, 50)
+    print(f"{name:28s} readable p50 {ms:7.1f} µs p99 {pct(s, 99):7.1f} µs | compiled p50 {mf:6.1f} µs "
+          f"p99 {pct(f, 99):6.1f} µs | ratio {ms / mf:5.1f}×")
+
+
+def with_kernels(enabled: bool, build):
+    old = jit.set_enabled(enabled)
+    try:
+        return build()
+    finally:
+        jit.set_enabled(old)
+
+
+def bench_kernels(quick: bool) -> None:
+    from firmware_sim.plant import TruthPlant
+    from firmware_sim.truth import SimConditions, make_disturbance, truth_params
+    from rov_hil.allocation.effectiveness import effectiveness_matrix
+    from rov_hil.allocation.isolation import IsolationSettings, ThrusterIsolation
+    from rov_hil.arm import ArmGeometry
+    from rov_hil.config import load_vehicle
+    from rov_hil.estimation.backends import EkfCore
+    from rov_hil.estimation.measurements import ArmPoseModel
+    from rov_hil.estimation.process import ProcessNoise
+    from rov_hil.estimation.specs import SensorSpecs
+    from rov_hil.model import VehicleModel
+
+    n = 200 if quick else 1000
+    v = load_vehicle()
+    run = run_simulation(SimOptions(scenario="circle", duration=2.0, seed=0))
+    ts = run.timeseries.frame()
+    k = len(ts["t"]) // 2
+    eta = np.array([ts[c][k] for c in ("x", "y", "z", "phi", "theta", "psi")])
+    nu = np.array([ts[f"{c}_true"][k] for c in ("u", "v", "w", "p", "q", "r")])
+    u = np.array([ts[f"u_cmd{i}"][k] for i in range(1, 9)])
+    rng = np.random.default_rng(0)
+    cond = SimConditions.load("paper")
+    tp, dist = truth_params(v.params, cond, rng), make_disturbance(cond, rng)
+    tau = rng.normal(0, 10, 6)
+
+    plants = [with_kernels(e, lambda: TruthPlant(tp, dist, eta0=eta, nu0=nu)) for e in (False, True)]
+    side_by_side("plant RK4 step", lambda: plants[0].step(0.0025, tau), lambda: plants[1].step(0.0025, tau), n)
+
+    geoms = [with_kernels(e, lambda: ArmGeometry.from_config(v)) for e in (False, True)]
+    q = geoms[0].inverse(eta)
+    q0 = q + 1e-4  # a warm start as the simulator's extrapolation gives it
+    side_by_side("arm IK solve (warm)", lambda: geoms[0].solve_counted(eta, q0), lambda: geoms[1].solve_counted(eta, q0), n)
+
+    noise = ProcessNoise(1.7e-4, 6e-4, 1e-5, 1e-4)
+    cores = [with_kernels(e, lambda: EkfCore(noise, 9.81)) for e in (False, True)]
+    x = np.r_[eta, nu[:3], np.zeros(6)]
+    P = np.diag(np.full(15, 1e-4))
+    gyro, accel = nu[3:], np.array([0.0, 0.0, -9.81])
+
+    def predict(c):
+        c.set_state(x, P)
+        c.predict(gyro, accel, 0.005)
+
+    side_by_side("EKF predict", lambda: predict(cores[0]), lambda: predict(cores[1]), n)
+    meas = ArmPoseModel(geoms[0], SensorSpecs.from_config(v).arm).measurement(q + 1e-5, 0.0)
+
+    def update(c):
+        c.set_state(x, P)
+        c.update_pose(meas, 1e9)
+
+    side_by_side("EKF pose update", lambda: update(cores[0]), lambda: update(cores[1]), n)
+
+    th = v.thrusters
+    B = effectiveness_matrix(th.positions, th.axes)
+    isos = [with_kernels(e, lambda: ThrusterIsolation(IsolationSettings(solve_s=1e9), VehicleModel(v.params), B,
+                                                      th.time_constant)) for e in (False, True)]
+    healthy = np.ones(th.count, dtype=bool)
+    side_by_side("residual check tick", lambda: isos[0].update(0.005, eta, nu, u, healthy),
+                 lambda: isos[1].update(0.005, eta, nu, u, healthy), n)
+
+
+def rtf_in_process(enabled: bool) -> float:
+    res = with_kernels(enabled, lambda: run_simulation(SimOptions(scenario="circle", duration=60.0, seed=0)))
+    return res.summary["real_time_factor"]
+
+
+_RTF = re.compile(r"real-time factor ([0-9.]+)×")
+
+
+def rtf_cli(tree: str) -> float:
+    """``rov-hil sim --scenario circle`` of the source tree ``tree`` in a child process."""
+    env = dict(os.environ, PYTHONPATH=tree)
+    with tempfile.TemporaryDirectory() as out:
+        p = subprocess.run([sys.executable, "-m", "rov_hil_app", "sim", "--scenario", "circle", "--no-plots",
+                            "--out", out], env=env, capture_output=True, text=True, timeout=900, cwd=tree)
+    m = _RTF.search(p.stdout)
+    if m is None:
+        raise RuntimeError(f"no real-time factor in the output of {tree}: {p.stdout[-500:]} {p.stderr[-500:]}")
+    return float(m.group(1))
+
+
+def bench_rtf(repeat: int, baseline: str | None) -> None:
+    runs: dict[str, list[float]] = {"readable (kernels off)": [], "compiled": []}
+    here = str(Path(__file__).resolve().parents[1])
+    if baseline:
+        runs["baseline tree (child)"], runs["this tree (child)"] = [], []
+    rtf_in_process(True)  # compile or load the kernels once before timing
+    for _ in range(repeat):
+        runs["readable (kernels off)"].append(rtf_in_process(False))
+        runs["compiled"].append(rtf_in_process(True))
+        if baseline:
+            runs["baseline tree (child)"].append(rtf_cli(baseline))
+            runs["this tree (child)"].append(rtf_cli(here))
+    med = {k: statistics.median(v) for k, v in runs.items()}
+    for k, v in runs.items():
+        print(f"60 s circle, EKF, {k:24s} real-time factor median {med[k]:5.1f}× "
+              f"(runs {', '.join(f'{r:.1f}' for r in v)})   target ≥ {TARGET_RTF:.0f}× → ratio {med[k] / TARGET_RTF:.2f}")
+    print(f"compiled / readable: {med['compiled'] / med['readable (kernels off)']:.2f}×")
+    if baseline:
+        print(f"this tree / baseline tree: {med['this tree (child)'] / med['baseline tree (child)']:.2f}×")
+
+
+def bench_sweep(seeds: int) -> None:
+    walls = []
+    for seed in range(seeds):
+        t0 = time.perf_counter()
+        run_simulation(SimOptions(scenario="circle", controller="asmc", duration=60.0, seed=seed))
+        walls.append(time.perf_counter() - t0)
+    med = statistics.median(walls)
+    total = 1000 * med / 2
+    print(f"whole 60 s ASMC circle (assembly, loop, summary): median {med:.2f} s over {seeds} seeds → 1 000 runs on "
+          f"two workers ≈ {total / 60:.1f} min   target ≤ {TARGET_SWEEP_S / 60:.0f} min → ratio {total / TARGET_SWEEP_S:.2f}")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3, help="real-time factor runs of each kind")
+    ap.add_argument("--baseline", default=None, help="source tree of an earlier commit to run beside this one")
+    ap.add_argument("--seeds", type=int, default=4, help="seeds of the sweep-cost runs")
+    ap.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
+    a = ap.parse_args()
+    bench_kernels(a.quick)
+    bench_rtf(1 if a.quick else a.repeat, a.baseline)
+    bench_sweep(1 if a.quick else a.seeds)
+
+
+if __name__ == "__main__":
+    main()
