@@ -59,6 +59,7 @@ class ThrusterBank:
         target = self.static_force()
         if self.time_constant <= 0.0:
             self.force = target
-        else:
-            self.force = self.force + (target - self.force) * (1.0 - math.exp(-h / self.time_constant))
+        else:  # f + (f_static − f)(1 − e^(−h/T)) on floats (eight values: numpy's per-call cost dominates)
+            k = 1.0 - math.exp(-h / self.time_constant)
+            self.force = np.array([f + (t - f) * k for f, t in zip(self.force.tolist(), target.tolist())])
         return self.force

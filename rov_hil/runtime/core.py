@@ -59,6 +59,22 @@ class CoreCounters:
     isolations: list = field(default_factory=list)  # [(t, thruster, δ̂)] thrusters found reversed and dropped
 
 
+def slew_limit(u: list, last: list, step: float) -> list | None:
+    """Each |u_i| limited to |last_i| + step where u_i keeps the sign of last_i, else to step;
+    None when no thruster is cut (the common tick: nothing to copy).
+
+    Python floats: at eight thrusters numpy's per-call cost dominates (the array form,
+    sign(u)·min(|u|, lim) with lim = where(u·last > 0, |last| + step, step), is the tests' oracle).
+    """
+    out, cut = [], False
+    for x, y in zip(u, last):
+        lim = abs(y) + step if x * y > 0.0 else step
+        if abs(x) > lim:
+            x, cut = (lim if x > 0.0 else -lim), True
+        out.append(x)
+    return out if cut else None
+
+
 class ControlCore:
     """One vehicle's control pipeline.
 
@@ -261,11 +277,9 @@ class ControlCore:
         adaptation does not wind up on thrust it did not get.
         """
         if active:
-            step = self.vehicle.thrust_slew_n_s * dt
-            lim = np.where(u * self._last_u > 0.0, np.abs(self._last_u) + step, step)
-            mag = np.abs(u)
-            if np.any(mag > lim):
-                u = np.sign(u) * np.minimum(mag, lim)
+            limited = slew_limit(u.tolist(), self._last_u.tolist(), self.vehicle.thrust_slew_n_s * dt)
+            if limited is not None:
+                u = np.array(limited)
                 self.counters.slew_limited_ticks += 1
                 self._saturated = True
         self._last_u = u if active else self._zeros

@@ -144,3 +144,20 @@ def test_thrust_slew_limit_bounds_every_change_while_armed_and_never_delays_neut
     assert np.abs(forces[-1]) > 3 * step  # and the whole of it arrived
     core.disarm()
     assert np.all(core.update(t, 0.005, Inputs(truth=truth(t))).command.force == 0.0)
+
+
+def test_slew_limit_on_floats_equals_the_array_form(rng):
+    """The float route of the slew limit against its array form (sign(u)·min(|u|, lim))."""
+    from rov_hil.runtime.core import slew_limit
+
+    for _ in range(500):
+        u, last = rng.normal(0, 20, 8), rng.normal(0, 20, 8)
+        u[rng.uniform(size=8) < 0.1] = 0.0
+        step = rng.uniform(0.0, 30.0)
+        lim = np.where(u * last > 0.0, np.abs(last) + step, step)
+        expected = np.sign(u) * np.minimum(np.abs(u), lim) if np.any(np.abs(u) > lim) else None
+        got = slew_limit(u.tolist(), last.tolist(), step)
+        if expected is None:
+            assert got is None
+        else:
+            np.testing.assert_array_equal(np.array(got), expected)
