@@ -178,7 +178,8 @@ class ArmGeometry:
             object.__setattr__(self, name, value)
         k = kernels("rov_hil.arm_kernels")
         object.__setattr__(self, "_ik", None if k is None else (
-            k.ik_solve, k.pack_screws(self._screws), k.pack_home(self._home_list)))
+            k.ik_solve, k.pack_screws(self._screws), k.pack_home(self._home_list), k.fk_pose,
+            k.sigma_min_lower_bound))
         _check_degenerate(self)
 
     # --- construction ---------------------------------------------------------------------
@@ -274,13 +275,27 @@ class ArmGeometry:
         SingularityError
             If the pose has pitch at ±90° (Euler angles undefined).
         """
+        if self._ik is not None:
+            return self._forward_compiled(q, False)[0]
         return np.array(self._pose_scalar(q))
+
+    def _forward_compiled(self, q, with_jacobian: bool) -> tuple[np.ndarray, np.ndarray]:
+        """η(q) (and ∂η/∂q) by :func:`rov_hil.arm_kernels.fk_pose`; the same refusal at θ = ±90°."""
+        _, screws, home, fk, _ = self._ik
+        eta, J, c_th = fk(screws, home, np.array(_joint_list(q)), with_jacobian)
+        if c_th < COS_THETA_MIN:
+            raise SingularityError(
+                f"Euler-angle singularity: |cos(theta)| = {c_th:.3g} < {COS_THETA_MIN} (pitch near ±90°)"
+            )
+        return eta, J
 
     def forward_with_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
         """η(q) and the pose Jacobian ∂η/∂q (6×6) in one pass (scalar code).
 
         ∂η/∂q = [[J_lin], [T_Θ(φ, θ) Rᵀ J_ang]] (module docstring; Fossen 2021 eq. 2.28).
         """
+        if self._ik is not None:
+            return self._forward_compiled(q, True)
         (r00, r01, r02, r10, r11, r12, r20, r21, r22), (t0, t1, t2), a, c = _poe_chain(
             self._screws, _joint_list(q))
         (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = self._home_list[0]
@@ -430,7 +445,7 @@ class ArmGeometry:
 
     def _solve_compiled(self, e6: np.ndarray, q0) -> tuple[np.ndarray, int]:
         """:meth:`solve_counted` through :func:`rov_hil.arm_kernels.ik_solve`; the same checks and errors."""
-        solve, screws, home = self._ik
+        solve, screws, home, _, bound = self._ik
         start = np.zeros(N_JOINTS) if q0 is None else np.array(_joint_list(q0))
         q, it, converged, Jt, e_pos, e_rot = solve(screws, home, e6, start, float(self.ik_tolerance),
                                                    float(self.ik_max_step_rad), int(self.ik_max_iterations))
@@ -440,12 +455,14 @@ class ArmGeometry:
                 f"iterations (last error {math.hypot(e_pos, e_rot):.3g}); the pose is outside the workspace or "
                 "at a singular configuration"
             )
-        self._check_singular(Jt, q.tolist())
+        if bound(Jt) < self.singular_value_min:  # the bound of _sigma_min_lower_bound, compiled
+            self._check_singular(Jt, q.tolist(), bounded=True)
         return q, it
 
-    def _check_singular(self, Jt: np.ndarray, q) -> None:
-        """Raise SingularityError when σ_min(J) < ``singular_value_min`` (Jt = Jᵀ, same σ)."""
-        if _sigma_min_lower_bound(Jt) >= self.singular_value_min:
+    def _check_singular(self, Jt: np.ndarray, q, bounded: bool = False) -> None:
+        """Raise SingularityError when σ_min(J) < ``singular_value_min`` (Jt = Jᵀ, same σ);
+        ``bounded``: the lower bound was tried already and did not decide."""
+        if not bounded and _sigma_min_lower_bound(Jt) >= self.singular_value_min:
             return
         smin = float(np.linalg.svd(Jt, compute_uv=False)[-1])
         if smin < self.singular_value_min:

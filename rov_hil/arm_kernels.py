@@ -9,8 +9,9 @@ the space Jacobian columns [a_i × (p − c_i); a_i] (Lynch & Park eq. 5.11) and
 logarithm of :func:`rov_hil.arm._log_from_parts` / :func:`rov_hil.arm.rotation_log` (L&P eq.
 3.58-3.61, the branch near π included). The 6×6 system is solved by a Cholesky factorisation
 written out (LAPACK's ``dposv`` in the readable version; the two agree to rounding), LU where it
-is not positive definite. The singularity check at convergence stays in Python (it needs Jᵀ,
-which the kernel returns).
+is not positive definite. At convergence the caller takes the singularity check's bound from
+:func:`sigma_min_lower_bound` (the SVD, in Python, only where the bound does not decide).
+:func:`fk_pose` is ``ArmGeometry.forward`` and ``forward_with_jacobian`` on the same chain.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from rov_hil.kinematics import COS_THETA_MIN
 
 N = 6
 
@@ -194,3 +197,77 @@ def ik_solve(screws, home, eta, q0, tol, max_step, max_iterations):
         for i in range(N):
             q[i] = q[i] + k * dq[i]
     return q, max_iterations, False, Jt, e_pos, e_rot
+
+
+@njit(cache=True, nogil=True)
+def sigma_min_lower_bound(M):
+    """|det M| ((n − 1) / ‖M‖_F²)^((n−1)/2) ≤ σ_min(M) (:func:`rov_hil.arm._sigma_min_lower_bound`),
+    |det M| from an LU factorisation with partial pivoting; 0 for an exactly singular M."""
+    n = M.shape[0]
+    fro2 = 0.0
+    for i in range(n):
+        for j in range(n):
+            fro2 += M[i, j] * M[i, j]
+    if not fro2 > 0.0:
+        return 0.0
+    A = M.copy()
+    det = 1.0
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > abs(A[p, k]):
+                p = i
+        if A[p, k] == 0.0:
+            return 0.0
+        if p != k:
+            for j in range(n):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+        det *= A[k, k]
+        for i in range(k + 1, n):
+            f = A[i, k] / A[k, k]
+            for j in range(k + 1, n):
+                A[i, j] -= f * A[k, j]
+    return abs(det) * ((n - 1) / fro2) ** (0.5 * (n - 1))
+
+
+@njit(cache=True, nogil=True)
+def fk_pose(screws, home, q, with_jacobian):
+    """η(q) of eq. PoE (``ArmGeometry.forward``) and, with ``with_jacobian``, ∂η/∂q of
+    ``forward_with_jacobian``: [[a_i × (p − c_i)], [T_Θ Rᵀ a_i]] (Fossen 2021 eq. 2.28).
+
+    Returns (η, ∂η/∂q or zeros, cos θ); cos θ < COS_THETA_MIN is the caller's to refuse.
+    """
+    R, t, a, c = np.empty(9), np.empty(3), np.empty((N, 3)), np.empty((N, 3))
+    _chain(screws, q, R, t, a, c)
+    # R_v = R H_R, p_v = R H_p + t
+    V = np.empty(9)
+    for i in range(3):
+        for j in range(3):
+            V[3 * i + j] = R[3 * i] * home[j] + R[3 * i + 1] * home[3 + j] + R[3 * i + 2] * home[6 + j]
+    px = R[0] * home[9] + R[1] * home[10] + R[2] * home[11] + t[0]
+    py = R[3] * home[9] + R[4] * home[10] + R[5] * home[11] + t[1]
+    pz = R[6] * home[9] + R[7] * home[10] + R[8] * home[11] + t[2]
+    c_th = math.hypot(V[7], V[8])
+    eta = np.empty(6)
+    Jq = np.zeros((6, N))
+    if c_th < COS_THETA_MIN:
+        return eta, Jq, c_th
+    phi, theta = math.atan2(V[7], V[8]), math.atan2(-V[6], c_th)
+    eta[0], eta[1], eta[2] = px, py, pz
+    eta[3], eta[4], eta[5] = phi, theta, math.atan2(V[3], V[0])
+    if with_jacobian:
+        sf, cf = math.sin(phi), math.cos(phi)
+        ct = math.cos(theta)
+        tt = math.sin(theta) / ct
+        T10, T11, T20, T21 = sf * tt, cf * tt, sf / ct, cf / ct
+        m00, m01, m02 = V[0] + T10 * V[1] + T11 * V[2], V[3] + T10 * V[4] + T11 * V[5], V[6] + T10 * V[7] + T11 * V[8]
+        m10, m11, m12 = cf * V[1] - sf * V[2], cf * V[4] - sf * V[5], cf * V[7] - sf * V[8]
+        m20, m21, m22 = T20 * V[1] + T21 * V[2], T20 * V[4] + T21 * V[5], T20 * V[7] + T21 * V[8]
+        for i in range(N):
+            a0, a1, a2 = a[i, 0], a[i, 1], a[i, 2]
+            d0, d1, d2 = px - c[i, 0], py - c[i, 1], pz - c[i, 2]
+            Jq[0, i], Jq[1, i], Jq[2, i] = a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0
+            Jq[3, i] = m00 * a0 + m01 * a1 + m02 * a2
+            Jq[4, i] = m10 * a0 + m11 * a1 + m12 * a2
+            Jq[5, i] = m20 * a0 + m21 * a1 + m22 * a2
+    return eta, Jq, c_th

@@ -192,3 +192,28 @@ def test_isolation_tick_compiled_equals_readable(vehicle, rng):
         np.testing.assert_allclose(fast.state.sums, slow.state.sums, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(fast.state.gains, slow.state.gains, rtol=0, atol=1e-12)
     assert np.any(fast.state.gains != 0.0)  # the solve ran
+
+
+def test_arm_forward_kinematics_and_sigma_bound_compiled_equal_readable(vehicle, rng):
+    from rov_hil.arm import ArmGeometry, _sigma_min_lower_bound
+    from rov_hil.arm_kernels import sigma_min_lower_bound
+    from rov_hil.errors import SingularityError
+
+    fast = ArmGeometry.from_config(vehicle)
+    with readable():
+        slow = ArmGeometry.from_config(vehicle)
+    for _ in range(300):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        try:
+            eta_s, J_s = slow.forward_with_jacobian(q)
+        except SingularityError:
+            with pytest.raises(SingularityError):
+                fast.forward_with_jacobian(q)
+            continue
+        eta_f, J_f = fast.forward_with_jacobian(q)
+        np.testing.assert_allclose(eta_f, eta_s, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(J_f, J_s, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.forward(q), slow.forward(q), rtol=0, atol=1e-12)
+        Jt = slow.space_jacobian(q).T.copy()
+        assert sigma_min_lower_bound(Jt) == pytest.approx(_sigma_min_lower_bound(Jt), rel=1e-12)
+    assert sigma_min_lower_bound(np.zeros((6, 6))) == 0.0
