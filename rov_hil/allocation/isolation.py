@@ -188,6 +188,7 @@ class ThrusterIsolation:
         k = kernels("rov_hil.allocation.isolation_kernels")
         self._kernel = None if k is None else (k.iso_tick, k.pack_nominal(self.nom), np.ascontiguousarray(self.B),
                                                np.ascontiguousarray(self._M), np.ascontiguousarray(self._BtW))
+        self._decide = None if k is None else k.iso_decide
         self._filt = np.zeros(2 * self.n + 12)  # the compiled tick's filter states (isolation_kernels)
         self.lowest = (0.0, -1)  # the lowest δ̂ of a thruster in use so far, and its thruster (the margin)
 
@@ -266,19 +267,29 @@ class ThrusterIsolation:
         if st.since_solve_s < cfg.solve_s - 1e-9 or st.age_s < cfg.window_s:
             return None  # nothing decided within one memory of a (re)start: the filters' transient
         period, st.since_solve_s = st.since_solve_s, 0.0
-        s, ubar, rbar, P, q = st.unpack(self.n)
-        st.gains = solve_gains(self._G, s, ubar, rbar, P, q, self._BtW, cfg.prior)
         in_use = np.asarray(healthy, dtype=bool).copy()
         in_use[list(self.isolated)] = False  # found already (the allocator may have refused to drop it)
-        if in_use.any():
-            j = int(np.flatnonzero(in_use)[np.argmin(st.gains[in_use])])
-            if st.gains[j] < self.lowest[0]:
-                self.lowest = (float(st.gains[j]), j)
-        below = (st.gains < cfg.reversed_below) & in_use
-        st.below_s = np.where(below, st.below_s + period, 0.0)
-        ready = np.flatnonzero(st.below_s >= cfg.confirm_s - 1e-12)
-        if ready.size == 0:
-            return None
-        k = int(ready[np.argmin(st.gains[ready])])
+        if self._kernel is not None:  # the same solve and decision compiled (isolation_kernels.iso_decide)
+            st.gains, st.below_s, j, k = self._decide(self._G, st.sums, self._kernel[4], float(cfg.prior), in_use,
+                                                      st.below_s, float(period), float(cfg.reversed_below),
+                                                      float(cfg.confirm_s))
+            if j >= 0 and st.gains[j] < self.lowest[0]:
+                self.lowest = (float(st.gains[j]), int(j))
+            if k < 0:
+                return None
+            k = int(k)
+        else:
+            s, ubar, rbar, P, q = st.unpack(self.n)
+            st.gains = solve_gains(self._G, s, ubar, rbar, P, q, self._BtW, cfg.prior)
+            if in_use.any():
+                j = int(np.flatnonzero(in_use)[np.argmin(st.gains[in_use])])
+                if st.gains[j] < self.lowest[0]:
+                    self.lowest = (float(st.gains[j]), j)
+            below = (st.gains < cfg.reversed_below) & in_use
+            st.below_s = np.where(below, st.below_s + period, 0.0)
+            ready = np.flatnonzero(st.below_s >= cfg.confirm_s - 1e-12)
+            if ready.size == 0:
+                return None
+            k = int(ready[np.argmin(st.gains[ready])])
         self.isolated = (*self.isolated, k)
         return k

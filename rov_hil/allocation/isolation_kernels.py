@@ -106,3 +106,38 @@ def iso_tick(c, B, M, BtW, sums, filt, started, eta, nu, u, dt, a_lag, a, filter
         for j in range(n):
             sums[k] = sums[k] * lam + dt * (filt[jf + i] * filt[jf + j])
             k += 1
+
+
+@njit(cache=True, nogil=True)
+def iso_decide(G, sums, BtW, prior, in_use, below_s, period, reversed_below, confirm_s):
+    """δ̂ of eq. R3 from the sums (:func:`~rov_hil.allocation.isolation.solve_gains`) and the decision
+    of ``update``: the thruster in use with the lowest δ̂, the confirmation times and the thruster
+    confirmed reversed. Returns (δ̂, below_s, lowest in use or −1, confirmed or −1)."""
+    n = G.shape[0]
+    s = sums[0]
+    ubar, rbar, q = sums[1:1 + n], sums[1 + n:7 + n], sums[7 + n:7 + 2 * n]
+    P = sums[7 + 2 * n:].reshape(n, n)
+    S = np.empty((n, n))
+    for i in range(n):  # the Schur complement of w: regressors centred
+        for j in range(n):
+            S[i, j] = (P[i, j] - (ubar[i] * ubar[j]) / s) * G[i, j]
+        S[i, i] += prior
+    rhs = np.empty(n)
+    for i in range(n):
+        br = 0.0
+        for k in range(6):
+            br += BtW[i, k] * rbar[k]
+        rhs[i] = q[i] - ubar[i] * br / s
+    gains = np.linalg.solve(S, rhs)
+    lowest = -1
+    for i in range(n):
+        if in_use[i] and (lowest < 0 or gains[i] < gains[lowest]):
+            lowest = i
+    below = np.empty(n)
+    for i in range(n):
+        below[i] = below_s[i] + period if (gains[i] < reversed_below and in_use[i]) else 0.0
+    confirmed = -1
+    for i in range(n):
+        if below[i] >= confirm_s - 1e-12 and (confirmed < 0 or gains[i] < gains[confirmed]):
+            confirmed = i
+    return gains, below, lowest, confirmed

@@ -192,6 +192,8 @@ def test_isolation_tick_compiled_equals_readable(vehicle, rng):
         np.testing.assert_allclose(fast.state.sums, slow.state.sums, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(fast.state.gains, slow.state.gains, rtol=0, atol=1e-12)
     assert np.any(fast.state.gains != 0.0)  # the solve ran
+    assert fast.isolated == slow.isolated
+    assert fast.lowest[1] == slow.lowest[1] and fast.lowest[0] == pytest.approx(slow.lowest[0], abs=1e-12)
 
 
 def test_arm_forward_kinematics_and_sigma_bound_compiled_equal_readable(vehicle, rng):
