@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from rov_hil.allocation.thruster_map import ThrusterMap
+from rov_hil.allocation.thruster_map import ThrusterMap, clip_unit
 
 
 class ThrusterBank:
@@ -40,7 +40,7 @@ class ThrusterBank:
     def set_command(self, normalized) -> None:
         """Apply a normalized command (−1..1); non-finite entries are treated as neutral."""
         c = np.asarray(normalized, dtype=float)
-        self.command = np.where(np.isfinite(c), np.clip(c, -1.0, 1.0), 0.0)
+        self.command = np.where(np.isfinite(c), clip_unit(c), 0.0)
 
     def static_force(self) -> np.ndarray:
         """Steady-state thrust for the current command [N].

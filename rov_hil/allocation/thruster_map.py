@@ -29,14 +29,20 @@ INT14_MAX = 8191
 KGF_TO_N = 9.80665
 
 
+def clip_unit(x):
+    """x limited to [−1, 1] element-wise, NaN kept: ``np.clip(x, -1, 1)``, as two ufuncs (np.clip's
+    dispatch costs several times more on the eight values of a tick)."""
+    return np.minimum(np.maximum(x, -1.0), 1.0)
+
+
 def normalized_to_pwm(x):
     """normalized −1..1 → PWM µs (1100..1900)."""
-    return PWM_NEUTRAL_US + PWM_HALF_RANGE_US * np.clip(x, -1.0, 1.0)
+    return PWM_NEUTRAL_US + PWM_HALF_RANGE_US * clip_unit(x)
 
 
 def pwm_to_normalized(pwm):
     """PWM µs → normalized −1..1 (clipped)."""
-    return np.clip((np.asarray(pwm, dtype=float) - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US, -1.0, 1.0)
+    return clip_unit((np.asarray(pwm, dtype=float) - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US)
 
 
 def normalized_to_int14(x) -> np.ndarray:

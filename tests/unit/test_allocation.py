@@ -114,3 +114,11 @@ def test_encodings():
     np.testing.assert_allclose(int14_to_normalized([-8191, 0, 8191, 9000]), [-1, 0, 1, 1])
     q = np.linspace(-1, 1, 1001)
     assert np.max(np.abs(int14_to_normalized(normalized_to_int14(q)) - q)) <= 0.5 / 8191 + 1e-15
+
+
+def test_clip_unit_equals_np_clip():
+    from rov_hil.allocation.thruster_map import clip_unit
+
+    x = np.array([-np.inf, -3.0, -1.0, -0.5, -0.0, 0.0, 0.25, 1.0, 7.0, np.inf, np.nan])
+    np.testing.assert_array_equal(clip_unit(x), np.clip(x, -1.0, 1.0))
+    assert clip_unit(2.5) == np.clip(2.5, -1.0, 1.0)
