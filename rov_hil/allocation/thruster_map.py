@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from rov_hil.errors import ConfigError
+from rov_hil.jit import kernels
 
 PWM_NEUTRAL_US = 1500.0
 PWM_HALF_RANGE_US = 400.0
@@ -130,12 +131,33 @@ class ThrusterMap:
         return np.where(f == 0.0, PWM_NEUTRAL_US, p)
 
     def force_to_normalized(self, force) -> np.ndarray:
-        """Force [N] → normalized command −1..1."""
+        """Force [N] → normalized command −1..1.
+
+        A 1-D float array goes through :func:`rov_hil.allocation.thruster_map_kernels.force_to_normalized`
+        where numba imports (the same steps compiled; the control core calls this every tick).
+        """
+        k = self._kernels()
+        if k is not None and isinstance(force, np.ndarray) and force.ndim == 1 and force.dtype == np.float64:
+            return k.force_to_normalized(force, self._inv_f, self._inv_p)
         return pwm_to_normalized(self.force_to_pwm(force))
 
     def normalized_to_force(self, x) -> np.ndarray:
-        """Normalized command −1..1 → thrust [N]."""
+        """Normalized command −1..1 → thrust [N] (compiled for a 1-D float array, as above)."""
+        k = self._kernels()
+        if k is not None and isinstance(x, np.ndarray) and x.ndim == 1 and x.dtype == np.float64:
+            return k.normalized_to_force(x, self._pwm_c, self._force_c)
         return self.pwm_to_force(normalized_to_pwm(x))
+
+    def _kernels(self):
+        """The compiled maps, looked up on first use (a map built only to encode commands, as in the
+        drivers, never imports numba); None where they are unavailable or switched off."""
+        k = self.__dict__.get("_k", False)
+        if k is False:
+            k = kernels("rov_hil.allocation.thruster_map_kernels")
+            object.__setattr__(self, "_k", k)
+            object.__setattr__(self, "_pwm_c", np.ascontiguousarray(self.pwm, dtype=float))
+            object.__setattr__(self, "_force_c", np.ascontiguousarray(self.force, dtype=float))
+        return k
 
 
 def load_thruster_table(path: str | Path | None = None, name: str = "t200_16v") -> ThrusterMap:

@@ -219,3 +219,14 @@ def test_arm_forward_kinematics_and_sigma_bound_compiled_equal_readable(vehicle,
         Jt = slow.space_jacobian(q).T.copy()
         assert sigma_min_lower_bound(Jt) == pytest.approx(_sigma_min_lower_bound(Jt), rel=1e-12)
     assert sigma_min_lower_bound(np.zeros((6, 6))) == 0.0
+
+
+def test_thruster_maps_compiled_equal_readable(vehicle, rng):
+    from rov_hil.allocation.thruster_map import normalized_to_pwm, pwm_to_normalized
+
+    m = vehicle.thrusters.thrust_map
+    f = np.r_[rng.uniform(-80, 80, 300), 0.0, -0.0, m.max_forward, m.max_reverse, 1e-9, -1e-9, np.nan, np.inf]
+    x = np.r_[rng.uniform(-1.5, 1.5, 300), 0.0, -0.0, 1.0, -1.0, np.nan, -np.inf]
+    np.testing.assert_allclose(m.force_to_normalized(f), pwm_to_normalized(m.force_to_pwm(f)), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m.normalized_to_force(x), m.pwm_to_force(normalized_to_pwm(x)), rtol=0, atol=1e-12)
+    assert m.force_to_normalized(np.zeros(8)).tolist() == [0.0] * 8  # zero force is exactly neutral
