@@ -230,3 +230,23 @@ def test_thruster_maps_compiled_equal_readable(vehicle, rng):
     np.testing.assert_allclose(m.force_to_normalized(f), pwm_to_normalized(m.force_to_pwm(f)), rtol=0, atol=1e-12)
     np.testing.assert_allclose(m.normalized_to_force(x), m.pwm_to_force(normalized_to_pwm(x)), rtol=0, atol=1e-12)
     assert m.force_to_normalized(np.zeros(8)).tolist() == [0.0] * 8  # zero force is exactly neutral
+
+
+def test_without_numba_the_stack_runs_its_readable_versions_with_a_note():
+    """numba made unimportable in a fresh interpreter: a short circle still runs, every kernel user
+    takes its readable route, and the fallback is logged."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, logging; sys.modules['numba'] = None; logging.basicConfig(level=logging.WARNING)\n"
+        "from rov_hil_app.jobs.simulate import SimOptions, run_simulation\n"
+        "r = run_simulation(SimOptions(scenario='circle', duration=0.5))\n"
+        "assert r.hardware.plant._kernel is None and r.hardware.sensors.arm.ik.geometry._ik is None\n"
+        "assert r.core.estimator.core._kernels is None and r.core.isolation._kernel is None\n"
+        "print('ticks', r.summary['ticks'])\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "ticks 101" in p.stdout
+    assert "the readable Python version runs instead" in p.stderr
