@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from rov_hil.allocation.thruster_map import ThrusterMap, clip_unit
+from rov_hil.jit import kernels
 
 
 class ThrusterBank:
@@ -36,10 +37,16 @@ class ThrusterBank:
         self.command = np.zeros(n)  # [-] normalized command being applied
         self._static_key: tuple | None = None  # what the kept static force was computed from
         self._static = np.zeros(n)
+        self._kernels = kernels("firmware_sim.thruster_kernels")  # the compiled steps, or None
+        self._table = (np.ascontiguousarray(thrust_map.pwm, dtype=float),
+                       np.ascontiguousarray(thrust_map.force, dtype=float))
 
     def set_command(self, normalized) -> None:
         """Apply a normalized command (−1..1); non-finite entries are treated as neutral."""
         c = np.asarray(normalized, dtype=float)
+        if self._kernels is not None and c.ndim == 1:  # thruster_kernels.sanitize, the same compiled
+            self.command = self._kernels.sanitize(np.ascontiguousarray(c))
+            return
         self.command = np.where(np.isfinite(c), clip_unit(c), 0.0)
 
     def static_force(self) -> np.ndarray:
@@ -56,6 +63,12 @@ class ThrusterBank:
 
     def advance(self, h: float) -> np.ndarray:
         """Advance the lag by h seconds; returns the thrust at the end of the step [N]."""
+        if self._kernels is not None:  # thruster_kernels.lag_step: the map and the lag compiled
+            k = 1.0 if self.time_constant <= 0.0 else 1.0 - math.exp(-h / self.time_constant)
+            self.force = self._kernels.lag_step(self.command, np.asarray(self.efficiency, dtype=float),
+                                                np.asarray(self.fault_factor, dtype=float),
+                                                np.asarray(self.force, dtype=float), k, *self._table)
+            return self.force
         target = self.static_force()
         if self.time_constant <= 0.0:
             self.force = target

@@ -250,3 +250,30 @@ def test_without_numba_the_stack_runs_its_readable_versions_with_a_note():
     assert p.returncode == 0, p.stderr
     assert "ticks 101" in p.stdout
     assert "the readable Python version runs instead" in p.stderr
+
+
+@pytest.mark.parametrize("time_constant", (0.0, 0.05))
+def test_thruster_bank_compiled_equals_readable(vehicle, rng, time_constant):
+    from firmware_sim.thrusters import ThrusterBank
+    from rov_hil.allocation.thruster_map import normalized_to_pwm
+
+    m = vehicle.thrusters.thrust_map
+    fast = ThrusterBank(m, time_constant, 8)
+    with readable():
+        slow = ThrusterBank(m, time_constant, 8)
+    assert slow._kernels is None
+    for k in range(300):
+        c = rng.uniform(-1.3, 1.3, 8)
+        c[rng.uniform(size=8) < 0.05] = np.nan
+        fast.set_command(c)
+        slow.set_command(c)
+        np.testing.assert_array_equal(fast.command, slow.command)
+        if k % 50 == 0:  # a fault or a test changes a thruster between commands
+            fast.efficiency[k % 8] = slow.efficiency[k % 8] = rng.uniform(0, 1)
+            fast.fault_factor = slow.fault_factor = np.where(rng.uniform(size=8) < 0.2, -1.0, 1.0)
+        for _ in range(2):
+            h = rng.uniform(0.001, 0.005)
+            np.testing.assert_allclose(fast.advance(h), slow.advance(h), rtol=0, atol=1e-12)
+    # and the static map against its numpy form
+    expected = np.interp(normalized_to_pwm(slow.command), m.pwm, m.force) * slow.efficiency * slow.fault_factor
+    np.testing.assert_allclose(slow.static_force(), expected, rtol=0, atol=1e-12)
