@@ -6,7 +6,9 @@ Run:  python bench/bench_speed.py [--repeat 3] [--baseline DIR] [--quick]
    inputs (states from a real circle run), in alternating blocks: p50 / p99 of the thread's CPU
    time per call and the ratio of the medians (readable / compiled).
 2. **Real-time factor** of the in-process 60 s circle with the EKF (``rov-hil sim``'s loop),
-   alternating runs with the compiled kernels off (the readable code) and on; with ``--baseline DIR``
+   alternating runs with the compiled kernels off (the readable code) and on, from the loop's wall
+   time and per CPU second of the run (what a core of its own would give; on a shared host the
+   wall figure includes waiting for the CPU); with ``--baseline DIR``
    (a source tree of an earlier commit, e.g. ``git archive <commit> | tar -x -C DIR``) also
    ``rov-hil sim`` of that tree as a child process, alternated with this tree's.
 3. **Sweep cost**: the wall time of whole 60 s ASMC circles (assembly, loop, summary) on a few
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -130,28 +133,34 @@ def bench_kernels(quick: bool) -> None:
                  lambda: isos[1].update(0.005, eta, nu, u, healthy), n)
 
 
-def rtf_in_process(enabled: bool) -> float:
+def rtf_in_process(enabled: bool) -> tuple[float, float]:
+    """(real-time factor of the loop's wall time, of the run's CPU time: what a free core would give)."""
+    c0 = time.process_time()
     res = with_kernels(enabled, lambda: run_simulation(SimOptions(scenario="circle", duration=60.0, seed=0)))
-    return res.summary["real_time_factor"]
+    return res.summary["real_time_factor"], 60.0 / (time.process_time() - c0)
 
 
 _RTF = re.compile(r"real-time factor ([0-9.]+)×")
 
 
-def rtf_cli(tree: str) -> float:
-    """``rov-hil sim --scenario circle`` of the source tree ``tree`` in a child process."""
+def rtf_cli(tree: str) -> tuple[float, float]:
+    """``rov-hil sim --scenario circle`` of the source tree ``tree`` in a child process: the real-time
+    factor it prints, and 60 s over the child's whole CPU time (imports and CSV included)."""
     env = dict(os.environ, PYTHONPATH=tree)
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as out:
         p = subprocess.run([sys.executable, "-m", "rov_hil_app", "sim", "--scenario", "circle", "--no-plots",
                             "--out", out], env=env, capture_output=True, text=True, timeout=900, cwd=tree)
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     m = _RTF.search(p.stdout)
     if m is None:
         raise RuntimeError(f"no real-time factor in the output of {tree}: {p.stdout[-500:]} {p.stderr[-500:]}")
-    return float(m.group(1))
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return float(m.group(1)), 60.0 / cpu
 
 
 def bench_rtf(repeat: int, baseline: str | None) -> None:
-    runs: dict[str, list[float]] = {"readable (kernels off)": [], "compiled": []}
+    runs: dict[str, list[tuple[float, float]]] = {"readable (kernels off)": [], "compiled": []}
     here = str(Path(__file__).resolve().parents[1])
     if baseline:
         runs["baseline tree (child)"], runs["this tree (child)"] = [], []
@@ -162,13 +171,15 @@ def bench_rtf(repeat: int, baseline: str | None) -> None:
         if baseline:
             runs["baseline tree (child)"].append(rtf_cli(baseline))
             runs["this tree (child)"].append(rtf_cli(here))
-    med = {k: statistics.median(v) for k, v in runs.items()}
+    med = {k: statistics.median(r for r, _ in v) for k, v in runs.items()}
+    cpu = {k: statistics.median(c for _, c in v) for k, v in runs.items()}
     for k, v in runs.items():
         print(f"60 s circle, EKF, {k:24s} real-time factor median {med[k]:5.1f}× "
-              f"(runs {', '.join(f'{r:.1f}' for r in v)})   target ≥ {TARGET_RTF:.0f}× → ratio {med[k] / TARGET_RTF:.2f}")
-    print(f"compiled / readable: {med['compiled'] / med['readable (kernels off)']:.2f}×")
-    if baseline:
-        print(f"this tree / baseline tree: {med['this tree (child)'] / med['baseline tree (child)']:.2f}×")
+              f"(runs {', '.join(f'{r:.1f}' for r, _ in v)}); per CPU second {cpu[k]:5.1f}× "
+              f"(runs {', '.join(f'{c:.1f}' for _, c in v)})   target ≥ {TARGET_RTF:.0f}× → ratio {med[k] / TARGET_RTF:.2f}")
+    for a, b in (("compiled", "readable (kernels off)"), ("this tree (child)", "baseline tree (child)")):
+        if a in med:
+            print(f"{a} / {b}: wall {med[a] / med[b]:.2f}×, CPU {cpu[a] / cpu[b]:.2f}×")
 
 
 def bench_sweep(seeds: int) -> None:
