@@ -3,7 +3,8 @@
     M ν̇ + C(ν) ν + D(ν) ν + g(η) + d(t) = τ_v = B u,    η̇ = J(η) ν        (paper eq. 1)
 
 RK4 (Butcher's classical tableau, as :func:`firmware_sim.integrate.rk4_step`) runs on plain floats;
-the generic numpy version is the cross-check in the tests.
+the generic numpy version is the cross-check in the tests. Where numba imports, the step runs
+compiled (:mod:`firmware_sim.plant_kernels`, the same operations), this float code its oracle.
 
 The plant has its own :class:`~rov_hil.model.VehicleParams` (perturbed from the controller's nominal
 ones, :mod:`firmware_sim.truth`). The right-hand side is written out for speed — C(ν)ν uses

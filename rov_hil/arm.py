@@ -21,6 +21,9 @@ by joints 1..i−1, Lynch & Park eq. 5.11). A point r attached to the vehicle mo
 The default geometry (``config/vehicles/*.toml`` ``[arm]``) is a vertical base joint, a shoulder, an
 elbow and a spherical pitch-roll-yaw wrist at the mount. The two vertical joints at base and tip turn
 without limits, so the yaw of the vehicle can wrap around any number of times.
+
+Where numba imports, FK, IK and the σ_min bound run compiled (:mod:`rov_hil.arm_kernels`, the same
+formulas); the float code here is their oracle and their fallback.
 """
 
 from __future__ import annotations

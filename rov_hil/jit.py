@@ -7,7 +7,8 @@ readable twin in the same order; the tests hold the two to 1e-12 on random input
 
 Users import a kernel module through :func:`kernels` when they are built, never at module import:
 processes that never build a simulated vehicle, an estimator or a control core do not import numba.
-When numba is missing or broken, :func:`kernels` returns None after one logged note and every user
+When numba is missing or broken, :func:`kernels` returns None (one warning per process, then
+debug notes) and every user
 runs its readable version. ``cache=True`` keeps the machine code beside the sources
 (``__pycache__``), so only the first process after a change of a kernel compiles it.
 """
@@ -31,8 +32,9 @@ def kernels(module: str) -> ModuleType | None:
     try:
         return importlib.import_module(module)
     except Exception as exc:  # ImportError of numba, a broken llvmlite
+        level = logging.DEBUG if _failed else logging.WARNING  # one warning per process, the rest quieter
         _failed.add(module)
-        log.warning("compiled kernels %s unavailable (%s): the readable Python version runs instead", module, exc)
+        log.log(level, "compiled kernels %s unavailable (%s): the readable Python version runs instead", module, exc)
         return None
 
 

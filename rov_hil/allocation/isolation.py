@@ -29,7 +29,8 @@ about its thrusters, reads healthy. A thruster is *reversed* when δ̂_i stays b
 memory (``window_s``) after a (re)start on, when the filters and the estimate have settled;
 :class:`ThrusterIsolation` then reports it and the core fails it, exactly as a failure its ESC
 reported (the allocator drops it). A per-tick cost: the filters on floats, one n×n outer product
-and one n×n solve.
+and one n×n solve; where numba imports, all of it but the bookkeeping runs compiled
+(:mod:`rov_hil.allocation.isolation_kernels`), the code here its oracle and fallback.
 """
 
 from __future__ import annotations

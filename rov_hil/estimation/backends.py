@@ -29,6 +29,10 @@ With the optimal gain both equal the Joseph form (I − KH) P (I − KH)ᵀ + K 
 these updates never use. Other multi-dimensional measurements still go through filterpy's update.
 The gate is tested before x and P are replaced, so a rejection needs no copy of the prior. These
 updates set only x and P of the filterpy object (not its y, S, K diagnostics).
+
+Where numba imports, the EKF's prediction and pose update run compiled
+(:mod:`rov_hil.estimation.filter_kernels`, the same formulas); the code here is their oracle and
+their fallback.
 """
 
 from __future__ import annotations

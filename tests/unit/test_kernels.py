@@ -34,7 +34,7 @@ def test_kernels_are_in_use_where_numba_imports():
 
 
 def test_a_missing_kernel_module_falls_back_with_a_note(caplog):
-    with caplog.at_level("WARNING", logger="rov_hil.jit"):
+    with caplog.at_level("DEBUG", logger="rov_hil.jit"):
         assert jit.kernels("firmware_sim.no_such_kernels") is None
     assert "readable Python version runs instead" in caplog.text
 
