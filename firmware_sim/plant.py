@@ -3,7 +3,8 @@
     M ν̇ + C(ν) ν + D(ν) ν + g(η) + d(t) = τ_v = B u,    η̇ = J(η) ν        (paper eq. 1)
 
 RK4 (Butcher's classical tableau, as :func:`firmware_sim.integrate.rk4_step`) runs on plain floats;
-the generic numpy version is the cross-check in the tests.
+the generic numpy version is the cross-check in the tests. Where numba imports, the step runs
+compiled (:mod:`firmware_sim.plant_kernels`, the same operations), this float code its oracle.
 
 The plant has its own :class:`~rov_hil.model.VehicleParams` (perturbed from the controller's nominal
 ones, :mod:`firmware_sim.truth`). The right-hand side is written out for speed — C(ν)ν uses
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from firmware_sim.disturbance import HarmonicDisturbance
+from rov_hil.jit import kernels
 from rov_hil.model import VehicleModel, VehicleParams
 
 _cos, _sin = math.cos, math.sin
@@ -72,6 +74,10 @@ class TruthPlant:
         self._consts: tuple[Any, ...] = (self._diag, self._diag_inv, self._wb, self._mx, self._my, self._mz, self._dl_l, self._dq_l)
         d = self.disturbance
         self._dist = (d.constant.tolist(), d.amplitude.tolist(), d.frequency.tolist(), d.phase.tolist())
+        k = kernels("firmware_sim.plant_kernels")  # the compiled step, or None: the readable one below
+        self._kernel = None if k is None else (k.rk4_step, k.pack(
+            self._Ms, self._Minv, self._diag, self._diag_inv, self._dl, self._dq, self._wb, self._mx, self._my,
+            self._mz, *self._dist))
 
     @property
     def eta(self) -> np.ndarray:
@@ -155,7 +161,18 @@ class TruthPlant:
         return [xd, yd, zd, phid, thd, psid] + acc
 
     def step(self, h: float, tau_v) -> None:
-        """Advance the state by h seconds with the body wrench τ_v held constant (RK4)."""
+        """Advance the state by h seconds with the body wrench τ_v held constant (RK4).
+
+        With numba, :func:`firmware_sim.plant_kernels.rk4_step` (the same steps, compiled) runs
+        instead of the code below, and ν̇ at the end comes with it.
+        """
+        if self._kernel is not None:
+            rk4, c = self._kernel
+            self.x, self._nu_dot = rk4(c, np.asarray(self.x, dtype=float), float(self.t), float(h),
+                                       np.asarray(tau_v, dtype=float))
+            self.t = self.t + h
+            self._tau = tau_v
+            return
         tau = tau_v.tolist() if isinstance(tau_v, np.ndarray) else list(tau_v)
         x = self.x.tolist()
         t = self.t

@@ -21,6 +21,9 @@ by joints 1..i−1, Lynch & Park eq. 5.11). A point r attached to the vehicle mo
 The default geometry (``config/vehicles/*.toml`` ``[arm]``) is a vertical base joint, a shoulder, an
 elbow and a spherical pitch-roll-yaw wrist at the mount. The two vertical joints at base and tip turn
 without limits, so the yaw of the vehicle can wrap around any number of times.
+
+Where numba imports, FK, IK and the σ_min bound run compiled (:mod:`rov_hil.arm_kernels`, the same
+formulas); the float code here is their oracle and their fallback.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 from scipy.linalg.lapack import dgetrf, dposv
 
 from rov_hil.errors import ConfigError, SingularityError
+from rov_hil.jit import kernels
 from rov_hil.kinematics import COS_THETA_MIN, rotation_zyx, wrap_angle
 
 N_JOINTS = 6
@@ -148,6 +152,7 @@ class ArmGeometry:
     home_position: np.ndarray = field(init=False, repr=False)
     _home_list: tuple = field(init=False, repr=False)
     _screws: tuple = field(init=False, repr=False)
+    _ik: Any = field(init=False, repr=False)  # the compiled IK and its constants, or None
 
     def __post_init__(self):
         axes = np.asarray(self.axes, dtype=float)
@@ -175,6 +180,10 @@ class ArmGeometry:
                             ("_home_list", (tuple(map(tuple, home_R.tolist())), tuple(home_p.tolist()))),
                             ("_screws", _screw_constants(axes_n, points_n))):
             object.__setattr__(self, name, value)
+        k = kernels("rov_hil.arm_kernels")
+        object.__setattr__(self, "_ik", None if k is None else (
+            k.ik_solve, k.pack_screws(self._screws), k.pack_home(self._home_list), k.fk_pose,
+            k.sigma_min_lower_bound))
         _check_degenerate(self)
 
     # --- construction ---------------------------------------------------------------------
@@ -270,13 +279,27 @@ class ArmGeometry:
         SingularityError
             If the pose has pitch at ±90° (Euler angles undefined).
         """
+        if self._ik is not None:
+            return self._forward_compiled(q, False)[0]
         return np.array(self._pose_scalar(q))
+
+    def _forward_compiled(self, q, with_jacobian: bool) -> tuple[np.ndarray, np.ndarray]:
+        """η(q) (and ∂η/∂q) by :func:`rov_hil.arm_kernels.fk_pose`; the same refusal at θ = ±90°."""
+        _, screws, home, fk, _ = self._ik
+        eta, J, c_th = fk(screws, home, np.array(_joint_list(q)), with_jacobian)
+        if c_th < COS_THETA_MIN:
+            raise SingularityError(
+                f"Euler-angle singularity: |cos(theta)| = {c_th:.3g} < {COS_THETA_MIN} (pitch near ±90°)"
+            )
+        return eta, J
 
     def forward_with_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
         """η(q) and the pose Jacobian ∂η/∂q (6×6) in one pass (scalar code).
 
         ∂η/∂q = [[J_lin], [T_Θ(φ, θ) Rᵀ J_ang]] (module docstring; Fossen 2021 eq. 2.28).
         """
+        if self._ik is not None:
+            return self._forward_compiled(q, True)
         (r00, r01, r02, r10, r11, r12, r20, r21, r22), (t0, t1, t2), a, c = _poe_chain(
             self._screws, _joint_list(q))
         (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = self._home_list[0]
@@ -364,6 +387,8 @@ class ArmGeometry:
         e6 = np.asarray(eta, dtype=float)
         if e6.shape != (N_JOINTS,):
             raise ValueError(f"arm IK target: expected a pose of 6 values, got shape {e6.shape}")
+        if self._ik is not None:  # the same iterations compiled (rov_hil.arm_kernels.ik_solve)
+            return self._solve_compiled(e6, q0)
         px_t, py_t, pz_t, phi, theta, psi = e6.tolist()
         q = [0.0] * N_JOINTS if q0 is None else _joint_list(q0)  # rebound each step, never mutated
         # R* (Fossen 2021 eq. 2.18) and G = R* H_Rᵀ
@@ -422,9 +447,26 @@ class ArmGeometry:
             f"(last error {e_norm:.3g}); the pose is outside the workspace or at a singular configuration"
         )
 
-    def _check_singular(self, Jt: np.ndarray, q) -> None:
-        """Raise SingularityError when σ_min(J) < ``singular_value_min`` (Jt = Jᵀ, same σ)."""
-        if _sigma_min_lower_bound(Jt) >= self.singular_value_min:
+    def _solve_compiled(self, e6: np.ndarray, q0) -> tuple[np.ndarray, int]:
+        """:meth:`solve_counted` through :func:`rov_hil.arm_kernels.ik_solve`; the same checks and errors."""
+        solve, screws, home, _, bound = self._ik
+        start = np.zeros(N_JOINTS) if q0 is None else np.array(_joint_list(q0))
+        q, it, converged, Jt, e_pos, e_rot = solve(screws, home, e6, start, float(self.ik_tolerance),
+                                                   float(self.ik_max_step_rad), int(self.ik_max_iterations))
+        if not converged:
+            raise SingularityError(
+                f"arm IK did not converge for eta = {np.round(e6, 6).tolist()} in {self.ik_max_iterations} "
+                f"iterations (last error {math.hypot(e_pos, e_rot):.3g}); the pose is outside the workspace or "
+                "at a singular configuration"
+            )
+        if bound(Jt) < self.singular_value_min:  # the bound of _sigma_min_lower_bound, compiled
+            self._check_singular(Jt, q.tolist(), bounded=True)
+        return q, it
+
+    def _check_singular(self, Jt: np.ndarray, q, bounded: bool = False) -> None:
+        """Raise SingularityError when σ_min(J) < ``singular_value_min`` (Jt = Jᵀ, same σ);
+        ``bounded``: the lower bound was tried already and did not decide."""
+        if not bounded and _sigma_min_lower_bound(Jt) >= self.singular_value_min:
             return
         smin = float(np.linalg.svd(Jt, compute_uv=False)[-1])
         if smin < self.singular_value_min:

@@ -29,17 +29,20 @@ about its thrusters, reads healthy. A thruster is *reversed* when δ̂_i stays b
 memory (``window_s``) after a (re)start on, when the filters and the estimate have settled;
 :class:`ThrusterIsolation` then reports it and the core fails it, exactly as a failure its ESC
 reported (the allocator drops it). A per-tick cost: the filters on floats, one n×n outer product
-and one n×n solve.
+and one n×n solve; where numba imports, all of it but the bookkeeping runs compiled
+(:mod:`rov_hil.allocation.isolation_kernels`), the code here its oracle and fallback.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 from dataclasses import dataclass
 
 import numpy as np
 
 from rov_hil.control.body_form import NominalTerms
+from rov_hil.jit import kernels
 
 
 @dataclass(frozen=True)
@@ -183,6 +186,12 @@ class ThrusterIsolation:
         self._z = np.zeros_like(self.state.sums)  # one tick's terms of eq. R2, written in place
         self._z[0] = 1.0
         self.isolated: tuple[int, ...] = ()  # thrusters found reversed, in the order found
+        # the compiled tick of eq. R1-R2 (rov_hil.allocation.isolation_kernels), or None
+        k = kernels("rov_hil.allocation.isolation_kernels")
+        self._kernel: Any = None if k is None else (k.iso_tick, k.pack_nominal(self.nom), np.ascontiguousarray(self.B),
+                                               np.ascontiguousarray(self._M), np.ascontiguousarray(self._BtW))
+        self._decide: Any = None if k is None else k.iso_decide
+        self._filt = np.zeros(2 * self.n + 12)  # the compiled tick's filter states (isolation_kernels)
         self.lowest = (0.0, -1)  # the lowest δ̂ of a thruster in use so far, and its thruster (the margin)
 
     @property
@@ -204,11 +213,8 @@ class ThrusterIsolation:
         n = model_forces(self.nom, eta, nu)
         return [bu - ni for bu, ni in zip((self.B @ np.asarray(u)).tolist(), n)]
 
-    def update(self, dt: float, eta, nu, u, healthy) -> int | None:
-        """One tick: ``u`` [N] the thrust commanded this tick, ``healthy`` the thrusters in use.
-
-        Returns the thruster newly found reversed, or None.
-        """
+    def _tick(self, dt: float, eta, nu, u) -> None:
+        """The filters of eq. R1 and the sums of eq. R2 for one tick (floats and numpy)."""
         cfg, st = self.settings, self.state
         eta = eta.tolist() if isinstance(eta, np.ndarray) else list(eta)
         nu = nu.tolist() if isinstance(nu, np.ndarray) else list(nu)
@@ -234,24 +240,58 @@ class ThrusterIsolation:
         z[7 + 2 * n:] = np.outer(uf, uf).ravel()
         st.sums *= math.exp(-dt / cfg.window_s)  # eq. R2: each sum ← λ sum + dt (new term)
         st.sums += dt * z
+
+    def _tick_compiled(self, dt: float, eta, nu, u) -> None:
+        """:meth:`_tick` by :func:`rov_hil.allocation.isolation_kernels.iso_tick` (the same steps, compiled).
+
+        The filter states live packed in ``self._filt`` here (the state's lists are the readable
+        route's); the sums are the state's, as there."""
+        cfg, st = self.settings, self.state
+        tick, c, B, M, BtW = self._kernel
+        a_lag = 1.0 if self.lag_s <= 0.0 else 1.0 - math.exp(-dt / self.lag_s)
+        a = 1.0 - math.exp(-dt / cfg.filter_s)
+        tick(c, B, M, BtW, st.sums, self._filt, st.started, np.asarray(eta, dtype=float), np.asarray(nu, dtype=float),
+             np.asarray(u, dtype=float), float(dt), a_lag, a, float(cfg.filter_s), math.exp(-dt / cfg.window_s))
+        st.started = True
+
+    def update(self, dt: float, eta, nu, u, healthy) -> int | None:
+        """One tick: ``u`` [N] the thrust commanded this tick, ``healthy`` the thrusters in use.
+
+        Returns the thruster newly found reversed, or None.
+        """
+        cfg, st = self.settings, self.state
+        if self._kernel is not None:
+            self._tick_compiled(dt, eta, nu, u)
+        else:
+            self._tick(dt, eta, nu, u)
         st.since_solve_s += dt
         st.age_s += dt
         if st.since_solve_s < cfg.solve_s - 1e-9 or st.age_s < cfg.window_s:
             return None  # nothing decided within one memory of a (re)start: the filters' transient
         period, st.since_solve_s = st.since_solve_s, 0.0
-        s, ubar, rbar, P, q = st.unpack(n)
-        st.gains = solve_gains(self._G, s, ubar, rbar, P, q, self._BtW, cfg.prior)
         in_use = np.asarray(healthy, dtype=bool).copy()
         in_use[list(self.isolated)] = False  # found already (the allocator may have refused to drop it)
-        if in_use.any():
-            j = int(np.flatnonzero(in_use)[np.argmin(st.gains[in_use])])
-            if st.gains[j] < self.lowest[0]:
-                self.lowest = (float(st.gains[j]), j)
-        below = (st.gains < cfg.reversed_below) & in_use
-        st.below_s = np.where(below, st.below_s + period, 0.0)
-        ready = np.flatnonzero(st.below_s >= cfg.confirm_s - 1e-12)
-        if ready.size == 0:
-            return None
-        k = int(ready[np.argmin(st.gains[ready])])
+        if self._kernel is not None:  # the same solve and decision compiled (isolation_kernels.iso_decide)
+            st.gains, st.below_s, j, k = self._decide(self._G, st.sums, self._kernel[4], float(cfg.prior), in_use,
+                                                      st.below_s, float(period), float(cfg.reversed_below),
+                                                      float(cfg.confirm_s))
+            if j >= 0 and st.gains[j] < self.lowest[0]:
+                self.lowest = (float(st.gains[j]), int(j))
+            if k < 0:
+                return None
+            k = int(k)
+        else:
+            s, ubar, rbar, P, q = st.unpack(self.n)
+            st.gains = solve_gains(self._G, s, ubar, rbar, P, q, self._BtW, cfg.prior)
+            if in_use.any():
+                j = int(np.flatnonzero(in_use)[np.argmin(st.gains[in_use])])
+                if st.gains[j] < self.lowest[0]:
+                    self.lowest = (float(st.gains[j]), j)
+            below = (st.gains < cfg.reversed_below) & in_use
+            st.below_s = np.where(below, st.below_s + period, 0.0)
+            ready = np.flatnonzero(st.below_s >= cfg.confirm_s - 1e-12)
+            if ready.size == 0:
+                return None
+            k = int(ready[np.argmin(st.gains[ready])])
         self.isolated = (*self.isolated, k)
         return k

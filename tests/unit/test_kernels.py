@@ -1,0 +1,279 @@
+"""The compiled kernels (:mod:`rov_hil.jit`) against the readable versions they stand for.
+
+Each test builds the same component twice, once with the compiled kernels switched off (the
+readable code, the oracle), and feeds both the same random inputs: they agree to 1e-12. Without
+numba both are the readable version, and the tests still hold (trivially) — the fallback runs.
+"""
+
+from contextlib import contextmanager
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from firmware_sim.disturbance import HarmonicDisturbance
+from firmware_sim.plant import TruthPlant
+from rov_hil import jit
+
+
+@contextmanager
+def readable():
+    """Build with the readable versions inside the block."""
+    old = jit.set_enabled(False)
+    try:
+        yield
+    finally:
+        jit.set_enabled(old)
+
+
+def test_kernels_are_in_use_where_numba_imports():
+    pytest.importorskip("numba")
+    assert jit.kernels("firmware_sim.plant_kernels") is not None
+    with readable():
+        assert jit.kernels("firmware_sim.plant_kernels") is None
+
+
+def test_a_missing_kernel_module_falls_back_with_a_note(caplog):
+    with caplog.at_level("DEBUG", logger="rov_hil.jit"):
+        assert jit.kernels("firmware_sim.no_such_kernels") is None
+    assert "readable Python version runs instead" in caplog.text
+
+
+@pytest.mark.parametrize("r_g", ([0, 0, 0], [0.01, -0.02, 0.03]))  # diagonal M and the general path
+def test_plant_step_compiled_equals_readable(vehicle, rng, r_g):
+    p = replace(vehicle.params, r_g=np.array(r_g, dtype=float))
+    d = HarmonicDisturbance.random(rng, [2] * 6, [1] * 6, (0.2, 1.0))
+    x0 = np.r_[rng.uniform(-2, 2, 3), rng.uniform(-0.7, 0.7, 3), rng.normal(0, 0.5, 6)]
+    fast = TruthPlant(p, d, eta0=x0[:6], nu0=x0[6:])
+    with readable():
+        slow = TruthPlant(p, d, eta0=x0[:6], nu0=x0[6:])
+    assert slow._kernel is None
+    for _ in range(200):
+        tau = rng.normal(0, 20, 6)
+        h = rng.uniform(0.001, 0.01)
+        fast.step(h, tau)
+        slow.step(h, tau)
+        np.testing.assert_allclose(fast.x, slow.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.nu_dot, slow.nu_dot, rtol=0, atol=1e-12)
+    assert fast.t == slow.t
+
+
+def test_arm_ik_compiled_equals_readable(vehicle, rng):
+    from rov_hil.arm import ArmGeometry
+
+    fast = ArmGeometry.from_config(vehicle)
+    with readable():
+        slow = ArmGeometry.from_config(vehicle)
+    assert slow._ik is None
+    solved = 0
+    for _ in range(200):
+        q_true = rng.uniform(-1.2, 1.2, 6)
+        try:
+            eta = slow.forward(q_true)
+        except Exception:
+            continue
+        q0 = q_true + rng.normal(0, 0.05, 6)  # a warm start off by a few degrees
+        try:
+            q_s, n_s = slow.solve_counted(eta, q0)
+        except Exception as exc:  # outside the workspace: the same refusal
+            with pytest.raises(type(exc)):
+                fast.solve_counted(eta, q0)
+            continue
+        q_f, n_f = fast.solve_counted(eta, q0)
+        assert n_f == n_s
+        np.testing.assert_allclose(q_f, q_s, rtol=0, atol=1e-12)
+        solved += 1
+    assert solved > 150
+
+
+def test_arm_ik_rotation_log_near_pi_compiled_equals_readable(vehicle):
+    """The logarithm's branch near α = π (a start half a turn away in yaw)."""
+    from rov_hil.arm import ArmGeometry
+
+    fast = ArmGeometry.from_config(vehicle)
+    with readable():
+        slow = ArmGeometry.from_config(vehicle)
+    eta = np.array([0.5, 0.3, 0.2, 0.0, 0.0, np.pi - 1e-4])
+    q_s, n_s = slow.solve_counted(eta, np.zeros(6))
+    q_f, n_f = fast.solve_counted(eta, np.zeros(6))
+    assert n_f == n_s
+    np.testing.assert_allclose(q_f, q_s, rtol=0, atol=1e-12)
+
+
+def _random_state(rng):
+    x = np.r_[rng.uniform(-3, 3, 3), rng.uniform(-0.5, 0.5, 2), rng.uniform(-7, 7), rng.normal(0, 0.5, 3),
+              rng.normal(0, 0.01, 3), rng.normal(0, 0.05, 3)]
+    A = rng.normal(0, 0.1, (15, 15))
+    return x, A @ A.T + 1e-4 * np.eye(15)
+
+
+def test_ekf_predict_and_pose_update_compiled_equal_readable(rng):
+    from rov_hil.estimation.backends import EkfCore
+    from rov_hil.estimation.measurements import Measurement
+    from rov_hil.estimation.process import ProcessNoise
+
+    noise = ProcessNoise(1.7e-4, 6e-4, 1e-5, 1e-4)
+    coast = ProcessNoise(1e-2, 0.5, 1e-5, 1e-4)
+    fast = EkfCore(noise, 9.81)
+    with readable():
+        slow = EkfCore(noise, 9.81)
+    assert slow._kernels is None
+    fused = rejected = 0
+    for _ in range(200):
+        x, P = _random_state(rng)
+        fast.set_state(x, P)
+        slow.set_state(x, P)
+        gyro, accel = rng.normal(0, 0.2, 3), rng.normal(0, 0.5, 3) + [0, 0, -9.81]
+        dt = rng.uniform(0.001, 0.01)
+        n = coast if rng.uniform() < 0.2 else None
+        fast.predict(gyro, accel, dt, n)
+        slow.predict(gyro, accel, dt, n)
+        np.testing.assert_allclose(fast.x, slow.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.P, slow.P, rtol=0, atol=1e-12)
+        B = rng.normal(0, 0.01, (6, 6))
+        z = fast.x[:6] + rng.normal(0, 0.3, 6)
+        meas = Measurement(z, B @ B.T + 1e-6 * np.eye(6), "arm", 0.0)
+        gate = 10.0 ** rng.uniform(-2, 1)
+        ok_f, d2_f = fast.update_pose(meas, gate)
+        ok_s, d2_s = slow.update_pose(meas, gate)
+        assert ok_f == ok_s
+        assert d2_f == pytest.approx(d2_s, rel=1e-12)
+        np.testing.assert_allclose(fast.x, slow.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.P, slow.P, rtol=0, atol=1e-12)
+        fused += ok_f
+        rejected += not ok_f
+    assert fused > 20 and rejected > 20  # both branches of the gate were taken
+
+
+def test_ekf_predict_refuses_the_singularity_alike():
+    from rov_hil.errors import SingularityError
+    from rov_hil.estimation.backends import EkfCore
+    from rov_hil.estimation.process import ProcessNoise
+
+    noise = ProcessNoise(1.7e-4, 6e-4, 1e-5, 1e-4)
+    fast = EkfCore(noise, 9.81)
+    with readable():
+        slow = EkfCore(noise, 9.81)
+    x = np.zeros(15)
+    x[4] = np.pi / 2
+    for core in (fast, slow):
+        core.set_state(x, np.eye(15))
+        with pytest.raises(SingularityError, match="Euler-angle singularity"):
+            core.predict(np.zeros(3), np.zeros(3), 0.005)
+        np.testing.assert_array_equal(core.x, x)
+
+
+def test_isolation_tick_compiled_equals_readable(vehicle, rng):
+    from rov_hil.allocation.effectiveness import effectiveness_matrix
+    from rov_hil.allocation.isolation import IsolationSettings, ThrusterIsolation
+    from rov_hil.model import VehicleModel
+
+    th = vehicle.thrusters
+    B = effectiveness_matrix(th.positions, th.axes)
+    model = VehicleModel(vehicle.params)
+    settings = IsolationSettings(window_s=0.2, confirm_s=0.02)
+    fast = ThrusterIsolation(settings, model, B, th.time_constant)
+    with readable():
+        slow = ThrusterIsolation(settings, model, B, th.time_constant)
+    assert slow._kernel is None
+    healthy = np.ones(th.count, dtype=bool)
+    eta, nu = rng.normal(0, 0.3, 6), rng.normal(0, 0.2, 6)
+    for k in range(400):
+        if k == 150:
+            fast.reset()  # a restart in the middle: the filters start again from the vehicle
+            slow.reset()
+        eta = eta + rng.normal(0, 0.01, 6)
+        nu = nu + rng.normal(0, 0.02, 6)
+        u = rng.normal(0, 15, th.count)
+        u[2] *= -1.0 if k > 250 else 1.0  # a sign flip later on gives the check something to find
+        kf = fast.update(0.005, eta, nu, u, healthy)
+        ks = slow.update(0.005, eta, nu, u, healthy)
+        assert kf == ks
+        np.testing.assert_allclose(fast.state.sums, slow.state.sums, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fast.state.gains, slow.state.gains, rtol=0, atol=1e-12)
+    assert np.any(fast.state.gains != 0.0)  # the solve ran
+    assert fast.isolated == slow.isolated
+    assert fast.lowest[1] == slow.lowest[1] and fast.lowest[0] == pytest.approx(slow.lowest[0], abs=1e-12)
+
+
+def test_arm_forward_kinematics_and_sigma_bound_compiled_equal_readable(vehicle, rng):
+    from rov_hil.arm import ArmGeometry, _sigma_min_lower_bound
+    from rov_hil.arm_kernels import sigma_min_lower_bound
+    from rov_hil.errors import SingularityError
+
+    fast = ArmGeometry.from_config(vehicle)
+    with readable():
+        slow = ArmGeometry.from_config(vehicle)
+    for _ in range(300):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        try:
+            eta_s, J_s = slow.forward_with_jacobian(q)
+        except SingularityError:
+            with pytest.raises(SingularityError):
+                fast.forward_with_jacobian(q)
+            continue
+        eta_f, J_f = fast.forward_with_jacobian(q)
+        np.testing.assert_allclose(eta_f, eta_s, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(J_f, J_s, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.forward(q), slow.forward(q), rtol=0, atol=1e-12)
+        Jt = slow.space_jacobian(q).T.copy()
+        assert sigma_min_lower_bound(Jt) == pytest.approx(_sigma_min_lower_bound(Jt), rel=1e-12)
+    assert sigma_min_lower_bound(np.zeros((6, 6))) == 0.0
+
+
+def test_thruster_maps_compiled_equal_readable(vehicle, rng):
+    from rov_hil.allocation.thruster_map import normalized_to_pwm, pwm_to_normalized
+
+    m = vehicle.thrusters.thrust_map
+    f = np.r_[rng.uniform(-80, 80, 300), 0.0, -0.0, m.max_forward, m.max_reverse, 1e-9, -1e-9, np.nan, np.inf]
+    x = np.r_[rng.uniform(-1.5, 1.5, 300), 0.0, -0.0, 1.0, -1.0, np.nan, -np.inf]
+    np.testing.assert_allclose(m.force_to_normalized(f), pwm_to_normalized(m.force_to_pwm(f)), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m.normalized_to_force(x), m.pwm_to_force(normalized_to_pwm(x)), rtol=0, atol=1e-12)
+    assert m.force_to_normalized(np.zeros(8)).tolist() == [0.0] * 8  # zero force is exactly neutral
+
+
+def test_without_numba_the_stack_runs_its_readable_versions_with_a_note():
+    """numba made unimportable in a fresh interpreter: a short circle still runs, every kernel user
+    takes its readable route, and the fallback is logged."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, logging; sys.modules['numba'] = None; logging.basicConfig(level=logging.WARNING)\n"
+        "from rov_hil_app.jobs.simulate import SimOptions, run_simulation\n"
+        "r = run_simulation(SimOptions(scenario='circle', duration=0.5))\n"
+        "assert r.hardware.plant._kernel is None and r.hardware.sensors.arm.ik.geometry._ik is None\n"
+        "assert r.core.estimator.core._kernels is None and r.core.isolation._kernel is None\n"
+        "print('ticks', r.summary['ticks'])\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "ticks 101" in p.stdout
+    assert "the readable Python version runs instead" in p.stderr
+
+
+@pytest.mark.parametrize("time_constant", (0.0, 0.05))
+def test_thruster_bank_compiled_equals_readable(vehicle, rng, time_constant):
+    from firmware_sim.thrusters import ThrusterBank
+    from rov_hil.allocation.thruster_map import normalized_to_pwm
+
+    m = vehicle.thrusters.thrust_map
+    fast = ThrusterBank(m, time_constant, 8)
+    with readable():
+        slow = ThrusterBank(m, time_constant, 8)
+    assert slow._kernels is None
+    for k in range(300):
+        c = rng.uniform(-1.3, 1.3, 8)
+        c[rng.uniform(size=8) < 0.05] = np.nan
+        fast.set_command(c)
+        slow.set_command(c)
+        np.testing.assert_array_equal(fast.command, slow.command)
+        if k % 50 == 0:  # a fault or a test changes a thruster between commands
+            fast.efficiency[k % 8] = slow.efficiency[k % 8] = rng.uniform(0, 1)
+            fast.fault_factor = slow.fault_factor = np.where(rng.uniform(size=8) < 0.2, -1.0, 1.0)
+        for _ in range(2):
+            h = rng.uniform(0.001, 0.005)
+            np.testing.assert_allclose(fast.advance(h), slow.advance(h), rtol=0, atol=1e-12)
+    # and the static map against its numpy form
+    expected = np.interp(normalized_to_pwm(slow.command), m.pwm, m.force) * slow.efficiency * slow.fault_factor
+    np.testing.assert_allclose(slow.static_force(), expected, rtol=0, atol=1e-12)
