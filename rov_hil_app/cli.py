@@ -22,7 +22,7 @@ from pathlib import Path
 
 from rov_hil import __version__
 from rov_hil.control.factory import CONTROLLERS
-from rov_hil.control.reference import SCENARIOS
+from rov_hil.control.reference import REFERENCE_FORMS, SCENARIOS
 from rov_hil.errors import ConfigError
 from rov_hil_app.options import (MAX_DURATION_S, MAX_RATE_HZ, controller_list, fault, number, variation, vary,
                                  vary_spec)
@@ -43,6 +43,9 @@ def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True, seed: boo
                   variations: bool = False) -> None:
     p.add_argument("--scenario", choices=SCENARIOS, default="point-to-point",
                    help="the paper's experiment to run (default point-to-point; docs/control.md)")
+    p.add_argument("--reference", choices=REFERENCE_FORMS, default=REFERENCE_FORMS[0],
+                   help="the scenario's reference: shaped (default; an 8 s quintic move, an 8 s blend onto the "
+                        "circle) or paper (a step to the target, the circle from t = 0, as the paper prints them)")
     if controller:
         p.add_argument("--controller", choices=CONTROLLERS, default="asmc",
                        help="asmc: the adaptive sliding-mode controller of the paper (default); smc, pid: baselines")
@@ -72,7 +75,8 @@ def _options(a, base_variation=None):
     from rov_hil_app.jobs.simulate import SimOptions  # noqa: PLC0415
 
     controller = getattr(a, "controller", "asmc")
-    return SimOptions(scenario=a.scenario, controller=controller if isinstance(controller, str) else controller[0],
+    return SimOptions(scenario=a.scenario, reference=a.reference,
+                      controller=controller if isinstance(controller, str) else controller[0],
                       vehicle=a.vehicle, duration=a.duration, seed=getattr(a, "seed", 0),
                       adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
                       disturbance=not a.no_disturbance, rate_hz=a.rate, faults=tuple(a.fault),
@@ -86,6 +90,8 @@ def sim_command(opts) -> str:
 
     d = SimOptions()
     args = ["rov-hil", "sim", "--scenario", opts.scenario, "--controller", opts.controller, "--seed", str(opts.seed)]
+    if opts.reference != d.reference:
+        args += ["--reference", opts.reference]
     if opts.vehicle != d.vehicle:
         args += ["--vehicle", str(opts.vehicle)]
     if opts.duration is not None:
@@ -125,7 +131,7 @@ def cmd_compare(a) -> int:
     from rov_hil_app.jobs.compare import format_table, run_comparison  # noqa: PLC0415
 
     rows = run_comparison(_options(a), out_dir=a.out)
-    print(format_table(rows, a.scenario, a.seed))
+    print(format_table(rows, a.scenario, a.seed, a.reference))
     return 0
 
 

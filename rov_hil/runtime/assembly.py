@@ -30,6 +30,8 @@ class CoreSpec:
     scenario : str
         The reference without an operator; with one, what AUTO follows from where the vehicle is
         at mode entry.
+    reference : str
+        The scenario's reference form, ``shaped`` or ``paper`` (:mod:`rov_hil.control.reference`).
     estimator : str
         ``ekf``, ``ukf`` or ``truth`` (the simulator's ground truth; simulation only).
     operator : str
@@ -46,6 +48,7 @@ class CoreSpec:
     controller: str = "asmc"
     adaptation_sign: str | int = "corrected"
     scenario: str = "point-to-point"
+    reference: str = "shaped"
     estimator: str = "ekf"
     operator: str = ""
     truth_stale_s: float | None = None
@@ -69,13 +72,14 @@ class FromFirstTick:
 class _AutoTrajectory:
     """What AUTO follows: the scenario, from where the vehicle is at mode entry."""
 
-    def __init__(self, scenario: str):
+    def __init__(self, scenario: str, form: str = "shaped"):
         self.scenario = scenario
+        self.form = form
 
     def __call__(self, start):
         from rov_hil.control.reference import make_reference  # noqa: PLC0415
 
-        return make_reference(self.scenario, start=start)
+        return make_reference(self.scenario, start=start, form=self.form)
 
 
 def check_vehicle(vehicle) -> None:
@@ -114,26 +118,30 @@ def build_core(spec: CoreSpec, vehicle, eta0=None, reference_start=None):
     Raises
     ------
     ConfigError
-        An unknown controller, adaptation sign, scenario or estimator, or a bad operator config.
+        An unknown controller, adaptation sign, scenario, reference form or estimator, or a bad
+        operator config.
     """
     from rov_hil.control.factory import make_controller  # noqa: PLC0415
-    from rov_hil.control.reference import make_reference  # noqa: PLC0415
+    from rov_hil.control.reference import REFERENCE_FORMS, make_reference  # noqa: PLC0415
     from rov_hil.estimation import make_estimator  # noqa: PLC0415
     from rov_hil.estimation.truth import TruthEstimator  # noqa: PLC0415
     from rov_hil.runtime.core import ControlCore  # noqa: PLC0415
 
     if spec.adaptation_sign not in _SIGNS:
         raise ConfigError(f"adaptation sign {spec.adaptation_sign!r}: 'corrected' or 'paper'")
+    if spec.reference not in REFERENCE_FORMS:
+        raise ConfigError(f"reference form {spec.reference!r}: one of {', '.join(REFERENCE_FORMS)}")
     check_vehicle(vehicle)
     eta0 = np.zeros(6) if eta0 is None else np.asarray(eta0, dtype=float)
     controller = make_controller(spec.controller, vehicle, adaptation_sign=_SIGNS[spec.adaptation_sign])
-    reference = make_reference(spec.scenario, start=eta0 if reference_start is None else reference_start)
+    reference = make_reference(spec.scenario, start=eta0 if reference_start is None else reference_start,
+                               form=spec.reference)
     modes = trajectory = None
     if spec.operator:
         from rov_hil.supervisor import ModeMachine, load_operator_config  # noqa: PLC0415
 
         modes = ModeMachine.from_config(load_operator_config(spec.operator))
-        trajectory = _AutoTrajectory(spec.scenario)
+        trajectory = _AutoTrajectory(spec.scenario, spec.reference)
     elif spec.wall:
         reference = FromFirstTick(reference)
     if spec.estimator == "truth":

@@ -11,7 +11,8 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     name or TOML path, default ``bluerov2_heavy``), ``name`` (liveliness token
     ``rov/<id>/alive/<name>``), ``duration_s`` (stop after this; 0 = run until stopped).
 ``[control]`` (control node only)
-    ``controller``, ``adaptation_sign``, ``scenario`` (the AUTO reference), ``estimator``
+    ``controller``, ``adaptation_sign``, ``scenario`` (the AUTO reference), ``reference`` (its
+    form: ``shaped``, the default, or ``paper``; docs/control.md), ``estimator``
     (``truth`` is for simulation only), ``rate_hz`` (default: the vehicle's ``control.rate_hz``),
     ``arm_on_start``, ``operator`` (an operator config, ``config/operator/<name>.toml``: modes,
     arming and failsafes from the operator keys; ``""`` = none, the core stays in AUTO),
@@ -90,7 +91,7 @@ from pathlib import Path
 from rov_hil.config import DEFAULT_VEHICLE, Section, load_bus_table, parse_toml
 from rov_hil.contract import keys
 from rov_hil.control.factory import CONTROLLERS
-from rov_hil.control.reference import SCENARIOS
+from rov_hil.control.reference import REFERENCE_FORMS, SCENARIOS
 from rov_hil.errors import ConfigError
 from rov_hil.runtime.realtime import RealtimeSettings
 from rov_hil.runtime.trigger import TRIGGER_CHANNELS
@@ -214,6 +215,7 @@ class ControlNodeConfig:
     controller: str = "asmc"
     adaptation_sign: str = "corrected"
     scenario: str = "point-to-point"
+    reference: str = "shaped"  # the scenario's reference form (rov_hil.control.reference.REFERENCE_FORMS)
     estimator: str = "ekf"
     rate_hz: float | None = None  # [Hz] None = the vehicle's
     arm_on_start: bool = False
@@ -342,7 +344,7 @@ def load_control_config(path: str | Path) -> ControlNodeConfig:
     """
     root = _root(path, _TABLES_CONTROL)
     c = root.section("control", required=False)
-    c.check_keys({"controller", "adaptation_sign", "scenario", "estimator", "rate_hz", "arm_on_start", "operator",
+    c.check_keys({"controller", "adaptation_sign", "scenario", "reference", "estimator", "rate_hz", "arm_on_start", "operator",
               "input_timeout_periods", "sensor_max_age_s"})
     if c.has("operator") and c.string("operator") and c.boolean("arm_on_start", False):
         raise ConfigError(f"{root.label}: control.arm_on_start = true with control.operator = "
@@ -360,6 +362,7 @@ def load_control_config(path: str | Path) -> ControlNodeConfig:
         controller=_choice(c, "controller", "asmc", CONTROLLERS),
         adaptation_sign=_choice(c, "adaptation_sign", "corrected", ("corrected", "paper")),
         scenario=_choice(c, "scenario", "point-to-point", SCENARIOS),
+        reference=_choice(c, "reference", REFERENCE_FORMS[0], REFERENCE_FORMS),
         estimator=c.string("estimator", "ekf"),
         rate_hz=c.number("rate_hz", lo=1.0) if c.has("rate_hz") else None,
         arm_on_start=c.boolean("arm_on_start", False),

@@ -37,11 +37,11 @@ def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controll
     return rows
 
 
-def format_table(rows: list[dict], scenario: str, seed: int) -> str:
+def format_table(rows: list[dict], scenario: str, seed: int, reference: str = "shaped") -> str:
     """A fixed-width text table, one row per controller."""
     head = ["controller"] + [c[1] for c in COLUMNS]
     widths = [max(10, len(h)) for h in head]
-    lines = [f"scenario {scenario}, seed {seed} (same truth model, disturbance and noise for every controller)",
+    lines = [f"scenario {scenario}{'' if reference == 'shaped' else f' ({reference} reference)'}, seed {seed} (same truth model, disturbance and noise for every controller)",
              "  ".join(h.rjust(w) for h, w in zip(head, widths))]
     for r in rows:
         m = r["metrics"]

@@ -71,7 +71,7 @@ def build_core(cfg, vehicle, rate_hz: float, *, wall: bool):
     from rov_hil.runtime.assembly import build_core as assemble  # noqa: PLC0415
 
     spec = CoreSpec(controller=cfg.controller, adaptation_sign=cfg.adaptation_sign, scenario=cfg.scenario,
-                    estimator=cfg.estimator, operator=cfg.operator, truth_stale_s=cfg.input_timeout_periods / rate_hz,
+                    reference=cfg.reference, estimator=cfg.estimator, operator=cfg.operator, truth_stale_s=cfg.input_timeout_periods / rate_hz,
                     wall=wall)
     try:
         return assemble(spec, vehicle)

@@ -94,6 +94,7 @@ class SilOptions:
     """Options of one loop test (the CLI flags of ``rov-hil sil``)."""
 
     scenario: str = "point-to-point"
+    reference: str = "shaped"  # the scenario's reference form: shaped or paper (docs/control.md)
     controller: str = "asmc"
     vehicle: str = "bluerov2_heavy"
     duration: float | None = None  # [s] None = the scenario's default
@@ -446,7 +447,7 @@ class SilLauncher:
         _write_toml(p.control_config, {
             "node": {**node, "name": "control"},
             "control": {"controller": o.controller, "adaptation_sign": o.adaptation_sign, "scenario": o.scenario,
-                        "estimator": o.estimator, "rate_hz": rate,
+                        "reference": o.reference, "estimator": o.estimator, "rate_hz": rate,
                         # with a ground station (or the scripted one) in the loop only the operator arms
                         **({"operator": o.operator, "arm_on_start": False} if o.gcs or o.uses_operator_script()
                            else {"arm_on_start": True})},
@@ -683,6 +684,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
     sim_wall = float(sr["run_wall_s"])
     summary = {
         "scenario": opts.scenario,
+        "reference": opts.reference,
         "controller": opts.controller,
         "vehicle": ctl["vehicle"],
         "seed": opts.seed,
@@ -835,7 +837,7 @@ class _TerminateAsInterrupt:
 
 
 def cmd_sil(a) -> int:
-    o = SilOptions(scenario=a.scenario, controller=a.controller, vehicle=a.vehicle, duration=a.duration, seed=a.seed,
+    o = SilOptions(scenario=a.scenario, reference=a.reference, controller=a.controller, vehicle=a.vehicle, duration=a.duration, seed=a.seed,
                    adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
                    disturbance=not a.no_disturbance, rate_hz=a.rate, realtime=a.realtime, vehicle_id=a.vehicle_id,
                    esc_timeout=a.esc_timeout, phase=a.phase, trigger=a.trigger, trigger_timeout=a.trigger_timeout,

@@ -33,6 +33,7 @@ class SimOptions:
     """Options of one simulated run (the CLI flags of ``rov-hil sim``)."""
 
     scenario: str = "point-to-point"
+    reference: str = "shaped"  # the scenario's reference form: shaped or paper (rov_hil.control.reference)
     controller: str = "asmc"
     vehicle: str = DEFAULT_VEHICLE
     duration: float | None = None  # [s]; None = the scenario's default
@@ -62,7 +63,7 @@ class SimResult:
 def core_spec(opts: SimOptions) -> CoreSpec:
     """The core of an in-process run (no operator: it follows the scenario, armed from the start)."""
     return CoreSpec(controller=opts.controller, adaptation_sign=opts.adaptation_sign, scenario=opts.scenario,
-                    estimator=opts.estimator)
+                    reference=opts.reference, estimator=opts.estimator)
 
 
 def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None = None) -> SimResult:
@@ -127,6 +128,7 @@ def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: floa
     simulated = (rec.n - 1) / rate
     summary = {
         "scenario": opts.scenario,
+        "reference": opts.reference,
         "controller": opts.controller,
         "vehicle": vehicle_name,
         "seed": opts.seed,
@@ -140,7 +142,7 @@ def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: floa
         "ticks": rec.n,
         "wall_time_s": wall,
         "real_time_factor": simulated / wall if wall > 0 else math.inf,
-        "metrics": summarize(ts, 1.0 / rate),
+        "metrics": summarize(ts, 1.0 / rate, rho_max=getattr(core.controller.gains, "rho_max", None)),
         "counters": asdict(core.counters),
         "isolation": core.isolation.report() if core.isolation is not None else None,
         **extra,
@@ -206,7 +208,7 @@ def human_summary(result: SimResult) -> str:
     s = result.summary
     m = s["metrics"]
     lines = [
-        f"{s['scenario']} with {s['controller']} on {s['vehicle']} (seed {s['seed']}, {s['duration_s']:.0f} s at "
+        f"{s['scenario']}{'' if s['reference'] == 'shaped' else ' (' + s['reference'] + ' reference)'} with {s['controller']} on {s['vehicle']} (seed {s['seed']}, {s['duration_s']:.0f} s at "
         f"{s['rate_hz']:.0f} Hz, estimator {s['estimator']}, conditions {s['conditions']}"
         + (f", vary {s['vary']}" if s.get("vary") else "") + ")",
         f"  reached 5 cm / 1° at t = {m['time_to_reach_s']:.2f} s; peak error after 10 s "
