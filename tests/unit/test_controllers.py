@@ -161,3 +161,116 @@ def test_circle_reference_is_the_papers_circle_after_the_blend():
     np.testing.assert_allclose(r.eta, [3 * math.cos(w * 20), 3 * math.sin(w * 20), 1.0, 0, 0, math.pi / 2 + w * 20])
     assert np.linalg.norm(r.eta_dot[:2]) == pytest.approx(0.5)
     np.testing.assert_allclose(c.sample(0.0).eta, np.zeros(6))
+
+
+def test_paper_point_to_point_is_a_step_to_the_target_at_t0():
+    target = np.array([3.0, 2.5, 2.0, 0.0, 0.0, 1.0])
+    ref = make_reference("point-to-point", start=np.zeros(6), form="paper")
+    for t in (0.0, 1e-9, 0.005, 3.0, 40.0):
+        r = ref.sample(t)
+        np.testing.assert_array_equal(r.eta, target)
+        assert not r.eta_dot.any() and not r.eta_ddot.any()
+    step = PointToPoint(np.zeros(6), target, 0.0, t0=2.0)  # the same step, later: the start pose before it
+    np.testing.assert_array_equal(step.sample(1.999).eta, np.zeros(6))
+    np.testing.assert_array_equal(step.sample(2.0).eta, target)
+    # the shaped form is still the quintic: at the start pose at t = 0, the target after 8 s
+    shaped = make_reference("point-to-point", start=np.zeros(6))
+    np.testing.assert_array_equal(shaped.sample(0.0).eta, np.zeros(6))
+    assert 0.0 < shaped.sample(4.0).eta[0] < 3.0
+    np.testing.assert_array_equal(shaped.sample(8.0).eta, target)
+
+
+def test_paper_circle_is_x_r_cos_wt_from_t0_with_the_vehicle_at_the_origin():
+    R, V, w = 3.0, 0.5, 0.5 / 3.0
+    ref = make_reference("circle", start=np.zeros(6), form="paper")
+    for t in (0.0, 0.005, 1.0, 4.0, 7.9, 30.0):
+        r = ref.sample(t)
+        np.testing.assert_allclose(r.eta, [R * math.cos(w * t), R * math.sin(w * t), 1.0, 0.0, 0.0, math.pi / 2 + w * t],
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(r.eta_dot, [-R * w * math.sin(w * t), R * w * math.cos(w * t), 0, 0, 0, w],
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(r.eta_ddot[:2], [-R * w * w * math.cos(w * t), -R * w * w * math.sin(w * t)],
+                                   rtol=0, atol=1e-12)
+        assert np.linalg.norm(r.eta_dot[:2]) == pytest.approx(V, rel=1e-12)
+    # the shaped form starts where the vehicle is and meets the same circle after its 8 s blend
+    shaped = make_reference("circle", start=np.zeros(6))
+    np.testing.assert_array_equal(shaped.sample(0.0).eta, np.zeros(6))
+    np.testing.assert_allclose(shaped.sample(8.0).eta, ref.sample(8.0).eta, atol=1e-12)
+
+
+def test_station_keeping_is_the_same_in_both_forms_and_an_unknown_form_is_refused():
+    hold = np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.4])
+    a = make_reference("station-keeping", start=hold).sample(5.0)
+    b = make_reference("station-keeping", start=hold, form="paper").sample(5.0)
+    np.testing.assert_array_equal(a.eta, b.eta)
+    with pytest.raises(ValueError, match="reference form 'printed'"):
+        make_reference("circle", form="printed")
+
+
+def test_dead_zone_freezes_the_adaptation_inside_and_only_the_leakage_acts_there():
+    phi = (1.0, 0.2, 0.3)
+    g = gains(dead_zone=0.015)
+    rho = [4.0, 1.0, 2.0]
+    for s_norm in (0.0, 0.005, 0.0149999):
+        assert adaptation_rate(g, s_norm, phi, rho, False) == (0.0, 0.0, 0.0)
+    # at and above s_Δ the law of eq. 21 in full (not the excess over s_Δ)
+    for s_norm in (0.015, 0.1):
+        np.testing.assert_allclose(adaptation_rate(g, s_norm, phi, rho, False), s_norm * np.array(phi) / g.adapt_gain_inv,
+                                   rtol=1e-15)
+    # a controller inside the dead zone keeps ρ̂ exactly, tick after tick
+    gl = gains(dead_zone=0.5, leakage=0.1)
+    np.testing.assert_allclose(adaptation_rate(gl, 0.2, phi, rho, False),
+                               -0.1 * (np.array(rho) - gl.rho_initial), rtol=1e-15)  # inside: leakage only
+
+
+def test_leakage_pulls_the_estimates_to_their_initial_values_and_the_projection_still_bounds():
+    dt, sigma, n = 0.005, 0.05, 4000  # 20 s
+    g = gains(leakage=sigma, freeze_when_saturated=False)
+    for start in ([9.0, 7.0, 3.0], [0.0, 0.0, 0.0]):  # from above and from below ρ̂_initial = (1, 0.5, 0)
+        rho = np.array(start)
+        for _ in range(n):  # ‖s‖ = 0: only the leakage; explicit Euler as ASMC.update
+            rho = project(rho + dt * np.asarray(adaptation_rate(g, 0.0, (1.0, 0.0, 0.0), rho.tolist(), False)), g.rho_max)
+        expected = g.rho_initial + (np.array(start) - g.rho_initial) * (1 - sigma * dt) ** n  # closed form
+        np.testing.assert_allclose(rho, expected, rtol=1e-9)
+        assert np.all(np.abs(rho - g.rho_initial) <= 0.37 * np.abs(np.array(start) - g.rho_initial) + 1e-12)
+    # a steady ‖s‖ ≥ s_Δ: ρ̂ settles at ρ̂_initial + c⁻¹‖s‖φ/σ where that is below ρ_max, at ρ_max where not
+    phi, s_norm = (1.0, 0.2, 0.3), 0.04
+    g = gains(leakage=sigma, dead_zone=0.01, adapt_gain_inv=np.array([0.2, 0.05, 0.5]), freeze_when_saturated=False)
+    rho = g.rho_initial.copy()
+    for _ in range(40000):  # 200 s, ten time constants 1/σ
+        rho = project(rho + dt * np.asarray(adaptation_rate(g, s_norm, phi, rho.tolist(), False)), g.rho_max)
+        assert np.all(rho <= g.rho_max) and np.all(rho >= 0.0)
+    settle = g.rho_initial + s_norm * np.array(phi) / g.adapt_gain_inv / sigma  # (1.0 + 4, 0.5 + 3.2, 0 + 0.48)
+    np.testing.assert_allclose(rho, settle - (settle - g.rho_initial) * (1 - sigma * dt) ** 40000, rtol=1e-9)
+    assert np.all(settle < g.rho_max)
+    g = g.with_(adapt_gain_inv=np.array([0.01, 0.05, 0.5]))  # c⁻¹‖s‖/σ = 80 > ρ_max = 10 for ρ̂0
+    rho = g.rho_initial.copy()
+    for _ in range(40000):
+        rho = project(rho + dt * np.asarray(adaptation_rate(g, s_norm, phi, rho.tolist(), False)), g.rho_max)
+    assert rho[0] == g.rho_max[0]
+
+
+@pytest.mark.parametrize("field", ["dead_zone", "leakage"])
+@pytest.mark.parametrize("value", [-0.01, math.nan, math.inf])
+def test_dead_zone_and_leakage_must_be_finite_and_non_negative(field, value):
+    with pytest.raises(ConfigError, match=f"asmc {field} must be a finite number ≥ 0"):
+        gains(**{field: value})
+    with pytest.raises(ConfigError, match=field):
+        gains().with_(**{field: value})  # as the parameter protocol sets them live
+
+
+def test_dead_zone_and_leakage_are_read_from_the_vehicle_file_and_checked_there(tmp_path):
+    from rov_hil.config import find_config, load_vehicle
+    from rov_hil.control.factory import make_controller as make
+    from rov_hil.runtime.assembly import check_vehicle
+
+    text = find_config("bluerov2_heavy", "vehicles")[1]
+    for line, value in (("dead_zone", "0.02"), ("leakage", "0.03")):
+        lines = [f"{line} = {value}" if ln.startswith(f"{line} =") else ln for ln in text.splitlines()]
+        path = tmp_path / f"{line}.toml"
+        path.write_text("\n".join(lines) + "\n")
+        assert getattr(make("asmc", load_vehicle(str(path))).gains, line) == float(value)
+        bad = tmp_path / f"{line}_bad.toml"
+        bad.write_text("\n".join(f"{line} = -1.0" if ln.startswith(f"{line} =") else ln for ln in text.splitlines()) + "\n")
+        with pytest.raises(ConfigError, match=f"control.asmc.{line}"):
+            check_vehicle(load_vehicle(str(bad)))
