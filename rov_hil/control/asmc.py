@@ -4,6 +4,11 @@
     dρ̂_i/dt = + c_i⁻¹ ‖s‖ φ_i,   φ = (1, ‖e‖, ‖ė‖)                 (eq. 21, sign corrected)
     τ_v = Jᵀ τ                                                    (eq. 7)
 
+and, bounded as on a real vehicle (docs/control.md, "Beyond the paper"):
+
+    dρ̂_i/dt = c_i⁻¹ ‖s‖ φ_i · [‖s‖ ≥ s_Δ] − σ (ρ̂_i − ρ̂_i,initial)   (eq. 21 with dead zone, σ-modification)
+    ρ̂_i ← min(max(ρ̂_i, 0), ρ_i,max)                                (projection)
+
 **Erratum.** The paper prints dρ̂_i/dt = −c_i⁻¹‖s‖φ_i. Working its proof through, the
 term that cancels Σ c_i ρ̃_i dρ̂_i/dt against −‖s‖ Σ ρ̃_i φ_i needs the **+** sign: the estimated
 bounds grow while the vehicle is off the surface. ``adaptation_sign=-1`` keeps the printed law for
@@ -44,8 +49,11 @@ class ASMCState:
 def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) -> tuple[float, float, float]:
     """dρ̂/dt of eq. 21 (sign per ``gains.adaptation_sign``) with dead zone, leakage and anti-windup.
 
-    Pure function on plain floats (:meth:`ASMC.update` calls it every tick); the caller integrates
-    and projects.
+        dρ̂_i/dt = ±c_i⁻¹ ‖s‖ φ_i · [‖s‖ ≥ s_Δ] − σ (ρ̂_i − ρ̂_i,initial)
+
+    with s_Δ = ``dead_zone`` (inside it only the leakage acts) and σ = ``leakage``; while the
+    allocator saturates (``freeze_when_saturated``) a rate is never positive. Pure function on
+    plain floats (:meth:`ASMC.update` calls it every tick); the caller integrates and projects.
     """
     if s_norm < gains.dead_zone:
         rate = (0.0, 0.0, 0.0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 from functools import cached_property
 
@@ -27,8 +28,10 @@ class ASMCGains:
     adapt_gain_inv : (3,) c_i of eq. 21 (dρ̂_i/dt = ±c_i⁻¹ ‖s‖ φ_i)
     rho_initial : (3,) ρ̂ at start and after reset
     rho_max : (3,) projection bound (ρ̂_i ∈ [0, ρ_i,max])
-    dead_zone : no adaptation while ‖s‖ < dead_zone
-    leakage : σ of the σ-modification −σ(ρ̂ − ρ̂_initial) [1/s]; 0 = off
+    dead_zone : s_Δ, no growth of ρ̂ while ‖s‖ < s_Δ (≥ 0; 0 = off). Sized above the ‖s‖ the
+        estimate's noise alone makes (docs/control.md, "ρ̂ in the long run").
+    leakage : σ of the σ-modification −σ(ρ̂ − ρ̂_initial) [1/s] (≥ 0; 0 = off), acting inside the
+        dead zone too: ρ̂ settles where the growth ‖s‖φ_i/c_i balances it instead of at ρ_max.
     freeze_when_saturated : no growth of ρ̂ while the allocator saturates (anti-windup)
     adaptation_sign : +1 the corrected law (the erratum in asmc.py), −1 the law as printed
     axis_scale : (6,) weight W_r of the robust term per axis, τ_dis = −(ρ̂·φ) W_r sat(s). The paper
@@ -52,6 +55,10 @@ class ASMCGains:
     def __post_init__(self):
         if self.axis_scale is None:
             object.__setattr__(self, "axis_scale", np.ones(6))
+        for name in ("dead_zone", "leakage"):  # the bounded adaptation's terms (also set live, not only from a file)
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ConfigError(f"asmc {name} must be a finite number ≥ 0, got {v!r}")
         if self.adaptation_sign not in (+1, -1):
             raise ConfigError(f"asmc adaptation_sign must be +1 or -1, got {self.adaptation_sign!r}")
         if np.any(self.rho_initial < 0) or np.any(self.rho_initial > self.rho_max):
