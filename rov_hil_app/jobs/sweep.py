@@ -38,7 +38,8 @@ SWEEP_VARIATION = Variation(noise=0.2, bias=0.2, start_m=0.1, start_tilt_deg=2.0
 #: the columns of runs.csv before the per-bound verdicts (``pass_<check>``) and after them
 COLUMNS = ("seed", "controller", "passed", "peak_error_m", "rms_error_m", "peak_yaw_error_deg",
            "control_effort_N_s", "chattering_N", "time_saturated_s", "peak_thrust_N", "time_to_reach_s",
-           "rho0_final", "rho1_final", "rho2_final", "rho0_max", "rho1_max", "rho2_max")
+           "rho0_final", "rho1_final", "rho2_final", "rho0_max", "rho1_max", "rho2_max",
+           "rho0_at_max_s", "rho1_at_max_s", "rho2_at_max_s")
 TAIL = ("error", "worker", "wall_time_s", "command")
 #: what may differ between two sweeps of the same runs: where and how fast a run ran
 PLACEMENT = ("worker", "wall_time_s")
@@ -101,6 +102,7 @@ def run_row(summary: dict) -> dict:
     m, checks = summary["metrics"], summary["acceptance"]
     rms_check = next((c for name, c in checks.items() if name.startswith("rms_position")), None)
     rho_final, rho_max = m.get("rho_final", [math.nan] * 3), m.get("rho_peak", [math.nan] * 3)
+    rho_at_max = m.get("rho_time_at_max_s", [math.nan] * 3)
     row = {
         "passed": acceptance_exit_code(checks) == 0,
         "peak_error_m": m["peak_position_error_after_10s_m"],
@@ -113,6 +115,7 @@ def run_row(summary: dict) -> dict:
         "time_to_reach_s": m["time_to_reach_s"],
         **{f"rho{i}_final": float(v) for i, v in enumerate(rho_final)},
         **{f"rho{i}_max": float(v) for i, v in enumerate(rho_max)},
+        **{f"rho{i}_at_max_s": float(v) for i, v in enumerate(rho_at_max)},
     }
     row.update({f"pass_{name}": c["pass"] for name, c in checks.items()})
     return row
@@ -309,7 +312,7 @@ def sweep_summary(rows: list[dict], settings: SweepSettings, wall_s: float) -> d
         }
     b = settings.base
     return {
-        "scenario": b.scenario, "vehicle": b.vehicle, "duration_s": b.resolved_duration(), "conditions": b.conditions,
+        "scenario": b.scenario, "reference": b.reference, "vehicle": b.vehicle, "duration_s": b.resolved_duration(), "conditions": b.conditions,
         "vary": vary_spec(b.vary), "controllers": list(settings.controllers), "seed0": settings.seed0,
         "runs": settings.runs, "executor": settings.scheduler or "local",
         "workers": sorted({r["worker"] for r in rows if r["worker"]}), "wall_time_s": wall_s,

@@ -42,12 +42,13 @@ def thrust_columns(ts: dict) -> np.ndarray:
 
 
 def summarize(ts: dict, dt: float, pos_tol: float = 0.05, yaw_tol: float = math.radians(1.0),
-              settle_from: float = 10.0) -> dict:
+              settle_from: float = 10.0, rho_max=None) -> dict:
     """The comparison metrics of one run.
 
     Returns a dict of plain floats: time to reach 5 cm / 1°, RMS error after convergence, peak error
     after ``settle_from``, control effort ∫Σ|u_i|dt [N·s], chattering (total variation of u) [N],
-    peak thrust [N], time saturated [s], final and peak ρ̂.
+    peak thrust [N], time saturated [s], final and peak ρ̂ and, given the projection bound
+    ``rho_max`` (3,), the time each ρ̂_i spent at it [s].
     """
     t = ts["t"]
     ep = position_error(ts)
@@ -77,6 +78,8 @@ def summarize(ts: dict, dt: float, pos_tol: float = 0.05, yaw_tol: float = math.
         rho = np.column_stack([ts["rho0"], ts["rho1"], ts["rho2"]])
         out["rho_final"] = rho[-1].tolist()
         out["rho_peak"] = np.max(rho, axis=0).tolist()
+        if rho_max is not None:
+            out["rho_time_at_max_s"] = (np.sum(rho >= np.asarray(rho_max, dtype=float), axis=0) * dt).tolist()
     if "x_hat" in ts and not np.all(np.isnan(ts["x_hat"])):
         eh = np.sqrt((ts["x"] - ts["x_hat"]) ** 2 + (ts["y"] - ts["y_hat"]) ** 2 + (ts["z"] - ts["z_hat"]) ** 2)
         out["rms_estimate_position_m"] = rms(eh)
