@@ -60,6 +60,47 @@ def test_all_seeds(vehicle, seed):
     check_circle(run_simulation(SimOptions(scenario="circle", seed=seed)).timeseries.frame())
 
 
+def test_paper_reference_point_to_point_steps_from_the_origin(vehicle, tmp_path, capsys):
+    """The paper's form through the command line: the target from t = 0, the vehicle at the origin.
+
+    Under the thrust limits the step saturates the thrusters from the first tick (docs/control.md
+    has what the ASMC does with it: it does not reach the target)."""
+    out = tmp_path / "p2p"
+    main(["sim", "--scenario", "point-to-point", "--reference", "paper", "--duration", "3", "--no-plots",
+          "--out", str(out)])
+    assert "point-to-point (paper reference)" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reference"] == "paper" and summary["controller"] == "asmc"
+    ts = read_csv(out / "timeseries.csv")
+    target = [3.0, 2.5, 2.0, 0.0, 0.0, 1.0]
+    for c, v in zip(("x_d", "y_d", "z_d", "phi_d", "theta_d", "psi_d"), target):
+        assert np.all(ts[c] == v), c  # a step: the target from the first tick on
+    assert abs(ts["x"][0]) + abs(ts["y"][0]) + abs(ts["z"][0]) < 1e-3 and abs(ts["psi"][0]) < 1e-3
+    u = np.column_stack([ts[f"u{i}"] for i in range(1, 9)])
+    assert u.max() <= vehicle.thrusters.thrust_map.max_forward + 1e-9
+    assert u.min() >= vehicle.thrusters.thrust_map.max_reverse - 1e-9
+    assert ts["saturated"][1:20].all()  # the step asks for more than the thrusters give, at once
+
+
+def test_paper_reference_point_to_point_is_reached_by_the_pid():
+    """The baseline without the model's feed-forward reaches the stepped target (docs/control.md: 13.8 s)."""
+    res = run_simulation(SimOptions(scenario="point-to-point", reference="paper", controller="pid", duration=20.0))
+    m = res.summary["metrics"]
+    assert not math.isnan(m["time_to_reach_s"]) and m["time_to_reach_s"] < 20.0  # within 5 cm / 1° to the end
+
+
+def test_paper_reference_circle_from_t0_with_the_vehicle_at_the_origin():
+    res = run_simulation(SimOptions(scenario="circle", reference="paper", duration=3.0, seed=3))
+    ts = res.timeseries.frame()
+    t, w = ts["t"], 0.5 / 3.0
+    np.testing.assert_allclose(ts["x_d"], 3.0 * np.cos(w * t), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ts["y_d"], 3.0 * np.sin(w * t), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ts["psi_d"], math.pi / 2 + w * t, rtol=0, atol=1e-12)
+    assert np.hypot(ts["x"][0], ts["y"][0]) < 1e-3  # the vehicle starts at the origin, 3 m off the circle
+    assert position_error(ts)[0] > 3.0
+    assert res.summary["reference"] == "paper"
+
+
 def test_printed_adaptation_sign_fails_where_the_corrected_one_holds(vehicle):
     """Erratum of eq. 21: with the printed sign ρ̂ shrinks to zero and the bounds are missed."""
     paper = run_simulation(SimOptions(scenario="point-to-point", seed=0, adaptation_sign="paper"))
@@ -88,6 +129,24 @@ def test_ten_minute_station_keeping_keeps_estimates_bounded(vehicle):
     assert float(np.sqrt(np.mean(position_error(ts)[last] ** 2))) <= 0.015
 
 
+@pytest.mark.slow  # two simulated minutes: 20-60 s of this host
+def test_station_keeping_estimates_settle_below_the_projection_bound(vehicle):
+    """With the disturbance on, the default dead zone and σ-leakage hold ρ̂ below ρ_max: the robust term
+    runs on its estimate, not on the prior bound. The sweep's seed 0: with the dead zone at 0.01 and no
+    leakage (the defaults before), ρ̂0 of this run reaches ρ_max at t = 48 s and stays there."""
+    from rov_hil_app.jobs.sweep import SWEEP_VARIATION
+
+    res = run_simulation(SimOptions(scenario="station-keeping", seed=0, duration=120.0, vary=SWEEP_VARIATION))
+    ts = res.timeseries.frame()
+    gains = res.core.controller.gains
+    assert gains.dead_zone > 0 and gains.leakage > 0  # the defaults this holds for
+    rho = np.column_stack([ts["rho0"], ts["rho1"], ts["rho2"]])
+    assert np.all(rho.max(axis=0) < gains.rho_max), f"peak ρ̂ {rho.max(axis=0)} against ρ_max {gains.rho_max}"
+    assert res.summary["metrics"]["rho_time_at_max_s"] == [0.0, 0.0, 0.0]
+    assert rho[-1, 0] > 10 * rho[0, 0]  # it did adapt: grown from its initial value
+    assert res.summary["acceptance"]["rms_position_last_10s"]["pass"] is True
+
+
 def lyapunov_run(vehicle, sign):
     from rov_hil.control.factory import make_controller
     from rov_hil.control.reference import StationKeeping
@@ -100,6 +159,9 @@ def lyapunov_run(vehicle, sign):
 
     vehicle = dataclasses.replace(vehicle, thrust_slew_n_s=1e6)  # ideal thrusters: eq. 22 knows no slew limit
     ctrl = make_controller("asmc", vehicle, adaptation_sign=sign)
+    # eq. 22 is the proof of eq. 21 as such: the σ-leakage adds −σ Σ c_i ρ̃_i (ρ̂_i − ρ̂_i,0) to V̇, and a dead
+    # zone drops the cancelling term inside it; neither is sign-definite (docs/control.md), so both are off here
+    ctrl.set_gains(ctrl.gains.with_(dead_zone=0.0, leakage=0.0))
     hw = load_backend("inprocess")(vehicle, conditions="ideal", seed=0, eta0=np.array([0.1, -0.05, 0.08, 0, 0, 0.1]))
     core = ControlCore(vehicle, ctrl, StationKeeping(np.zeros(6)), TruthEstimator())
     hw.configure(); hw.activate(); core.arm()

@@ -84,7 +84,7 @@ def test_the_sweep_summary_and_figures(local_sweep):
 
 
 def test_the_command_column_is_the_inverse_of_the_sim_options():
-    opts = SimOptions(scenario="point-to-point", controller="smc", seed=42, duration=12.25, estimator="truth",
+    opts = SimOptions(scenario="point-to-point", reference="paper", controller="smc", seed=42, duration=12.25, estimator="truth",
                       conditions="ideal", disturbance=False, rate_hz=150.0, vary=replace(SWEEP_VARIATION, inertia=0.3))
     argv = shlex.split(sim_command(opts))
     assert _options(build_parser().parse_args(argv[1:])) == opts
