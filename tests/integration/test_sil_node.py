@@ -341,6 +341,22 @@ def test_node_config_errors_name_the_key(tmp_path):
         load_control_config(tmp_path / "missing.toml")
 
 
+def test_the_reference_form_is_read_from_the_control_section_and_checked(tmp_path, vehicle):
+    from rov_hil_app.jobs.run import build_core
+
+    f = tmp_path / "n.toml"
+    f.write_text('[control]\nscenario = "point-to-point"\nestimator = "truth"\n')
+    assert load_control_config(f).reference == "shaped"
+    f.write_text('[control]\nscenario = "point-to-point"\nreference = "paper"\nestimator = "truth"\n')
+    cfg = load_control_config(f)
+    assert cfg.reference == "paper"
+    core = build_core(cfg, vehicle, 200.0, wall=False)
+    np.testing.assert_array_equal(core.reference.sample(0.0).eta, [3.0, 2.5, 2.0, 0.0, 0.0, 1.0])  # the step
+    f.write_text('[control]\nreference = "step"\n')
+    with pytest.raises(ConfigError, match=r"control.reference = 'step' must be one of shaped, paper"):
+        load_control_config(f)
+
+
 def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
     from rov_hil.config import load_vehicle
     from rov_hil_app.jobs.run import _trigger_settings
