@@ -344,8 +344,8 @@ def load_control_config(path: str | Path) -> ControlNodeConfig:
     """
     root = _root(path, _TABLES_CONTROL)
     c = root.section("control", required=False)
-    c.check_keys({"controller", "adaptation_sign", "scenario", "reference", "estimator", "rate_hz", "arm_on_start", "operator",
-              "input_timeout_periods", "sensor_max_age_s"})
+    c.check_keys({"controller", "adaptation_sign", "scenario", "reference", "estimator", "rate_hz", "arm_on_start",
+                  "operator", "input_timeout_periods", "sensor_max_age_s"})
     if c.has("operator") and c.string("operator") and c.boolean("arm_on_start", False):
         raise ConfigError(f"{root.label}: control.arm_on_start = true with control.operator = "
                           f"{c.string('operator')!r}: with an operator in the loop only an operator request arms")
