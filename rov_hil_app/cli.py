@@ -26,7 +26,7 @@ from pathlib import Path
 
 from rov_hil import __version__
 from rov_hil.control.factory import CONTROLLERS
-from rov_hil.control.reference import SCENARIOS
+from rov_hil.control.reference import REFERENCE_FORMS, SCENARIOS
 from rov_hil.errors import ConfigError
 from rov_hil_app import logs, progress as status_line
 from rov_hil_app.options import (MAX_DURATION_S, MAX_RATE_HZ, controller_list, fault, number, variation, vary,
@@ -49,6 +49,9 @@ def _add_sim_args(p: argparse.ArgumentParser, controller: bool = True, seed: boo
                   variations: bool = False) -> None:
     p.add_argument("--scenario", choices=SCENARIOS, default="point-to-point",
                    help="the paper's experiment to run (default point-to-point; docs/control.md)")
+    p.add_argument("--reference", choices=REFERENCE_FORMS, default=REFERENCE_FORMS[0],
+                   help="the scenario's reference: shaped (default; an 8 s quintic move, an 8 s blend onto the "
+                        "circle) or paper (a step to the target, the circle from t = 0, as the paper prints them)")
     if controller:
         p.add_argument("--controller", choices=CONTROLLERS, default="asmc",
                        help="asmc: the adaptive sliding-mode controller of the paper (default); smc, pid: baselines")
@@ -78,7 +81,8 @@ def _options(a, base_variation=None):
     from rov_hil_app.jobs.simulate import SimOptions  # noqa: PLC0415
 
     controller = getattr(a, "controller", "asmc")
-    return SimOptions(scenario=a.scenario, controller=controller if isinstance(controller, str) else controller[0],
+    return SimOptions(scenario=a.scenario, reference=a.reference,
+                      controller=controller if isinstance(controller, str) else controller[0],
                       vehicle=a.vehicle, duration=a.duration, seed=getattr(a, "seed", 0),
                       adaptation_sign=a.adaptation_sign, estimator=a.estimator, conditions=a.conditions,
                       disturbance=not a.no_disturbance, rate_hz=a.rate, faults=tuple(a.fault),
@@ -92,6 +96,8 @@ def sim_command(opts) -> str:
 
     d = SimOptions()
     args = ["rov-hil", "sim", "--scenario", opts.scenario, "--controller", opts.controller, "--seed", str(opts.seed)]
+    if opts.reference != d.reference:
+        args += ["--reference", opts.reference]
     if opts.vehicle != d.vehicle:
         args += ["--vehicle", str(opts.vehicle)]
     if opts.duration is not None:
@@ -136,7 +142,7 @@ def cmd_compare(a) -> int:
     opts = _options(a)
     with Progress(f"compare {opts.scenario}", opts.resolved_duration() * len(CONTROLLERS)) as progress:
         rows = run_comparison(opts, out_dir=a.out, progress=progress, plots=not a.no_plots)
-    print(format_table(rows, a.scenario, a.seed))
+    print(format_table(rows, a.scenario, a.seed, a.reference))
     if a.out:
         from rov_hil_app.report.plots import INSTALL_HINT, available  # noqa: PLC0415
 
