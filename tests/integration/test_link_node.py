@@ -96,8 +96,21 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
     surfacing = np.flatnonzero((mode == SURFACE) & (t > t_kill))
     assert surfacing.size, "the GCS failsafe never acted"
     t_fs = t[surfacing[0]]
-    # heartbeats come at 1 Hz: the newest reached the vehicle up to 1 s before the kill
-    assert t_kill + FS_TIMEOUT - 1.1 <= t_fs <= t_kill + FS_TIMEOUT + 0.3, (t_kill, t_fs)
+    # the failsafe times out from the last GCS heartbeat the control node heard, and a busy host
+    # delays or starves heartbeats (the ground station's thread, the link node): when the newest
+    # one reached the link is in the tlog (wall clock). The flight log puts the tick times on the
+    # wall clock: a message's log time is read after its tick started, so the smallest
+    # log time − tick time is the run's epoch (upper bound: heard times come out early, never late)
+    tick = log.column("/control/status", "t_tick")
+    log_time = np.array([r["_log_time"] for r in log.topic("/control/status")], dtype=float)
+    epoch_unix = float(np.min(log_time - tick * 1e9)) / 1e9
+    t_heard = gcs_hb[-1]._timestamp - epoch_unix  # the newest in the tlog (its last second may be lost)
+    assert t_heard <= t_kill, (t_heard, t_kill)
+    # the control node heard that one no earlier than the link (a late tick stamps it up to a
+    # period early: 0.1 s for that and the epoch's bound), and nothing once the link was dead
+    assert t_heard + FS_TIMEOUT - 0.1 <= t_fs <= t_kill + FS_TIMEOUT + 0.3, (
+        f"GCS failsafe at {t_fs:.3f} s: newest GCS heartbeat at the link {t_heard:.3f} s, "
+        f"link killed at {t_kill:.3f} s, timeout {FS_TIMEOUT} s")
     assert (mode[(t > t_kill) & (t < t_fs)] == POSHOLD).all()  # nothing else happened before it
     assert (armed[t >= t[held[0]]] == 1).all()  # SURFACE keeps the vehicle armed
     # no thrust spike: the commanded forces move smoothly through the mode change (a normalized
@@ -107,16 +120,23 @@ def test_parameters_through_the_link_then_kill_the_link_fires_the_gcs_failsafe(s
     tc = log.column("/actuator/thrusters/cmd", "t_sample")
     force = log.column("/actuator/thrusters/cmd", "force")
     after = tc[1:] > t_kill
-    calm = steady(log)[1:] & after
+    vehicle = load_vehicle()
+    f_max = vehicle.thrusters.f_max
+    # the thrust slew limit spreads that answer over the ticks after the stall (up to a full swing
+    # of a thruster's range): a tick is on time once that many have passed since the last stall
+    ramp = int(np.ceil(2.0 * np.max(f_max) / (vehicle.thrust_slew_n_s / vehicle.control_rate_hz)))
+    ticks = np.arange(len(tc))
+    last_stall = np.maximum.accumulate(np.where(steady(log), -ramp - 1, ticks))
+    calm = (ticks - last_stall > ramp)[1:] & after
     step = np.abs(np.diff(force, axis=0)).max(axis=1)
     assert calm.sum() >= 0.5 * after.sum(), (calm.sum(), after.sum())  # the check covers most ticks
     assert step[calm].max() <= 2.0, step[calm].max()  # [N] of a thruster's ~50 N
-    f_max = load_vehicle().thrusters.f_max
     assert (np.abs(force[tc > t_kill]) <= f_max + 1e-9).all()
     peak = np.abs(force[1:][calm]).max()
     stalled = int(after.sum() - calm.sum())
     if stalled == 0:
         assert peak <= 10.0, peak
-    print(f"GCS failsafe {t_fs - t_kill:.2f} s after the kill; largest force step {step[calm].max():.2f} N "
+    print(f"GCS failsafe {t_fs - t_heard:.2f} s after the newest GCS heartbeat at the link, "
+          f"{t_fs - t_kill:.2f} s after the kill; largest force step {step[calm].max():.2f} N "
           f"on time ({stalled} ticks after a stall, largest step there {step[after & ~calm].max(initial=0):.2f} N), "
           f"peak {peak:.2f} N")

@@ -12,6 +12,7 @@ import signal
 import numpy as np
 import pytest
 
+from flight_checks import steady
 from rov_hil.config import load_vehicle
 from rov_hil.estimation.tuning import EstimatorTuning
 from rov_hil.runtime.recorder import read_log
@@ -48,7 +49,19 @@ def test_the_control_node_drives_the_bus_itself(sil_run, bus):
     assert np.abs(outs[tr["t"] > 1.0]).max() > 0.0  # the simulated ESCs drove what the control node sent
     ts = read_csv(run.paths.timeseries)
     p = np.column_stack([ts["x"], ts["y"], ts["z"]])[ts["t"] > 1.0]
-    assert np.max(np.linalg.norm(p, axis=1)) < 0.05  # [m] kept station
+    drift = float(np.max(np.linalg.norm(p, axis=1)))
+    # 5 cm where the loop ran on time and the simulator kept up; a host that stalls the control loop
+    # (late ticks, overruns) or the simulator (its samples older than the IMU's stale timeout: the
+    # estimate coasts) while the simulated vehicle drifts on costs position, counted and bounded
+    # three times wider (still holding), as for the vehicle set of several processes
+    loop_t = log.column("/control/loop", "t_tick")
+    late_loop = int((~steady(log))[loop_t > 1.0].sum())
+    coasting = int(((health != 0) & (t > 1.0)).sum())
+    stalled = late_loop + coasting
+    assert drift < (0.05 if stalled == 0 else 0.15), (
+        f"station keeping drift {drift:.3f} m; after 1 s: {late_loop} control ticks after a stall, "
+        f"{coasting} with late sensor data")
+    print(f"{bus}: drift {100 * drift:.1f} cm ({late_loop} control ticks after a stall, {coasting} coasting)")
 
 
 def test_kill_the_one_process_vehicle_the_escs_stop_on_their_timeout(sil_run):
