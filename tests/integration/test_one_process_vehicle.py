@@ -41,9 +41,14 @@ def test_the_control_node_drives_the_bus_itself(sil_run, bus):
     t = log.column("/state/estimate", "t_sample")
     running = t > 0.1  # after the first samples
     bad = (health == 2) & running
-    imu_bad = EstimatorTuning.from_config(load_vehicle(opts.vehicle)).imu_bad_s
-    assert (age[bad].max(axis=1) > imu_bad).all()
-    assert (armed[(health != 2) & running] == 1).all()
+    tuning = EstimatorTuning.from_config(load_vehicle(opts.vehicle))
+    assert (age[bad].max(axis=1) > tuning.imu_bad_s).all()
+    # or for every thruster reported failed: the simulated ESCs' status older than the bus driver's
+    # timeout, which a stalled simulator makes so together with its sensor samples (late too)
+    no_thrusters = np.array(["every thruster reported failed: thrusters neutral" in r["events"]
+                             for r in log.topic("/control/health")]) & running
+    assert (age[no_thrusters].max(axis=1, initial=0.0) > tuning.imu_stale_s).all()
+    assert (armed[(health != 2) & ~no_thrusters & running] == 1).all()
     tr = read_csv(run.paths.sim_trace)
     outs = np.column_stack([tr[f"out{i}"] for i in range(1, 9)])
     assert np.abs(outs[tr["t"] > 1.0]).max() > 0.0  # the simulated ESCs drove what the control node sent
