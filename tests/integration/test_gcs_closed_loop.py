@@ -335,11 +335,13 @@ def test_poshold_release_stays_where_released(vehicle, mavutil):
               f"{1e3 * res.lateness.max():.1f} ms late")
     # a host too busy for the loop makes the OVERRUN failsafe disarm the vehicle (100 late ticks in
     # a row by default), which then drifts with the current: its reaction is what must hold then
-    out = np.flatnonzero((res.armed[k0:k5 + 1] != 1) | (res.mode[k0:k5 + 1] != POSHOLD))
+    k_hold = int(np.flatnonzero((res.armed == 1) & (res.mode == POSHOLD))[0])  # armed in POSHOLD
+    out = np.flatnonzero((res.armed[k_hold:k5 + 1] != 1) | (res.mode[k_hold:k5 + 1] != POSHOLD))
     if out.size:
-        k = k0 + int(out[0])
+        k = k_hold + int(out[0])
         what = (f"left POSHOLD at {res.t[k]:.3f} s (release at {res.t[k_rel]:.3f} s): armed {res.armed[k]}, "
-                f"mode {res.mode[k]}, failsafe bits {res.failsafe[k]}; {timing}; events {res.events}")
+                f"mode {res.mode[k]}, failsafe bits {res.failsafe[k]}, {err:.3f} m from the release point "
+                f"5 s later; {timing}; events {res.events}")
         assert res.failsafe[k] & FAILSAFE_BIT["overrun"], what  # nothing else may take it out of POSHOLD here
         assert np.all(res.armed[k:] == 0) and np.all(res.normalized[k:] == 0), what  # disarmed, no thrust
         assert any(e == "disarmed (failsafe overrun)" for _, e in res.events), what
