@@ -78,6 +78,8 @@ class TruthPlant:
         self._kernel = None if k is None else (k.rk4_step, k.pack(
             self._Ms, self._Minv, self._diag, self._diag_inv, self._dl, self._dq, self._wb, self._mx, self._my,
             self._mz, *self._dist))
+        if self._kernel is not None:  # numba loads a kernel on its first call: here, not on a tick
+            self._kernel[0](self._kernel[1], np.zeros(12), 0.0, 1e-3, np.zeros(6))
 
     @property
     def eta(self) -> np.ndarray:

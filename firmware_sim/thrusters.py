@@ -40,6 +40,9 @@ class ThrusterBank:
         self._kernels = kernels("firmware_sim.thruster_kernels")  # the compiled steps, or None
         self._table = (np.ascontiguousarray(thrust_map.pwm, dtype=float),
                        np.ascontiguousarray(thrust_map.force, dtype=float))
+        if self._kernels is not None:  # numba loads a kernel on its first call: here, not on a tick
+            self._kernels.sanitize(np.zeros(n))
+            self._kernels.lag_step(np.zeros(n), np.ones(n), np.ones(n), np.zeros(n), 0.5, *self._table)
 
     def set_command(self, normalized) -> None:
         """Apply a normalized command (−1..1); non-finite entries are treated as neutral."""

@@ -184,6 +184,13 @@ class ArmGeometry:
         object.__setattr__(self, "_ik", None if k is None else (
             k.ik_solve, k.pack_screws(self._screws), k.pack_home(self._home_list), k.fk_pose,
             k.sigma_min_lower_bound))
+        if k is not None:  # numba loads a kernel on its first call: here, not on a tick
+            solve, screws, home, fk, bound = self._ik
+            fk(screws, home, np.zeros(N_JOINTS), False)
+            eta, _, _ = fk(screws, home, np.zeros(N_JOINTS), True)
+            _, _, _, Jt, _, _ = solve(screws, home, np.array(eta.tolist()), np.zeros(N_JOINTS),
+                                      float(self.ik_tolerance), float(self.ik_max_step_rad), int(self.ik_max_iterations))
+            bound(Jt)
         _check_degenerate(self)
 
     # --- construction ---------------------------------------------------------------------

@@ -192,6 +192,15 @@ class ThrusterIsolation:
                                                np.ascontiguousarray(self._M), np.ascontiguousarray(self._BtW))
         self._decide: Any = None if k is None else k.iso_decide
         self._filt = np.zeros(2 * self.n + 12)  # the compiled tick's filter states (isolation_kernels)
+        if k is not None:  # numba loads a kernel on its first call: here, not on a tick
+            kernel: Any = self._kernel
+            tick, c, Bc, M, BtW = kernel
+            tick(c, Bc, M, BtW, self.state.sums.copy(), self._filt.copy(), False, np.zeros(6), np.zeros(6),
+                 np.zeros(self.n), 0.005, 0.5, 0.5, 0.1, 0.9)
+            sums = self.state.sums.copy()
+            sums[0] = 1.0  # a window's weight (zero at a start, which the update never solves at)
+            k.iso_decide(self._G, sums, BtW, 1.0, np.ones(self.n, dtype=bool),
+                         np.zeros(self.n), 0.025, -1.5, 0.05)
         self.lowest = (0.0, -1)  # the lowest δ̂ of a thruster in use so far, and its thruster (the margin)
 
     @property

@@ -164,6 +164,9 @@ class ThrusterMap:
             object.__setattr__(self, "_k", k)
             object.__setattr__(self, "_pwm_c", np.ascontiguousarray(self.pwm, dtype=float))
             object.__setattr__(self, "_force_c", np.ascontiguousarray(self.force, dtype=float))
+            if k is not None:  # numba loads a kernel on its first call: here, not on a tick
+                k.force_to_normalized(np.zeros(8), self._inv_f, self._inv_p)
+                k.normalized_to_force(np.zeros(8), self.__dict__["_pwm_c"], self.__dict__["_force_c"])
         return k
 
 

@@ -77,6 +77,10 @@ class EkfCore:
         # the compiled prediction and pose update (rov_hil.estimation.filter_kernels), or None
         self._kernels: Any = kernels("rov_hil.estimation.filter_kernels")
         self._noise_arrays: dict = {}
+        if self._kernels is not None:  # numba loads a kernel on its first call: here, not on a tick
+            x, P = self.kf.x.copy(), self.kf.P.copy()
+            self._kernels.ekf_predict(x, P, np.zeros(3), np.zeros(3), 0.005, float(self.g), np.ones(4))
+            self._kernels.ekf_update_pose(x, P, np.zeros(6), np.eye(6), 1.0)
 
     @property
     def x(self) -> np.ndarray:

@@ -104,6 +104,7 @@ class ControlCore:
         th = vehicle.thrusters
         self.thrust_map = th.thrust_map
         self.B = effectiveness_matrix(th.positions, th.axes)
+        self.thrust_map.force_to_normalized(np.zeros(self.B.shape[1]))  # its compiled map loaded now, not on a tick
         self.allocator = Allocator(self.B, th.f_min, th.f_max, vehicle.allocation_weights, vehicle.priority_groups)
         self.armed = False
         self.mode = 3  # ArduSub AUTO: follow the scenario reference

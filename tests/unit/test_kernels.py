@@ -277,3 +277,39 @@ def test_thruster_bank_compiled_equals_readable(vehicle, rng, time_constant):
     # and the static map against its numpy form
     expected = np.interp(normalized_to_pwm(slow.command), m.pwm, m.force) * slow.efficiency * slow.fault_factor
     np.testing.assert_allclose(slow.static_force(), expected, rtol=0, atol=1e-12)
+
+
+def test_every_kernel_is_loaded_when_its_user_is_built_not_on_a_tick():
+    """numba loads (or compiles) a kernel's machine code on its first call with each argument type:
+    a call that came first on a loop's tick stalled that tick by the load (hundreds of ms on a busy
+    host, enough for real-time runs to see late sensor data). In a fresh interpreter: build a run
+    (zero duration), then fly one second — no kernel gains an argument type during the ticks."""
+    import subprocess
+    import sys
+
+    code = (
+        "import importlib, numba\n"
+        "from rov_hil_app.jobs.simulate import SimOptions, run_simulation\n"
+        "mods = ['firmware_sim.plant_kernels', 'firmware_sim.thruster_kernels', 'rov_hil.arm_kernels',\n"
+        "        'rov_hil.estimation.filter_kernels', 'rov_hil.allocation.isolation_kernels',\n"
+        "        'rov_hil.allocation.thruster_map_kernels']\n"
+        "def sigs():\n"
+        "    out = {}\n"
+        "    for m in mods:\n"
+        "        for k, v in vars(importlib.import_module(m)).items():\n"
+        "            if isinstance(v, numba.core.registry.CPUDispatcher) and v.__module__ == m:\n"
+        "                out[m + '.' + k] = [str(s) for s in v.signatures]\n"
+        "    return out\n"
+        "run_simulation(SimOptions(scenario='circle', duration=0.0))\n"
+        "built = sigs()\n"
+        "run_simulation(SimOptions(scenario='circle', duration=1.0, estimator='ekf'))\n"
+        "flown = sigs()\n"
+        "print('used', sum(1 for v in flown.values() if v))\n"
+        "print('new', {k: v for k, v in flown.items() if v != built[k]})\n"
+    )
+    pytest.importorskip("numba")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "new {}" in p.stdout, p.stdout
+    used = int(p.stdout.split("used ")[1].split()[0])
+    assert used >= 10, p.stdout  # the kernels really ran: plant, thrusters, arm, filter, isolation, map
