@@ -23,6 +23,17 @@ from rov_hil.model import VehicleModel
 BUSY_BOUND_S = 900.0
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Build one run's components before any test: on a fresh checkout that compiles the numba kernels
+    (rov_hil.jit) once, here, and writes their cache, which every node process a test starts then
+    loads; otherwise each of a loop test's processes would compile them all at once while its start
+    timeouts run."""
+    from rov_hil_app.jobs.simulate import SimOptions, run_simulation
+
+    run_simulation(SimOptions(scenario="circle", duration=0.0))
+
+
 @pytest.fixture(scope="session")
 def vehicle():
     return load_vehicle("bluerov2_heavy")
