@@ -204,6 +204,7 @@ class KalmanEstimator:
         self._events: list[tuple[float, int, str, Any]] = []  # (t_sample, order, kind, payload)
         self._order = 0
         self.reacquisitions = 0
+        self.singularities = 0  # predictions refused at pitch ±90°: the filter restarted from the arm
         self.last_nis: dict[str, float] = {}
         self._last_state: EstimateState | None = None
         self.reset()
@@ -233,6 +234,7 @@ class KalmanEstimator:
         self._events.clear()
         self.health.reset()
         self.reacquisitions = 0
+        self.singularities = 0  # predictions refused at pitch ±90°: the filter restarted from the arm
         self.last_nis.clear()
         self._last_state = None
 
@@ -288,16 +290,24 @@ class KalmanEstimator:
             if self._t_f is None:
                 first = [self._events[0][0]] if self._events else []
                 self._t_f = min([horizon] + first)
-            while self._events and self._events[0][0] <= horizon:
-                ts, _, kind, payload = self._events.pop(0)
-                if ts < self._t_f:
-                    hs[kind].late += 1
-                    continue
-                self._predict_to(ts)
-                self._fuse(kind, payload, ts)
-            if horizon - self._t_f >= self.tuning.covariance_interval_s:
-                self._predict_to(horizon)
-            self._imu.prune(self._t_f)
+            try:
+                while self._events and self._events[0][0] <= horizon:
+                    ts, _, kind, payload = self._events.pop(0)
+                    if ts < self._t_f:
+                        hs[kind].late += 1
+                        continue
+                    self._predict_to(ts)
+                    self._fuse(kind, payload, ts)
+                if horizon - self._t_f >= self.tuning.covariance_interval_s:
+                    self._predict_to(horizon)
+            except SingularityError:
+                # pitch at ±90°: the Euler-angle state is undefined there (the vehicle has tumbled). The
+                # estimate is bad (thrusters neutral) until an arm pose starts the filter again
+                self.singularities += 1
+                self._initialised = False
+                self._t_f = None
+            else:
+                self._imu.prune(self._t_f)
         state = self._output(t)
         self._last_state = state
         return state

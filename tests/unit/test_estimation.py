@@ -403,3 +403,33 @@ def test_missing_sections_take_defaults(cfg):
     _, _, rows = simulate(bare, seed=13, duration=1.0)
     t, eta, _, st = rows[-1]
     assert st.health == HEALTH_OK and np.linalg.norm(eta[:3] - st.eta[:3]) < 0.005
+
+
+def test_a_prediction_at_pitch_90_deg_makes_the_estimate_bad_not_a_crash(cfg, monkeypatch):
+    """The Euler-angle state is undefined at pitch ±90° (a tumbled vehicle): the prediction refuses it
+    with SingularityError. The filter answers a bad estimate (thrusters neutral) and starts again
+    from the next arm pose, instead of raising out of the loop."""
+    from rov_hil.errors import SingularityError
+    from rov_hil.estimation import backends
+
+    refuse = {"now": False}
+    original = backends.EkfCore.predict
+
+    def predict(self, *args, **kwargs):
+        if refuse["now"]:
+            raise SingularityError("estimator state: Euler-angle singularity (test)")
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(backends.EkfCore, "predict", predict)
+
+    def inject(t):
+        refuse["now"] = 1.0 <= t < 1.02
+        return [], []
+
+    est, _, rows = simulate(cfg, seed=8, duration=2.5, inject=inject)
+    assert est.singularities >= 1
+    bad = [t for t, _, _, st in rows if st.health == HEALTH_BAD and t > 0.1]
+    assert bad and 1.0 <= bad[0] < 1.02  # bad from the refused prediction on, not before
+    late = [(t, eta, st) for t, eta, _, st in rows if t >= 2.0]
+    assert all(st.health != HEALTH_BAD for _, _, st in late)  # started again from the arm
+    assert max(np.linalg.norm(eta[:3] - st.eta[:3]) for _, eta, st in late) < 0.01
