@@ -137,8 +137,9 @@ def test_malformed_commands_are_counted_and_never_reach_the_bus(rig):
     node, devices, hub, pub, got = rig
     step_devices(devices, 0.2, command=0.2, pub=pub)
 
-    def dropped():
-        return sum(node.finish_report().dropped_commands.get("command", {}).values())
+    def dropped():  # the malformed ones (a loaded host also drops genuine commands, as out of order)
+        by_reason = node.finish_report().dropped_commands.get("command", {})
+        return sum(by_reason.get(r, 0) for r in ("malformed", "version", "wrong_type", "non_finite"))
 
     def bad():
         cmd = ThrusterCommand(t_sample=time.monotonic(), armed=1, normalized=np.full(8, np.nan), force=np.zeros(8))
@@ -157,7 +158,8 @@ def test_malformed_commands_are_counted_and_never_reach_the_bus(rig):
                 break
         assert dropped() > before, "a malformed command was never counted"  # the NaN one too: the contract refuses it
     step_devices(devices, 0.1)
-    assert 4 <= dropped() <= puts  # each one counted (a put the transport dropped is not)
+    # each one counted (a put the transport dropped is not)
+    assert 4 <= dropped() <= puts, node.finish_report().dropped_commands
     assert np.all(np.abs(devices.outputs()) <= 0.2 + 1e-3)  # never more than the last good command
 
 
