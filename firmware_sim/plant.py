@@ -26,6 +26,13 @@ from rov_hil.model import VehicleModel, VehicleParams
 _cos, _sin = math.cos, math.sin
 
 
+def _load_kernels():
+    """The compiled kernels of this module (:mod:`firmware_sim.plant_kernels`), imported when first built (numba)."""
+    from firmware_sim import plant_kernels  # noqa: PLC0415
+
+    return plant_kernels
+
+
 class TruthPlant:
     """State x = [η (6), ν (6)] of the true vehicle; thrust wrench held constant over a step (ZOH).
 
@@ -74,7 +81,7 @@ class TruthPlant:
         self._consts: tuple[Any, ...] = (self._diag, self._diag_inv, self._wb, self._mx, self._my, self._mz, self._dl_l, self._dq_l)
         d = self.disturbance
         self._dist = (d.constant.tolist(), d.amplitude.tolist(), d.frequency.tolist(), d.phase.tolist())
-        k = kernels("firmware_sim.plant_kernels")  # the compiled step, or None: the readable one below
+        k = kernels(_load_kernels)  # the compiled step, or None: the readable one below
         self._kernel = None if k is None else (k.rk4_step, k.pack(
             self._Ms, self._Minv, self._diag, self._diag_inv, self._dl, self._dq, self._wb, self._mx, self._my,
             self._mz, *self._dist))

@@ -14,6 +14,13 @@ from rov_hil.allocation.thruster_map import ThrusterMap, clip_unit
 from rov_hil.jit import kernels
 
 
+def _load_kernels():
+    """The compiled kernels of this module (:mod:`firmware_sim.thruster_kernels`), imported when first built (numba)."""
+    from firmware_sim import thruster_kernels  # noqa: PLC0415
+
+    return thruster_kernels
+
+
 class ThrusterBank:
     """The n thrusters of the truth plant.
 
@@ -37,7 +44,7 @@ class ThrusterBank:
         self.command = np.zeros(n)  # [-] normalized command being applied
         self._static_key: tuple | None = None  # what the kept static force was computed from
         self._static = np.zeros(n)
-        self._kernels = kernels("firmware_sim.thruster_kernels")  # the compiled steps, or None
+        self._kernels = kernels(_load_kernels)  # the compiled steps, or None
         self._table = (np.ascontiguousarray(thrust_map.pwm, dtype=float),
                        np.ascontiguousarray(thrust_map.force, dtype=float))
         if self._kernels is not None:  # numba loads a kernel on its first call: here, not on a tick

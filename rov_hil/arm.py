@@ -109,6 +109,13 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
 
 
 # --- geometry -------------------------------------------------------------------------------
+def _load_kernels():
+    """The compiled kernels of this module (:mod:`rov_hil.arm_kernels`), imported when first built (numba)."""
+    from rov_hil import arm_kernels  # noqa: PLC0415
+
+    return arm_kernels
+
+
 @dataclass(frozen=True, eq=False)
 class ArmGeometry:
     """Calibrated geometry of the passive arm (PoE model, see the module docstring).
@@ -180,7 +187,7 @@ class ArmGeometry:
                             ("_home_list", (tuple(map(tuple, home_R.tolist())), tuple(home_p.tolist()))),
                             ("_screws", _screw_constants(axes_n, points_n))):
             object.__setattr__(self, name, value)
-        k = kernels("rov_hil.arm_kernels")
+        k = kernels(_load_kernels)
         object.__setattr__(self, "_ik", None if k is None else (
             k.ik_solve, k.pack_screws(self._screws), k.pack_home(self._home_list), k.fk_pose,
             k.sigma_min_lower_bound))

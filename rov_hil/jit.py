@@ -15,9 +15,9 @@ runs its readable version. ``cache=True`` keeps the machine code beside the sour
 
 from __future__ import annotations
 
-import importlib
 import logging
 from types import ModuleType
+from typing import Callable
 
 log = logging.getLogger(__name__)
 
@@ -25,12 +25,17 @@ _enabled = True
 _failed: set[str] = set()
 
 
-def kernels(module: str) -> ModuleType | None:
-    """The kernel module ``module`` (dotted name), or None: numba unavailable, or switched off."""
+def kernels(load: Callable[[], ModuleType]) -> ModuleType | None:
+    """The kernel module ``load()`` returns, or None: numba unavailable, or switched off.
+
+    ``load`` is a function of the user's module that imports its kernel module with a plain import
+    statement, so the import is an edge the layering check sees (no module named by a string here).
+    """
+    module = f"{load.__module__}.{load.__qualname__}"
     if not _enabled or module in _failed:
         return None
     try:
-        return importlib.import_module(module)
+        return load()
     except Exception as exc:  # ImportError of numba, a broken llvmlite
         level = logging.DEBUG if _failed else logging.WARNING  # one warning per process, the rest quieter
         _failed.add(module)

@@ -45,6 +45,13 @@ from rov_hil.control.body_form import NominalTerms
 from rov_hil.jit import kernels
 
 
+def _load_kernels():
+    """The compiled kernels of this module (:mod:`rov_hil.allocation.isolation_kernels`), imported when first built (numba)."""
+    from rov_hil.allocation import isolation_kernels  # noqa: PLC0415
+
+    return isolation_kernels
+
+
 @dataclass(frozen=True)
 class IsolationSettings:
     """``[control.isolation]`` of the vehicle: the reversed-thruster check.
@@ -187,7 +194,7 @@ class ThrusterIsolation:
         self._z[0] = 1.0
         self.isolated: tuple[int, ...] = ()  # thrusters found reversed, in the order found
         # the compiled tick of eq. R1-R2 (rov_hil.allocation.isolation_kernels), or None
-        k = kernels("rov_hil.allocation.isolation_kernels")
+        k = kernels(_load_kernels)
         self._kernel: Any = None if k is None else (k.iso_tick, k.pack_nominal(self.nom), np.ascontiguousarray(self.B),
                                                np.ascontiguousarray(self._M), np.ascontiguousarray(self._BtW))
         self._decide: Any = None if k is None else k.iso_decide

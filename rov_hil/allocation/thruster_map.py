@@ -57,6 +57,13 @@ def int14_to_normalized(cmd) -> np.ndarray:
     return np.clip(np.asarray(cmd, dtype=float), -INT14_MAX, INT14_MAX) / INT14_MAX
 
 
+def _load_kernels():
+    """The compiled kernels of this module (:mod:`rov_hil.allocation.thruster_map_kernels`), imported when first built (numba)."""
+    from rov_hil.allocation import thruster_map_kernels  # noqa: PLC0415
+
+    return thruster_map_kernels
+
+
 @dataclass(frozen=True)
 class ThrusterMap:
     """Monotone PWM ↔ force map of one thruster type.
@@ -160,7 +167,7 @@ class ThrusterMap:
         drivers, never imports numba); None where they are unavailable or switched off."""
         k = self.__dict__.get("_k", False)
         if k is False:
-            k = kernels("rov_hil.allocation.thruster_map_kernels")
+            k = kernels(_load_kernels)
             object.__setattr__(self, "_k", k)
             object.__setattr__(self, "_pwm_c", np.ascontiguousarray(self.pwm, dtype=float))
             object.__setattr__(self, "_force_c", np.ascontiguousarray(self.force, dtype=float))

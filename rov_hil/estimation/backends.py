@@ -51,6 +51,13 @@ from rov_hil.jit import kernels
 from rov_hil.kinematics import COS_THETA_MIN
 
 
+def _load_kernels():
+    """The compiled kernels of this module (:mod:`rov_hil.estimation.filter_kernels`), imported when first built (numba)."""
+    from rov_hil.estimation import filter_kernels  # noqa: PLC0415
+
+    return filter_kernels
+
+
 class _StrapdownEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the mean propagated by the strapdown model (filterpy: override predict_x)."""
 
@@ -75,7 +82,7 @@ class EkfCore:
         self.kf = _StrapdownEKF(g)
         self._B = np.empty((6, N_STATE + 1))  # [P_η· | y], right-hand sides of the pose update
         # the compiled prediction and pose update (rov_hil.estimation.filter_kernels), or None
-        self._kernels: Any = kernels("rov_hil.estimation.filter_kernels")
+        self._kernels: Any = kernels(_load_kernels)
         self._noise_arrays: dict = {}
         if self._kernels is not None:  # numba loads a kernel on its first call: here, not on a tick
             x, P = self.kf.x.copy(), self.kf.P.copy()

@@ -28,14 +28,22 @@ def readable():
 
 def test_kernels_are_in_use_where_numba_imports():
     pytest.importorskip("numba")
-    assert jit.kernels("firmware_sim.plant_kernels") is not None
+    from firmware_sim.plant import _load_kernels
+
+    assert jit.kernels(_load_kernels) is not None
     with readable():
-        assert jit.kernels("firmware_sim.plant_kernels") is None
+        assert jit.kernels(_load_kernels) is None
+
+
+def _missing_kernels():
+    from firmware_sim import no_such_kernels  # type: ignore[attr-defined]  # noqa: PLC0415
+
+    return no_such_kernels
 
 
 def test_a_missing_kernel_module_falls_back_with_a_note(caplog):
     with caplog.at_level("DEBUG", logger="rov_hil.jit"):
-        assert jit.kernels("firmware_sim.no_such_kernels") is None
+        assert jit.kernels(_missing_kernels) is None
     assert "readable Python version runs instead" in caplog.text
 
 
