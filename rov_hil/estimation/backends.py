@@ -1,4 +1,4 @@
-"""Two filter cores on filterpy behind one small interface: EKF and UKF.
+"""Two filter cores behind one small interface: EKF (the project's own) and UKF (filterpy).
 
 Both share the process model of :mod:`rov_hil.estimation.process` and the measurement models of
 :mod:`rov_hil.estimation.measurements`; they differ only in how mean and covariance are carried
@@ -11,9 +11,9 @@ through the non-linearities. Each core offers
 where d² = yᵀ S⁻¹ y is the normalised innovation squared of the candidate measurement; when d²
 exceeds ``gate`` the measurement is rejected and (x, P) stay the prior.
 
-The EKF keeps filterpy's ``ExtendedKalmanFilter`` as its state and runs filterpy's prediction,
-but fuses its two measurements in closed form: filterpy's general update (a 15×15 Joseph form,
-scipy's checked inverse, copies of z, x and P) takes about three times as long here.
+The EKF holds x and P as plain arrays. Its prediction is the strapdown mean x = f(x, u) with
+P = F P Fᵀ + Q from the analytic Jacobians; its two measurements fuse in closed form (a general
+15×15 Joseph-form update with a checked inverse takes about three times as long here):
 
 * Arm pose, H = [I₆ 0]: S = P_ηη + R = L Lᵀ (Cholesky), V = L⁻¹ P_η·, w = L⁻¹ y; then
   d² = wᵀw, x⁺ = x + Vᵀw (= x + K y) and P⁺ = P − VᵀV (= P − K S Kᵀ), symmetric by construction;
@@ -26,13 +26,14 @@ scipy's checked inverse, copies of z, x and P) takes about three times as long h
 
 With the optimal gain both equal the Joseph form (I − KH) P (I − KH)ᵀ + K R Kᵀ up to rounding
 (Simon 2006, *Optimal State Estimation*, ch. 5); the Joseph form guards a sub-optimal gain, which
-these updates never use. Other multi-dimensional measurements still go through filterpy's update.
-The gate is tested before x and P are replaced, so a rejection needs no copy of the prior. These
-updates set only x and P of the filterpy object (not its y, S, K diagnostics).
+these updates never use. The gate is tested before x and P are replaced, so a rejection needs no
+copy of the prior. filterpy's ``ExtendedKalmanFilter`` carried this state until every step it ran
+had become the project's: the tests hold the EKF to it as their oracle (filterpy is in the ``ukf``
+and ``test`` extras, so the vehicle's install needs no plotting stack, which filterpy requires).
 
 Where numba imports, the EKF's prediction and pose update run compiled
 (:mod:`rov_hil.estimation.filter_kernels`, the same formulas); the code here is their oracle and
-their fallback.
+their fallback. The UKF is filterpy's (Van der Merwe sigma points), imported when one is built.
 """
 
 from __future__ import annotations
@@ -41,10 +42,9 @@ import math
 from typing import Any
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg.lapack import dpotrf, dtrtri
 
-from rov_hil.errors import SingularityError
+from rov_hil.errors import ConfigError, SingularityError
 from rov_hil.estimation.measurements import Measurement, pose_H, pose_hx, pose_residual, wrap
 from rov_hil.estimation.process import N_STATE, ProcessNoise, integrate, process_noise, transition_and_rate
 from rov_hil.jit import kernels
@@ -58,19 +58,6 @@ def _load_kernels():
     return filter_kernels
 
 
-class _StrapdownEKF(ExtendedKalmanFilter):
-    """filterpy's EKF with the mean propagated by the strapdown model (filterpy: override predict_x)."""
-
-    def __init__(self, g: float):
-        super().__init__(dim_x=N_STATE, dim_z=6)
-        self.g = g
-        self.x = np.zeros(N_STATE)
-
-    def predict_x(self, u=0):
-        gyro, accel, dt, xdot = u  # xdot: ẋ at the start, from the linearisation (or None)
-        self.x = integrate(self.x, gyro, accel, dt, self.g, xdot)
-
-
 class EkfCore:
     """Extended Kalman filter: F, Q from the analytic Jacobians, closed-form updates (module docstring)."""
 
@@ -79,36 +66,30 @@ class EkfCore:
     def __init__(self, noise: ProcessNoise, g: float):
         self.noise = noise
         self.g = g
-        self.kf = _StrapdownEKF(g)
+        self.x = np.zeros(N_STATE)
+        self.P = np.eye(N_STATE)
         self._B = np.empty((6, N_STATE + 1))  # [P_η· | y], right-hand sides of the pose update
         # the compiled prediction and pose update (rov_hil.estimation.filter_kernels), or None
         self._kernels: Any = kernels(_load_kernels)
         self._noise_arrays: dict = {}
         if self._kernels is not None:  # numba loads a kernel on its first call: here, not on a tick
-            x, P = self.kf.x.copy(), self.kf.P.copy()
+            x, P = self.x.copy(), self.P.copy()
             self._kernels.ekf_predict(x, P, np.zeros(3), np.zeros(3), 0.005, float(self.g), np.ones(4))
             self._kernels.ekf_update_pose(x, P, np.zeros(6), np.eye(6), 1.0)
 
-    @property
-    def x(self) -> np.ndarray:
-        return self.kf.x
-
-    @property
-    def P(self) -> np.ndarray:
-        return self.kf.P
-
     def set_state(self, x: np.ndarray, P: np.ndarray) -> None:
-        self.kf.x = np.array(x, dtype=float)
-        self.kf.P = np.array(P, dtype=float)
+        self.x = np.array(x, dtype=float)
+        self.P = np.array(P, dtype=float)
 
     def predict(self, gyro, accel, dt: float, noise: ProcessNoise | None = None) -> None:
         """x = f(x, u), P = F P Fᵀ + Q over dt; ``noise`` replaces the IMU's densities (coasting)."""
         if self._kernels is not None:
             self._predict_compiled(gyro, accel, dt, noise or self.noise)
             return
-        # linearise at the start of the interval, then x = f(x, u), P = F P Fᵀ + Q (filterpy)
-        self.kf.F, self.kf.Q, xdot = transition_and_rate(self.kf.x, gyro, accel, dt, self.g, noise or self.noise)
-        self.kf.predict(u=(gyro, accel, dt, xdot))
+        # linearise at the start of the interval (F, Q and ẋ there), then x = f(x, u), P = F P Fᵀ + Q
+        F, Q, xdot = transition_and_rate(self.x, gyro, accel, dt, self.g, noise or self.noise)
+        self.x = integrate(self.x, gyro, accel, dt, self.g, xdot)
+        self.P = (F @ self.P) @ F.T + Q
 
     def _predict_compiled(self, gyro, accel, dt: float, noise: ProcessNoise) -> None:
         """:meth:`predict` by :func:`rov_hil.estimation.filter_kernels.ekf_predict` (F and Q stay inside)."""
@@ -116,19 +97,16 @@ class EkfCore:
         if q is None:
             q = self._noise_arrays[noise] = np.array(
                 [noise.gyro, noise.accel, noise.gyro_bias_walk, noise.accel_bias_walk], dtype=float)
-        kf = self.kf
-        x, P, status, c = self._kernels.ekf_predict(kf.x, kf.P, np.asarray(gyro, dtype=float),
+        x, P, status, c = self._kernels.ekf_predict(self.x, self.P, np.asarray(gyro, dtype=float),
                                                     np.asarray(accel, dtype=float), float(dt), float(self.g), q)
         if status != 0:
             raise SingularityError(
                 f"estimator state: Euler-angle singularity, |cos(theta)| = {abs(c):.3g} < {COS_THETA_MIN}")
-        kf.x, kf.P = x, P
-        kf.x_prior, kf.P_prior = x.copy(), P.copy()  # what filterpy's predict keeps
+        self.x, self.P = x, P
 
     def update_pose(self, meas: Measurement, gate: float) -> tuple[bool, float]:
         """Arm pose update, h(x) = [p, Θ], H = [I₆ 0], angles wrapped (module docstring)."""
-        kf = self.kf
-        x, P = kf.x, kf.P
+        x, P = self.x, self.P
         z, h = meas.z.tolist(), x[:6].tolist()
         # y = z − h(x), angles wrapped (pose_residual in scalar code)
         y = [z[0] - h[0], z[1] - h[1], z[2] - h[2], wrap(z[3] - h[3]), wrap(z[4] - h[4]), wrap(z[5] - h[5])]
@@ -136,7 +114,7 @@ class EkfCore:
             x, P, status, d2 = self._kernels.ekf_update_pose(x, P, np.array(y), np.asarray(meas.R, dtype=float),
                                                              float(gate))
             if status == 0:
-                kf.x, kf.P = x, P
+                self.x, self.P = x, P
             return status == 0, d2
         S = P[:6, :6] + meas.R  # S = H P Hᵀ + R
         L, info = dpotrf(S, lower=1)  # S = L Lᵀ (upper triangle zeroed)
@@ -152,28 +130,19 @@ class EkfCore:
         d2 = float(G[N_STATE, N_STATE])  # d² = wᵀw = yᵀ S⁻¹ y
         if not d2 <= gate:
             return False, d2  # gate: reject, prior untouched
-        kf.x = x + G[:N_STATE, N_STATE]  # x = x + K y = x + Vᵀw,  K = P Hᵀ S⁻¹
-        kf.P = P - G[:N_STATE, :N_STATE]  # P = P − K S Kᵀ = P − VᵀV
+        self.x = x + G[:N_STATE, N_STATE]  # x = x + K y = x + Vᵀw,  K = P Hᵀ S⁻¹
+        self.P = P - G[:N_STATE, :N_STATE]  # P = P − K S Kᵀ = P − VᵀV
         return True, d2
 
     def update(self, meas: Measurement, hx, H, residual, gate: float) -> tuple[bool, float]:
-        """Gated update for h(x) with Jacobian H(x) and residual(z, h) (module docstring)."""
-        kf = self.kf
-        if len(meas.z) == 1:
-            return self._update_scalar(meas, hx, H, residual, gate)
-        prior = kf.x, kf.P  # filterpy's update binds new arrays, so these stay the prior
-        # y = z − h(x); S = H P Hᵀ + R; K = P Hᵀ S⁻¹; x = x + K y; P = (I − KH) P (I − KH)ᵀ + K R Kᵀ
-        kf.update(meas.z, HJacobian=H, Hx=hx, R=meas.R, residual=residual)
-        d2 = float(kf.y @ kf.SI @ kf.y)  # Mahalanobis distance² of the innovation
-        if not d2 <= gate:
-            kf.x, kf.P = prior  # gate: reject, prior restored untouched
-            return False, d2
-        return True, d2
+        """Gated update for a scalar h(x) with Jacobian row h = H(x) and residual(z, h) (module docstring).
 
-    def _update_scalar(self, meas: Measurement, hx, H, residual, gate: float) -> tuple[bool, float]:
-        """One-dimensional measurement with Jacobian row h = H(x) (module docstring)."""
-        kf = self.kf
-        x, P = kf.x, kf.P
+        The EKF's measurements are the arm pose (:meth:`update_pose`) and scalars (depth); a
+        measurement of more dimensions is refused with ``ValueError``, not fused by a slower form.
+        """
+        if len(meas.z) != 1:
+            raise ValueError(f"EkfCore.update fuses scalar measurements (the pose has update_pose); got {len(meas.z)}")
+        x, P = self.x, self.P
         y = float(residual(meas.z, hx(x))[0])  # y = z − h(x)
         h = H(x)[0]
         ph = P @ h  # P hᵀ
@@ -183,8 +152,8 @@ class EkfCore:
         d2 = y * y / s
         if not d2 <= gate:
             return False, d2
-        kf.x = x + ph * (y / s)  # x = x + K y,  K = P hᵀ / s
-        kf.P = P - np.outer(ph, ph) * (1.0 / s)  # P = P − K s Kᵀ
+        self.x = x + ph * (y / s)  # x = x + K y,  K = P hᵀ / s
+        self.P = P - np.outer(ph, ph) * (1.0 / s)  # P = P − K s Kᵀ
         return True, d2
 
 
@@ -199,6 +168,10 @@ class UkfCore:
     name = "ukf"
 
     def __init__(self, noise: ProcessNoise, g: float, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0):
+        try:
+            from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter  # noqa: PLC0415
+        except ImportError as exc:
+            raise ConfigError("estimator 'ukf' needs filterpy: pip install 'rov_hil[ukf]'") from exc
         self.noise = noise
         self.g = g
         points = MerweScaledSigmaPoints(N_STATE, alpha=alpha, beta=beta, kappa=kappa)

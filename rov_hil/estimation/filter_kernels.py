@@ -4,10 +4,9 @@
 :func:`rov_hil.estimation.process.transition_and_rate` (F = I + A Δt from the structural non-zeros
 of A, Q_d = G Q_c Gᵀ Δt in the closed form of ``_noise_from``), the mean by one midpoint step of the
 strapdown model (:func:`~rov_hil.estimation.process.integrate`, ẋ of
-:func:`~rov_hil.estimation.process.state_derivative`) and the covariance P = F P Fᵀ + Q (filterpy's
-``ExtendedKalmanFilter.predict``). :func:`ekf_update_pose` is ``EkfCore.update_pose``: S = P_ηη + R
+:func:`~rov_hil.estimation.process.state_derivative`) and the covariance P = F P Fᵀ + Q. :func:`ekf_update_pose` is ``EkfCore.update_pose``: S = P_ηη + R
 = L Lᵀ, [V | w] = L⁻¹ [P_η· | y], d² = wᵀw, x⁺ = x + Vᵀw, P⁺ = P − VᵀV. The same formulas in the
-same order, on arrays instead of Python floats and filterpy's objects.
+same order, on arrays instead of Python floats.
 """
 
 from __future__ import annotations
