@@ -82,3 +82,44 @@ def test_the_vehicle_install_pulls_no_plotting_or_gui_stack():
     assert not closure & {"matplotlib", "pyqt5", "pyside6", "wxpython", "opencv-python", "vtk", "tk"}
     assert "filterpy" not in closure  # it requires matplotlib: the 'ukf' extra
     assert _install_closure(["filterpy"]) >= {"matplotlib"}  # why (the check would see it)
+
+
+def test_every_import_of_the_product_is_a_declared_requirement():
+    """Each third-party module the product's packages import (anywhere in a file: lazy imports too)
+    belongs to a distribution pyproject declares, in the core or in an extra."""
+    import ast
+    import tomllib
+    from importlib import metadata
+    from pathlib import Path
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    root = Path(__file__).parents[2]
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    declared = {canonicalize_name(Requirement(r).name) for r in project["dependencies"]}
+    for extra in project["optional-dependencies"].values():
+        declared |= {canonicalize_name(Requirement(r).name) for r in extra}
+    ours = {"rov_hil", "rov_hil_app", "drivers", "firmware_sim"}
+    provided = metadata.packages_distributions()
+    imported: dict[str, str] = {}
+    for package in sorted(ours):
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                for name in names:
+                    top = name.split(".")[0]
+                    if top not in ours and top not in sys.stdlib_module_names:
+                        imported.setdefault(top, str(path.relative_to(root)))
+    assert {"numpy", "can", "pymavlink", "zenoh", "dronecan", "mcap"} <= set(imported)  # the walk works
+    undeclared = {}
+    for top, where in imported.items():
+        dists = {canonicalize_name(d) for d in provided.get(top, [])}
+        if not dists & declared:
+            undeclared[top] = (where, sorted(dists))
+    assert not undeclared, f"imported but not declared in pyproject.toml: {undeclared}"
