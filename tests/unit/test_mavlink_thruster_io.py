@@ -13,6 +13,7 @@ from firmware_sim.devices.mavlink_io_board import MavlinkIoBoard
 from rov_hil.allocation.thruster_map import normalized_to_pwm, pwm_to_normalized
 from rov_hil.contract.messages import ThrusterCommand, ThrusterStatus
 from rov_hil.errors import ConfigError
+from polling import wait_until
 
 DT = 0.005
 CHANNELS = (3, 1, 2, 4, 8, 7, 6, 5)  # a permuted output map
@@ -160,10 +161,13 @@ def test_system_time_becomes_a_sim_clock_at_the_board_time(endpoint):
     drv, board = make(endpoint, "actuator_control")
     run(drv, board, 2, ThrusterCommand(armed=1, normalized=X))  # the board learns the driver's address
     board.publish_time_sync(1.235)
-    syncs = []
-    for k in range(200):  # over the pty the bytes may take a few reads
-        syncs += [p for p in drv.read(0.01 + k * DT) if isinstance(p, SimClock)]
-        if syncs:
-            break
+    syncs: list = []
+    reads = iter(range(10**6))
+
+    def synced() -> bool:  # reads are non-blocking: on a loaded host the pty's bytes take wall time
+        syncs.extend(p for p in drv.read(0.01 + next(reads) * DT) if isinstance(p, SimClock))
+        return bool(syncs)
+
+    assert wait_until(synced, timeout=10.0, poll=0.002)
     assert len(syncs) == 1 and syncs[0].t_sample == pytest.approx(1.235, abs=1e-9) and syncs[0].tick == 0
     drv.shutdown()
