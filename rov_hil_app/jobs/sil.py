@@ -60,6 +60,7 @@ START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
 #: samples of a period are in its mailbox (they arrive within about 1 ms of the simulator's deadline).
 FIXED_PHASE = 0.0015
 STOP_GRACE = 3.0  # [s] after SIGTERM, before SIGKILL
+FAILURE_GRACE = 2.0  # [s] after a child failed: the others may still end by themselves, then they are stopped
 STOP_ORDER = ("link", "control", "driver", "firmware_sim")
 #: Environment of the children: one BLAS thread. The estimator's matrices are small (15 × 15); a
 #: second OpenBLAS thread only busy-waits between products (measured: ~90 % of a core in the control
@@ -408,7 +409,8 @@ class SilLauncher:
     epoch_ns: int | None = None
     returncodes: dict = field(default_factory=dict)
     t_started: float = 0.0
-    killed: dict = field(default_factory=dict)  # node → run time of its scheduled kill (node_kill faults)
+    killed: dict = field(default_factory=dict)  # node → run time of its kill (node_kill faults, failure tests)
+    stopped: list = field(default_factory=list)  # the children stopped by pid because another one failed
     load: CpuLoad = field(default_factory=CpuLoad)  # the busy workers of a cpu_overload fault (real time)
     progress: Progress | None = None  # the status line, fed by the simulator's progress lines while waiting
 
@@ -619,9 +621,14 @@ class SilLauncher:
         time.sleep(max(0.0, t - self.run_time()))
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> float:
-        """Send ``sig`` to the child ``name`` by pid (failure tests); returns the run time it was sent at."""
+        """Send ``sig`` to the child ``name`` by pid (failure tests); returns the run time it was sent at.
+
+        The child is listed in :attr:`killed`: its exit is the test's doing, not a failure that ends the run.
+        """
         os.kill(self.children[name].pid, sig)
-        return self.run_time() if self.epoch_ns is not None else math.nan
+        t = self.run_time() if self.epoch_ns is not None else math.nan
+        self.killed.setdefault(name, t)
+        return t
 
     def kill_on_schedule(self) -> dict:
         """The ``node_kill`` faults of the run: each target killed (SIGKILL, by pid) at its onset on the
@@ -639,16 +646,40 @@ class SilLauncher:
         return dict(self.killed)
 
     def wait(self) -> dict:
-        """Wait (bounded) for both to exit; returns their exit codes (None = still running).
+        """Wait (bounded) for every child to exit; returns their exit codes (None = still running).
 
+        A child that fails (exits non-zero, not killed on schedule) ends the wait: the others, which
+        would wait for their peer up to ``START_TIMEOUT`` or the lockstep timeout, get
+        ``FAILURE_GRACE`` to end by themselves and are then stopped by pid (listed in :attr:`stopped`).
         With a status line, the simulator's ``progress <t>`` lines move it while the simulator runs.
         """
         deadline = self.t_started + self.bound()
         if self.progress is not None and self.progress.enabled:
             self._follow_progress(self.children["firmware_sim"], deadline)
+        while time.monotonic() < deadline and self._running():
+            if self.failed() is not None:
+                grace = min(deadline, time.monotonic() + FAILURE_GRACE)
+                while time.monotonic() < grace and self._running():
+                    time.sleep(0.05)
+                for name in sorted(self._running(), key=STOP_ORDER.index):
+                    self.children[name].stop()
+                    self.stopped.append(name)
+                break
+            time.sleep(0.05)
         for name, c in self.children.items():
-            self.returncodes[name] = c.wait(deadline)
+            self.returncodes[name] = c.proc.poll()
         return dict(self.returncodes)
+
+    def _running(self) -> list[str]:
+        return [n for n, c in self.children.items() if c.proc.poll() is None]
+
+    def failed(self) -> str | None:
+        """The first child (in stop order) that exited with an error, not killed on schedule, or None."""
+        for name in sorted(self.children, key=STOP_ORDER.index):
+            code = self.children[name].proc.poll()
+            if code not in (None, 0) and name not in self.killed:
+                return name
+        return None
 
     def _follow_progress(self, sim: "Child", deadline: float) -> None:
         """Read the simulator's stdout until it closes (the simulator ended) or ``deadline``."""
@@ -656,7 +687,8 @@ class SilLauncher:
 
         assert self.progress is not None
         seen = len(sim.lines)
-        while time.monotonic() < deadline and sim._read_some(min(0.25, deadline - time.monotonic())):
+        while (time.monotonic() < deadline and self.failed() is None
+               and sim._read_some(min(0.25, deadline - time.monotonic()))):
             for line in sim.lines[seen:]:
                 if line.startswith(PROGRESS + " "):
                     try:
@@ -702,7 +734,7 @@ def run_sil(opts: SilOptions, out_dir: str | Path, progress: Progress | None = N
         if any(c is None for c in codes.values()):
             late = [n for n, c in codes.items() if c is None]
             raise SilError(f"{', '.join(late)} did not finish within {run.bound():.0f} s; stopped by pid")
-    bad = {n: c for n, c in run.returncodes.items() if c != 0 and n not in run.killed}
+    bad = {n: c for n, c in run.returncodes.items() if c != 0 and n not in run.killed and n not in run.stopped}
     refused = [n for n in STOP_ORDER if bad.get(n) == 2]  # a child's one-line refusal of its input
     if refused:
         name = refused[0]
@@ -710,7 +742,8 @@ def run_sil(opts: SilOptions, out_dir: str | Path, progress: Progress | None = N
         raise SilError(f"{name}: {''.join(last)} (see {run.paths.log(name)})", code=2)
     if bad:
         logs = ", ".join(str(run.paths.log(n)) for n in bad)
-        raise SilError(f"child process(es) failed {bad}; see {logs}")
+        stopped = f" ({', '.join(run.stopped)} stopped after it)" if run.stopped else ""
+        raise SilError(f"child process(es) failed {bad}{stopped}; see {logs}")
     return assemble_summary(opts, run, time.perf_counter() - t0)
 
 

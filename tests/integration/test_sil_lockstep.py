@@ -81,3 +81,27 @@ def test_sil_lockstep_full_circle_equals_sim(tmp_path):
     s = assert_same_run(sim_out, sil_out, 60.0)
     assert all(c["pass"] for c in s["acceptance"].values()), s["acceptance"]
     assert s["wall_time_total_s"] < 60.0, f"with process start-up {s['wall_time_total_s']:.1f} s for 60 s"
+
+
+def test_a_control_node_that_fails_at_start_ends_the_run_at_once(tmp_path, monkeypatch):
+    """The simulator would wait START_TIMEOUT (60 s) for a peer that is gone: the launcher sees the
+    failure, stops the simulator by pid and names the failing node's refusal."""
+    from rov_hil_app.jobs import sil
+
+    write = sil.SilLauncher.write_configs
+
+    def write_broken_control(self):
+        write(self)
+        text = self.paths.control_config.read_text()
+        assert text.count('reference = "shaped"') == 1
+        self.paths.control_config.write_text(text.replace('reference = "shaped"', 'reference = "sideways"'))
+
+    monkeypatch.setattr(sil.SilLauncher, "write_configs", write_broken_control)
+    t0 = time.monotonic()
+    with pytest.raises(sil.SilError) as refused:
+        sil.run_sil(sil.SilOptions(scenario="circle", duration=2.0), tmp_path / "sil")
+    elapsed = time.monotonic() - t0
+    assert refused.value.code == 2 and refused.value.args[0].startswith("control: ")
+    assert "sideways" in refused.value.args[0]  # the node's own one-line refusal
+    assert elapsed < sil.START_TIMEOUT  # bounded by start-up and the grace, not by the simulator's wait
+    assert sil.FAILURE_GRACE < sil.START_TIMEOUT / 4
