@@ -107,7 +107,8 @@ class InProcessVehicle:
         inputs = add_payloads(Inputs(truth=self.truth(t)), self.faults.transport(t, self._pending))
         self._pending = []
         failed = self.faults.reported_failed(t)
-        mask = sum(1 << i for i in range(self.thrusters.n) if self.thrusters.efficiency[i] > 0 and not failed >> i & 1)
+        efficiency = self.thrusters.efficiency.tolist()
+        mask = sum(1 << i for i, e in enumerate(efficiency) if e > 0 and not failed >> i & 1)
         inputs.thruster_status = ThrusterStatus(seq=self._seq, t_sample=t, t_publish=t, healthy_mask=mask)
         return inputs
 

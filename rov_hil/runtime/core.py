@@ -26,6 +26,7 @@ Without a mode machine (``rov-hil sim``) the core is in AUTO and armed by :meth:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -208,7 +209,7 @@ class ControlCore:
                     wrench, s, rho = out.tau_v, out.s, out.rho
                     if held is not None:
                         wrench = np.where(held, wrench, 0.0) + open_loop
-                if not np.all(np.isfinite(wrench)):
+                if not np.isfinite(wrench).all():
                     raise FloatingPointError(f"non-finite wrench {wrench}")
                 alloc = self.allocator.allocate(wrench)
                 u, tau_v, unalloc = alloc.u, wrench, alloc.unallocated
@@ -228,8 +229,9 @@ class ControlCore:
         estimate = Estimate(seq=self._seq, t_sample=t, t_publish=t, eta=est.eta, nu=est.nu, sigma_eta=est.sigma_eta,
                             health=est.health, sensor_flags=est.sensor_flags, sensor_age=est.sensor_age)
         rho_arr = np.zeros(3) if rho is None else np.asarray(rho)
+        # ‖s‖ as np.linalg.norm takes it for a 1-D array: sqrt(s·s), without its dispatch
         status = ControlStatus(seq=self._seq, t_sample=t, t_publish=t, mode=self.mode, armed=int(self.armed),
-                               rho=rho_arr, s_norm=float(np.linalg.norm(s)), tau=tau_v, unallocated=unalloc,
+                               rho=rho_arr, s_norm=math.sqrt(s.dot(s)), tau=tau_v, unallocated=unalloc,
                                ticks=self._seq, failsafe=0 if decision is None else int(decision.failsafe_bits))
         self.last = {"est": est, "rho": rho, "s": s}
         return TickOutput(command=cmd, estimate=estimate, status=status, reference=ref, events=events,

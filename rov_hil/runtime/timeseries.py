@@ -79,30 +79,37 @@ class TimeseriesRecorder:
         self.data = np.full((n_rows, len(self.cols)), np.nan)
         self.n = 0
         self._nt = n_thrusters
+        ix = self.index
+        # the column blocks a row fills, found once (the row is written every tick)
+        self._eta, self._thrust, self._nu = (slice(ix[c], ix[c] + k) for c, k in
+                                             (("x", 6), ("u1", n_thrusters), ("u_true", 6)))
+        self._ref, self._rho, self._eta_hat, self._nu_hat, self._cmd, self._tau = (
+            slice(ix[c], ix[c] + k) for c, k in
+            (("x_d", 6), ("rho0", 3), ("x_hat", 6), ("u_hat", 6), ("u_cmd1", n_thrusters), ("tau_X", 6)))
+        self._flags = (ix["s_norm"], ix["saturated"], ix["armed"], ix["health"])
 
     def add(self, t: float, inputs, out) -> None:
         row = self.data[self.n]
-        ix = self.index
-        nt = self._nt
         row[0] = t
         tr = inputs.truth
         if tr is not None:
-            row[ix["x"]:ix["x"] + 6] = tr.eta
-            row[ix["u1"]:ix["u1"] + nt] = tr.thrust
-            row[ix["u_true"]:ix["u_true"] + 6] = tr.nu
+            row[self._eta] = tr.eta
+            row[self._thrust] = tr.thrust
+            row[self._nu] = tr.nu
         if out.reference is not None:
-            row[ix["x_d"]:ix["x_d"] + 6] = out.reference.eta
+            row[self._ref] = out.reference.eta
         st = out.status
         if self._adaptive:
-            row[ix["rho0"]:ix["rho0"] + 3] = st.rho
-        row[ix["x_hat"]:ix["x_hat"] + 6] = out.estimate.eta
-        row[ix["u_hat"]:ix["u_hat"] + 6] = out.estimate.nu
-        row[ix["u_cmd1"]:ix["u_cmd1"] + nt] = out.command.force
-        row[ix["tau_X"]:ix["tau_X"] + 6] = st.tau
-        row[ix["s_norm"]] = st.s_norm
-        row[ix["saturated"]] = float(out.saturated)
-        row[ix["armed"]] = float(out.command.armed)
-        row[ix["health"]] = float(out.estimate.health)
+            row[self._rho] = st.rho
+        row[self._eta_hat] = out.estimate.eta
+        row[self._nu_hat] = out.estimate.nu
+        row[self._cmd] = out.command.force
+        row[self._tau] = st.tau
+        i_s, i_sat, i_armed, i_health = self._flags
+        row[i_s] = st.s_norm
+        row[i_sat] = float(out.saturated)
+        row[i_armed] = float(out.command.armed)
+        row[i_health] = float(out.estimate.health)
         self.n += 1
 
     _adaptive = True
