@@ -55,7 +55,7 @@ def specific_force(eta, nu, nu_dot, g: float) -> np.ndarray:
 def _specific_force(eta, nu, nu_dot, g: float) -> tuple[float, float, float]:
     """:func:`specific_force` as three Python floats (the IMU's per-sample path)."""
     phi, theta = float(eta[3]), float(eta[4])
-    u, v, w, p, q, r = (float(a) for a in nu[:6])
+    u, v, w, p, q, r = map(float, nu[:6])
     ud, vd, wd = float(nu_dot[0]), float(nu_dot[1]), float(nu_dot[2])
     ct = math.cos(theta)
     return (ud + (q * w - r * v) + g * math.sin(theta),
@@ -86,7 +86,7 @@ def sensor_depth(eta, position_b, surface_z: float) -> float:
     The z row of R is [−sin θ, cos θ sin φ, cos θ cos φ] (Fossen 2021 eq. 2.18).
     """
     phi, theta = float(eta[3]), float(eta[4])
-    x, y, z = (float(a) for a in position_b)
+    x, y, z = map(float, position_b)
     ct = math.cos(theta)
     return float(eta[2]) - math.sin(theta) * x + ct * math.sin(phi) * y + ct * math.cos(phi) * z - surface_z
 
@@ -319,15 +319,16 @@ class SensorSuite:
             for grid in self._grids.values():
                 grid.skip_before(now.t)
             self._prev = now
+        due = now.t + 1e-12  # a grid time within rounding of t is due now
         for name, grid in self._grids.items():
-            while grid.next <= now.t + 1e-12:
-                ts = grid.next
+            while (ts := grid.next) <= due:
                 grid.k += 1
                 self._take(name, ts, _interpolate(self._prev, now, ts))
         self._prev = now
         out = []
-        while self._queue and self._queue[0][0] <= now.t + 1e-12:
-            out.append(self._queue.pop(0)[2])
+        queue = self._queue
+        while queue and queue[0][0] <= due:
+            out.append(queue.pop(0)[2])
         return out
 
     def _take(self, name: str, ts: float, truth: _Truth) -> None:

@@ -145,7 +145,7 @@ class Allocator:
     def allocate(self, tau_v) -> AllocationResult:
         """Allocate the body wrench τ_v [N, N·m] to thrust per thruster [N]."""
         tau = tau_v.tolist() if isinstance(tau_v, np.ndarray) else [float(x) for x in tau_v]
-        if len(tau) != 6 or not all(math.isfinite(x) for x in tau):
+        if len(tau) != 6 or not all(map(math.isfinite, tau)):
             raise ValueError(f"tau_v must be 6 finite numbers, got {tau_v!r}")
         lo, hi = self._lo, self._hi
         # fast path: the unconstrained solution u = B⁺τ, accepted when it is inside the box

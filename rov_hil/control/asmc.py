@@ -60,11 +60,12 @@ def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) 
         rate = (0.0, 0.0, 0.0)
     else:
         sg = gains.adaptation_sign * s_norm
-        rate = tuple(sg * f * ci for f, ci in zip(phi, gains.adapt_rate_gain))  # ±c_i⁻¹ ‖s‖ φ_i
+        rate = tuple([sg * f * ci for f, ci in zip(phi, gains.adapt_rate_gain)])  # ±c_i⁻¹ ‖s‖ φ_i
     if gains.leakage > 0.0:  # σ-modification
-        rate = tuple(r - gains.leakage * (x - x0) for r, x, x0 in zip(rate, rho, gains.rho_initial.tolist()))
+        sigma = gains.leakage
+        rate = tuple([r - sigma * (x - x0) for r, x, x0 in zip(rate, rho, gains.rho_initial_floats)])
     if saturated and gains.freeze_when_saturated:
-        rate = tuple(min(r, 0.0) for r in rate)  # never grow while the thrusters cannot deliver
+        rate = tuple([min(r, 0.0) for r in rate])  # never grow while the thrusters cannot deliver
     return rate
 
 

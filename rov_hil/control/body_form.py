@@ -186,4 +186,4 @@ def floats(v) -> list:
 
 def norm(v) -> float:
     """Euclidean norm of a short float sequence."""
-    return math.sqrt(sum(x * x for x in v))
+    return math.sqrt(sum([x * x for x in v]))

@@ -69,6 +69,11 @@ class ASMCGains:
         """c_i⁻¹ of eq. 21 as plain floats (the adaptation law runs every tick)."""
         return tuple((1.0 / self.adapt_gain_inv).tolist())
 
+    @cached_property
+    def rho_initial_floats(self) -> tuple[float, float, float]:
+        """ρ̂_initial as plain floats (the leakage term of eq. 21 runs every tick)."""
+        return tuple(self.rho_initial.tolist())
+
     @classmethod
     def from_section(cls, sec: Section) -> "ASMCGains":
         gains = cls(

@@ -79,7 +79,10 @@ class SensorHealth:
 
     def status(self, t: float, t_start: float) -> int:
         """HEALTH_OK (fresh) / HEALTH_DEGRADED (stale) / HEALTH_BAD from the age of the last sample."""
-        age = self.age(t, t_start)
+        return self.status_at(self.age(t, t_start))
+
+    def status_at(self, age: float) -> int:
+        """:meth:`status` for a known ``age`` [s] of the last sample."""
         if age > self.timeouts.bad_s:
             return HEALTH_BAD
         if self.last_accepted is None or age > self.timeouts.stale_s:
@@ -111,15 +114,16 @@ class HealthMonitor:
             self.t_start = t
         flags = 0
         overall = HEALTH_OK
+        ages: dict[str, float] = {}
         for name, s in self.sensors.items():
-            st = s.status(t, self.t_start)
+            ages[name] = age = s.age(t, self.t_start)
+            st = s.status_at(age)
             self.per_sensor[name] = st
             if st != HEALTH_OK:
                 flags |= SENSOR_FLAGS[name]
             if s.required:
                 overall = max(overall, st)
-        self.ages = tuple(self.sensors[n].age(t, self.t_start) if n in self.sensors else 0.0
-                          for n in SENSOR_ORDER)
+        self.ages = tuple([ages.get(n, 0.0) for n in SENSOR_ORDER])
         if not initialised or not finite or not position_sigma <= self.position_sigma_bad_m:
             return HEALTH_BAD, flags
         return overall, flags
