@@ -20,13 +20,16 @@ the allocator saturates. :meth:`ASMC.reset` restores the initial estimates — i
 W_r (``axis_scale``) weighs the robust term per axis (W_r = I is the paper's law).
 
 The hot path evaluates the law in the body frame (:mod:`rov_hil.control.body_form`); the
-earth-frame matrix route of eq. 4 is :meth:`ASMC.tau_earth_route`, held equal in the tests.
+earth-frame matrix route of eq. 4 is :meth:`ASMC.tau_earth_route`, held equal in the tests. Where
+numba imports, the same body-frame steps run compiled (:mod:`rov_hil.control.asmc_kernels`), the
+code here their oracle and fallback.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -34,9 +37,17 @@ from rov_hil.control.body_form import NominalTerms, SlidingTerms, floats as _flo
 from rov_hil.control.gains import ASMCGains
 from rov_hil.control.reference import ReferenceSample
 from rov_hil.control.sliding import ControlOutput, sat, sliding_state, tau_cont
+from rov_hil.jit import kernels
 from rov_hil.model import VehicleModel
 
 _TWO_OVER_PI = 2.0 / math.pi
+
+
+def _load_kernels():
+    """The compiled kernels of this module (:mod:`rov_hil.control.asmc_kernels`), imported when first built (numba)."""
+    from rov_hil.control import asmc_kernels  # noqa: PLC0415
+
+    return asmc_kernels
 
 
 @dataclass
@@ -90,8 +101,15 @@ class ASMC:
     def __init__(self, model: VehicleModel, gains: ASMCGains):
         self.model = model
         self._nom = NominalTerms.from_model(model)
+        # the compiled step (rov_hil.control.asmc_kernels) and the packed model, or None
+        k = kernels(_load_kernels)
+        self._kernel: Any = None if k is None else (k.asmc_step, k.pack_model(self._nom), k.pack_gains)
         self.set_gains(gains)
         self.reset()
+        if self._kernel is not None:  # numba loads a kernel on its first call: here, not on a tick
+            step, c, _ = self._kernel
+            z = np.zeros(6)
+            step(c, self._g, z, z, z, z, z, np.zeros(3), 0.005, False)
 
     def reset(self) -> None:
         """Restore the initial bound estimates (never zero them)."""
@@ -107,6 +125,7 @@ class ASMC:
         self._c = g.sat_slope.tolist()
         self._w = g.axis_scale.tolist()
         self._rmax = g.rho_max.tolist()
+        self._g = None if self._kernel is None else self._kernel[2](g)  # the gains packed for the kernel
         if hasattr(self, "_rho"):
             self.state.rho = project(self._rho, g.rho_max)  # ρ̂ is kept, within the new bounds
             self._rho = self.state.rho.tolist()
@@ -117,6 +136,12 @@ class ASMC:
 
     def update(self, t: float, dt: float, eta, nu, ref: ReferenceSample, saturated: bool = False) -> ControlOutput:
         """One control step; adapts ρ̂ over ``dt`` (explicit Euler, then projection)."""
+        if self._kernel is not None:
+            return self._update_compiled(dt, eta, nu, ref, saturated)
+        return self._update_readable(dt, eta, nu, ref, saturated)
+
+    def _update_readable(self, dt: float, eta, nu, ref: ReferenceSample, saturated: bool) -> ControlOutput:
+        """:meth:`update` on Python floats through :class:`~rov_hil.control.body_form.SlidingTerms`."""
         g = self.gains
         st = SlidingTerms(self._nom, _floats(eta), _floats(nu), ref.eta.tolist(), ref.eta_dot.tolist(),
                           ref.eta_ddot.tolist(), self._lam)
@@ -134,6 +159,22 @@ class ASMC:
         self._rho = [min(max(x + dt * r, 0.0), m) for x, r, m in zip(rho, rate, self._rmax)]
         self.state.rho = np.array(self._rho)
         return ControlOutput(tau_v=np.array(tau_v), tau=None, s=np.array(s), rho=self.state.rho.copy())
+
+    def _update_compiled(self, dt: float, eta, nu, ref: ReferenceSample, saturated: bool) -> ControlOutput:
+        """:meth:`update` by :func:`rov_hil.control.asmc_kernels.asmc_step` (the same steps, compiled).
+
+        At the Euler-angle singularity the kernel computes nothing and the readable route raises.
+        """
+        step, c, _ = self._kernel
+        f = np.asarray
+        ok, tau_v, s, rho = step(c, self._g, f(eta, dtype=float), f(nu, dtype=float), f(ref.eta, dtype=float),
+                                 f(ref.eta_dot, dtype=float), f(ref.eta_ddot, dtype=float), np.array(self._rho),
+                                 float(dt), bool(saturated))
+        if not ok:
+            return self._update_readable(dt, eta, nu, ref, saturated)  # raises SingularityError
+        self._rho = rho.tolist()
+        self.state.rho = rho
+        return ControlOutput(tau_v=tau_v, tau=None, s=s, rho=rho.copy())
 
     def tau_earth_route(self, eta, nu, ref: ReferenceSample) -> np.ndarray:
         """The same law through the earth-frame matrices of eq. 4 (no adaptation step): τ_v = Jᵀτ.

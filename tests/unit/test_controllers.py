@@ -69,18 +69,27 @@ def test_dead_zone_leakage_and_freeze():
 
 
 def test_update_integrates_the_law_tested_above(vehicle, rng, monkeypatch):
-    """ASMC.update steps ρ̂ by exactly adaptation_rate (explicit Euler), then projects."""
+    """ASMC.update steps ρ̂ by exactly adaptation_rate (explicit Euler), then projects: the readable
+    update calls it; the compiled one (rov_hil.control.asmc_kernels) steps ρ̂ to the same values."""
     import rov_hil.control.asmc as asmc
+    from rov_hil import jit
 
     calls = []
     law = asmc.adaptation_rate
     monkeypatch.setattr(asmc, "adaptation_rate", lambda *a: calls.append(a) or law(*a))
-    c = make_controller("asmc", vehicle)
+    fast = make_controller("asmc", vehicle)
+    old = jit.set_enabled(False)
+    try:
+        c = make_controller("asmc", vehicle)
+    finally:
+        jit.set_enabled(old)
     ref = make_reference("circle")
     for k in range(5):
         rho0 = c.rho
         eta, nu = rng.normal(0, 0.3, 6), rng.normal(0, 0.2, 6)
         out = c.update(0.01 * k, 0.005, eta, nu, ref.sample(0.01 * k), saturated=bool(k % 2))
+        np.testing.assert_array_equal(fast.update(0.01 * k, 0.005, eta, nu, ref.sample(0.01 * k),
+                                                  saturated=bool(k % 2)).rho, out.rho)
         g, s_norm, phi, rho, saturated = calls[-1]
         assert g is c.gains and rho == rho0.tolist() and saturated == bool(k % 2)
         assert s_norm == pytest.approx(np.linalg.norm(out.s), rel=1e-12) and phi[0] == 1.0

@@ -171,6 +171,52 @@ def test_ekf_predict_refuses_the_singularity_alike():
         np.testing.assert_array_equal(core.x, x)
 
 
+@pytest.mark.parametrize("change", ({}, {"leakage": 0.0}, {"dead_zone": 0.0}, {"adaptation_sign": -1},
+                                    {"freeze_when_saturated": False}))
+def test_asmc_step_compiled_equals_readable(vehicle, rng, change):
+    """The controller's law and adaptation (asmc_kernels.asmc_step) on random states, references and
+    bound estimates, saturated or not, for each switch of the bounded adaptation."""
+    from rov_hil.control.factory import make_controller
+    from rov_hil.control.reference import ReferenceSample
+
+    fast = make_controller("asmc", vehicle)
+    with readable():
+        slow = make_controller("asmc", vehicle)
+    assert slow._kernel is None
+    gains = replace(slow.gains, **change)
+    fast.set_gains(gains)
+    slow.set_gains(gains)
+    for k in range(400):
+        eta = np.r_[rng.uniform(-3, 3, 3), rng.uniform(-0.6, 0.6, 2), rng.uniform(-7, 7)]
+        spread = 1e-3 if rng.uniform() < 0.3 else 0.3  # near the reference: inside the dead zone too
+        nu = rng.normal(0, spread, 6)
+        ref = ReferenceSample(eta + rng.normal(0, spread, 6), rng.normal(0, spread, 6), rng.normal(0, spread, 6))
+        if k % 3 == 0:
+            rho = (rng.uniform(0, 1, 3) * gains.rho_max).tolist()
+            fast._rho, slow._rho = list(rho), list(rho)
+        saturated = bool(rng.uniform() < 0.3)
+        a = slow.update(0.0, 0.005, eta, nu, ref, saturated)
+        b = fast.update(0.0, 0.005, eta, nu, ref, saturated)
+        for x, y in ((a.tau_v, b.tau_v), (a.s, b.s), (a.rho, b.rho), (slow.rho, fast.rho)):
+            np.testing.assert_allclose(y, x, rtol=0, atol=1e-12)
+
+
+def test_asmc_refuses_the_singularity_alike(vehicle):
+    from rov_hil.control.factory import make_controller
+    from rov_hil.control.reference import ReferenceSample
+    from rov_hil.errors import SingularityError
+
+    fast = make_controller("asmc", vehicle)
+    with readable():
+        slow = make_controller("asmc", vehicle)
+    ref = ReferenceSample(np.zeros(6), np.zeros(6), np.zeros(6))
+    for c in (fast, slow):
+        rho = c.rho
+        with pytest.raises(SingularityError, match="Euler-angle singularity"):
+            c.update(0.0, 0.005, np.array([0.0, 0.0, 0.0, 0.0, np.pi / 2, 0.0]), np.zeros(6), ref)
+        np.testing.assert_array_equal(c.rho, rho)
+
+
 def test_isolation_tick_compiled_equals_readable(vehicle, rng):
     from rov_hil.allocation.effectiveness import effectiveness_matrix
     from rov_hil.allocation.isolation import IsolationSettings, ThrusterIsolation
@@ -252,6 +298,7 @@ def test_without_numba_the_stack_runs_its_readable_versions_with_a_note():
         "r = run_simulation(SimOptions(scenario='circle', duration=0.5))\n"
         "assert r.hardware.plant._kernel is None and r.hardware.sensors.arm.ik.geometry._ik is None\n"
         "assert r.core.estimator.core._kernels is None and r.core.isolation._kernel is None\n"
+        "assert r.core.controller._kernel is None\n"
         "print('ticks', r.summary['ticks'])\n"
     )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
@@ -300,7 +347,7 @@ def test_every_kernel_is_loaded_when_its_user_is_built_not_on_a_tick():
         "from rov_hil_app.jobs.simulate import SimOptions, run_simulation\n"
         "mods = ['firmware_sim.plant_kernels', 'firmware_sim.thruster_kernels', 'rov_hil.arm_kernels',\n"
         "        'rov_hil.estimation.filter_kernels', 'rov_hil.allocation.isolation_kernels',\n"
-        "        'rov_hil.allocation.thruster_map_kernels']\n"
+        "        'rov_hil.allocation.thruster_map_kernels', 'rov_hil.control.asmc_kernels']\n"
         "def sigs():\n"
         "    out = {}\n"
         "    for m in mods:\n"
