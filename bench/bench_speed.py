@@ -124,6 +124,16 @@ def bench_kernels(quick: bool) -> None:
 
     side_by_side("EKF pose update", lambda: update(cores[0]), lambda: update(cores[1]), n)
 
+    from rov_hil.control.factory import make_controller
+    from rov_hil.control.reference import make_reference
+
+    ctrls = [with_kernels(e, lambda: make_controller("asmc", v)) for e in (False, True)]
+    ref = make_reference("circle").sample(ts["t"][k])
+    eta_hat = np.array([ts[f"{c}_hat"][k] for c in ("x", "y", "z", "phi", "theta", "psi")])
+    nu_hat = np.array([ts[f"{c}_hat"][k] for c in ("u", "v", "w", "p", "q", "r")])
+    side_by_side("ASMC step", lambda: ctrls[0].update(0.0, 0.005, eta_hat, nu_hat, ref),
+                 lambda: ctrls[1].update(0.0, 0.005, eta_hat, nu_hat, ref), n)
+
     th = v.thrusters
     B = effectiveness_matrix(th.positions, th.axes)
     isos = [with_kernels(e, lambda: ThrusterIsolation(IsolationSettings(solve_s=1e9), VehicleModel(v.params), B,
