@@ -37,6 +37,7 @@ from rov_hil_app.jobs.simulate import SimOptions, run_simulation
 
 TARGET_RTF = 50.0
 TARGET_SWEEP_S = 600.0  # 1 000 runs on two cores
+TICKS = 12001  # the 60 s circle at the vehicle's 200 Hz, both ends included
 
 
 def pct(x, q):
@@ -189,7 +190,11 @@ def bench_rtf(repeat: int, baseline: str | None) -> None:
               f"(runs {', '.join(f'{c:.1f}' for _, c in v)})   target ≥ {TARGET_RTF:.0f}× → ratio {med[k] / TARGET_RTF:.2f}")
     for a, b in (("compiled", "readable (kernels off)"), ("this tree (child)", "baseline tree (child)")):
         if a in med:
-            print(f"{a} / {b}: wall {med[a] / med[b]:.2f}×, CPU {cpu[a] / cpu[b]:.2f}×")
+            # the runs alternate: each pair shared the host's load, so its ratio is steadier than the medians'
+            pairs = [x / y for (x, _), (y, _) in zip(runs[a], runs[b])]
+            print(f"{a} / {b}: wall {med[a] / med[b]:.2f}×, CPU {cpu[a] / cpu[b]:.2f}×; wall per pair median "
+                  f"{statistics.median(pairs):.2f}× (pairs {', '.join(f'{r:.2f}' for r in pairs)}); "
+                  f"per tick {1e6 * 60.0 / med[b] / TICKS:.0f} → {1e6 * 60.0 / med[a] / TICKS:.0f} µs (loop wall, medians)")
 
 
 def bench_sweep(seeds: int) -> None:
