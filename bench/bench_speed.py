@@ -37,6 +37,7 @@ from rov_hil_app.jobs.simulate import SimOptions, run_simulation
 
 TARGET_RTF = 50.0
 TARGET_SWEEP_S = 600.0  # 1 000 runs on two cores
+TICKS = 12001  # the 60 s circle at the vehicle's 200 Hz, both ends included
 
 
 def pct(x, q):
@@ -124,6 +125,16 @@ def bench_kernels(quick: bool) -> None:
 
     side_by_side("EKF pose update", lambda: update(cores[0]), lambda: update(cores[1]), n)
 
+    from rov_hil.control.factory import make_controller
+    from rov_hil.control.reference import make_reference
+
+    ctrls = [with_kernels(e, lambda: make_controller("asmc", v)) for e in (False, True)]
+    ref = make_reference("circle").sample(ts["t"][k])
+    eta_hat = np.array([ts[f"{c}_hat"][k] for c in ("x", "y", "z", "phi", "theta", "psi")])
+    nu_hat = np.array([ts[f"{c}_hat"][k] for c in ("u", "v", "w", "p", "q", "r")])
+    side_by_side("ASMC step", lambda: ctrls[0].update(0.0, 0.005, eta_hat, nu_hat, ref),
+                 lambda: ctrls[1].update(0.0, 0.005, eta_hat, nu_hat, ref), n)
+
     th = v.thrusters
     B = effectiveness_matrix(th.positions, th.axes)
     isos = [with_kernels(e, lambda: ThrusterIsolation(IsolationSettings(solve_s=1e9), VehicleModel(v.params), B,
@@ -179,7 +190,11 @@ def bench_rtf(repeat: int, baseline: str | None) -> None:
               f"(runs {', '.join(f'{c:.1f}' for _, c in v)})   target ≥ {TARGET_RTF:.0f}× → ratio {med[k] / TARGET_RTF:.2f}")
     for a, b in (("compiled", "readable (kernels off)"), ("this tree (child)", "baseline tree (child)")):
         if a in med:
-            print(f"{a} / {b}: wall {med[a] / med[b]:.2f}×, CPU {cpu[a] / cpu[b]:.2f}×")
+            # the runs alternate: each pair shared the host's load, so its ratio is steadier than the medians'
+            pairs = [x / y for (x, _), (y, _) in zip(runs[a], runs[b])]
+            print(f"{a} / {b}: wall {med[a] / med[b]:.2f}×, CPU {cpu[a] / cpu[b]:.2f}×; wall per pair median "
+                  f"{statistics.median(pairs):.2f}× (pairs {', '.join(f'{r:.2f}' for r in pairs)}); "
+                  f"per tick {1e6 * 60.0 / med[b] / TICKS:.0f} → {1e6 * 60.0 / med[a] / TICKS:.0f} µs (loop wall, medians)")
 
 
 def bench_sweep(seeds: int) -> None:
