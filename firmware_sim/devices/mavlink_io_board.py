@@ -126,6 +126,11 @@ class MavlinkIoBoard:
             return np.full(N_THRUSTERS, PWM_NEUTRAL_US)
         return self._pwm.copy()
 
+    @property
+    def t_command(self) -> float:
+        """[s] the board's time of the newest command it obeyed (−inf before the first)."""
+        return self._t_cmd
+
     def outputs(self, t: float | None = None) -> np.ndarray:
         """Normalized output −1..1 of each thruster at ``t``."""
         return pwm_to_normalized(self.pwm(t))
