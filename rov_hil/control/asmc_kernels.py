@@ -22,7 +22,7 @@ from rov_hil.kinematics import COS_THETA_MIN
 # offsets in the packed model: M (36, rows), ½(M + Mᵀ) (36, rows), D_lin (6), D_quad (6), W − B, moments (3)
 _M, _MS, _DL, _DQ, _WB = 0, 36, 72, 78, 84
 # offsets in the packed gains: Λ, K_pd, W_r, sat slope (6 each), ρ_max, c⁻¹, ρ̂_initial (3 each), then
-# dead zone, leakage, adaptation sign, freeze when saturated
+# dead zone, leakage, adaptation sign, freeze when saturated, damping on the reference velocity
 _LAM, _KPD, _WR, _SAT, _RMAX, _CINV, _RHO0, _SCAL = 0, 6, 12, 18, 24, 27, 30, 33
 
 _PI = math.pi
@@ -37,10 +37,11 @@ def pack_model(nom) -> np.ndarray:
 
 
 def pack_gains(gains) -> np.ndarray:
-    """The ASMC gains (``ASMCGains``) as 37 floats (offsets above)."""
+    """The ASMC gains (``ASMCGains``) as 38 floats (offsets above)."""
     return np.array([*gains.lam.tolist(), *gains.k_pd.tolist(), *gains.axis_scale.tolist(), *gains.sat_slope.tolist(),
                      *gains.rho_max.tolist(), *gains.adapt_rate_gain, *gains.rho_initial_floats, gains.dead_zone,
-                     gains.leakage, gains.adaptation_sign, 1.0 if gains.freeze_when_saturated else 0.0], dtype=float)
+                     gains.leakage, gains.adaptation_sign, 1.0 if gains.freeze_when_saturated else 0.0,
+                     1.0 if gains.damping_velocity == "reference" else 0.0], dtype=float)
 
 
 @njit(cache=True, nogil=True)
@@ -148,11 +149,14 @@ def asmc_step(c, g, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, rho, dt, satura
     gv[3] = -my * cth * cphi + mz * cth * sphi
     gv[4] = mz * sth + mx * cth * cphi
     gv[5] = -mx * cth * sphi - my * sth
-    tau_cont = np.empty(6)  # Jᵀ τ_cont = M a_r + C(ν) ν_r + D(ν) ν + g(η)   (eq. 15)
+    damp_reference = g[_SCAL + 4] != 0.0
+    nu_r = np.empty(6)
+    nu_r[0], nu_r[1], nu_r[2], nu_r[3], nu_r[4], nu_r[5] = n10, n11, n12, n20, n21, n22
+    tau_cont = np.empty(6)  # Jᵀ τ_cont = M a_r + C(ν) ν_r + D(ν) ν (or D(ν) ν_r) + g(η)   (eq. 15)
     for i in range(6):
         k = _M + 6 * i
         Ma = c[k] * ar[0] + c[k + 1] * ar[1] + c[k + 2] * ar[2] + c[k + 3] * ar[3] + c[k + 4] * ar[4] + c[k + 5] * ar[5]
-        Dn = (c[_DL + i] + c[_DQ + i] * abs(nu[i])) * nu[i]
+        Dn = (c[_DL + i] + c[_DQ + i] * abs(nu[i])) * (nu_r[i] if damp_reference else nu[i])
         tau_cont[i] = Ma + Cn[i] + Dn + gv[i]
     # the law of eq. 18-20
     e_norm, ed_norm, s_norm = _norm(e), _norm(e_dot), _norm(s)

@@ -68,7 +68,8 @@ class SlidingTerms:
 
     __slots__ = ("e", "e_dot", "s", "tau_cont_v", "_R", "_T")
 
-    def __init__(self, nom: NominalTerms, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, lam, with_model: bool = True):
+    def __init__(self, nom: NominalTerms, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, lam, with_model: bool = True,
+                 damp_reference: bool = False):
         x, y, z, phi, theta, psi = eta
         u, v, w, p, q, r = nu
         cphi, sphi = math.cos(phi), math.sin(phi)
@@ -156,8 +157,9 @@ class SlidingTerms:
             -(a1z * ru - a1x * rw) - (a2z * rp - a2x * rr),
             -(a1x * rv - a1y * ru) - (a2x * rq - a2y * rp),
         )
-        # D(ν) ν and g(η)
-        Dn = [(dl + dq * abs(n)) * n for dl, dq, n in zip(nom.d_lin, nom.d_quad, nu)]
+        # D(ν) ν (eq. 15 as printed) or D(ν) ν_r (``damp_reference``), and g(η)
+        damped = nu_r if damp_reference else nu
+        Dn = [(dl + dq * abs(n)) * x for dl, dq, n, x in zip(nom.d_lin, nom.d_quad, nu, damped)]
         wb, mx, my, mz = nom.wb, nom.mx, nom.my, nom.mz
         g = (
             wb * sth, -wb * cth * sphi, -wb * cth * cphi,

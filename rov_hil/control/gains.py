@@ -16,6 +16,16 @@ def _vec6(sec: Section, key: str, positive: bool = True) -> np.ndarray:
     return sec.array(key, (6,), lo=0.0, strict_lo=positive)
 
 
+#: The velocity the nominal damping multiplies in τ_cont (eq. 15): ``measured`` D_0η η̇ as the paper
+#: prints it, ``reference`` D_0η η̇_r (Slotine and Li's form). docs/control.md, "The damping term".
+DAMPING_VELOCITIES = ("measured", "reference")
+
+
+def _check_damping(controller: str, value) -> None:
+    if value not in DAMPING_VELOCITIES:
+        raise ConfigError(f"{controller} damping_velocity must be one of {', '.join(DAMPING_VELOCITIES)}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class ASMCGains:
     """Gains of the adaptive SMC (Hoang & Kreuzer eq. 10, 17-21, with the bounded adaptation of docs/control.md).
@@ -38,6 +48,8 @@ class ASMCGains:
         uses one scalar bound for forces and moments alike (W_r = I); a moment-axis weight of the
         order of the lever arm [m] keeps N and N·m commensurate. Any W_r > 0 keeps the proof: it is
         the bound (9) with δ measured in the W_r-weighted norm.
+    damping_velocity : ``measured`` (eq. 15 as printed: D_0η η̇) or ``reference`` (D_0η η̇_r), see
+        :data:`DAMPING_VELOCITIES`
     """
 
     lam: np.ndarray
@@ -51,10 +63,12 @@ class ASMCGains:
     freeze_when_saturated: bool = True
     adaptation_sign: int = +1
     axis_scale: np.ndarray = field(default_factory=lambda: np.ones(6))  # W_r; None given: all ones too
+    damping_velocity: str = "measured"
 
     def __post_init__(self):
         if self.axis_scale is None:
             object.__setattr__(self, "axis_scale", np.ones(6))
+        _check_damping("asmc", self.damping_velocity)
         for name in ("dead_zone", "leakage"):  # the bounded adaptation's terms (also set live, not only from a file)
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -87,6 +101,7 @@ class ASMCGains:
             leakage=sec.number("leakage", 0.0, lo=0.0),
             freeze_when_saturated=sec.boolean("freeze_when_saturated", True),
             axis_scale=sec.array("axis_scale", (6,), default=[1.0] * 6, lo=0.0, strict_lo=True),
+            damping_velocity=sec.string("damping_velocity", "measured"),
         )
         sec.check_keys()
         return gains
@@ -98,15 +113,23 @@ class ASMCGains:
 
 @dataclass(frozen=True)
 class SMCGains:
-    """Gains of the fixed-gain SMC (eq. 15-17): τ = τ_cont − K sat(s)."""
+    """Gains of the fixed-gain SMC (eq. 15-17): τ = τ_cont − K sat(s).
+
+    ``damping_velocity`` as :class:`ASMCGains`' (:data:`DAMPING_VELOCITIES`).
+    """
 
     lam: np.ndarray
     k: np.ndarray
     sat_slope: np.ndarray
+    damping_velocity: str = "measured"
+
+    def __post_init__(self):
+        _check_damping("smc", self.damping_velocity)
 
     @classmethod
     def from_section(cls, sec: Section) -> "SMCGains":
-        gains = cls(lam=_vec6(sec, "lambda_1_s"), k=_vec6(sec, "k", positive=False), sat_slope=_vec6(sec, "sat_slope"))
+        gains = cls(lam=_vec6(sec, "lambda_1_s"), k=_vec6(sec, "k", positive=False), sat_slope=_vec6(sec, "sat_slope"),
+                    damping_velocity=sec.string("damping_velocity", "measured"))
         sec.check_keys()
         return gains
 

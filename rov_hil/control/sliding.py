@@ -53,9 +53,14 @@ def sliding_state(eta, nu, J: np.ndarray, ref: ReferenceSample, lam: np.ndarray)
     )
 
 
-def tau_cont(terms: EarthFrameTerms, st: SlidingState) -> np.ndarray:
-    """Model-based part τ_cont = M_0η η̈_r + C_0η η̇_r + D_0η η̇ + g_0η (eq. 15)."""
-    return terms.M @ st.eta_r_ddot + terms.C @ st.eta_r_dot + terms.D @ st.eta_dot + terms.g
+def tau_cont(terms: EarthFrameTerms, st: SlidingState, damp_reference: bool = False) -> np.ndarray:
+    """Model-based part τ_cont = M_0η η̈_r + C_0η η̇_r + D_0η η̇ + g_0η (eq. 15).
+
+    With ``damp_reference`` the damping acts on η̇_r instead (D_0η η̇_r): the closed loop then keeps
+    the vehicle's damping, M_0η ṡ + (C_0η + D_0η) s = τ_dis + δ (docs/control.md, "The damping term").
+    """
+    damped = st.eta_r_dot if damp_reference else st.eta_dot
+    return terms.M @ st.eta_r_ddot + terms.C @ st.eta_r_dot + terms.D @ damped + terms.g
 
 
 def lyapunov(terms: EarthFrameTerms, s: np.ndarray, rho_tilde=None, adapt_gain_inv=None) -> float:

@@ -101,6 +101,22 @@ def test_paper_reference_circle_from_t0_with_the_vehicle_at_the_origin():
     assert res.summary["reference"] == "paper"
 
 
+def test_smc_with_the_damping_on_the_reference_velocity_holds_a_seed_the_printed_form_tumbles(vehicle, tmp_path):
+    """Seed 2 point-to-point: with eq. 15's D_0η η̇ the SMC's pitch oscillates and the vehicle tumbles
+    (docs/control.md, "The damping term"); with D_0η η̇_r the same run passes the acceptance."""
+    from rov_hil.config import DEFAULT_VEHICLE, find_config
+
+    _, text = find_config(DEFAULT_VEHICLE, "vehicles")
+    smc = text.index("[control.smc]")
+    head, tail = text[:smc], text[smc:]
+    assert tail.count('damping_velocity = "measured"') == 1
+    path = tmp_path / "reference_damping.toml"
+    path.write_text(head + tail.replace('damping_velocity = "measured"', 'damping_velocity = "reference"'))
+    res = run_simulation(SimOptions(scenario="point-to-point", controller="smc", seed=2, vehicle=str(path)))
+    assert res.core.controller.gains.damping_velocity == "reference"
+    check_point_to_point(res.timeseries.frame(), vehicle)
+
+
 def test_printed_adaptation_sign_fails_where_the_corrected_one_holds(vehicle):
     """Erratum of eq. 21: with the printed sign ρ̂ shrinks to zero and the bounds are missed."""
     paper = run_simulation(SimOptions(scenario="point-to-point", seed=0, adaptation_sign="paper"))

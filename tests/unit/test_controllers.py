@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,10 +18,13 @@ def random_case(rng, ref):
     return eta, nu, ref.sample(rng.uniform(0, 20))
 
 
+@pytest.mark.parametrize("damping", ["measured", "reference"])
 @pytest.mark.parametrize("name", ["asmc", "smc"])
-def test_body_frame_route_equals_earth_frame_route(vehicle, rng, name):
-    """Hot path (body frame, floats) and eq. 4 matrices (earth frame) give the same τ_v to 1e-12."""
+def test_body_frame_route_equals_earth_frame_route(vehicle, rng, name, damping):
+    """Hot path (body frame, floats) and eq. 4 matrices (earth frame) give the same τ_v to 1e-12,
+    with the damping of eq. 15 on the measured velocity (as printed) or on the reference's."""
     c = make_controller(name, vehicle)
+    c.set_gains(c.gains.with_(damping_velocity=damping) if name == "asmc" else replace(c.gains, damping_velocity=damping))
     if name == "asmc":
         c._rho = [3.0, 1.5, 0.7]
     ref = make_reference("circle")
@@ -283,3 +287,36 @@ def test_dead_zone_and_leakage_are_read_from_the_vehicle_file_and_checked_there(
         bad.write_text("\n".join(f"{line} = -1.0" if ln.startswith(f"{line} =") else ln for ln in text.splitlines()) + "\n")
         with pytest.raises(ConfigError, match=f"control.asmc.{line}"):
             check_vehicle(load_vehicle(str(bad)))
+
+
+@pytest.mark.parametrize("name", ["asmc", "smc"])
+def test_the_damping_term_differs_by_d_times_the_velocity_difference(vehicle, rng, name):
+    """τ_v(reference) − τ_v(measured) = D(ν)(ν_r − ν) in the body frame: the one term that changes."""
+    from rov_hil.control.body_form import NominalTerms, SlidingTerms
+
+    measured = make_controller(name, vehicle)
+    reference = make_controller(name, vehicle)
+    reference.set_gains(replace(reference.gains, damping_velocity="reference"))
+    nom = NominalTerms.from_model(measured.model)
+    ref = make_reference("circle")
+    for _ in range(20):
+        eta, nu, r = random_case(rng, ref)
+        diff = reference.update(0.0, 0.0, eta, nu, r).tau_v - measured.update(0.0, 0.0, eta, nu, r).tau_v
+        lam = measured.gains.lam.tolist()
+        st = SlidingTerms(nom, eta.tolist(), nu.tolist(), r.eta.tolist(), r.eta_dot.tolist(), r.eta_ddot.tolist(), lam)
+        J = measured.model.earth_frame(eta, nu).J
+        nu_r = np.linalg.solve(J, np.asarray(r.eta_dot) - measured.gains.lam * np.asarray(st.e))  # ν_r = J⁻¹ η̇_r
+        d = (np.asarray(nom.d_lin) + np.asarray(nom.d_quad) * np.abs(nu))
+        np.testing.assert_allclose(diff, d * (nu_r - nu), atol=1e-9 * (1 + np.abs(d * nu).max()))
+        assert np.abs(diff).max() > 0.0
+
+
+def test_a_damping_velocity_other_than_measured_or_reference_is_refused(vehicle):
+    from rov_hil.control.gains import SMCGains
+
+    c = make_controller("smc", vehicle)
+    with pytest.raises(ConfigError, match="smc damping_velocity must be one of measured, reference, got 'actual'"):
+        replace(c.gains, damping_velocity="actual")
+    with pytest.raises(ConfigError, match="asmc damping_velocity must be one of measured, reference"):
+        gains(damping_velocity="nu")
+    assert SMCGains.__dataclass_fields__["damping_velocity"].default == "measured"  # the paper's eq. 15

@@ -172,7 +172,7 @@ def test_ekf_predict_refuses_the_singularity_alike():
 
 
 @pytest.mark.parametrize("change", ({}, {"leakage": 0.0}, {"dead_zone": 0.0}, {"adaptation_sign": -1},
-                                    {"freeze_when_saturated": False}))
+                                    {"freeze_when_saturated": False}, {"damping_velocity": "reference"}))
 def test_asmc_step_compiled_equals_readable(vehicle, rng, change):
     """The controller's law and adaptation (asmc_kernels.asmc_step) on random states, references and
     bound estimates, saturated or not, for each switch of the bounded adaptation."""
