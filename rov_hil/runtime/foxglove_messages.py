@@ -28,6 +28,7 @@ which is what Foxglove plays back by.
 
 from __future__ import annotations
 
+import json
 import math
 
 from rov_hil.kinematics import quaternion_zyx
@@ -111,6 +112,38 @@ def pose_transform(ns: int, child: str, eta) -> dict | None:
         return None
     w, x, y, z = quaternion_zyx(*values[3:])
     return frame_transform(ns, FRAME_NED, child, values[:3], (x, y, z, w))
+
+
+_TRANSFORM_TEXT = ('{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":%s,"child_frame_id":%s,'
+                   '"translation":{"x":%r,"y":%r,"z":%r},"rotation":{"x":%r,"y":%r,"z":%r,"w":%r}}')
+
+
+def pose_transform_json(ns: int, child: str, eta) -> str | None:
+    """:func:`pose_transform` as compact JSON text, byte for byte what :func:`json.dumps` makes of
+    it, without the dict (the flight recorder writes three a tick); None if a value is not finite."""
+    values = list(map(float, eta[:6]))
+    if len(values) != 6:  # not a pose: whatever pose_transform makes of it (it refuses it)
+        msg = pose_transform(ns, child, eta)
+        return None if msg is None else json.dumps(msg, separators=(",", ":"))
+    if not all(map(math.isfinite, values)):
+        return None
+    w, x, y, z = quaternion_zyx(values[3], values[4], values[5])
+    sec, nsec = divmod(int(ns), _NANOS)
+    return _TRANSFORM_TEXT % (sec, nsec, _FRAME_TEXT[FRAME_NED], _frame_text(child),
+                              values[0], values[1], values[2], x, y, z, w)
+
+
+_FRAME_TEXT: dict[str, str] = {}
+
+
+def _frame_text(frame: str) -> str:
+    text = _FRAME_TEXT.get(frame)
+    if text is None:
+        text = _FRAME_TEXT[frame] = json.dumps(str(frame))
+    return text
+
+
+_frame_text(FRAME_NED)
 
 
 def world_transform(ns: int) -> dict:

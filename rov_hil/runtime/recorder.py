@@ -15,8 +15,9 @@ Durability
 ----------
 The loop never touches the file. :meth:`FlightRecorder.record_tick` puts references to the tick's
 immutable payloads on a bounded queue (O(1), never blocks; a full queue is counted in
-:attr:`FlightRecorder.dropped`). A writer thread turns them into JSON, adds them to the current chunk
-and, every ``flush_period`` (0.5 s by default, must be ≤ 1 s), closes the chunk and flushes it to the
+:attr:`FlightRecorder.dropped`; a ``lossless`` recorder, for lockstep runs only, waits for room
+instead). A writer thread turns them into JSON (:mod:`rov_hil.runtime.log_json`), adds them to the
+current chunk (:mod:`rov_hil.runtime.mcap_writer`) and, every ``flush_period`` (0.5 s by default, must be ≤ 1 s), closes the chunk and flushes it to the
 operating system, optionally with ``fsync`` as well. A ``kill -9`` therefore loses at most the last
 ``flush_period`` plus the queue's latency. After every flush the file is a valid MCAP file
 (:mod:`rov_hil.runtime.valid_mcap`: it ends with a footer without summary), so what was flushed before
@@ -73,10 +74,8 @@ view only). The loop's side is unchanged: one non-blocking put per tick.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
-import math
 import queue
 import struct
 import threading
@@ -89,7 +88,6 @@ import numpy as np
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from rov_hil.contract.messages import (
     CONTRACT_VERSION,
@@ -102,7 +100,9 @@ from rov_hil.contract.messages import (
 )
 from rov_hil.runtime import foxglove_messages as fox
 from rov_hil.runtime.inputs import TickOutput
+from rov_hil.runtime.log_json import Layout, clean, dumps, encode, layout, tick_record
 from rov_hil.runtime.loop_stats import LoopSample
+from rov_hil.runtime.mcap_writer import COMPRESSIONS, McapWriter
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
 from rov_hil.runtime.valid_mcap import ValidTailFile
 
@@ -111,53 +111,13 @@ log = logging.getLogger(__name__)
 PROFILE = ""  # no ROS profile: JSON messages with JSON Schema
 LIBRARY = "rov_hil flight recorder"
 _INT_CODES = set("bBhHiIlLqQ")
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _STOP = object()
+LOSSLESS_WAIT_S = 10.0  # [s] a lossless recorder's loop waits this long for room, then drops and counts
+BURST_PERIOD_S = 0.02  # [s] a lossless recorder's writer takes what was queued this often
 
 
 class RecorderError(RuntimeError):
     """The flight recorder cannot write (its thread stopped on an error, or it is closed)."""
-
-
-# --- JSON conversion ------------------------------------------------------------------------
-def _finite_list(values: list) -> list:
-    """``values`` with NaN/inf replaced by None (JSON has no NaN); fast when all are finite."""
-    try:
-        if math.isfinite(math.fsum(values)):
-            return values
-    except (OverflowError, ValueError):
-        pass
-    return [x if not isinstance(x, float) or math.isfinite(x) else None for x in values]
-
-
-def _clean(v: Any) -> Any:
-    """JSON-ready value: arrays → lists, numpy scalars → Python, NaN/inf → None, dataclasses → dicts."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, (bool, int, str)) or v is None:
-        return v
-    if isinstance(v, np.ndarray):
-        values = v.ravel().tolist()
-        return _finite_list(values) if v.dtype.kind == "f" else values
-    if isinstance(v, np.generic):
-        return _clean(v.item())
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {name: _clean(getattr(v, name)) for name in _field_names(type(v))}
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    return str(v)
-
-
-_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
-
-
-def _field_names(cls: type) -> tuple[str, ...]:
-    names = _FIELD_NAMES.get(cls)
-    if names is None:
-        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
-    return names
 
 
 _T_TICK = {"type": "number", "description": "[s] the loop's time of the tick (the log time is the wall clock)"}
@@ -268,6 +228,10 @@ def _ns(t: float) -> int:
     return max(0, int(round(t * 1e9)))
 
 
+#: the numeric members of a /control/health message, in order (dropped and events follow them)
+_HEALTH_NUMBERS = ("t_tick", "estimate_health", "sensor_flags", "sensor_age", "failsafe", "armed")
+
+
 @dataclass(frozen=True)
 class _Tick:
     t: float
@@ -289,7 +253,15 @@ class FlightRecorder:
     flush_period : float
         [s] at most this long between chunk flushes, 0 < flush_period ≤ 1.
     queue_size : int
-        Ticks that may wait for the writer; beyond that, ticks are dropped and counted.
+        Ticks that may wait for the writer; beyond that, ticks are dropped and counted (or, with
+        ``lossless``, waited for).
+    lossless : bool
+        For loops whose time does not depend on the wall clock (lockstep simulation): a full queue
+        makes :meth:`record_tick` wait for room (back-pressure on the loop) instead of dropping the
+        tick; only a writer that makes no room within ``LOSSLESS_WAIT_S`` gets the tick dropped and
+        counted. Its writer works in bursts (what was queued, every ``BURST_PERIOD_S``) rather than
+        tick by tick, so the two threads hand the interpreter over less often. A real-time loop keeps
+        the default (False): it never waits for the log, and the writer yields after every tick.
     compression : str
         ``zstd`` (default), ``lz4`` or ``none``; per chunk.
     fsync : bool
@@ -310,15 +282,17 @@ class FlightRecorder:
     """
 
     def __init__(self, path: str | Path | None, *, flush_period: float = 0.5, queue_size: int = 4096,
-                 compression: str = "zstd", fsync: bool = False, metadata: dict | None = None,
+                 lossless: bool = False, compression: str = "zstd", fsync: bool = False,
+                 metadata: dict | None = None,
                  fifo_priority: int | None = None, name: str = "control",
                  wall_clock: Callable[[], int] | None = None, live=None):
         if not 0 < flush_period <= 1.0:
             raise ValueError(f"flush_period {flush_period!r} must be in (0, 1] s")
-        if compression not in _COMPRESSION:
-            raise ValueError(f"compression {compression!r} must be one of {', '.join(_COMPRESSION)}")
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression {compression!r} must be one of {', '.join(COMPRESSIONS)}")
         self.path = None if path is None else Path(path)
         self.flush_period = float(flush_period)
+        self.lossless = bool(lossless)
         self.name = str(name)
         self.live = live
         self._wall = wall_clock or UnixClock()
@@ -326,11 +300,11 @@ class FlightRecorder:
         meta = {"contract_version": str(CONTRACT_VERSION), **{str(k): str(v) for k, v in (metadata or {}).items()}}
         self._meta = meta
         self._channels: dict[str, int] = {}
-        self._file = self._writer = None
+        self._file: ValidTailFile | None = None
+        self._writer: McapWriter | None = None
         if self.path is not None:
             self._file = ValidTailFile(self.path, fsync=fsync)  # owned by the writer thread, closed in close()
-            # mcap's Writer is typed for IO objects; ValidTailFile has the write/tell/flush it uses
-            self._writer = Writer(self._file, compression=_COMPRESSION[compression])  # type: ignore[arg-type]
+            self._writer = McapWriter(self._file, compression=compression)
             self._writer.start(profile=PROFILE, library=LIBRARY)
             self._writer.add_metadata("rov_hil", meta)
             schema_ids: dict[str, int] = {}
@@ -345,9 +319,11 @@ class FlightRecorder:
             for topic, schema in {**TOPICS, **FOXGLOVE_TOPICS}.items():
                 live.advertise(topic, schema)
         self._world_due = 0  # [ns] wall time at which /tf/world is written next
+        self._health_layout: Layout | None = None  # built from the first tick
         self._first = True
         self._seq = 0
         self.dropped = 0  # ticks not recorded because the queue was full
+        self.waited = 0  # ticks a lossless recorder made the loop wait for room
         self.written = 0  # ticks written by the thread
         self.flushes = 0
         self._error: BaseException | None = None
@@ -388,21 +364,43 @@ class FlightRecorder:
             If the writer thread has stopped on an error, or the recorder is closed.
         """
         self._check()
+        item = _Tick(t, self._wall(), output, loop, truth, None if dropped is None else dict(dropped))
         try:
-            self._queue.put_nowait(_Tick(t, self._wall(), output, loop, truth,
-                                         None if dropped is None else dict(dropped)))
+            self._queue.put_nowait(item)
             return True
         except queue.Full:
+            if self.lossless and self._wait_for_room(item):
+                return True
             self.dropped += 1
+            return False
+
+    def _wait_for_room(self, item: "_Tick") -> bool:
+        """Put ``item`` on the full queue of a lossless recorder once the writer has emptied half of it
+        (waiting for half, not for one place, hands the interpreter to the writer once, not per tick)."""
+        self.waited += 1
+        deadline = time.monotonic() + LOSSLESS_WAIT_S
+        while self._queue.qsize() > self._queue.maxsize // 2:
+            self._check_error()  # a writer that stopped on an error never makes room
+            if not self._thread.is_alive() or time.monotonic() >= deadline:
+                log.warning("flight recorder %s: no room in %.0f s, tick dropped", self.path, LOSSLESS_WAIT_S)
+                return False
+            time.sleep(0.001)
+        try:
+            self._queue.put_nowait(item)
+            return True
+        except queue.Full:  # another thread records too: it took the room
             return False
 
     def close(self, timeout: float = 10.0) -> None:
         """Write what is queued, add the summary and footer, close the file.
 
+        A writer still working through a long queue (a lossless recorder's, on a busy host) is waited
+        for as long as it writes ticks; one that writes none for ``timeout`` is given up on.
+
         Raises
         ------
         RecorderError
-            If the writer thread failed at any time, or does not finish within ``timeout`` [s].
+            If the writer thread failed at any time, or writes no tick for ``timeout`` [s].
         """
         if self._closed:
             self._check_error()
@@ -415,9 +413,12 @@ class FlightRecorder:
             except queue.Full:
                 if not self._thread.is_alive():
                     break
-        self._thread.join(timeout)
+        written = -1
+        while self._thread.is_alive() and self.written != written:
+            written = self.written
+            self._thread.join(timeout)
         if self._thread.is_alive():
-            raise RecorderError(f"flight recorder {self.path}: writer did not finish within {timeout} s")
+            raise RecorderError(f"flight recorder {self.path}: writer wrote nothing for {timeout} s and did not finish")
         self._check_error()
 
     def _check_error(self) -> None:
@@ -438,15 +439,20 @@ class FlightRecorder:
             next_flush = time.monotonic() + self.flush_period
             while True:
                 try:
-                    item = self._queue.get(timeout=max(0.0, next_flush - time.monotonic()))
+                    if self.lossless:  # in bursts: what was queued since the last one
+                        item = self._queue.get_nowait()
+                    else:
+                        item = self._queue.get(timeout=max(0.0, next_flush - time.monotonic()))
                 except queue.Empty:
                     item = None
+                    if self.lossless:
+                        time.sleep(min(BURST_PERIOD_S, max(0.0, next_flush - time.monotonic())))
                 if item is _STOP:
                     break
                 if item is not None:
                     self._write_tick(item)
                     self.written += 1
-                    if not self._queue.empty():
+                    if not self.lossless and not self._queue.empty():
                         time.sleep(0)  # let the loop thread have the interpreter between ticks
                 if time.monotonic() >= next_flush:
                     self._flush()
@@ -480,8 +486,8 @@ class FlightRecorder:
         """What the live view published (:meth:`LiveView.report`), or None without one."""
         return None if self.live is None else self.live.report()
 
-    def _add(self, topic: str, log_time: int, publish_time: int, obj: dict) -> None:
-        data = json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
+    def _add(self, topic: str, log_time: int, publish_time: int, text: str) -> None:
+        data = text.encode()
         if self._writer is not None:
             self._writer.add_message(self._channels[topic], log_time=log_time, publish_time=publish_time,
                                      data=data, sequence=self._seq)
@@ -490,42 +496,48 @@ class FlightRecorder:
         self._seq = (self._seq + 1) & 0xFFFFFFFF
 
     def _add_payload(self, topic: str, log_time: int, t: float, p: Payload) -> None:
-        self._add(topic, log_time, _ns(p.t_publish), {"t_tick": t, **_clean(p)})
+        self._add(topic, log_time, _ns(p.t_publish), tick_record(t, p))
 
     def _add_transform(self, topic: str, log_time: int, child: str, eta) -> None:
-        msg = fox.pose_transform(log_time, child, eta)
-        if msg is not None:
-            self._add(topic, log_time, log_time, msg)
+        text = fox.pose_transform_json(log_time, child, eta)
+        if text is not None:
+            self._add(topic, log_time, log_time, text)
 
     def _add_log(self, log_time: int, level: int, text: str) -> None:
-        self._add("/log", log_time, log_time, fox.log_message(log_time, level, text, self.name))
+        self._add("/log", log_time, log_time, dumps(fox.log_message(log_time, level, text, self.name)))
+
+    def _health_text(self, t: float, out: TickOutput, dropped: dict | None) -> str:
+        """The ``/control/health`` message: its numbers through a layout, dropped inputs and events
+        (empty on most ticks) after them."""
+        events = [str(e) for e in out.events]
+        values = (t, int(out.estimate.health), int(out.estimate.sensor_flags), out.estimate.sensor_age,
+                  int(out.status.failsafe), int(out.status.armed))
+        if self._health_layout is None:
+            self._health_layout = layout(_HEALTH_NUMBERS, (0.0, *values[1:]))
+        if self._health_layout is not None:
+            tail = (',"dropped":' + (dumps(dropped) if dropped else "{}")
+                    + ',"events":' + (dumps(events) if events else "[]"))
+            text = encode(self._health_layout, values, tail)
+            if text is not None:
+                return text
+        return dumps(dict(zip(_HEALTH_NUMBERS, values), dropped=dropped or {}, events=events))
 
     def _write_tick(self, item: _Tick) -> None:
-        lt, t = item.wall, _clean(float(item.t))
+        lt, t = item.wall, clean(float(item.t))
         out = item.output
         self._add_payload("/state/estimate", lt, t, out.estimate)
         self._add_payload("/control/status", lt, t, out.status)
         self._add_payload("/actuator/thrusters/cmd", lt, t, out.command)
         if out.reference is not None:
-            self._add("/control/reference", lt, _ns(t), {"t_tick": t, **_clean(out.reference)})
+            self._add("/control/reference", lt, _ns(t), tick_record(t, out.reference))
         if item.loop is not None:
-            self._add("/control/loop", lt, _ns(t), {"t_tick": t, **_clean(item.loop)})
-        health = {
-            "t_tick": t,
-            "estimate_health": int(out.estimate.health),
-            "sensor_flags": int(out.estimate.sensor_flags),
-            "sensor_age": out.estimate.sensor_age,
-            "failsafe": int(out.status.failsafe),
-            "armed": int(out.status.armed),
-            "dropped": item.dropped or {},
-            "events": [str(e) for e in out.events],
-        }
-        self._add("/control/health", lt, _ns(t), _clean(health))
+            self._add("/control/loop", lt, _ns(t), tick_record(t, item.loop))
+        self._add("/control/health", lt, _ns(t), self._health_text(t, out, item.dropped))
         if item.truth is not None:
             self._add_payload("/sim/truth", lt, t, item.truth)
         # Foxglove's well-known schemas: the frame tree and the events
         if lt >= self._world_due:
-            self._add("/tf/world", lt, lt, fox.world_transform(lt))
+            self._add("/tf/world", lt, lt, dumps(fox.world_transform(lt)))
             self._world_due = lt + WORLD_PERIOD_NS
         self._add_transform("/tf/estimate", lt, fox.FRAME_ESTIMATE, out.estimate.eta)
         if item.truth is not None:

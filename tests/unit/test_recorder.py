@@ -156,6 +156,41 @@ def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path):
     assert rec.written == 20 - rec.dropped
 
 
+def test_a_lossless_recorder_makes_the_loop_wait_instead_of_dropping(tmp_path):
+    """Lockstep runs: a writer that falls behind slows the loop down, and every tick is in the log."""
+    class SlowRecorder(FlightRecorder):
+        def _write_tick(self, item):
+            time.sleep(0.002)
+            super()._write_tick(item)
+
+    path = tmp_path / "lossless.mcap"
+    rec = SlowRecorder(path, queue_size=4, lossless=True)
+    results = [rec.record_tick(k * 0.005, tick_output(k, k * 0.005)) for k in range(60)]
+    rec.close()
+    assert results == [True] * 60 and rec.dropped == 0 and rec.written == 60
+    assert rec.waited >= 1  # the queue of 4 was full at least once
+    assert [r["ticks"] for r in read_log(path).topic("/control/status")] == list(range(1, 61))
+
+
+def test_a_lossless_recorder_whose_writer_failed_raises_instead_of_waiting(tmp_path):
+    gate = threading.Event()
+
+    class FailingRecorder(FlightRecorder):
+        def _write_tick(self, item):
+            gate.wait(5.0)
+            raise OSError("disk gone")
+
+    rec = FailingRecorder(tmp_path / "f.mcap", queue_size=2, lossless=True)
+    t0 = time.monotonic()
+    with pytest.raises(RecorderError, match="disk gone"):
+        for k in range(10):
+            rec.record_tick(k * 0.005, tick_output(k, k * 0.005))
+            gate.set()  # the queue is full from the third tick on; the writer fails then
+    assert time.monotonic() - t0 < 5.0
+    with pytest.raises(RecorderError):
+        rec.close()
+
+
 def test_settings_are_checked(tmp_path):
     with pytest.raises(ValueError, match="flush_period"):
         FlightRecorder(tmp_path / "x.mcap", flush_period=1.5)
