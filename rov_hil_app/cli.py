@@ -127,11 +127,11 @@ def cmd_sim(a) -> int:
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix=f"rov-hil-{a.scenario}-"))
     opts = _options(a)
     with Progress(f"sim {opts.scenario} · {opts.controller}", opts.resolved_duration()) as progress:
-        res = simulate.run_simulation(opts, flight_log=out / "flight.mcap" if a.flight_log else None,
+        res = simulate.run_simulation(opts, flight_log=None if a.no_flight_log else out / "flight.mcap",
                                       progress=progress)
     files = simulate.write_outputs(res, out, plots=not a.no_plots)
     print(simulate.human_summary(res))
-    print(f"wrote {out}/ ({', '.join(files + (['flight.mcap'] if a.flight_log else []))})"
+    print(f"wrote {out}/ ({', '.join(files)})"
           + (f"; figures {res.summary['figures']}" if "figures" in res.summary else ""))
     return simulate.acceptance_exit_code(res.summary["acceptance"])
 
@@ -141,13 +141,15 @@ def cmd_compare(a) -> int:
 
     opts = _options(a)
     with Progress(f"compare {opts.scenario}", opts.resolved_duration() * len(CONTROLLERS)) as progress:
-        rows = run_comparison(opts, out_dir=a.out, progress=progress, plots=not a.no_plots)
+        rows = run_comparison(opts, out_dir=a.out, progress=progress, plots=not a.no_plots,
+                              flight_log=not a.no_flight_log)
     print(format_table(rows, a.scenario, a.seed, a.reference))
     if a.out:
         from rov_hil_app.report.plots import INSTALL_HINT, available  # noqa: PLC0415
 
         drawn = "" if a.no_plots else ", compare.png" if available() else f"; no figure: {INSTALL_HINT}"
-        print(f"wrote {a.out}/ (one folder per controller{drawn})")
+        each = "" if a.no_flight_log else " with its flight.mcap"
+        print(f"wrote {a.out}/ (one folder per controller{each}{drawn})")
     return 0
 
 
@@ -184,8 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sim_args(p, variations=True)
     p.add_argument("--out", default=None, help="output folder (default: a fresh temporary folder)")
     p.add_argument("--no-plots", action="store_true", help="write no figures (faster)")
-    p.add_argument("--flight-log", action="store_true",
-                   help="also write the control node's flight log, flight.mcap (every tick, as on the vehicle)")
+    p.add_argument("--no-flight-log", action="store_true",
+                   help="write no flight log (by default the control node's flight.mcap: every tick, as on the "
+                        "vehicle, with Foxglove's frame tree and log)")
     p.set_defaults(func=cmd_sim)
     p = sub.add_parser("compare", help="ASMC vs SMC vs PID on one scenario and seed")
     _add_sim_args(p, controller=False, variations=True)
@@ -193,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write each run's outputs under this folder, and compare.png: every controller's "
                         "error and thrust vs time on common axes")
     p.add_argument("--no-plots", action="store_true", help="write no figure (faster)")
+    p.add_argument("--no-flight-log", action="store_true",
+                   help="with --out, write no flight log per controller (by default each folder has its flight.mcap)")
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("sweep", help="Monte Carlo robustness runs: seeds × controllers, on local workers or Dask")
     _add_sim_args(p, controller=False, seed=False, variations=True)
@@ -208,7 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local worker processes (default: one per core)")
     p.add_argument("--connect-timeout", type=number(0.1, 600.0), default=10.0,
                    help="[s] how long to try reaching the Dask scheduler (default 10)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True,
+                   help="output folder (no flight log per run: re-run a row with its `rov-hil sim` command "
+                        "in runs.csv to get one)")
     p.add_argument("--no-plots", action="store_true", help="write no figures (faster)")
     p.set_defaults(func=cmd_sweep)
     for name, target in COMMANDS.items():

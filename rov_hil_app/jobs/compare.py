@@ -29,18 +29,20 @@ COLUMNS: list[tuple] = [
 
 
 def run_comparison(base: SimOptions, out_dir: str | Path | None = None, controllers=CONTROLLERS,
-                   progress: Progress | None = None, plots: bool = True) -> list[dict]:
+                   progress: Progress | None = None, plots: bool = True, flight_log: bool = True) -> list[dict]:
     """Run each controller with otherwise identical options; returns one summary per controller.
 
-    With ``out_dir`` each run's outputs go to ``out_dir/<controller>/`` and, with ``plots``, the
-    overlay of every controller's error and thrust to ``out_dir/compare.png``. ``progress`` (total:
-    every controller's duration) follows the runs one after the other.
+    With ``out_dir`` each run's outputs go to ``out_dir/<controller>/`` (with ``flight_log``, its
+    flight log ``flight.mcap`` too) and, with ``plots``, the overlay of every controller's error and
+    thrust to ``out_dir/compare.png``. ``progress`` (total: every controller's duration) follows the
+    runs one after the other.
     """
     rows, series = [], {}
     for i, name in enumerate(controllers):
         if progress is not None:
             progress.note = name
-        res = run_simulation(replace(base, controller=name), progress=progress,
+        log_path = Path(out_dir) / name / "flight.mcap" if out_dir is not None and flight_log else None
+        res = run_simulation(replace(base, controller=name), flight_log=log_path, progress=progress,
                              progress_offset_s=i * base.resolved_duration())
         if out_dir is not None:
             write_outputs(res, Path(out_dir) / name, plots=False)

@@ -2,7 +2,8 @@
 
 Assembles vehicle config → nominal model → controller → reference → estimator → control core, and
 the simulated vehicle from the hardware-backend registry; runs lockstep; writes ``timeseries.csv``,
-``summary.json`` and the figures.
+``summary.json``, the control node's flight log ``flight.mcap`` (unless ``--no-flight-log``) and
+the figures.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ class SimResult:
     core: ControlCore
     hardware: object
     wall_time_s: float
+    flight_log: Path | None = None  # the flight log the run wrote, if any
 
 
 def core_spec(opts: SimOptions) -> CoreSpec:
@@ -75,7 +77,9 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     """Run one scenario in-process and return its time series and summary.
 
     With ``flight_log`` the control node's flight recorder writes every tick there (MCAP), as on
-    the vehicle; its queue holds the whole run, so nothing is dropped however fast the loop runs.
+    the vehicle. Lockstep time does not depend on the wall clock, so the recorder is lossless: when
+    its writer falls behind, the loop waits for room in the queue (back-pressure) instead of
+    dropping ticks, and the queue stays bounded however long the run.
     A ``progress`` reporter (when enabled) is told the simulated time, this run starting at
     ``progress_offset_s`` of its job; a disabled one adds no hook to the loop at all.
     """
@@ -102,7 +106,7 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
         from rov_hil.runtime.recorder import FlightRecorder  # noqa: PLC0415
 
         Path(flight_log).parent.mkdir(parents=True, exist_ok=True)
-        recorder = FlightRecorder(flight_log, queue_size=n + 1, metadata={
+        recorder = FlightRecorder(flight_log, lossless=True, metadata={
             "vehicle": vehicle.name, "rate_hz": rate, "controller": opts.controller, "scenario": opts.scenario,
             "estimator": opts.estimator, "clock": "lockstep (in-process)", "seed": opts.seed})
     t0 = time.perf_counter()
@@ -113,7 +117,7 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     wall = time.perf_counter() - t0
     summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop_summary(report),
                           perturbation=perturbation.summary())
-    return SimResult(opts, rec, summary, core, hw, wall)
+    return SimResult(opts, rec, summary, core, hw, wall, None if flight_log is None else Path(flight_log))
 
 
 def loop_summary(report) -> dict:
@@ -198,7 +202,8 @@ def acceptance_exit_code(checks: dict) -> int:
 
 def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) -> list[str]:
     """Write timeseries.csv (with its units, timeseries.schema.json), summary.json and the figures
-    into ``out_dir``; returns the files written.
+    into ``out_dir``; returns the files written, with the run's flight log (written by the run)
+    after summary.json.
 
     Without matplotlib (the ``plots`` extra) the figures are skipped with a warning that says how
     to get them, and everything else is written.
@@ -207,6 +212,9 @@ def write_outputs(result: SimResult, out_dir: str | Path, plots: bool = True) ->
     out.mkdir(parents=True, exist_ok=True)
     result.timeseries.write_csv(out / "timeseries.csv")
     files = ["timeseries.csv", "timeseries.schema.json", "summary.json"]
+    if result.flight_log is not None:
+        log_path = Path(result.flight_log)
+        files.append(log_path.name if log_path.resolve().parent == out.resolve() else str(log_path))
     if plots:
         o = result.options
         files += figures(result.summary, "write_figures", result.timeseries.frame(), out,

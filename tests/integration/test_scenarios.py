@@ -211,6 +211,47 @@ def test_cli_sim_writes_timeseries_summary_and_figures(tmp_path, capsys):
         assert (out / f).stat().st_size > 5000
 
 
+def test_cli_sim_writes_the_flight_log_of_every_tick_by_default(tmp_path, capsys):
+    """``rov-hil sim`` writes flight.mcap beside its outputs: every tick on the project's channels and
+    Foxglove's, readable with the ``mcap`` package's reader; ``--no-flight-log`` writes none."""
+    import time
+
+    from flight_checks import foxglove_view
+    from rov_hil.runtime.recorder import TOPICS, read_log
+
+    out = tmp_path / "run"
+    started_ns = time.time_ns()
+    assert main(["sim", "--scenario", "circle", "--duration", "2", "--no-plots", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["files"] == ["timeseries.csv", "timeseries.schema.json", "summary.json", "flight.mcap"]
+    assert "flight.mcap" in capsys.readouterr().out.splitlines()[-1]
+    ticks = summary["ticks"]
+    assert ticks == 401
+    assert summary["loop"]["flight_log"] == {"path": str(out / "flight.mcap"), "written": ticks, "dropped": 0,
+                                             "error": None}
+    log = read_log(out / "flight.mcap")
+    assert log.complete
+    for topic in TOPICS:
+        assert len(log.topic(topic)) == ticks, topic
+    assert [r["ticks"] for r in log.topic("/control/status")] == list(range(1, ticks + 1))  # no hole, no repeat
+    assert log.metadata["rov_hil"]["scenario"] == "circle"
+    view = foxglove_view(out / "flight.mcap", started_ns)
+    for topic in ("/tf/estimate", "/tf/truth", "/tf/reference", "/state/estimate", "/control/status"):
+        assert len(view["log_times"][topic]) == ticks, topic
+    assert view["schemas"]["/tf/truth"] == view["schemas"]["/tf/reference"] == "foxglove.FrameTransform"
+    # the last transform is the last estimate: the log holds the run to its end
+    eta = log.topic("/state/estimate")[-1]["eta"]
+    assert log.topic("/tf/estimate")[-1]["translation"] == {"x": eta[0], "y": eta[1], "z": eta[2]}
+
+    bare = tmp_path / "bare"
+    assert main(["sim", "--duration", "0.5", "--no-plots", "--no-flight-log", "--out", str(bare)]) == 0
+    assert not (bare / "flight.mcap").exists()
+    bare_summary = json.loads((bare / "summary.json").read_text())
+    assert bare_summary["files"] == ["timeseries.csv", "timeseries.schema.json", "summary.json"]
+    assert "flight_log" not in bare_summary["loop"]
+    assert "flight.mcap" not in capsys.readouterr().out
+
+
 def test_cli_rho_columns_empty_for_non_adaptive(tmp_path):
     out = tmp_path / "pid"
     assert main(["sim", "--controller", "pid", "--duration", "1", "--no-plots", "--out", str(out)]) == 0

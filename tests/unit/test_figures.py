@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from rov_hil.runtime.recorder import read_log
 from rov_hil.runtime.timeseries import columns, schema
 from rov_hil_app.cli import main
 from rov_hil_app.report.plots import RHO_UNITS, _bounds
@@ -46,7 +47,13 @@ def test_compare_writes_the_overlay_of_every_controller(tmp_path, capsys):
     assert main(["compare", "--scenario", "circle", "--duration", "1", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "compare.png").stat().st_size > 10000
     assert all((tmp_path / c / "timeseries.schema.json").exists() for c in ("asmc", "smc", "pid"))
-    assert "compare.png" in capsys.readouterr().out
-    assert main(["compare", "--scenario", "circle", "--duration", "0.5", "--no-plots",
+    printed = capsys.readouterr().out
+    assert "compare.png" in printed and "flight.mcap" in printed
+    for c in ("asmc", "smc", "pid"):  # each controller's run has its flight log, every tick
+        summary = json.loads((tmp_path / c / "summary.json").read_text())
+        assert "flight.mcap" in summary["files"]
+        assert len(read_log(tmp_path / c / "flight.mcap").topic("/control/status")) == summary["ticks"] == 201
+    assert main(["compare", "--scenario", "circle", "--duration", "0.5", "--no-plots", "--no-flight-log",
                  "--out", str(tmp_path / "none")]) == 0
     assert not (tmp_path / "none" / "compare.png").exists()
+    assert not list((tmp_path / "none").glob("*/flight.mcap"))

@@ -33,6 +33,7 @@ def test_the_core_imports_and_sim_runs_without_matplotlib(tmp_path):
     assert "figures need matplotlib: pip install 'rov_hil[plots]'" in p.stderr
     assert "figures need matplotlib: pip install 'rov_hil[plots]'" in p.stdout  # the summary's last line too
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["files"] == ["timeseries.csv", "timeseries.schema.json", "summary.json"]
+    assert summary["files"] == ["timeseries.csv", "timeseries.schema.json", "summary.json", "flight.mcap"]
+    assert summary["loop"]["flight_log"]["written"] == summary["ticks"] and (out / "flight.mcap").stat().st_size > 0
     assert summary["figures"].startswith("not written: figures need matplotlib")
     assert not list(out.glob("*.png")) and (out / "timeseries.csv").stat().st_size > 0
