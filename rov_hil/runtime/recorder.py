@@ -82,7 +82,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 from mcap.exceptions import EndOfFile, McapError
