@@ -115,7 +115,10 @@ def run_simulation(opts: SimOptions, sensors=None, flight_log: str | Path | None
     if progress is not None:
         progress.update(progress_offset_s + (rec.n - 1) / rate)
     wall = time.perf_counter() - t0
-    summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop_summary(report),
+    loop = loop_summary(report)
+    if recorder is not None and "flight_log" in loop:
+        loop["flight_log"]["waited"] = recorder.waited  # ticks the loop waited for the writer (lossless)
+    summary = run_summary(opts, vehicle.name, rate, duration, rec, core, wall, loop=loop,
                           perturbation=perturbation.summary())
     return SimResult(opts, rec, summary, core, hw, wall, None if flight_log is None else Path(flight_log))
 

@@ -227,8 +227,10 @@ def test_cli_sim_writes_the_flight_log_of_every_tick_by_default(tmp_path, capsys
     assert "flight.mcap" in capsys.readouterr().out.splitlines()[-1]
     ticks = summary["ticks"]
     assert ticks == 401
-    assert summary["loop"]["flight_log"] == {"path": str(out / "flight.mcap"), "written": ticks, "dropped": 0,
-                                             "error": None}
+    fl = summary["loop"]["flight_log"]
+    assert {k: fl[k] for k in ("path", "written", "dropped", "error")} == {
+        "path": str(out / "flight.mcap"), "written": ticks, "dropped": 0, "error": None}
+    assert 0 <= fl["waited"] <= ticks  # lossless: the loop may have waited for the writer, never dropped
     log = read_log(out / "flight.mcap")
     assert log.complete
     for topic in TOPICS:
