@@ -4,7 +4,8 @@ Run:  python bench/bench_speed.py [--repeat 3] [--baseline DIR] [--quick]
 
 1. **Kernels**: each compiled kernel of :mod:`rov_hil.jit` against its readable twin on the same
    inputs (states from a real circle run), in alternating blocks: p50 / p99 of the thread's CPU
-   time per call and the ratio of the medians (readable / compiled).
+   time per call and the ratio of the medians (readable / compiled); then the estimator's whole
+   step, readable and compiled, replayed on the samples every tick of a circle run gave it.
 2. **Real-time factor** of the in-process 60 s circle with the EKF (``rov-hil sim``'s loop),
    alternating runs with the compiled kernels off (the readable code) and on, from the loop's wall
    time and per CPU second of the run (what a core of its own would give; on a shared host the
@@ -125,6 +126,17 @@ def bench_kernels(quick: bool) -> None:
 
     side_by_side("EKF pose update", lambda: update(cores[0]), lambda: update(cores[1]), n)
 
+    from rov_hil.estimation import make_estimator
+
+    ests = [with_kernels(e, lambda: make_estimator(v, "ekf")) for e in (False, True)]
+    for est in ests:  # the output 15 ms past the horizon, over the IMU samples of the last 40 ms
+        est.reset(eta, nu, 1.0)
+        est.core.set_state(x, P)
+        for i in range(8):
+            est._imu.add(0.985 + 0.005 * i, (*gyro.tolist(), *accel.tolist()))
+    side_by_side("estimator output", lambda: ests[0]._output(1.015), lambda: ests[1]._output(1.015), n)
+    bench_estimator_step(quick)
+
     from rov_hil.control.factory import make_controller
     from rov_hil.control.reference import make_reference
 
@@ -142,6 +154,40 @@ def bench_kernels(quick: bool) -> None:
     healthy = np.ones(th.count, dtype=bool)
     side_by_side("residual check tick", lambda: isos[0].update(0.005, eta, nu, u, healthy),
                  lambda: isos[1].update(0.005, eta, nu, u, healthy), n)
+
+
+def bench_estimator_step(quick: bool) -> None:
+    """KalmanEstimator.step alone, readable and compiled, on the inputs it had in a circle run
+    (every tick's samples recorded, then replayed to fresh estimators; thread CPU time per step)."""
+    from rov_hil.config import load_vehicle
+    from rov_hil.estimation import make_estimator
+    from rov_hil.estimation.filter import KalmanEstimator
+
+    calls = []
+    step = KalmanEstimator.step
+
+    def recording(self, t, arm=(), imu=(), depth=(), truth=None):
+        calls.append((t, list(arm), list(imu), list(depth)))
+        return step(self, t, arm, imu, depth, truth)
+
+    KalmanEstimator.step = recording  # type: ignore[method-assign]
+    try:
+        run_simulation(SimOptions(scenario="circle", duration=10.0 if quick else 60.0, seed=0))
+    finally:
+        KalmanEstimator.step = step  # type: ignore[method-assign]
+    v = load_vehicle()
+    times: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(2 if quick else 3):
+        for enabled in (False, True):
+            est = with_kernels(enabled, lambda: make_estimator(v, "ekf"))
+            for t, arm, imu, depth in calls:
+                c0 = time.thread_time_ns()
+                est.step(t, arm, imu, depth)
+                times[enabled].append((time.thread_time_ns() - c0) / 1000.0)
+    s, f = times[False], times[True]
+    print(f"{'estimator step (circle)':28s} readable mean {statistics.fmean(s):6.1f} µs p50 {pct(s, 50):6.1f} µs | "
+          f"compiled mean {statistics.fmean(f):5.1f} µs p50 {pct(f, 50):5.1f} µs | ratio of means "
+          f"{statistics.fmean(s) / statistics.fmean(f):4.1f}×  ({len(calls)} steps)")
 
 
 def rtf_in_process(enabled: bool) -> tuple[float, float]:

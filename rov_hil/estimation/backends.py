@@ -107,15 +107,15 @@ class EkfCore:
     def update_pose(self, meas: Measurement, gate: float) -> tuple[bool, float]:
         """Arm pose update, h(x) = [p, Θ], H = [I₆ 0], angles wrapped (module docstring)."""
         x, P = self.x, self.P
-        z, h = meas.z.tolist(), x[:6].tolist()
-        # y = z − h(x), angles wrapped (pose_residual in scalar code)
-        y = [z[0] - h[0], z[1] - h[1], z[2] - h[2], wrap(z[3] - h[3]), wrap(z[4] - h[4]), wrap(z[5] - h[5])]
         if self._kernels is not None:  # rov_hil.estimation.filter_kernels.ekf_update_pose, compiled
-            x, P, status, d2 = self._kernels.ekf_update_pose(x, P, np.array(y), np.asarray(meas.R, dtype=float),
-                                                             float(gate))
+            x, P, status, d2 = self._kernels.ekf_update_pose(x, P, np.asarray(meas.z, dtype=float),
+                                                             np.asarray(meas.R, dtype=float), float(gate))
             if status == 0:
                 self.x, self.P = x, P
             return status == 0, d2
+        z, h = meas.z.tolist(), x[:6].tolist()
+        # y = z − h(x), angles wrapped (pose_residual in scalar code)
+        y = [z[0] - h[0], z[1] - h[1], z[2] - h[2], wrap(z[3] - h[3]), wrap(z[4] - h[4]), wrap(z[5] - h[5])]
         S = P[:6, :6] + meas.R  # S = H P Hᵀ + R
         L, info = dpotrf(S, lower=1)  # S = L Lᵀ (upper triangle zeroed)
         if info == 0:

@@ -12,6 +12,11 @@ Prediction input over an interval [a, b] is the mean of the IMU signal, taken as
 between its samples (held before the first and after the last), so intervals need not line up with
 IMU samples. The covariance is predicted at each update and at least every
 ``covariance_interval_s``; the mean follows with one midpoint step per interval.
+
+Where numba imports, the IMU buffer lives in arrays (:class:`ImuArrayBuffer`) and its means and the
+output at the step time run compiled (:mod:`rov_hil.estimation.filter_kernels`, the same formulas
+in the same order); :class:`ImuBuffer` and :meth:`KalmanEstimator._output` are their oracle and
+their fallback.
 """
 
 from __future__ import annotations
@@ -34,9 +39,16 @@ from rov_hil.estimation.process import N_STATE, ProcessNoise, state_derivative
 from rov_hil.estimation.specs import SensorSpecs
 from rov_hil.estimation.state import UNKNOWN_SIGMA, EstimateState
 from rov_hil.estimation.tuning import EstimatorTuning
+from rov_hil.jit import kernels
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
+
+def _load_kernels():
+    """The compiled IMU means and output (:mod:`rov_hil.estimation.filter_kernels`), imported when built (numba)."""
+    from rov_hil.estimation import filter_kernels  # noqa: PLC0415
+
+    return filter_kernels
 
 
 # six-component tuple arithmetic, unrolled (this runs several times per filter step)
@@ -53,6 +65,14 @@ def _trapezoid(i: tuple, a: tuple, b: tuple, h: float) -> tuple:
 
 def _scale(a: tuple, k: float) -> tuple:
     return (a[0] * k, a[1] * k, a[2] * k, a[3] * k, a[4] * k, a[5] * k)
+
+
+def _running_integral(ts: list[float], vs: list[tuple]) -> list[tuple]:
+    """I_k = ∫ u dt from ts[0] to ts[k] of the piecewise-linear signal (trapezoids: exact for it)."""
+    integral = [_ZERO6] if ts else []
+    for k in range(1, len(ts)):
+        integral.append(_trapezoid(integral[-1], vs[k - 1], vs[k], 0.5 * (ts[k] - ts[k - 1])))
+    return integral
 
 
 class ImuBuffer:
@@ -84,10 +104,7 @@ class ImuBuffer:
         self._rebuild()
 
     def _rebuild(self) -> None:
-        self.integral = [_ZERO6]
-        for k in range(1, len(self.t)):
-            h = 0.5 * (self.t[k] - self.t[k - 1])
-            self.integral.append(_trapezoid(self.integral[-1], self.v[k - 1], self.v[k], h))
+        self.integral = _running_integral(self.t, self.v)
 
     #: samples kept before pruning is worth its cost
     KEEP = 64
@@ -142,10 +159,99 @@ class ImuBuffer:
     def latest(self) -> tuple | None:
         return self.v[-1] if self.v else None
 
+    @property
+    def newest(self) -> float:
+        """[s] time of the newest sample (−inf while empty)."""
+        return self.t[-1] if self.t else -math.inf
+
     def clear(self) -> None:
         self.t.clear()
         self.v.clear()
         self.integral = []
+
+
+class ImuArrayBuffer:
+    """:class:`ImuBuffer` on preallocated arrays, read by the compiled kernels: the same numbers.
+
+    Rows 0..n−1 of ``T``, ``V`` and ``I`` hold the times, the samples and the running integrals, so
+    :func:`~rov_hil.estimation.filter_kernels.imu_mean` and ``estimate_output`` take them as they
+    are. An in-order sample appends a row whose integral is :class:`ImuBuffer`'s (the trapezoid on
+    the Python floats of the row before); a sample out of order (rare) goes through the readable
+    insertion and :func:`_running_integral`.
+    """
+
+    KEEP = ImuBuffer.KEEP
+
+    def __init__(self, kernel_module, capacity: int = 256):
+        self._k = kernel_module
+        self.T = np.empty(capacity)
+        self.V = np.empty((capacity, 6))
+        self.I = np.empty((capacity, 6))
+        self.n = 0
+        self._t_last, self._v_last, self._i_last = -math.inf, _ZERO6, _ZERO6  # row n − 1 as Python floats
+
+    def add(self, t: float, value: tuple) -> None:
+        n = self.n
+        if n == 0 or t > self._t_last:
+            if n == len(self.T):
+                self._resize(2 * n)
+            integral = _trapezoid(self._i_last, self._v_last, value, 0.5 * (t - self._t_last)) if n else _ZERO6
+            self.T[n], self.V[n], self.I[n] = t, value, integral
+            self.n = n + 1
+            self._t_last, self._v_last, self._i_last = t, value, integral
+            return
+        ts, vs = self.T[:n].tolist(), [tuple(r) for r in self.V[:n].tolist()]
+        i = bisect.bisect_left(ts, t)
+        if i < n and ts[i] == t:
+            return  # duplicate time stamp: keep the first
+        ts.insert(i, t)
+        vs.insert(i, value)
+        self._load(ts, vs, _running_integral(ts, vs))
+
+    def _resize(self, capacity: int) -> None:
+        n = self.n
+        T, V, I = np.empty(capacity), np.empty((capacity, 6)), np.empty((capacity, 6))
+        T[:n], V[:n], I[:n] = self.T[:n], self.V[:n], self.I[:n]
+        self.T, self.V, self.I = T, V, I
+
+    def _load(self, ts: list[float], vs: list[tuple], integral: list[tuple]) -> None:
+        n = len(ts)
+        if n > len(self.T):
+            self._resize(2 * n)
+        self.n = n
+        self.T[:n], self.V[:n], self.I[:n] = ts, vs, integral
+        self._t_last, self._v_last, self._i_last = ts[-1], vs[-1], integral[-1]
+
+    def prune(self, t: float) -> None:
+        """:meth:`ImuBuffer.prune`: forget samples before t but the last one before it."""
+        n = self.n
+        if n <= self.KEEP:
+            return
+        i = int(np.searchsorted(self.T[:n], t, side="right")) - 1  # bisect_right − 1
+        if i > 0:
+            m = n - i
+            self.T[:m] = self.T[i:n]
+            self.V[:m] = self.V[i:n]
+            self.I[:m] = self.I[i:n] - self.I[i]  # the integrals relative to the new first sample
+            self.n = m
+            self._i_last = tuple(self.I[m - 1].tolist())
+
+    def mean(self, a: float, b: float) -> np.ndarray:
+        """:meth:`ImuBuffer.mean` by :func:`rov_hil.estimation.filter_kernels.imu_mean`."""
+        return self._k.imu_mean(self.T, self.V, self.I, self.n, a, b)
+
+    @property
+    def latest(self) -> tuple | None:
+        return self._v_last if self.n else None
+
+    @property
+    def newest(self) -> float:
+        """[s] time of the newest sample (−inf while empty)."""
+        return self._t_last if self.n else -math.inf
+
+    def clear(self) -> None:
+        self.n = 0
+        self._t_last, self._v_last, self._i_last = -math.inf, _ZERO6, _ZERO6
 
 
 class KalmanEstimator:
@@ -195,7 +301,14 @@ class KalmanEstimator:
         ab = tu.accel_bias_sigma_m_s2 if tu.accel_bias_sigma_m_s2 is not None else specs.imu.accel_bias_sigma
         sig = np.repeat([tu.position_sigma_m, tu.attitude_sigma_rad, tu.velocity_sigma_m_s, gb, ab], 3)
         self.P0 = np.diag(sig**2)
-        self._imu = ImuBuffer()
+        # the compiled output and IMU means (rov_hil.estimation.filter_kernels), or None
+        self._kernels: Any = kernels(_load_kernels)
+        self._imu: ImuBuffer | ImuArrayBuffer = ImuBuffer()
+        if self._kernels is not None:  # numba loads a kernel on its first call: here, not on a tick
+            self._imu = buf = ImuArrayBuffer(self._kernels)
+            self._kernels.estimate_output(np.zeros(N_STATE), np.eye(N_STATE), True, 0.0, 0.005, buf.T, buf.V, buf.I,
+                                          0, 9.81, 0.0)
+            buf.mean(0.0, 0.005)
         self._imu_previous: tuple | None = None  # the IMU sample before, to recognise a frozen one
         self._imu_noisy = specs.imu.gyro_noise_density > 0 and specs.imu.accel_noise_density > 0
         self._coast_noise = replace(core.noise, accel=max(core.noise.accel, tu.coast_accel_sigma_m_s2),
@@ -248,22 +361,25 @@ class KalmanEstimator:
         past its bad timeout (:mod:`rov_hil.estimation.health`).
         """
         hs = self.health.sensors
-        for s in imu:
-            if self._t_f is not None and s.t_sample < self._t_f:
-                hs["imu"].late += 1
-                continue
-            value = tuple(s.gyro.tolist() + s.accel.tolist())
-            if not math.isfinite(sum(value)):  # one NaN/inf makes the sum non-finite
-                hs["imu"].invalid += 1
-                continue
-            # a noisy IMU never repeats a sample bit for bit: a repeat is a hung driver or device
-            # re-sending its last one, not a measurement (the IMU goes stale, the estimate coasts)
-            repeat, self._imu_previous = value == self._imu_previous and self._imu_noisy, value
-            if repeat:
-                hs["imu"].frozen += 1
-                continue
-            self._imu.add(float(s.t_sample), value)
-            hs["imu"].accept(float(s.t_sample))
+        if imu:
+            h_imu, t_f = hs["imu"], self._t_f
+            for s in imu:
+                if t_f is not None and s.t_sample < t_f:
+                    h_imu.late += 1
+                    continue
+                value = tuple(s.gyro.tolist() + s.accel.tolist())
+                if not math.isfinite(sum(value)):  # one NaN/inf makes the sum non-finite
+                    h_imu.invalid += 1
+                    continue
+                # a noisy IMU never repeats a sample bit for bit: a repeat is a hung driver or device
+                # re-sending its last one, not a measurement (the IMU goes stale, the estimate coasts)
+                repeat, self._imu_previous = value == self._imu_previous and self._imu_noisy, value
+                if repeat:
+                    h_imu.frozen += 1
+                    continue
+                ts = float(s.t_sample)
+                self._imu.add(ts, value)
+                h_imu.accept(ts)
         batches: tuple[tuple[str, Sequence[ArmJoints | DepthSample]], ...] = (("arm", arm), ("depth", depth))
         for kind, batch in batches:
             if kind not in hs:
@@ -342,9 +458,8 @@ class KalmanEstimator:
         """
         assert self._t_f is not None  # started: the filter has a time
         dt_max = max(self.tuning.covariance_interval_s, (t_new - self._t_f) / self.MAX_PIECES)
-        ts = self._imu.t
         while t_new - self._t_f > 1e-12:
-            newest = ts[-1] if ts else -math.inf
+            newest = self._imu.newest
             t1 = min(t_new, self._t_f + dt_max)
             if self._t_f < newest < t1:
                 t1 = newest  # split at the newest sample: measured input before it, held after
@@ -388,6 +503,8 @@ class KalmanEstimator:
         self.reacquisitions += 1
 
     def _output(self, t: float) -> EstimateState:
+        if self._kernels is not None:
+            return self._output_compiled(t)
         x = self.core.x
         var = self.core.P.diagonal().tolist()
         xl = x.tolist()
@@ -416,6 +533,22 @@ class KalmanEstimator:
         out = np.array(xl[:3] + [wrap(xl[3]), wrap(xl[4]), wrap(xl[5])]  # η̂
                        + xl[6:9] + [latest[0] - xl[9], latest[1] - xl[10], latest[2] - xl[11]]  # ν̂
                        + sd + [g, g, g])  # σ_η, σ_ν
+        return EstimateState(out[0:6], out[6:12], out[12:18], int(health), int(flags), float(t), out[18:24], ages)
+
+    def _output_compiled(self, t: float) -> EstimateState:
+        """:meth:`_output` by :func:`rov_hil.estimation.filter_kernels.estimate_output` (the same numbers)."""
+        t_f = self._t_f if self._t_f is not None else t
+        imu = cast(ImuArrayBuffer, self._imu)
+        out, status, finite, pos_sigma = self._kernels.estimate_output(
+            self.core.x, self.core.P, self._initialised and t > t_f, t_f, t, imu.T, imu.V, imu.I, imu.n,
+            self.core.g, self._gyro_sigma)
+        health, flags = self.health.evaluate(t, self._initialised, finite, pos_sigma)
+        ages = np.array(self.health.ages)
+        if not self._initialised or not finite:
+            unknown = np.full(6, UNKNOWN_SIGMA)
+            return EstimateState(np.zeros(6), np.zeros(6), unknown, HEALTH_BAD, flags, t, unknown, ages)
+        if status != 0:  # ẋ at pitch ±90°: x held, the estimate bad
+            health = HEALTH_BAD
         return EstimateState(out[0:6], out[6:12], out[12:18], int(health), int(flags), float(t), out[18:24], ages)
 
     # --- accessors ------------------------------------------------------------------------

@@ -1,12 +1,19 @@
-"""Compiled twin of the EKF's prediction and pose update (numba; see :mod:`rov_hil.jit`).
+"""Compiled twin of the EKF's prediction and pose update, the IMU means and the estimator's output
+(numba; see :mod:`rov_hil.jit`).
 
 :func:`ekf_predict` is :meth:`rov_hil.estimation.backends.EkfCore.predict`: the linearisation of
 :func:`rov_hil.estimation.process.transition_and_rate` (F = I + A Δt from the structural non-zeros
 of A, Q_d = G Q_c Gᵀ Δt in the closed form of ``_noise_from``), the mean by one midpoint step of the
 strapdown model (:func:`~rov_hil.estimation.process.integrate`, ẋ of
-:func:`~rov_hil.estimation.process.state_derivative`) and the covariance P = F P Fᵀ + Q. :func:`ekf_update_pose` is ``EkfCore.update_pose``: S = P_ηη + R
-= L Lᵀ, [V | w] = L⁻¹ [P_η· | y], d² = wᵀw, x⁺ = x + Vᵀw, P⁺ = P − VᵀV. The same formulas in the
-same order, on arrays instead of Python floats.
+:func:`~rov_hil.estimation.process.state_derivative`) and the covariance P = F P Fᵀ + Q.
+:func:`ekf_update_pose` is ``EkfCore.update_pose``: the residual y = z − h(x) with the angles
+wrapped, S = P_ηη + R = L Lᵀ, [V | w] = L⁻¹ [P_η· | y], d² = wᵀw, x⁺ = x + Vᵀw, P⁺ = P − VᵀV.
+:func:`imu_mean` is ``ImuBuffer.mean`` of :mod:`rov_hil.estimation.filter` on the buffer's arrays
+(the mean of the piecewise-linear IMU signal from its running trapezoid integral);
+:func:`estimate_output` is ``KalmanEstimator._output``: the finiteness check, the largest position
+1-σ, the output predictor x + ẋ Δ from the fusion horizon to the step time over the buffer's mean,
+and the estimate's η̂, ν̂, σ_η, σ_ν in one array. The same formulas in the same order, on arrays
+instead of Python floats.
 """
 
 from __future__ import annotations
@@ -151,9 +158,12 @@ def ekf_predict(x, P, gyro, accel, dt, g, noise):
 
 
 @njit(cache=True, nogil=True)
-def ekf_update_pose(x, P, y, R, gate):
-    """The gated pose update (module docstring): returns (x, P, status, d²); status 0 fused, 1 gated
-    out, 2 S not positive definite (x and P then the prior)."""
+def ekf_update_pose(x, P, z, R, gate):
+    """The gated pose update (module docstring) for the arm pose z: returns (x, P, status, d²);
+    status 0 fused, 1 gated out, 2 S not positive definite (x and P then the prior)."""
+    y = np.empty(6)  # y = z − h(x), angles wrapped (measurements.pose_residual)
+    for i in range(6):
+        y[i] = z[i] - x[i] if i < 3 else _wrap(z[i] - x[i])
     S = np.empty((6, 6))
     for i in range(6):
         for j in range(6):
@@ -187,3 +197,123 @@ def ekf_update_pose(x, P, y, R, gate):
     x_new = x + G[:N, N]  # x = x + Vᵀw
     P_new = P - G[:N, :N]  # P = P − VᵀV
     return x_new, P_new, 0, d2
+
+
+@njit(cache=True, nogil=True)
+def _wrap(a):
+    """rov_hil.estimation.measurements.wrap: the angle in (−π, π]."""
+    w = np.fmod(a + math.pi, 2.0 * math.pi)  # C fmod, as math.fmod (exact: no rounding to differ)
+    if w <= 0.0:
+        w += 2.0 * math.pi
+    return w - math.pi
+
+
+@njit(cache=True, nogil=True)
+def estimate_output(x, P, predict, t_f, t, T, V, I, n, g, gyro_sigma):
+    """The estimate at t from the filter's (x, P) at the horizon t_f (module docstring).
+
+    ``predict``: step x by x + ẋ Δ, Δ = t − t_f, with ẋ for the mean IMU input over [t_f, t] of the
+    buffer's first n samples (T, V, I as :func:`imu_mean`). Returns (out, status, finite,
+    position σ): out = [η̂, ν̂, σ_η, σ_ν] (24,), status 1 when ẋ met the Euler-angle singularity
+    (then ẋ = 0, the caller reports BAD).
+    """
+    sx = 0.0
+    for i in range(N):
+        sx += x[i]
+    sv = 0.0
+    for i in range(N):
+        sv += P[i, i]
+    finite = math.isfinite(sx + sv)  # one NaN/inf makes the sum non-finite
+    pos_sigma = math.sqrt(max(P[0, 0], P[1, 1], P[2, 2], 0.0)) if finite else math.inf
+    y = x.copy()
+    status = 0
+    if predict:
+        u = np.empty(6)
+        _mean(T, V, I, n, t_f, t, u)
+        xd = np.zeros(9)  # ẋ = 0 where _derivative refuses (it writes nothing then)
+        if not _derivative(x, u[0] - x[9], u[1] - x[10], u[2] - x[11], u[3] - x[12], u[4] - x[13], u[5] - x[14],
+                           g, xd):
+            status = 1
+        dt = t - t_f
+        for i in range(9):
+            y[i] = x[i] + dt * xd[i]
+    out = np.empty(24)
+    for i in range(3):
+        out[i] = y[i]
+        out[3 + i] = _wrap(y[3 + i])
+        out[6 + i] = y[6 + i]
+    for i in range(3):  # ν̂'s rates: the newest gyro sample, bias-corrected
+        out[9 + i] = (V[n - 1, i] if n > 0 else 0.0) - y[9 + i]
+    for i in range(9):
+        v = P[i, i]
+        out[12 + i] = math.sqrt(v) if v > 0.0 else 0.0
+    for i in range(21, 24):
+        out[i] = gyro_sigma
+    return out, status, finite, pos_sigma
+
+
+@njit(cache=True, nogil=True)
+def _bisect_right(T, n, t):
+    """bisect.bisect_right over T[:n]: the index after the last sample at or before t."""
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if t < T[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def _integral_at(T, V, I, n, t, out):
+    """ImuBuffer._integral_at: ∫ u dt from the first kept sample to t into out[:6]."""
+    i = _bisect_right(T, n, t) - 1
+    if i < 0:  # before the first sample: held value
+        for c in range(6):
+            out[c] = V[0, c] * (t - T[0])
+        return
+    h = 0.5 * (t - T[i])
+    if i + 1 < n:
+        w = (t - T[i]) / (T[i + 1] - T[i])
+        for c in range(6):
+            u = V[i, c] + w * (V[i + 1, c] - V[i, c])
+            out[c] = I[i, c] + h * (V[i, c] + u)
+    else:
+        for c in range(6):
+            out[c] = I[i, c] + h * (V[i, c] + V[i, c])
+
+
+@njit(cache=True, nogil=True)
+def _mean(T, V, I, n, a, b, out):
+    """ImuBuffer.mean over [a, b] into out[:6] (the value at a for an empty interval)."""
+    if b <= a or n == 0:  # ImuBuffer.at(a)
+        if n == 0:
+            for c in range(6):
+                out[c] = 0.0
+            return
+        i = _bisect_right(T, n, a)
+        if i == 0 or i == n:
+            j = 0 if i == 0 else n - 1
+            for c in range(6):
+                out[c] = V[j, c]
+            return
+        w = (a - T[i - 1]) / (T[i] - T[i - 1])
+        for c in range(6):
+            out[c] = V[i - 1, c] + w * (V[i, c] - V[i - 1, c])
+        return
+    x = np.empty(6)
+    y = np.empty(6)
+    _integral_at(T, V, I, n, a, x)
+    _integral_at(T, V, I, n, b, y)
+    k = 1.0 / (b - a)
+    for c in range(6):
+        out[c] = (y[c] - x[c]) * k
+
+
+@njit(cache=True, nogil=True)
+def imu_mean(T, V, I, n, a, b):
+    """(1/(b−a)) ∫ u dt over [a, b] of the first n samples (times T, values V, integrals I)."""
+    out = np.empty(6)
+    _mean(T, V, I, n, a, b, out)
+    return out

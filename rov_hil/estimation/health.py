@@ -34,6 +34,7 @@ FLAG_DEPTH_STALE = 1 << 2
 SENSOR_FLAGS = {"arm": FLAG_ARM_STALE, "imu": FLAG_IMU_STALE, "depth": FLAG_DEPTH_STALE}
 #: order of the sensors in ``sensor_age``
 SENSOR_ORDER = ("arm", "imu", "depth")
+_AGE_INDEX = {name: i for i, name in enumerate(SENSOR_ORDER)}
 
 
 def usable(health: int) -> bool:
@@ -112,18 +113,19 @@ class HealthMonitor:
         """
         if self.t_start is None:
             self.t_start = t
+        t_start = self.t_start
         flags = 0
         overall = HEALTH_OK
-        ages: dict[str, float] = {}
+        ages = [0.0, 0.0, 0.0]  # in SENSOR_ORDER; 0 for a sensor the vehicle does not have
+        per_sensor = self.per_sensor
         for name, s in self.sensors.items():
-            ages[name] = age = s.age(t, self.t_start)
-            st = s.status_at(age)
-            self.per_sensor[name] = st
+            ages[_AGE_INDEX[name]] = age = s.age(t, t_start)
+            per_sensor[name] = st = s.status_at(age)
             if st != HEALTH_OK:
                 flags |= SENSOR_FLAGS[name]
-            if s.required:
-                overall = max(overall, st)
-        self.ages = tuple([ages.get(n, 0.0) for n in SENSOR_ORDER])
+                if s.required and st > overall:
+                    overall = st
+        self.ages = tuple(ages)
         if not initialised or not finite or not position_sigma <= self.position_sigma_bad_m:
             return HEALTH_BAD, flags
         return overall, flags

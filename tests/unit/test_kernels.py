@@ -171,6 +171,72 @@ def test_ekf_predict_refuses_the_singularity_alike():
         np.testing.assert_array_equal(core.x, x)
 
 
+def test_imu_buffer_on_arrays_equals_readable(rng):
+    """Means over random intervals (before, between, past the samples; empty ones) alike while
+    samples arrive in order, out of order, repeated, and the buffer is pruned."""
+    pytest.importorskip("numba")
+    from rov_hil.estimation import filter_kernels
+    from rov_hil.estimation.filter import ImuArrayBuffer, ImuBuffer
+
+    fast, slow = ImuArrayBuffer(filter_kernels, capacity=8), ImuBuffer()  # small: it grows
+    t = 0.0
+    for k in range(600):
+        t += rng.uniform(0.001, 0.01)
+        ts = t - rng.uniform(0.0, 0.03) if k % 7 == 3 else t  # now and then one out of order
+        if k % 11 == 5:
+            ts = slow.t[len(slow.t) // 2]  # a repeated time stamp: the first is kept
+        v = tuple(rng.normal(0, 1, 6).tolist())
+        fast.add(ts, v)
+        slow.add(ts, v)
+        if k % 5 == 0:
+            fast.prune(t - 0.1)
+            slow.prune(t - 0.1)
+        assert fast.n == len(slow.t) and fast.latest == slow.latest and fast.newest == slow.newest
+        for _ in range(3):
+            a = t + rng.uniform(-0.4, 0.02)
+            b = a + rng.choice([0.0, rng.uniform(0.0, 0.05)])
+            np.testing.assert_allclose(fast.mean(a, b), slow.mean(a, b), rtol=0, atol=1e-12)
+    assert len(fast.T) > 8  # it grew
+    fast.clear()
+    slow.clear()
+    np.testing.assert_allclose(fast.mean(1.0, 2.0), slow.mean(1.0, 2.0), rtol=0, atol=0)
+
+
+def test_estimator_output_compiled_equals_readable(vehicle, rng):
+    """The estimate at the step time (output predictor from the horizon, σ, wrap, health) alike,
+    before, inside and past the IMU samples, at the Euler-angle singularity and with a broken P."""
+    from rov_hil.estimation import make_estimator
+    from rov_hil.estimation.health import HEALTH_BAD
+
+    fast = make_estimator(vehicle, "ekf")
+    with readable():
+        slow = make_estimator(vehicle, "ekf")
+    assert slow._kernels is None
+    bad = 0
+    for i in range(300):
+        x, P = _random_state(rng)
+        if i % 10 == 3:
+            x[4] = np.pi / 2 * rng.choice([-1.0, 1.0])  # ẋ refused: the estimate is bad
+        if i % 20 == 7:
+            P[3, 3] = np.nan  # a broken covariance: bad, σ unknown
+        t_f = 10.0
+        samples = [(t_f + rng.uniform(-0.02, 0.02), tuple(rng.normal(0, 0.3, 6).tolist())) for _ in range(8)]
+        t = t_f + rng.uniform(-0.005, 0.03)
+        states = []
+        for est in (fast, slow):
+            est.reset(x[:6], x[6:12], t_f)
+            est.core.set_state(x, P)
+            for ts, v in samples:
+                est._imu.add(ts, v)
+            states.append(est._output(t))
+        a, b = states
+        assert (a.health, a.sensor_flags, a.t) == (b.health, b.sensor_flags, b.t)
+        bad += a.health == HEALTH_BAD
+        for f in ("eta", "nu", "sigma_eta", "sigma_nu", "sensor_age"):
+            np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=0, atol=1e-12)
+    assert bad >= 30  # the singular and the non-finite branches were taken
+
+
 @pytest.mark.parametrize("change", ({}, {"leakage": 0.0}, {"dead_zone": 0.0}, {"adaptation_sign": -1},
                                     {"freeze_when_saturated": False}, {"damping_velocity": "reference"}))
 def test_asmc_step_compiled_equals_readable(vehicle, rng, change):
