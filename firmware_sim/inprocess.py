@@ -63,6 +63,8 @@ class InProcessVehicle:
         leak = SensorSpecs.from_config(vehicle).leak
         self.leak = LeakDetectorSim(leak) if leak.enabled else None  # None: the vehicle has no leak detector
         self._pending: list = []
+        self._mask_key: tuple | None = None  # (efficiency, reported failures) the kept healthy mask is of
+        self._mask = 0
         self._seq = 0
         self.active = False
 
@@ -99,8 +101,8 @@ class InProcessVehicle:
 
     # --- I/O --------------------------------------------------------------------------------
     def truth(self, t: float) -> SimTruth:
-        return SimTruth(seq=self._seq, t_sample=t, t_publish=t, eta=self.plant.eta, nu=self.plant.nu,
-                        thrust=self.thrusters.force.copy())
+        x = self.plant.x.copy()  # η and ν: the two halves of one copy of the state
+        return SimTruth(seq=self._seq, t_sample=t, t_publish=t, eta=x[:6], nu=x[6:], thrust=self.thrusters.force.copy())
 
     def read(self, t: float, dt: float) -> Inputs:
         """Sensor samples since the previous read, thruster status, and the truth at t."""
@@ -108,7 +110,11 @@ class InProcessVehicle:
         self._pending = []
         failed = self.faults.reported_failed(t)
         efficiency = self.thrusters.efficiency.tolist()
-        mask = sum(1 << i for i, e in enumerate(efficiency) if e > 0 and not failed >> i & 1)
+        key = (efficiency, failed)
+        if key != self._mask_key:  # the mask changes only with a fault or a test's setting
+            self._mask = sum(1 << i for i, e in enumerate(efficiency) if e > 0 and not failed >> i & 1)
+            self._mask_key = key
+        mask = self._mask
         inputs.thruster_status = ThrusterStatus(seq=self._seq, t_sample=t, t_publish=t, healthy_mask=mask)
         return inputs
 
@@ -137,7 +143,8 @@ class InProcessVehicle:
             self.plant.step(h, self.B @ u)
             tk = t + (k + 1) * h
             if self.sensors is not None:
-                samples.extend(self.sensors.sample(tk, self.plant.x[:6], self.plant.x[6:], self.plant.nu_dot))
+                x = self.plant.x.tolist()
+                samples.extend(self.sensors.sample(tk, x[:6], x[6:], self.plant.nu_dot.tolist()))
             if self.leak is not None:
                 samples.extend(self.leak.sample(tk))
         self._seq += 1

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -41,6 +41,7 @@ from rov_hil.estimation.specs import ArmEncoderSpec, DepthSpec, ImuSpec, LeakSpe
 from rov_hil.kinematics import wrap_angle
 
 SENSORS = ("arm", "imu", "depth")
+NOISE_BLOCK = 64  # IMU samples whose noise one generator call draws (ImuSim._normals)
 
 
 # --- pure measurement functions -------------------------------------------------------------
@@ -118,6 +119,13 @@ class _Truth(NamedTuple):
     nu_dot: Sequence[float]
 
 
+def _floats(x) -> list[float]:
+    """A state vector as a list of Python floats (the sensors' per-sample path works on floats)."""
+    if type(x) is list:
+        return x
+    return x.tolist() if isinstance(x, np.ndarray) and x.dtype == np.float64 else np.asarray(x, dtype=float).tolist()
+
+
 def _interpolate(a: _Truth, b: _Truth, t: float) -> _Truth:
     if b.t <= a.t or t >= b.t - 1e-9:  # on (or within rounding of) the call time: no interpolation
         return b
@@ -174,6 +182,7 @@ class ImuSim:
         sa = spec.accel_noise_density * math.sqrt(spec.rate_hz)
         self._white = np.repeat([sg, sa], 3).tolist()
         self._walk = (np.repeat([spec.gyro_bias_walk, spec.accel_bias_walk], 3) * math.sqrt(dt)).tolist()  # K √Δt
+        self._draws: list[list[float]] = []  # the next samples' 12 normal draws each, newest last
 
     @property
     def gyro_bias(self) -> np.ndarray:
@@ -185,14 +194,25 @@ class ImuSim:
         """[m/s²] the accelerometer bias the next sample will carry."""
         return np.array(self._bias[3:])
 
+    def _normals(self) -> list[float]:
+        """The 12 standard normal draws of one sample: [white noise (6), bias steps (6)].
+
+        Drawn from the generator :data:`NOISE_BLOCK` samples at a time: one call of
+        ``standard_normal((k, 12))`` gives the same numbers in the same order as k calls of
+        ``standard_normal(12)`` (numpy fills an array draw by draw), at a fraction of the calls.
+        """
+        if not self._draws:
+            self._draws = self.rng.standard_normal((NOISE_BLOCK, 12)).tolist()[::-1]
+        return self._draws.pop()
+
     def measure(self, truth: _Truth) -> tuple[np.ndarray, np.ndarray]:
-        n = self.rng.standard_normal(12).tolist()
+        n = self._normals()
         nu = truth.nu
         clean = (float(nu[3]), float(nu[4]), float(nu[5])) + _specific_force(truth.eta, nu, truth.nu_dot, self.g)
         # m = [ω; f] + b + σ n,  b ← b + K √Δt n'
-        m = np.array([(x + b) + s * k for x, b, s, k in zip(clean, self._bias, self._white, n)])
+        m = [(x + b) + s * k for x, b, s, k in zip(clean, self._bias, self._white, n)]
         self._bias = [b + s * k for b, s, k in zip(self._bias, self._walk, n[6:])]
-        return m[:3], m[3:]
+        return np.array(m[:3]), np.array(m[3:])
 
 
 class DepthSim:
@@ -274,6 +294,7 @@ class SensorSuite:
                        "imu": _Grid(self.specs.imu.rate_hz, self.specs.imu.phase_s)}
         if self.depth is not None:
             self._grids["depth"] = _Grid(self.specs.depth.rate_hz, self.specs.depth.phase_s)
+        self._takers = [(grid, getattr(self, f"_take_{name}")) for name, grid in self._grids.items()]
         self._latency = {"arm": self.specs.arm.latency_s, "imu": self.specs.imu.latency_s,
                          "depth": self.specs.depth.latency_s}
         self._seq = {k: 0 for k in SENSORS}
@@ -310,20 +331,19 @@ class SensorSuite:
         ----------
         t : float
             [s] simulation time of the true state.
-        eta, nu, nu_dot : (6,) arrays
+        eta, nu, nu_dot : (6,) arrays or lists of floats
             True pose, body velocity and its time derivative at t.
         """
-        now = _Truth(float(t), np.asarray(eta, dtype=float).tolist(), np.asarray(nu, dtype=float).tolist(),
-                     np.asarray(nu_dot, dtype=float).tolist())
+        now = _Truth(float(t), _floats(eta), _floats(nu), _floats(nu_dot))
         if self._prev is None:
             for grid in self._grids.values():
                 grid.skip_before(now.t)
             self._prev = now
         due = now.t + 1e-12  # a grid time within rounding of t is due now
-        for name, grid in self._grids.items():
+        for grid, take in self._takers:
             while (ts := grid.next) <= due:
                 grid.k += 1
-                self._take(name, ts, _interpolate(self._prev, now, ts))
+                take(ts, _interpolate(self._prev, now, ts))
         self._prev = now
         out = []
         queue = self._queue
@@ -331,44 +351,51 @@ class SensorSuite:
             out.append(queue.pop(0)[2])
         return out
 
-    def _take(self, name: str, ts: float, truth: _Truth) -> None:
-        # measure first, so the noise streams advance whether or not a fault suppresses the sample
-        faults = self.faults if self.faults.on(name) else None
-        cls: type[ArmJoints | ImuSample | DepthSample]
-        body: dict[str, Any]
-        if name == "arm":
-            q = self.arm.angles(truth)
-            if q is None:
+    # measure first, so the noise streams advance whether or not a fault suppresses the sample
+    def _take_arm(self, ts: float, truth: _Truth) -> None:
+        q = self.arm.angles(truth)
+        if q is None:
+            return
+        if self.faults.on("arm") and (q := self.faults.sensor_sample("arm", ts, q)) is None:
+            self.dropped["arm"] += 1
+            return
+        seq, tp = self._stamp("arm", ts)
+        self._enqueue(tp, ArmJoints(seq=seq, t_sample=ts, t_publish=tp, joints=self.arm.quantize(q)))
+
+    def _take_imu(self, ts: float, truth: _Truth) -> None:
+        gyro, accel = self.imu.measure(truth)
+        if self.faults.on("imu"):
+            m = self.faults.sensor_sample("imu", ts, np.concatenate([gyro, accel]))
+            if m is None:
+                self.dropped["imu"] += 1
                 return
-            if faults is not None and (q := faults.sensor_sample(name, ts, q)) is None:
-                self.dropped[name] += 1
+            gyro, accel = m[:3], m[3:]
+        seq, tp = self._stamp("imu", ts)
+        self._enqueue(tp, ImuSample(seq=seq, t_sample=ts, t_publish=tp, gyro=gyro, accel=accel))
+
+    def _take_depth(self, ts: float, truth: _Truth) -> None:
+        assert self.depth is not None  # sampled only when configured
+        depth = self.depth.measure(truth)
+        if self.faults.on("depth"):
+            d = self.faults.sensor_sample("depth", ts, np.array([depth]))
+            if d is None:
+                self.dropped["depth"] += 1
                 return
-            cls, body = ArmJoints, {"joints": self.arm.quantize(q)}
-        elif name == "imu":
-            gyro, accel = self.imu.measure(truth)
-            if faults is not None:
-                m = faults.sensor_sample(name, ts, np.concatenate([gyro, accel]))
-                if m is None:
-                    self.dropped[name] += 1
-                    return
-                gyro, accel = m[:3], m[3:]
-            cls, body = ImuSample, {"gyro": gyro, "accel": accel}
-        else:
-            assert self.depth is not None  # sampled only when configured
-            depth = self.depth.measure(truth)
-            if faults is not None:
-                d = faults.sensor_sample(name, ts, np.array([depth]))
-                if d is None:
-                    self.dropped[name] += 1
-                    return
-                depth = float(d[0])
-            cls, body = DepthSample, {"depth": depth}
-        self._seq[name] += 1
-        tp = ts + self._latency[name]
-        payload = cls(seq=self._seq[name], t_sample=ts, t_publish=tp, **body)
+            depth = float(d[0])
+        seq, tp = self._stamp("depth", ts)
+        self._enqueue(tp, DepthSample(seq=seq, t_sample=ts, t_publish=tp, depth=depth))
+
+    def _stamp(self, name: str, ts: float) -> tuple[int, float]:
+        """The next sequence number of ``name`` and the publication time of its sample taken at ``ts``."""
+        seq = self._seq[name] = self._seq[name] + 1
+        return seq, ts + self._latency[name]
+
+    def _enqueue(self, tp: float, payload) -> None:
+        """Queue a sample for delivery at ``tp``, the queue kept ordered by publication time
+        (latencies differ between sensors)."""
         self._order += 1
-        # keep the queue ordered by publication time (latencies differ between sensors)
-        i = len(self._queue)
-        while i > 0 and self._queue[i - 1][0] > tp:
+        queue = self._queue
+        i = len(queue)
+        while i > 0 and queue[i - 1][0] > tp:
             i -= 1
-        self._queue.insert(i, (tp, self._order, payload))
+        queue.insert(i, (tp, self._order, payload))

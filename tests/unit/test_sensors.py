@@ -171,6 +171,28 @@ def test_imu_noise_and_bias_statistics(cfg):
     assert not np.allclose(b0g, 0.0) and not np.allclose(b0a, 0.0)  # turn-on biases drawn
 
 
+def test_imu_noise_drawn_in_blocks_is_the_per_sample_sequence(cfg):
+    """The IMU draws its noise NOISE_BLOCK samples at a time: the measurements are those of twelve
+    draws per sample from the same generator, m = ([ω; f] + b) + σ n, b ← b + K √Δt n', across the
+    block boundaries."""
+    from firmware_sim.sensors import NOISE_BLOCK, ImuSim, _Truth
+
+    spec = SensorSpecs.from_config(cfg).imu
+    imu = ImuSim(spec, np.random.default_rng(11), cfg.params.g)
+    rng = np.random.default_rng(11)  # the oracle: the same stream, drawn sample by sample
+    bias = np.r_[rng.normal(0.0, spec.gyro_bias_sigma, 3), rng.normal(0.0, spec.accel_bias_sigma, 3)]
+    white = np.repeat([spec.gyro_noise_density, spec.accel_noise_density], 3) * math.sqrt(spec.rate_hz)
+    walk = np.repeat([spec.gyro_bias_walk, spec.accel_bias_walk], 3) * math.sqrt(1.0 / spec.rate_hz)
+    state = np.random.default_rng(12)
+    for _ in range(2 * NOISE_BLOCK + 5):
+        eta, nu, nu_dot = state.normal(0, 0.3, 6), state.normal(0, 0.5, 6), state.normal(0, 1.0, 6)
+        gyro, accel = imu.measure(_Truth(0.0, eta.tolist(), nu.tolist(), nu_dot.tolist()))
+        n = rng.standard_normal(12)
+        clean = np.r_[nu[3:], specific_force(eta, nu, nu_dot, cfg.params.g)]
+        np.testing.assert_array_equal(np.r_[gyro, accel], (clean + bias) + white * n[:6])
+        bias = bias + walk * n[6:]
+
+
 # --- seeding and faults ---------------------------------------------------------------------
 def _joints(samples):
     return {round(m.t_sample, 9): m.joints for m in of(samples, ArmJoints)}
