@@ -13,6 +13,8 @@ sensor suite: it reports dry at its rate with or without the other sensors, and 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from firmware_sim.faults import FaultSchedule, as_faults
@@ -24,7 +26,15 @@ from rov_hil.allocation.effectiveness import effectiveness_matrix
 from rov_hil.config import VehicleConfig
 from rov_hil.contract.messages import SimTruth, ThrusterCommand, ThrusterStatus
 from rov_hil.estimation.specs import SensorSpecs
+from rov_hil.jit import kernels
 from rov_hil.runtime.inputs import Inputs, add_payloads
+
+
+def _load_kernels():
+    """The compiled substeps (:mod:`firmware_sim.inprocess_kernels`), imported when first built (numba)."""
+    from firmware_sim import inprocess_kernels  # noqa: PLC0415
+
+    return inprocess_kernels
 
 
 class InProcessVehicle:
@@ -67,6 +77,13 @@ class InProcessVehicle:
         self._mask = 0
         self._seq = 0
         self.active = False
+        k = kernels(_load_kernels)  # a tick's substeps in one compiled call, or None: the loop in advance
+        self._substeps = None
+        if k is not None and self.plant._kernel is not None and self.thrusters._kernels is not None:
+            self._substeps = k.substeps
+            n = self.thrusters.n  # numba loads a kernel on its first call: here, not on a tick
+            k.substeps(self.plant._kernel[1], np.zeros(12), 0.0, 1e-3, 2, self.B, np.zeros(n), np.ones(n), np.ones(n),
+                       np.zeros(n), 0.5, *self.thrusters._table)
 
     # --- lifecycle (ros2_control-like) ----------------------------------------------------------
     def configure(self) -> None:
@@ -138,17 +155,42 @@ class InProcessVehicle:
         n = self.conditions.substeps
         h = dt / n
         samples = []
+        rows = self._compiled_substeps(h, n) if self._substeps is not None else None
         for k in range(n):
-            u = self.thrusters.advance(h)
-            self.plant.step(h, self.B @ u)
+            if rows is None:
+                u = self.thrusters.advance(h)
+                self.plant.step(h, self.B @ u)
+                x, nu_dot = self.plant.x.tolist(), self.plant.nu_dot.tolist()
+            else:
+                m = self.thrusters.n
+                x, nu_dot = rows[k][m:m + 12], rows[k][m + 12:m + 18]
             tk = t + (k + 1) * h
             if self.sensors is not None:
-                x = self.plant.x.tolist()
-                samples.extend(self.sensors.sample(tk, x[:6], x[6:], self.plant.nu_dot.tolist()))
+                samples.extend(self.sensors.sample(tk, x[:6], x[6:], nu_dot))
             if self.leak is not None:
                 samples.extend(self.leak.sample(tk))
         self._seq += 1
         return samples
+
+    def _compiled_substeps(self, h: float, n: int) -> list[list[float]]:
+        """The ``n`` substeps of :meth:`advance` (thruster lag, τ_v = B u, RK4) in one call of
+        :func:`firmware_sim.inprocess_kernels.substeps`; leaves the thrusters and the plant as the
+        loop would, and returns the rows [thrust, state, ν̇, τ_v] after each substep as floats."""
+        th, plant = self.thrusters, self.plant
+        assert self._substeps is not None and plant._kernel is not None
+        k = 1.0 if th.time_constant <= 0.0 else 1.0 - math.exp(-h / th.time_constant)
+        t = float(plant.t)
+        out = self._substeps(plant._kernel[1], np.asarray(plant.x, dtype=float), t, float(h), n, self.B, th.command,
+                             np.asarray(th.efficiency, dtype=float), np.asarray(th.fault_factor, dtype=float),
+                             np.asarray(th.force, dtype=float), k, *th._table)
+        m = th.n
+        last = out[n - 1]
+        th.force = last[:m].copy()
+        plant.x, plant._nu_dot, plant._tau = last[m:m + 12].copy(), last[m + 12:m + 18].copy(), last[m + 18:].copy()
+        for _ in range(n):
+            t = t + h
+        plant.t = t
+        return out.tolist()
 
 
 def create(vehicle: VehicleConfig, *, conditions: str | SimConditions = "paper", seed: int = 0, eta0=None,

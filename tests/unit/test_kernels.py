@@ -334,6 +334,40 @@ def test_thruster_bank_compiled_equals_readable(vehicle, rng, time_constant):
     np.testing.assert_allclose(slow.static_force(), expected, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("time_constant", (0.0, 0.05))
+def test_vehicle_substeps_compiled_equal_readable(vehicle, rng, time_constant):
+    """A tick's substeps in one compiled call (thruster lag, τ_v = B u, RK4, twice) against the loop of
+    the readable thrusters and plant: the truth, ν̇, the thrust and the sensor samples."""
+    from firmware_sim.inprocess import create
+    from firmware_sim.truth import SimConditions
+    from rov_hil.contract.messages import ImuSample, ThrusterCommand
+
+    cond = replace(SimConditions.load("paper"), thruster_time_constant=time_constant)
+    fast = create(vehicle, conditions=cond, seed=5, sensors="default")
+    with readable():
+        slow = create(vehicle, conditions=cond, seed=5, sensors="default")
+    assert slow._substeps is None and (fast._substeps is not None or not jit.enabled())
+    for hw in (fast, slow):
+        hw.activate()
+    for k in range(300):
+        t = k * 0.005
+        cmd = ThrusterCommand(t_sample=t, armed=1, normalized=rng.uniform(-0.4, 0.4, 8), force=np.zeros(8))
+        if k == 150:  # a test weakens a thruster between commands
+            fast.set_thruster_efficiency(2, 0.5)
+            slow.set_thruster_efficiency(2, 0.5)
+        a, b = fast.read(t, 0.005), slow.read(t, 0.005)
+        np.testing.assert_allclose(np.r_[a.truth.eta, a.truth.nu, a.truth.thrust],
+                                   np.r_[b.truth.eta, b.truth.nu, b.truth.thrust], rtol=0, atol=1e-12)
+        assert [type(p) for p in a.imu + a.arm + a.depth] == [type(p) for p in b.imu + b.arm + b.depth]
+        for p, q in zip(a.imu, b.imu):
+            assert isinstance(p, ImuSample) and p.t_sample == q.t_sample
+            np.testing.assert_allclose(np.r_[p.gyro, p.accel], np.r_[q.gyro, q.accel], rtol=0, atol=1e-12)
+        fast.write(t, 0.005, cmd)
+        slow.write(t, 0.005, cmd)
+        np.testing.assert_allclose(fast.plant.nu_dot, slow.plant.nu_dot, rtol=0, atol=1e-12)
+        assert fast.plant.t == slow.plant.t
+
+
 def test_every_kernel_is_loaded_when_its_user_is_built_not_on_a_tick():
     """numba loads (or compiles) a kernel's machine code on its first call with each argument type:
     a call that came first on a loop's tick stalled that tick by the load (hundreds of ms on a busy
@@ -345,7 +379,8 @@ def test_every_kernel_is_loaded_when_its_user_is_built_not_on_a_tick():
     code = (
         "import importlib, numba\n"
         "from rov_hil_app.jobs.simulate import SimOptions, run_simulation\n"
-        "mods = ['firmware_sim.plant_kernels', 'firmware_sim.thruster_kernels', 'rov_hil.arm_kernels',\n"
+        "mods = ['firmware_sim.plant_kernels', 'firmware_sim.thruster_kernels', 'firmware_sim.inprocess_kernels',\n"
+        "        'rov_hil.arm_kernels',\n"
         "        'rov_hil.estimation.filter_kernels', 'rov_hil.allocation.isolation_kernels',\n"
         "        'rov_hil.allocation.thruster_map_kernels', 'rov_hil.control.asmc_kernels']\n"
         "def sigs():\n"
