@@ -101,6 +101,12 @@ def bench_kernels(quick: bool) -> None:
     plants = [with_kernels(e, lambda: TruthPlant(tp, dist, eta0=eta, nu0=nu)) for e in (False, True)]
     side_by_side("plant RK4 step", lambda: plants[0].step(0.0025, tau), lambda: plants[1].step(0.0025, tau), n)
 
+    from firmware_sim.inprocess import create
+
+    vehicles = [with_kernels(e, lambda: create(v, seed=0, eta0=eta)) for e in (False, True)]  # truth only
+    side_by_side("vehicle tick (2 substeps)", lambda: vehicles[0].advance(0.0, 0.005, u),
+                 lambda: vehicles[1].advance(0.0, 0.005, u), n)
+
     geoms = [with_kernels(e, lambda: ArmGeometry.from_config(v)) for e in (False, True)]
     q = geoms[0].inverse(eta)
     q0 = q + 1e-4  # a warm start as the simulator's extrapolation gives it
