@@ -146,7 +146,9 @@ class InProcessVehicle:
     def advance(self, t: float, dt: float, outputs) -> list:
         """Drive the thrusters with ``outputs`` (−1..1, what the ESCs apply) over [t, t + dt): the
         thruster lag and the plant in ``substeps`` RK4 steps; returns the sensor samples taken on the
-        way (one set after each step). The simulated bus devices call it with their ESCs' outputs."""
+        way (one set after each step). The simulated bus devices call it with their ESCs' outputs.
+        Where numba imports the substeps run as one compiled call (:meth:`_compiled_substeps`), the
+        loop over the thrusters' and the plant's steps below being its oracle and fallback."""
         outputs, self.thrusters.fault_factor = self.faults.thruster_outputs(t, outputs)
         if self.leak is not None and self.faults.on("vehicle"):
             for probe, wet in self.faults.wet_probes(t).items():
