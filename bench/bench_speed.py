@@ -11,7 +11,8 @@ Run:  python bench/bench_speed.py [--repeat 3] [--baseline DIR] [--quick]
    time and per CPU second of the run (what a core of its own would give; on a shared host the
    wall figure includes waiting for the CPU); with ``--baseline DIR``
    (a source tree of an earlier commit, e.g. ``git archive <commit> | tar -x -C DIR``) also
-   ``rov-hil sim`` of that tree as a child process, alternated with this tree's.
+   ``rov-hil sim`` of that tree as a child process, alternated with this tree's, both without the
+   flight log, and this tree's with it (the default of ``rov-hil sim``: what the log costs).
 3. **Sweep cost**: the wall time of whole 60 s ASMC circles (assembly, loop, summary) on a few
    seeds, and what 1 000 of them take on two worker processes at that rate.
 
@@ -206,14 +207,20 @@ def rtf_in_process(enabled: bool) -> tuple[float, float]:
 _RTF = re.compile(r"real-time factor ([0-9.]+)×")
 
 
-def rtf_cli(tree: str) -> tuple[float, float]:
+def rtf_cli(tree: str, flight_log: bool = False) -> tuple[float, float]:
     """``rov-hil sim --scenario circle`` of the source tree ``tree`` in a child process: the real-time
-    factor it prints, and 60 s over the child's whole CPU time (imports and CSV included)."""
+    factor it prints, and 60 s over the child's whole CPU time (imports and CSV included).
+
+    Without ``flight_log`` a tree whose sim writes ``flight.mcap`` by default is given
+    ``--no-flight-log``, so trees from before and after that default compare like for like.
+    """
     env = dict(os.environ, PYTHONPATH=tree)
+    log_flag = [] if flight_log or "--no-flight-log" not in (Path(tree) / "rov_hil_app" / "cli.py").read_text() \
+        else ["--no-flight-log"]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as out:
         p = subprocess.run([sys.executable, "-m", "rov_hil_app", "sim", "--scenario", "circle", "--no-plots",
-                            "--out", out], env=env, capture_output=True, text=True, timeout=900, cwd=tree)
+                            *log_flag, "--out", out], env=env, capture_output=True, text=True, timeout=900, cwd=tree)
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     m = _RTF.search(p.stdout)
     if m is None:
@@ -226,7 +233,7 @@ def bench_rtf(repeat: int, baseline: str | None) -> None:
     runs: dict[str, list[tuple[float, float]]] = {"readable (kernels off)": [], "compiled": []}
     here = str(Path(__file__).resolve().parents[1])
     if baseline:
-        runs["baseline tree (child)"], runs["this tree (child)"] = [], []
+        runs["baseline tree (child)"], runs["this tree (child)"], runs["this tree, log (child)"] = [], [], []
     rtf_in_process(True)  # compile or load the kernels once before timing
     for _ in range(repeat):
         runs["readable (kernels off)"].append(rtf_in_process(False))
@@ -234,13 +241,15 @@ def bench_rtf(repeat: int, baseline: str | None) -> None:
         if baseline:
             runs["baseline tree (child)"].append(rtf_cli(baseline))
             runs["this tree (child)"].append(rtf_cli(here))
+            runs["this tree, log (child)"].append(rtf_cli(here, flight_log=True))
     med = {k: statistics.median(r for r, _ in v) for k, v in runs.items()}
     cpu = {k: statistics.median(c for _, c in v) for k, v in runs.items()}
     for k, v in runs.items():
         print(f"60 s circle, EKF, {k:24s} real-time factor median {med[k]:5.1f}× "
               f"(runs {', '.join(f'{r:.1f}' for r, _ in v)}); per CPU second {cpu[k]:5.1f}× "
               f"(runs {', '.join(f'{c:.1f}' for _, c in v)})   target ≥ {TARGET_RTF:.0f}× → ratio {med[k] / TARGET_RTF:.2f}")
-    for a, b in (("compiled", "readable (kernels off)"), ("this tree (child)", "baseline tree (child)")):
+    for a, b in (("compiled", "readable (kernels off)"), ("this tree (child)", "baseline tree (child)"),
+                 ("this tree, log (child)", "this tree (child)")):
         if a in med:
             # the runs alternate: each pair shared the host's load, so its ratio is steadier than the medians'
             pairs = [x / y for (x, _), (y, _) in zip(runs[a], runs[b])]
