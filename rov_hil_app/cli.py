@@ -158,7 +158,7 @@ def cmd_sweep(a) -> int:
 
     settings = sweep.SweepSettings(base=_options(a, sweep.SWEEP_VARIATION), controllers=tuple(a.controller),
                                    seed0=a.seed0, runs=a.runs, scheduler=a.scheduler, workers=a.workers,
-                                   connect_timeout_s=a.connect_timeout)
+                                   connect_timeout_s=a.connect_timeout, flight_logs=a.flight_logs)
     try:
         result = sweep.run_sweep(settings, a.out, plots=not a.no_plots)
     except KeyboardInterrupt:
@@ -213,9 +213,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local worker processes (default: one per core)")
     p.add_argument("--connect-timeout", type=number(0.1, 600.0), default=10.0,
                    help="[s] how long to try reaching the Dask scheduler (default 10)")
-    p.add_argument("--out", required=True,
-                   help="output folder (no flight log per run: re-run a row with its `rov-hil sim` command "
-                        "in runs.csv to get one)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--flight-logs", action="store_true",
+                   help="also write each run's flight log to OUT/logs/ (about 13 MB and twice the run's time "
+                        "for a 60 s circle; without it, re-run a row with its `rov-hil sim` command for its log)")
     p.add_argument("--no-plots", action="store_true", help="write no figures (faster)")
     p.set_defaults(func=cmd_sweep)
     for name, target in COMMANDS.items():

@@ -44,9 +44,9 @@ COLUMNS = ("seed", "controller", "passed", "peak_error_m", "rms_error_m", "peak_
            "control_effort_N_s", "chattering_N", "time_saturated_s", "peak_thrust_N", "time_to_reach_s",
            "rho0_final", "rho1_final", "rho2_final", "rho0_max", "rho1_max", "rho2_max",
            "rho0_at_max_s", "rho1_at_max_s", "rho2_at_max_s")
-TAIL = ("error", "worker", "wall_time_s", "command")
-#: what may differ between two sweeps of the same runs: where and how fast a run ran
-PLACEMENT = ("worker", "wall_time_s")
+TAIL = ("error", "worker", "wall_time_s", "command", "flight_log")
+#: what may differ between two sweeps of the same runs: where and how fast a run ran, where its log went
+PLACEMENT = ("worker", "wall_time_s", "flight_log")
 #: the distributions summary.json and the figures give per controller
 DISTRIBUTED = ("peak_error_m", "rms_error_m", "peak_yaw_error_deg", "control_effort_N_s", "chattering_N",
                "time_saturated_s", "rho0_max")
@@ -73,6 +73,9 @@ class SweepSettings:
         [s] how long to try reaching the scheduler.
     worst : int
         Runs per controller whose error vs time the figure shows.
+    flight_logs : bool
+        Also write each run's flight log, ``DIR/logs/<controller>_seed<seed>.mcap`` (its row's
+        ``flight_log``); off by default (docs/sweep.md: a row's ``command`` gives the same run and log).
     """
 
     base: SimOptions
@@ -83,6 +86,7 @@ class SweepSettings:
     workers: int | None = None
     connect_timeout_s: float = 10.0
     worst: int = 3
+    flight_logs: bool = False
 
     def tasks(self) -> list[SimOptions]:
         if self.seed0 + self.runs - 1 > 2**32 - 1:
@@ -125,17 +129,20 @@ def run_row(summary: dict) -> dict:
     return row
 
 
-def run_one(opts: SimOptions) -> tuple[dict, dict | None]:
+def run_one(opts: SimOptions, log_dir: str | None = None) -> tuple[dict, dict | None]:
     """One run, on whichever worker gets it: its row and its position error vs time (10 Hz).
 
-    This is where a run's failure becomes its row (``passed`` false, the error named) instead of
-    the end of the sweep.
+    With ``log_dir`` (a folder the worker can write) the run's flight log goes there as
+    ``<controller>_seed<seed>.mcap``. This is where a run's failure becomes its row (``passed``
+    false, the error named) instead of the end of the sweep.
     """
     t0 = time.perf_counter()
     row: dict = {"seed": opts.seed, "controller": opts.controller}
     trace = None
+    flight_log = None if log_dir is None else str(Path(log_dir) / f"{opts.controller}_seed{opts.seed}.mcap")
+    row["flight_log"] = flight_log or ""
     try:
-        res = run_simulation(opts)
+        res = run_simulation(opts, flight_log=flight_log)
         row.update(run_row(res.summary))
         ts = res.timeseries.frame()
         step = max(1, round(res.summary["rate_hz"] / TRACE_HZ))
@@ -154,7 +161,7 @@ def _failed(opts: SimOptions, exc: BaseException) -> tuple[dict, None]:
             "error": f"{type(exc).__name__}: {exc}", "worker": "", "wall_time_s": math.nan}, None
 
 
-def run_local(tasks: list[SimOptions], workers: int | None = None):
+def run_local(tasks: list[SimOptions], workers: int | None = None, log_dir: str | None = None):
     """Yield (options, row, trace) as runs finish on local worker processes (one per core by default).
 
     ``spawn`` starts each worker as a fresh interpreter, as a Dask worker is, so no state of this
@@ -166,7 +173,7 @@ def run_local(tasks: list[SimOptions], workers: int | None = None):
     n = min(workers or os.cpu_count() or 1, len(tasks))
     ex = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
     try:
-        futures = {ex.submit(run_one, t): t for t in tasks}
+        futures = {ex.submit(run_one, t, log_dir): t for t in tasks}
         for f in as_completed(futures):
             try:
                 row, trace = f.result()
@@ -195,12 +202,12 @@ def connect(address: str, connect_timeout_s: float = 10.0):
         raise ConfigError(f"--scheduler {address}: cannot reach a Dask scheduler there ({exc})") from None
 
 
-def run_dask(tasks: list[SimOptions], client):
+def run_dask(tasks: list[SimOptions], client, log_dir: str | None = None):
     """Yield (options, row, trace) as runs finish on the cluster of ``client`` (closed at the end)."""
     from distributed import as_completed  # noqa: PLC0415
 
     with client:
-        futures = client.map(run_one, tasks, pure=False)
+        futures = client.map(run_one, tasks, [log_dir] * len(tasks), pure=False)
         by_key = {f.key: t for f, t in zip(futures, tasks)}
         try:
             for f in as_completed(futures, loop=client.loop):  # this client's, not a default one
@@ -227,9 +234,13 @@ def run_sweep(settings: SweepSettings, out_dir: str | Path, plots: bool = True,
 
     tasks = settings.tasks()
     client = connect(settings.scheduler, settings.connect_timeout_s) if settings.scheduler else None
-    stream = run_dask(tasks, client) if client is not None else run_local(tasks, settings.workers)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # once the cluster answered: a refused sweep writes nothing
+    log_dir = None
+    if settings.flight_logs:
+        (out / "logs").mkdir(exist_ok=True)
+        log_dir = str((out / "logs").resolve())
+    stream = run_dask(tasks, client, log_dir) if client is not None else run_local(tasks, settings.workers, log_dir)
     where = settings.scheduler or f"{min(settings.workers or os.cpu_count() or 1, len(tasks))} local workers"
     log.info("sweep: %s, %s × %d seeds (%d runs) on %s", settings.base.scenario, ", ".join(settings.controllers),
              settings.runs, len(tasks), where)
@@ -281,6 +292,7 @@ SCHEMA = {
        for i, u in enumerate(("N", "N/m", "N·s/m")) for k in ("final", "max")},
     "error": ("", "why the run could not be run (empty: it ran)"), "worker": ("", "host:pid that ran it"),
     "wall_time_s": ("s", "wall time of the run"), "command": ("", "the rov-hil sim command line that re-runs it"),
+    "flight_log": ("", "the run's flight log (--flight-logs; empty: none written)"),
 }
 
 

@@ -134,6 +134,25 @@ def test_a_failed_run_is_its_row_not_the_end_of_the_sweep(tmp_path):
     assert result.summary["per_controller"]["pid"]["errors"][0]["seed"] == 0
 
 
+def test_flight_logs_are_written_per_run_only_when_asked(tmp_path):
+    from rov_hil.runtime.recorder import read_log
+
+    base = SimOptions(scenario="circle", duration=0.5)
+    run_sweep(SweepSettings(base=base, controllers=("asmc", "pid"), runs=1, workers=1), tmp_path / "none",
+              plots=False)
+    assert not (tmp_path / "none" / "logs").exists()
+    assert [r["flight_log"] for r in read_rows(tmp_path / "none" / "runs.csv")] == ["", ""]
+    run_sweep(SweepSettings(base=base, controllers=("asmc", "pid"), runs=1, workers=1, flight_logs=True),
+              tmp_path / "logs", plots=False)
+    rows = read_rows(tmp_path / "logs" / "runs.csv")
+    for r in rows:
+        path = tmp_path / "logs" / "logs" / f"{r['controller']}_seed0.mcap"
+        assert r["flight_log"] == str(path.resolve())
+        log = read_log(path)
+        assert log.complete and len(log.topic("/control/status")) == 101  # every tick of 0.5 s at 200 Hz
+        assert log.topic("/tf/estimate")
+
+
 @pytest.mark.parametrize("args, message", [
     (["--controller", "asmc,lqr"], "argument --controller"),
     (["--controller", "asmc,asmc"], "named twice"),
