@@ -81,6 +81,7 @@ class DriverReport:
     dropped_commands: dict = field(default_factory=dict)
     ticks: int = 0  # lockstep: sim/clock ticks published
     tick_gaps: int = 0  # lockstep: syncs that were not the tick expected
+    gaps: list = field(default_factory=list)  # lockstep: [(tick expected, tick the sync had)] of each, the first ones
     syncs_ignored: int = 0  # bus time syncs outside lockstep (not published)
 
     def as_dict(self) -> dict:
@@ -268,6 +269,8 @@ class DriverNode(ServingNode):
             k = int(round(syncs[-1].t_sample / clock.period))
             if k != self._tick:
                 self.report.tick_gaps += 1
+                if len(self.report.gaps) < _MAX_EVENTS:
+                    self.report.gaps.append((self._tick, k))
                 self._tick = k
             t = clock.time_of(k)
             self._outbox.put(SimClock(t_sample=t, tick=k), t_publish=t, seq=k)

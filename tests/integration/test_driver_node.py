@@ -220,7 +220,7 @@ def test_lockstep_the_bus_sync_becomes_sim_clock_after_the_tick_samples():
         assert node.report.commands_written == 4
         devices.publish_time_sync(5 * period)  # a tick the node did not expect: counted, followed
         wait_for(lambda: len(clocks()) == 4)
-        assert clocks()[-1].tick == 5 and node.report.tick_gaps == 1
+        assert clocks()[-1].tick == 5 and node.report.tick_gaps == 1 and node.report.gaps == [(3, 5)]
         token.close()  # the control node goes: neutral, and the node ends
         thread.join(timeout=5)
         assert not thread.is_alive()

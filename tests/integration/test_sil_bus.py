@@ -45,11 +45,19 @@ def check_core_bounds(ts: dict) -> tuple[float, float]:
     return peak, rms
 
 
+def gaps_while_the_control_node_ran(s: dict) -> list:
+    """The driver's lockstep gaps at ticks the control node ran (0 .. ticks − 1). After its last tick
+    the simulator may run on without an answer until the driver sees it gone (a busy host's doing)."""
+    drv = s["driver"]
+    assert len(drv["gaps"]) == drv["tick_gaps"]  # all of them listed (a run has few)
+    return [g for g in drv["gaps"] if g[0] < s["ticks"]]
+
+
 def check_lockstep(s: dict) -> None:
     """Every tick of the control node came from the bus's syncs, in order, and was answered; the
     simulator ran on until the control node was gone (at most two ticks), then the driver stopped."""
     drv = s["driver"]
-    assert s["ticks"] <= drv["ticks"] <= s["ticks"] + 2 and drv["tick_gaps"] == 0, drv
+    assert s["ticks"] <= drv["ticks"] <= s["ticks"] + 2 and gaps_while_the_control_node_ran(s) == [], drv
     assert drv["stop_reason"] == "control_gone", drv["stop_reason"]
     assert drv["commands_written"] >= s["ticks"]
     assert sum(drv["bus_drops"].values()) == 0, drv["bus_drops"]
@@ -141,7 +149,7 @@ def test_failed_esc_is_detected_and_the_vehicle_keeps_station_on_seven(tmp_path)
     assert np.all(ts[f"u_cmd{index + 1}"][after] == 0.0)  # its column left the allocation
     e = position_error(ts)
     assert float(np.max(e[ts["t"] >= t_fail])) <= 0.02
-    assert s["driver"]["tick_gaps"] == 0
+    assert gaps_while_the_control_node_ran(s) == []
 
 
 def _fuzz_run(out, duration: float, frames: int, per_tick: int, seed: int):
@@ -154,7 +162,7 @@ def _check_fuzzed_run(fuzzed, clean_ts, frames: int):
     drv = s["driver"]
     assert s["simulator"]["devices"]["fuzz_injected"] == frames
     assert bus_losses(s) == {}  # nothing lost on the pty
-    assert drv["tick_gaps"] == 0 and drv["ticks"] >= s["ticks"]
+    assert gaps_while_the_control_node_ran(s) == [] and drv["ticks"] >= s["ticks"]
     # the driver survived and counted the garbage
     assert sum(drv["bus_drops"].values()) >= 0.9 * frames
     for reason in ("unknown_dtid", "missing_start"):
@@ -206,7 +214,7 @@ def test_bus_off_in_lockstep_ends_armed_back_on_station_without_a_spike(tmp_path
     s, ts = run(SilOptions(scenario="station-keeping", duration=2.5, seed=0, bus="can",
                            faults=(parse_fault(f"can_bus_off@{onset}+{off}"),)),
                 tmp_path)
-    assert s["ticks"] == 501 and s["driver"]["tick_gaps"] == 0  # no tick lost, none waited for
+    assert s["ticks"] == 501 and gaps_while_the_control_node_ran(s) == []  # no tick lost, none waited for
     assert s["simulator"]["devices"]["commands_lost"] == round(off / DT)  # every command of the window
     masks = s["thruster_health"]
     assert [m for _, m in masks] == [FULL, 0, FULL], masks
