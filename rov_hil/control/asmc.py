@@ -125,6 +125,7 @@ class ASMC:
         self._c = g.sat_slope.tolist()
         self._w = g.axis_scale.tolist()
         self._rmax = g.rho_max.tolist()
+        self._damp_reference = g.damp_reference
         self._g = None if self._kernel is None else self._kernel[2](g)  # the gains packed for the kernel
         if hasattr(self, "_rho"):
             self.state.rho = project(self._rho, g.rho_max)  # ρ̂ is kept, within the new bounds
@@ -144,7 +145,7 @@ class ASMC:
         """:meth:`update` on Python floats through :class:`~rov_hil.control.body_form.SlidingTerms`."""
         g = self.gains
         st = SlidingTerms(self._nom, _floats(eta), _floats(nu), ref.eta.tolist(), ref.eta_dot.tolist(),
-                          ref.eta_ddot.tolist(), self._lam, damp_reference=g.damping_velocity == "reference")
+                          ref.eta_ddot.tolist(), self._lam, damp_reference=self._damp_reference)
         s = st.s
         e_norm, ed_norm, s_norm = norm(st.e), norm(st.e_dot), norm(s)
         rho = self._rho
@@ -185,5 +186,5 @@ class ASMC:
         terms = self.model.earth_frame(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float))
         st = sliding_state(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float), terms.J, ref, g.lam)
         phi = np.array([1.0, np.linalg.norm(st.e), np.linalg.norm(st.e_dot)])
-        tau = tau_cont(terms, st, g.damping_velocity == "reference") - g.k_pd * st.s - float(np.array(self._rho) @ phi) * g.axis_scale * sat(st.s, g.sat_slope)
+        tau = tau_cont(terms, st, g.damp_reference) - g.k_pd * st.s - float(np.array(self._rho) @ phi) * g.axis_scale * sat(st.s, g.sat_slope)
         return terms.J.T @ tau

@@ -41,7 +41,7 @@ def pack_gains(gains) -> np.ndarray:
     return np.array([*gains.lam.tolist(), *gains.k_pd.tolist(), *gains.axis_scale.tolist(), *gains.sat_slope.tolist(),
                      *gains.rho_max.tolist(), *gains.adapt_rate_gain, *gains.rho_initial_floats, gains.dead_zone,
                      gains.leakage, gains.adaptation_sign, 1.0 if gains.freeze_when_saturated else 0.0,
-                     1.0 if gains.damping_velocity == "reference" else 0.0], dtype=float)
+                     1.0 if gains.damp_reference else 0.0], dtype=float)
 
 
 @njit(cache=True, nogil=True)
@@ -150,8 +150,7 @@ def asmc_step(c, g, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, rho, dt, satura
     gv[4] = mz * sth + mx * cth * cphi
     gv[5] = -mx * cth * sphi - my * sth
     damp_reference = g[_SCAL + 4] != 0.0
-    nu_r = np.empty(6)
-    nu_r[0], nu_r[1], nu_r[2], nu_r[3], nu_r[4], nu_r[5] = n10, n11, n12, n20, n21, n22
+    nu_r = (n10, n11, n12, n20, n21, n22)  # ν_r, for the damping on the reference velocity
     tau_cont = np.empty(6)  # Jᵀ τ_cont = M a_r + C(ν) ν_r + D(ν) ν (or D(ν) ν_r) + g(η)   (eq. 15)
     for i in range(6):
         k = _M + 6 * i

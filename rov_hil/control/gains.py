@@ -78,6 +78,11 @@ class ASMCGains:
         if np.any(self.rho_initial < 0) or np.any(self.rho_initial > self.rho_max):
             raise ConfigError(f"asmc rho_initial {self.rho_initial} must lie in [0, rho_max={self.rho_max}]")
 
+    @property
+    def damp_reference(self) -> bool:
+        """Whether τ_cont's damping acts on η̇_r (``damping_velocity = "reference"``)."""
+        return self.damping_velocity == "reference"
+
     @cached_property
     def adapt_rate_gain(self) -> tuple[float, float, float]:
         """c_i⁻¹ of eq. 21 as plain floats (the adaptation law runs every tick)."""
@@ -125,6 +130,11 @@ class SMCGains:
 
     def __post_init__(self):
         _check_damping("smc", self.damping_velocity)
+
+    @property
+    def damp_reference(self) -> bool:
+        """Whether τ_cont's damping acts on η̇_r (``damping_velocity = "reference"``)."""
+        return self.damping_velocity == "reference"
 
     @classmethod
     def from_section(cls, sec: Section) -> "SMCGains":

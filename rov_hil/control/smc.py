@@ -38,7 +38,7 @@ class SMC:
     def set_gains(self, gains: SMCGains) -> None:
         self.gains = gains
         self._lam, self._k, self._c = gains.lam.tolist(), gains.k.tolist(), gains.sat_slope.tolist()
-        self._damp_reference = gains.damping_velocity == "reference"
+        self._damp_reference = gains.damp_reference
 
     def update(self, t: float, dt: float, eta, nu, ref: ReferenceSample, saturated: bool = False) -> ControlOutput:
         st = SlidingTerms(self._nom, _floats(eta), _floats(nu), ref.eta.tolist(), ref.eta_dot.tolist(),
@@ -54,4 +54,4 @@ class SMC:
         g = self.gains
         terms = self.model.earth_frame(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float))
         st = sliding_state(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float), terms.J, ref, g.lam)
-        return terms.J.T @ (tau_cont(terms, st, g.damping_velocity == "reference") - g.k * sat(st.s, g.sat_slope))
+        return terms.J.T @ (tau_cont(terms, st, g.damp_reference) - g.k * sat(st.s, g.sat_slope))
