@@ -28,11 +28,11 @@ from typing import Any, cast
 from dataclasses import replace
 
 import numpy as np
-from scipy.stats import chi2
 
 from rov_hil.arm import ArmGeometry
 from rov_hil.contract.messages import ArmJoints, DepthSample, Estimate, ImuSample, SimTruth
 from rov_hil.errors import ConfigError, SingularityError
+from rov_hil.estimation import chi_square
 from rov_hil.estimation.health import HEALTH_BAD, SENSOR_FLAGS, HealthMonitor, SensorHealth, Timeouts
 from rov_hil.estimation.measurements import ArmPoseModel, DepthModel, pose_residual, wrap
 from rov_hil.estimation.process import N_STATE, ProcessNoise, state_derivative
@@ -286,8 +286,8 @@ class KalmanEstimator:
         self.arm_model = ArmPoseModel(geometry, specs.arm)
         self.depth_model = DepthModel(specs.depth)
         self.gate = {
-            "arm": float(chi2.ppf(tuning.gate_probability, 6)),
-            "depth": float(chi2.ppf(tuning.gate_probability, 1)),
+            "arm": chi_square.quantile(tuning.gate_probability, 6),
+            "depth": chi_square.quantile(tuning.gate_probability, 1),
         }
         tu = tuning
         sensors = {

@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import chi2
 
+from rov_hil.estimation import chi_square
 from rov_hil.kinematics import jacobian_dot, jacobian_inv, wrap_angle
 
 
@@ -64,6 +64,6 @@ def nees(error: np.ndarray, P: np.ndarray) -> float:
 
 def anees_band(dof: int, runs: int, probability: float = 0.95) -> tuple[float, float]:
     """Two-sided band of the run-averaged NEES: χ²((1∓p)/2; N n) / N."""
-    lo = chi2.ppf(0.5 * (1.0 - probability), dof * runs) / runs
-    hi = chi2.ppf(0.5 * (1.0 + probability), dof * runs) / runs
-    return float(lo), float(hi)
+    lo = chi_square.quantile(0.5 * (1.0 - probability), dof * runs) / runs
+    hi = chi_square.quantile(0.5 * (1.0 + probability), dof * runs) / runs
+    return lo, hi

@@ -433,3 +433,17 @@ def test_a_prediction_at_pitch_90_deg_makes_the_estimate_bad_not_a_crash(cfg, mo
     late = [(t, eta, st) for t, eta, _, st in rows if t >= 2.0]
     assert all(st.health != HEALTH_BAD for _, _, st in late)  # started again from the arm
     assert max(np.linalg.norm(eta[:3] - st.eta[:3]) for _, eta, st in late) < 0.01
+
+
+def test_chi_square_quantiles_are_scipy_stats_own():
+    """The gates' and the NEES band's quantiles equal scipy.stats.chi2.ppf bit for bit."""
+    from scipy.stats import chi2
+
+    from rov_hil.estimation import chi_square
+
+    for p in (0.025, 0.5, 0.95, 0.975, 0.9999, 1.0 - 1e-12):
+        for dof in (1, 2, 3, 6, 15, 600, 15000):
+            assert chi_square.quantile(p, dof) == float(chi2.ppf(p, dof)), (p, dof)
+    for bad in ((0.0, 6), (1.0, 6), (0.5, 0), (float("nan"), 1)):
+        with pytest.raises(ValueError, match="χ² quantile"):
+            chi_square.quantile(*bad)

@@ -22,12 +22,13 @@ SCRIPT = textwrap.dedent("""
     from rov_hil.config import load_vehicle
     from rov_hil.estimation import make_estimator
     code = rov_hil_app.cli.main(["sim", "--scenario", "circle", "--duration", "0.5", "--out", sys.argv[1]])
+    stats = "scipy.stats" in sys.modules  # the gates' χ² quantiles come from scipy.special: a faster start
     try:
         make_estimator(load_vehicle(), "ukf")
         ukf = "built"
     except Exception as exc:
         ukf = f"{type(exc).__name__}: {exc}"
-    print(json.dumps({"code": code, "available": plots.available(), "ukf": ukf,
+    print(json.dumps({"code": code, "available": plots.available(), "ukf": ukf, "scipy.stats": stats,
                       "loaded": sorted(m for m in sys.modules if m.split(".")[0] in ("matplotlib", "filterpy"))}))
 """)
 
@@ -37,7 +38,7 @@ def test_the_core_imports_and_sim_runs_without_matplotlib_and_filterpy(tmp_path)
     p = subprocess.run([sys.executable, "-c", SCRIPT, str(out)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout.strip().splitlines()[-1])
-    assert result == {"code": 0, "available": False, "loaded": [],
+    assert result == {"code": 0, "available": False, "loaded": [], "scipy.stats": False,
                       "ukf": "ConfigError: estimator 'ukf' needs filterpy: pip install 'rov_hil[ukf]'"}
     assert "figures need matplotlib: pip install 'rov_hil[plots]'" in p.stderr
     assert "figures need matplotlib: pip install 'rov_hil[plots]'" in p.stdout  # the summary's last line too
