@@ -28,6 +28,15 @@ def wrap_angle(a):
     return float(w) if np.ndim(w) == 0 else w
 
 
+def wrap(a: float) -> float:
+    """:func:`wrap_angle` of one float, on math instead of numpy (several times a control and a
+    filter step): (−π, π]."""
+    w = math.fmod(a + math.pi, 2.0 * math.pi)
+    if w <= 0.0:
+        w += 2.0 * math.pi
+    return w - math.pi
+
+
 def skew(a) -> np.ndarray:
     """Skew-symmetric matrix S(a) with S(a) b = a × b (Fossen 2021 eq. 2.10)."""
     x, y, z = a

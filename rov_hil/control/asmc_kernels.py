@@ -46,7 +46,7 @@ def pack_gains(gains) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def _wrap(a):
-    """(−π, π] on a float (body_form._wrap)."""
+    """(−π, π] on a float (rov_hil.kinematics.wrap)."""
     w = np.fmod(a + _PI, _TWO_PI)  # C fmod, as math.fmod (exact: no rounding to differ)
     if w <= 0.0:
         w += _TWO_PI

@@ -16,20 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rov_hil.kinematics import COS_THETA_MIN
+from rov_hil.kinematics import COS_THETA_MIN, wrap
 from rov_hil.errors import SingularityError
 from rov_hil.model import VehicleModel
 
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
-
-
-def _wrap(a: float) -> float:
-    """(−π, π] on a float."""
-    w = math.fmod(a + _PI, _TWO_PI)
-    if w <= 0.0:
-        w += _TWO_PI
-    return w - _PI
 
 
 @dataclass(frozen=True)
@@ -96,7 +86,7 @@ class SlidingTerms:
             T[2][1] * q + T[2][2] * r,
         )
         e = [a - b for a, b in zip(eta, ref_eta)]
-        e[3], e[4], e[5] = _wrap(e[3]), _wrap(e[4]), _wrap(e[5])
+        e[3], e[4], e[5] = wrap(e[3]), wrap(e[4]), wrap(e[5])
         e_dot = [a - b for a, b in zip(ed, ref_eta_dot)]
         self.e, self.e_dot = e, e_dot
         self.s = [a + l * b for a, l, b in zip(e_dot, lam, e)]  # s = ė + Λe (eq. 10)

@@ -45,10 +45,10 @@ import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtri
 
 from rov_hil.errors import ConfigError, SingularityError
-from rov_hil.estimation.measurements import Measurement, pose_H, pose_hx, pose_residual, wrap
+from rov_hil.estimation.measurements import Measurement, pose_H, pose_hx, pose_residual
 from rov_hil.estimation.process import N_STATE, ProcessNoise, integrate, process_noise, transition_and_rate
 from rov_hil.jit import kernels
-from rov_hil.kinematics import COS_THETA_MIN
+from rov_hil.kinematics import COS_THETA_MIN, wrap
 
 
 def _load_kernels():

@@ -34,7 +34,8 @@ from rov_hil.contract.messages import ArmJoints, DepthSample, Estimate, ImuSampl
 from rov_hil.errors import ConfigError, SingularityError
 from rov_hil.estimation import chi_square
 from rov_hil.estimation.health import HEALTH_BAD, SENSOR_FLAGS, HealthMonitor, SensorHealth, Timeouts
-from rov_hil.estimation.measurements import ArmPoseModel, DepthModel, pose_residual, wrap
+from rov_hil.estimation.measurements import ArmPoseModel, DepthModel, pose_residual
+from rov_hil.kinematics import wrap
 from rov_hil.estimation.process import N_STATE, ProcessNoise, state_derivative
 from rov_hil.estimation.specs import SensorSpecs
 from rov_hil.estimation.state import UNKNOWN_SIGMA, EstimateState

@@ -201,7 +201,7 @@ def ekf_update_pose(x, P, z, R, gate):
 
 @njit(cache=True, nogil=True)
 def _wrap(a):
-    """rov_hil.estimation.measurements.wrap: the angle in (−π, π]."""
+    """rov_hil.kinematics.wrap: the angle in (−π, π]."""
     w = np.fmod(a + math.pi, 2.0 * math.pi)  # C fmod, as math.fmod (exact: no rounding to differ)
     if w <= 0.0:
         w += 2.0 * math.pi

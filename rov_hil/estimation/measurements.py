@@ -20,6 +20,7 @@ import numpy as np
 from rov_hil.arm import ArmGeometry
 from rov_hil.estimation.process import N_STATE
 from rov_hil.estimation.specs import ArmEncoderSpec, DepthSpec
+from rov_hil.kinematics import wrap
 
 _H_POSE = np.zeros((6, N_STATE))
 _H_POSE[:, :6] = np.eye(6)
@@ -45,15 +46,6 @@ class Measurement:
     R: np.ndarray
     name: str
     t: float
-
-
-def wrap(a: float) -> float:
-    """Scalar angle wrapped to (−π, π], the convention of :func:`rov_hil.kinematics.wrap_angle`
-    (math instead of numpy: this runs several times per filter step)."""
-    w = math.fmod(a + math.pi, 2.0 * math.pi)
-    if w <= 0.0:
-        w += 2.0 * math.pi
-    return w - math.pi
 
 
 def pose_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:

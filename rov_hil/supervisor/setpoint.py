@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rov_hil.kinematics import wrap
 from rov_hil.supervisor.config import ModeSettings
 from rov_hil.supervisor.types import Mode
 
@@ -32,9 +33,7 @@ def clip(x, lo, hi):
 def wrap_pose(p: np.ndarray) -> np.ndarray:
     """Copy of a 6-vector with its angle entries (3..5) wrapped to (−π, π]."""
     out = np.array(p, dtype=float)
-    for i in (3, 4, 5):
-        a = math.remainder(out[i], 2.0 * math.pi)  # in [−π, π]
-        out[i] = math.pi if a == -math.pi else a
+    out[3], out[4], out[5] = wrap(out[3]), wrap(out[4]), wrap(out[5])
     return out
 
 

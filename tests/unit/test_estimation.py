@@ -22,7 +22,8 @@ from rov_hil.estimation import (
     make_estimator,
 )
 from rov_hil.estimation.filter import ImuBuffer
-from rov_hil.estimation.measurements import DepthModel, pose_residual, wrap
+from rov_hil.estimation.measurements import DepthModel, pose_residual
+from rov_hil.kinematics import wrap
 from rov_hil.estimation.process import (
     ProcessNoise,
     discrete_transition,
