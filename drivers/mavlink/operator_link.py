@@ -40,7 +40,7 @@ Vehicle side, as ArduSub presents itself:
   owner's ``ParamValue`` (or, after ``ack_timeout_s``, with the old value and a STATUSTEXT).
 - Telemetry: one stream per message (:mod:`drivers.mavlink.telemetry_streams`: ATTITUDE(_QUATERNION),
   LOCAL_POSITION_NED, GLOBAL_POSITION_INT, HOME_POSITION, GPS_GLOBAL_ORIGIN, VFR_HUD,
-  SCALED_PRESSURE, SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, SYSTEM_TIME, SERVO_OUTPUT_RAW,
+  SCALED_PRESSURE2, SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, SYSTEM_TIME, SERVO_OUTPUT_RAW,
   NAMED_VALUE_FLOAT rho0..2 and s_norm), rates set by MAV_CMD_SET_MESSAGE_INTERVAL, one message
   by MAV_CMD_REQUEST_MESSAGE, AUTOPILOT_VERSION on request, STATUSTEXT for events, and a HEARTBEAT
   as soon as the status shows an accepted arming, disarming or mode change.
@@ -127,7 +127,7 @@ class LinkSettings:
     refusal_rate_hz: float = 10.0
     refusal_burst: int = 20
     origin: Origin = Origin()  # HOME_POSITION / GPS_GLOBAL_ORIGIN: the geodetic point of NED (0, 0, 0)
-    water_density_kg_m3: float = 1025.0  # SCALED_PRESSURE from the depth
+    water_density_kg_m3: float = 1025.0  # SCALED_PRESSURE2 from the depth
     uid: int = 0  # AUTOPILOT_VERSION.uid; 0: derived from sysid and compid
 
     def __post_init__(self):
@@ -1230,7 +1230,7 @@ class OperatorLink:
                 "VFR_HUD": lambda t: tx.send_vfr_hud(self.mav, self._estimate, self._velocity_ned(), self._command),
                 "SERVO_OUTPUT_RAW": lambda t: tx.send_servo_output(self.mav, t, self._command),
                 "NAMED_VALUE_FLOAT": lambda t: tx.send_named_values(self.mav, self._boot_ms(t), self._status),
-                "SCALED_PRESSURE": lambda t: tx.send_scaled_pressure(self.mav, self._boot_ms(t), self._estimate,
+                "SCALED_PRESSURE2": lambda t: tx.send_scaled_pressure2(self.mav, self._boot_ms(t), self._estimate,
                                                                      self.settings.water_density_kg_m3),
                 "SYS_STATUS": lambda t: self._sys_status(),
                 "BATTERY_STATUS": lambda t: tx.send_battery_unknown(self.mav),
@@ -1243,7 +1243,7 @@ class OperatorLink:
                                                                          self.settings.vehicle_uid)}
 
     _NEEDS = {"ATTITUDE": "_estimate", "ATTITUDE_QUATERNION": "_estimate", "LOCAL_POSITION_NED": "_estimate",
-              "GLOBAL_POSITION_INT": "_estimate", "VFR_HUD": "_estimate", "SCALED_PRESSURE": "_estimate",
+              "GLOBAL_POSITION_INT": "_estimate", "VFR_HUD": "_estimate", "SCALED_PRESSURE2": "_estimate",
               "SERVO_OUTPUT_RAW": "_command", "NAMED_VALUE_FLOAT": "_status"}
 
     def _can_send(self, name: str) -> bool:

@@ -9,7 +9,9 @@ MAVLink common message set:
 - ATTITUDE / ATTITUDE_QUATERNION from η's Euler angles (Fossen 2021 eq. 2.38, ZYX),
 - LOCAL_POSITION_NED, and GLOBAL_POSITION_INT from a configured :class:`Origin` (flat earth
   about the origin, which is also HOME_POSITION and GPS_GLOBAL_ORIGIN),
-- SCALED_PRESSURE from the depth (p = p_atm + ρ g z, the surface at NED z = 0),
+- SCALED_PRESSURE2 from the depth (p = p_atm + ρ g z, the surface at NED z = 0): the water pressure,
+  where ArduSub reports its external depth sensor (its second barometer; SCALED_PRESSURE is the
+  enclosure's, which this vehicle does not measure),
 - SYS_STATUS with the sensors' health from the estimate and MAV_SYS_STATUS_PREARM_CHECK healthy
   when an ARM would be accepted as far as the link can tell (:func:`prearm_ok`),
 - BATTERY_STATUS and SYS_STATUS's battery fields as "unknown" (no battery is measured: cell
@@ -41,7 +43,7 @@ PWM_NEUTRAL, PWM_SPAN = 1500, 400  # [µs] SERVO_OUTPUT_RAW of a normalized comm
 STREAM_GROUPS = {
     "heartbeat_rate_hz": ("HEARTBEAT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN"),
     "telemetry_rate_hz": ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
-                          "VFR_HUD", "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT", "SCALED_PRESSURE"),
+                          "VFR_HUD", "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT", "SCALED_PRESSURE2"),
     "sys_status_rate_hz": ("SYS_STATUS", "BATTERY_STATUS", "EXTENDED_SYS_STATE", "SYSTEM_TIME"),
 }
 MIN_INTERVAL_S = 0.01  # [s] fastest a ground station may ask a stream for (100 Hz)
@@ -277,9 +279,9 @@ def send_origin(mav, origin: Origin, time_usec: int) -> None:
     mav.gps_global_origin_send(lat, lon, alt, time_usec)
 
 
-def send_scaled_pressure(mav, ms: int, e, water_density_kg_m3: float) -> None:
+def send_scaled_pressure2(mav, ms: int, e, water_density_kg_m3: float) -> None:
     """Temperature is not measured: 0, as the field has no "unknown" value."""
-    mav.scaled_pressure_send(ms, pressure_hpa(float(e.eta[2]), water_density_kg_m3), 0.0, 0, 0)
+    mav.scaled_pressure2_send(ms, pressure_hpa(float(e.eta[2]), water_density_kg_m3), 0.0, 0, 0)
 
 
 def send_battery_unknown(mav) -> None:

@@ -99,7 +99,8 @@ def test_the_messages_ground_stations_wait_for(link, gcs, machine):
     link.send_telemetry(10.0, e, ControlStatus(mode=19), ThrusterCommand())
     msgs = gcs.receive(0.3)
     names = {m.get_type() for m in msgs}
-    assert {"ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "SCALED_PRESSURE",
+    assert "SCALED_PRESSURE" not in names  # the enclosure's barometer: this vehicle has none
+    assert {"ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "SCALED_PRESSURE2",
             "SYSTEM_TIME", "BATTERY_STATUS", "EXTENDED_SYS_STATE", "SYS_STATUS"} <= names, names
     q = of(msgs, "ATTITUDE_QUATERNION")[0]
     np.testing.assert_allclose([q.q1, q.q2, q.q3, q.q4], quaternion_zyx(0.1, -0.2, 2.5), atol=1e-6)
@@ -109,7 +110,7 @@ def test_the_messages_ground_stations_wait_for(link, gcs, machine):
     home, origin = of(msgs, "HOME_POSITION")[0], of(msgs, "GPS_GLOBAL_ORIGIN")[0]
     assert (home.latitude, home.longitude, home.altitude) == (483800000, -44900000, 0)
     assert (origin.latitude, origin.longitude, origin.altitude) == (483800000, -44900000, 0)
-    assert of(msgs, "SCALED_PRESSURE")[0].press_abs == pytest.approx(pressure_hpa(10.0, 1025.0), rel=1e-6)
+    assert of(msgs, "SCALED_PRESSURE2")[0].press_abs == pytest.approx(pressure_hpa(10.0, 1025.0), rel=1e-6)
     assert of(msgs, "SYSTEM_TIME")[0].time_unix_usec == int(WALL * 1e6)
     bat = of(msgs, "BATTERY_STATUS")[0]
     assert list(bat.voltages) == [65535] * 10 and bat.current_battery == -1 and bat.battery_remaining == -1
