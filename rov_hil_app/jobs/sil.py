@@ -52,6 +52,7 @@ from typing import Any
 from rov_hil.errors import ConfigError
 from rov_hil_app.jobs.cpu_load import CpuLoad
 from rov_hil_app.jobs.driver import LINGER_S as DRIVER_LINGER_S
+from rov_hil_app.jobs.scenario_options import ScenarioOptions
 from rov_hil_app.report.text import acceptance_lines, ms
 from rov_hil_app.progress import Progress
 
@@ -96,20 +97,10 @@ class SilError(RuntimeError):
 
 
 @dataclass
-class SilOptions:
-    """Options of one loop test (the CLI flags of ``rov-hil sil``)."""
+class SilOptions(ScenarioOptions):
+    """Options of one loop test (the CLI flags of ``rov-hil sil``); with the estimator "truth" the
+    control node reads sim/truth."""
 
-    scenario: str = "point-to-point"
-    reference: str = "shaped"  # the scenario's reference form: shaped or paper (docs/control.md)
-    controller: str = "asmc"
-    vehicle: str = "bluerov2_heavy"
-    duration: float | None = None  # [s] None = the scenario's default
-    seed: int = 0
-    adaptation_sign: str = "corrected"
-    estimator: str = "ekf"  # as `rov-hil sim`; "truth" uses sim/truth
-    conditions: str = "paper"
-    disturbance: bool = True
-    rate_hz: float | None = None  # [Hz] None = the vehicle's
     realtime: bool = False
     vehicle_id: str = "rov1"
     esc_timeout: float = 0.25  # [s] above the 100 ms stalls a busy host can inflict on the control node
@@ -132,15 +123,9 @@ class SilOptions:
     driver_command_timeout: float = 0.1  # [s] the driver node goes neutral when the newest command is older
     one_process: bool = False  # with bus, real time: no driver node, the control node drives the bus itself
     bus_faults: dict = field(default_factory=dict)  # with bus: the simulator's [sim.faults] (rov_hil.runtime.node_config)
-    faults: tuple = ()  # firmware_sim.faults.Fault objects (or their tables): the simulator's [[sim.fault]]
     foxglove: str | None = None  # [HOST:]PORT of the control node's Foxglove live view (rov_hil.runtime.live_view)
     operator_script: bool = False  # the simulator plays a connected GCS (firmware_sim.operator_script); also
     #                                turned on by a fault needing it (gcs_loss, pilot_input_loss; leak without gcs)
-
-    def resolved_duration(self) -> float:
-        from rov_hil.control.reference import DEFAULT_DURATION  # noqa: PLC0415
-
-        return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
 
     def uses_operator_script(self) -> bool:
         """Whether the simulator plays the scripted operator: asked for, or needed by a fault (one acting
@@ -764,15 +749,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
     duration = opts.resolved_duration()
     sim_wall = float(sr["run_wall_s"])
     summary = {
-        "scenario": opts.scenario,
-        "reference": opts.reference,
-        "controller": opts.controller,
-        "vehicle": ctl["vehicle"],
-        "seed": opts.seed,
-        "adaptation_sign": opts.adaptation_sign,
-        "estimator": opts.estimator,
-        "conditions": opts.conditions,
-        "disturbance": opts.disturbance,
+        **opts.header(ctl["vehicle"]),
         "rate_hz": rate,
         "duration_s": duration,
         "ticks": int(cr["ticks"]),  # the loop's ticks (timeseries.csv has a row for each after the first sim/truth)

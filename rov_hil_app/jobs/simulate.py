@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from firmware_sim.variation import Variation, draw
-from rov_hil.config import DEFAULT_VEHICLE, load_vehicle
-from rov_hil.control.reference import DEFAULT_DURATION
+from rov_hil.config import load_vehicle
 from rov_hil_app.report.metrics import summarize
 from rov_hil_app.options import vary_spec
 from rov_hil_app.report.text import acceptance_lines, json_default
 from rov_hil_app.hardware import load_backend
+from rov_hil_app.jobs.scenario_options import ScenarioOptions
 from rov_hil_app.progress import Progress
 from rov_hil.runtime.assembly import CoreSpec, build_core
 from rov_hil.runtime.core import ControlCore
@@ -34,25 +34,10 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class SimOptions:
+class SimOptions(ScenarioOptions):
     """Options of one simulated run (the CLI flags of ``rov-hil sim``)."""
 
-    scenario: str = "point-to-point"
-    reference: str = "shaped"  # the scenario's reference form: shaped or paper (rov_hil.control.reference)
-    controller: str = "asmc"
-    vehicle: str = DEFAULT_VEHICLE
-    duration: float | None = None  # [s]; None = the scenario's default
-    seed: int = 0
-    adaptation_sign: str = "corrected"  # or "paper"
-    estimator: str = "ekf"  # the Kalman filter on simulated sensors; "truth" for the ideal state
-    conditions: str = "paper"  # config/sim/<name>.toml
-    disturbance: bool = True
-    rate_hz: float | None = None  # None = the vehicle's control.rate_hz
-    faults: tuple = ()  # firmware_sim.faults.Fault objects (or [[sim.fault]] tables): the simulator's faults
     vary: Variation = Variation()  # spreads beyond the conditions file (a sweep's; none by default)
-
-    def resolved_duration(self) -> float:
-        return float(self.duration if self.duration is not None else DEFAULT_DURATION[self.scenario])
 
 
 @dataclass
@@ -143,15 +128,7 @@ def run_summary(opts: SimOptions, vehicle_name: str, rate: float, duration: floa
     ts = rec.frame()
     simulated = (rec.n - 1) / rate
     summary = {
-        "scenario": opts.scenario,
-        "reference": opts.reference,
-        "controller": opts.controller,
-        "vehicle": vehicle_name,
-        "seed": opts.seed,
-        "adaptation_sign": opts.adaptation_sign,
-        "estimator": opts.estimator,
-        "conditions": opts.conditions,
-        "disturbance": opts.disturbance,
+        **opts.header(vehicle_name),
         "vary": vary_spec(opts.vary),
         "rate_hz": rate,
         "duration_s": duration,
