@@ -353,6 +353,7 @@ class FaultSchedule:
     seed: int = 0
     applied: dict = field(default_factory=dict)  # kind → samples / ticks it changed
     _rng: np.random.Generator | None = None
+    _bus_rngs: dict = field(default_factory=dict)  # direction → the frame losses' own stream
     _held: dict = field(default_factory=dict)  # (kind, index) → the value a stuck / frozen target holds
     _glitched: set = field(default_factory=set)  # glitches that have fired
     _delayed: list = field(default_factory=list)  # transport: samples held back by a delay
@@ -425,12 +426,15 @@ class FaultSchedule:
         """Whether any fault acts on the simulated CAN bus itself (frame loss, bus-off)."""
         return any(f.kind in BUS_KINDS for f in self._by_layer.get("can", ()))
 
-    def can_frames_lost(self, t: float, n: int) -> np.ndarray | None:
+    def can_frames_lost(self, t: float, n: int, to_host: bool) -> np.ndarray | None:
         """Which of ``n`` frames put on the simulated CAN bus at ``t`` never arrive (None: all arrive).
 
-        A bus-off eats every frame; frame loss each one with its probability, drawn from the
-        schedule's own generator only while such a fault is active (so a run without one draws
-        nothing). The caller applies it to either direction.
+        A bus-off eats every frame; frame loss each one with its probability, drawn only while such
+        a fault is active (a run without one draws nothing), from a stream of its own per direction
+        (``to_host``: the devices' frames; else the host's). Each direction's frames come in an
+        order lockstep makes the same every run, but how the host's frames split over the
+        simulator's reads, and so how the two directions' draws interleave, depends on the wall
+        clock: one stream for both lost other frames in each run.
         """
         active = [f for f in self._by_layer.get("can", ()) if f.kind in BUS_KINDS and f.active(t)]
         if not active or n <= 0:
@@ -439,7 +443,11 @@ class FaultSchedule:
             self._count("can_bus_off", n)
             return np.ones(n, dtype=bool)
         p = max(f.size for f in active)  # overlapping losses: the worst of them, as zenoh_loss
-        lost = self._random().random(n) < p
+        rng = self._bus_rngs.get(to_host)
+        if rng is None:
+            rng = self._bus_rngs[to_host] = np.random.default_rng(
+                np.random.SeedSequence([self.seed, 0x0FA017, 1 + int(to_host)]))
+        lost = rng.random(n) < p
         self._count("can_frame_loss", int(lost.sum()))
         return lost
 

@@ -22,8 +22,8 @@ controller's answer to tick k before integrating (a pty hands bytes over asynchr
 ``cmd[esc_index] / 8191`` while its last command is younger than its timeout, else 0 (as real ESC
 firmware stops). Faults go through the devices (``sim.escs[i].powered``, ``.silent``, ``.health``,
 ``sim.arm.fault_mask``) and :meth:`SimulatedCanVehicle.inject` (raw frames onto the bus); faults of the
-bus itself (frame loss, bus-off) through ``sim.frames_lost``: a function ``(t, n) -> mask or None``
-naming which of ``n`` frames put on the bus at ``t`` never arrive, applied to both directions. The
+bus itself (frame loss, bus-off) through ``sim.frames_lost``: a function ``(t, n, to_host) -> mask or
+None`` naming which of ``n`` frames put on the bus at ``t`` never arrive, asked for either direction. The
 time master's sync is exempt: it is the simulator's clock, not a vehicle's frame, and on a vehicle
 time runs on while its bus is down. A lost frame from the host still counts as a RawCommand the host
 sent (``step``'s return) when it ends one: in lockstep the simulator then knows the answer to its
@@ -108,7 +108,7 @@ class SimulatedCanVehicle:
         self.commands_received = 0
         self.frames_from_host = 0
         self.frames_to_host = 0
-        self.frames_lost: Callable[[float, int], np.ndarray | None] | None = None  # a bus fault (module docstring)
+        self.frames_lost: Callable[[float, int, bool], np.ndarray | None] | None = None  # a bus fault (module docstring)
         self.commands_lost = 0  # RawCommand transfers the host sent that a bus fault damaged
         self._command_damaged = False  # a frame of the RawCommand transfer under way was lost
         self._t = 0.0
@@ -141,7 +141,7 @@ class SimulatedCanVehicle:
         before = self.commands_received + self.commands_lost
         frames = self.adapter.receive()
         if self.frames_lost is not None and frames:  # a transfer may end after its fault did: always watched
-            lost = self.frames_lost(t, len(frames))
+            lost = self.frames_lost(t, len(frames), False)
             frames = self._eat(frames, np.zeros(len(frames), dtype=bool) if lost is None else lost)
         for f in frames:
             self.frames_from_host += 1
@@ -229,7 +229,7 @@ class SimulatedCanVehicle:
     def _send(self, t: float, frames: list[Frame], clock: bool = False) -> None:
         if not frames:
             return
-        lost = self.frames_lost(t, len(frames)) if self.frames_lost is not None and not clock else None
+        lost = self.frames_lost(t, len(frames), True) if self.frames_lost is not None and not clock else None
         if lost is not None:
             self.drops.drop("bus_fault.to_host", int(lost.sum()))
             frames = [f for f, gone in zip(frames, lost) if not gone]

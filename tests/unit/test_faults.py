@@ -221,8 +221,8 @@ def test_a_bus_fault_needs_the_can_bus_and_a_load_needs_wall_clocks():
 def test_can_frame_loss_loses_its_fraction_seeded_in_its_window_only():
     def losses(seed):
         s = FaultSchedule((Fault("can_frame_loss", 1.0, 1.0, 0.2),), seed=seed)
-        before, after = s.can_frames_lost(0.999, 10), s.can_frames_lost(2.0, 10)
-        lost = np.concatenate([s.can_frames_lost(1.0 + i * 0.005, 20) for i in range(200)])  # 4000 frames
+        before, after = s.can_frames_lost(0.999, 10, True), s.can_frames_lost(2.0, 10, False)
+        lost = np.concatenate([s.can_frames_lost(1.0 + i * 0.005, 20, i % 2 == 0) for i in range(200)])  # 4000
         return before, after, lost, s.applied
 
     before, after, lost, applied = losses(7)
@@ -230,6 +230,22 @@ def test_can_frame_loss_loses_its_fraction_seeded_in_its_window_only():
     assert lost.size == 4000 and 0.18 <= lost.mean() <= 0.22, lost.mean()
     assert applied == {"can_frame_loss": int(lost.sum())}
     assert np.array_equal(lost, losses(7)[2]) and not np.array_equal(lost, losses(8)[2])
+
+
+def test_can_frame_losses_of_one_direction_do_not_depend_on_the_other_or_on_how_frames_split():
+    """The host's frames reach the simulator in reads a wall clock splits; lockstep fixes the order
+    of each direction's frames, not how the two interleave: each direction has its own stream."""
+    def host_losses(split, to_host_between):
+        s = FaultSchedule((Fault("can_frame_loss", 1.0, 1.0, 0.3),), seed=3)
+        out = []
+        for n in split:
+            out.append(s.can_frames_lost(1.5, n, False))
+            if to_host_between:
+                s.can_frames_lost(1.5, 7, True)  # the devices' frames between two reads
+        return np.concatenate(out)
+
+    whole = host_losses([12], False)
+    assert np.array_equal(whole, host_losses([3, 1, 8], True)) and np.array_equal(whole, host_losses([5, 7], False))
 
 
 def test_a_device_fault_alone_leaves_the_bus_alone():
