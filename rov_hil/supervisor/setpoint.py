@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rov_hil.kinematics import wrap
+from rov_hil.kinematics import pose_error, wrap
 from rov_hil.supervisor.config import ModeSettings
 from rov_hil.supervisor.types import Mode
 
@@ -35,11 +35,6 @@ def wrap_pose(p: np.ndarray) -> np.ndarray:
     out = np.array(p, dtype=float)
     out[3], out[4], out[5] = wrap(out[3]), wrap(out[4]), wrap(out[5])
     return out
-
-
-def pose_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a − b per η axis, angles wrapped to (−π, π]."""
-    return wrap_pose(np.asarray(a, dtype=float) - np.asarray(b, dtype=float))
 
 
 
@@ -117,7 +112,7 @@ def shape_setpoint(settings: ModeSettings, w: Working, p: np.ndarray, v: np.ndar
     active = (False, False, False)
     if mode in (Mode.STABILIZE, Mode.ALT_HOLD, Mode.POSHOLD):
         # roll/pitch toward level
-        err = pose_diff(np.zeros(6), p)
+        err = pose_error(np.zeros(6), p)
         v_cmd[3:5] = approach_velocity(err[3:5], np.zeros(2), v_max[3:5], a_max[3:5], k)[:]
         v_cmd[5] = r * settings.yaw_rate_rad_s
         active = (False, False, r != 0.0)
@@ -137,7 +132,7 @@ def shape_setpoint(settings: ModeSettings, w: Working, p: np.ndarray, v: np.ndar
         target = p.copy()
         target[2] = settings.surface_z_m
         target[3:5] = 0.0
-        err = pose_diff(target, p)
+        err = pose_error(target, p)
         vm = v_max.copy()
         vm[2] = settings.surface_rate_m_s
         v_cmd = approach_velocity(err, np.zeros(6), vm, a_max, k)
@@ -152,7 +147,7 @@ def shape_setpoint(settings: ModeSettings, w: Working, p: np.ndarray, v: np.ndar
             target = np.asarray(w.guided.eta, dtype=float) + tv * min(age, settings.guided_extrapolate_s)
             if age >= settings.guided_extrapolate_s:
                 tv = np.zeros(6)
-            err = pose_diff(target, p)
+            err = pose_error(target, p)
             v_cmd = approach_velocity(err, tv, v_max, a_max, k)
     lim = a_max.copy()
     prev = w.group_active
@@ -171,7 +166,7 @@ def shape_setpoint(settings: ModeSettings, w: Working, p: np.ndarray, v: np.ndar
         p_new, v_new, acc = p, v, a
     for g, idx in enumerate(STICK_GROUPS):
         if active[g]:  # leash while a stick moves the setpoint
-            d = pose_diff(p_new, eta)[idx]
+            d = pose_error(p_new, eta)[idx]
             p_new[idx] = eta[idx] + clip(d, -leash[idx], leash[idx])
     return p_new, v_new, acc, active
 

@@ -11,18 +11,12 @@ from scipy.linalg import expm
 from rov_hil.arm import DEFAULT_ARM, ArmGeometry, ArmIK, euler_zyx_from_rotation, rotation_log, wrap_joints
 from rov_hil.config import Section, load_vehicle
 from rov_hil.errors import ConfigError, SingularityError
-from rov_hil.kinematics import rotation_zyx, skew, wrap_angle
+from rov_hil.kinematics import pose_error, rotation_zyx, skew, wrap_angle
 
 
 @pytest.fixture(scope="module")
 def geom() -> ArmGeometry:
     return ArmGeometry.from_config(load_vehicle())
-
-
-def pose_diff(a, b) -> np.ndarray:
-    d = np.asarray(a, float) - np.asarray(b, float)
-    d[3:] = wrap_angle(d[3:])
-    return d
 
 
 def random_workspace_poses(rng, n):
@@ -73,7 +67,7 @@ def test_forward_matches_matrix_exponential_route(geom):
             ref = reference_forward(geom, q)
         except SingularityError:
             continue
-        np.testing.assert_allclose(pose_diff(geom.forward(q), ref), 0.0, atol=1e-12)
+        np.testing.assert_allclose(pose_error(geom.forward(q), ref), 0.0, atol=1e-12)
 
 
 def test_yaw_wraps_through_tip_joint(geom):
@@ -94,7 +88,7 @@ def test_pose_jacobian_matches_finite_differences(geom):
         for j in range(6):
             dq = np.zeros(6)
             dq[j] = h
-            Jfd[:, j] = pose_diff(geom.forward(q + dq), geom.forward(q - dq)) / (2 * h)
+            Jfd[:, j] = pose_error(geom.forward(q + dq), geom.forward(q - dq)) / (2 * h)
         np.testing.assert_allclose(J, Jfd, atol=2e-8)
         np.testing.assert_allclose(geom.pose_jacobian(q), J, atol=0)
 
@@ -121,7 +115,7 @@ def test_fk_ik_round_trip_random_workspace(geom):
     worst = 0.0
     for eta in random_workspace_poses(rng, 200):
         q = geom.inverse(eta)
-        worst = max(worst, float(np.max(np.abs(pose_diff(geom.forward(q), eta)))))
+        worst = max(worst, float(np.max(np.abs(pose_error(geom.forward(q), eta)))))
     assert worst < 1e-9
 
 
@@ -131,7 +125,7 @@ def test_ik_covers_paper_scenarios_with_warm_start(geom):
     for s in np.linspace(0.0, 1.0, 101):
         eta = np.array([3.0 * s, 2.5 * s, 2.0 * s, 0.0, 0.0, 1.0 * s])
         q = ik.solve(eta)
-        assert np.max(np.abs(pose_diff(geom.forward(q), eta))) < 1e-9
+        assert np.max(np.abs(pose_error(geom.forward(q), eta))) < 1e-9
     # circle R = 3 m, z = 1 m, ψ = π/2 + ωt: two full turns, so yaw wraps twice
     ik.reset()
     omega = 0.5 / 3.0
@@ -140,7 +134,7 @@ def test_ik_covers_paper_scenarios_with_warm_start(geom):
         eta = np.array([3 * math.cos(omega * t), 3 * math.sin(omega * t), 1.0, 0.0, 0.0,
                         wrap_angle(math.pi / 2 + omega * t)])
         q = ik.solve(eta)
-        assert np.max(np.abs(pose_diff(geom.forward(q), eta))) < 1e-9
+        assert np.max(np.abs(pose_error(geom.forward(q), eta))) < 1e-9
         smin = np.linalg.svd(geom.space_jacobian(q), compute_uv=False)[-1]
         assert smin > 0.1  # far from any singularity along the whole circle
         if previous is not None:  # warm start follows one branch: joints move continuously
