@@ -243,6 +243,6 @@ class LinkNode(ServingNode):
         r.dropped_inputs = self._mailbox.dropped() if self._mailbox is not None else {}
         lg = self.link.tlog
         if lg is not None:
-            r.tlog = {"path": str(lg.path), "received": lg.received, "sent": lg.sent, "errors": lg.errors,
-                      "error": lg.error or None}
+            r.tlog = {"path": str(lg.path), "received": lg.received, "sent": lg.sent,
+                      "foreign_not_logged": lg.foreign_not_logged, "errors": lg.errors, "error": lg.error or None}
         return r

@@ -666,7 +666,7 @@ class OperatorLink:
             else:
                 out.append(m)
                 if self.tlog is not None:
-                    self.tlog.write(m.get_msgbuf(), sent=False)
+                    self.tlog.write(m.get_msgbuf(), sent=False, foreign=m.get_srcSystem() not in self.settings.gcs_sysids)
         bad = self.mav.bad_signatures - sig_before[0]
         replay = self.mav.replays - sig_before[1]
         behind = self.mav.stale - sig_before[2]

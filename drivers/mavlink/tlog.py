@@ -5,7 +5,10 @@ MAVExplorer) and QGroundControl and MAVProxy write: each MAVLink packet, whole a
 the wire (signature included), preceded by its time as an 8-byte big-endian count of microseconds
 since the Unix epoch. The link logs every packet it sends and every packet it received that
 decoded (also those it then refused: a foreign system id, not for this vehicle); garbage and
-packets that failed the signature check are counted by the link, not logged.
+packets that failed the signature check are counted by the link, not logged. Packets from a system
+that is not an allowed ground station are logged up to ``foreign_per_s`` a second (a token bucket
+on the wall clock, one second's worth of burst) and only counted beyond it: a flood from anyone on
+the network cannot fill the vehicle's disk through the log.
 
 A write that fails (disk full, file gone) closes the log and is counted with its reason
 (:attr:`Tlog.error`, in the link node's report and its last line); the link goes on.
@@ -34,18 +37,22 @@ class Tlog:
         The file cannot be created ("cannot write the tlog PATH: why"), before any traffic.
     wall_clock : callable() -> float
         [s] Unix time, the stamp of each packet (the tlog format's).
+    foreign_per_s : float
+        [1/s] packets from foreign systems logged at most, on average (module docstring).
 
     Attributes
     ----------
     received, sent : int
         Packets logged each way.
+    foreign_not_logged : int
+        Packets from foreign systems beyond ``foreign_per_s``: counted, not logged.
     errors : int
         Failed writes (the first one closes the log).
     error : str
         Why the first one failed ("" while none has).
     """
 
-    def __init__(self, path: str | Path, wall_clock: Callable[[], float]):
+    def __init__(self, path: str | Path, wall_clock: Callable[[], float], foreign_per_s: float = 50.0):
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -55,6 +62,10 @@ class Tlog:
         self._wall = wall_clock
         self.received = 0
         self.sent = 0
+        self.foreign_not_logged = 0
+        self._foreign_rate = float(foreign_per_s)
+        self._tokens = self._foreign_rate
+        self._t_tokens: float | None = None
         self.errors = 0
         self.error = ""
 
@@ -62,12 +73,17 @@ class Tlog:
     def closed(self) -> bool:
         return self._f is None
 
-    def write(self, packet: bytes, sent: bool) -> None:
-        """Log one whole packet (``sent``: from the vehicle, else to it)."""
+    def write(self, packet: bytes, sent: bool, foreign: bool = False) -> None:
+        """Log one whole packet (``sent``: from the vehicle, else to it; ``foreign``: received from a
+        system that is no allowed ground station, logged within its budget)."""
         if self._f is None:
             return
+        now = self._wall()
+        if foreign and not self._take_token(now):
+            self.foreign_not_logged += 1
+            return
         try:
-            self._f.write(_STAMP.pack(max(int(self._wall() * 1e6), 0)) + bytes(packet))
+            self._f.write(_STAMP.pack(max(int(now * 1e6), 0)) + bytes(packet))
         except (OSError, ValueError) as exc:
             self._failed(exc)
             return
@@ -75,6 +91,16 @@ class Tlog:
             self.sent += 1
         else:
             self.received += 1
+
+    def _take_token(self, now: float) -> bool:
+        """One packet of the foreign budget: refilled at ``foreign_per_s``, at most one second's worth."""
+        if self._t_tokens is not None:
+            self._tokens = min(self._foreign_rate, self._tokens + max(0.0, now - self._t_tokens) * self._foreign_rate)
+        self._t_tokens = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
 
     def flush(self) -> None:
         if self._f is not None:

@@ -90,3 +90,56 @@ def test_tlog_replaces_an_old_file(tmp_path):
     log.write(b"\xfe\x00", sent=True)
     log.close()
     assert path.read_bytes() == struct.pack(">Q", 1_000_000) + b"\xfe\x00"
+
+
+def test_foreign_packets_are_logged_within_their_budget_and_counted_beyond(tmp_path):
+    """A token bucket on the wall clock: one second's worth at once, then foreign_per_s a second;
+    the vehicle's own and an allowed ground station's packets are never held back."""
+    now = [100.0]
+    log = Tlog(tmp_path / "x.tlog", lambda: now[0], foreign_per_s=10.0)
+    for _ in range(25):
+        log.write(b"\xfe\x01", sent=False, foreign=True)
+    assert (log.received, log.foreign_not_logged) == (10, 15)  # the burst, the rest counted
+    for _ in range(5):
+        log.write(b"\xfe\x02", sent=False)  # an allowed ground station's
+        log.write(b"\xfe\x03", sent=True)
+    assert (log.received, log.sent, log.foreign_not_logged) == (15, 5, 15)
+    now[0] += 0.5  # half a second refills five
+    for _ in range(8):
+        log.write(b"\xfe\x01", sent=False, foreign=True)
+    assert (log.received, log.foreign_not_logged) == (20, 18)
+    now[0] += 60.0  # a long quiet spell refills one second's worth, not sixty
+    for _ in range(30):
+        log.write(b"\xfe\x01", sent=False, foreign=True)
+    assert (log.received, log.foreign_not_logged) == (30, 38)
+    log.close()
+    assert len((tmp_path / "x.tlog").read_bytes()) == (30 + 5) * 10  # 8-byte stamp + 2-byte packet each
+
+
+def test_a_flood_from_a_foreign_system_cannot_grow_the_tlog_beyond_its_budget(tmp_path, mavutil):
+    """500 HEARTBEATs from system 77 (not on the allow-list) at one wall-clock instant: 50 logged
+    (the default budget's burst), 450 counted; the ground station's packets all logged."""
+    machine = ModeMachine(ModeSettings(stick_deadband=0.0))
+    path = tmp_path / "link.tlog"
+    with OperatorLink(LinkSettings(url=f"udpin:{HOST}:0"), parameters=mode_parameters(machine),
+                      wall_clock=lambda: WALL, tlog_path=path) as link:
+        gcs, intruder = Gcs(link.local_address), Gcs(link.local_address, sysid=77)
+        hello(gcs, link, machine)
+        for i in range(500):
+            intruder.tx.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            if i % 50 == 49:
+                settle()
+                cycle(link, machine, 0.01 * i, send=False)  # read them before the socket's buffer fills
+        arm_cmd(gcs)
+        settle()
+        _, d = cycle(link, machine, 6.0)
+        assert d.armed
+        seen = link.stats["packets"]
+        counts = (link.tlog.received, link.tlog.foreign_not_logged)
+        gcs.close()
+        intruder.close()
+    msgs = read_tlog(mavutil, path)
+    received = [m for m in msgs if m.get_srcSystem() != 1]
+    assert sum(m.get_srcSystem() == 77 for m in received) == 50 == counts[0] - 2
+    assert [m.get_type() for m in received if m.get_srcSystem() == 255] == ["HEARTBEAT", "COMMAND_LONG"]
+    assert counts == (52, 450) and seen == 502  # every packet that decoded is logged or counted
