@@ -66,10 +66,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import hmac
-import ipaddress
 import math
-import socket
 import struct
 import time
 from collections import Counter, deque
@@ -82,6 +79,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.failures import DropCounter
 from drivers.mavlink import telemetry_streams as tx
+from drivers.mavlink.link_transport import Datagrams, PacketWriter, TcpStream, parse_url
+from drivers.mavlink.signing import SecureMAVLink
 from drivers.mavlink.operator_policy import ParameterPolicy, RefusalLimiter, check_read_only_names
 from drivers.mavlink.telemetry_streams import Origin, StreamSchedule, default_periods, message_id
 from drivers.mavlink.tlog import Tlog
@@ -96,11 +95,8 @@ ARDUSUB_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "SURFACE
 #: MAV_CMD_COMPONENT_ARM_DISARM param2 magic that forces arm/disarm past the checks (ArduPilot)
 FORCE_MAGIC = 21196
 _SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink 2 signing epoch [s]
-_SIGNING_WINDOW = 6_000_000  # [10 µs] a new signing stream may lag our timestamp by 60 s
-_REPLAY_SPAN = 100_000  # [10 µs] a timestamp at most 1 s behind its stream's last is a replay, further: behind
 _MAX_PENDING = 16  # requests awaiting the control loop's verdict; more are TEMPORARILY_REJECTED
 _PWM_NEUTRAL, _PWM_SPAN = tx.PWM_NEUTRAL, tx.PWM_SPAN  # [µs] RC_CHANNELS_OVERRIDE, as SERVO_OUTPUT_RAW
-_MAX_PEERS = 4
 _LINK_PARAMETERS = frozenset({"SYSID_THISMAV", "SYSID_MYGCS"})  # the link's own table entries, read-only
 
 
@@ -250,210 +246,6 @@ def load_link_settings(name_or_path: str | Path = "default", url: str | None = N
         raise ConfigError(f"{label}: {exc}") from None
 
 
-# --- transports -----------------------------------------------------------------------------
-def parse_url(url: str) -> tuple[str, str, int]:
-    """Split ``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` / ``udp:HOST:PORT`` (= udpin, as pymavlink)
-    / ``tcp:HOST:PORT`` / ``tcpin:HOST:PORT`` into (kind, host, port).
-
-    Broadcast and multicast are refused.
-    """
-    parts = url.split(":")
-    if len(parts) != 3 or parts[0] not in ("udpin", "udpout", "udp", "tcp", "tcpin"):
-        raise ConfigError(f"operator.url {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, udp:HOST:PORT, "
-                          "tcp:HOST:PORT or tcpin:HOST:PORT")
-    kind, host, port_s = parts
-    try:
-        port = int(port_s)
-    except ValueError:
-        raise ConfigError(f"operator.url {url!r}: port {port_s!r} is not a number") from None
-    if not 0 <= port <= 65535 or (port == 0 and kind in ("udpout", "tcp")):
-        raise ConfigError(f"operator.url {url!r}: bad port {port}")
-    try:
-        ip = ipaddress.ip_address(host)
-    except ValueError:
-        ip = None
-    if ip is not None and (ip.is_multicast or (ip.version == 4 and (str(ip) == "255.255.255.255" or
-                                                                    str(ip).endswith(".255")))):
-        raise ConfigError(f"operator.url {url!r}: broadcast and multicast addresses are not allowed")
-    return ("udpin" if kind == "udp" else kind), host, port
-
-
-class _Datagrams:
-    """UDP: ``udpin`` binds and answers the trusted peers; ``udpout`` talks to one destination."""
-
-    datagram = True
-
-    def __init__(self, kind: str, host: str, port: int):
-        self.kind = kind
-        self.sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.peers: deque = deque(maxlen=_MAX_PEERS)
-        if kind == "udpin":
-            self.sock.bind((host, port))
-        else:
-            self.dest = socket.getaddrinfo(host, port, self.sock.family, socket.SOCK_DGRAM)[0][4][:2]
-            self.peers.append(self.dest)
-
-    @property
-    def local_address(self):
-        return self.sock.getsockname()[:2]
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    def recv(self):
-        """(bytes, address) or None when nothing is waiting."""
-        try:
-            data, addr = self.sock.recvfrom(65535)
-        except (BlockingIOError, InterruptedError):
-            return None
-        except ConnectionRefusedError:  # ICMP from a udpout peer that is not listening (yet)
-            return b"", None
-        return data, addr[:2]
-
-    def accepted_from(self, addr) -> bool:
-        """May ``addr`` talk to us? (udpout: only the destination)."""
-        return self.kind == "udpin" or addr == self.dest
-
-    def trust(self, addr) -> None:
-        if self.kind == "udpin" and addr is not None and addr not in self.peers:
-            self.peers.append(addr)
-
-    def write_to(self, buf: bytes, addr) -> int:
-        """Send to ``addr`` only (a refusal to a sender that is not a trusted peer)."""
-        try:
-            self.sock.sendto(buf, addr)
-        except OSError:
-            return 1
-        return 0
-
-    def write(self, buf: bytes) -> int:
-        errors = 0
-        for peer in list(self.peers):
-            try:
-                self.sock.sendto(buf, peer)
-            except OSError:
-                errors += 1
-        return errors
-
-    def close(self):
-        self.sock.close()
-
-
-class _Stream:
-    """TCP via pymavlink's transports (one peer; ``tcpin`` listens, ``tcp`` connects)."""
-
-    datagram = False
-
-    def __init__(self, kind: str, host: str, port: int, sysid: int, compid: int):
-        from pymavlink import mavutil  # imported here: pulls in the whole dialect table
-
-        self.conn = mavutil.mavlink_connection(f"{kind}:{host}:{port}", source_system=sysid,
-                                               source_component=compid, autoreconnect=True)
-
-    @property
-    def local_address(self):
-        sock = getattr(self.conn, "listen", None) or getattr(self.conn, "port", None)  # tcpin / tcp
-        try:
-            return sock.getsockname()[:2]
-        except (AttributeError, OSError):
-            return None
-
-    def recv(self):
-        try:
-            data = self.conn.recv(4096)
-        except OSError:
-            return None
-        if not data:
-            return None
-        return bytes(data), None
-
-    def accepted_from(self, addr) -> bool:
-        return True
-
-    def trust(self, addr) -> None:
-        pass
-
-    def write(self, buf: bytes) -> int:
-        try:
-            self.conn.write(buf)
-        except OSError:
-            return 1
-        return 0
-
-    def write_to(self, buf: bytes, addr) -> int:
-        return self.write(buf)  # one peer
-
-    def close(self):
-        self.conn.close()
-
-
-class _Writer:
-    """File-like sink for pymavlink's ``MAVLink.send``; counts send errors.
-
-    ``to`` set: packets go to that address only, not to the trusted peers.
-    """
-
-    def __init__(self):
-        self.transport = None
-        self.errors = 0
-        self.to = None
-        self.tlog = None  # drivers.mavlink.tlog.Tlog: every packet sent is logged
-
-    def write(self, buf):
-        if self.transport is None:
-            return
-        if self.tlog is not None:
-            self.tlog.write(buf, sent=True)
-        if self.to is not None:
-            self.errors += self.transport.write_to(bytes(buf), self.to)
-        else:
-            self.errors += self.transport.write(bytes(buf))
-
-
-class _SecureMAVLink(mavlink.MAVLink):
-    """pymavlink's MAVLink 2 codec with a signature check that authenticates before it trusts.
-
-    pymavlink records a stream's timestamp before comparing the signature, so one forged packet
-    with a far-future timestamp would make every later genuine packet of that stream look like a
-    replay. Here the HMAC (SHA-256 of key ‖ packet, first 6 bytes) is checked first; only then the
-    timestamp must increase per (link id, sysid, compid) stream, and a new stream may lag our
-    timestamp by at most 60 s (MAVLink 2 signing rules).
-
-    A rejected timestamp within 1 s of the stream's last is a replay (or a duplicate); one further
-    back, or a new stream beyond the 60 s window, is *behind*: a ground station whose clock is
-    late. Its system id goes to :attr:`behind` for the link to tell it (once per poll it is read).
-    """
-
-    def __init__(self, *a, **kw):
-        super().__init__(*a, **kw)
-        self.bad_signatures = 0
-        self.replays = 0
-        self.stale = 0  # timestamps behind (counted apart from replays)
-        self.behind: list[int] = []  # system ids of packets behind, since the link last took them
-
-    def check_signature(self, msgbuf, srcSystem, srcComponent):
-        key = self.signing.secret_key
-        sig = hashlib.sha256(bytes(key) + bytes(msgbuf[:-6])).digest()[:6]
-        if not hmac.compare_digest(sig, bytes(msgbuf[-6:])):
-            self.bad_signatures += 1
-            return False
-        link_id = msgbuf[-13]
-        stamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
-        stream = (link_id, srcSystem, srcComponent)
-        last = self.signing.stream_timestamps.get(stream)
-        if (last is not None and stamp <= last) or (last is None and stamp + _SIGNING_WINDOW < self.signing.timestamp):
-            if last is not None and last - stamp <= _REPLAY_SPAN:
-                self.replays += 1
-            else:
-                self.stale += 1
-                self.behind.append(srcSystem)
-            return False
-        self.signing.stream_timestamps[stream] = stamp
-        self.signing.timestamp = max(self.signing.timestamp, stamp)
-        return True
-
-
 # --- the parameter table --------------------------------------------------------------------
 class ParameterLike(Protocol):
     """What the control side provides per parameter (``rov_hil.contract.parameters.TunableParameter``,
@@ -515,13 +307,13 @@ class OperatorLink:
         self._param_pending: dict[str, float] = {}  # name -> t of a PARAM_SET sent to the table's owner
         self._list_wanted = False  # PARAM_REQUEST_LIST while the remote table had not arrived
         self.set_parameters(parameters)
-        self._writer = _Writer()
+        self._writer = PacketWriter()
         s = self.settings
         #: which PARAM_SET names are refused (LinkSettings.parameter_policy)
         self.policy = s.parameter_policy
         #: the one limiter every refusal passes (operator_policy.RefusalLimiter)
         self.refusals = RefusalLimiter(s.refusal_rate_hz, s.refusal_burst)
-        self.mav = _SecureMAVLink(self._writer, srcSystem=s.sysid, srcComponent=s.compid)
+        self.mav = SecureMAVLink(self._writer, srcSystem=s.sysid, srcComponent=s.compid)
         self.mav.robust_parsing = True
         if s.signing_key is not None:
             self.mav.signing.secret_key = s.signing_key
@@ -529,7 +321,7 @@ class OperatorLink:
             self.mav.signing.link_id = s.signing_link_id
             self.mav.signing.allow_unsigned_callback = None
             self.mav.signing.timestamp = self._signing_now()
-        self.transport: _Datagrams | _Stream | None = None
+        self.transport: Datagrams | TcpStream | None = None
         #: dropped input by reason (the drivers' one failure policy, :class:`drivers.failures.DropCounter`)
         self.drops = DropCounter()
         #: traffic that was not dropped: datagrams, packets, accepted, ignored (no handler),
@@ -561,9 +353,9 @@ class OperatorLink:
         if self.transport is None:
             kind, host, port = parse_url(self.settings.url)
             if kind in ("udpin", "udpout"):
-                self.transport = _Datagrams(kind, host, port)
+                self.transport = Datagrams(kind, host, port)
             else:
-                self.transport = _Stream(kind, host, port, self.settings.sysid, self.settings.compid)
+                self.transport = TcpStream(kind, host, port, self.settings.sysid, self.settings.compid)
             self._writer.transport = self.transport
             if self.tlog_path is not None:
                 try:
