@@ -203,10 +203,8 @@ def serve_node_process(cfg, a, make_node, *, linger_s: float, info=lambda node: 
     """
     from rov_hil.runtime.zenoh_session import open_session  # noqa: PLC0415
 
-    process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)
-    if cfg.runtime.gil_switch_interval_s > 0:
-        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
-    duration = 0.0 if until_stopped else cfg.node.duration_s if a.duration is None else float(a.duration)
+    process_report = start_process(cfg)
+    duration = 0.0 if until_stopped else node_duration(cfg, a)
     vid, name = cfg.node.vehicle_id, cfg.node.name
     tb = TimeBase()
     t_wall0 = time.perf_counter()
@@ -219,6 +217,21 @@ def serve_node_process(cfg, a, make_node, *, linger_s: float, info=lambda node: 
                                   "epoch_ns": tb.epoch_ns, "wall_time_s": time.perf_counter() - t_wall0,
                                   "process": process_report.as_dict(), "report": report.as_dict()})
     return report
+
+
+def start_process(cfg):
+    """A node process's first step, before it starts any thread: the process's CPUs and FIFO
+    priority (``[runtime]``; every later thread inherits them) and the interpreter's switch
+    interval. Returns the report of the real-time settings."""
+    report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)
+    if cfg.runtime.gil_switch_interval_s > 0:
+        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
+    return report
+
+
+def node_duration(cfg, a) -> float:
+    """[s] how long the node runs: ``--duration``, else its config's (0: until stopped)."""
+    return cfg.node.duration_s if a.duration is None else float(a.duration)
 
 
 def node_session(cfg):
@@ -254,8 +267,8 @@ def cmd_run(a) -> int:
     from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
 
     cfg = load_control_config(a.config)
-    process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)  # before any thread
-    duration = cfg.node.duration_s if a.duration is None else float(a.duration)
+    process_report = start_process(cfg)
+    duration = node_duration(cfg, a)
     vehicle = load_vehicle(cfg.node.vehicle)
     rate = cfg.rate_hz or vehicle.control_rate_hz
     dt = 1.0 / rate
@@ -267,8 +280,6 @@ def cmd_run(a) -> int:
         from rov_hil_app.jobs.operator import operator_parameters  # noqa: PLC0415
 
         parameters = ParameterTable(operator_parameters(core))
-    if cfg.runtime.gil_switch_interval_s > 0:
-        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
     n_ticks = _ticks(duration, rate)
     timeseries = None
     if cfg.timeseries_path is not None and n_ticks is not None:
@@ -414,14 +425,12 @@ def cmd_firmware_sim(a) -> int:
     from rov_hil.runtime.zenoh_session import open_session, wait_for_peers  # noqa: PLC0415
 
     cfg = load_simulator_config(a.config)
-    process_report = apply_process(cfg.runtime.process_cpus, cfg.runtime.process_fifo_priority)  # before any thread
-    duration = cfg.node.duration_s if a.duration is None else float(a.duration)
+    process_report = start_process(cfg)
+    duration = node_duration(cfg, a)
     vehicle = load_vehicle(cfg.node.vehicle)
     rate = cfg.rate_hz or vehicle.control_rate_hz
     dt = 1.0 / rate
     lockstep = cfg.clock.lockstep
-    if cfg.runtime.gil_switch_interval_s > 0:
-        sys.setswitchinterval(cfg.runtime.gil_switch_interval_s)
     n_ticks = _ticks(duration, rate)
     from firmware_sim.faults import check_faults_for, faults_from_tables  # noqa: PLC0415
 
