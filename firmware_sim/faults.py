@@ -345,8 +345,8 @@ class FaultSchedule:
     ----------
     faults : sequence of Fault
     seed : int
-        Seeds the faults' own random draws (extra noise, sample loss): one stream, spawned apart from
-        every other stream of the simulator.
+        Seeds the faults' own random draws (extra noise, sample loss: one stream; CAN frame loss: one
+        per direction), spawned apart from every other stream of the simulator.
     """
 
     faults: tuple[Fault, ...] = ()
