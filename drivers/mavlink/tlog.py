@@ -6,9 +6,10 @@ the wire (signature included), preceded by its time as an 8-byte big-endian coun
 since the Unix epoch. The link logs every packet it sends and every packet it received that
 decoded (also those it then refused: a foreign system id, not for this vehicle); garbage and
 packets that failed the signature check are counted by the link, not logged. Packets from a system
-that is not an allowed ground station are logged up to ``foreign_per_s`` a second (a token bucket
-on the wall clock, one second's worth of burst) and only counted beyond it: a flood from anyone on
-the network cannot fill the vehicle's disk through the log.
+id that is not an allowed ground station's are logged up to ``foreign_per_s`` a second (a token
+bucket on the wall clock, one second's worth of burst) and only counted beyond it, so a flood under
+a refused id cannot fill the vehicle's disk through the log. A sender that claims an allowed id is
+logged in full: with signing on, its unsigned or badly signed packets never get this far.
 
 A write that fails (disk full, file gone) closes the log and is counted with its reason
 (:attr:`Tlog.error`, in the link node's report and its last line); the link goes on.
@@ -16,6 +17,7 @@ A write that fails (disk full, file gone) closes the log and is counted with its
 
 from __future__ import annotations
 
+import math
 import struct
 from pathlib import Path
 from typing import BinaryIO, Callable
@@ -38,7 +40,12 @@ class Tlog:
     wall_clock : callable() -> float
         [s] Unix time, the stamp of each packet (the tlog format's).
     foreign_per_s : float
-        [1/s] packets from foreign systems logged at most, on average (module docstring).
+        [1/s] packets from foreign systems logged at most, on average (module docstring); > 0.
+
+    Raises
+    ------
+    ValueError
+        ``foreign_per_s`` not a positive finite number.
 
     Attributes
     ----------
@@ -53,6 +60,8 @@ class Tlog:
     """
 
     def __init__(self, path: str | Path, wall_clock: Callable[[], float], foreign_per_s: float = 50.0):
+        if not (math.isfinite(foreign_per_s) and foreign_per_s > 0):
+            raise ValueError(f"tlog: foreign_per_s must be a positive number, got {foreign_per_s!r}")
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -64,7 +73,8 @@ class Tlog:
         self.sent = 0
         self.foreign_not_logged = 0
         self._foreign_rate = float(foreign_per_s)
-        self._tokens = self._foreign_rate
+        self._capacity = max(self._foreign_rate, 1.0)  # one second's worth, at least one packet
+        self._tokens = self._capacity
         self._t_tokens: float | None = None
         self.errors = 0
         self.error = ""
@@ -93,10 +103,13 @@ class Tlog:
             self.received += 1
 
     def _take_token(self, now: float) -> bool:
-        """One packet of the foreign budget: refilled at ``foreign_per_s``, at most one second's worth."""
-        if self._t_tokens is not None:
-            self._tokens = min(self._foreign_rate, self._tokens + max(0.0, now - self._t_tokens) * self._foreign_rate)
-        self._t_tokens = now
+        """One packet of the foreign budget: refilled at ``foreign_per_s``, at most one second's worth.
+        A wall clock that steps back refills nothing; a non-finite reading is ignored."""
+        if math.isfinite(now):
+            if self._t_tokens is not None and now > self._t_tokens:
+                self._tokens = min(self._capacity, self._tokens + (now - self._t_tokens) * self._foreign_rate)
+            if self._t_tokens is None or now > self._t_tokens:
+                self._t_tokens = now
         if self._tokens < 1.0:
             return False
         self._tokens -= 1.0

@@ -16,10 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rov_hil.kinematics import COS_THETA_MIN, wrap
 from rov_hil.errors import SingularityError
+from rov_hil.kinematics import COS_THETA_MIN, wrap
 from rov_hil.model import VehicleModel
-
 
 
 @dataclass(frozen=True)

@@ -35,12 +35,12 @@ from rov_hil.errors import ConfigError, SingularityError
 from rov_hil.estimation import chi_square
 from rov_hil.estimation.health import HEALTH_BAD, SENSOR_FLAGS, HealthMonitor, SensorHealth, Timeouts
 from rov_hil.estimation.measurements import ArmPoseModel, DepthModel, pose_residual
-from rov_hil.kinematics import wrap
 from rov_hil.estimation.process import N_STATE, ProcessNoise, state_derivative
 from rov_hil.estimation.specs import SensorSpecs
 from rov_hil.estimation.state import UNKNOWN_SIGMA, EstimateState
 from rov_hil.estimation.tuning import EstimatorTuning
 from rov_hil.jit import kernels
+from rov_hil.kinematics import wrap
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

@@ -23,7 +23,6 @@ from rov_hil.estimation import (
 )
 from rov_hil.estimation.filter import ImuBuffer
 from rov_hil.estimation.measurements import DepthModel, pose_residual
-from rov_hil.kinematics import wrap
 from rov_hil.estimation.process import (
     ProcessNoise,
     discrete_transition,
@@ -34,7 +33,7 @@ from rov_hil.estimation.process import (
 )
 from rov_hil.estimation.specs import DepthSpec
 from rov_hil.estimation.validation import anees_band, body_motion, circle_with_wobble, nees, state_error
-from rov_hil.kinematics import wrap_angle
+from rov_hil.kinematics import wrap, wrap_angle
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +158,7 @@ def test_angle_residuals_wrap():
     hx = np.array([0, 0, 0, 0.0, 0.0, -math.pi + 0.01])
     np.testing.assert_allclose(pose_residual(z, hx), [0, 0, 0, 0, 0, -0.02], atol=1e-12)
     for a in np.linspace(-12, 12, 97):
-        assert wrap(a) == pytest.approx(wrap_angle(a), abs=1e-12)
+        assert wrap(a) == wrap_angle(a)  # the scalar fast path is the array version's bit for bit
     assert wrap(math.pi) == math.pi and wrap(-math.pi) == math.pi
 
 

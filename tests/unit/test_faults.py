@@ -235,17 +235,20 @@ def test_can_frame_loss_loses_its_fraction_seeded_in_its_window_only():
 def test_can_frame_losses_of_one_direction_do_not_depend_on_the_other_or_on_how_frames_split():
     """The host's frames reach the simulator in reads a wall clock splits; lockstep fixes the order
     of each direction's frames, not how the two interleave: each direction has its own stream."""
-    def host_losses(split, to_host_between):
+    def losses(to_host, split, other_between):
         s = FaultSchedule((Fault("can_frame_loss", 1.0, 1.0, 0.3),), seed=3)
         out = []
         for n in split:
-            out.append(s.can_frames_lost(1.5, n, False))
-            if to_host_between:
-                s.can_frames_lost(1.5, 7, True)  # the devices' frames between two reads
+            out.append(s.can_frames_lost(1.5, n, to_host))
+            if other_between:
+                s.can_frames_lost(1.5, 7, not to_host)  # the other direction's frames between two reads
         return np.concatenate(out)
 
-    whole = host_losses([12], False)
-    assert np.array_equal(whole, host_losses([3, 1, 8], True)) and np.array_equal(whole, host_losses([5, 7], False))
+    for to_host in (False, True):
+        whole = losses(to_host, [12], False)
+        assert np.array_equal(whole, losses(to_host, [3, 1, 8], True))
+        assert np.array_equal(whole, losses(to_host, [5, 7], False))
+    assert not np.array_equal(losses(False, [12], False), losses(True, [12], False))  # two streams, not one
 
 
 def test_a_device_fault_alone_leaves_the_bus_alone():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import struct
 
 import pytest
@@ -143,3 +144,21 @@ def test_a_flood_from_a_foreign_system_cannot_grow_the_tlog_beyond_its_budget(tm
     assert sum(m.get_srcSystem() == 77 for m in received) == 50 == counts[0] - 2
     assert [m.get_type() for m in received if m.get_srcSystem() == 255] == ["HEARTBEAT", "COMMAND_LONG"]
     assert counts == (52, 450) and seen == 502  # every packet that decoded is logged or counted
+
+
+def test_the_foreign_budget_survives_odd_clocks_and_refuses_a_bad_rate(tmp_path):
+    now = [50.0]
+    log = Tlog(tmp_path / "y.tlog", lambda: now[0], foreign_per_s=0.5)  # below one a second: one at a time
+    log.write(b"\xfe\x01", sent=False, foreign=True)
+    log.write(b"\xfe\x01", sent=False, foreign=True)
+    assert (log.received, log.foreign_not_logged) == (1, 1)
+    now[0] = 40.0  # the wall clock steps back: no refill, and none lost when it returns
+    log.write(b"\xfe\x01", sent=False, foreign=True)
+    now[0] = 52.0  # two seconds after the first reading: one token
+    log.write(b"\xfe\x01", sent=False, foreign=True)
+    assert (log.received, log.foreign_not_logged) == (2, 2)
+    assert log._take_token(math.nan) is False and log._t_tokens == 52.0  # a NaN reading changes nothing
+    log.close()
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="foreign_per_s must be a positive number"):
+            Tlog(tmp_path / "z.tlog", lambda: 1.0, foreign_per_s=bad)
