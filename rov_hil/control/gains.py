@@ -26,8 +26,19 @@ def _check_damping(controller: str, value) -> None:
         raise ConfigError(f"{controller} damping_velocity must be one of {', '.join(DAMPING_VELOCITIES)}, got {value!r}")
 
 
+class _DampingChoice:
+    """What the sliding-mode gains share: which velocity τ_cont's damping multiplies."""
+
+    damping_velocity: str
+
+    @property
+    def damp_reference(self) -> bool:
+        """Whether τ_cont's damping acts on η̇_r (``damping_velocity = "reference"``)."""
+        return self.damping_velocity == "reference"
+
+
 @dataclass(frozen=True)
-class ASMCGains:
+class ASMCGains(_DampingChoice):
     """Gains of the adaptive SMC (Hoang & Kreuzer eq. 10, 17-21, with the bounded adaptation of docs/control.md).
 
     Attributes
@@ -78,11 +89,6 @@ class ASMCGains:
         if np.any(self.rho_initial < 0) or np.any(self.rho_initial > self.rho_max):
             raise ConfigError(f"asmc rho_initial {self.rho_initial} must lie in [0, rho_max={self.rho_max}]")
 
-    @property
-    def damp_reference(self) -> bool:
-        """Whether τ_cont's damping acts on η̇_r (``damping_velocity = "reference"``)."""
-        return self.damping_velocity == "reference"
-
     @cached_property
     def adapt_rate_gain(self) -> tuple[float, float, float]:
         """c_i⁻¹ of eq. 21 as plain floats (the adaptation law runs every tick)."""
@@ -117,7 +123,7 @@ class ASMCGains:
 
 
 @dataclass(frozen=True)
-class SMCGains:
+class SMCGains(_DampingChoice):
     """Gains of the fixed-gain SMC (eq. 15-17): τ = τ_cont − K sat(s).
 
     ``damping_velocity`` as :class:`ASMCGains`' (:data:`DAMPING_VELOCITIES`).
@@ -130,11 +136,6 @@ class SMCGains:
 
     def __post_init__(self):
         _check_damping("smc", self.damping_velocity)
-
-    @property
-    def damp_reference(self) -> bool:
-        """Whether τ_cont's damping acts on η̇_r (``damping_velocity = "reference"``)."""
-        return self.damping_velocity == "reference"
 
     @classmethod
     def from_section(cls, sec: Section) -> "SMCGains":
