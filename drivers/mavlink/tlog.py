@@ -6,8 +6,9 @@ the wire (signature included), preceded by its time as an 8-byte big-endian coun
 since the Unix epoch. The link logs every packet it sends and every packet it received that
 decoded (also those it then refused: a foreign system id, not for this vehicle); garbage and
 packets that failed the signature check are counted by the link, not logged. Packets from a system
-id that is not an allowed ground station's are logged up to ``foreign_per_s`` a second (a token
-bucket on the wall clock, one second's worth of burst) and only counted beyond it, so a flood under
+id that is not an allowed ground station's are logged up to ``foreign_per_s`` a second (the token
+bucket of the link's refusals, :class:`~drivers.mavlink.operator_policy.RefusalLimiter`, on the wall
+clock, one second's worth of burst) and only counted beyond it, so a flood under
 a refused id cannot fill the vehicle's disk through the log. A sender that claims an allowed id is
 logged in full: with signing on, its unsigned or badly signed packets never get this far.
 
@@ -21,6 +22,8 @@ import math
 import struct
 from pathlib import Path
 from typing import BinaryIO, Callable
+
+from drivers.mavlink.operator_policy import RefusalLimiter
 
 _STAMP = struct.Struct(">Q")
 
@@ -52,7 +55,7 @@ class Tlog:
     received, sent : int
         Packets logged each way.
     foreign_not_logged : int
-        Packets from foreign systems beyond ``foreign_per_s``: counted, not logged.
+        Packets from foreign systems beyond ``foreign_per_s``: counted, not logged (property).
     errors : int
         Failed writes (the first one closes the log).
     error : str
@@ -71,11 +74,7 @@ class Tlog:
         self._wall = wall_clock
         self.received = 0
         self.sent = 0
-        self.foreign_not_logged = 0
-        self._foreign_rate = float(foreign_per_s)
-        self._capacity = max(self._foreign_rate, 1.0)  # one second's worth, at least one packet
-        self._tokens = self._capacity
-        self._t_tokens: float | None = None
+        self._foreign = RefusalLimiter(foreign_per_s, max(1, int(foreign_per_s)))  # one second's worth at once
         self.errors = 0
         self.error = ""
 
@@ -89,8 +88,7 @@ class Tlog:
         if self._f is None:
             return
         now = self._wall()
-        if foreign and not self._take_token(now):
-            self.foreign_not_logged += 1
+        if foreign and not self._foreign.allow(now):
             return
         try:
             self._f.write(_STAMP.pack(max(int(now * 1e6), 0)) + bytes(packet))
@@ -102,18 +100,10 @@ class Tlog:
         else:
             self.received += 1
 
-    def _take_token(self, now: float) -> bool:
-        """One packet of the foreign budget: refilled at ``foreign_per_s``, at most one second's worth.
-        A wall clock that steps back refills nothing; a non-finite reading is ignored."""
-        if math.isfinite(now):
-            if self._t_tokens is not None and now > self._t_tokens:
-                self._tokens = min(self._capacity, self._tokens + (now - self._t_tokens) * self._foreign_rate)
-            if self._t_tokens is None or now > self._t_tokens:
-                self._t_tokens = now
-        if self._tokens < 1.0:
-            return False
-        self._tokens -= 1.0
-        return True
+    @property
+    def foreign_not_logged(self) -> int:
+        """Packets from foreign systems beyond the budget: counted, not logged."""
+        return self._foreign.suppressed
 
     def flush(self) -> None:
         if self._f is not None:

@@ -157,7 +157,11 @@ def test_the_foreign_budget_survives_odd_clocks_and_refuses_a_bad_rate(tmp_path)
     now[0] = 52.0  # two seconds after the first reading: one token
     log.write(b"\xfe\x01", sent=False, foreign=True)
     assert (log.received, log.foreign_not_logged) == (2, 2)
-    assert log._take_token(math.nan) is False and log._t_tokens == 52.0  # a NaN reading changes nothing
+    now[0] = math.nan  # a NaN reading refills nothing (and no token is left to log it with)
+    log.write(b"\xfe\x01", sent=False, foreign=True)
+    now[0] = 54.0  # two seconds after 52: one token, as if the NaN had not been
+    log.write(b"\xfe\x01", sent=False, foreign=True)
+    assert (log.received, log.foreign_not_logged) == (3, 3)
     log.close()
     for bad in (0.0, -1.0, math.nan, math.inf):
         with pytest.raises(ValueError, match="foreign_per_s must be a positive number"):
