@@ -1069,15 +1069,18 @@ def test_mavproxy_interactive_arm_mode_by_name_rc_and_disarm(link, machine, tmp_
         d = v.run_until(lambda d: not d.armed, 10.0, mp)
         assert d is not None and d.control == "off" and np.all(d.wrench_body_open_loop == 0.0)
         # MAVProxy itself saw our COMMAND_ACKs for arm and disarm, and our STATUSTEXT events
-        v.run_until(lambda d: mp.out.count(b"COMPONENT_ARM_DISARM: ACCEPTED") >= 2, 5.0, mp)
+        v.run_until(lambda d: mp.out.count(b"COMPONENT_ARM_DISARM: ACCEPTED") >= 2, 10.0, mp)
         out = mp.out.decode(errors="replace")
         assert out.count("COMPONENT_ARM_DISARM: ACCEPTED") == 2 and out.count("DO_SET_MODE: ACCEPTED") == 2, out
         assert "mode MANUAL -> POSHOLD" in out and "fence breach" not in out
         # no signing on this link: switching the GCS failsafe off is refused, and MAVProxy shows why
         mp.send("param fetch FS_GCS_ENABLE")  # MAVProxy sets only parameters it has seen
-        v.run_until(lambda d: b"FS_GCS_ENABLE" in mp.out, 5.0, mp)
+        # its value line, not the echo of the request ("Requested parameter FS_GCS_ENABLE"): a set sent
+        # before the value arrived is refused by MAVProxy itself ("Unable to find parameter")
+        assert v.run_until(lambda d: b"FS_GCS_ENABLE = " in mp.out, 10.0, mp) is not None, \
+            mp.out.decode(errors="replace")[-2000:]
         mp.send("param set FS_GCS_ENABLE 0")
-        v.run_until(lambda d: b"read-only, signing off" in mp.out, 5.0, mp)
+        v.run_until(lambda d: b"read-only, signing off" in mp.out, 10.0, mp)
         assert b"PARAM_SET FS_GCS_ENABLE: read-only, signing off" in mp.out, mp.out.decode(errors="replace")[-2000:]
         assert machine.failsafe.gcs.action == Action.POSHOLD
     finally:
