@@ -18,7 +18,6 @@ A write that fails (disk full, file gone) closes the log and is counted with its
 
 from __future__ import annotations
 
-import math
 import struct
 from pathlib import Path
 from typing import BinaryIO, Callable
@@ -63,8 +62,10 @@ class Tlog:
     """
 
     def __init__(self, path: str | Path, wall_clock: Callable[[], float], foreign_per_s: float = 50.0):
-        if not (math.isfinite(foreign_per_s) and foreign_per_s > 0):
-            raise ValueError(f"tlog: foreign_per_s must be a positive number, got {foreign_per_s!r}")
+        try:  # the bucket checks its rate; before the file opens, so a bad rate leaves no file behind
+            self._foreign = RefusalLimiter(foreign_per_s, max(1, int(foreign_per_s)))  # one second's worth at once
+        except (ValueError, OverflowError) as exc:
+            raise ValueError(f"tlog: foreign_per_s must be a positive number, got {foreign_per_s!r}") from exc
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -74,7 +75,6 @@ class Tlog:
         self._wall = wall_clock
         self.received = 0
         self.sent = 0
-        self._foreign = RefusalLimiter(foreign_per_s, max(1, int(foreign_per_s)))  # one second's worth at once
         self.errors = 0
         self.error = ""
 

@@ -166,3 +166,4 @@ def test_the_foreign_budget_survives_odd_clocks_and_refuses_a_bad_rate(tmp_path)
     for bad in (0.0, -1.0, math.nan, math.inf):
         with pytest.raises(ValueError, match="foreign_per_s must be a positive number"):
             Tlog(tmp_path / "z.tlog", lambda: 1.0, foreign_per_s=bad)
+    assert not (tmp_path / "z.tlog").exists()  # refused before the file opens
