@@ -17,8 +17,8 @@ Usage::
     git archive <baseline commit> | tar -x -C DIR
     python bench/bench_recorder.py --baseline DIR [--repeat 3] [--duration 60]
 
-The baseline's `rov-hil sim` writes the log only with ``--flight-log``; this tree's by default
-(``--no-flight-log`` for none): the script asks each tree in its own spelling.
+Trees whose `rov-hil sim` writes the log by default take ``--no-flight-log`` for none, older ones
+write it only with ``--flight-log``: the script asks each tree in its own spelling.
 """
 
 from __future__ import annotations
@@ -145,6 +145,13 @@ def sim_in_tree(tree: Path, work: Path, tag: str, log_flag: list[str], duration:
             if (out / "flight.mcap").exists() else 0}
 
 
+def log_flags(tree: Path) -> tuple[list[str], list[str]]:
+    """How ``rov-hil sim`` of ``tree`` is asked for no log and for its log: trees that write it by
+    default have ``--no-flight-log``, older ones write it only with ``--flight-log``."""
+    p = in_tree(tree, ["-m", "rov_hil_app", "sim", "--help"], timeout=120)
+    return (["--no-flight-log"], []) if "--no-flight-log" in p.stdout else ([], ["--flight-log"])
+
+
 def med(rows: list[dict], key: str) -> float:
     return statistics.median(r[key] for r in rows)
 
@@ -187,7 +194,7 @@ def main() -> int:
                       f"CPU per tick {med(b, 'cpu_us_per_tick') / med(n, 'cpu_us_per_tick'):.2f}x less")
         if a.skip_sim:
             return 0
-        flags = {"this tree": (["--no-flight-log"], []), "baseline": ([], ["--flight-log"])}
+        flags = {name: log_flags(tree) for name, tree in trees.items()}
         sims: dict[tuple, list] = {}
         for r in range(a.repeat):
             for name, tree in (reversed(list(trees.items())) if r % 2 else trees.items()):

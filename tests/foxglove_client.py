@@ -37,15 +37,24 @@ async def _session(url: str, topic: str, n: int, timeout: float) -> dict:
             elif frame[0] == MESSAGE_DATA:
                 sid, log_time = struct.unpack_from("<IQ", frame, 1)
                 if sid == sub:
-                    got["messages"].append((log_time, json.loads(frame[13:])))
+                    got["messages"].append((log_time, _decode(got["channels"][topic], frame[13:])))
         return got
+
+
+def _decode(channel: dict, data: bytes) -> dict:
+    """A message as a dict: JSON, or ROS 1 through the channel's ros1msg schema."""
+    if channel["encoding"] == "ros1":
+        from rov_hil.runtime.log_ros1 import parse_schema  # noqa: PLC0415
+
+        return parse_schema(channel["schemaName"], channel["schema"]).unpack(data)
+    return json.loads(data)
 
 
 def receive(url: str, topic: str, n: int = 1, timeout: float = 10.0) -> dict:
     """Connect to ``url``, subscribe to ``topic`` once advertised and collect ``n`` messages on it.
 
     Returns the chosen subprotocol, the ``serverInfo`` message, the advertised channels by topic
-    and the messages as (log time [ns], decoded JSON); raises ``TimeoutError`` after ``timeout`` [s].
+    and the messages as (log time [ns], the decoded message: JSON or ROS 1); raises ``TimeoutError`` after ``timeout`` [s].
     """
     return asyncio.run(_session(url, topic, n, timeout))
 

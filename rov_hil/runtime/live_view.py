@@ -87,7 +87,7 @@ def _in_normal_thread(fn):
 
 
 class LiveView:
-    """A Foxglove WebSocket server with one JSON channel per topic.
+    """A Foxglove WebSocket server with one channel per topic of the flight log.
 
     Parameters
     ----------
@@ -126,13 +126,16 @@ class LiveView:
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}"
 
-    def advertise(self, topic: str, schema: dict) -> None:
-        """A JSON channel on ``topic`` with a JSON Schema whose ``title`` is the schema's name."""
+    def advertise(self, topic: str, spec) -> None:
+        """A channel on ``topic`` as the flight log has it (``spec``: a
+        :class:`~rov_hil.runtime.recorder.ChannelSpec`, its schema and message encoding)."""
         if topic not in self._channels:
-            self._channels[topic] = self._fg.Channel(topic, schema=schema, context=self._context)
+            schema = self._fg.Schema(name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data)
+            self._channels[topic] = self._fg.Channel(topic, schema=schema, message_encoding=spec.message_encoding,
+                                                     context=self._context)
 
     def publish(self, topic: str, log_time: int, data: bytes) -> None:
-        """Send one JSON message (already encoded) on an advertised topic; errors are counted, not raised."""
+        """Send one message (already encoded) on an advertised topic; errors are counted, not raised."""
         try:
             self._channels[topic].log(data, log_time=int(log_time))
             self.published += 1

@@ -1,7 +1,8 @@
-"""JSON text of the flight log's records, fast: each record type's key layout is built once.
+"""JSON text of the flight log's JSON records, fast: a record type's key layout is built once.
 
-A tick of a lockstep simulation writes about a dozen JSON messages, so the recorder cannot afford
-to turn every payload into a dict and hand it to :func:`json.dumps`. A :class:`Layout` is the
+The flight log's ``/control/health`` channel is JSON (its events are text; the numeric channels
+are ROS 1, :mod:`rov_hil.runtime.log_ros1`), written every tick, so the recorder does not turn it
+into a dict for :func:`json.dumps` each time. A :class:`Layout` is the
 ``%``-template of one record type (its keys, brackets and commas, one ``%s`` per number), built from
 the first record; a record is then its numbers, gathered with ``ndarray.tolist`` and turned into
 text by ``repr``, which is what :mod:`json` writes for a Python float or int.
@@ -17,9 +18,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import operator
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -135,24 +135,3 @@ def encode(lay: Layout, values: tuple, tail: str = "") -> str | None:
     except (AttributeError, TypeError, OverflowError, ValueError):  # not an array where the layout has one, ...
         return None
     return lay.template % tuple(map(repr, numbers)) + tail + "}"
-
-
-_TICK_LAYOUTS: dict[type, tuple[Layout | None, Callable[[Any], tuple]]] = {}
-
-
-def tick_record(t: float | None, obj: Any) -> str:
-    """``{"t_tick": t, **fields of obj}`` as JSON text, for a dataclass ``obj`` (a payload, a
-    reference or loop sample); the layout of its type is built from the first one."""
-    cls = type(obj)
-    entry = _TICK_LAYOUTS.get(cls)
-    if entry is None and dataclasses.is_dataclass(cls):
-        names = field_names(cls)
-        getter = (operator.attrgetter(*names) if len(names) > 1
-                  else lambda o, _n=names: tuple(getattr(o, n) for n in _n))
-        # t_tick is a number slot whatever the first record's t is (None: not finite)
-        entry = _TICK_LAYOUTS[cls] = (layout(("t_tick", *names), (0.0, *getter(obj))), getter)
-    if entry is not None and entry[0] is not None:
-        text = encode(entry[0], (t, *entry[1](obj)))
-        if text is not None:
-            return text
-    return dumps({"t_tick": t, **clean(obj)})

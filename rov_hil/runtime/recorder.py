@@ -4,19 +4,28 @@ Why MCAP
 --------
 MCAP is the log container of Foxglove (and of ROS 2 bags since Iron): a user opens the file in a tool
 they already know and plots ``/control/status.rho[0]`` against time without a converter. It is
-self-describing (every channel carries its schema; ours are JSON Schema with the contract's units as
-descriptions, messages are JSON), it appends records sequentially, and its chunks can be flushed one
-by one: a file whose writer was killed has no summary or footer but every chunk written before the
+self-describing (every channel carries its schema), it appends records sequentially, and its chunks
+can be flushed one by one: a file whose writer was killed has no summary or footer but every chunk written before the
 kill is intact and readable front to back. A MAVLink tlog would also open in a known tool
 (MAVExplorer), but it carries only MAVLink messages, so the estimate with its σ, the sliding-surface
 norm, ρ̂ and the loop timing would have to be squeezed into debug messages.
+
+Encodings
+---------
+The numeric channels (estimate, status, thruster command, reference, loop timing, truth) are ROS 1
+messages with ``ros1msg`` schemas whose comments carry the contract's units
+(:mod:`rov_hil.runtime.log_ros1`): a message is one ``struct.pack``, where the shortest text of its
+floats was most of what the writer thread cost. ``/control/health`` (its dropped inputs and events
+are text) and Foxglove's well-known schemas below are JSON with JSON Schema
+(:mod:`rov_hil.runtime.log_json`). Foxglove decodes both; :func:`read_log` returns rows of either
+as dicts.
 
 Durability
 ----------
 The loop never touches the file. :meth:`FlightRecorder.record_tick` puts references to the tick's
 immutable payloads on a bounded queue (O(1), never blocks; a full queue is counted in
 :attr:`FlightRecorder.dropped`; a ``lossless`` recorder, for lockstep runs only, waits for room
-instead). A writer thread turns them into JSON (:mod:`rov_hil.runtime.log_json`), adds them to the
+instead). A writer thread encodes them (above), adds them to the
 current chunk (:mod:`rov_hil.runtime.mcap_writer`) and, every ``flush_period`` (0.5 s by default, must be ≤ 1 s), closes the chunk and flushes it to the
 operating system, optionally with ``fsync`` as well. A ``kill -9`` therefore loses at most the last
 ``flush_period`` plus the queue's latency. After every flush the file is a valid MCAP file
@@ -76,6 +85,7 @@ from __future__ import annotations
 
 import json
 import logging
+import operator
 import queue
 import struct
 import threading
@@ -100,7 +110,16 @@ from rov_hil.contract.messages import (
 )
 from rov_hil.runtime import foxglove_messages as fox
 from rov_hil.runtime.inputs import TickOutput
-from rov_hil.runtime.log_json import Layout, clean, dumps, encode, layout, tick_record
+from rov_hil.runtime.log_json import Layout, clean, dumps, encode, layout
+from rov_hil.runtime.log_ros1 import (
+    CODE_TYPES,
+    MESSAGE_ENCODING,
+    PACKAGE,
+    SCHEMA_ENCODING,
+    Field,
+    Record,
+    parse_schema,
+)
 from rov_hil.runtime.loop_stats import LoopSample
 from rov_hil.runtime.mcap_writer import COMPRESSIONS, McapWriter
 from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime
@@ -108,9 +127,8 @@ from rov_hil.runtime.valid_mcap import ValidTailFile
 
 log = logging.getLogger(__name__)
 
-PROFILE = ""  # no ROS profile: JSON messages with JSON Schema
+PROFILE = ""  # no profile: ROS 1 and JSON channels side by side
 LIBRARY = "rov_hil flight recorder"
-_INT_CODES = set("bBhHiIlLqQ")
 _STOP = object()
 LOSSLESS_WAIT_S = 10.0  # [s] a lossless recorder's loop waits this long for room, then drops and counts
 BURST_PERIOD_S = 0.02  # [s] a lossless recorder's writer takes what was queued this often
@@ -120,61 +138,46 @@ class RecorderError(RuntimeError):
     """The flight recorder cannot write (its thread stopped on an error, or it is closed)."""
 
 
-_T_TICK = {"type": "number", "description": "[s] the loop's time of the tick (the log time is the wall clock)"}
+_T_TICK = Field("t_tick", "float64", 0, "[s] the loop's time of the tick (the log time is the wall clock)")
 
 
-def payload_schema(cls: type[Payload]) -> dict:
-    """JSON Schema of a contract payload, with each field's unit and purpose as its description."""
-    props: dict[str, dict] = {
-        "t_tick": _T_TICK,
-        "seq": {"type": "integer", "description": "[-] sequence number per publisher"},
-        "t_sample": {"type": "number", "description": "[s] time of the data sample"},
-        "t_publish": {"type": "number", "description": "[s] time of publication"},
-    }
+def payload_record(cls: type[Payload]) -> Record:
+    """The ROS 1 record of a contract payload as logged: ``t_tick``, the header, then its fields, each
+    with its unit and purpose as the schema's comment (:mod:`rov_hil.runtime.log_ros1`)."""
+    head = (_T_TICK, Field("seq", "uint32", 0, "[-] sequence number per publisher"),
+            Field("t_sample", "float64", 0, "[s] time of the data sample"),
+            Field("t_publish", "float64", 0, "[s] time of publication"))
+    body = []
     for name, code, n, doc in cls.FIELDS:
-        scalar = {"type": "integer" if code in _INT_CODES else "number"}
-        if n == 1:
-            props[name] = {**scalar, "description": doc}
-        else:
-            props[name] = {"type": "array", "items": scalar, "minItems": n, "maxItems": n, "description": doc}
-    title = (cls.__doc__ or cls.__name__).strip().splitlines()[0]
-    return {"title": cls.__name__, "description": title, "type": "object", "properties": props}
+        if code not in CODE_TYPES:
+            raise TypeError(f"{cls.__name__}.{name}: struct code {code!r} has no ROS 1 number type")
+        body.append(Field(name, CODE_TYPES[code], 0 if n == 1 else n, doc))
+    return Record(f"{PACKAGE}/{cls.__name__}", head + tuple(body))
 
 
-_VEC = {"type": "array", "items": {"type": ["number", "null"]}}
-REFERENCE_SCHEMA = {
-    "title": "ReferenceSample",
-    "description": "Reference η_d, η̇_d, η̈_d (earth frame)",
-    "type": "object",
-    "properties": {
-        "t_tick": _T_TICK,
-        "eta": {**_VEC, "description": "[m, rad] desired pose"},
-        "eta_dot": {**_VEC, "description": "[m/s, rad/s] desired pose rate"},
-        "eta_ddot": {**_VEC, "description": "[m/s^2, rad/s^2] desired pose acceleration"},
-    },
-}
-LOOP_SCHEMA = {
-    "title": "LoopSample",
-    "description": "Loop timing of one tick, as measured by the loop",
-    "type": "object",
-    "properties": {
-        "t_tick": _T_TICK,
-        "index": {"type": "integer", "description": "[-] tick index"},
-        "t": {"type": "number", "description": "[s] tick time (deadline)"},
-        "period": {"type": ["number", "null"], "description": "[s] measured start-to-start period"},
-        "lateness": {"type": "number", "description": "[s] start after release (deadline, or trigger sample)"},
-        "compute": {"type": "number", "description": "[s] compute time"},
-        "overruns": {"type": "integer", "description": "[-] deadlines missed so far"},
-        "ticks": {"type": "integer", "description": "[-] ticks run so far"},
-        "wait": {"type": "number", "description": "[s] release after deadline (sample-triggered ticks)"},
-    },
-}
+REFERENCE_RECORD = Record(f"{PACKAGE}/ReferenceSample", (
+    _T_TICK,
+    Field("eta", "float64", 6, "[m, rad] desired pose (earth frame)"),
+    Field("eta_dot", "float64", 6, "[m/s, rad/s] desired pose rate"),
+    Field("eta_ddot", "float64", 6, "[m/s^2, rad/s^2] desired pose acceleration"),
+))
+LOOP_RECORD = Record(f"{PACKAGE}/LoopSample", (
+    _T_TICK,
+    Field("index", "uint32", 0, "[-] tick index"),
+    Field("t", "float64", 0, "[s] tick time (deadline)"),
+    Field("period", "float64", 0, "[s] measured start-to-start period (none for the first tick)"),
+    Field("lateness", "float64", 0, "[s] start after release (deadline, or trigger sample)"),
+    Field("compute", "float64", 0, "[s] compute time"),
+    Field("overruns", "uint32", 0, "[-] deadlines missed so far"),
+    Field("ticks", "uint32", 0, "[-] ticks run so far"),
+    Field("wait", "float64", 0, "[s] release after deadline (sample-triggered ticks)"),
+))
 HEALTH_SCHEMA = {
     "title": "Health",
     "description": "Estimate health, failsafes, dropped inputs and events of one tick",
     "type": "object",
     "properties": {
-        "t_tick": _T_TICK,
+        "t_tick": {"type": "number", "description": _T_TICK.doc},
         "estimate_health": {"type": "integer", "description": "[-] 0 ok, 1 degraded (coasting), 2 bad"},
         "sensor_flags": {"type": "integer", "description": "[-] why: bit0 arm, bit1 imu, bit2 depth stale"},
         "sensor_age": {"type": "array", "items": {"type": "number"},
@@ -186,16 +189,36 @@ HEALTH_SCHEMA = {
     },
 }
 
-#: topic → its JSON Schema (the schema name is the title)
-TOPICS: dict[str, dict] = {
-    "/state/estimate": payload_schema(Estimate),
-    "/control/status": payload_schema(ControlStatus),
-    "/actuator/thrusters/cmd": payload_schema(ThrusterCommand),
-    "/control/reference": REFERENCE_SCHEMA,
-    "/control/loop": LOOP_SCHEMA,
-    "/control/health": HEALTH_SCHEMA,
-    "/sim/truth": payload_schema(SimTruth),
+#: topic → its ROS 1 record: the project's numeric channels, a fixed layout of numbers each
+RECORDS: dict[str, Record] = {
+    "/state/estimate": payload_record(Estimate),
+    "/control/status": payload_record(ControlStatus),
+    "/actuator/thrusters/cmd": payload_record(ThrusterCommand),
+    "/control/reference": REFERENCE_RECORD,
+    "/control/loop": LOOP_RECORD,
+    "/sim/truth": payload_record(SimTruth),
 }
+#: the project's channels: the numeric ones and /control/health (JSON: its events are text)
+TOPICS: tuple[str, ...] = (*RECORDS, "/control/health")
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """How one channel is written: its schema (name, encoding, data) and its messages' encoding;
+    the file's channels and the live view's are the same."""
+
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
+
+    @classmethod
+    def ros1(cls, record: Record) -> "ChannelSpec":
+        return cls(record.name, SCHEMA_ENCODING, record.schema_text().encode(), MESSAGE_ENCODING)
+
+    @classmethod
+    def json(cls, schema: dict) -> "ChannelSpec":
+        return cls(schema["title"], "jsonschema", json.dumps(schema).encode(), "json")
 
 
 #: topic → its Foxglove well-known JSON Schema (the schema name is the title)
@@ -207,6 +230,13 @@ FOXGLOVE_TOPICS: dict[str, dict] = {
     "/log": fox.LOG_SCHEMA,
 }
 WORLD_PERIOD_NS = 1_000_000_000  # [ns] /tf/world is repeated this often (wall clock)
+
+#: topic → how it is written, every channel of a flight log
+CHANNELS: dict[str, ChannelSpec] = {
+    **{topic: ChannelSpec.ros1(record) for topic, record in RECORDS.items()},
+    "/control/health": ChannelSpec.json(HEALTH_SCHEMA),
+    **{topic: ChannelSpec.json(schema) for topic, schema in FOXGLOVE_TOPICS.items()},
+}
 
 
 class UnixClock:
@@ -224,8 +254,8 @@ class UnixClock:
 
 
 def _ns(t: float) -> int:
-    """[ns] a log time from seconds; negative times are clamped to 0 (MCAP times are unsigned)."""
-    return max(0, int(round(t * 1e9)))
+    """[ns] a log time from seconds; negative and non-finite times are 0 (MCAP times are unsigned)."""
+    return int(round(t * 1e9)) if 0.0 < t < 1e10 else 0
 
 
 #: the numeric members of a /control/health message, in order (dropped and events follow them)
@@ -308,16 +338,19 @@ class FlightRecorder:
             self._writer.start(profile=PROFILE, library=LIBRARY)
             self._writer.add_metadata("rov_hil", meta)
             schema_ids: dict[str, int] = {}
-            for topic, schema in {**TOPICS, **FOXGLOVE_TOPICS}.items():
-                if schema["title"] not in schema_ids:
-                    schema_ids[schema["title"]] = self._writer.register_schema(
-                        name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
-                self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json",
-                                                                      schema_id=schema_ids[schema["title"]])
+            for topic, spec in CHANNELS.items():
+                if spec.schema_name not in schema_ids:
+                    schema_ids[spec.schema_name] = self._writer.register_schema(
+                        name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data)
+                self._channels[topic] = self._writer.register_channel(
+                    topic=topic, message_encoding=spec.message_encoding, schema_id=schema_ids[spec.schema_name])
             self._writer.flush()  # header, schemas and channels are on disk before the first tick
         if live is not None:
-            for topic, schema in {**TOPICS, **FOXGLOVE_TOPICS}.items():
-                live.advertise(topic, schema)
+            for topic, spec in CHANNELS.items():
+                live.advertise(topic, spec)
+        # topic → (record, the values of a record's fields after t_tick from its object)
+        self._records = {topic: (rec, operator.attrgetter(*(f.name for f in rec.fields[1:])))
+                         for topic, rec in RECORDS.items()}
         self._world_due = 0  # [ns] wall time at which /tf/world is written next
         self._health_layout: Layout | None = None  # built from the first tick
         self._first = True
@@ -325,6 +358,7 @@ class FlightRecorder:
         self.dropped = 0  # ticks not recorded because the queue was full
         self.waited = 0  # ticks a lossless recorder made the loop wait for room
         self.written = 0  # ticks written by the thread
+        self.unfit = 0  # records that did not fit their channel's schema: written to /log as JSON instead
         self.flushes = 0
         self._error: BaseException | None = None
         self._closed = False
@@ -486,8 +520,7 @@ class FlightRecorder:
         """What the live view published (:meth:`LiveView.report`), or None without one."""
         return None if self.live is None else self.live.report()
 
-    def _add(self, topic: str, log_time: int, publish_time: int, text: str) -> None:
-        data = text.encode()
+    def _add(self, topic: str, log_time: int, publish_time: int, data: bytes) -> None:
         if self._writer is not None:
             self._writer.add_message(self._channels[topic], log_time=log_time, publish_time=publish_time,
                                      data=data, sequence=self._seq)
@@ -495,16 +528,26 @@ class FlightRecorder:
             self.live.publish(topic, log_time, data)
         self._seq = (self._seq + 1) & 0xFFFFFFFF
 
-    def _add_payload(self, topic: str, log_time: int, t: float, p: Payload) -> None:
-        self._add(topic, log_time, _ns(p.t_publish), tick_record(t, p))
+    def _add_record(self, topic: str, log_time: int, publish_time: int, t: float, obj) -> None:
+        """One message of a numeric channel; a record that does not fit its schema (a value of
+        another shape or type) goes to ``/log`` as a warning with its JSON text, counted in
+        :attr:`unfit`, so no number is lost and the writer goes on."""
+        record, values = self._records[topic]
+        data = record.pack((t, *values(obj)))
+        if data is not None:
+            self._add(topic, log_time, publish_time, data)
+            return
+        self.unfit += 1
+        self._add_log(log_time, fox.LOG_WARNING,
+                      f"t={t:.3f} s: {topic} does not fit {record.name}: {dumps({'t_tick': t, **clean(obj)})}")
 
     def _add_transform(self, topic: str, log_time: int, child: str, eta) -> None:
         text = fox.pose_transform_json(log_time, child, eta)
         if text is not None:
-            self._add(topic, log_time, log_time, text)
+            self._add(topic, log_time, log_time, text.encode())
 
     def _add_log(self, log_time: int, level: int, text: str) -> None:
-        self._add("/log", log_time, log_time, dumps(fox.log_message(log_time, level, text, self.name)))
+        self._add("/log", log_time, log_time, dumps(fox.log_message(log_time, level, text, self.name)).encode())
 
     def _health_text(self, t: float, out: TickOutput, dropped: dict | None) -> str:
         """The ``/control/health`` message: its numbers through a layout, dropped inputs and events
@@ -523,21 +566,22 @@ class FlightRecorder:
         return dumps(dict(zip(_HEALTH_NUMBERS, values), dropped=dropped or {}, events=events))
 
     def _write_tick(self, item: _Tick) -> None:
-        lt, t = item.wall, clean(float(item.t))
+        lt, t = item.wall, float(item.t)
+        tick_ns = _ns(t)
         out = item.output
-        self._add_payload("/state/estimate", lt, t, out.estimate)
-        self._add_payload("/control/status", lt, t, out.status)
-        self._add_payload("/actuator/thrusters/cmd", lt, t, out.command)
+        self._add_record("/state/estimate", lt, _ns(out.estimate.t_publish), t, out.estimate)
+        self._add_record("/control/status", lt, _ns(out.status.t_publish), t, out.status)
+        self._add_record("/actuator/thrusters/cmd", lt, _ns(out.command.t_publish), t, out.command)
         if out.reference is not None:
-            self._add("/control/reference", lt, _ns(t), tick_record(t, out.reference))
+            self._add_record("/control/reference", lt, tick_ns, t, out.reference)
         if item.loop is not None:
-            self._add("/control/loop", lt, _ns(t), tick_record(t, item.loop))
-        self._add("/control/health", lt, _ns(t), self._health_text(t, out, item.dropped))
+            self._add_record("/control/loop", lt, tick_ns, t, item.loop)
+        self._add("/control/health", lt, tick_ns, self._health_text(clean(t), out, item.dropped).encode())
         if item.truth is not None:
-            self._add_payload("/sim/truth", lt, t, item.truth)
+            self._add_record("/sim/truth", lt, _ns(item.truth.t_publish), t, item.truth)
         # Foxglove's well-known schemas: the frame tree and the events
         if lt >= self._world_due:
-            self._add("/tf/world", lt, lt, dumps(fox.world_transform(lt)))
+            self._add("/tf/world", lt, lt, dumps(fox.world_transform(lt)).encode())
             self._world_due = lt + WORLD_PERIOD_NS
         self._add_transform("/tf/estimate", lt, fox.FRAME_ESTIMATE, out.estimate.eta)
         if item.truth is not None:
@@ -563,12 +607,14 @@ class FlightLog:
     Attributes
     ----------
     rows : dict
-        topic → list of decoded JSON messages (dicts); each row also has ``_log_time`` [ns] (its
+        topic → list of decoded messages (dicts, from ROS 1 or JSON; a ROS 1 channel's non-finite
+        numbers are None, as JSON has them); each row also has ``_log_time`` [ns] (its
         MCAP log time: the wall clock) and, on the project's channels, ``_tick_time`` [ns] (the
         loop's time of its tick, from ``t_tick``; a log written before ``t_tick`` existed had its
         log time on the loop's time base, which is then taken).
     schemas : dict
-        topic → the channel's JSON Schema.
+        topic → the channel's JSON Schema, or a ROS 1 channel's fields as
+        :meth:`~rov_hil.runtime.log_ros1.Record.describe` gives them (the same ``properties`` shape).
     metadata : dict
         name → metadata record.
     complete : bool
@@ -598,12 +644,14 @@ def read_log(path: str | Path) -> FlightLog:
     A file whose writer was killed ends with the tail of its last flush, a footer without a summary
     (:mod:`rov_hil.runtime.valid_mcap`), or, written by another writer, inside a record; reading stops
     there and :attr:`FlightLog.complete` is False (a closed log's footer points at its summary).
-    Any other inconsistency (bad magic, a message on an
-    unknown channel, a corrupt record) raises :class:`mcap.exceptions.McapError`.
+    Any other inconsistency (bad magic, a message on an unknown channel, a corrupt record, a
+    message encoding other than ROS 1 and JSON, a ROS 1 message of the wrong size) raises
+    :class:`mcap.exceptions.McapError`. Logs whose project channels were JSON read as they did.
     """
     log = FlightLog()
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
+    decoders: dict[int, Callable[[bytes], dict]] = {}  # channel id → message → row
     with open(path, "rb") as f:
         reader = StreamReader(f, skip_magic=False)
         try:
@@ -612,13 +660,31 @@ def read_log(path: str | Path) -> FlightLog:
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
                     channels[rec.id] = rec
-                    if rec.schema_id in schemas:
-                        log.schemas[rec.topic] = json.loads(schemas[rec.schema_id].data)
+                    schema = schemas.get(rec.schema_id)
+                    if rec.message_encoding == MESSAGE_ENCODING:
+                        if schema is None or schema.encoding != SCHEMA_ENCODING:
+                            raise McapError(f"{path}: ROS 1 channel {rec.topic} without its ros1msg schema")
+                        try:
+                            record = parse_schema(schema.name, schema.data.decode())
+                        except ValueError as exc:
+                            raise McapError(f"{path}: channel {rec.topic}: {exc}") from exc
+                        decoders[rec.id] = record.unpack
+                        log.schemas[rec.topic] = record.describe()
+                    elif rec.message_encoding == "json":
+                        decoders[rec.id] = json.loads
+                        if schema is not None:
+                            log.schemas[rec.topic] = json.loads(schema.data)
+                    else:
+                        raise McapError(f"{path}: channel {rec.topic}: message encoding {rec.message_encoding!r} "
+                                        f"is neither {MESSAGE_ENCODING} nor json")
                 elif isinstance(rec, Message):
                     ch = channels.get(rec.channel_id)
                     if ch is None:
                         raise McapError(f"{path}: message on unknown channel {rec.channel_id}")
-                    row = json.loads(rec.data)
+                    try:
+                        row = decoders[rec.channel_id](rec.data)
+                    except ValueError as exc:
+                        raise McapError(f"{path}: a message on {ch.topic}: {exc}") from exc
                     row["_log_time"] = rec.log_time
                     if "t_tick" in row:
                         row["_tick_time"] = None if row["t_tick"] is None else _ns(row["t_tick"])

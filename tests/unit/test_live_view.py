@@ -12,7 +12,7 @@ import pytest
 
 from foxglove_client import receive
 from rov_hil.runtime.live_view import LiveView, LiveViewError, parse_address
-from rov_hil.runtime.recorder import FOXGLOVE_TOPICS, TOPICS, FlightRecorder
+from rov_hil.runtime.recorder import FOXGLOVE_TOPICS, RECORDS, TOPICS, FlightRecorder
 from rov_hil_app.cli import main
 from test_recorder import tick_output
 
@@ -56,6 +56,7 @@ def test_client_gets_the_channels_and_the_pose_while_the_recorder_runs(tmp_path)
     th.start()
     try:
         got = receive(live.url, "/tf/estimate", n=3, timeout=15.0)
+        status = receive(live.url, "/control/status", n=3, timeout=15.0)["messages"]  # ROS 1, by its schema
     finally:
         stop.set()
         th.join(30)
@@ -66,13 +67,18 @@ def test_client_gets_the_channels_and_the_pose_while_the_recorder_runs(tmp_path)
     assert set(channels) == set(TOPICS) | set(FOXGLOVE_TOPICS)
     assert channels["/tf/estimate"]["schemaName"] == "foxglove.FrameTransform"
     assert channels["/log"]["schemaName"] == "foxglove.Log"
-    assert channels["/control/status"]["schemaName"] == "ControlStatus"
-    assert {channels[t]["encoding"] for t in channels} == {"json"}
+    assert channels["/control/status"]["schemaName"] == "rov_hil/ControlStatus"
+    assert {t for t in channels if channels[t]["encoding"] == "ros1"} == set(RECORDS)
+    assert {channels[t]["encoding"] for t in set(channels) - set(RECORDS)} == {"json"}
+    assert {channels[t]["schemaEncoding"] for t in RECORDS} == {"ros1msg"}
     now = time.time_ns()
     for log_time, tf in got["messages"]:
         assert tf["child_frame_id"] == "base_link" and tf["parent_frame_id"] == "ned"
         assert 0 < now - log_time < 60e9  # the wall clock
         assert tf["timestamp"]["sec"] == log_time // 10**9
+    ticks = [m["ticks"] for _, m in status]
+    assert ticks == list(range(ticks[0], ticks[0] + 3)) and ticks[0] >= 1  # consecutive ticks, in order
+    assert all(m["rho"][0] == 0.5 + 0.001 * (m["ticks"] - 1) for _, m in status)
     assert rec.dropped == 0 and live.published >= 3 and live.errors == 0
     assert rec.live_report()["published"] == live.published
 

@@ -15,12 +15,14 @@ import time
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap_ros1.decoder import DecoderFactory
 
 from rov_hil.contract.messages import CONTRACT_VERSION, ControlStatus, Estimate, SimTruth, ThrusterCommand
 from rov_hil.control.reference import ReferenceSample
 from rov_hil.runtime.inputs import TickOutput
 from rov_hil.runtime.loop_stats import LoopSample
-from rov_hil.runtime.recorder import TOPICS, FlightRecorder, RecorderError, read_log
+from rov_hil.runtime.log_ros1 import parse_schema
+from rov_hil.runtime.recorder import RECORDS, TOPICS, FlightRecorder, RecorderError, read_log
 
 
 def tick_output(k, t):
@@ -66,7 +68,7 @@ def test_round_trip_is_exact_and_indexed(tmp_path):
     assert log.metadata["rov_hil"] == {"contract_version": str(CONTRACT_VERSION), "vehicle": "bluerov2_heavy", "rate_hz": "200"}
     est = log.column("/state/estimate", "eta")
     expected = np.array([tick_output(k, 0.0).estimate.eta for k in range(n)])
-    assert np.array_equal(est, expected)  # JSON floats round-trip bit for bit
+    assert np.array_equal(est, expected)  # binary floats: bit for bit
     rho = log.column("/control/status", "rho")
     assert rho[123, 0] == 0.5 + 0.123
     # log time: the wall clock; the tick time is the field t_tick of every message of our channels
@@ -76,7 +78,8 @@ def test_round_trip_is_exact_and_indexed(tmp_path):
     for topic in TOPICS:
         assert [r["t_tick"] for r in log.topic(topic)] == [k / 200.0 for k in range(n)], topic
         assert "t_tick" in log.schemas[topic]["properties"], topic
-    assert log.topic("/control/loop")[0]["period"] is None  # NaN is not JSON: written as null
+    assert log.topic("/control/loop")[0]["period"] is None  # NaN: read back as None, as JSON had it
+    assert log.topic("/control/loop")[1]["period"] == 0.005
     assert log.topic("/control/health")[7]["dropped"] == {"stale": 1}
     assert log.topic("/control/health")[0]["events"] == ["armed"]
     assert "[m, rad]" in log.schemas["/state/estimate"]["properties"]["eta"]["description"]
@@ -93,19 +96,34 @@ def test_round_trip_is_exact_and_indexed(tmp_path):
     events = log.topic("/log")
     assert [(e["level"], e["message"], e["name"]) for e in events] == [
         (2, "t=0.000 s: first tick (vehicle bluerov2_heavy)", "control"), (2, "t=0.000 s: armed", "control")]
-    # what Foxglove relies on: JSON schema channels, its schema names, a chunk index in the summary
+    # what Foxglove relies on: ROS 1 and JSON schema channels, its schema names, a chunk index in the summary
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary.chunk_indexes and summary.statistics.message_count == sum(counts.values())
-        encodings = {(summary.schemas[c.schema_id].encoding, c.message_encoding) for c in summary.channels.values()}
-        assert encodings == {("jsonschema", "json")}
+        encodings = {c.topic: (summary.schemas[c.schema_id].encoding, c.message_encoding)
+                     for c in summary.channels.values()}
+        assert {t for t, e in encodings.items() if e == ("ros1msg", "ros1")} == set(RECORDS)
+        assert {t for t, e in encodings.items() if e == ("jsonschema", "json")} == set(encodings) - set(RECORDS)
         names = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
         assert names["/tf/estimate"] == names["/tf/world"] == "foxglove.FrameTransform"
         assert names["/log"] == "foxglove.Log"
-        first = next(iter(reader.iter_messages(topics=["/control/status"])))
-        assert json.loads(first[2].data)["ticks"] == 1
-        assert first[2].log_time == EPOCH_NS and first[2].publish_time == 0  # publish time: t_publish
+        assert names["/control/status"] == "rov_hil/ControlStatus"
+        schema, _, first = next(iter(reader.iter_messages(topics=["/control/status"])))
+        assert parse_schema(schema.name, schema.data.decode()).unpack(first.data)["ticks"] == 1
+        assert first.log_time == EPOCH_NS and first.publish_time == 0  # publish time: t_publish
+    # the MCAP project's ROS 1 decoder reads every message of our ROS 1 channels as read_log does
+    with open(path, "rb") as f:
+        decoded = {}
+        for _, ch, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=list(RECORDS), log_time_order=False):
+            decoded.setdefault(ch.topic, []).append({k: (list(v) if isinstance(v, tuple) else v)
+                                                     for k, v in ((k, getattr(msg, k)) for k in msg.__slots__)})
+    assert set(decoded) == set(RECORDS)
+    for topic, rows in decoded.items():
+        ours = [{k: v for k, v in r.items() if not k.startswith("_")} for r in log.topic(topic)]
+        nan_as_none = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
+        assert nan_as_none == ours, topic
 
 
 def test_file_cut_anywhere_reads_its_complete_chunks(tmp_path, rng):
@@ -136,6 +154,28 @@ def test_writer_error_is_raised_to_the_loop(tmp_path):
         rec.record_tick(0.005, tick_output(1, 0.005))
     with pytest.raises(RecorderError, match="stopped"):
         rec.close()
+
+
+def test_a_record_that_does_not_fit_its_schema_goes_to_the_log_as_json_and_the_writer_goes_on(tmp_path):
+    """A payload of another shape (five wrench components, an armed flag of 300) cannot be a ROS 1
+    message of its channel: its numbers go to /log as a warning with their JSON text, counted."""
+    path = tmp_path / "unfit.mcap"
+    odd = tick_output(1, 0.005)
+    odd.status = dataclasses.replace(odd.status, tau=np.arange(5.0))
+    odd.command = dataclasses.replace(odd.command, armed=300)
+    with FlightRecorder(path) as rec:
+        for k, out in enumerate((tick_output(0, 0.0), odd, tick_output(2, 0.01))):
+            rec.record_tick(k * 0.005, out)
+    assert rec.unfit == 2 and rec.written == 3
+    log = read_log(path)
+    assert [r["ticks"] for r in log.topic("/control/status")] == [1, 3]  # the odd tick's is in /log
+    assert len(log.topic("/actuator/thrusters/cmd")) == 2 and len(log.topic("/state/estimate")) == 3
+    warnings = [r["message"] for r in log.topic("/log") if r["level"] == 3]
+    assert len(warnings) == 2
+    status_text = next(w for w in warnings if "/control/status" in w)
+    assert status_text.startswith("t=0.005 s: /control/status does not fit rov_hil/ControlStatus: ")
+    assert json.loads(status_text.split(": ", 2)[2])["tau"] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert any('"armed":300' in w for w in warnings)
 
 
 def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path):
@@ -275,7 +315,7 @@ def test_a_log_from_before_t_tick_reads_its_tick_time_from_the_log_time(tmp_path
     with open(path, "wb") as f:
         w = Writer(f)
         w.start()
-        sid = w.register_schema(name="LoopSample", encoding="jsonschema", data=json.dumps(TOPICS["/control/loop"]).encode())
+        sid = w.register_schema(name="LoopSample", encoding="jsonschema", data=b'{"type":"object"}')
         ch = w.register_channel(topic="/control/loop", message_encoding="json", schema_id=sid)
         for k in range(3):
             w.add_message(ch, log_time=k * 5_000_000, publish_time=k * 5_000_000, data=b'{"ticks":%d}' % (k + 1))
@@ -297,3 +337,32 @@ def test_events_of_a_tick_in_failsafe_or_held_neutral_are_warnings(tmp_path):
     assert [(r["level"], r["message"]) for r in read_log(path).topic("/log")] == [
         (2, "t=0.000 s: first tick"), (2, "t=0.000 s: armed"), (3, "t=0.005 s: failsafe gcs: surface"),
         (3, "t=0.010 s: estimate bad: thrusters neutral")]
+
+
+@pytest.mark.parametrize("case", ["cbor channel", "short ros1 message", "ros1 without its schema", "variable-length array"])
+def test_a_log_the_reader_cannot_decode_is_a_clear_error(tmp_path, case):
+    from mcap.exceptions import McapError
+    from mcap.writer import Writer
+
+    from rov_hil.runtime.recorder import LOOP_RECORD
+
+    path = tmp_path / "odd.mcap"
+    text = LOOP_RECORD.schema_text().encode()
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        if case == "cbor channel":
+            sid, encoding, data = w.register_schema(name="X", encoding="", data=b""), "cbor", b"\xa0"
+        elif case == "ros1 without its schema":
+            sid, encoding, data = 0, "ros1", b""
+        elif case == "variable-length array":
+            sid = w.register_schema(name="rov_hil/X", encoding="ros1msg", data=b"float64[] x\n")
+            encoding, data = "ros1", b"\0" * 4
+        else:
+            sid = w.register_schema(name=LOOP_RECORD.name, encoding="ros1msg", data=text)
+            encoding, data = "ros1", b"\0" * (LOOP_RECORD.size - 1)
+        ch = w.register_channel(topic="/control/loop", message_encoding=encoding, schema_id=sid)
+        w.add_message(ch, log_time=0, publish_time=0, data=data)
+        w.finish()
+    with pytest.raises(McapError, match="/control/loop"):
+        read_log(path)

@@ -1,0 +1,129 @@
+"""The flight log's ROS 1 records, checked with the MCAP project's ROS 1 decoder (mcap-ros1-support,
+what reads a ROS 1 MCAP file in Python): it reads every record's bytes as the values written and
+serializes them back to the same bytes; a value that does not fit is refused, never mangled."""
+
+import dataclasses
+import enum
+import io
+import math
+
+import numpy as np
+import pytest
+from mcap.records import Schema
+from mcap_ros1.decoder import DecoderFactory
+
+from rov_hil.contract.messages import ControlStatus, Estimate, SimTruth, ThrusterCommand
+from rov_hil.control.reference import ReferenceSample
+from rov_hil.runtime.log_ros1 import Field, Record, parse_schema
+from rov_hil.runtime.loop_stats import LoopSample
+from rov_hil.runtime.recorder import RECORDS
+
+TOPIC_OF = {Estimate: "/state/estimate", ControlStatus: "/control/status", ThrusterCommand: "/actuator/thrusters/cmd",
+            SimTruth: "/sim/truth", ReferenceSample: "/control/reference", LoopSample: "/control/loop"}
+
+
+class Mode(enum.IntEnum):
+    HOLD = 3
+
+
+def oracle(record: Record):
+    """The decoder mcap-ros1-support builds from ``record``'s schema text: bytes → its message object."""
+    schema = Schema(id=1, name=record.name, encoding="ros1msg", data=record.schema_text().encode())
+    return DecoderFactory().decoder_for("ros1", schema)
+
+
+def serialized(msg) -> bytes:
+    buf = io.BytesIO()
+    msg.serialize(buf)
+    return buf.getvalue()
+
+
+def values_of(t, obj, record):
+    return (t, *(getattr(obj, f.name) for f in record.fields[1:]))
+
+
+def records(rng):
+    """Records as the loop makes them: full-precision floats, zeros, ints, tiny and huge values."""
+    for k in range(50):
+        t = k / 200.0
+        v = rng.standard_normal(24) * 10.0 ** rng.integers(-20, 20, 24)
+        yield t, Estimate(seq=k, t_sample=t, t_publish=t + 1e-4, eta=v[:6], nu=v[6:12], sigma_eta=np.abs(v[12:18]),
+                          health=k % 3, sensor_flags=k % 8, sensor_age=np.zeros(3))
+        yield t, ControlStatus(seq=k, t_sample=t, t_publish=t, mode=3, armed=1, rho=v[:3], s_norm=float(v[3]),
+                               tau=v[4:10], unallocated=np.zeros(6), period=0.005, compute=1e-4 * k,
+                               overruns=k, ticks=k + 1, failsafe=0)
+        yield t, ThrusterCommand(seq=k, t_sample=t, t_publish=t, armed=1, normalized=v[:8], force=-v[8:16])
+        yield t, SimTruth(seq=k, t_sample=t, t_publish=t, eta=v[:6], nu=v[6:12], thrust=v[12:20])
+        yield t, ReferenceSample(v[:6], v[6:12], v[12:18])
+        yield t, LoopSample(k, t, 0.005, 0.0, float(v[0]), 0, k + 1)
+
+
+def test_every_record_is_read_by_the_mcap_ros1_decoder_as_written_and_serialized_back_the_same(rng):
+    decoders = {topic: oracle(rec) for topic, rec in RECORDS.items()}
+    seen = set()
+    for t, obj in records(rng):
+        topic = TOPIC_OF[type(obj)]
+        record = RECORDS[topic]
+        values = values_of(t, obj, record)
+        data = record.pack(values)
+        msg = decoders[topic](data)
+        assert serialized(msg) == data, topic
+        row = record.unpack(data)
+        for f, v in zip(record.fields, values):
+            want = np.asarray(v).tolist()
+            assert row[f.name] == want and np.asarray(getattr(msg, f.name)).tolist() == want, (topic, f.name)
+        seen.add(topic)
+    assert seen == set(RECORDS)
+
+
+def test_the_schema_text_is_read_back_as_the_record():
+    for rec in RECORDS.values():
+        again = parse_schema(rec.name, rec.schema_text())
+        assert again == rec and again.size == rec.size
+        assert again.describe()["properties"]["t_tick"]["type"] == "float64"
+    text = RECORDS["/state/estimate"].schema_text()
+    assert "float64[6] eta  # [m, rad] x, y, z, φ, θ, ψ in NED" in text.splitlines()
+    for bad in ("float64[] x", "string name", "geometry_msgs/Pose pose", "uint8 A=1", "float64[0] x", "float64"):
+        with pytest.raises(ValueError):
+            parse_schema("t/T", bad)
+
+
+def test_non_finite_numbers_are_kept_and_read_back_as_none():
+    rec = RECORDS["/control/loop"]
+    data = rec.pack((0.0, 0, 0.0, math.nan, math.inf, -math.inf, 0, 1, 0.0))
+    assert data is not None
+    row = rec.unpack(data)
+    assert row["period"] is None and row["lateness"] is None and row["compute"] is None
+    assert row["index"] == 0 and row["ticks"] == 1
+    with pytest.raises(ValueError, match="bytes"):
+        rec.unpack(data[:-1])
+
+
+@pytest.mark.parametrize("odd, fits", [
+    ({"s_norm": np.float64(0.25)}, True), ({"mode": np.int64(2)}, True), ({"armed": True}, True),
+    ({"mode": Mode.HOLD}, True), ({"tau": np.arange(6)}, True), ({"tau": [0.5] * 6}, True),
+    ({"tau": np.float32([0.1] * 6)}, True), ({"s_norm": 10**30}, True), ({"s_norm": 1e308}, True),
+    ({"tau": np.zeros(5)}, False), ({"tau": np.zeros((2, 3))}, False), ({"tau": None}, False),
+    ({"mode": 256}, False), ({"mode": -1}, False), ({"mode": 2.5}, False), ({"s_norm": None}, False),
+    ({"s_norm": "x"}, False), ({"seq": 2**32}, False), ({"rho": np.array(["a", "b", "c"])}, False),
+])
+def test_a_value_that_does_not_fit_its_field_is_refused_never_mangled(odd, fits):
+    record = RECORDS["/control/status"]
+    status = dataclasses.replace(ControlStatus(seq=1, t_sample=0.5, t_publish=0.5, rho=np.ones(3), tau=np.ones(6)),
+                                 **odd)
+    values = values_of(0.5, status, record)
+    data = record.pack(values)
+    assert (data is not None) == fits
+    if fits:  # the decoder reads the numbers the odd values stand for
+        msg = oracle(record)(data)
+        for f, v in zip(record.fields, values):
+            want = np.asarray(v, dtype=float).tolist() if f.count else (float(v) if f.type == "float64" else int(v))
+            assert np.asarray(getattr(msg, f.name)).tolist() == want, f.name
+
+
+def test_field_names_and_types_are_checked():
+    with pytest.raises(ValueError, match="type"):
+        Field("x", "float128")
+    with pytest.raises(ValueError, match="ROS 1 field name"):
+        Field("not a name", "float64")
+    assert Record("t/T", (Field("a", "uint8"), Field("b", "float32", 2))).size == 9
