@@ -30,14 +30,19 @@ def parse_url(url: str) -> tuple[str, str, int]:
         raise ConfigError(f"operator.url {url!r}: port {port_s!r} is not a number") from None
     if not 0 <= port <= 65535 or (port == 0 and kind in ("udpout", "tcp")):
         raise ConfigError(f"operator.url {url!r}: bad port {port}")
-    try:
-        ip = ipaddress.ip_address(host)
-    except ValueError:
-        ip = None
-    if ip is not None and (ip.is_multicast or (ip.version == 4 and (str(ip) == "255.255.255.255" or
-                                                                    str(ip).endswith(".255")))):
-        raise ConfigError(f"operator.url {url!r}: broadcast and multicast addresses are not allowed")
+    refuse_broadcast(host, f"operator.url {url!r}")
     return ("udpin" if kind == "udp" else kind), host, port
+
+
+def refuse_broadcast(host: str, what: str) -> None:
+    """Raise :class:`ConfigError` for a multicast or broadcast address (IPv4 255.255.255.255 and
+    any x.y.z.255, the broadcast of a /24): a MAVLink link of this stack talks to one peer."""
+    try:
+        ip = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        return  # a host name: resolved by the socket, to one peer
+    if ip.is_multicast or (ip.version == 4 and str(ip).endswith(".255")):
+        raise ConfigError(f"{what}: broadcast and multicast addresses are not allowed")
 
 
 class Datagrams:

@@ -48,6 +48,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from drivers.mavlink.link_transport import refuse_broadcast
 from drivers.failures import BusUnavailable, DropCounter
 from rov_hil.allocation.thruster_map import normalized_to_pwm, pwm_to_normalized
 from rov_hil.config import Section
@@ -125,11 +126,16 @@ class MavlinkIoConfig:
 
 
 def parse_url(url: str, label: str = "bus config") -> tuple[str, str, int]:
-    """``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` / ``serial:DEVICE[:BAUD]`` → (kind, host or device, port or baud)."""
+    """``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` / ``serial:DEVICE[:BAUD]`` → (kind, host or device, port or baud).
+
+    Broadcast and multicast hosts are refused, as on the operator link
+    (:func:`drivers.mavlink.link_transport.refuse_broadcast`).
+    """
     kind, _, rest = url.partition(":")
     if kind in ("udpin", "udpout"):
         host, _, port = rest.rpartition(":")
         if host and port.isdigit() and 0 < int(port) < 65536:
+            refuse_broadcast(host, f"{label}: bus.mavlink.url {url!r}")
             return kind, host, int(port)
     elif kind == "serial" and rest:
         device, _, baud = rest.rpartition(":")

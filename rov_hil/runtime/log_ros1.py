@@ -2,7 +2,7 @@
 
 The project's numeric channels (estimate, status, thruster command, reference, loop timing,
 truth) are written in ROS 1's message serialization with a ``ros1msg`` schema: MCAP's ``ros1``
-message encoding, which Foxglove decodes. It is little-endian, the fields in their declared
+message encoding, one of the MCAP format's well-known ones. It is little-endian, the fields in their declared
 order, without padding, and a fixed-length array (``float64[6] eta``) has no length prefix. Every
 field of these records is a number or a fixed-length array of numbers, so a record is one
 :class:`struct.Struct` that follows from its schema, and a message costs one ``pack`` of its

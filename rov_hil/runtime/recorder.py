@@ -17,8 +17,8 @@ messages with ``ros1msg`` schemas whose comments carry the contract's units
 (:mod:`rov_hil.runtime.log_ros1`): a message is one ``struct.pack``, where the shortest text of its
 floats was most of what the writer thread cost. ``/control/health`` (its dropped inputs and events
 are text) and Foxglove's well-known schemas below are JSON with JSON Schema
-(:mod:`rov_hil.runtime.log_json`). Foxglove decodes both; :func:`read_log` returns rows of either
-as dicts.
+(:mod:`rov_hil.runtime.log_json`). Both are well-known MCAP encodings (the MCAP project's ROS 1
+decoder reads the numeric channels: the tests); :func:`read_log` returns rows of either as dicts.
 
 Durability
 ----------
