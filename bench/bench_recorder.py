@@ -43,7 +43,7 @@ class Capture:
     """Stands in for the flight recorder of a run: keeps what the loop hands it."""
 
     path = None
-    written = dropped = flushes = 0
+    written = dropped = flushes = unfit = 0
     flush_period = 0.5
     realtime_report = None
 

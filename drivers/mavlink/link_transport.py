@@ -35,12 +35,16 @@ def parse_url(url: str) -> tuple[str, str, int]:
 
 
 def refuse_broadcast(host: str, what: str) -> None:
-    """Raise :class:`ConfigError` for a multicast or broadcast address (IPv4 255.255.255.255 and
-    any x.y.z.255, the broadcast of a /24): a MAVLink link of this stack talks to one peer."""
+    """Raise :class:`ConfigError` for a multicast or broadcast address: a MAVLink link of this stack
+    talks to one peer. Broadcast is IPv4 255.255.255.255 and any x.y.z.255 (a /24's; on a wider
+    network such a host must be named by another address); an IPv4-mapped IPv6 address is checked
+    as its IPv4 one. A host name is not resolved here: it names one peer by convention."""
     try:
         ip = ipaddress.ip_address(host.strip("[]"))
     except ValueError:
-        return  # a host name: resolved by the socket, to one peer
+        return
+    if ip.version == 6 and ip.ipv4_mapped is not None:
+        ip = ip.ipv4_mapped
     if ip.is_multicast or (ip.version == 4 and str(ip).endswith(".255")):
         raise ConfigError(f"{what}: broadcast and multicast addresses are not allowed")
 

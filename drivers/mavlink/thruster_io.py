@@ -48,8 +48,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from drivers.mavlink.link_transport import refuse_broadcast
 from drivers.failures import BusUnavailable, DropCounter
+from drivers.mavlink.link_transport import refuse_broadcast
 from rov_hil.allocation.thruster_map import normalized_to_pwm, pwm_to_normalized
 from rov_hil.config import Section
 from rov_hil.contract.messages import Payload, SimClock, ThrusterCommand, ThrusterStatus

@@ -5,7 +5,8 @@ Foxglove's 3D panel draws the frames of ``foxglove.FrameTransform`` messages and
 its fields (Foxglove's published JSON schemas: ``timestamp`` ``{sec, nsec}``, ``parent_frame_id``,
 ``child_frame_id``, ``translation {x, y, z}``, ``rotation {x, y, z, w}``; ``timestamp``, ``level``,
 ``message``, ``name``, ``file``, ``line``). The messages here are JSON (``message_encoding = json``,
-``jsonschema`` schemas), like the project's own channels.
+``jsonschema`` schemas), like the project's ``/control/health``; its numeric channels are ROS 1
+(:mod:`rov_hil.runtime.log_ros1`).
 
 Frame tree
 ----------

@@ -21,6 +21,7 @@ fixed-length arrays, comments).
 from __future__ import annotations
 
 import math
+import re
 import struct
 from dataclasses import dataclass, field
 
@@ -29,10 +30,12 @@ import numpy as np
 SCHEMA_ENCODING = "ros1msg"
 MESSAGE_ENCODING = "ros1"
 PACKAGE = "rov_hil"  # ROS 1 names a message type package/Type
+MAX_COUNT = 4096  # [-] longest fixed-length array a schema may declare (ours have at most 8)
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")  # a ROS 1 field name
 
-#: ROS 1 primitive type → struct code (ROS 1 serializes bool as one byte)
+#: ROS 1 numeric type → struct code (bool is left out: struct packs any object as its truth value)
 TYPE_CODES = {"float64": "d", "float32": "f", "int8": "b", "uint8": "B", "int16": "h", "uint16": "H",
-              "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q", "bool": "?"}
+              "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q"}
 #: struct code → ROS 1 type (the contract's payloads declare their fields by struct code)
 CODE_TYPES = {code: name for name, code in TYPE_CODES.items()}
 
@@ -49,8 +52,9 @@ class Field:
     def __post_init__(self):
         if self.type not in TYPE_CODES:
             raise ValueError(f"field {self.name!r}: type {self.type!r} is not one of {', '.join(TYPE_CODES)}")
-        if not self.name.isidentifier() or self.count < 0:
-            raise ValueError(f"field {self.name!r}[{self.count}]: not a ROS 1 field name and length")
+        if not _NAME.match(self.name) or not 0 <= self.count <= MAX_COUNT:
+            raise ValueError(f"field {self.name!r}[{self.count}]: not a ROS 1 field name, or not a length "
+                             f"in 0..{MAX_COUNT}")
 
 
 @dataclass(frozen=True)
@@ -63,10 +67,13 @@ class Record:
         The schema's name, ``rov_hil/<Type>``.
     fields : tuple of Field
         In serialization order.
+    doc : str
+        What a message is (the schema's first line, a comment).
     """
 
     name: str
     fields: tuple[Field, ...]
+    doc: str = field(default="", compare=False)
     _struct: struct.Struct = field(init=False, repr=False, compare=False)
     _counts: tuple[int, ...] = field(init=False, repr=False, compare=False)
     _floats: tuple[bool, ...] = field(init=False, repr=False, compare=False)
@@ -86,8 +93,9 @@ class Record:
         return self._struct.size
 
     def schema_text(self) -> str:
-        """The ``ros1msg`` schema: one ``type[n] name  # doc`` line per field."""
-        lines = []
+        """The ``ros1msg`` schema: a comment line with :attr:`doc`, then one ``type[n] name  # doc``
+        line per field."""
+        lines = [f"# {' '.join(self.doc.split())}"] if self.doc else []
         for f in self.fields:
             decl = f"{f.type}[{f.count}] {f.name}" if f.count else f"{f.type} {f.name}"
             lines.append(f"{decl}  # {f.doc}" if f.doc else decl)
@@ -138,7 +146,7 @@ class Record:
         """The schema as the reader reports it: title and, per field, its type and description
         (the shape of a JSON Schema's ``properties``)."""
         return {"title": self.name, "encoding": SCHEMA_ENCODING,
-                "properties": {f.name: {"type": f"{f.type}[{f.count}]" if f.count else f.type, "description": f.doc}
+                "description": self.doc, "properties": {f.name: {"type": f"{f.type}[{f.count}]" if f.count else f.type, "description": f.doc}
                                for f in self.fields}}
 
 
@@ -149,13 +157,16 @@ def parse_schema(name: str, text: str) -> Record:
     ------
     ValueError
         For a line outside that subset (a variable-length array, a string, a nested message, a
-        constant).
+        constant, an array longer than :data:`MAX_COUNT`).
     """
     fields = []
+    about = ""
     for raw in text.splitlines():
         decl, _, doc = raw.partition("#")
         decl = decl.strip()
         if not decl:
+            if not fields and not about:
+                about = doc.strip()  # the first comment line, before any field: what a message is
             continue
         parts = decl.split()
         if len(parts) != 2 or "=" in decl:
@@ -168,4 +179,4 @@ def parse_schema(name: str, text: str) -> Record:
                 raise ValueError(f"{name}: {raw!r} is not a fixed-length array")
             count = int(n)
         fields.append(Field(fname, typ, count, doc.strip()))
-    return Record(name, tuple(fields))
+    return Record(name, tuple(fields), about)

@@ -459,6 +459,7 @@ class ControlNode(Lifecycle):
             r.recorder = {"path": None if self.recorder.path is None else str(self.recorder.path),
                           "written": self.recorder.written,
                           "dropped": self.recorder.dropped, "flushes": self.recorder.flushes,
+                          "unfit": self.recorder.unfit,
                           "flush_period_s": self.recorder.flush_period,
                           "error": None if failed is None else failed[1],
                           "failed_at_s": None if failed is None or math.isnan(failed[0]) else failed[0],

@@ -144,7 +144,7 @@ _T_TICK = Field("t_tick", "float64", 0, "[s] the loop's time of the tick (the lo
 def payload_record(cls: type[Payload]) -> Record:
     """The ROS 1 record of a contract payload as logged: ``t_tick``, the header, then its fields, each
     with its unit and purpose as the schema's comment (:mod:`rov_hil.runtime.log_ros1`)."""
-    head = (_T_TICK, Field("seq", "uint32", 0, "[-] sequence number per publisher"),
+    head = (_T_TICK, Field("seq", "uint32", 0, "[-] sequence number per publisher (wraps at 2**32, as on the wire)"),
             Field("t_sample", "float64", 0, "[s] time of the data sample"),
             Field("t_publish", "float64", 0, "[s] time of publication"))
     body = []
@@ -152,7 +152,8 @@ def payload_record(cls: type[Payload]) -> Record:
         if code not in CODE_TYPES:
             raise TypeError(f"{cls.__name__}.{name}: struct code {code!r} has no ROS 1 number type")
         body.append(Field(name, CODE_TYPES[code], 0 if n == 1 else n, doc))
-    return Record(f"{PACKAGE}/{cls.__name__}", head + tuple(body))
+    about = (cls.__doc__ or cls.__name__).strip().splitlines()[0]
+    return Record(f"{PACKAGE}/{cls.__name__}", head + tuple(body), about)
 
 
 REFERENCE_RECORD = Record(f"{PACKAGE}/ReferenceSample", (
@@ -160,18 +161,18 @@ REFERENCE_RECORD = Record(f"{PACKAGE}/ReferenceSample", (
     Field("eta", "float64", 6, "[m, rad] desired pose (earth frame)"),
     Field("eta_dot", "float64", 6, "[m/s, rad/s] desired pose rate"),
     Field("eta_ddot", "float64", 6, "[m/s^2, rad/s^2] desired pose acceleration"),
-))
+), "Reference eta_d, eta_dot_d, eta_ddot_d (earth frame)")
 LOOP_RECORD = Record(f"{PACKAGE}/LoopSample", (
     _T_TICK,
-    Field("index", "uint32", 0, "[-] tick index"),
+    Field("index", "uint64", 0, "[-] tick index"),
     Field("t", "float64", 0, "[s] tick time (deadline)"),
     Field("period", "float64", 0, "[s] measured start-to-start period (none for the first tick)"),
     Field("lateness", "float64", 0, "[s] start after release (deadline, or trigger sample)"),
     Field("compute", "float64", 0, "[s] compute time"),
-    Field("overruns", "uint32", 0, "[-] deadlines missed so far"),
-    Field("ticks", "uint32", 0, "[-] ticks run so far"),
+    Field("overruns", "uint64", 0, "[-] deadlines missed so far"),
+    Field("ticks", "uint64", 0, "[-] ticks run so far"),
     Field("wait", "float64", 0, "[s] release after deadline (sample-triggered ticks)"),
-))
+), "Loop timing of one tick, as measured by the loop")
 HEALTH_SCHEMA = {
     "title": "Health",
     "description": "Estimate health, failsafes, dropped inputs and events of one tick",
@@ -253,8 +254,23 @@ class UnixClock:
         return time.monotonic_ns() + self._offset
 
 
+def _field_values(record: Record) -> Callable[[object], tuple]:
+    """The values of ``record``'s fields after ``t_tick``, read from an object by name; a
+    payload's ``seq`` wrapped to 32 bits as the contract's encoding wraps it."""
+    get = operator.attrgetter(*(f.name for f in record.fields[1:]))
+    if record.fields[1].name != "seq":
+        return get
+
+    def values(obj) -> tuple:
+        seq, *rest = get(obj)
+        return (seq & 0xFFFFFFFF, *rest)
+
+    return values
+
+
 def _ns(t: float) -> int:
-    """[ns] a log time from seconds; negative and non-finite times are 0 (MCAP times are unsigned)."""
+    """[ns] a log time from seconds; negative, non-finite and absurd (≥ 10¹⁰ s) times are 0 (MCAP
+    times are unsigned 64-bit ns)."""
     return int(round(t * 1e9)) if 0.0 < t < 1e10 else 0
 
 
@@ -349,8 +365,7 @@ class FlightRecorder:
             for topic, spec in CHANNELS.items():
                 live.advertise(topic, spec)
         # topic → (record, the values of a record's fields after t_tick from its object)
-        self._records = {topic: (rec, operator.attrgetter(*(f.name for f in rec.fields[1:])))
-                         for topic, rec in RECORDS.items()}
+        self._records = {topic: (rec, _field_values(rec)) for topic, rec in RECORDS.items()}
         self._world_due = 0  # [ns] wall time at which /tf/world is written next
         self._health_layout: Layout | None = None  # built from the first tick
         self._first = True
@@ -533,13 +548,17 @@ class FlightRecorder:
         another shape or type) goes to ``/log`` as a warning with its JSON text, counted in
         :attr:`unfit`, so no number is lost and the writer goes on."""
         record, values = self._records[topic]
-        data = record.pack((t, *values(obj)))
+        try:
+            data = record.pack((t, *values(obj)))
+        except (AttributeError, TypeError):  # not an object with the record's fields (seq not an int, ...)
+            data = None
         if data is not None:
             self._add(topic, log_time, publish_time, data)
             return
         self.unfit += 1
-        self._add_log(log_time, fox.LOG_WARNING,
-                      f"t={t:.3f} s: {topic} does not fit {record.name}: {dumps({'t_tick': t, **clean(obj)})}")
+        body = clean(obj)
+        text = dumps({"t_tick": t, **body} if isinstance(body, dict) else {"t_tick": t, "value": body})
+        self._add_log(log_time, fox.LOG_WARNING, f"t={t:.3f} s: {topic} does not fit {record.name}: {text}")
 
     def _add_transform(self, topic: str, log_time: int, child: str, eta) -> None:
         text = fox.pose_transform_json(log_time, child, eta)
@@ -638,6 +657,14 @@ class FlightLog:
                          else (np.nan if v is None else v) for v in vals], dtype=float)
 
 
+def _json_row(data: bytes) -> dict:
+    """A JSON message as a row; ValueError for one that is not a JSON object."""
+    row = json.loads(data)
+    if not isinstance(row, dict):
+        raise ValueError(f"a JSON {type(row).__name__}, not an object")
+    return row
+
+
 def read_log(path: str | Path) -> FlightLog:
     """Read a flight log front to back, without relying on its summary or footer.
 
@@ -671,9 +698,12 @@ def read_log(path: str | Path) -> FlightLog:
                         decoders[rec.id] = record.unpack
                         log.schemas[rec.topic] = record.describe()
                     elif rec.message_encoding == "json":
-                        decoders[rec.id] = json.loads
+                        decoders[rec.id] = _json_row
                         if schema is not None:
-                            log.schemas[rec.topic] = json.loads(schema.data)
+                            try:
+                                log.schemas[rec.topic] = json.loads(schema.data)
+                            except ValueError as exc:
+                                raise McapError(f"{path}: channel {rec.topic}: its schema is not JSON ({exc})") from exc
                     else:
                         raise McapError(f"{path}: channel {rec.topic}: message encoding {rec.message_encoding!r} "
                                         f"is neither {MESSAGE_ENCODING} nor json")
@@ -687,7 +717,10 @@ def read_log(path: str | Path) -> FlightLog:
                         raise McapError(f"{path}: a message on {ch.topic}: {exc}") from exc
                     row["_log_time"] = rec.log_time
                     if "t_tick" in row:
-                        row["_tick_time"] = None if row["t_tick"] is None else _ns(row["t_tick"])
+                        tick = row["t_tick"]
+                        if tick is not None and (isinstance(tick, bool) or not isinstance(tick, (int, float))):
+                            raise McapError(f"{path}: a message on {ch.topic}: t_tick {tick!r} is not a number")
+                        row["_tick_time"] = None if tick is None else _ns(tick)
                     elif ch.topic in TOPICS:
                         row["_tick_time"] = rec.log_time
                     log.rows.setdefault(ch.topic, []).append(row)

@@ -768,7 +768,7 @@ def assemble_summary(opts: SilOptions, run: SilLauncher, wall_total: float) -> d
             "lockstep_round_trip": sr.get("round_trip") or None,
         },
         "flight_log": str(p.flight_log),
-        "flight_log_ticks": {k: cr["recorder"].get(k) for k in ("written", "dropped", "flushes")},
+        "flight_log_ticks": {k: cr["recorder"].get(k) for k in ("written", "dropped", "unfit", "flushes")},
         "live_view": cr["recorder"].get("live"),
         "dropped_inputs": cr["dropped_inputs"],
         "health_transitions": cr["health_transitions"],

@@ -114,7 +114,7 @@ def loop_summary(report) -> dict:
            "health_transitions": report.health_transitions, "neutral_while_armed": report.neutral_while_armed,
            "timeseries_rows_lost": report.timeseries_rows_lost}
     if report.recorder:
-        out["flight_log"] = {k: report.recorder.get(k) for k in ("path", "written", "dropped", "error")}
+        out["flight_log"] = {k: report.recorder.get(k) for k in ("path", "written", "dropped", "unfit", "error")}
     return out
 
 

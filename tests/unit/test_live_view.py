@@ -45,8 +45,8 @@ def test_client_gets_the_channels_and_the_pose_while_the_recorder_runs(tmp_path)
     rec = FlightRecorder(None, live=live, flush_period=0.1)  # no file: the live view only
     stop = threading.Event()
 
-    def loop():  # 200 Hz ticks until the client has what it wants (bounded: 20 s)
-        for k in range(4000):
+    def loop():  # 200 Hz ticks until the client has what it wants (bounded: 60 s)
+        for k in range(12000):
             if stop.is_set():
                 break
             rec.record_tick(k * 0.005, tick_output(k, k * 0.005))

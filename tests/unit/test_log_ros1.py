@@ -79,20 +79,25 @@ def test_every_record_is_read_by_the_mcap_ros1_decoder_as_written_and_serialized
 def test_the_schema_text_is_read_back_as_the_record():
     for rec in RECORDS.values():
         again = parse_schema(rec.name, rec.schema_text())
-        assert again == rec and again.size == rec.size
+        assert again == rec and again.size == rec.size and again.doc == rec.doc and rec.doc
         assert again.describe()["properties"]["t_tick"]["type"] == "float64"
     text = RECORDS["/state/estimate"].schema_text()
     assert "float64[6] eta  # [m, rad] x, y, z, φ, θ, ψ in NED" in text.splitlines()
-    for bad in ("float64[] x", "string name", "geometry_msgs/Pose pose", "uint8 A=1", "float64[0] x", "float64"):
+    assert text.splitlines()[0].startswith("# Estimator output: pose, body velocity")
+    for bad in ("float64[] x", "string name", "geometry_msgs/Pose pose", "uint8 A=1", "float64[0] x", "float64",
+                "bool flag", "float64[99999999999999999999] x", "float64[4097] x", "float64 été"):
         with pytest.raises(ValueError):
             parse_schema("t/T", bad)
+    assert parse_schema("t/T", "float64[4096] x").size == 4096 * 8
 
 
 def test_non_finite_numbers_are_kept_and_read_back_as_none():
     rec = RECORDS["/control/loop"]
     data = rec.pack((0.0, 0, 0.0, math.nan, math.inf, -math.inf, 0, 1, 0.0))
     assert data is not None
-    row = rec.unpack(data)
+    msg = oracle(rec)(data)  # kept in the message as they were
+    assert math.isnan(msg.period) and msg.lateness == math.inf and msg.compute == -math.inf
+    row = rec.unpack(data)  # read_log's rows have them as a JSON log did
     assert row["period"] is None and row["lateness"] is None and row["compute"] is None
     assert row["index"] == 0 and row["ticks"] == 1
     with pytest.raises(ValueError, match="bytes"):
@@ -105,7 +110,7 @@ def test_non_finite_numbers_are_kept_and_read_back_as_none():
     ({"tau": np.float32([0.1] * 6)}, True), ({"s_norm": 10**30}, True), ({"s_norm": 1e308}, True),
     ({"tau": np.zeros(5)}, False), ({"tau": np.zeros((2, 3))}, False), ({"tau": None}, False),
     ({"mode": 256}, False), ({"mode": -1}, False), ({"mode": 2.5}, False), ({"s_norm": None}, False),
-    ({"s_norm": "x"}, False), ({"seq": 2**32}, False), ({"rho": np.array(["a", "b", "c"])}, False),
+    ({"s_norm": "x"}, False), ({"seq": -1}, False), ({"rho": np.array(["a", "b", "c"])}, False),
 ])
 def test_a_value_that_does_not_fit_its_field_is_refused_never_mangled(odd, fits):
     record = RECORDS["/control/status"]

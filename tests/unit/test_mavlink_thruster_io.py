@@ -147,7 +147,7 @@ def test_config_and_url_errors():
     assert isinstance(make_thruster_bus(load_bus_config("sim_mavlink_udp")), MavlinkThrusterIO)
     assert parse_url("serial:/dev/ttyACM0:921600") == ("serial", "/dev/ttyACM0", 921600)
     assert parse_url("udpin:127.0.0.1:14550") == ("udpin", "127.0.0.1", 14550)
-    for host in ("255.255.255.255", "192.168.2.255", "224.0.0.1", "239.255.0.1", "ff02::1"):
+    for host in ("255.255.255.255", "192.168.2.255", "224.0.0.1", "239.255.0.1", "ff02::1", "::ffff:224.0.0.1"):
         with pytest.raises(ConfigError, match="broadcast and multicast addresses are not allowed"):
             parse_url(f"udpout:{host}:14550")  # the thruster bus talks to one board, as the operator link to one peer
     table = load_bus_config("sim_mavlink_udp")

@@ -163,15 +163,21 @@ def test_a_record_that_does_not_fit_its_schema_goes_to_the_log_as_json_and_the_w
     odd = tick_output(1, 0.005)
     odd.status = dataclasses.replace(odd.status, tau=np.arange(5.0))
     odd.command = dataclasses.replace(odd.command, armed=300)
+    odd.reference = "station"  # not a reference sample at all
+    wrapped = tick_output(2, 0.01)
+    wrapped.estimate = dataclasses.replace(wrapped.estimate, seq=2**32 + 5)  # wraps as on the wire, fits
     with FlightRecorder(path) as rec:
-        for k, out in enumerate((tick_output(0, 0.0), odd, tick_output(2, 0.01))):
+        for k, out in enumerate((tick_output(0, 0.0), odd, wrapped)):
             rec.record_tick(k * 0.005, out)
-    assert rec.unfit == 2 and rec.written == 3
+    assert rec.unfit == 3 and rec.written == 3
     log = read_log(path)
     assert [r["ticks"] for r in log.topic("/control/status")] == [1, 3]  # the odd tick's is in /log
     assert len(log.topic("/actuator/thrusters/cmd")) == 2 and len(log.topic("/state/estimate")) == 3
+    assert [r["seq"] for r in log.topic("/state/estimate")] == [0, 1, 5]
+    assert len(log.topic("/control/reference")) == 2
     warnings = [r["message"] for r in log.topic("/log") if r["level"] == 3]
-    assert len(warnings) == 2
+    assert len(warnings) == 3
+    assert 'does not fit rov_hil/ReferenceSample: {"t_tick":0.005,"value":"station"}' in " ".join(warnings)
     status_text = next(w for w in warnings if "/control/status" in w)
     assert status_text.startswith("t=0.005 s: /control/status does not fit rov_hil/ControlStatus: ")
     assert json.loads(status_text.split(": ", 2)[2])["tau"] == [0.0, 1.0, 2.0, 3.0, 4.0]
@@ -339,7 +345,8 @@ def test_events_of_a_tick_in_failsafe_or_held_neutral_are_warnings(tmp_path):
         (3, "t=0.010 s: estimate bad: thrusters neutral")]
 
 
-@pytest.mark.parametrize("case", ["cbor channel", "short ros1 message", "ros1 without its schema", "variable-length array"])
+@pytest.mark.parametrize("case", ["cbor channel", "short ros1 message", "ros1 without its schema", "variable-length array",
+                                  "json array", "json schema not json", "t_tick a string"])
 def test_a_log_the_reader_cannot_decode_is_a_clear_error(tmp_path, case):
     from mcap.exceptions import McapError
     from mcap.writer import Writer
@@ -358,6 +365,10 @@ def test_a_log_the_reader_cannot_decode_is_a_clear_error(tmp_path, case):
         elif case == "variable-length array":
             sid = w.register_schema(name="rov_hil/X", encoding="ros1msg", data=b"float64[] x\n")
             encoding, data = "ros1", b"\0" * 4
+        elif case.startswith("json") or case.startswith("t_tick"):
+            schema = b"{" if case == "json schema not json" else b'{"type":"object"}'
+            sid = w.register_schema(name="LoopSample", encoding="jsonschema", data=schema)
+            encoding, data = "json", b"[1]" if case == "json array" else b'{"t_tick":"0.5"}'
         else:
             sid = w.register_schema(name=LOOP_RECORD.name, encoding="ros1msg", data=text)
             encoding, data = "ros1", b"\0" * (LOOP_RECORD.size - 1)
@@ -366,3 +377,27 @@ def test_a_log_the_reader_cannot_decode_is_a_clear_error(tmp_path, case):
         w.finish()
     with pytest.raises(McapError, match="/control/loop"):
         read_log(path)
+
+
+def test_the_health_channel_s_json_is_what_json_writes_whatever_the_values(tmp_path):
+    """/control/health goes through the fast JSON layout; values it cannot write (NaN, numpy scalars,
+    an array of another length) go through json.dumps instead: the same rows either way."""
+    path = tmp_path / "h.mcap"
+    odd = [dict(sensor_age=np.array([0.5, np.nan, 1.0])), dict(sensor_age=np.zeros(2)),
+           dict(health=np.int64(1)), dict(sensor_age=np.array([1e-300, 1e300, -0.0]))]
+    outs = []
+    for k, change in enumerate([{}] + odd):
+        out = tick_output(k, k * 0.005)
+        out.estimate = dataclasses.replace(out.estimate, **change)
+        outs.append(out)
+    with FlightRecorder(path) as rec:
+        for k, out in enumerate(outs):
+            rec.record_tick(k * 0.005, out, dropped={"stale": k} if k else {})
+    rows = read_log(path).topic("/control/health")
+    assert len(rows) == len(outs)
+    for k, (row, out) in enumerate(zip(rows, outs)):
+        age = [None if math.isnan(a) else a for a in np.asarray(out.estimate.sensor_age, dtype=float).tolist()]
+        want = {"t_tick": k * 0.005, "estimate_health": int(out.estimate.health), "sensor_flags": 0,
+                "sensor_age": age, "failsafe": 0, "armed": 1, "dropped": {"stale": k} if k else {},
+                "events": ["armed"] if k == 0 else []}
+        assert {key: v for key, v in row.items() if not key.startswith("_")} == want, k
