@@ -159,7 +159,7 @@ def parse_schema(name: str, text: str) -> Record:
         For a line outside that subset (a variable-length array, a string, a nested message, a
         constant, an array longer than :data:`MAX_COUNT`).
     """
-    fields = []
+    fields: list[Field] = []
     about = ""
     for raw in text.splitlines():
         decl, _, doc = raw.partition("#")
