@@ -2,13 +2,13 @@
 
 Why MCAP
 --------
-MCAP is the log container of Foxglove (and of ROS 2 bags since Iron): a user opens the file in a tool
-they already know and plots ``/control/status.rho[0]`` against time without a converter. It is
+MCAP is the log container of Foxglove (and of ROS 2 bags since Iron): a user opens the file in a
+tool they already know and plots ``/control/status.rho[0]`` against time without a converter. It is
 self-describing (every channel carries its schema), it appends records sequentially, and its chunks
-can be flushed one by one: a file whose writer was killed has no summary or footer but every chunk written before the
-kill is intact and readable front to back. A MAVLink tlog would also open in a known tool
-(MAVExplorer), but it carries only MAVLink messages, so the estimate with its σ, the sliding-surface
-norm, ρ̂ and the loop timing would have to be squeezed into debug messages.
+can be flushed one by one: a file whose writer was killed has no summary or footer but every chunk
+written before the kill is intact and readable front to back. A MAVLink tlog would also open in a
+known tool (MAVExplorer), but it carries only MAVLink messages, so the estimate with its σ, the
+sliding-surface norm, ρ̂ and the loop timing would have to be squeezed into debug messages.
 
 Encodings
 ---------
@@ -25,13 +25,13 @@ Durability
 The loop never touches the file. :meth:`FlightRecorder.record_tick` puts references to the tick's
 immutable payloads on a bounded queue (O(1), never blocks; a full queue is counted in
 :attr:`FlightRecorder.dropped`; a ``lossless`` recorder, for lockstep runs only, waits for room
-instead). A writer thread encodes them (above), adds them to the
-current chunk (:mod:`rov_hil.runtime.mcap_writer`) and, every ``flush_period`` (0.5 s by default, must be ≤ 1 s), closes the chunk and flushes it to the
-operating system, optionally with ``fsync`` as well. A ``kill -9`` therefore loses at most the last
-``flush_period`` plus the queue's latency. After every flush the file is a valid MCAP file
-(:mod:`rov_hil.runtime.valid_mcap`: it ends with a footer without summary), so what was flushed before
-a kill opens with the ``mcap`` package's default reader without a recovery step (Foxglove itself was not tried);
-:func:`read_log` reads it too.
+instead). A writer thread encodes them (above), adds them to the current chunk
+(:mod:`rov_hil.runtime.mcap_writer`) and, every ``flush_period`` (0.5 s by default, must be ≤ 1 s),
+closes the chunk and flushes it to the operating system, optionally with ``fsync`` as well. A
+``kill -9`` therefore loses at most the last ``flush_period`` plus the queue's latency. After every flush
+the file is a valid MCAP file (:mod:`rov_hil.runtime.valid_mcap`: it ends with a footer without
+summary), so what was flushed before a kill opens with the ``mcap`` package's default reader without
+a recovery step (Foxglove itself was not tried); :func:`read_log` reads it too.
 The writer thread never swallows an error: it stops, and the next ``record_*`` or ``close`` raises
 :class:`RecorderError` from it.
 
