@@ -128,7 +128,7 @@ class _StuckView:
         self.release = threading.Event()
         self.published = 0
 
-    def advertise(self, topic, schema):
+    def advertise(self, topic, spec):
         pass
 
     def publish(self, topic, log_time, data):
