@@ -26,8 +26,16 @@ import numpy as np
 from rov_hil.errors import ContractError
 
 CONTRACT_VERSION = 3
-_HEADER = "<BBIdd"
-_HEADER_SIZE = struct.calcsize(_HEADER)
+#: the header every encoded payload starts with, as ``(name, struct code, unit/purpose)``
+HEADER_FIELDS: tuple[tuple[str, str, str], ...] = (
+    ("contract_version", "B", "[-] CONTRACT_VERSION of the encoding"),
+    ("type_id", "B", "[-] the payload type's TYPE_ID"),
+    ("seq", "I", "[-] sequence number per publisher (wraps at 2**32)"),
+    ("t_sample", "d", "[s] time of the data sample"),
+    ("t_publish", "d", "[s] time of publication"),
+)
+_HEADER = "<" + "".join(code for _, code, _ in HEADER_FIELDS)
+HEADER_SIZE = struct.calcsize(_HEADER)
 
 PAYLOAD_TYPES: dict[int, type["Payload"]] = {}
 
@@ -118,8 +126,8 @@ def decode(data: bytes | bytearray | memoryview, expected: type[Payload] | None 
         :meth:`Payload.check_range`).
     """
     data = bytes(data)
-    if len(data) < _HEADER_SIZE:
-        raise ContractError(f"payload of {len(data)} bytes is shorter than the {_HEADER_SIZE}-byte header")
+    if len(data) < HEADER_SIZE:
+        raise ContractError(f"payload of {len(data)} bytes is shorter than the {HEADER_SIZE}-byte header")
     version, type_id = data[0], data[1]
     if version != CONTRACT_VERSION:
         raise ContractError(f"contract version {version} != {CONTRACT_VERSION}")

@@ -145,9 +145,9 @@ class Record:
     def describe(self) -> dict:
         """The schema as the reader reports it: title and, per field, its type and description
         (the shape of a JSON Schema's ``properties``)."""
-        return {"title": self.name, "encoding": SCHEMA_ENCODING,
-                "description": self.doc, "properties": {f.name: {"type": f"{f.type}[{f.count}]" if f.count else f.type, "description": f.doc}
-                               for f in self.fields}}
+        properties = {f.name: {"type": f"{f.type}[{f.count}]" if f.count else f.type, "description": f.doc}
+                      for f in self.fields}
+        return {"title": self.name, "encoding": SCHEMA_ENCODING, "description": self.doc, "properties": properties}
 
 
 def parse_schema(name: str, text: str) -> Record:

@@ -40,7 +40,6 @@ tick is seen only after the sensor samples published before it (:mod:`rov_hil.ru
 from __future__ import annotations
 
 import math
-import struct
 import threading
 import time
 from collections import Counter, deque
@@ -50,6 +49,7 @@ from typing import Iterable
 from rov_hil.contract.keys import key_for
 from rov_hil.contract.messages import (
     CONTRACT_VERSION,
+    HEADER_SIZE,
     ArmJoints,
     DepthSample,
     GcsHeartbeat,
@@ -80,7 +80,6 @@ DROP_REASONS = (
     "future",
     "overflow",
 )
-_HEADER_SIZE = struct.calcsize("<BBIdd")  # version, type_id, seq, t_sample, t_publish (see messages)
 MAX_STREAMS = 8  # publishing sources followed per key
 _SEQ_MOD = 1 << 32
 _SEQ_HALF = 1 << 31
@@ -162,7 +161,7 @@ def check_payload(data: bytes | bytearray | memoryview, expected: type[Payload])
     docstring). Never raises for any byte string.
     """
     data = bytes(data)
-    if len(data) < _HEADER_SIZE:
+    if len(data) < HEADER_SIZE:
         return None, "malformed"
     if data[0] != CONTRACT_VERSION:
         return None, "version"

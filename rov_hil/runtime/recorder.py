@@ -15,7 +15,9 @@ Encodings
 The numeric channels (estimate, status, thruster command, reference, loop timing, truth) are ROS 1
 messages with ``ros1msg`` schemas whose comments carry the contract's units
 (:mod:`rov_hil.runtime.log_ros1`): a message is one ``struct.pack``, where the shortest text of its
-floats was most of what the writer thread cost. ``/control/health`` (its dropped inputs and events
+floats was most of what the writer thread cost. A payload's message is ``t_tick`` and then the
+payload as the contract encodes it for the wire (its header, then its fields), so the log holds the
+bytes a subscriber would get. ``/control/health`` (its dropped inputs and events
 are text) and Foxglove's well-known schemas below are JSON with JSON Schema
 (:mod:`rov_hil.runtime.log_json`). Both are well-known MCAP encodings (the MCAP project's ROS 1
 decoder reads the numeric channels: the tests); :func:`read_log` returns rows of either as dicts.
@@ -92,7 +94,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 from mcap.exceptions import EndOfFile, McapError
@@ -101,6 +103,7 @@ from mcap.stream_reader import StreamReader
 
 from rov_hil.contract.messages import (
     CONTRACT_VERSION,
+    HEADER_FIELDS,
     ControlStatus,
     Estimate,
     Payload,
@@ -108,6 +111,7 @@ from rov_hil.contract.messages import (
     ThrusterCommand,
     events_warn,
 )
+from rov_hil.errors import ContractError
 from rov_hil.runtime import foxglove_messages as fox
 from rov_hil.runtime.inputs import TickOutput
 from rov_hil.runtime.log_json import Layout, clean, dumps, encode, layout
@@ -141,19 +145,41 @@ class RecorderError(RuntimeError):
 _T_TICK = Field("t_tick", "float64", 0, "[s] the loop's time of the tick (the log time is the wall clock)")
 
 
+_TICK_TIME = struct.Struct("<d")  # t_tick in front of a payload's own encoding
+
+
 def payload_record(cls: type[Payload]) -> Record:
-    """The ROS 1 record of a contract payload as logged: ``t_tick``, the header, then its fields, each
-    with its unit and purpose as the schema's comment (:mod:`rov_hil.runtime.log_ros1`)."""
-    head = (_T_TICK, Field("seq", "uint32", 0, "[-] sequence number per publisher (wraps at 2**32, as on the wire)"),
-            Field("t_sample", "float64", 0, "[s] time of the data sample"),
-            Field("t_publish", "float64", 0, "[s] time of publication"))
-    body = []
-    for name, code, n, doc in cls.FIELDS:
+    """The ROS 1 record of a contract payload as logged: ``t_tick``, then the payload as the contract
+    encodes it (:meth:`~rov_hil.contract.messages.Payload.encode`: its header and fields, little-endian
+    and unpadded, which is ROS 1's serialization of these fields), each field's unit and purpose as
+    the schema's comment (:mod:`rov_hil.runtime.log_ros1`).
+
+    Raises
+    ------
+    TypeError
+        If a field has no ROS 1 number type (a text field), so the encoding is not that schema's.
+    """
+    fields = [_T_TICK]
+    for name, code, n, doc in (*((name, code, 1, doc) for name, code, doc in HEADER_FIELDS), *cls.FIELDS):
         if code not in CODE_TYPES:
             raise TypeError(f"{cls.__name__}.{name}: struct code {code!r} has no ROS 1 number type")
-        body.append(Field(name, CODE_TYPES[code], 0 if n == 1 else n, doc))
+        fields.append(Field(name, CODE_TYPES[code], 0 if n == 1 else n, doc))
     about = (cls.__doc__ or cls.__name__).strip().splitlines()[0]
-    return Record(f"{PACKAGE}/{cls.__name__}", head + tuple(body), about)
+    record = Record(f"{PACKAGE}/{cls.__name__}", tuple(fields), about)
+    if record.size != _TICK_TIME.size + cls.size():
+        raise TypeError(f"{cls.__name__}: its encoding is {cls.size()} bytes, its schema's {record.size - _TICK_TIME.size}")
+    return record
+
+
+def _payload_encoder(t: float, payload: Any) -> bytes:
+    """``t_tick``, then the payload's own encoding (ContractError, or AttributeError for no payload)."""
+    return _TICK_TIME.pack(t) + payload.encode()
+
+
+def _record_encoder(record: Record) -> Callable[[float, object], bytes | None]:
+    """``(t, obj) → message``: ``t_tick`` and the fields of ``obj`` named as the record's."""
+    get = operator.attrgetter(*(f.name for f in record.fields[1:]))
+    return lambda t, obj: record.pack((t, *get(obj)))
 
 
 REFERENCE_RECORD = Record(f"{PACKAGE}/ReferenceSample", (
@@ -190,17 +216,28 @@ HEALTH_SCHEMA = {
     },
 }
 
+#: topic → the contract payload it carries
+PAYLOAD_CHANNELS: dict[str, type[Payload]] = {
+    "/state/estimate": Estimate,
+    "/control/status": ControlStatus,
+    "/actuator/thrusters/cmd": ThrusterCommand,
+    "/sim/truth": SimTruth,
+}
 #: topic → its ROS 1 record: the project's numeric channels, a fixed layout of numbers each
 RECORDS: dict[str, Record] = {
-    "/state/estimate": payload_record(Estimate),
-    "/control/status": payload_record(ControlStatus),
-    "/actuator/thrusters/cmd": payload_record(ThrusterCommand),
+    **{topic: payload_record(cls) for topic, cls in PAYLOAD_CHANNELS.items()},
     "/control/reference": REFERENCE_RECORD,
     "/control/loop": LOOP_RECORD,
-    "/sim/truth": payload_record(SimTruth),
 }
 #: the project's channels: the numeric ones and /control/health (JSON: its events are text)
 TOPICS: tuple[str, ...] = (*RECORDS, "/control/health")
+#: topic → ``(t_tick, object) → message`` of a numeric channel (None, or an error, for an object that
+#: does not fit): the contract's own encoding for payloads
+ENCODERS: dict[str, Callable[[float, object], bytes | None]] = {
+    **dict.fromkeys(PAYLOAD_CHANNELS, _payload_encoder),
+    "/control/reference": _record_encoder(REFERENCE_RECORD),
+    "/control/loop": _record_encoder(LOOP_RECORD),
+}
 
 
 @dataclass(frozen=True)
@@ -252,20 +289,6 @@ class UnixClock:
 
     def __call__(self) -> int:
         return time.monotonic_ns() + self._offset
-
-
-def _field_values(record: Record) -> Callable[[object], tuple]:
-    """The values of ``record``'s fields after ``t_tick``, read from an object by name; a
-    payload's ``seq`` wrapped to 32 bits as the contract's encoding wraps it."""
-    get = operator.attrgetter(*(f.name for f in record.fields[1:]))
-    if record.fields[1].name != "seq":
-        return get
-
-    def values(obj) -> tuple:
-        seq, *rest = get(obj)
-        return (seq & 0xFFFFFFFF, *rest)
-
-    return values
 
 
 def _ns(t: float) -> int:
@@ -364,8 +387,6 @@ class FlightRecorder:
         if live is not None:
             for topic, spec in CHANNELS.items():
                 live.advertise(topic, spec)
-        # topic → (record, the values of a record's fields after t_tick from its object)
-        self._records = {topic: (rec, _field_values(rec)) for topic, rec in RECORDS.items()}
         self._world_due = 0  # [ns] wall time at which /tf/world is written next
         self._health_layout: Layout | None = None  # built from the first tick
         self._first = True
@@ -547,10 +568,9 @@ class FlightRecorder:
         """One message of a numeric channel; a record that does not fit its schema (a value of
         another shape or type) goes to ``/log`` as a warning with its JSON text, counted in
         :attr:`unfit`, so no number is lost and the writer goes on."""
-        record, values = self._records[topic]
         try:
-            data = record.pack((t, *values(obj)))
-        except (AttributeError, TypeError):  # not an object with the record's fields (seq not an int, ...)
+            data = ENCODERS[topic](t, obj)
+        except (ContractError, AttributeError, TypeError, struct.error):  # a payload's refusal, not a payload, ...
             data = None
         if data is not None:
             self._add(topic, log_time, publish_time, data)
@@ -558,7 +578,7 @@ class FlightRecorder:
         self.unfit += 1
         body = clean(obj)
         text = dumps({"t_tick": t, **body} if isinstance(body, dict) else {"t_tick": t, "value": body})
-        self._add_log(log_time, fox.LOG_WARNING, f"t={t:.3f} s: {topic} does not fit {record.name}: {text}")
+        self._add_log(log_time, fox.LOG_WARNING, f"t={t:.3f} s: {topic} does not fit {RECORDS[topic].name}: {text}")
 
     def _add_transform(self, topic: str, log_time: int, child: str, eta) -> None:
         text = fox.pose_transform_json(log_time, child, eta)

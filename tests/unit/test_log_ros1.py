@@ -12,11 +12,12 @@ import pytest
 from mcap.records import Schema
 from mcap_ros1.decoder import DecoderFactory
 
-from rov_hil.contract.messages import ControlStatus, Estimate, SimTruth, ThrusterCommand
+from rov_hil.contract.messages import CONTRACT_VERSION, ControlStatus, Estimate, Payload, SimTruth, ThrusterCommand
 from rov_hil.control.reference import ReferenceSample
+from rov_hil.errors import ContractError
 from rov_hil.runtime.log_ros1 import Field, Record, parse_schema
 from rov_hil.runtime.loop_stats import LoopSample
-from rov_hil.runtime.recorder import RECORDS
+from rov_hil.runtime.recorder import ENCODERS, RECORDS
 
 TOPIC_OF = {Estimate: "/state/estimate", ControlStatus: "/control/status", ThrusterCommand: "/actuator/thrusters/cmd",
             SimTruth: "/sim/truth", ReferenceSample: "/control/reference", LoopSample: "/control/loop"}
@@ -39,7 +40,11 @@ def serialized(msg) -> bytes:
 
 
 def values_of(t, obj, record):
-    return (t, *(getattr(obj, f.name) for f in record.fields[1:]))
+    """What each field of ``record`` holds for ``obj`` at tick time t (a payload's header as the
+    contract encodes it: its version, its type's id, the wrapped seq)."""
+    header = {"contract_version": CONTRACT_VERSION, "type_id": getattr(obj, "TYPE_ID", None),
+              "seq": getattr(obj, "seq", 0) & 0xFFFFFFFF} if isinstance(obj, Payload) else {}
+    return (t, *(header[f.name] if f.name in header else getattr(obj, f.name) for f in record.fields[1:]))
 
 
 def records(rng):
@@ -65,7 +70,7 @@ def test_every_record_is_read_by_the_mcap_ros1_decoder_as_written_and_serialized
         topic = TOPIC_OF[type(obj)]
         record = RECORDS[topic]
         values = values_of(t, obj, record)
-        data = record.pack(values)
+        data = ENCODERS[topic](t, obj)
         msg = decoders[topic](data)
         assert serialized(msg) == data, topic
         row = record.unpack(data)
@@ -108,22 +113,49 @@ def test_non_finite_numbers_are_kept_and_read_back_as_none():
     ({"s_norm": np.float64(0.25)}, True), ({"mode": np.int64(2)}, True), ({"armed": True}, True),
     ({"mode": Mode.HOLD}, True), ({"tau": np.arange(6)}, True), ({"tau": [0.5] * 6}, True),
     ({"tau": np.float32([0.1] * 6)}, True), ({"s_norm": 10**30}, True), ({"s_norm": 1e308}, True),
-    ({"tau": np.zeros(5)}, False), ({"tau": np.zeros((2, 3))}, False), ({"tau": None}, False),
-    ({"mode": 256}, False), ({"mode": -1}, False), ({"mode": 2.5}, False), ({"s_norm": None}, False),
-    ({"s_norm": "x"}, False), ({"seq": -1}, False), ({"rho": np.array(["a", "b", "c"])}, False),
+    ({"seq": -1}, True), ({"tau": np.zeros((2, 3))}, True),  # the contract's rules: seq wraps, arrays by size
+    ({"tau": np.zeros(5)}, False), ({"tau": None}, False), ({"mode": 256}, False), ({"mode": -1}, False),
+    ({"mode": 2.5}, False), ({"s_norm": None}, False), ({"s_norm": "x"}, False),
+    ({"rho": np.array(["a", "b", "c"])}, False),
 ])
-def test_a_value_that_does_not_fit_its_field_is_refused_never_mangled(odd, fits):
+def test_a_payload_is_logged_as_the_contract_encodes_it_or_refused_as_the_contract_refuses_it(odd, fits):
+    """The log's bytes of a payload are t_tick and the payload's own encoding (what goes on the wire);
+    what that encoding refuses, the log refuses, and the decoder reads what the odd values stand for."""
     record = RECORDS["/control/status"]
     status = dataclasses.replace(ControlStatus(seq=1, t_sample=0.5, t_publish=0.5, rho=np.ones(3), tau=np.ones(6)),
                                  **odd)
-    values = values_of(0.5, status, record)
-    data = record.pack(values)
+    try:
+        wire = status.encode()
+    except ContractError:
+        wire = None
+    assert (wire is not None) == fits
+    if not fits:
+        with pytest.raises(ContractError):
+            ENCODERS["/control/status"](0.5, status)
+        return
+    data = ENCODERS["/control/status"](0.5, status)
+    assert data[8:] == wire and len(data) == record.size
+    msg = oracle(record)(data)
+    for f, v in zip(record.fields, values_of(0.5, status, record)):
+        want = (np.asarray(v, dtype=float).ravel().tolist() if f.count
+                else (float(v) if f.type == "float64" else int(v)))
+        assert np.asarray(getattr(msg, f.name)).tolist() == want, f.name
+
+
+@pytest.mark.parametrize("odd, fits", [
+    ({"period": np.float64(0.005)}, True), ({"index": np.int64(7)}, True), ({"ticks": 2**64 - 1}, True),
+    ({"index": 2.5}, False), ({"period": None}, False), ({"ticks": -1}, False), ({"ticks": 2**64}, False),
+    ({"compute": "x"}, False), ({"wait": [0.0]}, False),
+])
+def test_a_record_value_that_does_not_fit_its_field_is_refused_never_mangled(odd, fits):
+    record = RECORDS["/control/loop"]
+    loop = dataclasses.replace(LoopSample(3, 0.015, 0.005, 1e-5, 2e-4, 0, 4), **odd)
+    data = ENCODERS["/control/loop"](0.015, loop)
     assert (data is not None) == fits
-    if fits:  # the decoder reads the numbers the odd values stand for
+    if fits:
         msg = oracle(record)(data)
-        for f, v in zip(record.fields, values):
-            want = np.asarray(v, dtype=float).tolist() if f.count else (float(v) if f.type == "float64" else int(v))
-            assert np.asarray(getattr(msg, f.name)).tolist() == want, f.name
+        for f, v in zip(record.fields, values_of(0.015, loop, record)):
+            assert getattr(msg, f.name) == (float(v) if f.type == "float64" else int(v)), f.name
 
 
 def test_field_names_and_types_are_checked():
