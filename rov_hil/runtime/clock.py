@@ -32,6 +32,29 @@ from typing import Callable
 
 _NS = 1_000_000_000
 
+#: the largest share of each period a :class:`WallClock` may busy-wait. A loop at SCHED_FIFO that
+#: spins longer leaves its CPU's other real-time threads (Zenoh's, the flight recorder's) too little
+#: time; once they all use more than the kernel's real-time budget (``sched_rt_runtime_us``, 95 % of
+#: each second by default) the kernel stops every real-time thread of that CPU, the loop's too, for
+#: the rest of the second (docs/deployment.md has what that did to a 1 kHz loop).
+MAX_SPIN_SHARE = 0.2
+
+
+def check_spin(spin: float, period: float) -> None:
+    """Refuse a busy-wait that is negative or longer than :data:`MAX_SPIN_SHARE` of the period.
+
+    Raises
+    ------
+    ValueError
+        Naming the spin, the period and the bound.
+    """
+    if not spin >= 0:
+        raise ValueError(f"clock spin {spin!r} must be ≥ 0 s")
+    if spin > MAX_SPIN_SHARE * period:
+        raise ValueError(f"clock spin {spin * 1e3:g} ms is {100 * spin / period:.0f} % of the {period * 1e3:g} ms "
+                         f"period; at most {100 * MAX_SPIN_SHARE:.0f} % (a real-time loop spinning longer pushes "
+                         "its CPU past the kernel's real-time budget, which then stops the loop)")
+
 
 @dataclass(frozen=True)
 class Tick:
@@ -86,7 +109,7 @@ class WallClock:
         Start on a multiple of the period (two processes with the same period then tick in phase).
     spin : float
         [s] end each wait by busy-waiting this long instead of sleeping (lower lateness, costs CPU;
-        0 by default).
+        0 by default), at most :data:`MAX_SPIN_SHARE` of the period.
     now_ns, sleep : callables
         Time source in nanoseconds and sleep in seconds (injectable for tests and replay).
     """
@@ -95,8 +118,7 @@ class WallClock:
                  now_ns: Callable[[], int] = time.monotonic_ns, sleep: Callable[[float], None] = time.sleep):
         if not period > 0:
             raise ValueError(f"clock period {period!r} must be > 0 s")
-        if not spin >= 0:
-            raise ValueError(f"clock spin {spin!r} must be ≥ 0 s")
+        check_spin(spin, period)
         self.period_ns = max(1, int(round(period * _NS)))
         self.period = self.period_ns / _NS
         self.epoch_ns = int(epoch_ns)

@@ -272,6 +272,7 @@ def cmd_run(a) -> int:
     vehicle = load_vehicle(cfg.node.vehicle)
     rate = cfg.rate_hz or vehicle.control_rate_hz
     dt = 1.0 / rate
+    _check_clock(cfg, dt)
     lockstep = cfg.clock.lockstep
     core = build_core(cfg, vehicle, rate, wall=not lockstep)
     parameters = None
@@ -394,6 +395,18 @@ def _bus_hardware(cfg):
     return load_backend("bus")(make_thruster_bus(cfg.bus))
 
 
+def _check_clock(cfg, dt: float) -> None:
+    """Refuse, before anything starts, a wall clock's busy-wait too long for the period
+    (:func:`rov_hil.runtime.clock.check_spin`); lockstep never spins."""
+    from rov_hil.runtime.clock import check_spin  # noqa: PLC0415
+
+    if not cfg.clock.lockstep:
+        try:
+            check_spin(cfg.clock.spin_s, dt)
+        except ValueError as exc:
+            raise ConfigError(f"{cfg.label}: [clock] spin_s: {exc}") from None
+
+
 def _trigger_settings(cfg, vehicle, dt: float):
     """The ``[clock]`` trigger of a wall-clock control node, or None (lockstep, or no trigger)."""
     from rov_hil.estimation.specs import SensorSpecs  # noqa: PLC0415
@@ -430,6 +443,7 @@ def cmd_firmware_sim(a) -> int:
     vehicle = load_vehicle(cfg.node.vehicle)
     rate = cfg.rate_hz or vehicle.control_rate_hz
     dt = 1.0 / rate
+    _check_clock(cfg, dt)
     lockstep = cfg.clock.lockstep
     n_ticks = _ticks(duration, rate)
     from firmware_sim.faults import check_faults_for, faults_from_tables  # noqa: PLC0415

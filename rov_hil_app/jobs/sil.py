@@ -60,6 +60,7 @@ START_TIMEOUT = 60.0  # [s] children: wait for the other side at most this long
 #: [s] real time without a trigger: the control node ticks this long after the simulator, so that the
 #: samples of a period are in its mailbox (they arrive within about 1 ms of the simulator's deadline).
 FIXED_PHASE = 0.0015
+DEFAULT_SPIN = 0.0003  # [s] real time: busy-wait the end of each sleep (at most 10 % of the period: resolved_spin)
 STOP_GRACE = 3.0  # [s] after SIGTERM, before SIGKILL
 FAILURE_GRACE = 2.0  # [s] after a child failed: the others may still end by themselves, then they are stopped
 STOP_ORDER = ("link", "control", "driver", "firmware_sim")
@@ -109,7 +110,8 @@ class SilOptions(ScenarioOptions):
     #                                       latest (None: 1.5 ms, at most 30 % of the period)
     phase: float | None = None  # [s] real time: control deadlines this long after the simulator's (None: 0 with a
     #                             trigger, 1.5 ms without)
-    spin: float = 0.0003  # [s] real time: busy-wait the end of each sleep (both processes)
+    spin: float | None = None  # [s] real time: busy-wait the end of each sleep (both processes; None: 0.3 ms, at
+    #                            most 10 % of the period)
     gil_switch_interval: float = 0.0005  # [s] as the vehicle's config; 0 = the interpreter's default
     pin: bool = True  # one CPU per process (control node, simulator) when the host has two or more
     fifo_priority: int | None = 50  # real time: SCHED_FIFO of both loop threads (Zenoh's threads 5 above, the
@@ -167,6 +169,14 @@ class SilOptions(ScenarioOptions):
         if self.trigger_timeout is not None:
             return float(self.trigger_timeout)
         return min(FIXED_PHASE, 0.3 / float(rate_hz))
+
+    def resolved_spin(self, rate_hz: float) -> float:
+        """[s] the busy-wait at the end of each sleep: as given, else 0.3 ms but at most 10 % of the
+        period (at 1 kHz, 0.3 ms left the control node's CPU too little for its other real-time
+        threads: docs/deployment.md)."""
+        if self.spin is not None:
+            return float(self.spin)
+        return min(DEFAULT_SPIN, 0.1 / float(rate_hz))
 
     def resolved_phase(self) -> float:
         """[s] the control node's deadlines behind the simulator's (real time)."""
@@ -453,7 +463,7 @@ class SilLauncher:
                         # with a ground station (or the scripted one) in the loop only the operator arms
                         **({"operator": o.operator, "arm_on_start": False} if o.gcs or o.uses_operator_script()
                            else {"arm_on_start": True})},
-            "clock": {"mode": mode, "phase_s": o.resolved_phase(), "spin_s": o.spin,
+            "clock": {"mode": mode, "phase_s": o.resolved_phase(), "spin_s": o.resolved_spin(rate),
                       **({"trigger": o.resolved_trigger(), "trigger_timeout_s": o.resolved_trigger_timeout(rate)}
                          if o.resolved_trigger() else {}),
                       "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
@@ -475,7 +485,7 @@ class SilLauncher:
                     "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout, **sim_bus,
                     **({"fault": [f if isinstance(f, dict) else f.as_table() for f in o.faults]} if o.faults else {}),
                     **({"operator_script": True} if o.uses_operator_script() else {})},
-            "clock": {"mode": mode, "spin_s": o.spin, "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
+            "clock": {"mode": mode, "spin_s": o.resolved_spin(rate), "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
                       "stop_when_gone": "" if o.realtime else "control"},
             "zenoh": zenoh["firmware_sim"],
             "outputs": {"trace": str(p.sim_trace.resolve()), "summary": str(p.sim_summary.resolve())},
@@ -917,6 +927,14 @@ def cmd_sil(a) -> int:
                           "bus inside the tick, so a sample cannot release it (use --trigger none)")
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
+    if o.realtime and o.spin is not None:  # what the nodes would refuse at their start, refused before it
+        from rov_hil.config import load_vehicle  # noqa: PLC0415
+        from rov_hil.runtime.clock import check_spin  # noqa: PLC0415
+
+        try:
+            check_spin(o.spin, 1.0 / (o.rate_hz or load_vehicle(o.vehicle).control_rate_hz))
+        except ValueError as exc:
+            raise ConfigError(f"--spin: {exc}") from None
     o.check()
     if o.foxglove:
         from rov_hil.runtime.live_view import parse_address  # noqa: PLC0415
@@ -964,8 +982,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--phase", type=number(0.0, 1.0), default=None,
                    help="[s] real time: control deadlines this long after the simulator's "
                         "(default 0 with a trigger, 1.5 ms with --trigger none)")
-    p.add_argument("--spin", type=number(0.0, 0.01), default=0.0003,
-                   help="[s] real time: busy-wait the end of each sleep, both processes (default 0.3 ms)")
+    p.add_argument("--spin", type=number(0.0, 0.01), default=None,
+                   help="[s] real time: busy-wait the end of each sleep, both processes (default 0.3 ms, at most "
+                        "10 %% of the period; at most 20 %% is accepted)")
     p.add_argument("--no-pin", action="store_true",
                    help="leave both processes on every CPU (default: one CPU each when there are two or more)")
     p.add_argument("--gil-switch-interval", type=number(0.0, 1.0), default=0.0005,

@@ -376,6 +376,14 @@ def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
     f.write_text('[clock]\nmode = "wall"\ntrigger = "imu"\ntrigger_timeout_s = 0.005\n')
     with pytest.raises(ConfigError, match="shorter than the period"):
         _trigger_settings(load_control_config(f), load_vehicle("bluerov2_heavy"), DT)
+    from rov_hil_app.jobs.run import _check_clock
+
+    f.write_text('[clock]\nmode = "wall"\nspin_s = 0.0003\n')
+    _check_clock(load_control_config(f), 0.005)  # 6 % of the period
+    with pytest.raises(ConfigError, match=r"n\.toml: \[clock\] spin_s: clock spin 0\.3 ms is 30 %"):
+        _check_clock(load_control_config(f), 0.001)
+    f.write_text('[clock]\nspin_s = 0.0003\n')
+    _check_clock(load_control_config(f), 0.001)  # lockstep never spins
     for text, match in (('[clock]\ntrigger = "imu"\n', "needs mode = 'wall'"),
                         ('[clock]\nmode = "wall"\ntrigger = "gps"\n', "clock.trigger = 'gps'"),
                         ('[clock]\nmode = "wall"\ntrigger = "imu"\ntrigger_timeout_s = 0.0\n', "trigger_timeout_s"),
@@ -412,6 +420,25 @@ def test_loop_test_asks_for_three_fifo_levels_and_locked_memory(tmp_path):
     run.write_configs()
     ctl = load_control_config(run.paths.control_config)
     assert ctl.runtime.process_fifo_priority is None and not ctl.runtime.realtime.requested
+
+
+def test_loop_test_spins_at_most_a_tenth_of_the_period_by_default(tmp_path, capsys):
+    """0.3 ms at 200 Hz, 0.1 ms at 1 kHz, in both processes; a given spin is kept, and one longer
+    than the clocks accept is refused before any process starts."""
+    from rov_hil.runtime.node_config import load_simulator_config
+    from rov_hil_app.cli import main
+    from rov_hil_app.jobs.sil import SilLauncher, SilOptions
+
+    for rate, spin, expected in ((None, None, 0.0003), (1000.0, None, 0.0001), (1000.0, 0.00015, 0.00015)):
+        run = SilLauncher(SilOptions(realtime=True, rate_hz=rate, spin=spin), tmp_path / f"{rate}-{spin}")
+        run.paths.out.mkdir()
+        run.write_configs()
+        ctl, sim = load_control_config(run.paths.control_config), load_simulator_config(run.paths.sim_config)
+        assert ctl.clock.spin_s == pytest.approx(expected, abs=1e-12) and sim.clock.spin_s == ctl.clock.spin_s
+    out = tmp_path / "refused"
+    assert main(["sil", "--realtime", "--rate", "1000", "--spin", "0.0003", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--spin: clock spin 0.3 ms is 30 % of the 1 ms period" in err and not out.exists()
 
 
 def test_loop_test_on_the_can_bus_writes_the_simulated_sensors_node_ids(tmp_path):

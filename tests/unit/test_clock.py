@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from rov_hil.runtime.clock import LockstepClock, Tick, WallClock
+from rov_hil.runtime.clock import MAX_SPIN_SHARE, LockstepClock, Tick, WallClock, check_spin
 from rov_hil.runtime.loop_stats import LoopStats, p50, p99, percentile
 
 T_NS = 5_000_000  # 200 Hz
@@ -141,6 +141,18 @@ def test_spin_ends_the_wait_without_sleeping_past_the_deadline():
     b = clk.wait()
     assert ft.sleeps == 1  # slept until 200 µs before the deadline, then spun
     assert 0.0 <= b.lateness < 2e-6
+
+
+def test_a_spin_longer_than_its_share_of_the_period_is_refused():
+    """A real-time loop that busy-waits much of each period starves its CPU's other real-time threads."""
+    assert MAX_SPIN_SHARE == 0.2
+    WallClock(0.001, spin=0.0002)  # 20 % of 1 kHz: accepted
+    WallClock(0.005, spin=0.0003)  # the loop test's default at 200 Hz: 6 %
+    with pytest.raises(ValueError, match=r"0\.3 ms is 30 % of the 1 ms period; at most 20 %"):
+        WallClock(0.001, spin=0.0003)
+    for bad in (-1e-6, float("nan")):
+        with pytest.raises(ValueError, match="must be ≥ 0"):
+            check_spin(bad, 0.005)
 
 
 def test_invalid_periods_are_refused():
