@@ -88,17 +88,50 @@ class RealtimeSettings:
 
 @dataclass(frozen=True)
 class RealtimeReport:
-    """What was applied, and what was refused with its reason."""
+    """What was applied, and what was refused with its reason.
+
+    ``rt_budget`` is the kernel's real-time budget where a SCHED_FIFO priority was granted
+    (:func:`kernel_rt_budget`): past it the kernel stops every real-time thread of the CPU for the
+    rest of the period, the loop's too.
+    """
 
     applied: tuple[str, ...] = ()
     refused: tuple[str, ...] = ()
+    rt_budget: dict | None = None
 
     @property
     def ok(self) -> bool:
         return not self.refused
 
     def as_dict(self) -> dict:
-        return {"applied": list(self.applied), "refused": list(self.refused)}
+        return {"applied": list(self.applied), "refused": list(self.refused),
+                **({"rt_budget": self.rt_budget} if self.rt_budget is not None else {})}
+
+
+def kernel_rt_budget(proc: str = "/proc/sys/kernel") -> dict | None:
+    """How much of each period the real-time threads of a CPU may run (Linux).
+
+    Returns
+    -------
+    dict or None
+        ``runtime_us`` and ``period_us`` as the kernel has them (``sched_rt_runtime_us``,
+        ``sched_rt_period_us``; a runtime of −1 is unlimited), and ``share`` = runtime / period
+        (None when unlimited); None where the files cannot be read (not Linux).
+    """
+    try:
+        runtime = int(open(os.path.join(proc, "sched_rt_runtime_us")).read())
+        period = int(open(os.path.join(proc, "sched_rt_period_us")).read())
+    except (OSError, ValueError):
+        return None
+    return {"runtime_us": runtime, "period_us": period,
+            "share": runtime / period if runtime >= 0 and period > 0 else None}
+
+
+def budget_text(budget: dict) -> str:
+    """The budget as the summaries print it."""
+    if budget["share"] is None:
+        return "kernel real-time budget unlimited (a runaway real-time thread can hold its CPU)"
+    return f"kernel real-time budget {100 * budget['share']:.0f} % of every {budget['period_us'] / 1e3:g} ms"
 
 
 class _OsApi:
@@ -109,6 +142,7 @@ class _OsApi:
         self.sched_setaffinity = getattr(os, "sched_setaffinity", None)
         self.sched_param = getattr(os, "sched_param", None)
         self.SCHED_FIFO = getattr(os, "SCHED_FIFO", None)
+        self.rt_budget = kernel_rt_budget
 
     def mlockall(self, flags: int) -> None:
         name = ctypes.util.find_library("c")
@@ -150,6 +184,7 @@ def apply_realtime(settings: RealtimeSettings, *, api: _OsApi | None = None) -> 
     api = api or _OsApi()
     applied: list[str] = []
     refused: list[str] = []
+    budget = None
     if settings.cpus is not None:
         what = f"CPU affinity {list(settings.cpus)}"
         if api.sched_setaffinity is None:
@@ -168,6 +203,7 @@ def apply_realtime(settings: RealtimeSettings, *, api: _OsApi | None = None) -> 
             try:
                 api.sched_setscheduler(0, api.SCHED_FIFO, api.sched_param(settings.fifo_priority))
                 applied.append(what)
+                budget = api.rt_budget()
             except (OSError, ValueError) as exc:
                 refused.append(f"{what}: {_reason(exc)}")
     if settings.lock_memory:
@@ -181,4 +217,4 @@ def apply_realtime(settings: RealtimeSettings, *, api: _OsApi | None = None) -> 
         log.warning("real-time setting not granted: %s", what)
     if applied:
         log.info("real-time settings granted: %s", ", ".join(applied))
-    return RealtimeReport(tuple(applied), tuple(refused))
+    return RealtimeReport(tuple(applied), tuple(refused), budget)

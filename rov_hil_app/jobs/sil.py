@@ -876,14 +876,18 @@ def human_summary(s: dict) -> str:
 
 def realtime_lines(s: dict) -> list[str]:
     """What each process was granted of its real-time settings, and a plain warning for what it was not."""
+    from rov_hil.runtime.realtime import budget_text  # noqa: PLC0415
+
     lines, refused = [], []
     for node in s["process_settings"]:
         reports = [r for r in (s["process_settings"][node], s["realtime_settings"][node],
                                s["recorder_settings"] if node == "control" else None) if r]
         granted = [a for r in reports for a in r["applied"]]
         refused += [f"{node}: {x}" for r in reports for x in r["refused"]]
+        budget = next((r["rt_budget"] for r in reports if r.get("rt_budget")), None)
         if granted:
-            lines.append(f"  real-time settings {node}: {', '.join(granted)}")
+            lines.append(f"  real-time settings {node}: {', '.join(granted)}"
+                         + (f" ({budget_text(budget)})" if budget else ""))
     if refused:
         lines.append("  WARNING real-time settings NOT granted (deadlines may be missed on a busy host): "
                      + "; ".join(refused))
