@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -25,22 +26,41 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parents[1]
 
 
-def run(tree: Path, out: Path, duration: float) -> dict:
-    """One loop test of ``tree``; its loop figures."""
+def _ms(x) -> float:
+    return math.nan if x is None else 1e3 * x
+
+
+def run(tree: Path, out: Path, duration: float) -> dict | None:
+    """One loop test of ``tree``; its loop figures, or None (said why) if it wrote no summary.
+
+    A run past its bound gets SIGTERM, on which the launcher stops the nodes it started."""
     env = dict(os.environ, PYTHONPATH=str(tree))
     cmd = [sys.executable, "-m", "rov_hil_app", "sil", "--scenario", "circle", "--realtime", "--rate", "1000",
-           "--duration", str(duration), "--no-plots", "--out", str(out)]
-    subprocess.run(cmd, cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                   timeout=duration * 6 + 120, check=False)
-    loop = json.loads((out / "summary.json").read_text())["loop"]
+           "--duration", str(duration), "--no-plots", "--out", str(out / "run")]
+    out.mkdir(parents=True)
+    with open(out / "sil.log", "w") as log:
+        child = subprocess.Popen(cmd, cwd=tree, env=env, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            child.wait(timeout=duration * 6 + 120)
+        except subprocess.TimeoutExpired:
+            child.terminate()
+            child.wait(timeout=30)
+    summary = out / "run" / "summary.json"
+    if not summary.exists():
+        tail = (out / "sil.log").read_text().splitlines()[-5:]
+        print(f"{tree}: no summary (exit {child.returncode}): " + " | ".join(tail), flush=True)
+        return None
+    loop = json.loads(summary.read_text())["loop"]
     return {"misses %": loop["deadline_miss_pct"], "skipped": loop["skipped"], "ticks": loop["ticks"],
-            "compute p50 ms": 1e3 * loop["compute_p50_s"], "compute p99 ms": 1e3 * loop["compute_p99_s"],
-            "longest ms": 1e3 * loop["compute_max_s"]}
+            "compute p50 ms": _ms(loop["compute_p50_s"]), "compute p99 ms": _ms(loop["compute_p99_s"]),
+            "longest ms": _ms(loop["compute_max_s"])}
 
 
 def line(name: str, r: dict) -> str:
+    """One run's (or the medians') figures on one line."""
     return (f"{name:9s} misses {r['misses %']:6.2f} %  skipped {r['skipped']:5.0f}  ticks {r['ticks']:6.0f}  "
-            f"compute p50 {r['compute p50 ms']:.3f} p99 {r['compute p99 ms']:.3f} ms  longest {r['longest ms']:6.1f} ms")
+            f"compute p50 {r['compute p50 ms']:.3f} p99 {r['compute p99 ms']:.3f} ms  "
+            f"longest {r['longest ms']:6.1f} ms")
 
 
 def main() -> None:
@@ -48,18 +68,24 @@ def main() -> None:
     ap.add_argument("--baseline", required=True, help="source tree of the earlier commit")
     ap.add_argument("--pairs", type=int, default=4)
     ap.add_argument("--duration", type=float, default=10.0, help="[s] each run")
+    ap.add_argument("--keep", default=None, help="keep the runs (summaries, logs) in this folder")
     a = ap.parse_args()
+    if a.pairs < 1 or not a.duration > 0:
+        ap.error("--pairs must be ≥ 1 and --duration > 0")
     trees = {"this": HERE, "baseline": Path(a.baseline).resolve()}
     results: dict[str, list[dict]] = {k: [] for k in trees}
     with tempfile.TemporaryDirectory() as tmp:
+        where = Path(a.keep) if a.keep else Path(tmp)
         for i in range(a.pairs):
             for name in (("this", "baseline") if i % 2 == 0 else ("baseline", "this")):
-                r = run(trees[name], Path(tmp) / f"{name}{i}", a.duration)
-                results[name].append(r)
-                print(line(name, r), flush=True)
-    print(f"\nmedians over {a.pairs} runs each ({a.duration:g} s at 1 kHz):")
+                r = run(trees[name], where / f"{name}{i}", a.duration)
+                if r is not None:
+                    results[name].append(r)
+                    print(line(name, r), flush=True)
+    print(f"\nmedians ({a.duration:g} s at 1 kHz):")
     for name, rs in results.items():
-        print(line(name, {k: statistics.median(r[k] for r in rs) for k in rs[0]}))
+        if rs:
+            print(line(f"{name}", {k: statistics.median(r[k] for r in rs) for k in rs[0]}) + f"  ({len(rs)} runs)")
 
 
 if __name__ == "__main__":

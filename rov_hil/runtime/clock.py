@@ -26,6 +26,7 @@ instant everywhere. Loop statistics over ticks live in :mod:`rov_hil.runtime.loo
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -40,20 +41,29 @@ _NS = 1_000_000_000
 MAX_SPIN_SHARE = 0.2
 
 
-def check_spin(spin: float, period: float) -> None:
+def check_spin(spin: float, period: float, name: str = "clock spin") -> None:
     """Refuse a busy-wait that is negative or longer than :data:`MAX_SPIN_SHARE` of the period.
+
+    Parameters
+    ----------
+    spin, period : float
+        [s] the busy-wait at the end of each sleep, and the tick period (> 0).
+    name : str
+        What the message calls the spin (a config key, a command-line option).
 
     Raises
     ------
     ValueError
         Naming the spin, the period and the bound.
     """
+    if not period > 0 or not math.isfinite(period):
+        raise ValueError(f"clock period {period!r} must be > 0 s")
     if not spin >= 0:
-        raise ValueError(f"clock spin {spin!r} must be ≥ 0 s")
+        raise ValueError(f"{name} {spin!r} must be ≥ 0 s")
     if spin > MAX_SPIN_SHARE * period:
-        raise ValueError(f"clock spin {spin * 1e3:g} ms is {100 * spin / period:.0f} % of the {period * 1e3:g} ms "
-                         f"period; at most {100 * MAX_SPIN_SHARE:.0f} % (a real-time loop spinning longer pushes "
-                         "its CPU past the kernel's real-time budget, which then stops the loop)")
+        raise ValueError(f"{name} {spin * 1e3:g} ms is {100 * spin / period:.1f} % of the {period * 1e3:g} ms period; "
+                         f"at most {100 * MAX_SPIN_SHARE:.0f} % (a real-time loop spinning longer pushes its CPU "
+                         "past the kernel's real-time budget, which then stops the loop)")
 
 
 @dataclass(frozen=True)
@@ -116,9 +126,7 @@ class WallClock:
 
     def __init__(self, period: float, *, epoch_ns: int = 0, align: bool = False, spin: float = 0.0,
                  now_ns: Callable[[], int] = time.monotonic_ns, sleep: Callable[[float], None] = time.sleep):
-        if not period > 0:
-            raise ValueError(f"clock period {period!r} must be > 0 s")
-        check_spin(spin, period)
+        check_spin(spin, period)  # the period too
         self.period_ns = max(1, int(round(period * _NS)))
         self.period = self.period_ns / _NS
         self.epoch_ns = int(epoch_ns)

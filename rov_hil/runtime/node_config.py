@@ -36,7 +36,8 @@ A node file is TOML, data only, with a unit in every key. Tables (every key opti
     :mod:`rov_hil.runtime.trigger`; ``imu``, ``arm``, ``depth``, ``truth`` or ``""`` = at the
     deadline), ``trigger_timeout_s`` (the tick runs at the deadline plus this at the latest),
     ``trigger_window_s`` (0 = from the vehicle's ``[sensors]`` spec: latency + sample period),
-    ``spin_s`` (wall: busy-wait the end of each sleep), ``start_timeout_s`` (bound of the wait for
+    ``spin_s`` (wall: busy-wait the end of each sleep, at most a fifth of the period:
+    :data:`rov_hil.runtime.clock.MAX_SPIN_SHARE`), ``start_timeout_s`` (bound of the wait for
     the other side), ``lockstep_timeout_s`` (bound of each lockstep wait once running),
     ``stop_when_gone`` (name of a node whose vanished liveliness token ends the run; ``""`` = none).
 ``[zenoh]``

@@ -31,6 +31,7 @@ import errno
 import logging
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 from rov_hil.config import Section
 from rov_hil.errors import ConfigError
@@ -87,6 +88,29 @@ class RealtimeSettings:
 
 
 @dataclass(frozen=True)
+class RtBudget:
+    """The kernel's real-time budget: the SCHED_FIFO threads of a CPU may run ``runtime_us`` of
+    every ``period_us`` (``sched_rt_runtime_us``, ``sched_rt_period_us``; −1 = unlimited)."""
+
+    runtime_us: int
+    period_us: int
+
+    @property
+    def share(self) -> float | None:
+        """runtime / period, None when unlimited."""
+        return self.runtime_us / self.period_us if self.runtime_us >= 0 and self.period_us > 0 else None
+
+    def as_dict(self) -> dict:
+        return {"runtime_us": self.runtime_us, "period_us": self.period_us, "share": self.share}
+
+    def text(self) -> str:
+        """The budget as the summaries print it."""
+        if self.share is None:
+            return "kernel real-time budget unlimited (a runaway real-time thread can hold its CPU)"
+        return f"kernel real-time budget {100 * self.share:.0f} % of every {self.period_us / 1e6:g} s"
+
+
+@dataclass(frozen=True)
 class RealtimeReport:
     """What was applied, and what was refused with its reason.
 
@@ -97,7 +121,7 @@ class RealtimeReport:
 
     applied: tuple[str, ...] = ()
     refused: tuple[str, ...] = ()
-    rt_budget: dict | None = None
+    rt_budget: RtBudget | None = None
 
     @property
     def ok(self) -> bool:
@@ -105,33 +129,16 @@ class RealtimeReport:
 
     def as_dict(self) -> dict:
         return {"applied": list(self.applied), "refused": list(self.refused),
-                **({"rt_budget": self.rt_budget} if self.rt_budget is not None else {})}
+                **({"rt_budget": self.rt_budget.as_dict()} if self.rt_budget is not None else {})}
 
 
-def kernel_rt_budget(proc: str = "/proc/sys/kernel") -> dict | None:
-    """How much of each period the real-time threads of a CPU may run (Linux).
-
-    Returns
-    -------
-    dict or None
-        ``runtime_us`` and ``period_us`` as the kernel has them (``sched_rt_runtime_us``,
-        ``sched_rt_period_us``; a runtime of −1 is unlimited), and ``share`` = runtime / period
-        (None when unlimited); None where the files cannot be read (not Linux).
-    """
+def kernel_rt_budget(proc: str | Path = "/proc/sys/kernel") -> RtBudget | None:
+    """The kernel's real-time budget (Linux), or None where it cannot be read."""
     try:
-        runtime = int(open(os.path.join(proc, "sched_rt_runtime_us")).read())
-        period = int(open(os.path.join(proc, "sched_rt_period_us")).read())
+        return RtBudget(int(Path(proc, "sched_rt_runtime_us").read_text()),
+                        int(Path(proc, "sched_rt_period_us").read_text()))
     except (OSError, ValueError):
         return None
-    return {"runtime_us": runtime, "period_us": period,
-            "share": runtime / period if runtime >= 0 and period > 0 else None}
-
-
-def budget_text(budget: dict) -> str:
-    """The budget as the summaries print it."""
-    if budget["share"] is None:
-        return "kernel real-time budget unlimited (a runaway real-time thread can hold its CPU)"
-    return f"kernel real-time budget {100 * budget['share']:.0f} % of every {budget['period_us'] / 1e3:g} ms"
 
 
 class _OsApi:

@@ -396,15 +396,15 @@ def _bus_hardware(cfg):
 
 
 def _check_clock(cfg, dt: float) -> None:
-    """Refuse, before anything starts, a wall clock's busy-wait too long for the period
+    """Refuse, before the node starts, a wall clock's busy-wait too long for the period
     (:func:`rov_hil.runtime.clock.check_spin`); lockstep never spins."""
     from rov_hil.runtime.clock import check_spin  # noqa: PLC0415
 
     if not cfg.clock.lockstep:
         try:
-            check_spin(cfg.clock.spin_s, dt)
+            check_spin(cfg.clock.spin_s, dt, name="spin_s")
         except ValueError as exc:
-            raise ConfigError(f"{cfg.label}: [clock] spin_s: {exc}") from None
+            raise ConfigError(f"{cfg.label}: [clock] {exc}") from None
 
 
 def _trigger_settings(cfg, vehicle, dt: float):

@@ -153,6 +153,23 @@ class SilOptions(ScenarioOptions):
         for f in self.node_kills():
             check_node_kill(f, realtime=self.realtime, bus=self.bus, one_process=self.one_process,
                             gcs=bool(self.gcs))
+        if self.realtime and self.spin is not None:  # what the nodes would refuse at their start
+            from rov_hil.runtime.clock import check_spin  # noqa: PLC0415
+
+            try:
+                check_spin(self.spin, 1.0 / self.resolved_rate(), name="--spin")
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
+
+    def resolved_rate(self) -> float:
+        """[Hz] the control rate: as given, else the vehicle's."""
+        from rov_hil.config import load_vehicle  # noqa: PLC0415
+
+        return float(self.rate_hz or load_vehicle(self.vehicle_path()).control_rate_hz)
+
+    def vehicle_path(self) -> str:
+        """The vehicle as the nodes' configs name it: a packaged name, or a TOML file's absolute path."""
+        return self.vehicle if not Path(self.vehicle).suffix else str(Path(self.vehicle).resolve())
 
     def resolved_trigger(self) -> str:
         """The control node's trigger channel in real time ("" = ticks at its deadlines)."""
@@ -174,9 +191,11 @@ class SilOptions(ScenarioOptions):
         """[s] the busy-wait at the end of each sleep: as given, else 0.3 ms but at most 10 % of the
         period (at 1 kHz, 0.3 ms left the control node's CPU too little for its other real-time
         threads: docs/deployment.md)."""
+        from rov_hil.runtime.clock import MAX_SPIN_SHARE  # noqa: PLC0415
+
         if self.spin is not None:
             return float(self.spin)
-        return min(DEFAULT_SPIN, 0.1 / float(rate_hz))
+        return min(DEFAULT_SPIN, 0.5 * MAX_SPIN_SHARE / float(rate_hz))
 
     def resolved_phase(self) -> float:
         """[s] the control node's deadlines behind the simulator's (real time)."""
@@ -435,13 +454,12 @@ class SilLauncher:
 
     def write_configs(self) -> None:
         """The node configs of this run (a free loopback port for the hub)."""
-        from rov_hil.config import load_vehicle  # noqa: PLC0415
         from rov_hil.runtime.zenoh_session import free_loopback_port  # noqa: PLC0415
 
         o, p = self.opts, self.paths
-        vehicle = o.vehicle if not Path(o.vehicle).suffix else str(Path(o.vehicle).resolve())
+        vehicle = o.vehicle_path()
         conditions = o.conditions if not Path(o.conditions).suffix else str(Path(o.conditions).resolve())
-        rate = o.rate_hz or load_vehicle(vehicle).control_rate_hz
+        rate = o.resolved_rate()
         port = free_loopback_port()
         mode = "wall" if o.realtime else "lockstep"
         node: dict[str, Any] = {"vehicle_id": o.vehicle_id, "vehicle": vehicle, "duration_s": o.resolved_duration()}
@@ -485,8 +503,8 @@ class SilLauncher:
                     "sensors": o.estimator != "truth", "rate_hz": rate, "esc_timeout_s": o.esc_timeout, **sim_bus,
                     **({"fault": [f if isinstance(f, dict) else f.as_table() for f in o.faults]} if o.faults else {}),
                     **({"operator_script": True} if o.uses_operator_script() else {})},
-            "clock": {"mode": mode, "spin_s": o.resolved_spin(rate), "start_timeout_s": START_TIMEOUT, "lockstep_timeout_s": 10.0,
-                      "stop_when_gone": "" if o.realtime else "control"},
+            "clock": {"mode": mode, "spin_s": o.resolved_spin(rate), "start_timeout_s": START_TIMEOUT,
+                      "lockstep_timeout_s": 10.0, "stop_when_gone": "" if o.realtime else "control"},
             "zenoh": zenoh["firmware_sim"],
             "outputs": {"trace": str(p.sim_trace.resolve()), "summary": str(p.sim_summary.resolve())},
             "runtime": {**runtime, "process_cpus": sim_cpus, **process_rt},
@@ -876,7 +894,7 @@ def human_summary(s: dict) -> str:
 
 def realtime_lines(s: dict) -> list[str]:
     """What each process was granted of its real-time settings, and a plain warning for what it was not."""
-    from rov_hil.runtime.realtime import budget_text  # noqa: PLC0415
+    from rov_hil.runtime.realtime import RtBudget  # noqa: PLC0415
 
     lines, refused = [], []
     for node in s["process_settings"]:
@@ -887,7 +905,7 @@ def realtime_lines(s: dict) -> list[str]:
         budget = next((r["rt_budget"] for r in reports if r.get("rt_budget")), None)
         if granted:
             lines.append(f"  real-time settings {node}: {', '.join(granted)}"
-                         + (f" ({budget_text(budget)})" if budget else ""))
+                         + (f" ({RtBudget(budget['runtime_us'], budget['period_us']).text()})" if budget else ""))
     if refused:
         lines.append("  WARNING real-time settings NOT granted (deadlines may be missed on a busy host): "
                      + "; ".join(refused))
@@ -931,14 +949,6 @@ def cmd_sil(a) -> int:
                           "bus inside the tick, so a sample cannot release it (use --trigger none)")
     if o.gcs and not o.realtime:
         raise ConfigError("--gcs needs --realtime: a ground station flies in real time, not in lockstep")
-    if o.realtime and o.spin is not None:  # what the nodes would refuse at their start, refused before it
-        from rov_hil.config import load_vehicle  # noqa: PLC0415
-        from rov_hil.runtime.clock import check_spin  # noqa: PLC0415
-
-        try:
-            check_spin(o.spin, 1.0 / (o.rate_hz or load_vehicle(o.vehicle).control_rate_hz))
-        except ValueError as exc:
-            raise ConfigError(f"--spin: {exc}") from None
     o.check()
     if o.foxglove:
         from rov_hil.runtime.live_view import parse_address  # noqa: PLC0415

@@ -380,7 +380,7 @@ def test_clock_trigger_and_process_cpus_are_read_and_checked(tmp_path):
 
     f.write_text('[clock]\nmode = "wall"\nspin_s = 0.0003\n')
     _check_clock(load_control_config(f), 0.005)  # 6 % of the period
-    with pytest.raises(ConfigError, match=r"n\.toml: \[clock\] spin_s: clock spin 0\.3 ms is 30 %"):
+    with pytest.raises(ConfigError, match=r"n\.toml: \[clock\] spin_s 0\.3 ms is 30\.0 %"):
         _check_clock(load_control_config(f), 0.001)
     f.write_text('[clock]\nspin_s = 0.0003\n')
     _check_clock(load_control_config(f), 0.001)  # lockstep never spins
@@ -438,7 +438,33 @@ def test_loop_test_spins_at_most_a_tenth_of_the_period_by_default(tmp_path, caps
     out = tmp_path / "refused"
     assert main(["sil", "--realtime", "--rate", "1000", "--spin", "0.0003", "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "--spin: clock spin 0.3 ms is 30 % of the 1 ms period" in err and not out.exists()
+    assert "--spin 0.3 ms is 30.0 % of the 1 ms period" in err and not out.exists()
+
+
+@pytest.mark.parametrize("command, table", [("run", "control"), ("firmware-sim", "sim")])
+def test_a_node_refuses_a_spin_too_long_for_its_period_before_it_starts(command, table, tmp_path, capsys):
+    from rov_hil_app.cli import main
+
+    f = tmp_path / "node.toml"
+    f.write_text(f'[clock]\nmode = "wall"\nspin_s = 0.0003\n[{table}]\nrate_hz = 1000\n')
+    assert main([command, "--config", str(f)]) == 2
+    assert "node.toml: [clock] spin_s 0.3 ms is 30.0 % of the 1 ms period" in capsys.readouterr().err
+
+
+def test_the_loop_tests_summary_prints_the_real_time_budget_beside_the_settings():
+    from rov_hil_app.jobs.sil import realtime_lines
+
+    budget = {"runtime_us": 950000, "period_us": 1000000, "share": 0.95}
+    s = {"process_settings": {"control": {"applied": ["SCHED_FIFO 55"], "refused": [], "rt_budget": budget},
+                              "firmware_sim": {"applied": [],
+                                               "refused": ["SCHED_FIFO 55: EPERM: Operation not permitted"]}},
+         "realtime_settings": {"control": {"applied": ["SCHED_FIFO 50"], "refused": []}, "firmware_sim": None},
+         "recorder_settings": None}
+    lines = realtime_lines(s)
+    assert lines[0] == ("  real-time settings control: SCHED_FIFO 55, SCHED_FIFO 50 "
+                        "(kernel real-time budget 95 % of every 1 s)")
+    assert lines[1].startswith("  WARNING real-time settings NOT granted") and "firmware_sim: SCHED_FIFO 55" in lines[1]
+    assert len(lines) == 2  # nothing granted to the simulator: no line of its settings
 
 
 def test_loop_test_on_the_can_bus_writes_the_simulated_sensors_node_ids(tmp_path):

@@ -148,11 +148,16 @@ def test_a_spin_longer_than_its_share_of_the_period_is_refused():
     assert MAX_SPIN_SHARE == 0.2
     WallClock(0.001, spin=0.0002)  # 20 % of 1 kHz: accepted
     WallClock(0.005, spin=0.0003)  # the loop test's default at 200 Hz: 6 %
-    with pytest.raises(ValueError, match=r"0\.3 ms is 30 % of the 1 ms period; at most 20 %"):
+    with pytest.raises(ValueError, match=r"clock spin 0\.3 ms is 30\.0 % of the 1 ms period; at most 20 %"):
         WallClock(0.001, spin=0.0003)
+    with pytest.raises(ValueError, match=r"0\.201 ms is 20\.1 %"):
+        check_spin(0.000201, 0.001)
     for bad in (-1e-6, float("nan")):
         with pytest.raises(ValueError, match="must be ≥ 0"):
             check_spin(bad, 0.005)
+    for period in (0.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="period"):
+            check_spin(0.0, period)
 
 
 def test_invalid_periods_are_refused():

@@ -8,7 +8,7 @@ import pytest
 
 from rov_hil.config import Section, parse_toml
 from rov_hil.errors import ConfigError
-from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, apply_realtime, budget_text, kernel_rt_budget
+from rov_hil.runtime.realtime import RealtimeReport, RealtimeSettings, RtBudget, apply_realtime, kernel_rt_budget
 
 
 class FakeOs:
@@ -36,7 +36,7 @@ class FakeOs:
         self._call("mlockall", flags)
 
     def rt_budget(self):
-        return {"runtime_us": 950000, "period_us": 1000000, "share": 0.95}
+        return RtBudget(950000, 1000000)
 
 
 def test_everything_applied_when_permitted():
@@ -50,18 +50,18 @@ def test_everything_applied_when_permitted():
 def test_a_granted_fifo_priority_reports_the_kernels_real_time_budget(tmp_path):
     rep = apply_realtime(RealtimeSettings(fifo_priority=80), api=FakeOs())
     assert rep.as_dict()["rt_budget"] == {"runtime_us": 950000, "period_us": 1000000, "share": 0.95}
-    assert budget_text(rep.rt_budget) == "kernel real-time budget 95 % of every 1000 ms"
+    assert rep.rt_budget.text() == "kernel real-time budget 95 % of every 1 s"
     refused = apply_realtime(RealtimeSettings(fifo_priority=80), api=FakeOs(deny={"sched_setscheduler"}))
     assert refused.rt_budget is None and "rt_budget" not in refused.as_dict()  # no real-time thread: no budget
     assert apply_realtime(RealtimeSettings(cpus=(0,)), api=FakeOs()).rt_budget is None
     (tmp_path / "sched_rt_runtime_us").write_text("-1\n")
     (tmp_path / "sched_rt_period_us").write_text("1000000\n")
-    unlimited = kernel_rt_budget(str(tmp_path))
-    assert unlimited == {"runtime_us": -1, "period_us": 1000000, "share": None}
-    assert "unlimited" in budget_text(unlimited)
+    unlimited = kernel_rt_budget(tmp_path)
+    assert unlimited == RtBudget(-1, 1000000) and unlimited.share is None and "unlimited" in unlimited.text()
     (tmp_path / "sched_rt_runtime_us").write_text("800000\n")
-    assert kernel_rt_budget(str(tmp_path))["share"] == 0.8
-    assert kernel_rt_budget(str(tmp_path / "absent")) is None
+    assert kernel_rt_budget(tmp_path).share == 0.8
+    (tmp_path / "sched_rt_period_us").write_text("x\n")
+    assert kernel_rt_budget(tmp_path) is None and kernel_rt_budget(tmp_path / "absent") is None
 
 
 def test_refusals_are_reported_not_raised():
