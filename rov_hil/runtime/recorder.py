@@ -240,6 +240,10 @@ ENCODERS: dict[str, Callable[[float, object], bytes | None]] = {
 }
 
 
+#: the MCAP encodings of the JSON channels (/control/health, Foxglove's transforms and log)
+JSON_SCHEMA_ENCODING, JSON_ENCODING = "jsonschema", "json"
+
+
 @dataclass(frozen=True)
 class ChannelSpec:
     """How one channel is written: its schema (name, encoding, data) and its messages' encoding;
@@ -256,7 +260,7 @@ class ChannelSpec:
 
     @classmethod
     def json(cls, schema: dict) -> "ChannelSpec":
-        return cls(schema["title"], "jsonschema", json.dumps(schema).encode(), "json")
+        return cls(schema["title"], JSON_SCHEMA_ENCODING, json.dumps(schema).encode(), JSON_ENCODING)
 
 
 #: topic → its Foxglove well-known JSON Schema (the schema name is the title)
@@ -717,7 +721,7 @@ def read_log(path: str | Path) -> FlightLog:
                             raise McapError(f"{path}: channel {rec.topic}: {exc}") from exc
                         decoders[rec.id] = record.unpack
                         log.schemas[rec.topic] = record.describe()
-                    elif rec.message_encoding == "json":
+                    elif rec.message_encoding == JSON_ENCODING:
                         decoders[rec.id] = _json_row
                         if schema is not None:
                             try:
@@ -726,7 +730,7 @@ def read_log(path: str | Path) -> FlightLog:
                                 raise McapError(f"{path}: channel {rec.topic}: its schema is not JSON ({exc})") from exc
                     else:
                         raise McapError(f"{path}: channel {rec.topic}: message encoding {rec.message_encoding!r} "
-                                        f"is neither {MESSAGE_ENCODING} nor json")
+                                        f"is neither {MESSAGE_ENCODING} nor {JSON_ENCODING}")
                 elif isinstance(rec, Message):
                     ch = channels.get(rec.channel_id)
                     if ch is None:
