@@ -872,9 +872,9 @@ def human_summary(s: dict) -> str:
         f"  reached 5 cm / 1° at t = {m['time_to_reach_s']:.2f} s; peak error after 10 s "
         f"{100 * m['peak_position_error_after_10s_m']:.2f} cm; "
         f"RMS after 15 s {1000 * m['rms_position_after_15s_m']:.2f} mm",
-        f"  loop: {loop['ticks']} ticks, deadline misses {loop['overruns']} ({loop['deadline_miss_pct']:.3f} %), "
-        f"lateness p50/p99 {ms(loop['lateness_p50_s'])}/{ms(loop['lateness_p99_s'])} ms, "
-        f"compute p50/p99 {ms(loop['compute_p50_s'])}/{ms(loop['compute_p99_s'])} ms",
+        f"  loop: {loop['ticks']} ticks, deadline misses {loop['overruns']} ({loop['deadline_miss_pct']:.3f} %, "
+        f"{loop['skipped']} skipped), lateness p50/p99 {ms(loop['lateness_p50_s'])}/{ms(loop['lateness_p99_s'])} ms, "
+        f"compute p50/p99/max {ms(loop['compute_p50_s'])}/{ms(loop['compute_p99_s'])}/{ms(loop['compute_max_s'])} ms",
     ]
     e2e, rtt = s["latency"]["sensor_to_command"], s["latency"]["lockstep_round_trip"]
     if e2e and e2e.get("n"):
