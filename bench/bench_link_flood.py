@@ -114,6 +114,7 @@ class Station:
 
 def one(repo: Path, out: Path, rate: float, flood: float, settle: float, seed: int) -> dict:
     from rov_hil.runtime.recorder import read_log  # this checkout's reader: the log format is the same
+    from rov_hil.runtime.timeseries import read_csv
 
     port = free_udp_port()
     duration = settle + flood + 6.0
@@ -157,12 +158,7 @@ def one(repo: Path, out: Path, rate: float, flood: float, settle: float, seed: i
     epoch = summary["epoch_ns"] / 1e9
     a, b = t_flood - epoch, t_end - epoch
     w = (t >= a) & (t <= b)
-    ts = {}
-    with open(out / "timeseries.csv") as f:
-        header = f.readline().strip().split(",")
-        rows = np.array([[float(v) if v else np.nan for v in line.strip().split(",")] for line in f])
-    for i, c in enumerate(header):
-        ts[c] = rows[:, i]
+    ts = read_csv(out / "timeseries.csv")
     sel = (ts["t"] >= a) & (ts["t"] <= b)
     p = np.column_stack([ts["x"], ts["y"], ts["z"]])[sel]
     ticks = int(w.sum())

@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rov_hil.runtime.timeseries import read_csv
+
 HERE = Path(__file__).resolve().parents[1]
 
 
@@ -68,12 +70,7 @@ def one(repo: Path, out: Path, duration: float, busy: int, seed: int, flags: lis
     ctl = json.loads((out / "control_summary.json").read_text())["report"]
     drift = math.nan
     if scenario == "station-keeping":
-        ts = {}
-        with open(out / "timeseries.csv") as f:
-            header = f.readline().strip().split(",")
-            rows = np.array([[float(v) if v else math.nan for v in line.strip().split(",")] for line in f])
-        for i, c in enumerate(header):
-            ts[c] = rows[:, i]
+        ts = read_csv(out / "timeseries.csv")
         drift = float(np.nanmax(np.sqrt(ts["x"] ** 2 + ts["y"] ** 2 + ts["z"] ** 2)))
     loop, e2e = s["loop"], s["latency"]["sensor_to_command"]
     return {"miss_pct": loop["deadline_miss_pct"], "late": [loop[f"lateness_{q}_s"] for q in ("p50", "p99", "max")],
