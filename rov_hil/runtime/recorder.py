@@ -16,8 +16,10 @@ The numeric channels (estimate, status, thruster command, reference, loop timing
 messages with ``ros1msg`` schemas whose comments carry the contract's units
 (:mod:`rov_hil.runtime.log_ros1`): a message is one ``struct.pack``, where the shortest text of its
 floats was most of what the writer thread cost. A payload's message is ``t_tick`` and then the
-payload as the contract encodes it for the wire (its header, then its fields), so the log holds the
-bytes a subscriber would get. ``/control/health`` (its dropped inputs and events
+payload as the contract encodes it for the wire (its header, then its fields). The thruster
+command is recorded as it was published (its publisher's ``seq`` and ``t_publish``); the estimate
+and the status as the core made them (the core's ``seq``, ``t_publish`` = the tick's time), not as
+their publishers stamp them. ``/control/health`` (its dropped inputs and events
 are text) and Foxglove's well-known schemas below are JSON with JSON Schema
 (:mod:`rov_hil.runtime.log_json`). Both are well-known MCAP encodings (the MCAP project's ROS 1
 decoder reads the numeric channels: the tests); :func:`read_log` returns rows of either as dicts.
