@@ -14,6 +14,12 @@ term that cancels Σ c_i ρ̃_i dρ̂_i/dt against −‖s‖ Σ ρ̃_i φ_i nee
 bounds grow while the vehicle is off the surface. ``adaptation_sign=-1`` keeps the printed law for
 comparison; its estimates only shrink and the robust term vanishes.
 
+Integral action (beyond the paper, ``integral_1_s2``; zeros = the paper's surface): the surface
+s = ė + Λe + Λ_I ξ with ξ = ∫e dt, so that the constant part of the sea is held by Λ_I ξ rather than
+by a standing position error; τ_cont takes η̇_r = η̇_d − Λe − Λ_I ξ, η̈_r = η̈_d − Λė − Λ_I e. ξ is
+bounded (``integral_limit`` on |Λ_I ξ|), frozen while the allocator saturates, emptied at a mode
+change (:meth:`ASMC.on_mode_change`) and at :meth:`ASMC.reset`.
+
 Bounded adaptation (beyond the paper, each a configured switch): dead zone (no adaptation while
 ‖s‖ < s_Δ), projection onto [0, ρ_max], σ-leakage toward the initial estimate, and no growth while
 the allocator saturates. :meth:`ASMC.reset` restores the initial estimates — it never zeroes them.
@@ -28,7 +34,7 @@ code here their oracle and fallback.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -52,9 +58,11 @@ def _load_kernels():
 
 @dataclass
 class ASMCState:
-    """Mutable state of the ASMC: the bound estimates ρ̂ = (ρ̂0, ρ̂1, ρ̂2)."""
+    """Mutable state of the ASMC: the bound estimates ρ̂ = (ρ̂0, ρ̂1, ρ̂2) and the integral of the
+    error ξ = ∫e dt of the integral surface (zeros without one)."""
 
     rho: np.ndarray
+    xi: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
 
 def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) -> tuple[float, ...]:
@@ -78,6 +86,25 @@ def adaptation_rate(gains: ASMCGains, s_norm: float, phi, rho, saturated: bool) 
     if saturated and gains.freeze_when_saturated:
         rate = tuple([min(r, 0.0) for r in rate])  # never grow while the thrusters cannot deliver
     return rate
+
+
+def integrate_error(gains: ASMCGains, xi, e, dt: float, saturated: bool) -> list[float]:
+    """ξ after one tick of the integral surface: ξ_i ← clamp(ξ_i + dt e_i, ±integral_limit_i/Λ_I,i).
+
+    Frozen while the allocator saturates (with ``freeze_when_saturated``, as ρ̂: anti-windup) and
+    where Λ_I,i = 0; a non-finite step keeps the previous ξ_i, so one bad tick cannot poison the
+    integral. Pure function on plain floats (explicit Euler, as ρ̂).
+    """
+    if saturated and gains.freeze_when_saturated:
+        return list(xi)
+    out = []
+    for x, ei, li, lim in zip(xi, e, gains.integral.tolist(), gains.xi_limit):
+        if li != 0.0:
+            y = x + dt * ei
+            if y == y:  # not NaN (±inf is clamped)
+                x = min(max(y, -lim), lim)
+        out.append(x)
+    return out
 
 
 def project(rho, rho_max) -> np.ndarray:
@@ -109,12 +136,19 @@ class ASMC:
         if self._kernel is not None:  # numba loads a kernel on its first call: here, not on a tick
             step, c, _ = self._kernel
             z = np.zeros(6)
-            step(c, self._g, z, z, z, z, z, np.zeros(3), 0.005, False)
+            step(c, self._g, z, z, z, z, z, np.zeros(3), z, 0.005, False)
 
     def reset(self) -> None:
-        """Restore the initial bound estimates (never zero them)."""
+        """Restore the initial bound estimates (never zero them) and empty the integral."""
         self.state = ASMCState(self.gains.rho_initial.astype(float).copy())
         self._rho = self.state.rho.tolist()
+        self._xi = [0.0] * 6
+
+    def on_mode_change(self) -> None:
+        """A new reference (a mode change, an arming): the integral starts empty; ρ̂, what was learnt
+        of the sea, is kept."""
+        self._xi = [0.0] * 6
+        self.state.xi = np.zeros(6)
 
     def set_gains(self, gains: ASMCGains) -> None:
         """Swap gains live (parameter protocol); ρ̂ is kept, projected to the new bounds."""
@@ -130,6 +164,9 @@ class ASMC:
         if hasattr(self, "_rho"):
             self.state.rho = project(self._rho, g.rho_max)  # ρ̂ is kept, within the new bounds
             self._rho = self.state.rho.tolist()
+            # ξ too, within the new limit (zero on an axis without integral action)
+            self._xi = [min(max(x, -lim), lim) for x, lim in zip(self._xi, g.xi_limit)]
+            self.state.xi = np.array(self._xi)
 
     @property
     def rho(self) -> np.ndarray:
@@ -144,8 +181,10 @@ class ASMC:
     def _update_readable(self, dt: float, eta, nu, ref: ReferenceSample, saturated: bool) -> ControlOutput:
         """:meth:`update` on Python floats through :class:`~rov_hil.control.body_form.SlidingTerms`."""
         g = self.gains
+        integral = g.integral_on
         st = SlidingTerms(self._nom, _floats(eta), _floats(nu), ref.eta.tolist(), ref.eta_dot.tolist(),
-                          ref.eta_ddot.tolist(), self._lam, damp_reference=self._damp_reference)
+                          ref.eta_ddot.tolist(), self._lam, damp_reference=self._damp_reference,
+                          lam_i=g.integral.tolist() if integral else None, xi=self._xi if integral else None)
         s = st.s
         e_norm, ed_norm, s_norm = norm(st.e), norm(st.e_dot), norm(s)
         rho = self._rho
@@ -159,6 +198,9 @@ class ASMC:
         rate = adaptation_rate(g, s_norm, (1.0, e_norm, ed_norm), rho, saturated)
         self._rho = [min(max(x + dt * r, 0.0), m) for x, r, m in zip(rho, rate, self._rmax)]
         self.state.rho = np.array(self._rho)
+        if integral:
+            self._xi = integrate_error(g, self._xi, st.e, dt, saturated)
+            self.state.xi = np.array(self._xi)
         return ControlOutput(tau_v=np.array(tau_v), tau=None, s=np.array(s), rho=self.state.rho.copy())
 
     def _update_compiled(self, dt: float, eta, nu, ref: ReferenceSample, saturated: bool) -> ControlOutput:
@@ -168,13 +210,16 @@ class ASMC:
         """
         step, c, _ = self._kernel
         f = np.asarray
-        ok, tau_v, s, rho = step(c, self._g, f(eta, dtype=float), f(nu, dtype=float), f(ref.eta, dtype=float),
-                                 f(ref.eta_dot, dtype=float), f(ref.eta_ddot, dtype=float), np.array(self._rho),
-                                 float(dt), bool(saturated))
+        ok, tau_v, s, rho, xi = step(c, self._g, f(eta, dtype=float), f(nu, dtype=float), f(ref.eta, dtype=float),
+                                     f(ref.eta_dot, dtype=float), f(ref.eta_ddot, dtype=float), np.array(self._rho),
+                                     np.array(self._xi), float(dt), bool(saturated))
         if not ok:
             return self._update_readable(dt, eta, nu, ref, saturated)  # raises SingularityError
         self._rho = rho.tolist()
         self.state.rho = rho
+        if self.gains.integral_on:
+            self._xi = xi.tolist()
+            self.state.xi = xi
         return ControlOutput(tau_v=tau_v, tau=None, s=s, rho=rho.copy())
 
     def tau_earth_route(self, eta, nu, ref: ReferenceSample) -> np.ndarray:
@@ -184,7 +229,8 @@ class ASMC:
         """
         g = self.gains
         terms = self.model.earth_frame(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float))
-        st = sliding_state(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float), terms.J, ref, g.lam)
+        st = sliding_state(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float), terms.J, ref, g.lam,
+                           g.integral if g.integral_on else None, np.array(self._xi))
         phi = np.array([1.0, np.linalg.norm(st.e), np.linalg.norm(st.e_dot)])
         tau = tau_cont(terms, st, g.damp_reference) - g.k_pd * st.s - float(np.array(self._rho) @ phi) * g.axis_scale * sat(st.s, g.sat_slope)
         return terms.J.T @ tau

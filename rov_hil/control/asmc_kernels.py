@@ -6,6 +6,9 @@ sat of eq. 17, τ_v = Jᵀτ (eq. 7), and the bounded adaptation of eq. 21 as
 :func:`~rov_hil.control.asmc.adaptation_rate` gives it, integrated and projected onto [0, ρ_max].
 Every sum is taken in the order the readable code takes it.
 
+With Λ_I ≠ 0 the surface is the integral one, s = ė + Λe + Λ_I ξ, and ξ = ∫e dt is integrated
+and bounded as :func:`~rov_hil.control.asmc.integrate_error` does it.
+
 Constants are packed in two arrays: the nominal model ``c`` (:func:`pack_model`) and the gains
 ``g`` (:func:`pack_gains`).
 """
@@ -22,8 +25,9 @@ from rov_hil.kinematics import COS_THETA_MIN
 # offsets in the packed model: M (36, rows), ½(M + Mᵀ) (36, rows), D_lin (6), D_quad (6), W − B, moments (3)
 _M, _MS, _DL, _DQ, _WB = 0, 36, 72, 78, 84
 # offsets in the packed gains: Λ, K_pd, W_r, sat slope (6 each), ρ_max, c⁻¹, ρ̂_initial (3 each), then
-# dead zone, leakage, adaptation sign, freeze when saturated, damping on the reference velocity
-_LAM, _KPD, _WR, _SAT, _RMAX, _CINV, _RHO0, _SCAL = 0, 6, 12, 18, 24, 27, 30, 33
+# dead zone, leakage, adaptation sign, freeze when saturated, damping on the reference velocity, then
+# Λ_I and the bound on |ξ| (6 each)
+_LAM, _KPD, _WR, _SAT, _RMAX, _CINV, _RHO0, _SCAL, _INT, _XIL = 0, 6, 12, 18, 24, 27, 30, 33, 38, 44
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -37,11 +41,11 @@ def pack_model(nom) -> np.ndarray:
 
 
 def pack_gains(gains) -> np.ndarray:
-    """The ASMC gains (``ASMCGains``) as 38 floats (offsets above)."""
+    """The ASMC gains (``ASMCGains``) as 50 floats (offsets above)."""
     return np.array([*gains.lam.tolist(), *gains.k_pd.tolist(), *gains.axis_scale.tolist(), *gains.sat_slope.tolist(),
                      *gains.rho_max.tolist(), *gains.adapt_rate_gain, *gains.rho_initial_floats, gains.dead_zone,
                      gains.leakage, gains.adaptation_sign, 1.0 if gains.freeze_when_saturated else 0.0,
-                     1.0 if gains.damp_reference else 0.0], dtype=float)
+                     1.0 if gains.damp_reference else 0.0, *gains.integral.tolist(), *gains.xi_limit], dtype=float)
 
 
 @njit(cache=True, nogil=True)
@@ -63,16 +67,17 @@ def _norm(v):
 
 
 @njit(cache=True, nogil=True)
-def asmc_step(c, g, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, rho, dt, saturated):
-    """(ok, τ_v, s, ρ̂ after dt); ok False at the Euler-angle singularity (nothing else computed)."""
-    tau_v, s, rho_new = np.zeros(6), np.zeros(6), np.zeros(3)
+def asmc_step(c, g, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, rho, xi, dt, saturated):
+    """(ok, τ_v, s, ρ̂ after dt, ξ after dt); ok False at the Euler-angle singularity (nothing else
+    computed, ξ returned as given)."""
+    tau_v, s, rho_new, xi_new = np.zeros(6), np.zeros(6), np.zeros(3), xi.copy()
     phi, theta, psi = eta[3], eta[4], eta[5]
     u, v, w, p, q, r = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
     if abs(cth) < COS_THETA_MIN:
-        return False, tau_v, s, rho_new
+        return False, tau_v, s, rho_new, xi_new
     tth = sth / cth
     # R = R_zyx(φ, θ, ψ) and T_Θ (Fossen 2021 eq. 2.18, 2.28)
     R00, R01, R02 = cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth
@@ -99,6 +104,12 @@ def asmc_step(c, g, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, rho, dt, satura
         s[i] = e_dot[i] + g[_LAM + i] * e[i]  # s = ė + Λe (eq. 10)
         erd[i] = ref_eta_dot[i] - g[_LAM + i] * e[i]  # η̇_r = η̇_d − Λe
         erdd[i] = ref_eta_ddot[i] - g[_LAM + i] * e_dot[i]  # η̈_r = η̈_d − Λė
+        lam_i = g[_INT + i]
+        if lam_i != 0.0:  # the integral surface: s += Λ_I ξ, η̇_r −= Λ_I ξ, η̈_r −= Λ_I e
+            ix = lam_i * xi[i]
+            s[i] = s[i] + ix
+            erd[i] = erd[i] - ix
+            erdd[i] = erdd[i] - lam_i * e[i]
     # ν_r = J⁻¹ η̇_r = [Rᵀ η̇_r,1 ; T⁻¹ η̇_r,2]
     a0, a1, a2, b0, b1, b2 = erd[0], erd[1], erd[2], erd[3], erd[4], erd[5]
     n10 = R00 * a0 + R10 * a1 + R20 * a2
@@ -191,4 +202,16 @@ def asmc_step(c, g, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, rho, dt, satura
         if g[_RMAX + i] < x:
             x = g[_RMAX + i]
         rho_new[i] = x
-    return True, tau_v, s, rho_new
+    # ξ ← clamp(ξ + dt e, ±limit) where Λ_I ≠ 0, frozen while saturated (asmc.integrate_error)
+    if not (saturated and freeze != 0.0):
+        for i in range(6):
+            if g[_INT + i] != 0.0:
+                y = xi[i] + dt * e[i]
+                if y == y:  # not NaN
+                    lim = g[_XIL + i]
+                    if -lim > y:  # then min(max(y, −lim), lim), as Python's min and max
+                        y = -lim
+                    if lim < y:
+                        y = lim
+                    xi_new[i] = y
+    return True, tau_v, s, rho_new, xi_new

@@ -52,13 +52,15 @@ class NominalTerms:
 class SlidingTerms:
     """e, ė, s (eq. 10) and Jᵀτ_cont (eq. 15) at one (η, ν, reference), plus Jᵀ for other terms.
 
-    Attributes are Python lists of 6 floats: ``e``, ``e_dot``, ``s``, ``tau_cont_v``.
+    Attributes are Python lists of 6 floats: ``e``, ``e_dot``, ``s``, ``tau_cont_v``. With ``lam_i``
+    and ``xi`` (Λ_I and ξ = ∫e dt, 6 floats each) the surface is the integral one, s = ė + Λe + Λ_I ξ,
+    and the reference velocities follow it: η̇_r = η̇_d − Λe − Λ_I ξ, η̈_r = η̈_d − Λė − Λ_I e.
     """
 
     __slots__ = ("e", "e_dot", "s", "tau_cont_v", "_R", "_T")
 
     def __init__(self, nom: NominalTerms, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, lam, with_model: bool = True,
-                 damp_reference: bool = False):
+                 damp_reference: bool = False, lam_i=None, xi=None):
         x, y, z, phi, theta, psi = eta
         u, v, w, p, q, r = nu
         cphi, sphi = math.cos(phi), math.sin(phi)
@@ -89,11 +91,18 @@ class SlidingTerms:
         e_dot = [a - b for a, b in zip(ed, ref_eta_dot)]
         self.e, self.e_dot = e, e_dot
         self.s = [a + l * b for a, l, b in zip(e_dot, lam, e)]  # s = ė + Λe (eq. 10)
+        ix = None
+        if lam_i is not None:  # the integral surface s = ė + Λe + Λ_I ξ
+            ix = [li * x for li, x in zip(lam_i, xi)]
+            self.s = [a + b for a, b in zip(self.s, ix)]
         if not with_model:
             self.tau_cont_v = None
             return
         erd = [a - l * b for a, l, b in zip(ref_eta_dot, lam, e)]  # η̇_r = η̇_d − Λe
         erdd = [a - l * b for a, l, b in zip(ref_eta_ddot, lam, e_dot)]  # η̈_r = η̈_d − Λė
+        if ix is not None:  # η̇_r = η̇_d − Λe − Λ_I ξ,  η̈_r = η̈_d − Λė − Λ_I e
+            erd = [a - b for a, b in zip(erd, ix)]
+            erdd = [a - li * b for a, li, b in zip(erdd, lam_i, e)]
         # ν_r = J⁻¹ η̇_r = [Rᵀ η̇_r,1 ; T⁻¹ η̇_r,2],  T⁻¹ = [[1, 0, −sθ], [0, cφ, cθsφ], [0, −sφ, cθcφ]]
         a0, a1, a2, b0, b1, b2 = erd
         n1 = (

@@ -21,6 +21,11 @@ def _vec6(sec: Section, key: str, positive: bool = True) -> np.ndarray:
 DAMPING_VELOCITIES = ("measured", "reference")
 
 
+#: [m/s, rad/s] default bound on the integral's share Λ_I,i ξ_i of s (several times what a sea's
+#: constant part needs: docs/control.md, "Integral action")
+DEFAULT_INTEGRAL_LIMIT = 0.05
+
+
 def _check_damping(controller: str, value) -> None:
     if value not in DAMPING_VELOCITIES:
         raise ConfigError(f"{controller} damping_velocity must be one of {', '.join(DAMPING_VELOCITIES)}, got {value!r}")
@@ -61,6 +66,11 @@ class ASMCGains(_DampingChoice):
         the bound (9) with δ measured in the W_r-weighted norm.
     damping_velocity : ``measured`` (eq. 15 as printed: D_0η η̇) or ``reference`` (D_0η η̇_r), see
         :data:`DAMPING_VELOCITIES`
+    integral : (6,) Λ_I of the integral surface s = ė + Λe + Λ_I ξ, ξ = ∫e dt [1/s²] (≥ 0; zeros = the
+        paper's surface, eq. 10). With it the constant part of the disturbance is held by Λ_I ξ
+        instead of by a position error (docs/control.md, "Integral action").
+    integral_limit : (6,) bound on |Λ_I,i ξ_i| [m/s, rad/s] (≥ 0): how much of s the integral may
+        hold, so a long transient cannot wind it up
     """
 
     lam: np.ndarray
@@ -75,10 +85,17 @@ class ASMCGains(_DampingChoice):
     adaptation_sign: int = +1
     axis_scale: np.ndarray = field(default_factory=lambda: np.ones(6))  # W_r; None given: all ones too
     damping_velocity: str = "measured"
+    integral: np.ndarray = field(default_factory=lambda: np.zeros(6))  # Λ_I; zeros: the paper's surface
+    integral_limit: np.ndarray = field(default_factory=lambda: np.full(6, DEFAULT_INTEGRAL_LIMIT))
 
     def __post_init__(self):
         if self.axis_scale is None:
             object.__setattr__(self, "axis_scale", np.ones(6))
+        for name in ("integral", "integral_limit"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (6,) or not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise ConfigError(f"asmc {name} must be 6 finite numbers ≥ 0, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
         _check_damping("asmc", self.damping_velocity)
         for name in ("dead_zone", "leakage"):  # the bounded adaptation's terms (also set live, not only from a file)
             v = getattr(self, name)
@@ -99,6 +116,16 @@ class ASMCGains(_DampingChoice):
         """ρ̂_initial as plain floats (the leakage term of eq. 21 runs every tick)."""
         return tuple(self.rho_initial.tolist())
 
+    @cached_property
+    def integral_on(self) -> bool:
+        """Whether any axis has integral action (none: the paper's surface, computed as before)."""
+        return bool(np.any(self.integral > 0.0))
+
+    @cached_property
+    def xi_limit(self) -> tuple[float, ...]:
+        """|ξ_i| ≤ integral_limit_i / Λ_I,i as plain floats (0 where Λ_I,i = 0: that axis keeps ξ_i = 0)."""
+        return tuple(lim / li if li > 0.0 else 0.0 for li, lim in zip(self.integral.tolist(), self.integral_limit.tolist()))
+
     @classmethod
     def from_section(cls, sec: Section) -> "ASMCGains":
         gains = cls(
@@ -113,6 +140,8 @@ class ASMCGains(_DampingChoice):
             freeze_when_saturated=sec.boolean("freeze_when_saturated", True),
             axis_scale=sec.array("axis_scale", (6,), default=[1.0] * 6, lo=0.0, strict_lo=True),
             damping_velocity=sec.string("damping_velocity", "measured"),
+            integral=sec.array("integral_1_s2", (6,), default=[0.0] * 6, lo=0.0),
+            integral_limit=sec.array("integral_limit", (6,), default=[DEFAULT_INTEGRAL_LIMIT] * 6, lo=0.0),
         )
         sec.check_keys()
         return gains

@@ -37,19 +37,22 @@ class SlidingState:
     eta_r_ddot: np.ndarray
 
 
-def sliding_state(eta, nu, J: np.ndarray, ref: ReferenceSample, lam: np.ndarray) -> SlidingState:
-    """e, ė, s = ė + Λe and the reference velocities η̇_r, η̈_r (eq. 10)."""
+def sliding_state(eta, nu, J: np.ndarray, ref: ReferenceSample, lam: np.ndarray, lam_i=None, xi=None) -> SlidingState:
+    """e, ė, s = ė + Λe and the reference velocities η̇_r, η̈_r (eq. 10); with ``lam_i`` and ``xi``
+    (Λ_I, ξ = ∫e dt) the integral surface s = ė + Λe + Λ_I ξ, η̇_r = η̇_d − Λe − Λ_I ξ, η̈_r = η̈_d − Λė − Λ_I e."""
     eta_dot = J @ nu
     e = eta - ref.eta
     e[3:] = wrap_angle(e[3:])
     e_dot = eta_dot - ref.eta_dot
+    ix = np.zeros(6) if lam_i is None else np.asarray(lam_i) * np.asarray(xi)
+    ie = np.zeros(6) if lam_i is None else np.asarray(lam_i) * e
     return SlidingState(
         e=e,
         e_dot=e_dot,
-        s=e_dot + lam * e,
+        s=e_dot + lam * e + ix,
         eta_dot=eta_dot,
-        eta_r_dot=ref.eta_dot - lam * e,
-        eta_r_ddot=ref.eta_ddot - lam * e_dot,
+        eta_r_dot=ref.eta_dot - lam * e - ix,
+        eta_r_ddot=ref.eta_ddot - lam * e_dot - ie,
     )
 
 

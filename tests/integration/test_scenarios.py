@@ -163,7 +163,7 @@ def test_station_keeping_estimates_settle_below_the_projection_bound(vehicle):
     assert res.summary["acceptance"]["rms_position_last_10s"]["pass"] is True
 
 
-def lyapunov_run(vehicle, sign):
+def lyapunov_run(vehicle, sign, integral=True):
     from rov_hil.control.factory import make_controller
     from rov_hil.control.reference import StationKeeping
     from rov_hil.control.sliding import lyapunov
@@ -178,6 +178,9 @@ def lyapunov_run(vehicle, sign):
     # eq. 22 is the proof of eq. 21 as such: the σ-leakage adds −σ Σ c_i ρ̃_i (ρ̂_i − ρ̂_i,0) to V̇, and a dead
     # zone drops the cancelling term inside it; neither is sign-definite (docs/control.md), so both are off here
     ctrl.set_gains(ctrl.gains.with_(dead_zone=0.0, leakage=0.0))
+    if not integral:  # the paper's surface; the integral one (the default) keeps s = η̇ − η̇_r, so eq. 22 holds alike
+        ctrl.set_gains(ctrl.gains.with_(integral=np.zeros(6)))
+    assert ctrl.gains.integral_on == integral
     hw = load_backend("inprocess")(vehicle, conditions="ideal", seed=0, eta0=np.array([0.1, -0.05, 0.08, 0, 0, 0.1]))
     core = ControlCore(vehicle, ctrl, StationKeeping(np.zeros(6)), TruthEstimator())
     hw.configure(); hw.activate(); core.arm()
@@ -195,10 +198,34 @@ def lyapunov_run(vehicle, sign):
     return np.array(V), sat
 
 
-def test_lyapunov_function_decreases_without_saturation(vehicle):
+def test_the_integral_surface_holds_station_tighter_with_the_estimates_below_their_bound(vehicle, tmp_path):
+    """The default surface s = ė + Λe + Λ_I∫e against the paper's (Λ_I = 0), the sweep's seed 0: the
+    integral holds the sea's constant part that the paper's surface leaves as a standing error, while
+    ρ̂ settles where it settles without it, below ρ_max (docs/control.md, "Integral action")."""
+    from rov_hil.config import find_config
+    from rov_hil_app.jobs.sweep import SWEEP_VARIATION
+
+    text = find_config("bluerov2_heavy", "vehicles")[1]
+    line = next(ln for ln in text.splitlines() if ln.startswith("integral_1_s2 ="))
+    paper = tmp_path / "paper_surface.toml"
+    paper.write_text(text.replace(line, "integral_1_s2 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"))
+    rms, rho = {}, {}
+    for name, v in (("integral", "bluerov2_heavy"), ("paper", str(paper))):
+        res = run_simulation(SimOptions(scenario="station-keeping", seed=0, duration=60.0, vehicle=v, vary=SWEEP_VARIATION))
+        assert res.core.controller.gains.integral_on == (name == "integral")
+        ts = res.timeseries.frame()
+        rms[name] = float(np.sqrt(np.mean(position_error(ts)[ts["t"] >= 15.0] ** 2)))
+        rho[name] = ts["rho0"][-1]
+        assert res.summary["metrics"]["rho_time_at_max_s"] == [0.0, 0.0, 0.0]
+    assert rms["integral"] < 0.5 * rms["paper"], rms
+    assert rho["integral"] == pytest.approx(rho["paper"], rel=0.05)
+
+
+@pytest.mark.parametrize("integral", [True, False], ids=["integral-surface", "paper-surface"])
+def test_lyapunov_function_decreases_without_saturation(vehicle, integral):
     """V = ½ sᵀ M_0η s + ½ Σ c_i ρ̃_i² (eq. 22), ρ̃ = ρ̂ − ρ, along a closed-loop run: exact model, no
-    disturbance, ideal thrusters, a small offset (no saturation)."""
-    V, sat = lyapunov_run(vehicle, +1)
+    disturbance, ideal thrusters, a small offset (no saturation); on the integral surface too."""
+    V, sat = lyapunov_run(vehicle, +1, integral)
     assert not any(sat)
     assert V[-1] < V[0]
     s_part0 = V[0] - V[-1]
@@ -206,7 +233,7 @@ def test_lyapunov_function_decreases_without_saturation(vehicle):
     # non-increasing tick by tick, up to the discretization of a 200 Hz loop
     assert np.all(np.diff(V) <= 1e-9 * V[0]), f"largest increase {np.diff(V).max():.3g} (V0 {V[0]:.3g})"
     # with the printed sign ρ̂ moves away from every valid bound and V rises
-    Vp, _ = lyapunov_run(vehicle, -1)
+    Vp, _ = lyapunov_run(vehicle, -1, integral)
     assert np.max(np.diff(Vp)) > 0
 
 

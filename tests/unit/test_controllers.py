@@ -320,3 +320,100 @@ def test_a_damping_velocity_other_than_measured_or_reference_is_refused(vehicle)
     with pytest.raises(ConfigError, match="asmc damping_velocity must be one of measured, reference"):
         gains(damping_velocity="nu")
     assert SMCGains.__dataclass_fields__["damping_velocity"].default == "measured"  # the paper's eq. 15
+
+
+# --- the integral surface s = ė + Λe + Λ_I ξ -----------------------------------------------------
+def test_integral_surface_adds_lambda_i_xi_to_s_and_the_earth_route_agrees(vehicle, rng):
+    """With ξ ≠ 0 the surface is s = ė + Λe + Λ_I ξ (against the same controller without integral
+    action), and the body-frame law equals the earth-frame matrices of eq. 4 with η̇_r, η̈_r of the
+    integral surface, to 1e-12."""
+    on = make_controller("asmc", vehicle)
+    assert on.gains.integral_on  # the vehicle's default
+    off = make_controller("asmc", vehicle)
+    off.set_gains(off.gains.with_(integral=np.zeros(6)))
+    ref = make_reference("circle")
+    for _ in range(30):
+        eta, nu, r = random_case(rng, ref)
+        xi = rng.uniform(-1, 1, 6) * 0.9 * np.array(on.gains.xi_limit)  # within its bound: dt = 0 keeps it
+        on._xi, on.state.xi = xi.tolist(), xi.copy()
+        a = on.tau_earth_route(eta, nu, r)
+        out = on.update(0.0, 0.0, eta, nu, r)  # dt = 0: no adaptation, no integration
+        np.testing.assert_allclose(out.tau_v, a, atol=1e-12 * (1 + np.abs(a).max()))
+        np.testing.assert_allclose(out.s, off.update(0.0, 0.0, eta, nu, r).s + on.gains.integral * xi, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(on.state.xi, xi)
+
+
+def test_integrate_error_clamps_freezes_while_saturated_and_keeps_a_bad_step_out():
+    from rov_hil.control.asmc import integrate_error
+
+    g = gains(integral=np.array([1.0, 1.0, 2.0, 0.0, 1.0, 1.0]), integral_limit=np.full(6, 0.1))
+    xi = [0.0, 0.05, 0.0, 0.0, -0.099, 0.02]
+    e = [1.0, 100.0, -1.0, 5.0, -1.0, math.nan]
+    out = integrate_error(g, xi, e, 0.01, saturated=False)
+    # ξ + dt e; clamped at 0.1/Λ_I; Λ_I = 0 keeps 0; a NaN error keeps the previous ξ
+    assert out == [0.01, 0.1, -0.01, 0.0, -0.1, 0.02]
+    assert integrate_error(g, xi, e, 0.01, saturated=True) == xi  # anti-windup, as ρ̂
+    free = g.with_(freeze_when_saturated=False)
+    assert integrate_error(free, xi, e, 0.01, saturated=True) == out
+    assert integrate_error(g, [0.0] * 6, [math.inf, -math.inf, 0.0, 0.0, 0.0, 0.0], 0.01, False)[:2] == [0.1, -0.1]
+
+
+def test_integral_empties_at_a_mode_change_and_a_reset_and_keeps_rho(vehicle, rng):
+    c = make_controller("asmc", vehicle)
+    ref = make_reference("station-keeping")
+    for k in range(100):
+        eta, nu, r = random_case(rng, ref)
+        c.update(k * 0.005, 0.005, eta, nu, r)
+    assert np.any(c.state.xi != 0.0)
+    assert np.all(np.abs(c.gains.integral * c.state.xi) <= c.gains.integral_limit + 1e-15)
+    rho = c.rho.copy()
+    c.on_mode_change()
+    np.testing.assert_array_equal(c.state.xi, np.zeros(6))
+    np.testing.assert_array_equal(c.rho, rho)
+    eta, nu, r = random_case(rng, ref)
+    c.update(1.0, 0.005, eta, nu, r)
+    c.reset()
+    np.testing.assert_array_equal(c.state.xi, np.zeros(6))
+    np.testing.assert_array_equal(c.rho, c.gains.rho_initial)
+
+
+def test_a_smaller_integral_limit_set_live_clamps_xi_at_once(vehicle, rng):
+    c = make_controller("asmc", vehicle)
+    c._xi, c.state.xi = [0.02] * 6, np.full(6, 0.02)
+    c.set_gains(c.gains.with_(integral_limit=np.full(6, 0.009)))  # |ξ| ≤ 0.009 / 2.25 = 0.004
+    np.testing.assert_allclose(c.state.xi, 0.004, rtol=1e-15)
+    c.set_gains(c.gains.with_(integral=np.r_[np.zeros(3), np.full(3, 2.25)]))  # translation off: ξ there 0
+    np.testing.assert_array_equal(c.state.xi[:3], 0.0)
+
+
+@pytest.mark.parametrize("value", [[-0.1] + [0.0] * 5, [math.nan] * 6, [1.0] * 5])
+def test_integral_gains_must_be_six_finite_non_negative_numbers(value):
+    for field in ("integral", "integral_limit"):
+        with pytest.raises(ConfigError, match=f"asmc {field} must be 6 finite numbers ≥ 0"):
+            gains(**{field: np.array(value)})
+
+
+def test_the_integral_removes_the_standing_error_a_constant_force_leaves(vehicle):
+    """Station keeping on the nominal model (the true state, no noise) against a constant 6 N surge
+    force: without integral action the robust term holds it at a standing error; with the default
+    Λ_I the error goes to zero and ρ̂ ends where it ends without it."""
+    from rov_hil.kinematics import jacobian
+    from rov_hil.model import VehicleModel
+
+    model = VehicleModel(vehicle.params)
+    ref = make_reference("station-keeping")
+    force = np.array([6.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ends = {}
+    for name, lam_i in (("off", np.zeros(6)), ("on", None)):
+        c = make_controller("asmc", vehicle)
+        if lam_i is not None:
+            c.set_gains(c.gains.with_(integral=lam_i))
+        eta, nu, dt = np.zeros(6), np.zeros(6), 0.005
+        for k in range(int(60 / dt)):  # semi-implicit Euler on M ν̇ = τ + d − C ν − D ν − g
+            tau = c.update(k * dt, dt, eta, nu, ref.sample(k * dt)).tau_v
+            nu = nu + dt * model.acceleration(eta, nu, tau + force)
+            eta = eta + dt * (jacobian(eta) @ nu)
+        ends[name] = (abs(eta[0]), c.rho[0])
+    assert ends["off"][0] > 1e-3  # a standing error of millimetres
+    assert ends["on"][0] < 0.05 * ends["off"][0]
+    assert ends["on"][1] == pytest.approx(ends["off"][1], rel=0.2)

@@ -238,10 +238,14 @@ def test_estimator_output_compiled_equals_readable(vehicle, rng):
 
 
 @pytest.mark.parametrize("change", ({}, {"leakage": 0.0}, {"dead_zone": 0.0}, {"adaptation_sign": -1},
-                                    {"freeze_when_saturated": False}, {"damping_velocity": "reference"}))
+                                    {"freeze_when_saturated": False}, {"damping_velocity": "reference"},
+                                    {"integral": np.array([0.5, 0.5, 0.8, 0.0, 0.2, 0.5])},
+                                    {"integral": np.full(6, 0.5), "freeze_when_saturated": False,
+                                     "integral_limit": np.full(6, 0.01)}))
 def test_asmc_step_compiled_equals_readable(vehicle, rng, change):
     """The controller's law and adaptation (asmc_kernels.asmc_step) on random states, references and
-    bound estimates, saturated or not, for each switch of the bounded adaptation."""
+    bound estimates, saturated or not, for each switch of the bounded adaptation and with the
+    integral surface (ξ at random, within its bound and outside it)."""
     from rov_hil.control.factory import make_controller
     from rov_hil.control.reference import ReferenceSample
 
@@ -260,11 +264,20 @@ def test_asmc_step_compiled_equals_readable(vehicle, rng, change):
         if k % 3 == 0:
             rho = (rng.uniform(0, 1, 3) * gains.rho_max).tolist()
             fast._rho, slow._rho = list(rho), list(rho)
+        if k % 5 == 0 and gains.integral_on:  # ξ anywhere, clamped at its bound from the next tick on
+            xi = np.where(gains.integral > 0, rng.normal(0, 0.2, 6), 0.0)
+            for c in (fast, slow):
+                c._xi, c.state.xi = xi.tolist(), xi.copy()
         saturated = bool(rng.uniform() < 0.3)
         a = slow.update(0.0, 0.005, eta, nu, ref, saturated)
         b = fast.update(0.0, 0.005, eta, nu, ref, saturated)
-        for x, y in ((a.tau_v, b.tau_v), (a.s, b.s), (a.rho, b.rho), (slow.rho, fast.rho)):
+        for x, y in ((a.tau_v, b.tau_v), (a.s, b.s), (a.rho, b.rho), (slow.rho, fast.rho),
+                     (slow.state.xi, fast.state.xi)):
             np.testing.assert_allclose(y, x, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(fast.state.xi, np.array(fast._xi))
+    if gains.integral_on:
+        assert np.any(fast.state.xi != 0.0)  # the integral ran
+        assert np.all(np.abs(gains.integral * fast.state.xi) <= gains.integral_limit + 1e-15)
 
 
 def test_asmc_refuses_the_singularity_alike(vehicle):
