@@ -18,7 +18,10 @@ Integral action (beyond the paper, ``integral_1_s2``; zeros = the paper's surfac
 s = ė + Λe + Λ_I ξ with ξ = ∫e dt, so that the constant part of the sea is held by Λ_I ξ rather than
 by a standing position error; τ_cont takes η̇_r = η̇_d − Λe − Λ_I ξ, η̈_r = η̈_d − Λė − Λ_I e. ξ is
 bounded (``integral_limit`` on |Λ_I ξ|), frozen while the allocator saturates, emptied at a mode
-change (:meth:`ASMC.on_mode_change`) and at :meth:`ASMC.reset`.
+change (:meth:`ASMC.on_mode_change`) and at :meth:`ASMC.reset` (:func:`integrate_error`). η̈_r takes
+Λ_I e on every tick, including those where ξ is held at its bound or frozen (then ξ̇ = 0): feeding
+the rate ξ actually took would step the thrust by M_0 Λ_I e whenever the clamp or the freeze
+switches (docs/control.md, "Integral action").
 
 Bounded adaptation (beyond the paper, each a configured switch): dead zone (no adaptation while
 ‖s‖ < s_Δ), projection onto [0, ρ_max], σ-leakage toward the initial estimate, and no growth while
@@ -92,8 +95,9 @@ def integrate_error(gains: ASMCGains, xi, e, dt: float, saturated: bool) -> list
     """ξ after one tick of the integral surface: ξ_i ← clamp(ξ_i + dt e_i, ±integral_limit_i/Λ_I,i).
 
     Frozen while the allocator saturates (with ``freeze_when_saturated``, as ρ̂: anti-windup) and
-    where Λ_I,i = 0; a non-finite step keeps the previous ξ_i, so one bad tick cannot poison the
-    integral. Pure function on plain floats (explicit Euler, as ρ̂).
+    where Λ_I,i = 0; a step that is not finite (an infinite or NaN error) keeps the previous ξ_i, so
+    one bad tick cannot poison the integral nor throw it to its bound. Pure function on plain
+    floats (explicit Euler, as ρ̂).
     """
     if saturated and gains.freeze_when_saturated:
         return list(xi)
@@ -101,7 +105,7 @@ def integrate_error(gains: ASMCGains, xi, e, dt: float, saturated: bool) -> list
     for x, ei, li, lim in zip(xi, e, gains.integral.tolist(), gains.xi_limit):
         if li != 0.0:
             y = x + dt * ei
-            if y == y:  # not NaN (±inf is clamped)
+            if math.isfinite(y):
                 x = min(max(y, -lim), lim)
         out.append(x)
     return out
@@ -164,9 +168,11 @@ class ASMC:
         if hasattr(self, "_rho"):
             self.state.rho = project(self._rho, g.rho_max)  # ρ̂ is kept, within the new bounds
             self._rho = self.state.rho.tolist()
-            # ξ too, within the new limit (zero on an axis without integral action)
-            self._xi = [min(max(x, -lim), lim) for x, lim in zip(self._xi, g.xi_limit)]
+            # ξ too: Λ_I ξ, its share of s, kept across a new Λ_I (no step in s), within the new limit
+            self._xi = [min(max(x * old / new if old > 0.0 and new > 0.0 else 0.0, -lim), lim)
+                        for x, old, new, lim in zip(self._xi, self._lam_i, g.integral.tolist(), g.xi_limit)]
             self.state.xi = np.array(self._xi)
+        self._lam_i = g.integral.tolist()
 
     @property
     def rho(self) -> np.ndarray:
@@ -223,7 +229,8 @@ class ASMC:
         return ControlOutput(tau_v=tau_v, tau=None, s=s, rho=rho.copy())
 
     def tau_earth_route(self, eta, nu, ref: ReferenceSample) -> np.ndarray:
-        """The same law through the earth-frame matrices of eq. 4 (no adaptation step): τ_v = Jᵀτ.
+        """The same law through the earth-frame matrices of eq. 4 (no adaptation step): τ_v = Jᵀτ; on
+        the integral surface with ξ integrating freely (ξ̇ = e, as a tick of :meth:`update` within ξ's bound).
 
         Reference implementation for the tests; the hot path is :meth:`update`.
         """

@@ -207,7 +207,7 @@ def asmc_step(c, g, eta, nu, ref_eta, ref_eta_dot, ref_eta_ddot, rho, xi, dt, sa
         for i in range(6):
             if g[_INT + i] != 0.0:
                 y = xi[i] + dt * e[i]
-                if y == y:  # not NaN
+                if math.isfinite(y):  # an infinite or NaN error keeps ξ
                     lim = g[_XIL + i]
                     if -lim > y:  # then min(max(y, −lim), lim), as Python's min and max
                         y = -lim

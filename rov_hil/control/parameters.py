@@ -29,8 +29,8 @@ TABLES = {
         ("rho_max", "RMAX", 0.0, 1e4, "projection bound ρ_i,max"),
         ("dead_zone", "DZ", 0.0, 1.0, "adaptation dead zone on ‖s‖"),
         ("leakage", "LEAK", 0.0, 10.0, "[1/s] σ-leakage"),
-        ("integral", "KI", 0.0, 100.0, "[1/s²] Λ_I of the integral surface s = ė + Λe + Λ_I∫e"),
-        ("integral_limit", "ILIM", 0.0, 10.0, "bound on |Λ_I ∫e|"),
+        ("integral", "KI", 0.0, 25.0, "[1/s²] Λ_I of the integral surface s = ė + Λe + Λ_I∫e"),
+        ("integral_limit", "ILIM", 0.0, 0.5, "bound on |Λ_I ∫e|"),
     ],
     "smc": [
         ("lam", "LAM", 0.01, 20.0, "[1/s] Λ of s = ė + Λe"),

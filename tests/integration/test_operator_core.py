@@ -172,3 +172,21 @@ def test_a_poshold_move_and_release_steps_no_thruster(vehicle):
     steps = np.abs(np.diff(np.array(forces), axis=0)).max(axis=1)
     assert steps.max() <= 4.0, f"largest one-tick step {steps.max():.2f} N"  # [N] of a thruster's ~50 N
     assert r.out.status.mode == int(Mode.POSHOLD) and r.out.command.armed == 1
+
+
+def test_a_mode_change_empties_the_controller_s_integral(vehicle):
+    """The core tells the controller of a mode change (``on_mode_change``): the integral of the old
+    mode's error does not carry over to the new reference; ρ̂, what was learnt of the sea, does."""
+    r = Rig(vehicle, seed=3)
+    ctrl = r.core.controller
+    r.tick([mode(Mode.POSHOLD)], sticks=[0, 0, 0, 0])
+    r.tick([ARM], sticks=[0, 0, 0, 0])
+    r.tick(sticks=[0, 0, 0, 0], n=400)  # holding against the sea: the integral has taken some of it
+    assert np.abs(ctrl.state.xi).max() > 0.0
+    rho = ctrl.rho.copy()
+    r.tick([mode(Mode.ALT_HOLD)], sticks=[0, 0, 0, 0])  # the mode's first tick: a new reference
+    assert r.out.status.mode == int(Mode.ALT_HOLD)
+    # emptied, then one tick integrated on the new reference (ALT_HOLD frees x and y: no error there)
+    np.testing.assert_array_equal(ctrl.state.xi[:2], 0.0)
+    assert np.abs(ctrl.state.xi).max() <= np.abs(r.dt * 0.1)  # at most one tick's worth of a 10 cm error
+    np.testing.assert_allclose(ctrl.rho, rho, atol=1.0)  # kept (one tick of adaptation apart)

@@ -355,7 +355,9 @@ def test_integrate_error_clamps_freezes_while_saturated_and_keeps_a_bad_step_out
     assert integrate_error(g, xi, e, 0.01, saturated=True) == xi  # anti-windup, as ρ̂
     free = g.with_(freeze_when_saturated=False)
     assert integrate_error(free, xi, e, 0.01, saturated=True) == out
-    assert integrate_error(g, [0.0] * 6, [math.inf, -math.inf, 0.0, 0.0, 0.0, 0.0], 0.01, False)[:2] == [0.1, -0.1]
+    # an infinite error is not a step: ξ stays where it was (it would jump to its bound)
+    assert integrate_error(g, [0.0, 0.03] + [0.0] * 4, [math.inf, -math.inf, 0.0, 0.0, 0.0, 0.0], 0.01, False) \
+        == [0.0, 0.03] + [0.0] * 4
 
 
 def test_integral_empties_at_a_mode_change_and_a_reset_and_keeps_rho(vehicle, rng):
@@ -368,22 +370,31 @@ def test_integral_empties_at_a_mode_change_and_a_reset_and_keeps_rho(vehicle, rn
     assert np.all(np.abs(c.gains.integral * c.state.xi) <= c.gains.integral_limit + 1e-15)
     rho = c.rho.copy()
     c.on_mode_change()
+    assert c._xi == [0.0] * 6  # what both routes integrate from
     np.testing.assert_array_equal(c.state.xi, np.zeros(6))
     np.testing.assert_array_equal(c.rho, rho)
+    # on the reference with no error rate, s is zero again: nothing of the old integral is left
+    ref0 = make_reference("station-keeping").sample(0.0)
+    np.testing.assert_array_equal(c.update(2.0, 0.0, ref0.eta, np.zeros(6), ref0).s, np.zeros(6))
     eta, nu, r = random_case(rng, ref)
     c.update(1.0, 0.005, eta, nu, r)
+    assert c._xi != [0.0] * 6
     c.reset()
+    assert c._xi == [0.0] * 6
     np.testing.assert_array_equal(c.state.xi, np.zeros(6))
     np.testing.assert_array_equal(c.rho, c.gains.rho_initial)
 
 
-def test_a_smaller_integral_limit_set_live_clamps_xi_at_once(vehicle, rng):
+def test_integral_gains_set_live_keep_the_integral_s_share_within_the_new_limit(vehicle, rng):
     c = make_controller("asmc", vehicle)
     c._xi, c.state.xi = [0.02] * 6, np.full(6, 0.02)
     c.set_gains(c.gains.with_(integral_limit=np.full(6, 0.009)))  # |ξ| ≤ 0.009 / 2.25 = 0.004
     np.testing.assert_allclose(c.state.xi, 0.004, rtol=1e-15)
-    c.set_gains(c.gains.with_(integral=np.r_[np.zeros(3), np.full(3, 2.25)]))  # translation off: ξ there 0
+    c.set_gains(c.gains.with_(integral=np.full(6, 4.5)))  # Λ_I doubled: ξ halved, Λ_I ξ (its share of s) kept
+    np.testing.assert_allclose(c.gains.integral * c.state.xi, 2.25 * 0.004, rtol=1e-15)
+    c.set_gains(c.gains.with_(integral=np.r_[np.zeros(3), np.full(3, 4.5)]))  # translation off: ξ there 0
     np.testing.assert_array_equal(c.state.xi[:3], 0.0)
+    assert c._xi == c.state.xi.tolist()
 
 
 @pytest.mark.parametrize("value", [[-0.1] + [0.0] * 5, [math.nan] * 6, [1.0] * 5])
