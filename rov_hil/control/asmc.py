@@ -146,12 +146,10 @@ class ASMC:
         """Restore the initial bound estimates (never zero them) and empty the integral."""
         self.state = ASMCState(self.gains.rho_initial.astype(float).copy())
         self._rho = self.state.rho.tolist()
-        self._xi = [0.0] * 6
 
     def on_mode_change(self) -> None:
         """A new reference (a mode change, an arming): the integral starts empty; ρ̂, what was learnt
         of the sea, is kept."""
-        self._xi = [0.0] * 6
         self.state.xi = np.zeros(6)
 
     def set_gains(self, gains: ASMCGains) -> None:
@@ -169,9 +167,9 @@ class ASMC:
             self.state.rho = project(self._rho, g.rho_max)  # ρ̂ is kept, within the new bounds
             self._rho = self.state.rho.tolist()
             # ξ too: Λ_I ξ, its share of s, kept across a new Λ_I (no step in s), within the new limit
-            self._xi = [min(max(x * old / new if old > 0.0 and new > 0.0 else 0.0, -lim), lim)
-                        for x, old, new, lim in zip(self._xi, self._lam_i, g.integral.tolist(), g.xi_limit)]
-            self.state.xi = np.array(self._xi)
+            self.state.xi = np.array([min(max(x * old / new if old > 0.0 and new > 0.0 else 0.0, -lim), lim)
+                                      for x, old, new, lim in zip(self.state.xi.tolist(), self._lam_i,
+                                                                  g.integral.tolist(), g.xi_limit)])
         self._lam_i = g.integral.tolist()
 
     @property
@@ -190,7 +188,7 @@ class ASMC:
         integral = g.integral_on
         st = SlidingTerms(self._nom, _floats(eta), _floats(nu), ref.eta.tolist(), ref.eta_dot.tolist(),
                           ref.eta_ddot.tolist(), self._lam, damp_reference=self._damp_reference,
-                          lam_i=g.integral.tolist() if integral else None, xi=self._xi if integral else None)
+                          lam_i=g.integral.tolist() if integral else None, xi=self.state.xi.tolist() if integral else None)
         s = st.s
         e_norm, ed_norm, s_norm = norm(st.e), norm(st.e_dot), norm(s)
         rho = self._rho
@@ -205,8 +203,7 @@ class ASMC:
         self._rho = [min(max(x + dt * r, 0.0), m) for x, r, m in zip(rho, rate, self._rmax)]
         self.state.rho = np.array(self._rho)
         if integral:
-            self._xi = integrate_error(g, self._xi, st.e, dt, saturated)
-            self.state.xi = np.array(self._xi)
+            self.state.xi = np.array(integrate_error(g, self.state.xi.tolist(), st.e, dt, saturated))
         return ControlOutput(tau_v=np.array(tau_v), tau=None, s=np.array(s), rho=self.state.rho.copy())
 
     def _update_compiled(self, dt: float, eta, nu, ref: ReferenceSample, saturated: bool) -> ControlOutput:
@@ -218,14 +215,12 @@ class ASMC:
         f = np.asarray
         ok, tau_v, s, rho, xi = step(c, self._g, f(eta, dtype=float), f(nu, dtype=float), f(ref.eta, dtype=float),
                                      f(ref.eta_dot, dtype=float), f(ref.eta_ddot, dtype=float), np.array(self._rho),
-                                     np.array(self._xi), float(dt), bool(saturated))
+                                     self.state.xi, float(dt), bool(saturated))
         if not ok:
             return self._update_readable(dt, eta, nu, ref, saturated)  # raises SingularityError
         self._rho = rho.tolist()
         self.state.rho = rho
-        if self.gains.integral_on:
-            self._xi = xi.tolist()
-            self.state.xi = xi
+        self.state.xi = xi  # ξ as given where there is no integral
         return ControlOutput(tau_v=tau_v, tau=None, s=s, rho=rho.copy())
 
     def tau_earth_route(self, eta, nu, ref: ReferenceSample) -> np.ndarray:
@@ -237,7 +232,7 @@ class ASMC:
         g = self.gains
         terms = self.model.earth_frame(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float))
         st = sliding_state(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float), terms.J, ref, g.lam,
-                           g.integral if g.integral_on else None, np.array(self._xi))
+                           g.integral if g.integral_on else None, self.state.xi)
         phi = np.array([1.0, np.linalg.norm(st.e), np.linalg.norm(st.e_dot)])
         tau = tau_cont(terms, st, g.damp_reference) - g.k_pd * st.s - float(np.array(self._rho) @ phi) * g.axis_scale * sat(st.s, g.sat_slope)
         return terms.J.T @ tau

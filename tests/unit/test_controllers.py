@@ -335,7 +335,7 @@ def test_integral_surface_adds_lambda_i_xi_to_s_and_the_earth_route_agrees(vehic
     for _ in range(30):
         eta, nu, r = random_case(rng, ref)
         xi = rng.uniform(-1, 1, 6) * 0.9 * np.array(on.gains.xi_limit)  # within its bound: dt = 0 keeps it
-        on._xi, on.state.xi = xi.tolist(), xi.copy()
+        on.state.xi = xi.copy()
         a = on.tau_earth_route(eta, nu, r)
         out = on.update(0.0, 0.0, eta, nu, r)  # dt = 0: no adaptation, no integration
         np.testing.assert_allclose(out.tau_v, a, atol=1e-12 * (1 + np.abs(a).max()))
@@ -370,7 +370,6 @@ def test_integral_empties_at_a_mode_change_and_a_reset_and_keeps_rho(vehicle, rn
     assert np.all(np.abs(c.gains.integral * c.state.xi) <= c.gains.integral_limit + 1e-15)
     rho = c.rho.copy()
     c.on_mode_change()
-    assert c._xi == [0.0] * 6  # what both routes integrate from
     np.testing.assert_array_equal(c.state.xi, np.zeros(6))
     np.testing.assert_array_equal(c.rho, rho)
     # on the reference with no error rate, s is zero again: nothing of the old integral is left
@@ -378,23 +377,21 @@ def test_integral_empties_at_a_mode_change_and_a_reset_and_keeps_rho(vehicle, rn
     np.testing.assert_array_equal(c.update(2.0, 0.0, ref0.eta, np.zeros(6), ref0).s, np.zeros(6))
     eta, nu, r = random_case(rng, ref)
     c.update(1.0, 0.005, eta, nu, r)
-    assert c._xi != [0.0] * 6
+    assert np.any(c.state.xi != 0.0)
     c.reset()
-    assert c._xi == [0.0] * 6
     np.testing.assert_array_equal(c.state.xi, np.zeros(6))
     np.testing.assert_array_equal(c.rho, c.gains.rho_initial)
 
 
 def test_integral_gains_set_live_keep_the_integral_s_share_within_the_new_limit(vehicle, rng):
     c = make_controller("asmc", vehicle)
-    c._xi, c.state.xi = [0.02] * 6, np.full(6, 0.02)
+    c.state.xi = np.full(6, 0.02)
     c.set_gains(c.gains.with_(integral_limit=np.full(6, 0.009)))  # |ξ| ≤ 0.009 / 2.25 = 0.004
     np.testing.assert_allclose(c.state.xi, 0.004, rtol=1e-15)
     c.set_gains(c.gains.with_(integral=np.full(6, 4.5)))  # Λ_I doubled: ξ halved, Λ_I ξ (its share of s) kept
     np.testing.assert_allclose(c.gains.integral * c.state.xi, 2.25 * 0.004, rtol=1e-15)
     c.set_gains(c.gains.with_(integral=np.r_[np.zeros(3), np.full(3, 4.5)]))  # translation off: ξ there 0
     np.testing.assert_array_equal(c.state.xi[:3], 0.0)
-    assert c._xi == c.state.xi.tolist()
 
 
 @pytest.mark.parametrize("value", [[-0.1] + [0.0] * 5, [math.nan] * 6, [1.0] * 5])

@@ -267,14 +267,13 @@ def test_asmc_step_compiled_equals_readable(vehicle, rng, change):
         if k % 5 == 0 and gains.integral_on:  # ξ anywhere, clamped at its bound from the next tick on
             xi = np.where(gains.integral > 0, rng.normal(0, 0.2, 6), 0.0)
             for c in (fast, slow):
-                c._xi, c.state.xi = xi.tolist(), xi.copy()
+                c.state.xi = xi.copy()
         saturated = bool(rng.uniform() < 0.3)
         a = slow.update(0.0, 0.005, eta, nu, ref, saturated)
         b = fast.update(0.0, 0.005, eta, nu, ref, saturated)
         for x, y in ((a.tau_v, b.tau_v), (a.s, b.s), (a.rho, b.rho), (slow.rho, fast.rho),
                      (slow.state.xi, fast.state.xi)):
             np.testing.assert_allclose(y, x, rtol=0, atol=1e-12)
-        np.testing.assert_array_equal(fast.state.xi, np.array(fast._xi))
     if gains.integral_on:
         assert np.any(fast.state.xi != 0.0)  # the integral ran
         assert np.all(np.abs(gains.integral * fast.state.xi) <= gains.integral_limit + 1e-15)
