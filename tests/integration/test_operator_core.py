@@ -5,7 +5,6 @@ requests and stick inputs (contract payloads) drive the real core, controller an
 """
 
 import numpy as np
-import pytest
 
 from rov_hil.contract.messages import OperatorInput, OperatorRequest
 from rov_hil.control.factory import make_controller
@@ -14,7 +13,6 @@ from rov_hil.control.reference import StationKeeping
 from rov_hil_app.hardware import load_backend
 from rov_hil.estimation.truth import TruthEstimator
 from rov_hil.runtime.core import ControlCore
-from rov_hil.runtime.inputs import Inputs
 
 GCS = 255
 

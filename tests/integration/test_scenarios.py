@@ -9,7 +9,7 @@ import pytest
 from firmware_sim.faults import Fault
 from rov_hil_app.cli import main
 from rov_hil_app.jobs.simulate import SimOptions, run_simulation
-from rov_hil_app.report.metrics import position_error, yaw_error
+from rov_hil_app.report.metrics import position_error
 from rov_hil.runtime.timeseries import columns, read_csv
 
 REQUIRED = "t,x,y,z,phi,theta,psi,x_d,y_d,z_d,phi_d,theta_d,psi_d,u1,u2,u3,u4,u5,u6,u7,u8,rho0,rho1,rho2".split(",")

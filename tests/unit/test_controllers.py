@@ -4,7 +4,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rov_hil.control.asmc import ASMC, adaptation_rate, project
+from rov_hil.control.asmc import adaptation_rate, project
 from rov_hil.control.factory import make_controller
 from rov_hil.control.gains import ASMCGains
 from rov_hil.control.reference import Circle, PointToPoint, make_reference, quintic_blend
