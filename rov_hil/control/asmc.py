@@ -135,6 +135,7 @@ class ASMC:
         # the compiled step (rov_hil.control.asmc_kernels) and the packed model, or None
         k = kernels(_load_kernels)
         self._kernel: Any = None if k is None else (k.asmc_step, k.pack_model(self._nom), k.pack_gains)
+        self._lam_i: list[float] = []  # Λ_I of the gains in use (set_gains rescales ξ by old/new)
         self.set_gains(gains)
         self.reset()
         if self._kernel is not None:  # numba loads a kernel on its first call: here, not on a tick
