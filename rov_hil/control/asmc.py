@@ -135,7 +135,6 @@ class ASMC:
         # the compiled step (rov_hil.control.asmc_kernels) and the packed model, or None
         k = kernels(_load_kernels)
         self._kernel: Any = None if k is None else (k.asmc_step, k.pack_model(self._nom), k.pack_gains)
-        self._lam_i: list[float] = []  # Λ_I of the gains in use (set_gains rescales ξ by old/new)
         self.set_gains(gains)
         self.reset()
         if self._kernel is not None:  # numba loads a kernel on its first call: here, not on a tick
@@ -154,7 +153,9 @@ class ASMC:
         self.state.xi = np.zeros(6)
 
     def set_gains(self, gains: ASMCGains) -> None:
-        """Swap gains live (parameter protocol); ρ̂ is kept, projected to the new bounds."""
+        """Swap gains live (parameter protocol); ρ̂ is kept, projected to the new bounds, and Λ_I ξ
+        (ξ's share of s) within the new limit."""
+        old: ASMCGains | None = getattr(self, "gains", None)  # None: from __init__, before the state
         self.gains = gains
         g = gains
         self._lam = g.lam.tolist()
@@ -164,14 +165,13 @@ class ASMC:
         self._rmax = g.rho_max.tolist()
         self._damp_reference = g.damp_reference
         self._g = None if self._kernel is None else self._kernel[2](g)  # the gains packed for the kernel
-        if hasattr(self, "_rho"):
+        if old is not None:
             self.state.rho = project(self._rho, g.rho_max)  # ρ̂ is kept, within the new bounds
             self._rho = self.state.rho.tolist()
             # ξ too: Λ_I ξ, its share of s, kept across a new Λ_I (no step in s), within the new limit
-            self.state.xi = np.array([min(max(x * old / new if old > 0.0 and new > 0.0 else 0.0, -lim), lim)
-                                      for x, old, new, lim in zip(self.state.xi.tolist(), self._lam_i,
-                                                                  g.integral.tolist(), g.xi_limit)])
-        self._lam_i = g.integral.tolist()
+            self.state.xi = np.array([min(max(x * a / b if a > 0.0 and b > 0.0 else 0.0, -lim), lim)
+                                      for x, a, b, lim in zip(self.state.xi.tolist(), old.integral.tolist(),
+                                                              g.integral.tolist(), g.xi_limit)])
 
     @property
     def rho(self) -> np.ndarray:
@@ -187,9 +187,10 @@ class ASMC:
         """:meth:`update` on Python floats through :class:`~rov_hil.control.body_form.SlidingTerms`."""
         g = self.gains
         integral = g.integral_on
+        xi = self.state.xi.tolist() if integral else None
         st = SlidingTerms(self._nom, _floats(eta), _floats(nu), ref.eta.tolist(), ref.eta_dot.tolist(),
                           ref.eta_ddot.tolist(), self._lam, damp_reference=self._damp_reference,
-                          lam_i=g.integral.tolist() if integral else None, xi=self.state.xi.tolist() if integral else None)
+                          lam_i=g.integral.tolist() if integral else None, xi=xi)
         s = st.s
         e_norm, ed_norm, s_norm = norm(st.e), norm(st.e_dot), norm(s)
         rho = self._rho
@@ -203,8 +204,8 @@ class ASMC:
         rate = adaptation_rate(g, s_norm, (1.0, e_norm, ed_norm), rho, saturated)
         self._rho = [min(max(x + dt * r, 0.0), m) for x, r, m in zip(rho, rate, self._rmax)]
         self.state.rho = np.array(self._rho)
-        if integral:
-            self.state.xi = np.array(integrate_error(g, self.state.xi.tolist(), st.e, dt, saturated))
+        if xi is not None:
+            self.state.xi = np.array(integrate_error(g, xi, st.e, dt, saturated))
         return ControlOutput(tau_v=np.array(tau_v), tau=None, s=np.array(s), rho=self.state.rho.copy())
 
     def _update_compiled(self, dt: float, eta, nu, ref: ReferenceSample, saturated: bool) -> ControlOutput:
