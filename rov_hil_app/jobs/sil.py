@@ -97,6 +97,12 @@ class SilError(RuntimeError):
         self.code = code
 
 
+def _config_ref(name: str) -> str:
+    """A config as a node's file names it: a packaged name as given, a file (it has a suffix) by its
+    absolute path, since the nodes run from another folder."""
+    return name if not Path(name).suffix else str(Path(name).resolve())
+
+
 @dataclass
 class SilOptions(ScenarioOptions):
     """Options of one loop test (the CLI flags of ``rov-hil sil``); with the estimator "truth" the
@@ -169,7 +175,7 @@ class SilOptions(ScenarioOptions):
 
     def vehicle_path(self) -> str:
         """The vehicle as the nodes' configs name it: a packaged name, or a TOML file's absolute path."""
-        return self.vehicle if not Path(self.vehicle).suffix else str(Path(self.vehicle).resolve())
+        return _config_ref(self.vehicle)
 
     def resolved_trigger(self) -> str:
         """The control node's trigger channel in real time ("" = ticks at its deadlines)."""
@@ -458,7 +464,7 @@ class SilLauncher:
 
         o, p = self.opts, self.paths
         vehicle = o.vehicle_path()
-        conditions = o.conditions if not Path(o.conditions).suffix else str(Path(o.conditions).resolve())
+        conditions = _config_ref(o.conditions)
         rate = o.resolved_rate()
         port = free_loopback_port()
         mode = "wall" if o.realtime else "lockstep"
